@@ -1,0 +1,71 @@
+"""A GRD agent: a reward redistributor and a SAC learner, and the one update that joins them."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .buffer import ReplayBuffer
+from .config import TrainConfig
+from .envs.make import EnvSpec
+from .redistribution import Redistributor, make_redistributor
+from .sac import SAC
+
+
+class Agent:
+    def __init__(self, cfg: TrainConfig, spec: EnvSpec):
+        self.cfg, self.spec = cfg, spec
+        self.redistributor: Redistributor = make_redistributor(cfg.method, spec.obs_dim, spec.act_dim, cfg)
+        self.sac = SAC(spec.obs_dim, spec.act_dim, spec.action_low, spec.action_high, cfg)
+        self.refresh_policy_mask()
+
+    # ------------------------------------------------------------------ acting
+    def refresh_policy_mask(self) -> None:
+        """c^{s->pi} from the current greedy masks (recomputed after every model update)."""
+        self.policy_mask = self.redistributor.policy_mask()
+
+    def policy_obs(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs if self.policy_mask is None else obs * self.policy_mask
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        x = self.policy_obs(torch.as_tensor(obs, dtype=torch.float32)[None])
+        a = self.sac.actor.deterministic(x) if deterministic else self.sac.actor.sample(x)[0]
+        return a[0].numpy()
+
+    @torch.no_grad()
+    def predicted_reward(self, obs, act, next_obs) -> np.ndarray:
+        t = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float32)  # noqa: E731
+        return self.redistributor.reward(t(obs), t(act), t(next_obs)).numpy()
+
+    # ------------------------------------------------------------------ learning
+    def update(self, buffer: ReplayBuffer, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        """One iteration of Algorithm 1's inner loop: the generative model, then SAC on r~."""
+        cfg = self.cfg
+        traj = buffer.sample_trajectories(cfg.num_trajectories, rng) if self.redistributor.uses_trajectories else None
+        trans = buffer.sample_transitions(cfg.batch_size, rng)
+        metrics = self.redistributor.update(traj, trans)
+        self.refresh_policy_mask()
+        reward = self.redistributor.reward(trans.obs, trans.act, trans.next_obs)
+        metrics.update(self.sac.update(self.policy_obs(trans.obs), trans.act, reward,
+                                       self.policy_obs(trans.next_obs), trans.done))
+        metrics["reward/pred_mean"] = reward.mean()
+        return metrics
+
+    # ------------------------------------------------------------------ state
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {**self.redistributor.optimizers(), **self.sac.optimizers()}
+
+    def model_state(self) -> dict[str, dict]:
+        return {"redistributor": self.redistributor.state_dict(), "sac": self.sac.state_dict()}
+
+    def optimizer_state(self) -> dict[str, dict]:
+        return {k: o.state_dict() for k, o in self.optimizers().items()}
+
+    def load_state(self, models: dict, optimizers: dict | None = None) -> None:
+        self.redistributor.load_state_dict(models["redistributor"])
+        self.sac.load_state_dict(models["sac"])
+        if optimizers is not None:
+            for k, o in self.optimizers().items():
+                o.load_state_dict(optimizers[k])
+        self.refresh_policy_mask()

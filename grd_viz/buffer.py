@@ -1,0 +1,137 @@
+"""The trajectory replay buffer: preallocated step arrays plus a table of complete episodes.
+
+Steps are stored in a ring of ``capacity`` rows (obs, action, next obs, terminated, dense reward).
+Each finished episode is recorded as (start row, length, return R). L_rew samples M whole
+episodes; L_dyn and SAC sample N transitions. When the ring wraps, the episodes whose rows are
+overwritten leave the table. The dense reward is stored for evaluation and drawing only: no
+sampling method returns it to the learner.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+@dataclass
+class TransitionBatch:
+    obs: torch.Tensor
+    act: torch.Tensor
+    next_obs: torch.Tensor
+    done: torch.Tensor          # terminated (not truncated): no bootstrap
+    episode_return: torch.Tensor  # R of the transition's episode (NaN while it is unfinished)
+
+
+@dataclass
+class TrajectoryBatch:
+    obs: torch.Tensor     # (M, T, d_s), zero-padded
+    act: torch.Tensor     # (M, T, d_a)
+    next_obs: torch.Tensor
+    valid: torch.Tensor   # (M, T) 1 where a real step
+    returns: torch.Tensor  # (M,)
+
+
+class ReplayBuffer:
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int):
+        self.capacity, self.obs_dim, self.act_dim = int(capacity), obs_dim, act_dim
+        # np.zeros maps lazily: untouched capacity costs no memory.
+        self.obs = np.zeros((self.capacity, obs_dim), np.float32)
+        self.act = np.zeros((self.capacity, act_dim), np.float32)
+        self.next_obs = np.zeros((self.capacity, obs_dim), np.float32)
+        self.done = np.zeros(self.capacity, np.float32)
+        self.dense = np.zeros(self.capacity, np.float32)
+        self.ep_id = np.full(self.capacity, -1, np.int64)  # episode index of each row
+        self.ptr = 0          # next row to write
+        self.size = 0         # rows filled
+        self.n_episodes = 0   # episodes begun so far (index of the current one)
+        self._cur_start = 0
+        self._cur_len = 0
+        # complete episodes: index -> (start, length, return)
+        self.episodes: dict[int, tuple[int, int, float]] = {}
+
+    # ---------------------------------------------------------------- writing
+    def add(self, obs, act, next_obs, terminated: bool, dense: float) -> None:
+        i = self.ptr
+        old = int(self.ep_id[i])
+        if old >= 0:
+            self.episodes.pop(old, None)  # its first row is being overwritten
+        self.obs[i], self.act[i], self.next_obs[i] = obs, act, next_obs
+        self.done[i], self.dense[i], self.ep_id[i] = float(terminated), dense, self.n_episodes
+        if self._cur_len == 0:
+            self._cur_start = i
+        self._cur_len += 1
+        self.ptr = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def end_episode(self, episode_return: float) -> None:
+        """Close the current episode with its observed return R."""
+        if self._cur_len and self._cur_len <= self.capacity:
+            self.episodes[self.n_episodes] = (self._cur_start, self._cur_len, float(episode_return))
+        self.abandon_episode()
+
+    def abandon_episode(self) -> None:
+        """Start a new episode without recording the current one (its steps stay as transitions)."""
+        self.n_episodes += 1
+        self._cur_len = 0
+
+    # ---------------------------------------------------------------- sampling
+    def sample_transitions(self, n: int, rng: np.random.Generator) -> TransitionBatch:
+        idx = rng.integers(0, self.size, size=n)
+        ret = np.array([self.episodes.get(int(e), (0, 0, np.nan))[2] for e in self.ep_id[idx]], np.float32)
+        t = torch.from_numpy
+        return TransitionBatch(t(self.obs[idx]), t(self.act[idx]), t(self.next_obs[idx]), t(self.done[idx]), t(ret))
+
+    def sample_trajectories(self, m: int, rng: np.random.Generator) -> TrajectoryBatch:
+        keys = list(self.episodes)
+        chosen = [self.episodes[keys[int(k)]] for k in rng.integers(0, len(keys), size=m)]
+        t_max = max(length for _, length, _ in chosen)
+        rows = np.zeros((m, t_max), np.int64)
+        valid = np.zeros((m, t_max), np.float32)
+        for j, (start, length, _) in enumerate(chosen):
+            rows[j, :length] = (start + np.arange(length)) % self.capacity
+            valid[j, :length] = 1.0
+        t = torch.from_numpy
+        v = valid[..., None]
+        return TrajectoryBatch(t(self.obs[rows] * v), t(self.act[rows] * v), t(self.next_obs[rows] * v),
+                               t(valid), torch.tensor([r for _, _, r in chosen], dtype=torch.float32))
+
+    @property
+    def n_complete(self) -> int:
+        return len(self.episodes)
+
+    def episode_returns(self) -> np.ndarray:
+        return np.array([r for _, _, r in self.episodes.values()], np.float32)
+
+    # ---------------------------------------------------------------- persistence
+    def save(self, path: str | os.PathLike, step: int) -> None:
+        """Write the filled rows atomically (npz, no pickles) tagged with the trainer's step."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        n = self.size
+        ep = np.array([(k, s, l, r) for k, (s, l, r) in self.episodes.items()], np.float64).reshape(-1, 4)
+        with open(tmp, "wb") as f:
+            np.savez(f, obs=self.obs[:n], act=self.act[:n], next_obs=self.next_obs[:n], done=self.done[:n],
+                     dense=self.dense[:n], ep_id=self.ep_id[:n], episodes=ep,
+                     meta=np.array([self.capacity, self.ptr, self.size, self.n_episodes, step, self._cur_len], np.int64))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+
+    def load(self, path: str | os.PathLike) -> int:
+        """Read what ``save`` wrote; returns the step it was saved at."""
+        with np.load(path, allow_pickle=False) as z:
+            capacity, ptr, size, n_episodes, step, cur_len = (int(x) for x in z["meta"])
+            if capacity != self.capacity or z["obs"].shape[1:] != (self.obs_dim,) or z["act"].shape[1:] != (self.act_dim,):
+                raise ValueError("buffer shape differs from the run's config")
+            for name in ("obs", "act", "next_obs", "done", "dense", "ep_id"):
+                getattr(self, name)[:size] = z[name]
+            self.ptr, self.size, self.n_episodes = ptr, size, n_episodes
+            self.episodes = {int(k): (int(s), int(l), float(r)) for k, s, l, r in z["episodes"]}
+        # An episode that was running at save time is not resumed: its steps stay as transitions.
+        self.n_episodes += 1 if cur_len else 0
+        self._cur_len = 0
+        return step

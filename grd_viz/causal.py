@@ -1,0 +1,107 @@
+"""phi_cau: the causal structure as free logits, and what is derived from it.
+
+Four logit tensors, one 2-vector ``[exists, absent]`` per possible edge (appendix C.2):
+
+==========  ==============  ======================================
+name        shape           edge
+==========  ==============  ======================================
+``s2r``     (d_s, 2)        s_i,t -> r_t            (c^{s->r})
+``a2r``     (d_a, 2)        a_k,t -> r_t            (c^{a->r})
+``s2s``     (d_s, d_s, 2)   s_i,t -> s_j,t+1        (C^{s->s}[i, j], [source, target])
+``a2s``     (d_a, d_s, 2)   a_k,t -> s_j,t+1        (C^{a->s}[k, j])
+==========  ==============  ======================================
+
+- ``probs()``:  P(edge) = softmax(logits)[..., 0]  (Eq. A12)
+- ``sample()``: hard straight-through Gumbel-Softmax masks for training (Eq. A13)
+- ``greedy()``: logit_exists >= logit_absent, for inference, policy learning and drawing (Eq. A14)
+- ``compact_state()``: c^{s->pi} (Eq. 7), per dimension, to any horizon K.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+MASK_NAMES = ("s2r", "a2r", "s2s", "a2s")
+
+
+def mask_shapes(obs_dim: int, act_dim: int) -> dict[str, tuple[int, ...]]:
+    return {"s2r": (obs_dim,), "a2r": (act_dim,), "s2s": (obs_dim, obs_dim), "a2s": (act_dim, obs_dim)}
+
+
+def straight_through_gumbel(logits: torch.Tensor, tau: float) -> torch.Tensor:
+    """A hard {0, 1} sample of 'exists' whose gradient is that of the soft Gumbel-Softmax sample."""
+    return F.gumbel_softmax(logits, tau=tau, hard=True, dim=-1)[..., 0]
+
+
+def greedy_mask(logits: torch.Tensor) -> torch.Tensor:
+    return (logits[..., 0] >= logits[..., 1]).to(logits.dtype)
+
+
+def edge_probs(logits: torch.Tensor) -> torch.Tensor:
+    return torch.softmax(logits, dim=-1)[..., 0]
+
+
+def compact_state(s2r: torch.Tensor, s2s: torch.Tensor, horizon: int = 1) -> torch.Tensor:
+    """c^{s->pi} (Eq. 7): state dims that are reward parents, or reach one within ``horizon`` steps.
+
+    ``s2r`` is (d_s,) and ``s2s`` is (d_s, d_s) indexed [source, target], both binary. With K = 1:
+    c_i = c^{s->r}_i OR any_j (C^{s->s}[i, j] AND c^{s->r}_j). Each further step adds the parents
+    (through C^{s->s}) of the set so far. Returns a {0, 1} tensor of s2r's dtype.
+    """
+    reach = s2r > 0.5
+    edges = s2s > 0.5
+    for _ in range(horizon):
+        reach = reach | (edges & reach[None, :]).any(dim=1)
+    return reach.to(s2r.dtype)
+
+
+class CausalStructure(nn.Module):
+    """The four mask-logit tensors of phi_cau."""
+
+    def __init__(self, obs_dim: int, act_dim: int, init_gap: float = 0.0):
+        super().__init__()
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        for name, shape in mask_shapes(obs_dim, act_dim).items():
+            init = torch.zeros(*shape, 2)
+            init[..., 0] = init_gap / 2
+            init[..., 1] = -init_gap / 2
+            self.register_parameter(name, nn.Parameter(init))
+
+    def logits(self) -> dict[str, torch.Tensor]:
+        return {n: getattr(self, n) for n in MASK_NAMES}
+
+    def sample(self, tau: float) -> dict[str, torch.Tensor]:
+        return {n: straight_through_gumbel(l, tau) for n, l in self.logits().items()}
+
+    @torch.no_grad()
+    def greedy(self) -> dict[str, torch.Tensor]:
+        return {n: greedy_mask(l) for n, l in self.logits().items()}
+
+    @torch.no_grad()
+    def probs(self) -> dict[str, torch.Tensor]:
+        return {n: edge_probs(l) for n, l in self.logits().items()}
+
+
+def f1_score(learned, true) -> float:
+    """F1 of a learned binary mask against the true one (1.0 when both are empty)."""
+    import numpy as np
+
+    l, t = np.asarray(learned).astype(bool).ravel(), np.asarray(true).astype(bool).ravel()
+    tp = int((l & t).sum())
+    fp, fn = int((l & ~t).sum()), int((~l & t).sum())
+    return 1.0 if tp + fp + fn == 0 else 2 * tp / (2 * tp + fp + fn)
+
+
+def structure_scores(learned: dict, true: dict) -> dict[str, dict[str, float]]:
+    """Per mask: F1 and structural Hamming distance (edges added + removed) against the truth."""
+    import numpy as np
+
+    out = {}
+    for name in MASK_NAMES:
+        if name in learned and name in true:
+            l = np.asarray(learned[name]).astype(bool)
+            t = np.asarray(true[name]).astype(bool)
+            out[name] = {"f1": f1_score(l, t), "shd": int((l != t).sum())}
+    return out

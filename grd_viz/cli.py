@@ -1,0 +1,155 @@
+"""The ``grd-viz`` command: one entry point, one subcommand per job.
+
+User mistakes (a bad path, flag or env) print one line ``grd-viz: error: ...`` and exit 2, with
+no traceback. Ctrl-C during training writes a final checkpoint and exits 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import typing
+from pathlib import Path
+
+from .config import TrainConfig, field_docs
+from .errors import GrdVizError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, like every other user error
+        self.exit(2, f"grd-viz: error: {message}\n")
+
+
+def _json_object(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({e.msg}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object like '{{\"key\": 1}}', got {text!r}")
+    return value
+
+
+def _add_config_flags(p: argparse.ArgumentParser) -> None:
+    """One flag per TrainConfig field; help from the field's docstring. Defaults are SUPPRESSed so
+    that --resume can tell which flags were given."""
+    docs = field_docs()
+    hints = typing.get_type_hints(TrainConfig)
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+        help_ = f"{docs.get(f.name, '')} (default: {default})"
+        hint = hints[f.name]
+        kw: dict = {"dest": f.name, "default": argparse.SUPPRESS, "help": help_}
+        if hint is bool:
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
+        elif f.name == "env_kwargs":
+            p.add_argument(flag, type=_json_object, metavar="JSON", **kw)
+        elif f.name == "sparsity":
+            p.add_argument(flag, type=float, nargs=5, metavar=("L1", "L2", "L3", "L4", "L5"), **kw)
+        else:
+            p.add_argument(flag, type=hint, **kw)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="grd-viz", description="Train, inspect and replay GRD models.")
+    from . import __version__
+    parser.add_argument("--version", action="version", version=f"grd-viz {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("train", help="train GRD (Algorithm 1) and write checkpoints",
+                       description="Train GRD on a gymnasium env with delayed (episodic) reward.")
+    p.add_argument("--resume", metavar="CKPT", help="continue the run of this checkpoint (its config; "
+                   "flags given here override it, e.g. a larger --steps)")
+    _add_config_flags(p)
+
+    p = sub.add_parser("info", help="print what a checkpoint holds")
+    p.add_argument("checkpoint", help="path to a checkpoint.pt")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    return parser
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .trainer import Interrupted, train
+
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if hasattr(args, f.name)}
+    if args.resume:
+        from .checkpoint import load_checkpoint
+
+        ckpt = load_checkpoint(args.resume)
+        base = ckpt.config.to_dict()
+        base.setdefault("out", "")
+        base["out"] = str(Path(args.resume).parent)
+        cfg = TrainConfig.from_dict({**base, **given})
+    else:
+        cfg = TrainConfig(**given)
+    try:
+        path = train(cfg, resume=args.resume)
+    except Interrupted as e:
+        print(f"grd-viz: {e}", file=sys.stderr)
+        return 130
+    print(f"checkpoint: {path}")
+    return 0
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from .checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(args.checkpoint)
+    s_par, a_par = ckpt.reward_parents()
+    compact = []
+    if ckpt.masks is not None and ckpt.masks.get("compact") is not None:
+        compact = [l for l, m in zip(ckpt.obs_labels, ckpt.masks["compact"].tolist()) if m > 0.5]
+    h = ckpt.history
+    info = {
+        "checkpoint": str(ckpt.path), "env": ckpt.env.id, "env_kwargs": ckpt.env.kwargs, "method": ckpt.method,
+        "step": ckpt.step, "episodes": ckpt.data["counters"]["episodes"], "seed": ckpt.config.seed,
+        "obs_dim": ckpt.env.obs_dim, "act_dim": ckpt.env.act_dim,
+        "last_eval_return": ckpt.data["eval"]["last_return"], "best_eval_return": ckpt.data["eval"]["best_return"],
+        "evaluations": [{"step": int(s), "return": float(r), "reward_corr": float(c)}
+                        for s, r, c in zip(h["step"].tolist(), h["eval_return"].tolist(), h["reward_corr"].tolist())],
+        "reward_parents": {"state": s_par, "action": a_par}, "compact_policy_state": compact,
+        "versions": ckpt.data["versions"], "created": ckpt.data.get("created"),
+    }
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"checkpoint  {info['checkpoint']}  (written {info['created']}, grd-viz {info['versions']['grd_viz']})")
+    print(f"env         {info['env']} {info['env_kwargs'] or ''}  obs {info['obs_dim']}, act {info['act_dim']}")
+    print(f"method      {info['method']}   seed {info['seed']}   step {info['step']}   episodes {info['episodes']}")
+    print(f"eval return last {_fmt(info['last_eval_return'])}   best {_fmt(info['best_eval_return'])}")
+    for e in info["evaluations"][-10:]:
+        print(f"  step {e['step']:>9}  return {e['return']:>10.2f}  corr(r~, r) {e['reward_corr']:.3f}")
+    if ckpt.masks is None:
+        print("masks       none (this method learns no causal structure)")
+    else:
+        print(f"reward parents (state, {len(s_par)}/{ckpt.env.obs_dim}): {', '.join(s_par) or '-'}")
+        print(f"reward parents (action, {len(a_par)}/{ckpt.env.act_dim}): {', '.join(a_par) or '-'}")
+        print(f"policy state c^(s->pi) ({len(compact)}/{ckpt.env.obs_dim}): {', '.join(compact) or '-'}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return {"train": cmd_train, "info": cmd_info}[args.command](args)
+    except GrdVizError as e:
+        print(f"grd-viz: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("grd-viz: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

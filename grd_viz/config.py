@@ -1,0 +1,210 @@
+"""The training configuration: one typed dataclass, a docstring per field.
+
+Defaults follow the paper's Tables A2/A3 and ``GRD-NOTES.md``; where we chose, the field's
+docstring says so. Every field is a ``grd-viz train`` flag (``--field-name``); the help text of a
+flag is the field's docstring (read from this file's source, so it cannot drift).
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import textwrap
+from dataclasses import dataclass, field
+from typing import Any
+
+from .errors import GrdVizError
+
+#: Table A2: sparsity weights (lambda_1..lambda_5) = (s->r, a->r, s->s off-diagonal, s->s diagonal,
+#: a->s), keyed by the task's name (the env id without its version).
+SPARSITY_TABLE_A2: dict[str, tuple[float, float, float, float, float]] = {
+    "Ant": (1e-5, 0.0, 1e-7, 1e-8, 1e-8),
+    "HalfCheetah": (1e-5, 1e-5, 1e-5, 1e-6, 1e-5),
+    "Walker2d": (1e-5, 1e-5, 1e-6, 1e-6, 1e-7),
+    "Humanoid": (1e-5, 1e-8, 1e-5, 1e-7, 1e-8),
+    "Reacher": (5e-7, 1e-8, 1e-8, 1e-8, 1e-8),
+    "Swimmer": (1e-7, 1e-9, 1e-9, 0.0, 1e-9),
+    "Hopper": (1e-6, 1e-6, 1e-6, 1e-7, 1e-6),
+    "HumanoidStandup": (1e-5, 1e-4, 1e-6, 1e-7, 1e-7),
+}
+#: Elsewhere (a task the paper did not run): HalfCheetah's weights, the paper's middle ground.
+DEFAULT_SPARSITY = SPARSITY_TABLE_A2["HalfCheetah"]
+#: The synthetic env is small and short; its weights are ours (see grd_viz/envs/synthetic.py).
+SYNTHETIC_SPARSITY = (1e-2, 1e-2, 1e-2, 1e-2, 1e-2)
+
+
+def task_name(env_id: str) -> str:
+    """``'HalfCheetah-v5'`` -> ``'HalfCheetah'``; ``'pkg.mod:Foo-v1'`` -> ``'Foo'``."""
+    name = env_id.split(":")[-1].split("/")[-1]
+    return name.rsplit("-v", 1)[0]
+
+
+def default_sparsity(env_id: str) -> tuple[float, float, float, float, float]:
+    name = task_name(env_id)
+    if name in SPARSITY_TABLE_A2:
+        return SPARSITY_TABLE_A2[name]
+    if name.startswith("CausalChain"):
+        return SYNTHETIC_SPARSITY
+    return DEFAULT_SPARSITY
+
+
+METHODS = ("grd",)
+
+
+@dataclass
+class TrainConfig:
+    """Everything a GRD run needs. ``asdict`` of it goes into every checkpoint."""
+
+    # --- the task -------------------------------------------------------------------------------
+    env: str = "HalfCheetah-v5"
+    """Gymnasium env id (Box observations and actions); ``module:Env-vN`` imports module first."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments for ``gymnasium.make``, as JSON on the CLI (e.g. '{"ctrl_cost_weight": 0.1}')."""
+    max_episode_steps: int = 0
+    """Episode cut (truncation); 0 keeps the env's registered limit (1000 for MuJoCo v5, as the paper)."""
+    method: str = "grd"
+    """Reward-redistribution method (see grd_viz.redistribution). 'grd' is the paper's."""
+    seed: int = 0
+    """Seed of torch, numpy and the environments; same seed + config = same checkpoint on the CPU."""
+
+    # --- the schedule (Table A3: 3 epochs x 100 cycles x 100 iterations x 100 steps) ---------------
+    steps: int = 200_000
+    """Total environment steps of the run."""
+    warmup_steps: int = 10_000
+    """Uniform-random actions and no updates for this many steps (paper: 1e4)."""
+    updates_per_step: float = 1.0
+    """Gradient updates per environment step after warm-up (paper: 100 batches per 100 steps)."""
+    eval_every: int = 10_000
+    """Evaluate every this many steps (paper: every cycle = 100 x 100 steps)."""
+    eval_episodes: int = 10
+    """Deterministic evaluation episodes per evaluation (paper: 10)."""
+    checkpoint_every: int = 10_000
+    """Write the checkpoint every this many steps (and at the end, and on Ctrl-C)."""
+    log_every: int = 1_000
+    """Write a 'train' line to metrics.jsonl every this many steps."""
+
+    # --- data -----------------------------------------------------------------------------------
+    buffer_size: int = 1_000_000
+    """Replay capacity in steps (paper: 1e6); preallocated, oldest episodes dropped when full."""
+    batch_size: int = 256
+    """N: transitions per update for L_dyn and SAC (paper: 256)."""
+    num_trajectories: int = 4
+    """M: whole episodes per update for L_rew (paper: 4)."""
+
+    # --- networks and optimisation (Table A1, A3) -------------------------------------------------
+    hidden: int = 256
+    """Width of the two hidden layers of every MLP (paper: 256)."""
+    lr: float = 3e-4
+    """Adam learning rate of phi_rew, phi_dyn, phi_cau, actor, critics, temperature (paper: 3e-4)."""
+    causal_lr: float = 0.0
+    """Adam learning rate of phi_cau's logits; 0 uses --lr. Adam moves a logit by about this much
+    per update, so short runs (tests, the synthetic env) need a larger one to settle."""
+    gamma: float = 0.99
+    """SAC discount. The paper's 'discount 1.00' is the return's gamma; the authors' SAC uses 0.99."""
+    tau: float = 0.005
+    """Polyak step of the target critics: target <- (1 - tau) target + tau critic (authors: 0.005)."""
+    init_alpha: float = 1.0
+    """Initial SAC temperature; it is learned towards entropy -d_a."""
+    n_gaussians: int = 3
+    """Mixture components of the phi_dyn MDN (paper: 3)."""
+
+    # --- the causal model ------------------------------------------------------------------------
+    sparsity: tuple[float, float, float, float, float] | None = None
+    """lambda_1..5 (s->r, a->r, s->s off-diag, s->s diag, a->s); default: Table A2 for the task."""
+    sparsity_form: str = "ce"
+    """'ce': each edge's cross-entropy against 'absent' (authors' code); 'l1': L1 on P(edge)."""
+    gumbel_tau: float = 1.0
+    """Gumbel-Softmax temperature of the straight-through masks (authors: 0.01; see docs/design.md)."""
+    mask_init: float = 0.0
+    """Initial logit gap (exists - absent) of every edge; 0 = P(edge) 0.5, greedy keeps it."""
+    policy_horizon: int = 1
+    """K of c^{s->pi}: state dims that reach the reward within K steps through C^{s->s} (paper: 1)."""
+    compact_policy_state: bool = True
+    """Feed actor and critics c^{s->pi} * s (Eq. 7). False feeds the whole state (ablation)."""
+    reward_loss_form: str = "mean"
+    """L_rew as (R/T - mean r~)^2 ('mean', the authors' code) or (R - sum r~)^2 ('sum', Eq. 4)."""
+
+    # --- output ---------------------------------------------------------------------------------
+    out: str = ""
+    """Run folder (checkpoint.pt, metrics.jsonl, buffer.npz); default models/<env>-<method>-s<seed>."""
+    save_buffer: bool = True
+    """Save the replay buffer beside the checkpoint (buffer.npz) so --resume continues exactly."""
+    progress: bool = True
+    """Show a progress bar (steps/s, last eval return, losses)."""
+    threads: int = 0
+    """torch intra-op threads; 0 leaves torch's default."""
+
+    def __post_init__(self) -> None:
+        if self.sparsity is not None:
+            self.sparsity = tuple(float(x) for x in self.sparsity)  # type: ignore[assignment]
+        self.validate()
+
+    # ---------------------------------------------------------------------------------------------
+    def validate(self) -> None:
+        """Raise GrdVizError with a one-line message for any out-of-range field."""
+        def need(ok: bool, msg: str) -> None:
+            if not ok:
+                raise GrdVizError(msg)
+
+        need(self.method in METHODS, f"--method {self.method!r} is unknown; choose one of {', '.join(METHODS)}")
+        for name in ("steps", "eval_every", "checkpoint_every", "log_every", "buffer_size",
+                     "batch_size", "num_trajectories", "hidden", "n_gaussians", "policy_horizon"):
+            need(getattr(self, name) >= 1, f"--{name.replace('_', '-')} must be >= 1 (got {getattr(self, name)})")
+        for name in ("warmup_steps", "eval_episodes", "max_episode_steps", "threads"):
+            need(getattr(self, name) >= 0, f"--{name.replace('_', '-')} must be >= 0 (got {getattr(self, name)})")
+        need(self.updates_per_step >= 0, f"--updates-per-step must be >= 0 (got {self.updates_per_step})")
+        need(self.lr > 0, f"--lr must be > 0 (got {self.lr})")
+        need(self.causal_lr >= 0, f"--causal-lr must be >= 0 (got {self.causal_lr})")
+        need(0 < self.gamma <= 1, f"--gamma must be in (0, 1] (got {self.gamma})")
+        need(0 < self.tau <= 1, f"--tau must be in (0, 1] (got {self.tau})")
+        need(self.gumbel_tau > 0, f"--gumbel-tau must be > 0 (got {self.gumbel_tau})")
+        need(self.init_alpha > 0, f"--init-alpha must be > 0 (got {self.init_alpha})")
+        need(self.sparsity_form in ("ce", "l1"), f"--sparsity-form must be 'ce' or 'l1' (got {self.sparsity_form!r})")
+        need(self.reward_loss_form in ("mean", "sum"),
+             f"--reward-loss-form must be 'mean' or 'sum' (got {self.reward_loss_form!r})")
+        if self.sparsity is not None:
+            need(len(self.sparsity) == 5 and all(x >= 0 for x in self.sparsity),
+                 "--sparsity takes five non-negative numbers (s->r a->r s->s-offdiag s->s-diag a->s)")
+        need(isinstance(self.env_kwargs, dict), "--env-kwargs must be a JSON object")
+
+    @property
+    def lambdas(self) -> tuple[float, float, float, float, float]:
+        return self.sparsity if self.sparsity is not None else default_sparsity(self.env)
+
+    def run_dir(self) -> str:
+        if self.out:
+            return self.out
+        name = task_name(self.env)
+        return f"models/{name}-{self.method}-s{self.seed}"
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        if d["sparsity"] is not None:
+            d["sparsity"] = list(d["sparsity"])
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        """Rebuild from a checkpoint's dict; unknown keys are refused, missing ones take defaults."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise GrdVizError(f"config has unknown fields {sorted(unknown)} (written by a newer grd-viz?)")
+        return cls(**d)
+
+
+def field_docs(cls: type = TrainConfig) -> dict[str, str]:
+    """The docstring under each field of a dataclass, read from its source."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):  # source not available (frozen install)
+        return {}
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            if isinstance(nxt, ast.Expr) and isinstance(getattr(nxt, "value", None), ast.Constant) \
+                    and isinstance(nxt.value.value, str):
+                docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs

@@ -1,0 +1,114 @@
+"""Build any gymnasium env with Box spaces, wrapped for the delayed-reward setting."""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ..errors import GrdVizError
+from .labels import action_labels, observation_labels
+from .wrappers import EpisodicReturn
+
+
+@dataclass
+class EnvSpec:
+    """What a checkpoint records about its env, and what a loaded one is checked against."""
+
+    id: str
+    kwargs: dict[str, Any]
+    max_episode_steps: int
+    obs_dim: int
+    act_dim: int
+    action_low: list[float]
+    action_high: list[float]
+    obs_labels: list[str]
+    act_labels: list[str]
+    true_masks: dict[str, list] | None = field(default=None)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def _ensure_registered(env_id: str) -> None:
+    # grd_viz's own envs register on import of grd_viz.envs.synthetic
+    if env_id.startswith("grd_viz/"):
+        importlib.import_module("grd_viz.envs.synthetic")
+
+
+def make_env(env_id: str, kwargs: dict[str, Any] | None = None, max_episode_steps: int = 0,
+             render_mode: str | None = None, episodic: bool = True, **render_kwargs) -> gym.Env:
+    """``gymnasium.make`` with a clear one-line error, a time limit and the episodic wrapper.
+
+    ``module:Env-vN`` ids import ``module`` first (gymnasium's own convention), so envs that
+    register themselves on import work. ``max_episode_steps=0`` keeps the env's own limit.
+    """
+    kwargs = dict(kwargs or {})
+    _ensure_registered(env_id)
+    make_kwargs: dict[str, Any] = dict(kwargs)
+    if max_episode_steps:
+        make_kwargs["max_episode_steps"] = max_episode_steps
+    if render_mode is not None:
+        make_kwargs["render_mode"] = render_mode
+    make_kwargs.update(render_kwargs)
+    try:
+        env = gym.make(env_id, **make_kwargs)
+    except ModuleNotFoundError as e:
+        raise GrdVizError(f"environment {env_id!r}: module {e.name!r} is not installed "
+                          f"(install it, or check the part before ':')") from None
+    except gym.error.Error as e:
+        raise GrdVizError(f"environment {env_id!r} is not available: {str(e).splitlines()[0]}") from None
+    except TypeError as e:
+        raise GrdVizError(f"environment {env_id!r} refused its arguments {kwargs}: {e}") from None
+    except Exception as e:  # a broken env constructor: name it, do not dump its traceback
+        raise GrdVizError(f"environment {env_id!r} failed to start: {type(e).__name__}: {e}") from None
+    if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
+        env.close()
+        raise GrdVizError(f"environment {env_id!r}: grd-viz needs a flat Box observation space, "
+                          f"got {env.observation_space}")
+    if not isinstance(env.action_space, gym.spaces.Box) or len(env.action_space.shape) != 1:
+        env.close()
+        raise GrdVizError(f"environment {env_id!r}: grd-viz needs a flat Box action space, got {env.action_space}")
+    if not np.all(np.isfinite(env.action_space.low)) or not np.all(np.isfinite(env.action_space.high)):
+        env.close()
+        raise GrdVizError(f"environment {env_id!r}: the action space must be bounded, got {env.action_space}")
+    if env.spec is None or env.spec.max_episode_steps is None:
+        env = gym.wrappers.TimeLimit(env, max_episode_steps=1000)  # the paper's cut
+    return EpisodicReturn(env) if episodic else env
+
+
+def episode_limit(env: gym.Env) -> int:
+    """The effective episode cut of a made env."""
+    e = env
+    while isinstance(e, gym.Wrapper):
+        if isinstance(e, gym.wrappers.TimeLimit):
+            return int(e._max_episode_steps)
+        e = e.env
+    return int(env.spec.max_episode_steps)
+
+
+def describe(env: gym.Env, env_id: str, kwargs: dict[str, Any]) -> EnvSpec:
+    """The EnvSpec of a made env: dims, bounds, labels, and true masks if the env knows them."""
+    true = getattr(env.unwrapped, "true_masks", None)
+    if callable(true):
+        true = {k: np.asarray(v).astype(int).tolist() for k, v in true().items()}
+    return EnvSpec(
+        id=env_id, kwargs=dict(kwargs), max_episode_steps=episode_limit(env),
+        obs_dim=int(env.observation_space.shape[0]), act_dim=int(env.action_space.shape[0]),
+        action_low=[float(x) for x in env.action_space.low],
+        action_high=[float(x) for x in env.action_space.high],
+        obs_labels=observation_labels(env), act_labels=action_labels(env),
+        true_masks=true,
+    )
+
+
+def check_spaces(env: gym.Env, obs_dim: int, act_dim: int, env_id: str, source: str) -> None:
+    """Refuse an env whose spaces differ from what a checkpoint was trained on (SB3-style)."""
+    got_o, got_a = env.observation_space.shape[0], env.action_space.shape[0]
+    if (got_o, got_a) != (obs_dim, act_dim):
+        raise GrdVizError(
+            f"{source} was trained on {env_id!r} with {obs_dim} observation / {act_dim} action dims, "
+            f"but this env has {got_o} / {got_a}: use the env and env kwargs it was trained with")

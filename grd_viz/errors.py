@@ -1,0 +1,9 @@
+"""User-facing errors: the CLI prints these as one line and exits non-zero, no traceback."""
+
+
+class GrdVizError(Exception):
+    """A mistake in what the user asked for (bad path, bad flag, unknown env, ...)."""
+
+
+class CheckpointError(GrdVizError):
+    """A file that cannot be used as a grd-viz checkpoint. The message names the file and why."""

@@ -1,0 +1,61 @@
+"""Soft Actor-Critic on the redistributed reward and the compact state (Eq. 8).
+
+The losses are the pure functions of grd_viz.losses; this module owns the networks, the three
+optimizers and the Polyak-averaged target critics.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from torch import nn
+
+from .config import TrainConfig
+from .losses import actor_loss, alpha_loss, critic_loss
+from .networks import Actor, TwinCritic
+
+
+class SAC(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, low, high, cfg: TrainConfig):
+        super().__init__()
+        self.gamma, self.tau = cfg.gamma, cfg.tau
+        self.target_entropy = -float(act_dim)
+        self.actor = Actor(obs_dim, act_dim, cfg.hidden, low, high)
+        self.critic = TwinCritic(obs_dim, act_dim, cfg.hidden)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.tensor(float(cfg.init_alpha)).log())
+        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
+        self.opt_alpha = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+
+    def update(self, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
+        alpha = self.log_alpha.detach().exp()
+        with torch.no_grad():
+            next_act, next_logp = self.actor.sample(next_obs)
+            next_q = self.critic_target(next_obs, next_act)
+        l_q, m_q = critic_loss(self.critic(obs, act), reward, done, next_q, next_logp, alpha, self.gamma)
+        self.opt_critic.zero_grad(set_to_none=True)
+        l_q.backward()
+        self.opt_critic.step()
+
+        pi, logp = self.actor.sample(obs)
+        self.critic.requires_grad_(False)
+        l_pi, m_pi = actor_loss(self.critic(obs, pi), logp, alpha)
+        self.opt_actor.zero_grad(set_to_none=True)
+        l_pi.backward()
+        self.opt_actor.step()
+        self.critic.requires_grad_(True)
+
+        l_a, m_a = alpha_loss(self.log_alpha, logp, self.target_entropy)
+        self.opt_alpha.zero_grad(set_to_none=True)
+        l_a.backward()
+        self.opt_alpha.step()
+
+        with torch.no_grad():
+            tgt, src = list(self.critic_target.parameters()), list(self.critic.parameters())
+            torch._foreach_lerp_(tgt, src, self.tau)
+        return {**m_q, **m_pi, **m_a}
+
+    def optimizers(self):
+        return {"actor": self.opt_actor, "critic": self.opt_critic, "alpha": self.opt_alpha}

@@ -1,0 +1,313 @@
+"""Algorithm 1 of the paper, top to bottom: collect, update the generative model and SAC, evaluate,
+checkpoint. ``train(cfg)`` is the whole of ``grd-viz train``.
+
+Run folder (``cfg.run_dir()``)::
+
+    checkpoint.pt   the checkpoint (grd_viz.checkpoint), rewritten atomically
+    metrics.jsonl   one JSON line per logging interval ("train") and per evaluation ("eval")
+    buffer.npz      the replay buffer, for --resume (not needed to use the model)
+
+Resume: ``train(cfg, resume="run/checkpoint.pt")`` restores models, optimizers, counters, RNG
+states and (when its step matches) the buffer; the env restarts a fresh episode (an episode that
+was running when the checkpoint was written is not replayed; its steps stay in the buffer as
+transitions). Checkpoints that fall on an episode boundary resume exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from .agent import Agent
+from .buffer import ReplayBuffer
+from .checkpoint import FORMAT, FORMAT_VERSION, library_versions, load_checkpoint, save_atomic
+from .config import TrainConfig
+from .envs.make import check_spaces, describe, make_env
+from .errors import GrdVizError
+
+EVAL_SEED_OFFSET = 1_000_003  # eval episodes use their own seeds, the same at every evaluation
+
+
+class Interrupted(Exception):
+    """Raised by train() after Ctrl-C / SIGTERM, once the final checkpoint is written."""
+
+    def __init__(self, path: Path, step: int):
+        super().__init__(f"interrupted at step {step}; checkpoint written to {path}")
+        self.path, self.step = path, step
+
+
+@dataclass
+class History:
+    """What the dashboard draws: one entry per evaluation."""
+
+    step: list[int] = field(default_factory=list)
+    eval_return: list[float] = field(default_factory=list)
+    eval_return_std: list[float] = field(default_factory=list)
+    reward_corr: list[float] = field(default_factory=list)
+    reward_mse: list[float] = field(default_factory=list)
+    probs: dict[str, list[torch.Tensor]] = field(default_factory=dict)
+
+    def append(self, step: int, ev: dict[str, float], probs: dict[str, torch.Tensor] | None) -> None:
+        self.step.append(step)
+        self.eval_return.append(ev["eval_return"])
+        self.eval_return_std.append(ev["eval_return_std"])
+        self.reward_corr.append(ev["reward_corr"])
+        self.reward_mse.append(ev["reward_mse"])
+        for k, v in (probs or {}).items():
+            self.probs.setdefault(k, []).append(v.detach().clone())
+
+    def to_payload(self) -> dict[str, Any]:
+        def stack(name, xs):
+            t = torch.stack(xs) if xs else torch.zeros(0)
+            return t.half() if name in ("s2s", "a2s") else t.float()
+        return {"step": torch.tensor(self.step, dtype=torch.int64),
+                "eval_return": torch.tensor(self.eval_return, dtype=torch.float64),
+                "eval_return_std": torch.tensor(self.eval_return_std, dtype=torch.float64),
+                "reward_corr": torch.tensor(self.reward_corr, dtype=torch.float64),
+                "reward_mse": torch.tensor(self.reward_mse, dtype=torch.float64),
+                "probs": {k: stack(k, v) for k, v in self.probs.items()}}
+
+    @classmethod
+    def from_payload(cls, d: dict[str, Any]) -> "History":
+        h = cls(step=d["step"].tolist(), eval_return=d["eval_return"].tolist(),
+                eval_return_std=d["eval_return_std"].tolist(), reward_corr=d["reward_corr"].tolist(),
+                reward_mse=d["reward_mse"].tolist())
+        h.probs = {k: [row.float() for row in v] for k, v in d["probs"].items()}
+        return h
+
+
+class MetricsLog:
+    """metrics.jsonl: appended line by line; on resume, lines past the checkpoint's step are cut."""
+
+    def __init__(self, path: Path, keep_until: int | None = None):
+        self.path = path
+        if keep_until is not None and path.exists():
+            kept = [l for l in path.read_text().splitlines() if l.strip() and json.loads(l).get("step", 0) <= keep_until]
+            path.write_text("".join(l + "\n" for l in kept))
+        elif keep_until is None:
+            path.write_text("")
+        self._f = open(path, "a", buffering=1)
+
+    def write(self, record: dict[str, Any]) -> None:
+        clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}
+        self._f.write(json.dumps(clean) + "\n")
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def _pearson(x: np.ndarray, y: np.ndarray) -> float:
+    if len(x) < 2 or np.std(x) < 1e-12 or np.std(y) < 1e-12:
+        return float("nan")
+    return float(np.corrcoef(x, y)[0, 1])
+
+
+def evaluate(agent: Agent, env, episodes: int, seed: int) -> dict[str, Any]:
+    """Deterministic episodes: return under the dense reward, and how well r~ tracks it per step."""
+    returns, dense_all, pred_all = [], [], []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed + ep)
+        o, a, o2, dense = [], [], [], []
+        done = False
+        while not done:
+            act = agent.act(obs, deterministic=True)
+            nxt, _, term, trunc, info = env.step(act)
+            o.append(obs), a.append(act), o2.append(nxt), dense.append(info["dense_reward"])
+            obs, done = nxt, term or trunc
+        pred = agent.predicted_reward(np.array(o), np.array(a), np.array(o2))
+        returns.append(float(np.sum(dense)))
+        dense_all.append(np.array(dense)), pred_all.append(pred)
+    d, p = np.concatenate(dense_all), np.concatenate(pred_all)
+    return {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
+            "reward_corr": _pearson(p, d), "reward_mse": float(np.mean((p - d) ** 2)),
+            "pred_return": float(np.sum(p) / max(episodes, 1))}
+
+
+@contextmanager
+def _graceful_stop():
+    """Turn SIGTERM into KeyboardInterrupt so a killed run writes its checkpoint too."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
+
+
+def _seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+
+
+def train(cfg: TrainConfig, resume: str | Path | None = None,
+          on_event: Callable[[str, dict[str, Any]], None] | None = None) -> Path:
+    """Run Algorithm 1 for ``cfg.steps`` environment steps; returns the checkpoint's path.
+
+    ``on_event(kind, record)`` is called with every metrics record ("train", "eval", "episode").
+    """
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    _seed_everything(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+
+    env = make_env(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
+    eval_env = make_env(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
+    spec = describe(env, cfg.env, cfg.env_kwargs)
+    agent = Agent(cfg, spec)
+    buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps), spec.obs_dim, spec.act_dim)
+    history = History()
+    step = episodes = updates = 0
+    update_credit = 0.0
+    best_return = -math.inf
+
+    run_dir = Path(cfg.run_dir())
+    run_dir.mkdir(parents=True, exist_ok=True)
+    ckpt_path, buffer_path = run_dir / "checkpoint.pt", run_dir / "buffer.npz"
+
+    if resume is not None:
+        ckpt = load_checkpoint(resume)
+        check_spaces(env, ckpt.env.obs_dim, ckpt.env.act_dim, ckpt.env.id, str(resume))
+        agent.load_state(ckpt.data["models"], ckpt.data["optimizers"])
+        c = ckpt.data["counters"]
+        step, episodes, updates, update_credit = c["step"], c["episodes"], c["updates"], c["update_credit"]
+        history = History.from_payload(ckpt.history)
+        best_return = ckpt.data["eval"]["best_return"]
+        torch.set_rng_state(ckpt.data["rng"]["torch"])
+        rng.bit_generator.state = ckpt.data["rng"]["numpy"]
+        resumed_buffer = False
+        bpath = Path(resume).parent / "buffer.npz"
+        if bpath.exists():
+            try:
+                resumed_buffer = buffer.load(bpath) == step
+            except (ValueError, KeyError, OSError):
+                resumed_buffer = False
+        if not resumed_buffer:  # documented choice: refill, with random actions, before updating again
+            buffer = ReplayBuffer(buffer.capacity, spec.obs_dim, spec.act_dim)
+            buffer.n_episodes = episodes
+        if step >= cfg.steps:
+            raise GrdVizError(f"{resume} is already at step {step} of --steps {cfg.steps}: "
+                              f"pass a larger --steps to train further")
+    metrics = MetricsLog(run_dir / "metrics.jsonl", keep_until=step if resume is not None else None)
+    refill_until = step + cfg.warmup_steps if resume is not None and buffer.size == 0 else cfg.warmup_steps
+
+    def emit(kind: str, record: dict[str, Any]) -> None:
+        record = {"kind": kind, "step": step, **record}
+        metrics.write(record)
+        if on_event is not None:
+            on_event(kind, record)
+
+    def write_checkpoint() -> None:
+        if cfg.save_buffer:
+            buffer.save(buffer_path, step)
+        masks = agent.redistributor.masks()
+        if masks is not None:
+            masks["compact"] = agent.policy_mask.clone() if agent.policy_mask is not None else None
+        payload = {
+            "format": FORMAT, "format_version": FORMAT_VERSION, "versions": library_versions(),
+            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "config": cfg.to_dict(), "method": cfg.method, "env": spec.to_dict(),
+            "counters": {"step": step, "episodes": episodes, "updates": updates, "update_credit": update_credit},
+            "models": agent.model_state(), "optimizers": agent.optimizer_state(), "masks": masks,
+            "history": history.to_payload(),
+            "eval": {"last_return": history.eval_return[-1] if history.eval_return else None,
+                     "best_return": best_return if history.eval_return else None},
+            "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state},
+        }
+        save_atomic(payload, ckpt_path)
+
+    def reset_env():
+        return env.reset(seed=cfg.seed * 7919 + episodes)[0]
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=cfg.steps, initial=step, disable=not cfg.progress, unit="step", dynamic_ncols=True,
+               desc=f"{cfg.method} {cfg.env}")
+    sums: dict[str, torch.Tensor] = {}
+    n_sum = 0
+    t_log, s_log = time.perf_counter(), step
+    obs = reset_env()
+    last_eval = history.eval_return[-1] if history.eval_return else float("nan")
+    try:
+        with _graceful_stop():
+            while step < cfg.steps:
+                # ---- collect one step (uniform random during warm-up / refill)
+                if step < refill_until:
+                    low, high = np.asarray(spec.action_low), np.asarray(spec.action_high)
+                    action = rng.uniform(low, high).astype(np.float32)
+                else:
+                    action = agent.act(obs)
+                next_obs, delayed, term, trunc, info = env.step(action)
+                buffer.add(obs, action, next_obs, term, info["dense_reward"])
+                step += 1
+                if term or trunc:
+                    buffer.end_episode(delayed)  # the learner sees R only here
+                    episodes += 1
+                    emit("episode", {"return": float(delayed), "length": int(info["episode_length"])})
+                    obs = reset_env()
+                else:
+                    obs = next_obs
+
+                # ---- update the generative model, then SAC on its reward (Alg. 1 inner loop)
+                if step >= refill_until and buffer.n_complete > 0:
+                    update_credit += cfg.updates_per_step
+                    while update_credit >= 1.0:
+                        update_credit -= 1.0
+                        m = agent.update(buffer, rng)
+                        updates += 1
+                        for k, v in m.items():
+                            sums[k] = sums[k] + v if k in sums else v.clone()
+                        n_sum += 1
+
+                # ---- log, evaluate, checkpoint
+                if step % cfg.log_every == 0:
+                    now = time.perf_counter()
+                    sps = (step - s_log) / max(now - t_log, 1e-9)
+                    t_log, s_log = now, step
+                    rec = {k: float(v) / n_sum for k, v in sums.items()} if n_sum else {}
+                    rec.update({"sps": sps, "updates": updates, "episodes": episodes})
+                    masks = agent.redistributor.masks()
+                    if masks is not None:
+                        rec.update({f"kept/{k}": int(v.sum()) for k, v in masks["greedy"].items()})
+                    emit("train", rec)
+                    sums, n_sum = {}, 0
+                    post = {"sps": f"{sps:.0f}", "eval": f"{last_eval:.1f}"}
+                    for k in ("loss/rew", "loss/dyn", "loss/critic"):
+                        if k in rec:
+                            post[k.split("/")[1]] = f"{rec[k]:.3g}"
+                    bar.set_postfix(post, refresh=False)
+                if step % cfg.eval_every == 0 and cfg.eval_episodes > 0:
+                    ev = evaluate(agent, eval_env, cfg.eval_episodes, cfg.seed + EVAL_SEED_OFFSET)
+                    masks = agent.redistributor.masks()
+                    history.append(step, ev, masks["probs"] if masks is not None else None)
+                    last_eval = ev["eval_return"]
+                    best_return = max(best_return, last_eval)
+                    emit("eval", ev)
+                if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+                    write_checkpoint()
+                bar.update(1)
+    except KeyboardInterrupt:
+        bar.close()
+        write_checkpoint()
+        metrics.close()
+        raise Interrupted(ckpt_path, step) from None
+    finally:
+        bar.close()
+        env.close()
+        eval_env.close()
+    metrics.close()
+    return ckpt_path

@@ -1,0 +1,25 @@
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest  # noqa: E402
+
+from grd_viz.config import TrainConfig  # noqa: E402
+
+SYN = "grd_viz/CausalChain-v0"
+
+
+def tiny_config(tmp_path, **kw) -> TrainConfig:
+    """A run of a few hundred steps on the synthetic env with small networks."""
+    base = dict(env=SYN, steps=400, warmup_steps=100, eval_every=200, eval_episodes=2, checkpoint_every=200,
+                log_every=100, hidden=32, batch_size=64, out=str(tmp_path / "run"), progress=False, threads=1)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory):
+    """A checkpoint written by a short real training run (shared by read-only tests)."""
+    from grd_viz.trainer import train
+
+    return train(tiny_config(tmp_path_factory.mktemp("tiny")))

@@ -1,0 +1,58 @@
+import torch
+
+from grd_viz.causal import (CausalStructure, compact_state, edge_probs, f1_score, greedy_mask,
+                            straight_through_gumbel, structure_scores)
+
+
+def test_straight_through_forward_is_hard_and_gradient_is_soft():
+    logits = torch.tensor([[0.3, -0.2], [1.0, 2.0], [-1.0, 0.5]], requires_grad=True)
+    torch.manual_seed(3)
+    hard = straight_through_gumbel(logits, tau=0.7)
+    assert set(hard.tolist()) <= {0.0, 1.0}
+    w = torch.tensor([1.0, -2.0, 0.5])
+    (hard * w).sum().backward()
+    g_st = logits.grad.clone()
+    # the same Gumbel noise, the soft sample: its gradient is what ST passes through
+    logits.grad = None
+    torch.manual_seed(3)
+    gumbels = -torch.empty_like(logits).exponential_().log()
+    soft = torch.softmax((logits + gumbels) / 0.7, dim=-1)[..., 0]
+    (soft * w).sum().backward()
+    assert torch.allclose(g_st, logits.grad, atol=1e-6)
+    # and the hard sample is the argmax of the same perturbed logits
+    assert torch.equal(hard.detach(), ((logits + gumbels).argmax(-1) == 0).float())
+
+
+def test_greedy_and_probs():
+    logits = torch.tensor([[1.0, 1.0], [0.0, 2.0], [3.0, -1.0]])
+    assert greedy_mask(logits).tolist() == [1.0, 0.0, 1.0]  # a tie keeps the edge (Eq. A14: >=)
+    assert torch.allclose(edge_probs(logits), torch.tensor([0.5, torch.sigmoid(torch.tensor(-2.0)).item(),
+                                                            torch.sigmoid(torch.tensor(4.0)).item()]))
+    cs = CausalStructure(3, 2, init_gap=1.0)
+    assert {k: tuple(v.shape) for k, v in cs.logits().items()} == {
+        "s2r": (3, 2), "a2r": (2, 2), "s2s": (3, 3, 2), "a2s": (2, 3, 2)}
+    assert all(torch.allclose(p, torch.sigmoid(torch.tensor(1.0))) for p in cs.probs().values())
+    assert all(bool((g == 1).all()) for g in cs.greedy().values())
+
+
+def test_compact_state_per_dimension():
+    # reward parent: dim 2. s->s[source, target]: 0 -> 2, 1 -> 0, 3 -> 3 (self loop, irrelevant)
+    s2r = torch.tensor([0.0, 0.0, 1.0, 0.0])
+    s2s = torch.zeros(4, 4)
+    s2s[0, 2] = s2s[1, 0] = s2s[3, 3] = 1.0
+    assert compact_state(s2r, s2s, horizon=1).tolist() == [1.0, 0.0, 1.0, 0.0]
+    assert compact_state(s2r, s2s, horizon=2).tolist() == [1.0, 1.0, 1.0, 0.0]
+    # not collapsed to a scalar (the authors' code's reduce over the wrong axis)
+    assert compact_state(torch.zeros(4), s2s).tolist() == [0.0, 0.0, 0.0, 0.0]
+    # orientation: an edge target -> source must not count
+    s2s_t = torch.zeros(4, 4)
+    s2s_t[2, 0] = 1.0
+    assert compact_state(s2r, s2s_t).tolist() == [0.0, 0.0, 1.0, 0.0]
+
+
+def test_structure_scores():
+    assert f1_score([1, 0, 1], [1, 0, 1]) == 1.0
+    assert f1_score([1, 1, 0], [1, 0, 1]) == 0.5
+    assert f1_score([0, 0], [0, 0]) == 1.0
+    s = structure_scores({"s2r": [1, 1, 0]}, {"s2r": [1, 0, 0], "a2r": [1]})
+    assert s == {"s2r": {"f1": 2 / 3, "shd": 1}}

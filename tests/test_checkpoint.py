@@ -1,0 +1,134 @@
+import io
+import os
+import pickle
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+import torch
+
+from grd_viz.checkpoint import FORMAT_VERSION, load_checkpoint, save_atomic
+from grd_viz.errors import CheckpointError
+
+
+def _raw(path):
+    return torch.load(path, weights_only=True)
+
+
+def test_round_trip_rebuilds_identical_models(tiny_checkpoint):
+    ckpt = load_checkpoint(tiny_checkpoint)
+    assert ckpt.step == 400 and ckpt.method == "grd" and ckpt.env.id == "grd_viz/CausalChain-v0"
+    assert ckpt.obs_labels == [f"x{i}" for i in range(6)]
+    a1, a2 = ckpt.agent(), load_checkpoint(tiny_checkpoint).agent()
+    obs = np.random.default_rng(0).normal(size=(5, 6)).astype(np.float32)
+    act = np.random.default_rng(1).uniform(-1, 1, size=(5, 3)).astype(np.float32)
+    for o in obs:
+        assert np.array_equal(a1.act(o, deterministic=True), a2.act(o, deterministic=True))
+    assert np.array_equal(a1.predicted_reward(obs, act, obs), a2.predicted_reward(obs, act, obs))
+    # the stored greedy masks and compact state are what the rebuilt model computes
+    g = a1.redistributor.masks()["greedy"]
+    for k, v in ckpt.masks["greedy"].items():
+        assert torch.equal(v, g[k])
+    assert torch.equal(ckpt.masks["compact"], a1.policy_mask)
+
+
+def test_contents_are_plain_and_complete(tiny_checkpoint):
+    d = _raw(tiny_checkpoint)
+    assert d["format_version"] == FORMAT_VERSION
+    assert set(d["versions"]) >= {"grd_viz", "torch", "gymnasium", "mujoco"}
+    assert d["config"]["env"] == "grd_viz/CausalChain-v0" and d["config"]["steps"] == 400
+    assert d["env"]["obs_dim"] == 6 and d["env"]["act_dim"] == 3
+    assert d["history"]["step"].tolist() == [200, 400]
+    assert d["history"]["probs"]["s2r"].shape == (2, 6) and d["history"]["probs"]["s2s"].shape == (2, 6, 6)
+    assert set(d["optimizers"]) == {"model", "actor", "critic", "alpha"}
+    assert set(d["masks"]) == {"logits", "probs", "greedy", "compact"}
+
+
+def _write_variant(tmp_path, tiny_checkpoint, change):
+    d = _raw(tiny_checkpoint)
+    change(d)
+    p = tmp_path / "variant.pt"
+    torch.save(d, p)
+    return p
+
+
+def _refused(path, words):
+    with pytest.raises(CheckpointError) as e:
+        load_checkpoint(path)
+    msg = str(e.value)
+    assert str(path) in msg and words in msg and "\n" not in msg
+    return msg
+
+
+def test_refuses_missing_garbage_truncated_and_foreign(tmp_path, tiny_checkpoint):
+    _refused(tmp_path / "nope.pt", "no such file")
+    _refused(tmp_path, "not a file")
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(os.urandom(3000))
+    _refused(garbage, "")
+    data = tiny_checkpoint.read_bytes()
+    cut = tmp_path / "truncated.pt"
+    cut.write_bytes(data[: len(data) // 2])
+    _refused(cut, "truncated")
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"state_dict": {"w": torch.zeros(2)}}, foreign)
+    _refused(foreign, "not a grd-viz checkpoint")
+
+
+def test_refuses_newer_or_unknown_format_and_bad_shapes(tmp_path, tiny_checkpoint):
+    p = _write_variant(tmp_path, tiny_checkpoint, lambda d: d.update(format_version=FORMAT_VERSION + 1))
+    _refused(p, "newer grd-viz")
+    p = _write_variant(tmp_path, tiny_checkpoint, lambda d: d.update(format_version="one"))
+    _refused(p, "unknown format version")
+    p = _write_variant(tmp_path, tiny_checkpoint, lambda d: d.pop("models"))
+    _refused(p, "missing models")
+    p = _write_variant(tmp_path, tiny_checkpoint, lambda d: d["config"].update(hidden=16))
+    _refused(p, "do not match its config")
+    p = _write_variant(tmp_path, tiny_checkpoint, lambda d: d["masks"]["probs"].update(s2r=torch.zeros(7)))
+    _refused(p, "mask probs/s2r has shape (7,)")
+    p = _write_variant(tmp_path, tiny_checkpoint, lambda d: d["config"].update(bogus_field=1))
+    _refused(p, "invalid config")
+
+
+class _Evil:
+    def __init__(self, target):
+        self.target = target
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.target}",))
+
+
+def test_malicious_pickle_never_runs(tmp_path, tiny_checkpoint):
+    marker = tmp_path / "pwned"
+    # a real checkpoint with one poisoned entry, saved through torch.save (zip format)
+    d = _raw(tiny_checkpoint)
+    d["config"]["note"] = _Evil(marker)
+    p = tmp_path / "evil.pt"
+    torch.save(d, p)
+    _refused(p, "could run code")
+    # and a bare legacy pickle
+    p2 = tmp_path / "evil2.pt"
+    p2.write_bytes(pickle.dumps(_Evil(marker)))
+    _refused(p2, "")
+    assert not marker.exists()
+    # the same file does run code when loaded unsafely: the test is not vacuous
+    subprocess.run([sys.executable, "-c", f"import pickle; pickle.load(open({str(p2)!r}, 'rb'))"], check=False)
+    assert marker.exists()
+
+
+def test_atomic_write_keeps_the_previous_checkpoint(tmp_path, tiny_checkpoint, monkeypatch):
+    target = tmp_path / "checkpoint.pt"
+    save_atomic(_raw(tiny_checkpoint), target)
+    before = target.read_bytes()
+
+    def dying_save(obj, f, *a, **k):
+        f.write(b"partial bytes")
+        raise KeyboardInterrupt  # killed mid-write
+
+    monkeypatch.setattr(torch, "save", dying_save)
+    with pytest.raises(KeyboardInterrupt):
+        save_atomic({"anything": 1}, target)
+    assert target.read_bytes() == before
+    assert load_checkpoint(target).step == 400

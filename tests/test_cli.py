@@ -1,0 +1,79 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from .conftest import SYN
+
+CLI = [sys.executable, "-m", "grd_viz.cli"]
+
+
+def run(*args, timeout=300):
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_train_halfcheetah_then_info(tmp_path):
+    out = tmp_path / "hc"
+    r = run("train", "--env", "HalfCheetah-v5", "--steps", "300", "--warmup-steps", "150", "--max-episode-steps", "100",
+            "--eval-every", "300", "--eval-episodes", "1", "--log-every", "100", "--hidden", "64",
+            "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert (out / "checkpoint.pt").exists() and (out / "metrics.jsonl").exists()
+    info = run("info", str(out / "checkpoint.pt"))
+    assert info.returncode == 0, info.stderr
+    assert "HalfCheetah-v5" in info.stdout and "step 300" in info.stdout and "reward parents (state" in info.stdout
+    j = json.loads(run("info", str(out / "checkpoint.pt"), "--json").stdout)
+    assert j["env"] == "HalfCheetah-v5" and j["obs_dim"] == 17 and j["step"] == 300
+    assert set(j["reward_parents"]["state"]) <= {
+        "rootz position", "rooty angle", "bthigh angle", "bshin angle", "bfoot angle", "fthigh angle", "fshin angle",
+        "ffoot angle", "rootx velocity", "rootz velocity", "rooty angular velocity", "bthigh angular velocity",
+        "bshin angular velocity", "bfoot angular velocity", "fthigh angular velocity", "fshin angular velocity",
+        "ffoot angular velocity"}
+
+
+@pytest.mark.parametrize("args, words", [
+    (["train", "--env", "NoSuchEnv-v0", "--steps", "10"], "not available"),
+    (["train", "--steps", "0"], "--steps must be >= 1"),
+    (["train", "--steps", "ten"], "invalid int value"),
+    (["train", "--env-kwargs", "{bad"], "not valid JSON"),
+    (["train", "--method", "magic"], "unknown"),
+    (["train", "--env", SYN, "--env-kwargs", '{"no_such_arg": 1}', "--steps", "10"], "refused its arguments"),
+    (["train", "--resume", "/nonexistent/ckpt.pt"], "no such file"),
+    (["info", "/nonexistent/ckpt.pt"], "no such file"),
+    (["frobnicate"], "invalid choice"),
+])
+def test_user_errors_are_one_line_and_exit_2(args, words):
+    r = run(*args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("grd-viz: error:") and words in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_info_on_a_non_checkpoint(tmp_path):
+    p = tmp_path / "notes.pt"
+    p.write_text("hello")
+    r = run("info", str(p))
+    assert r.returncode == 2 and str(p) in r.stderr and "Traceback" not in r.stderr
+
+
+def test_ctrl_c_writes_checkpoint_and_exits_cleanly(tmp_path):
+    out = tmp_path / "int"
+    proc = subprocess.Popen([*CLI, "train", "--env", SYN, "--steps", "100000", "--warmup-steps", "100",
+                             "--hidden", "32", "--eval-every", "100000", "--checkpoint-every", "100000",
+                             "--out", str(out), "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    metrics = out / "metrics.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (metrics.exists() and "loss/rew" in metrics.read_text()):
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "checkpoint written" in err
+    info = run("info", str(out / "checkpoint.pt"), "--json")
+    assert info.returncode == 0 and json.loads(info.stdout)["step"] > 1000

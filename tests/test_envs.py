@@ -1,0 +1,103 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from grd_viz.envs import EpisodicReturn, make_env
+from grd_viz.envs.labels import action_labels, observation_labels
+from grd_viz.envs.make import check_spaces, describe
+from grd_viz.errors import GrdVizError
+
+from .conftest import SYN
+
+
+def test_episodic_wrapper_delays_the_return():
+    env = make_env(SYN, max_episode_steps=20)
+    assert isinstance(env, EpisodicReturn)
+    env.reset(seed=0)
+    rewards, dense = [], []
+    done = False
+    while not done:
+        _, r, term, trunc, info = env.step(env.action_space.sample())
+        rewards.append(r), dense.append(info["dense_reward"])
+        done = term or trunc
+    assert len(rewards) == 20 and trunc
+    assert all(r == 0.0 for r in rewards[:-1])
+    assert np.isclose(rewards[-1], sum(dense)) and np.isclose(info["episode_return"], sum(dense))
+    assert info["episode_length"] == 20
+    # a new episode starts from zero again
+    env.reset(seed=1)
+    _, r, *_ = env.step(env.action_space.sample())
+    assert r == 0.0
+
+
+def test_episodic_wrapper_on_mujoco_terminates_with_the_sum():
+    env = make_env("Hopper-v5")
+    env.reset(seed=0)
+    total, steps = 0.0, 0
+    while True:
+        _, r, term, trunc, info = env.step(env.action_space.high)  # falls over quickly
+        total += info["dense_reward"]
+        steps += 1
+        if term or trunc:
+            break
+        assert r == 0.0
+    assert term and steps < 1000 and np.isclose(r, total)
+
+
+def test_halfcheetah_labels():
+    env = gym.make("HalfCheetah-v5")
+    obs = observation_labels(env)
+    assert len(obs) == 17
+    assert obs[:3] == ["rootz position", "rooty angle", "bthigh angle"]
+    assert obs[8:11] == ["rootx velocity", "rootz velocity", "rooty angular velocity"]
+    assert obs[-1] == "ffoot angular velocity"
+    assert action_labels(env) == [f"{j} torque" for j in ("bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot")]
+    # honours exclude_current_positions_from_observation
+    full = observation_labels(gym.make("HalfCheetah-v5", exclude_current_positions_from_observation=False))
+    assert len(full) == 18 and full[0] == "rootx position"
+
+
+@pytest.mark.parametrize("env_id", ["Hopper-v5", "Walker2d-v5", "Ant-v5", "Swimmer-v5", "Reacher-v5", "Humanoid-v5"])
+def test_mujoco_labels_cover_every_dimension(env_id):
+    env = gym.make(env_id)
+    obs, act = observation_labels(env), action_labels(env)
+    assert len(obs) == env.observation_space.shape[0] and len(act) == env.action_space.shape[0]
+    assert not any(l.startswith("s") and l[1:].isdigit() for l in obs), "fell back to s0..sN"
+    assert len(set(obs)) == len(obs)
+
+
+def test_ant_contact_forces_follow_the_setting():
+    with_cf = observation_labels(gym.make("Ant-v5"))
+    without = observation_labels(gym.make("Ant-v5", include_cfrc_ext_in_observation=False))
+    assert len(with_cf) == 105 and len(without) == 27
+    assert with_cf[:27] == without and "contact force" in with_cf[-1]
+
+
+def test_fallback_and_own_labels():
+    pend = gym.make("Pendulum-v1")
+    assert observation_labels(pend) == ["s0", "s1", "s2"] and action_labels(pend) == ["a0"]
+    spec = describe(make_env(SYN), SYN, {})
+    assert spec.obs_labels == [f"x{i}" for i in range(6)] and spec.act_labels == ["u0", "u1", "u2"]
+    assert spec.max_episode_steps == 50 and spec.true_masks["s2r"] == [0, 1, 0, 1, 0, 0]
+
+
+def test_module_colon_ids_register_on_import():
+    env = make_env("grd_viz.envs.synthetic:grd_viz/CausalChain-v0")
+    assert env.observation_space.shape == (6,)
+
+
+@pytest.mark.parametrize("env_id, words", [
+    ("NoSuchEnv-v0", "not available"),
+    ("no_such_module_xyz:Foo-v0", "not installed"),
+    ("CartPole-v1", "Box action space"),
+])
+def test_bad_envs_give_one_line_errors(env_id, words):
+    with pytest.raises(GrdVizError) as e:
+        make_env(env_id)
+    assert words in str(e.value) and "\n" not in str(e.value)
+
+
+def test_space_mismatch_names_both():
+    env = make_env(SYN)
+    with pytest.raises(GrdVizError, match="17 observation / 6 action.*6 / 3"):
+        check_spaces(env, 17, 6, "HalfCheetah-v5", "ckpt.pt")

@@ -1,0 +1,74 @@
+import math
+
+import torch
+
+from grd_viz import losses
+from grd_viz.networks import MDNDynamics
+
+
+def test_reward_loss_mean_and_sum_forms_with_padding():
+    pred = torch.tensor([[1.0, 2.0, 3.0], [0.5, 0.5, 99.0]])  # second trajectory has 2 real steps
+    valid = torch.tensor([[1.0, 1.0, 1.0], [1.0, 1.0, 0.0]])
+    returns = torch.tensor([9.0, 2.0])
+    # sum form: ((9 - 6)^2 + (2 - 1)^2) / 2 = 5
+    loss, m = losses.reward_loss(pred, valid, returns, "sum")
+    assert math.isclose(loss.item(), 5.0)
+    # mean form: ((9-6)/3)^2 = 1, ((2-1)/2)^2 = 0.25 -> 0.625
+    loss, m = losses.reward_loss(pred, valid, returns, "mean")
+    assert math.isclose(loss.item(), 0.625)
+    assert math.isclose(m["loss/rew"].item(), 0.625)
+
+
+def test_dynamics_loss_is_mixture_nll():
+    torch.manual_seed(0)
+    logit_pi, mean, log_std = torch.randn(4, 3, 2), torch.randn(4, 3, 2), 0.3 * torch.randn(4, 3, 2)
+    target = torch.randn(4, 3)
+    loss, _ = losses.dynamics_loss(logit_pi, mean, log_std, target)
+    # by hand: -log sum_k pi_k N(x; mu_k, sigma_k)
+    pi = torch.softmax(logit_pi, -1)
+    dens = torch.exp(-0.5 * ((target[..., None] - mean) / log_std.exp()) ** 2) / (log_std.exp() * math.sqrt(2 * math.pi))
+    expected = -torch.log((pi * dens).sum(-1)).mean()
+    assert torch.allclose(loss, expected, atol=1e-5)
+    # a single-component mixture is a Gaussian
+    lp = MDNDynamics.log_prob(torch.zeros(1, 1, 1), torch.zeros(1, 1, 1), torch.zeros(1, 1, 1), torch.zeros(1, 1))
+    assert math.isclose(lp.item(), -0.5 * math.log(2 * math.pi), rel_tol=1e-6)
+
+
+def _logits(ds=2, da=1, gap=0.0):
+    l = lambda *s: torch.stack([torch.full(s, gap), torch.zeros(s)], -1)  # noqa: E731
+    return {"s2r": l(ds), "a2r": l(da), "s2s": l(ds, ds), "a2s": l(da, ds)}
+
+
+def test_sparsity_ce_and_l1_by_hand():
+    logits = _logits(gap=0.0)  # every P = 0.5
+    lam = (1.0, 10.0, 100.0, 1000.0, 10000.0)
+    loss, m = losses.sparsity_loss(logits, lam, "l1")
+    # s2r 2 edges, a2r 1, s2s 2 off-diag + 2 diag, a2s 2; each P = 0.5
+    assert math.isclose(loss.item(), 0.5 * (2 * 1 + 1 * 10 + 2 * 100 + 2 * 1000 + 2 * 10000), rel_tol=1e-6)
+    assert math.isclose(m["loss/sp_s2s_diag"].item(), 1.0)
+    loss, m = losses.sparsity_loss(logits, lam, "ce")
+    assert math.isclose(loss.item(), math.log(2) * (2 + 10 + 200 + 2000 + 20000), rel_tol=1e-6)
+    # an off-diagonal edge moves the off-diagonal part only
+    logits["s2s"][0, 1, 0] = 5.0
+    _, m2 = losses.sparsity_loss(logits, lam, "l1")
+    assert math.isclose(m2["loss/sp_s2s_diag"].item(), 1.0, rel_tol=1e-6)
+    assert math.isclose(m2["loss/sp_s2s_offdiag"].item(), 0.5 + torch.sigmoid(torch.tensor(5.0)).item(), rel_tol=1e-6)
+
+
+def test_sac_losses_by_hand():
+    q = torch.tensor([[1.0, 2.0], [3.0, 0.0]])  # (2 critics, B = 2)
+    reward, done = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0])
+    next_q = torch.tensor([[2.0, 5.0], [4.0, 6.0]])
+    next_logp, alpha = torch.tensor([0.5, 0.5]), torch.tensor(2.0)
+    loss, _ = losses.critic_loss(q, reward, done, next_q, next_logp, alpha, gamma=0.5)
+    # targets: 1 + 0.5 * (min(2,4) - 1) = 1.5 ; 1 (done)
+    t = torch.tensor([1.5, 1.0])
+    expected = ((q[0] - t) ** 2).mean() + ((q[1] - t) ** 2).mean()
+    assert torch.isclose(loss, expected)
+    loss, _ = losses.actor_loss(torch.tensor([[1.0, 4.0], [2.0, 3.0]]), torch.tensor([0.1, -0.1]), alpha)
+    assert math.isclose(loss.item(), ((0.2 - 1.0) + (-0.2 - 3.0)) / 2, rel_tol=1e-6)
+    log_alpha = torch.tensor(0.0, requires_grad=True)
+    loss, _ = losses.alpha_loss(log_alpha, torch.tensor([1.0, 3.0]), target_entropy=-1.0)
+    assert math.isclose(loss.item(), -0.0 * 1.0)
+    loss.backward()
+    assert math.isclose(log_alpha.grad.item(), -((1 - 1) + (3 - 1)) / 2)

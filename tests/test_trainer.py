@@ -1,0 +1,91 @@
+import json
+
+import pytest
+import torch
+
+from grd_viz.checkpoint import load_checkpoint
+from grd_viz.errors import GrdVizError
+from grd_viz.trainer import Interrupted, train
+
+from .conftest import tiny_config
+
+
+def _state(path):
+    return torch.load(path, weights_only=True)
+
+
+def _flat(sd, prefix=""):
+    out = {}
+    for k, v in sd.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        elif torch.is_tensor(v):
+            out[prefix + k] = v
+    return out
+
+
+def test_metrics_jsonl_has_train_eval_and_episode_lines(tiny_checkpoint):
+    lines = [json.loads(l) for l in (tiny_checkpoint.parent / "metrics.jsonl").read_text().splitlines()]
+    kinds = {l["kind"] for l in lines}
+    assert kinds == {"train", "eval", "episode"}
+    evals = [l for l in lines if l["kind"] == "eval"]
+    assert [e["step"] for e in evals] == [200, 400]
+    assert all({"eval_return", "reward_corr", "reward_mse"} <= set(e) for e in evals)
+    trains = [l for l in lines if l["kind"] == "train" and "loss/rew" in l]
+    assert trains and {"loss/rew", "loss/dyn", "loss/sp", "loss/critic", "loss/actor", "sps",
+                        "kept/s2r", "loss/sp_s2s_diag"} <= set(trains[-1])
+    episodes = [l for l in lines if l["kind"] == "episode"]
+    assert len(episodes) == 8 and all(e["length"] == 50 for e in episodes)
+
+
+def test_same_seed_same_checkpoint(tmp_path):
+    a = train(tiny_config(tmp_path / "a", steps=300, eval_every=300))
+    b = train(tiny_config(tmp_path / "b", steps=300, eval_every=300))
+    fa, fb = _flat(_state(a)["models"]), _flat(_state(b)["models"])
+    assert fa.keys() == fb.keys()
+    assert all(torch.equal(fa[k], fb[k]) for k in fa)
+    c = train(tiny_config(tmp_path / "c", steps=300, eval_every=300, seed=1))
+    fc = _flat(_state(c)["models"])
+    assert not all(torch.equal(fa[k], fc[k]) for k in fa)
+
+
+def test_resume_matches_an_uninterrupted_run(tmp_path):
+    full = train(tiny_config(tmp_path / "full", steps=400))
+    half = train(tiny_config(tmp_path / "half", steps=200))
+    resumed = train(tiny_config(tmp_path / "half", steps=400), resume=half)
+    f, r = _state(full), _state(resumed)
+    assert f["counters"] == r["counters"]
+    assert f["history"]["step"].tolist() == r["history"]["step"].tolist() == [200, 400]
+    ff, fr = _flat(f["models"]), _flat(r["models"])
+    for k in ff:  # checkpoints on episode boundaries resume exactly
+        assert torch.allclose(ff[k], fr[k], atol=1e-5), k
+    lines = (tmp_path / "half" / "run" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(l)["step"] for l in lines if json.loads(l)["kind"] == "eval"] == [200, 400]
+
+
+def test_resume_without_buffer_refills_and_continues(tmp_path):
+    half = train(tiny_config(tmp_path, steps=200))
+    (half.parent / "buffer.npz").unlink()
+    resumed = train(tiny_config(tmp_path, steps=300, eval_every=100), resume=half)
+    ck = load_checkpoint(resumed)
+    assert ck.step == 300 and ck.history["step"].tolist() == [200, 300]
+
+
+def test_resume_past_the_end_is_refused(tmp_path):
+    done = train(tiny_config(tmp_path, steps=200))
+    with pytest.raises(GrdVizError, match="already at step 200"):
+        train(tiny_config(tmp_path, steps=200), resume=done)
+
+
+def test_interrupt_writes_a_final_checkpoint(tmp_path):
+    def stop_at_250(kind, record):
+        if record["step"] == 250 and kind == "episode":
+            raise KeyboardInterrupt
+
+    with pytest.raises(Interrupted) as e:
+        train(tiny_config(tmp_path, steps=400, log_every=50), on_event=stop_at_250)
+    ck = load_checkpoint(e.value.path)
+    assert ck.step == 250
+    # and the run resumes from there
+    ck2 = load_checkpoint(train(tiny_config(tmp_path, steps=400), resume=e.value.path))
+    assert ck2.step == 400
