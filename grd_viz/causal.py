@@ -72,8 +72,14 @@ class CausalStructure(nn.Module):
     def logits(self) -> dict[str, torch.Tensor]:
         return {n: getattr(self, n) for n in MASK_NAMES}
 
-    def sample(self, tau: float) -> dict[str, torch.Tensor]:
-        return {n: straight_through_gumbel(l, tau) for n, l in self.logits().items()}
+    def sample(self, tau: float, batch: dict[str, tuple[int, ...]] | None = None) -> dict[str, torch.Tensor]:
+        """Hard ST Gumbel masks; ``batch[name]`` adds leading dims of independent samples."""
+        batch = batch or {}
+        out = {}
+        for n, l in self.logits().items():
+            shape = batch.get(n, ())
+            out[n] = straight_through_gumbel(l.expand(*shape, *l.shape) if shape else l, tau)
+        return out
 
     @torch.no_grad()
     def greedy(self) -> dict[str, torch.Tensor]:

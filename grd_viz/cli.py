@@ -66,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_flags(p)
 
     p = sub.add_parser("info", help="print what a checkpoint holds")
-    p.add_argument("checkpoint", help="path to a checkpoint.pt")
+    p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     return parser
 
@@ -101,6 +101,10 @@ def _fmt(x) -> str:
 def cmd_info(args: argparse.Namespace) -> int:
     from .checkpoint import load_checkpoint
 
+    if args.checkpoint is None:
+        from .shipped import default_checkpoint
+
+        args.checkpoint = default_checkpoint()
     ckpt = load_checkpoint(args.checkpoint)
     s_par, a_par = ckpt.reward_parents()
     compact = []

@@ -31,7 +31,7 @@ SPARSITY_TABLE_A2: dict[str, tuple[float, float, float, float, float]] = {
 #: Elsewhere (a task the paper did not run): HalfCheetah's weights, the paper's middle ground.
 DEFAULT_SPARSITY = SPARSITY_TABLE_A2["HalfCheetah"]
 #: The synthetic env is small and short; its weights are ours (see grd_viz/envs/synthetic.py).
-SYNTHETIC_SPARSITY = (1e-2, 1e-2, 1e-2, 1e-2, 1e-2)
+SYNTHETIC_SPARSITY = (1e-2, 3e-3, 3e-3, 1e-3, 3e-3)
 
 
 def task_name(env_id: str) -> str:
@@ -116,6 +116,9 @@ class TrainConfig:
     """'ce': each edge's cross-entropy against 'absent' (authors' code); 'l1': L1 on P(edge)."""
     gumbel_tau: float = 1.0
     """Gumbel-Softmax temperature of the straight-through masks (authors: 0.01; see docs/design.md)."""
+    reward_mask_sampling: str = "step"
+    """'step': a fresh Gumbel mask of s->r, a->r per step of the M trajectories (a T*M-sample
+    gradient estimate); 'batch': one mask per update for all of them."""
     mask_init: float = 0.0
     """Initial logit gap (exists - absent) of every edge; 0 = P(edge) 0.5, greedy keeps it."""
     policy_horizon: int = 1
@@ -161,6 +164,8 @@ class TrainConfig:
         need(self.gumbel_tau > 0, f"--gumbel-tau must be > 0 (got {self.gumbel_tau})")
         need(self.init_alpha > 0, f"--init-alpha must be > 0 (got {self.init_alpha})")
         need(self.sparsity_form in ("ce", "l1"), f"--sparsity-form must be 'ce' or 'l1' (got {self.sparsity_form!r})")
+        need(self.reward_mask_sampling in ("step", "batch"),
+             f"--reward-mask-sampling must be 'step' or 'batch' (got {self.reward_mask_sampling!r})")
         need(self.reward_loss_form in ("mean", "sum"),
              f"--reward-loss-form must be 'mean' or 'sum' (got {self.reward_loss_form!r})")
         if self.sparsity is not None:

@@ -65,7 +65,9 @@ class GRD(Redistributor):
 
     def update(self, traj, trans):
         cfg = self.cfg
-        masks = self.causal.sample(cfg.gumbel_tau)
+        # reward masks: one sample per trajectory step ('step') or one for the batch ('batch')
+        per = {"s2r": traj.valid.shape, "a2r": traj.valid.shape} if cfg.reward_mask_sampling == "step" else {}
+        masks = self.causal.sample(cfg.gumbel_tau, per)
         pred = self.reward_model(traj.obs, traj.act, masks["s2r"], masks["a2r"])
         l_rew, m_rew = reward_loss(pred, traj.valid, traj.returns, cfg.reward_loss_form)
         logit_pi, mean, log_std = self.dynamics(trans.obs, trans.act, masks["s2s"], masks["a2s"])

@@ -3,12 +3,12 @@
 ``grd_viz/CausalChain-v0``: 6 state dims, 3 action dims, 50-step episodes, linear-Gaussian
 dynamics and a mildly nonlinear reward of two state dims and one action dim::
 
-    x0' = 0.8 x0 + 0.5 u0            x3' = 0.8 x3 + 0.4 x2
-    x1' = 0.8 x1 + 0.4 x0            x4' = 0.7 x4 + 0.5 u2      (never reaches the reward)
+    x0' = 0.8 x0 + 0.5 u0            x3' = 0.8 x3 + 0.6 x2
+    x1' = 0.8 x1 + 0.6 x0            x4' = 0.7 x4 + 0.5 u2      (never reaches the reward)
     x2' = 0.7 x2 + 0.5 u1            x5' = 0.9 x5               (pure noise)
-    r   = x1 + tanh(2 x3) - 0.5 u0^2
+    r   = x1 + tanh(2 x3) - 2 (u0 - 0.5)^2
 
-each x' with Gaussian noise of std 0.1, except the reward parents x1 and x3 (std 0.3: they vary
+each x' with Gaussian noise of std 0.1, except the reward parents x1 and x3 (std 0.2: they vary
 on their own too, so they are not mere echoes of their parents x0 and x2). True reward parents: x1, x3 and u0; the compact policy state
 (K = 1) is {x0, x1, x2, x3}; x4, x5, u1 (only through x2), u2 are irrelevant to the reward
 within one step. Wrap it with the episodic wrapper (grd_viz.envs.make_env does) for the delayed
@@ -23,9 +23,9 @@ import numpy as np
 # A[target, source] and B[target, action]
 _A = np.array([
     [0.8, 0.0, 0.0, 0.0, 0.0, 0.0],
-    [0.4, 0.8, 0.0, 0.0, 0.0, 0.0],
+    [0.6, 0.8, 0.0, 0.0, 0.0, 0.0],
     [0.0, 0.0, 0.7, 0.0, 0.0, 0.0],
-    [0.0, 0.0, 0.4, 0.8, 0.0, 0.0],
+    [0.0, 0.0, 0.6, 0.8, 0.0, 0.0],
     [0.0, 0.0, 0.0, 0.0, 0.7, 0.0],
     [0.0, 0.0, 0.0, 0.0, 0.0, 0.9],
 ])
@@ -38,7 +38,7 @@ _B = np.array([
     [0.0, 0.0, 0.0],
 ])
 _S2R = np.array([0, 1, 0, 1, 0, 0])
-_NOISE = np.array([1.0, 3.0, 1.0, 3.0, 1.0, 1.0])  # x noise.std = noise * _NOISE
+_NOISE = np.array([1.0, 2.0, 1.0, 2.0, 1.0, 1.0])  # x noise.std = noise * _NOISE
 _A2R = np.array([1, 0, 0])
 
 
@@ -61,7 +61,7 @@ class CausalChainEnv(gym.Env):
 
     @staticmethod
     def reward(s: np.ndarray, a: np.ndarray) -> np.ndarray:
-        return s[..., 1] + np.tanh(2.0 * s[..., 3]) - 0.5 * a[..., 0] ** 2
+        return s[..., 1] + np.tanh(2.0 * s[..., 3]) - 2.0 * (a[..., 0] - 0.5) ** 2
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)

@@ -1,0 +1,157 @@
+"""Throughput of the GRD trainer on HalfCheetah-v5, side by side with Stable-Baselines3's SAC.
+
+    python bench/throughput.py [--steps 300] [--env HalfCheetah-v5]
+
+Measures, in one run on this machine:
+  1. grd-viz GRD: environment steps/s with one full update per step after warm-up
+     (SAC + phi_rew on M trajectories + phi_dyn + phi_cau), and the SAC part alone;
+  2. Stable-Baselines3 SAC, same env, 256-256 networks, batch 256, one update per step;
+  3. the FLOPs of one GRD update (counted by torch's FlopCounterMode, forward + backward) and
+     the machine's measured float32 matmul rate, i.e. the compute floor of an update.
+Prints the ratios. Needs the [bench] extra (stable-baselines3).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
+
+from grd_viz.agent import Agent  # noqa: E402
+from grd_viz.buffer import ReplayBuffer  # noqa: E402
+from grd_viz.config import TrainConfig  # noqa: E402
+from grd_viz.envs.make import describe, make_env  # noqa: E402
+
+
+def matmul_rate(n: int = 1024, reps: int = 20) -> float:
+    """Measured float32 GEMM FLOP/s (square n x n), the best of a few rounds."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    best = 0.0
+    for _ in range(3):
+        t = time.perf_counter()
+        for _ in range(reps):
+            torch.mm(a, b)
+        best = max(best, 2 * n ** 3 * reps / (time.perf_counter() - t))
+    return best
+
+
+def filled_buffer(env, spec, n_steps: int, rng) -> ReplayBuffer:
+    buf = ReplayBuffer(10 * n_steps, spec.obs_dim, spec.act_dim)
+    obs, _ = env.reset(seed=0)
+    for _ in range(n_steps):
+        a = rng.uniform(spec.action_low, spec.action_high).astype(np.float32)
+        nxt, R, term, trunc, info = env.step(a)
+        buf.add(obs, a, nxt, term, info["dense_reward"])
+        if term or trunc:
+            buf.end_episode(R)
+            obs, _ = env.reset()
+        else:
+            obs = nxt
+    return buf
+
+
+def bench_grd(env_id: str, steps: int, warm: int) -> dict:
+    cfg = TrainConfig(env=env_id, progress=False)
+    env = make_env(env_id)
+    spec = describe(env, env_id, {})
+    rng = np.random.default_rng(0)
+    agent = Agent(cfg, spec)
+    buf = filled_buffer(env, spec, warm, rng)
+    obs, _ = env.reset(seed=1)
+    for _ in range(5):  # warm the allocator
+        agent.update(buf, rng)
+
+    with FlopCounterMode(display=False) as fc:
+        agent.update(buf, rng)
+    flops = fc.get_total_flops()
+
+    def loop(n, update):
+        nonlocal obs
+        t = time.perf_counter()
+        for _ in range(n):
+            a = agent.act(obs)
+            nxt, R, term, trunc, info = env.step(a)
+            buf.add(obs, a, nxt, term, info["dense_reward"])
+            if term or trunc:
+                buf.end_episode(R)
+                obs, _ = env.reset()
+            else:
+                obs = nxt
+            update()
+        return n / (time.perf_counter() - t)
+
+    sps = loop(steps, lambda: agent.update(buf, rng))
+
+    # the SAC part alone, on the same batches (redistributed reward, compact state)
+    def sac_only():
+        tb = buf.sample_transitions(cfg.batch_size, rng)
+        r = agent.redistributor.reward(tb.obs, tb.act, tb.next_obs)
+        agent.sac.update(agent.policy_obs(tb.obs), tb.act, r, agent.policy_obs(tb.next_obs), tb.done)
+
+    sac_sps = loop(steps, sac_only)
+    t = time.perf_counter()
+    for _ in range(steps):
+        agent.update(buf, rng)
+    update_s = (time.perf_counter() - t) / steps
+    return {"sps": sps, "sac_sps": sac_sps, "flops": flops, "update_s": update_s}
+
+
+def bench_sb3(env_id: str, steps: int, warm: int) -> float | None:
+    try:
+        from stable_baselines3 import SAC
+        from stable_baselines3.common.callbacks import BaseCallback
+    except ImportError:
+        return None
+    import gymnasium as gym
+
+    class Clock(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.t0 = None
+
+        def _on_step(self):
+            if self.num_timesteps == warm + 5:
+                self.t0 = time.perf_counter()
+            return True
+
+    model = SAC("MlpPolicy", gym.make(env_id), batch_size=256, learning_starts=warm, train_freq=1, gradient_steps=1,
+                policy_kwargs={"net_arch": [256, 256]}, buffer_size=100_000, seed=0, device="cpu", verbose=0)
+    clock = Clock()
+    model.learn(total_timesteps=warm + 5 + steps, callback=clock)
+    return steps / (time.perf_counter() - clock.t0)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="HalfCheetah-v5")
+    p.add_argument("--steps", type=int, default=300, help="timed steps per measurement")
+    p.add_argument("--warmup", type=int, default=5000, help="random steps in the buffer before timing")
+    args = p.parse_args()
+
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, env {args.env}")
+    rate = matmul_rate()
+    g = bench_grd(args.env, args.steps, args.warmup)
+    sb3 = bench_sb3(args.env, args.steps, args.warmup)
+    floor = g["flops"] / rate
+    print(f"float32 matmul rate (1024^3 GEMM):   {rate / 1e9:8.1f} GFLOP/s")
+    print(f"FLOPs per GRD update (fwd + bwd):     {g['flops'] / 1e9:8.3f} GFLOP")
+    print(f"GRD update time:                      {g['update_s'] * 1e3:8.2f} ms   floor {floor * 1e3:.2f} ms"
+          f"   ratio to floor {g['update_s'] / floor:.2f}x")
+    print(f"grd-viz GRD, 1 update/step:           {g['sps']:8.1f} steps/s")
+    print(f"grd-viz SAC part alone, 1 update/step:{g['sac_sps']:8.1f} steps/s")
+    if sb3 is None:
+        print("stable-baselines3 not installed (pip install -e '.[bench]'): no side-by-side")
+    else:
+        print(f"Stable-Baselines3 SAC, 1 update/step: {sb3:8.1f} steps/s")
+        print(f"ratio grd-viz SAC / SB3 SAC:          {g['sac_sps'] / sb3:8.2f}x")
+        print(f"ratio grd-viz GRD (full) / SB3 SAC:   {g['sps'] / sb3:8.2f}x")
+
+
+if __name__ == "__main__":
+    main()
