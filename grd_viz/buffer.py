@@ -125,7 +125,8 @@ class ReplayBuffer:
         """Read what ``save`` wrote; returns the step it was saved at."""
         with np.load(path, allow_pickle=False) as z:
             capacity, ptr, size, n_episodes, step, cur_len = (int(x) for x in z["meta"])
-            if capacity != self.capacity or z["obs"].shape[1:] != (self.obs_dim,) or z["act"].shape[1:] != (self.act_dim,):
+            unwrapped = ptr == size and size <= self.capacity  # rows 0..size-1 in order
+            if (capacity != self.capacity and not unwrapped) or z["obs"].shape[1:] != (self.obs_dim,) or z["act"].shape[1:] != (self.act_dim,):
                 raise ValueError("buffer shape differs from the run's config")
             for name in ("obs", "act", "next_obs", "done", "dense", "ep_id"):
                 getattr(self, name)[:size] = z[name]

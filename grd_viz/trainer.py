@@ -107,9 +107,11 @@ class MetricsLog:
 
 
 def _pearson(x: np.ndarray, y: np.ndarray) -> float:
-    if len(x) < 2 or np.std(x) < 1e-12 or np.std(y) < 1e-12:
+    if len(x) < 2:
         return float("nan")
-    return float(np.corrcoef(x, y)[0, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = float(np.corrcoef(x, y)[0, 1])
+    return c if math.isfinite(c) else float("nan")
 
 
 def evaluate(agent: Agent, env, episodes: int, seed: int) -> dict[str, Any]:
@@ -169,7 +171,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
     eval_env = make_env(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     spec = describe(env, cfg.env, cfg.env_kwargs)
     agent = Agent(cfg, spec)
-    buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps), spec.obs_dim, spec.act_dim)
+    buffer = ReplayBuffer(cfg.buffer_size, spec.obs_dim, spec.act_dim)  # lazily mapped
     history = History()
     step = episodes = updates = 0
     update_credit = 0.0
