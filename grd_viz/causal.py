@@ -20,7 +20,6 @@ name        shape           edge
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 MASK_NAMES = ("s2r", "a2r", "s2s", "a2s")
@@ -30,9 +29,20 @@ def mask_shapes(obs_dim: int, act_dim: int) -> dict[str, tuple[int, ...]]:
     return {"s2r": (obs_dim,), "a2r": (act_dim,), "s2s": (obs_dim, obs_dim), "a2s": (act_dim, obs_dim)}
 
 
-def straight_through_gumbel(logits: torch.Tensor, tau: float) -> torch.Tensor:
-    """A hard {0, 1} sample of 'exists' whose gradient is that of the soft Gumbel-Softmax sample."""
-    return F.gumbel_softmax(logits, tau=tau, hard=True, dim=-1)[..., 0]
+def straight_through_gumbel(logits: torch.Tensor, tau: float, noise: torch.Tensor | None = None) -> torch.Tensor:
+    """A hard {0, 1} sample of 'exists' whose gradient is that of the soft Gumbel-Softmax sample.
+
+    For two classes, Gumbel-Softmax over ``[exists, absent]`` is exactly the binary Concrete
+    distribution: ``softmax((l + g) / tau)[0] = sigmoid((l0 - l1 + g0 - g1) / tau)`` and
+    ``g0 - g1`` is Logistic(0, 1). One logistic draw per edge replaces two Gumbel draws and a
+    softmax (the same distribution, a third of the cost). ``noise`` fixes the draw (tests).
+    """
+    if noise is None:
+        u = torch.rand(logits.shape[:-1], dtype=logits.dtype).clamp_(1e-6, 1 - 1e-6)
+        noise = torch.log(u) - torch.log1p(-u)
+    soft = torch.sigmoid((logits[..., 0] - logits[..., 1] + noise) / tau)
+    hard = (soft > 0.5).to(soft.dtype)
+    return hard + (soft - soft.detach())
 
 
 def greedy_mask(logits: torch.Tensor) -> torch.Tensor:

@@ -61,7 +61,7 @@ class GRD(Redistributor):
         self.opt = torch.optim.Adam([
             {"params": [*self.reward_model.parameters(), *self.dynamics.parameters()]},
             {"params": list(self.causal.parameters()), "lr": cfg.causal_lr or cfg.lr},
-        ], lr=cfg.lr)
+        ], lr=cfg.lr, fused=True)
 
     def update(self, traj, trans):
         cfg = self.cfg

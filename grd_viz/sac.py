@@ -25,9 +25,9 @@ class SAC(nn.Module):
         self.critic = TwinCritic(obs_dim, act_dim, cfg.hidden)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(float(cfg.init_alpha)).log())
-        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
-        self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)
-        self.opt_alpha = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=True)
+        self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=True)
+        self.opt_alpha = torch.optim.Adam([self.log_alpha], lr=cfg.lr, fused=True)
 
     def update(self, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
         alpha = self.log_alpha.detach().exp()

@@ -6,21 +6,25 @@ from grd_viz.causal import (CausalStructure, compact_state, edge_probs, f1_score
 
 def test_straight_through_forward_is_hard_and_gradient_is_soft():
     logits = torch.tensor([[0.3, -0.2], [1.0, 2.0], [-1.0, 0.5]], requires_grad=True)
-    torch.manual_seed(3)
-    hard = straight_through_gumbel(logits, tau=0.7)
-    assert set(hard.tolist()) <= {0.0, 1.0}
+    noise = torch.tensor([0.1, -2.0, 0.9])  # a fixed Logistic(0, 1) draw = g_exists - g_absent
+    hard = straight_through_gumbel(logits, tau=0.7, noise=noise)
+    assert hard.tolist() == [1.0, 0.0, 0.0]  # argmax of the perturbed logits
     w = torch.tensor([1.0, -2.0, 0.5])
     (hard * w).sum().backward()
     g_st = logits.grad.clone()
-    # the same Gumbel noise, the soft sample: its gradient is what ST passes through
+    # the gradient is that of the soft two-class Gumbel-Softmax sample with the same noise
     logits.grad = None
-    torch.manual_seed(3)
-    gumbels = -torch.empty_like(logits).exponential_().log()
+    gumbels = torch.stack([noise, torch.zeros(3)], -1)
     soft = torch.softmax((logits + gumbels) / 0.7, dim=-1)[..., 0]
     (soft * w).sum().backward()
     assert torch.allclose(g_st, logits.grad, atol=1e-6)
-    # and the hard sample is the argmax of the same perturbed logits
-    assert torch.equal(hard.detach(), ((logits + gumbels).argmax(-1) == 0).float())
+
+
+def test_straight_through_samples_bernoulli_of_the_edge_probability():
+    torch.manual_seed(0)
+    logits = torch.tensor([[1.0, 0.0], [-2.0, 0.0]]).expand(20000, 2, 2)
+    freq = straight_through_gumbel(logits, tau=1.0).mean(0)
+    assert torch.allclose(freq, torch.sigmoid(torch.tensor([1.0, -2.0])), atol=0.015)
 
 
 def test_greedy_and_probs():
