@@ -94,8 +94,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fmt(x) -> str:
-    return "-" if x is None else f"{x:.2f}"
+def _fmt(x, digits: int = 2) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def _num(x: float) -> float | None:
+    """JSON has no NaN: an undefined figure (e.g. a correlation of a constant) is null."""
+    return None if x != x else float(x)
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -116,7 +121,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         "step": ckpt.step, "episodes": ckpt.data["counters"]["episodes"], "seed": ckpt.config.seed,
         "obs_dim": ckpt.env.obs_dim, "act_dim": ckpt.env.act_dim,
         "last_eval_return": ckpt.data["eval"]["last_return"], "best_eval_return": ckpt.data["eval"]["best_return"],
-        "evaluations": [{"step": int(s), "return": float(r), "reward_corr": float(c)}
+        "evaluations": [{"step": int(s), "return": float(r), "reward_corr": _num(c)}
                         for s, r, c in zip(h["step"].tolist(), h["eval_return"].tolist(), h["reward_corr"].tolist())],
         "reward_parents": {"state": s_par, "action": a_par}, "compact_policy_state": compact,
         "versions": ckpt.data["versions"], "created": ckpt.data.get("created"),
@@ -129,7 +134,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(f"method      {info['method']}   seed {info['seed']}   step {info['step']}   episodes {info['episodes']}")
     print(f"eval return last {_fmt(info['last_eval_return'])}   best {_fmt(info['best_eval_return'])}")
     for e in info["evaluations"][-10:]:
-        print(f"  step {e['step']:>9}  return {e['return']:>10.2f}  corr(r~, r) {e['reward_corr']:.3f}")
+        print(f"  step {e['step']:>9}  return {e['return']:>10.2f}  corr(r~, r) {_fmt(e['reward_corr'], 3)}")
     if ckpt.masks is None:
         print("masks       none (this method learns no causal structure)")
     else:
