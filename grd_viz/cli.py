@@ -68,6 +68,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="print what a checkpoint holds")
     p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
+
+    p = sub.add_parser("graph", help="draw or export the learned causal graph",
+                       description="Write the learned causal graph of a checkpoint: an interactive page (.html), "
+                                   "or the data (.graphml, .json node-link, .dot).")
+    p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
+    p.add_argument("-o", "--output", default="graph.html", help="output file: .html, .graphml, .json or .dot")
+    p.add_argument("-k", "--slices", type=int, default=2, help="time slices of the unrolled DAG (default 2)")
+    p.add_argument("--threshold", type=float, default=None,
+                   help="draw edges with P(edge) >= this (default: the greedy mask)")
+    p.add_argument("--hide-unused", action="store_true", help="hide state/action dims with no drawn edge")
+    p.add_argument("--masks", nargs="+", default=["s2r", "a2r", "s2s", "a2s"], metavar="MASK",
+                   help="which masks to draw: s2r a2r s2s a2s (default: all)")
+    p.add_argument("--summary", action="store_true", help="the rolled-up graph (one node per variable) instead")
+    p.add_argument("--return-node", action="store_true", help="add the return R with an edge from every r_t")
     return parser
 
 
@@ -144,6 +158,49 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+GRAPH_FORMATS = (".html", ".graphml", ".json", ".dot")
+
+
+def cmd_graph(args: argparse.Namespace) -> int:
+    from .checkpoint import load_checkpoint
+    from .graph import MaskSet, summary_graph, to_dot, to_json, unrolled_graph, write_graphml
+
+    out = Path(args.output)
+    ext = out.suffix.lower()
+    if ext in (".png", ".svg", ".pdf"):
+        raise GrdVizError(f"{out}: static images are not offered yet (plotly's export needs kaleido and a "
+                          f"Chromium); write .html and use its camera button, or export .dot for Graphviz")
+    if ext not in GRAPH_FORMATS:
+        raise GrdVizError(f"{out}: unknown output type {ext or '(none)'!r}; use one of {', '.join(GRAPH_FORMATS)}")
+    if args.checkpoint is None:
+        from .shipped import default_checkpoint
+
+        args.checkpoint = default_checkpoint()
+    ckpt = load_checkpoint(args.checkpoint)
+    ms = MaskSet.from_checkpoint(ckpt)
+    if args.summary:
+        g = summary_graph(ms, args.threshold, args.hide_unused, args.masks)
+    else:
+        g = unrolled_graph(ms, args.slices, args.threshold, args.hide_unused, args.return_node, args.masks)
+    if not out.parent.exists():
+        raise GrdVizError(f"{out}: folder {out.parent} does not exist")
+    if ext == ".html":
+        from .figures import dag_figure, node_positions  # noqa: F401
+
+        title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
+        if args.summary:
+            raise GrdVizError("--summary is written as data (.graphml, .json, .dot); the page draws the unrolled DAG")
+        dag_figure(g, title=title).write_html(out, include_plotlyjs=True, full_html=True)
+    elif ext == ".graphml":
+        write_graphml(g, out)
+    elif ext == ".json":
+        out.write_text(to_json(g))
+    else:
+        out.write_text(to_dot(g))
+    print(f"{out}: {g.number_of_nodes()} nodes, {g.number_of_edges()} edges")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -151,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return {"train": cmd_train, "info": cmd_info}[args.command](args)
+        return {"train": cmd_train, "info": cmd_info, "graph": cmd_graph}[args.command](args)
     except GrdVizError as e:
         print(f"grd-viz: error: {e}", file=sys.stderr)
         return 2

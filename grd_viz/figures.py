@@ -1,0 +1,166 @@
+"""Plotly figures of a learned causal graph: the time-unrolled DAG, mask heatmaps, the evolution
+of edge probabilities over training, and the diff of two graphs. No streamlit, no rerun."""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import plotly.graph_objects as go
+from plotly.subplots import make_subplots
+
+from .causal import MASK_NAMES
+from .graph import MaskSet
+
+KIND_STYLE = {
+    "state": dict(symbol="circle", color="#4C78A8"),
+    "action": dict(symbol="square", color="#54A24B"),
+    "reward": dict(symbol="diamond", color="#E45756"),
+    "return": dict(symbol="star", color="#B279A2"),
+}
+LAGGED_COLOR, WITHIN_COLOR = "rgba(60,60,60,{a})", "rgba(228,87,86,{a})"
+REWARD_X_OFFSET = 0.35  # r@t sits right of its slice, so within-slice arrows are not vertical
+MAX_ANNOTATED_EDGES = 1500
+
+
+def edge_width(p: float) -> float:
+    return 0.5 + 3.5 * p
+
+
+def edge_opacity(p: float) -> float:
+    return 0.25 + 0.75 * p
+
+
+def node_positions(g: nx.DiGraph) -> dict[str, tuple[float, float]]:
+    """Column = time slice; rows in a fixed order: state dims, then actions, then the reward."""
+    n_states = 1 + max([d["index"] for _, d in g.nodes(data=True) if d["kind"] == "state"], default=-1)
+    n_actions = 1 + max([d["index"] for _, d in g.nodes(data=True) if d["kind"] == "action"], default=-1)
+    pos = {}
+    for n, d in g.nodes(data=True):
+        t = d["slice"]
+        if d["kind"] == "state":
+            pos[n] = (float(t), -float(d["index"]))
+        elif d["kind"] == "action":
+            pos[n] = (float(t), -float(n_states + 0.5 + d["index"]))
+        elif d["kind"] == "reward":
+            pos[n] = (t + REWARD_X_OFFSET, -float(n_states + n_actions + 1.0))
+        else:  # the return
+            pos[n] = (t + 1.0, -float(n_states + n_actions + 1.0))
+    return pos
+
+
+def _edge_hover(g, u, v, d) -> str:
+    return (f"{g.nodes[u]['label']} (t={g.nodes[u]['slice']}) → {g.nodes[v]['label']} (t={g.nodes[v]['slice']})"
+            f"<br>mask {d['mask']}  P(edge) = {d['prob']:.3f}  greedy mask: {'kept' if d['kept'] else 'dropped'}")
+
+
+def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
+    """The time-unrolled DAG. One arrow annotation per drawn edge (named ``u->v``) while there are
+    at most MAX_ANNOTATED_EDGES; beyond that, edges are line traces bucketed by probability."""
+    pos = node_positions(g)
+    fig = go.Figure()
+    edges = list(g.edges(data=True))
+    if len(edges) <= MAX_ANNOTATED_EDGES:
+        for u, v, d in edges:
+            (x0, y0), (x1, y1) = pos[u], pos[v]
+            color = (LAGGED_COLOR if d["lag"] else WITHIN_COLOR).format(a=round(edge_opacity(d["prob"]), 3))
+            fig.add_annotation(x=x1, y=y1, ax=x0, ay=y0, xref="x", yref="y", axref="x", ayref="y", showarrow=True,
+                               arrowhead=2, arrowsize=1, arrowwidth=edge_width(d["prob"]), arrowcolor=color,
+                               standoff=7, startstandoff=7, text="", name=f"{u}->{v}",
+                               hovertext=_edge_hover(g, u, v, d))
+    else:  # large graphs: few traces, no per-edge objects
+        for lo, hi in ((0.0, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 1.01)):
+            for lag in (1, 0):
+                xs, ys = [], []
+                for u, v, d in edges:
+                    if lo <= d["prob"] < hi and d["lag"] == lag:
+                        xs += [pos[u][0], pos[v][0], None]
+                        ys += [pos[u][1], pos[v][1], None]
+                if xs:
+                    mid = (lo + min(hi, 1.0)) / 2
+                    color = (LAGGED_COLOR if lag else WITHIN_COLOR).format(a=round(edge_opacity(mid), 3))
+                    fig.add_trace(go.Scattergl(x=xs, y=ys, mode="lines", hoverinfo="skip", showlegend=False,
+                                               line=dict(width=edge_width(mid), color=color),
+                                               name=f"edges P in [{lo:.2f}, {min(hi, 1):.2f})"))
+    for kind, style in KIND_STYLE.items():
+        nodes = [(n, d) for n, d in g.nodes(data=True) if d["kind"] == kind]
+        if not nodes:
+            continue
+        line_w = [3 if d.get("compact") else 1 for _, d in nodes]
+        line_c = ["#F58518" if d.get("reward_parent") else ("#000000" if d.get("compact") else "#FFFFFF")
+                  for _, d in nodes]
+        hover = [f"{d['label']}<br>{kind} {d['index']}, t={d['slice']}"
+                 + ("<br>reward parent" if d.get("reward_parent") else "")
+                 + ("<br>in the policy state c^(s→π)" if d.get("compact") else "") for _, d in nodes]
+        text = [d["label"] if (d["slice"] == 0 or kind in ("reward", "return")) else "" for _, d in nodes]
+        fig.add_trace(go.Scatter(
+            x=[pos[n][0] for n, _ in nodes], y=[pos[n][1] for n, _ in nodes], mode="markers+text", name=kind,
+            text=text, textposition="middle left" if kind in ("state", "action") else "bottom center",
+            hovertext=hover, hoverinfo="text", customdata=[n for n, _ in nodes],
+            marker=dict(size=14, symbol=style["symbol"], color=style["color"], line=dict(width=line_w, color=line_c))))
+    slices = g.graph.get("slices", 1)
+    n_rows = max(1, len({p[1] for p in pos.values()}))
+    fig.update_layout(
+        title=title, plot_bgcolor="white", hovermode="closest", height=max(400, 28 * n_rows + 120),
+        width=max(600, 330 * slices + 250), margin=dict(l=180, r=40, t=60, b=40),
+        legend=dict(orientation="h", yanchor="bottom", y=1.0, x=0.0),
+        xaxis=dict(tickvals=list(range(slices)), ticktext=[f"t{'' if t == 0 else f'+{t}'}" for t in range(slices)],
+                   showgrid=False, zeroline=False, range=[-0.6, slices - 0.3 + (1 if "R" in g else 0)]),
+        yaxis=dict(showticklabels=False, showgrid=False, zeroline=False))
+    return fig
+
+
+def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
+    """The four masks coloured by P(edge); kept (greedy) edges marked with ●."""
+    names = {"s2r": "state → reward", "a2r": "action → reward", "s2s": "state → next state",
+             "a2s": "action → next state"}
+    fig = make_subplots(rows=2, cols=2, subplot_titles=[names[k] for k in MASK_NAMES],
+                        column_widths=[0.25, 0.75], horizontal_spacing=0.25, vertical_spacing=0.12)
+    layout = {"s2r": (1, 1), "a2r": (2, 1), "s2s": (1, 2), "a2s": (2, 2)}
+    for name in MASK_NAMES:
+        p, kept = ms.probs[name], ms.greedy[name] > 0.5
+        if p.ndim == 1:
+            p, kept = p[:, None], kept[:, None]
+            x = ["reward"]
+        else:
+            x = [f"next {l}" for l in ms.obs_labels]
+        y = ms.obs_labels if name.startswith("s") else ms.act_labels
+        fig.add_trace(go.Heatmap(z=p, x=x, y=y, zmin=0, zmax=1, colorscale="Blues", name=name,
+                                 text=np.where(kept, "●", ""), texttemplate="%{text}", showscale=name == "s2s",
+                                 hovertemplate="%{y} → %{x}<br>P(edge) = %{z:.3f}<extra>" + name + "</extra>"),
+                      *layout[name])
+    for r, c in layout.values():
+        fig.update_yaxes(autorange="reversed", row=r, col=c)
+    fig.update_layout(title=title, height=max(500, 22 * (ms.obs_dim + ms.act_dim) + 200),
+                      width=max(800, 22 * ms.obs_dim + 600))
+    return fig
+
+
+def evolution_figure(history: dict, obs_labels: list[str], act_labels: list[str], mask: str = "s2r") -> go.Figure:
+    """P(edge) of every reward-parent candidate over training (a line per dimension)."""
+    if mask not in ("s2r", "a2r"):
+        raise ValueError("evolution_figure draws s2r or a2r")
+    steps = [int(s) for s in history["step"].tolist()]
+    probs = history["probs"][mask].float().numpy() if len(steps) else np.zeros((0, 0))
+    labels = obs_labels if mask == "s2r" else act_labels
+    fig = go.Figure()
+    for i, label in enumerate(labels):
+        fig.add_trace(go.Scatter(x=steps, y=probs[:, i] if len(steps) else [], mode="lines+markers", name=label))
+    fig.add_hline(y=0.5, line_dash="dot", line_color="gray")
+    fig.update_layout(title=f"P(edge) over training: {'state' if mask == 's2r' else 'action'} → reward",
+                      xaxis_title="environment step", yaxis_title="P(edge)", yaxis_range=[0, 1])
+    return fig
+
+
+def diff_figure(diff: dict, title: str = "graph diff (b − a)") -> go.Figure:
+    """Probability changes, largest first; gained edges green, lost red, others gray."""
+    gained = {(r["mask"], tuple(r["index"])) for r in diff["gained"]}
+    lost = {(r["mask"], tuple(r["index"])) for r in diff["lost"]}
+    rows = diff["changed"][:40]
+    colors = ["#54A24B" if (r["mask"], tuple(r["index"])) in gained else
+              "#E45756" if (r["mask"], tuple(r["index"])) in lost else "#9D9D9D" for r in rows]
+    fig = go.Figure(go.Bar(x=[r["delta"] for r in rows], y=[f"{r['source']} → {r['target']}" for r in rows],
+                           orientation="h", marker_color=colors,
+                           hovertext=[f"{r['mask']}: {r['prob_a']:.3f} → {r['prob_b']:.3f}" for r in rows]))
+    fig.update_layout(title=title, xaxis_title="Δ P(edge)", yaxis=dict(autorange="reversed"),
+                      height=max(300, 22 * len(rows) + 120))
+    return fig

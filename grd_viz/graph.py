@@ -1,0 +1,265 @@
+"""The learned causal graph as data: a time-unrolled networkx DAG, its summary graph, exports.
+
+Node ids: ``s{i}@{t}``, ``a{k}@{t}``, ``r@{t}`` for each time slice t, and ``R`` (the return).
+Node attributes: ``label`` ("rootx velocity"), ``kind`` (state / action / reward / return),
+``index``, ``slice``, ``compact`` (in c^{s->pi}), ``reward_parent``.
+Edge attributes: ``prob`` (P(edge)), ``kept`` (the greedy mask keeps it), ``mask`` (s2r, a2r, s2s,
+a2s, or "sum" for r@t -> R), ``lag`` (1 across slices, 0 within one).
+
+An edge is drawn when the greedy mask keeps it (``threshold=None``, the default) or when
+P(edge) >= ``threshold``. No plotting here: figures live in :mod:`grd_viz.figures`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+import networkx as nx
+import numpy as np
+
+from .causal import MASK_NAMES
+from .errors import GrdVizError
+
+
+@dataclass
+class MaskSet:
+    """Edge probabilities and greedy masks of the four masks, with the labels of their dims."""
+
+    probs: dict[str, np.ndarray]
+    greedy: dict[str, np.ndarray]
+    obs_labels: list[str]
+    act_labels: list[str]
+    compact: np.ndarray | None = None
+
+    @classmethod
+    def from_checkpoint(cls, ckpt, history_index: int | None = None) -> "MaskSet":
+        """The masks of a loaded checkpoint; ``history_index`` picks an evaluation's probabilities
+        from its history instead (the greedy mask then is P >= 0.5, as logits are not stored)."""
+        if ckpt.masks is None:
+            raise GrdVizError(f"{ckpt.path}: method {ckpt.method!r} learns no causal masks; there is no graph to draw")
+        if history_index is None:
+            probs = {k: ckpt.masks["probs"][k].numpy() for k in MASK_NAMES}
+            greedy = {k: ckpt.masks["greedy"][k].numpy() for k in MASK_NAMES}
+            compact = ckpt.masks.get("compact")
+            compact = None if compact is None else compact.numpy()
+        else:
+            hist = ckpt.history["probs"]
+            probs = {k: hist[k][history_index].float().numpy() for k in MASK_NAMES}
+            greedy = {k: (v >= 0.5).astype(np.float32) for k, v in probs.items()}
+            compact = None
+        return cls.from_arrays(probs, greedy, ckpt.obs_labels, ckpt.act_labels, compact,
+                               horizon=ckpt.config.policy_horizon)
+
+    @classmethod
+    def from_arrays(cls, probs, greedy=None, obs_labels=None, act_labels=None, compact=None,
+                    horizon: int = 1) -> "MaskSet":
+        probs = {k: np.asarray(probs[k], dtype=np.float64) for k in MASK_NAMES}
+        greedy = ({k: (v >= 0.5).astype(np.float32) for k, v in probs.items()} if greedy is None
+                  else {k: np.asarray(greedy[k], dtype=np.float32) for k in MASK_NAMES})
+        ds, da = probs["s2r"].shape[0], probs["a2r"].shape[0]
+        want = {"s2r": (ds,), "a2r": (da,), "s2s": (ds, ds), "a2s": (da, ds)}
+        for k in MASK_NAMES:
+            if probs[k].shape != want[k] or greedy[k].shape != want[k]:
+                raise GrdVizError(f"mask {k} has shape {probs[k].shape}, expected {want[k]}")
+        obs_labels = list(obs_labels) if obs_labels is not None else [f"s{i}" for i in range(ds)]
+        act_labels = list(act_labels) if act_labels is not None else [f"a{k}" for k in range(da)]
+        if compact is None:
+            import torch
+
+            from .causal import compact_state
+
+            compact = compact_state(torch.as_tensor(greedy["s2r"]), torch.as_tensor(greedy["s2s"]), horizon).numpy()
+        return cls(probs, greedy, obs_labels, act_labels, np.asarray(compact, dtype=np.float32))
+
+    @property
+    def obs_dim(self) -> int:
+        return len(self.obs_labels)
+
+    @property
+    def act_dim(self) -> int:
+        return len(self.act_labels)
+
+    def included(self, name: str, threshold: float | None) -> np.ndarray:
+        """Boolean array: which edges of mask ``name`` are drawn."""
+        if threshold is None:
+            return self.greedy[name] > 0.5
+        return self.probs[name] >= threshold
+
+
+def _check(threshold: float | None, slices: int, masks: Iterable[str]) -> tuple[str, ...]:
+    if threshold is not None and not 0.0 <= threshold <= 1.0:
+        raise GrdVizError(f"threshold must be in [0, 1] (got {threshold})")
+    if slices < 1:
+        raise GrdVizError(f"the number of time slices K must be >= 1 (got {slices})")
+    masks = tuple(masks)
+    bad = [m for m in masks if m not in MASK_NAMES]
+    if bad:
+        raise GrdVizError(f"unknown mask(s) {bad}; choose from {', '.join(MASK_NAMES)}")
+    return masks
+
+
+def unrolled_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None, hide_unused: bool = False,
+                   include_return: bool = False, masks: Iterable[str] = MASK_NAMES) -> nx.DiGraph:
+    """The time-unrolled DAG over ``slices`` time slices."""
+    masks = _check(threshold, slices, masks)
+    g = nx.DiGraph(slices=slices, threshold=-1.0 if threshold is None else float(threshold))
+    s_par, a_par = ms.greedy["s2r"] > 0.5, ms.greedy["a2r"] > 0.5
+    for t in range(slices):
+        for i, label in enumerate(ms.obs_labels):
+            g.add_node(f"s{i}@{t}", label=label, kind="state", index=i, slice=t,
+                       compact=bool(ms.compact[i] > 0.5), reward_parent=bool(s_par[i]))
+        for k, label in enumerate(ms.act_labels):
+            g.add_node(f"a{k}@{t}", label=label, kind="action", index=k, slice=t, compact=False,
+                       reward_parent=bool(a_par[k]))
+        g.add_node(f"r@{t}", label="reward", kind="reward", index=0, slice=t, compact=False, reward_parent=False)
+
+    def edge(u, v, name, idx, lag):
+        g.add_edge(u, v, prob=float(ms.probs[name][idx]), kept=bool(ms.greedy[name][idx] > 0.5), mask=name, lag=lag)
+
+    inc = {name: ms.included(name, threshold) for name in MASK_NAMES}
+    for t in range(slices):
+        if "s2r" in masks:
+            for i in np.flatnonzero(inc["s2r"]):
+                edge(f"s{i}@{t}", f"r@{t}", "s2r", (i,), 0)
+        if "a2r" in masks:
+            for k in np.flatnonzero(inc["a2r"]):
+                edge(f"a{k}@{t}", f"r@{t}", "a2r", (k,), 0)
+        if t + 1 < slices:
+            if "s2s" in masks:
+                for i, j in zip(*np.nonzero(inc["s2s"])):
+                    edge(f"s{i}@{t}", f"s{j}@{t + 1}", "s2s", (i, j), 1)
+            if "a2s" in masks:
+                for k, j in zip(*np.nonzero(inc["a2s"])):
+                    edge(f"a{k}@{t}", f"s{j}@{t + 1}", "a2s", (k, j), 1)
+    if include_return:
+        g.add_node("R", label="return", kind="return", index=0, slice=slices - 1, compact=False, reward_parent=False)
+        for t in range(slices):
+            g.add_edge(f"r@{t}", "R", prob=1.0, kept=True, mask="sum", lag=0)
+    if hide_unused:
+        _hide_unused(g)
+    return g
+
+
+def _hide_unused(g: nx.DiGraph) -> None:
+    """Drop every state / action dimension (all its slices) that has no drawn edge anywhere."""
+    used: set[tuple[str, int]] = set()
+    for u, v in g.edges:
+        for n in (u, v):
+            d = g.nodes[n]
+            if d["kind"] in ("state", "action"):
+                used.add((d["kind"], d["index"]))
+    drop = [n for n, d in g.nodes(data=True) if d["kind"] in ("state", "action") and (d["kind"], d["index"]) not in used]
+    g.remove_nodes_from(drop)
+
+
+def summary_graph(ms: MaskSet, threshold: float | None = None, hide_unused: bool = False,
+                  masks: Iterable[str] = MASK_NAMES) -> nx.DiGraph:
+    """The rolled-up graph: one node per variable; ``lag`` 1 marks edges into the next step
+    (self-loops are a dimension's own persistence), ``lag`` 0 the edges into r_t."""
+    masks = _check(threshold, 1, masks)
+    g = nx.DiGraph(threshold=-1.0 if threshold is None else float(threshold))
+    s_par, a_par = ms.greedy["s2r"] > 0.5, ms.greedy["a2r"] > 0.5
+    for i, label in enumerate(ms.obs_labels):
+        g.add_node(f"s{i}", label=label, kind="state", index=i, slice=0, compact=bool(ms.compact[i] > 0.5),
+                   reward_parent=bool(s_par[i]))
+    for k, label in enumerate(ms.act_labels):
+        g.add_node(f"a{k}", label=label, kind="action", index=k, slice=0, compact=False, reward_parent=bool(a_par[k]))
+    g.add_node("r", label="reward", kind="reward", index=0, slice=0, compact=False, reward_parent=False)
+    inc = {name: ms.included(name, threshold) for name in MASK_NAMES}
+
+    def edge(u, v, name, idx, lag):
+        g.add_edge(u, v, prob=float(ms.probs[name][idx]), kept=bool(ms.greedy[name][idx] > 0.5), mask=name, lag=lag)
+
+    if "s2r" in masks:
+        for i in np.flatnonzero(inc["s2r"]):
+            edge(f"s{i}", "r", "s2r", (i,), 0)
+    if "a2r" in masks:
+        for k in np.flatnonzero(inc["a2r"]):
+            edge(f"a{k}", "r", "a2r", (k,), 0)
+    if "s2s" in masks:
+        for i, j in zip(*np.nonzero(inc["s2s"])):
+            edge(f"s{i}", f"s{j}", "s2s", (i, j), 1)
+    if "a2s" in masks:
+        for k, j in zip(*np.nonzero(inc["a2s"])):
+            edge(f"a{k}", f"s{j}", "a2s", (k, j), 1)
+    if hide_unused:
+        _hide_unused(g)
+    return g
+
+
+# ------------------------------------------------------------------------------------- diff
+def graph_diff(a: MaskSet, b: MaskSet, min_change: float = 0.0) -> dict[str, list[dict]]:
+    """Edges gained (kept in b, not a), lost (kept in a, not b), and probability changes, per mask."""
+    if (a.obs_dim, a.act_dim) != (b.obs_dim, b.act_dim):
+        raise GrdVizError(f"cannot compare graphs of different sizes ({a.obs_dim}/{a.act_dim} vs {b.obs_dim}/{b.act_dim})")
+    out: dict[str, list[dict]] = {"gained": [], "lost": [], "changed": []}
+    for name in MASK_NAMES:
+        ka, kb = a.greedy[name] > 0.5, b.greedy[name] > 0.5
+        delta = b.probs[name] - a.probs[name]
+        for idx in np.ndindex(ka.shape):
+            rec = {"mask": name, "index": [int(i) for i in idx], "source": _source_label(a, name, idx),
+                   "target": _target_label(a, name, idx), "prob_a": float(a.probs[name][idx]),
+                   "prob_b": float(b.probs[name][idx]), "delta": float(delta[idx])}
+            if kb[idx] and not ka[idx]:
+                out["gained"].append(rec)
+            elif ka[idx] and not kb[idx]:
+                out["lost"].append(rec)
+            if abs(delta[idx]) > min_change:
+                out["changed"].append(rec)
+    out["changed"].sort(key=lambda r: -abs(r["delta"]))
+    return out
+
+
+def _source_label(ms: MaskSet, name: str, idx) -> str:
+    return ms.obs_labels[idx[0]] if name in ("s2r", "s2s") else ms.act_labels[idx[0]]
+
+
+def _target_label(ms: MaskSet, name: str, idx) -> str:
+    return "reward" if name in ("s2r", "a2r") else f"next {ms.obs_labels[idx[1]]}"
+
+
+# ------------------------------------------------------------------------------------- exports
+def write_graphml(g: nx.DiGraph, path: str | Path) -> None:
+    nx.write_graphml(g, path)
+
+
+def read_graphml(path: str | Path) -> nx.DiGraph:
+    return nx.read_graphml(path)
+
+
+def to_json(g: nx.DiGraph) -> str:
+    return json.dumps(nx.node_link_data(g, edges="edges"), indent=1)
+
+
+def from_json(text: str) -> nx.DiGraph:
+    return nx.node_link_graph(json.loads(text), edges="edges")
+
+
+def _dot_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def to_dot(g: nx.DiGraph) -> str:
+    """Graphviz DOT text carrying every node and edge attribute; states, actions and rewards get
+    the shapes and slice ranks a reader expects."""
+    shape = {"state": "ellipse", "action": "box", "reward": "diamond", "return": "doubleoctagon"}
+    lines = ["digraph grd {", "  rankdir=LR;", '  node [fontname="Helvetica"];']
+    for n, d in g.nodes(data=True):
+        attrs = {**d, "shape": shape.get(d.get("kind"), "ellipse")}
+        if d.get("kind") in ("state", "action"):
+            attrs["label"] = f"{d['label']}\\nt={d['slice']}" if "@" in n else d["label"]
+        body = ", ".join(f"{k}={_dot_value(v)}" for k, v in attrs.items())
+        lines.append(f"  {_dot_value(n)} [{body}];")
+    for u, v, d in g.edges(data=True):
+        attrs = {**d, "penwidth": round(0.5 + 3 * d["prob"], 3), "style": "solid" if d["lag"] else "dashed"}
+        body = ", ".join(f"{k}={_dot_value(x)}" for k, x in attrs.items())
+        lines.append(f"  {_dot_value(u)} -> {_dot_value(v)} [{body}];")
+    lines.append("}")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,91 @@
+import subprocess
+import sys
+
+import numpy as np
+
+from grd_viz.figures import dag_figure, diff_figure, edge_width, evolution_figure, mask_heatmaps, node_positions
+from grd_viz.graph import graph_diff, unrolled_graph
+
+from .test_graph import fixed_masks
+
+
+def _arrows(fig):
+    return {a.name: a for a in fig.layout.annotations if a.showarrow}
+
+
+def test_one_arrow_per_kept_edge_in_the_right_columns():
+    g = unrolled_graph(fixed_masks(), slices=2)
+    fig = dag_figure(g)
+    arrows = _arrows(fig)
+    assert set(arrows) == {f"{u}->{v}" for u, v in g.edges}
+    pos = node_positions(g)
+    for (u, v) in g.edges:
+        a = arrows[f"{u}->{v}"]
+        assert (a.ax, a.ay) == pos[u] and (a.x, a.y) == pos[v]
+        assert round(a.ax) == g.nodes[u]["slice"] and int(a.x) == g.nodes[v]["slice"]
+        assert "P(edge)" in a.hovertext and g.nodes[u]["label"] in a.hovertext
+    # widths ordered like the probabilities
+    by_prob = sorted(g.edges(data=True), key=lambda e: e[2]["prob"])
+    widths = [arrows[f"{u}->{v}"].arrowwidth for u, v, _ in by_prob]
+    assert widths == sorted(widths) and widths[-1] == edge_width(max(d["prob"] for *_, d in by_prob))
+    # within-slice edges look different from lagged ones
+    assert arrows["a0@0->r@0"].arrowcolor.split("(")[1][:10] != arrows["s0@0->s1@1"].arrowcolor.split("(")[1][:10]
+    # rows: states above actions above the reward; labels on the nodes
+    assert pos["s0@0"][1] > pos["s2@0"][1] > pos["a0@0"][1] > pos["r@0"][1]
+    texts = [t for tr in fig.data for t in (tr.text or [])]
+    assert {"pos", "vel", "noise", "push", "idle", "reward"} <= set(texts)
+
+
+def test_threshold_changes_the_number_of_arrows():
+    ms = fixed_masks()
+    n_greedy = len(_arrows(dag_figure(unrolled_graph(ms, slices=2))))
+    n_low = len(_arrows(dag_figure(unrolled_graph(ms, slices=2, threshold=0.05))))
+    assert n_low > n_greedy
+
+
+def test_large_graphs_use_traces_not_annotations():
+    rng = np.random.default_rng(0)
+    from grd_viz.graph import MaskSet
+    ds, da = 60, 8
+    probs = {"s2r": rng.random(ds), "a2r": rng.random(da), "s2s": rng.random((ds, ds)), "a2s": rng.random((da, ds))}
+    g = unrolled_graph(MaskSet.from_arrays(probs), slices=2)
+    assert g.number_of_edges() > 1500
+    fig = dag_figure(g)
+    assert len(fig.layout.annotations) == 0 and any(t.mode == "lines" for t in fig.data)
+
+
+def test_heatmaps_have_the_right_shapes_and_labels():
+    ms = fixed_masks()
+    fig = mask_heatmaps(ms)
+    hm = {t.name: t for t in fig.data}
+    assert np.asarray(hm["s2s"].z).shape == (3, 3) and list(hm["s2s"].y) == ["pos", "vel", "noise"]
+    assert list(hm["s2s"].x) == ["next pos", "next vel", "next noise"]
+    assert np.asarray(hm["a2s"].z).shape == (2, 3) and list(hm["a2s"].y) == ["push", "idle"]
+    assert np.asarray(hm["s2r"].z).shape == (3, 1)
+    assert np.asarray(hm["a2r"].text).ravel().tolist() == ["●", ""]
+
+
+def test_evolution_and_diff_figures(tiny_checkpoint):
+    from grd_viz.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(tiny_checkpoint)
+    fig = evolution_figure(ck.history, ck.obs_labels, ck.act_labels, "s2r")
+    assert [t.name for t in fig.data] == ck.obs_labels and list(fig.data[0].x) == [200, 400]
+    a = fixed_masks()
+    assert len(diff_figure(graph_diff(a, a)).data[0].x) == 0
+
+
+def test_graph_cli_writes_every_format(tmp_path):
+    for ext in ("html", "graphml", "json", "dot"):
+        out = tmp_path / f"g.{ext}"
+        r = subprocess.run([sys.executable, "-m", "grd_viz.cli", "graph", "-o", str(out), "-k", "3"],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        assert out.stat().st_size > 0
+    assert "plotly" in (tmp_path / "g.html").read_text()[:100000].lower()
+    for args, words in ((["-o", str(tmp_path / "g.txt")], "unknown output type"),
+                        (["--threshold", "-0.1", "-o", str(tmp_path / "x.html")], "threshold must be in [0, 1]"),
+                        (["-k", "0", "-o", str(tmp_path / "x.html")], "K must be >= 1"),
+                        (["/nonexistent.pt"], "no such file")):
+        r = subprocess.run([sys.executable, "-m", "grd_viz.cli", "graph", *args], capture_output=True, text=True)
+        assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr

@@ -1,0 +1,96 @@
+import json
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from grd_viz.checkpoint import load_checkpoint
+from grd_viz.errors import GrdVizError
+from grd_viz.graph import (MaskSet, from_json, graph_diff, read_graphml, summary_graph, to_dot, to_json,
+                           unrolled_graph, write_graphml)
+
+
+def fixed_masks() -> MaskSet:
+    """3 state dims, 2 action dims. Kept: s1 -> r, a0 -> r, s0 -> s1', s1 -> s1', a1 -> s2'."""
+    probs = {
+        "s2r": np.array([0.2, 0.9, 0.4]),
+        "a2r": np.array([0.7, 0.1]),
+        "s2s": np.array([[0.3, 0.8, 0.0], [0.0, 0.95, 0.0], [0.0, 0.0, 0.45]]),
+        "a2s": np.array([[0.0, 0.0, 0.1], [0.0, 0.0, 0.6]]),
+    }
+    return MaskSet.from_arrays(probs, obs_labels=["pos", "vel", "noise"], act_labels=["push", "idle"])
+
+
+def test_nodes_edges_and_attributes_of_the_unrolled_graph():
+    g = unrolled_graph(fixed_masks(), slices=2)
+    assert set(g.nodes) == {f"{v}@{t}" for t in (0, 1) for v in ("s0", "s1", "s2", "a0", "a1", "r")}
+    assert set(g.edges) == {("s1@0", "r@0"), ("s1@1", "r@1"), ("a0@0", "r@0"), ("a0@1", "r@1"),
+                            ("s0@0", "s1@1"), ("s1@0", "s1@1"), ("a1@0", "s2@1")}
+    assert g.nodes["s1@1"] == {"label": "vel", "kind": "state", "index": 1, "slice": 1, "compact": True,
+                               "reward_parent": True}
+    assert g.edges["s0@0", "s1@1"] == {"prob": 0.8, "kept": True, "mask": "s2s", "lag": 1}
+    assert g.edges["a0@1", "r@1"]["lag"] == 0
+    # compact state K = 1: the reward parent s1 and its parents s0 (and itself)
+    assert [g.nodes[f"s{i}@0"]["compact"] for i in range(3)] == [True, True, False]
+    assert nx.is_directed_acyclic_graph(g)
+
+
+def test_threshold_hiding_and_return_node():
+    ms = fixed_masks()
+    g = unrolled_graph(ms, slices=3, threshold=0.4)  # adds s2 -> r (0.4), s2 -> s2' (0.45)
+    assert ("s2@2", "r@2") in g.edges and ("s2@0", "s2@1") in g.edges and not g.edges["s2@0", "s2@1"]["kept"]
+    assert ("s0@0", "r@0") not in g.edges
+    h = unrolled_graph(ms, slices=2, masks=("s2r", "a2r"), hide_unused=True)
+    assert {d["label"] for _, d in h.nodes(data=True)} == {"vel", "push", "reward"}
+    r = unrolled_graph(ms, slices=2, include_return=True)
+    assert set(r.predecessors("R")) == {"r@0", "r@1"}
+    with pytest.raises(GrdVizError, match="threshold"):
+        unrolled_graph(ms, threshold=1.5)
+    with pytest.raises(GrdVizError, match="K must be >= 1"):
+        unrolled_graph(ms, slices=0)
+
+
+def test_summary_graph_marks_lags():
+    s = summary_graph(fixed_masks())
+    assert set(s.nodes) == {"s0", "s1", "s2", "a0", "a1", "r"}
+    assert s.edges["s1", "s1"]["lag"] == 1 and s.edges["s1", "r"]["lag"] == 0
+    assert len(s.edges) == 5
+
+
+def test_exports_read_back_identical(tmp_path):
+    g = unrolled_graph(fixed_masks(), slices=2, include_return=True)
+    write_graphml(g, tmp_path / "g.graphml")
+    back = read_graphml(tmp_path / "g.graphml")
+    assert set(back.nodes) == set(g.nodes) and set(back.edges) == set(g.edges)
+    for n in g.nodes:
+        assert back.nodes[n] == g.nodes[n]
+    for e in g.edges:
+        assert back.edges[e] == g.edges[e]
+    j = from_json(to_json(g))
+    assert nx.utils.graphs_equal(j, g)
+    assert json.loads(to_json(g))["edges"][0].keys() >= {"source", "target", "prob", "kept", "mask", "lag"}
+    dot = to_dot(g)
+    assert dot.startswith("digraph") and dot.count("->") == len(g.edges) and 'label="vel' in dot
+
+
+def test_diff_of_a_graph_with_itself_is_empty_and_names_changes():
+    a = fixed_masks()
+    assert graph_diff(a, a) == {"gained": [], "lost": [], "changed": []}
+    probs = {k: v.copy() for k, v in a.probs.items()}
+    probs["s2r"][2], probs["a2r"][0] = 0.8, 0.3
+    b = MaskSet.from_arrays(probs, obs_labels=a.obs_labels, act_labels=a.act_labels)
+    d = graph_diff(a, b)
+    assert [(r["mask"], r["source"]) for r in d["gained"]] == [("s2r", "noise")]
+    assert [(r["mask"], r["source"]) for r in d["lost"]] == [("a2r", "push")]
+    assert {round(abs(r["delta"]), 6) for r in d["changed"]} == {0.4}
+
+
+def test_graph_of_a_trained_synthetic_checkpoint_shows_the_true_reward_parents():
+    from grd_viz.shipped import MODELS_DIR
+
+    ckpt = load_checkpoint(MODELS_DIR / "CausalChain-grd-s0" / "checkpoint.pt")
+    g = unrolled_graph(MaskSet.from_checkpoint(ckpt), slices=2)
+    parents = {g.nodes[u]["label"] for u in g.predecessors("r@0")}
+    assert parents == {"x1", "x3", "u0"}
+    first = MaskSet.from_checkpoint(ckpt, history_index=0)
+    assert first.probs["s2s"].shape == (6, 6)
