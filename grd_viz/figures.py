@@ -43,8 +43,8 @@ def node_positions(g: nx.DiGraph) -> dict[str, tuple[float, float]]:
             pos[n] = (float(t), -float(n_states + 0.5 + d["index"]))
         elif d["kind"] == "reward":
             pos[n] = (t + REWARD_X_OFFSET, -float(n_states + n_actions + 1.0))
-        else:  # the return
-            pos[n] = (t + 1.0, -float(n_states + n_actions + 1.0))
+        else:  # the return, below the reward row so r@t -> R do not run through other r@t
+            pos[n] = (t + 0.5, -float(n_states + n_actions + 2.5))
     return pos
 
 
@@ -64,7 +64,7 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
             (x0, y0), (x1, y1) = pos[u], pos[v]
             color = (LAGGED_COLOR if d["lag"] else WITHIN_COLOR).format(a=round(edge_opacity(d["prob"]), 3))
             fig.add_annotation(x=x1, y=y1, ax=x0, ay=y0, xref="x", yref="y", axref="x", ayref="y", showarrow=True,
-                               arrowhead=2, arrowsize=1, arrowwidth=edge_width(d["prob"]), arrowcolor=color,
+                               arrowhead=2, arrowsize=0.7, arrowwidth=edge_width(d["prob"]), arrowcolor=color,
                                standoff=7, startstandoff=7, text="", name=f"{u}->{v}",
                                hovertext=_edge_hover(g, u, v, d))
     else:  # large graphs: few traces, no per-edge objects
@@ -99,12 +99,13 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
             marker=dict(size=14, symbol=style["symbol"], color=style["color"], line=dict(width=line_w, color=line_c))))
     slices = g.graph.get("slices", 1)
     n_rows = max(1, len({p[1] for p in pos.values()}))
+    note = "orange outline: reward parent · black outline: in the policy state c^(s→π) · red: edges into r_t"
     fig.update_layout(
-        title=title, plot_bgcolor="white", hovermode="closest", height=max(400, 28 * n_rows + 120),
+        title=dict(text=f"{title}<br><sup>{note}</sup>" if title else f"<sup>{note}</sup>"), plot_bgcolor="white", hovermode="closest", height=max(400, 28 * n_rows + 120),
         width=max(600, 330 * slices + 250), margin=dict(l=180, r=40, t=60, b=40),
-        legend=dict(orientation="h", yanchor="bottom", y=1.0, x=0.0),
+        legend=dict(orientation="v", x=1.0, y=1.0),
         xaxis=dict(tickvals=list(range(slices)), ticktext=[f"t{'' if t == 0 else f'+{t}'}" for t in range(slices)],
-                   showgrid=False, zeroline=False, range=[-0.6, slices - 0.3 + (1 if "R" in g else 0)]),
+                   showgrid=False, zeroline=False, range=[-0.6, slices - 0.3 + (0.3 if "R" in g else 0)]),
         yaxis=dict(showticklabels=False, showgrid=False, zeroline=False))
     return fig
 
