@@ -172,6 +172,10 @@ def cmd_graph(args: argparse.Namespace) -> int:
                           f"Chromium); write .html and use its camera button, or export .dot for Graphviz")
     if ext not in GRAPH_FORMATS:
         raise GrdVizError(f"{out}: unknown output type {ext or '(none)'!r}; use one of {', '.join(GRAPH_FORMATS)}")
+    if ext == ".html" and args.summary:
+        raise GrdVizError("--summary is written as data (.graphml, .json, .dot); the page draws the unrolled DAG")
+    if not out.parent.exists():
+        raise GrdVizError(f"{out}: folder {out.parent} does not exist")
     if args.checkpoint is None:
         from .shipped import default_checkpoint
 
@@ -182,14 +186,10 @@ def cmd_graph(args: argparse.Namespace) -> int:
         g = summary_graph(ms, args.threshold, args.hide_unused, args.masks)
     else:
         g = unrolled_graph(ms, args.slices, args.threshold, args.hide_unused, args.return_node, args.masks)
-    if not out.parent.exists():
-        raise GrdVizError(f"{out}: folder {out.parent} does not exist")
     if ext == ".html":
-        from .figures import dag_figure, node_positions  # noqa: F401
+        from .figures import dag_figure
 
         title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
-        if args.summary:
-            raise GrdVizError("--summary is written as data (.graphml, .json, .dot); the page draws the unrolled DAG")
         dag_figure(g, title=title).write_html(out, include_plotlyjs=True, full_html=True)
     elif ext == ".graphml":
         write_graphml(g, out)

@@ -101,6 +101,13 @@ def _check(threshold: float | None, slices: int, masks: Iterable[str]) -> tuple[
     return masks
 
 
+def _edge_adder(g: nx.DiGraph, ms: MaskSet):
+    """add(u, v, mask name, index, lag): an edge carrying its P(edge) and greedy-mask value."""
+    def add(u, v, name, idx, lag):
+        g.add_edge(u, v, prob=float(ms.probs[name][idx]), kept=bool(ms.greedy[name][idx] > 0.5), mask=name, lag=lag)
+    return add
+
+
 def unrolled_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None, hide_unused: bool = False,
                    include_return: bool = False, masks: Iterable[str] = MASK_NAMES) -> nx.DiGraph:
     """The time-unrolled DAG over ``slices`` time slices."""
@@ -116,9 +123,7 @@ def unrolled_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None,
                        reward_parent=bool(a_par[k]))
         g.add_node(f"r@{t}", label="reward", kind="reward", index=0, slice=t, compact=False, reward_parent=False)
 
-    def edge(u, v, name, idx, lag):
-        g.add_edge(u, v, prob=float(ms.probs[name][idx]), kept=bool(ms.greedy[name][idx] > 0.5), mask=name, lag=lag)
-
+    edge = _edge_adder(g, ms)
     inc = {name: ms.included(name, threshold) for name in MASK_NAMES}
     for t in range(slices):
         if "s2r" in masks:
@@ -169,10 +174,7 @@ def summary_graph(ms: MaskSet, threshold: float | None = None, hide_unused: bool
         g.add_node(f"a{k}", label=label, kind="action", index=k, slice=0, compact=False, reward_parent=bool(a_par[k]))
     g.add_node("r", label="reward", kind="reward", index=0, slice=0, compact=False, reward_parent=False)
     inc = {name: ms.included(name, threshold) for name in MASK_NAMES}
-
-    def edge(u, v, name, idx, lag):
-        g.add_edge(u, v, prob=float(ms.probs[name][idx]), kept=bool(ms.greedy[name][idx] > 0.5), mask=name, lag=lag)
-
+    edge = _edge_adder(g, ms)
     if "s2r" in masks:
         for i in np.flatnonzero(inc["s2r"]):
             edge(f"s{i}", "r", "s2r", (i,), 0)
