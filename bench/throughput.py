@@ -45,15 +45,18 @@ def filled_buffer(env, spec, n_steps: int, rng) -> ReplayBuffer:
     buf = ReplayBuffer(10 * n_steps, spec.obs_dim, spec.act_dim)
     obs, _ = env.reset(seed=0)
     for _ in range(n_steps):
-        a = rng.uniform(spec.action_low, spec.action_high).astype(np.float32)
-        nxt, R, term, trunc, info = env.step(a)
-        buf.add(obs, a, nxt, term, info["dense_reward"])
-        if term or trunc:
-            buf.end_episode(R)
-            obs, _ = env.reset()
-        else:
-            obs = nxt
+        obs = step_into(env, buf, obs, rng.uniform(spec.action_low, spec.action_high).astype(np.float32))
     return buf
+
+
+def step_into(env, buf: ReplayBuffer, obs, action):
+    """One env step stored in the buffer (closing the episode at its end); returns the next obs."""
+    nxt, R, term, trunc, info = env.step(action)
+    buf.add(obs, action, nxt, term, info["dense_reward"])
+    if term or trunc:
+        buf.end_episode(R)
+        return env.reset()[0]
+    return nxt
 
 
 def bench_grd(env_id: str, steps: int, warm: int) -> dict:
@@ -75,14 +78,7 @@ def bench_grd(env_id: str, steps: int, warm: int) -> dict:
         nonlocal obs
         t = time.perf_counter()
         for _ in range(n):
-            a = agent.act(obs)
-            nxt, R, term, trunc, info = env.step(a)
-            buf.add(obs, a, nxt, term, info["dense_reward"])
-            if term or trunc:
-                buf.end_episode(R)
-                obs, _ = env.reset()
-            else:
-                obs = nxt
+            obs = step_into(env, buf, obs, agent.act(obs))
             update()
         return n / (time.perf_counter() - t)
 

@@ -31,7 +31,6 @@ import pickle
 import platform
 import zipfile
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 

@@ -1,9 +1,7 @@
-import io
 import os
 import pickle
 import subprocess
 import sys
-import zipfile
 
 import numpy as np
 import pytest
