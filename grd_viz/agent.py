@@ -33,20 +33,26 @@ class Agent:
         a = self.sac.actor.deterministic(x) if deterministic else self.sac.actor.sample(x)[0]
         return a[0].numpy()
 
+    @property
+    def has_reward_model(self) -> bool:
+        return self.redistributor.has_reward_model
+
     @torch.no_grad()
-    def predicted_reward(self, obs, act, next_obs) -> np.ndarray:
+    def predicted_reward(self, obs, act, next_obs) -> np.ndarray | None:
+        """r~ of the method's per-step reward model, or None for a method without one."""
         t = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float32)  # noqa: E731
-        return self.redistributor.reward(t(obs), t(act), t(next_obs)).numpy()
+        r = self.redistributor.reward(t(obs), t(act), t(next_obs))
+        return None if r is None else r.numpy()
 
     # ------------------------------------------------------------------ learning
     def update(self, buffer: ReplayBuffer, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         """One iteration of Algorithm 1's inner loop: the generative model, then SAC on r~."""
         cfg = self.cfg
         traj = buffer.sample_trajectories(cfg.num_trajectories, rng) if self.redistributor.uses_trajectories else None
-        trans = buffer.sample_transitions(cfg.batch_size, rng)
+        trans = buffer.sample_transitions(cfg.batch_size, rng, self.redistributor.complete_transitions)
         metrics = self.redistributor.update(traj, trans)
         self.refresh_policy_mask()
-        reward = self.redistributor.reward(trans.obs, trans.act, trans.next_obs)
+        reward = self.redistributor.train_reward(trans)
         metrics.update(self.sac.update(self.policy_obs(trans.obs), trans.act, reward,
                                        self.policy_obs(trans.next_obs), trans.done))
         metrics["reward/pred_mean"] = reward.mean()

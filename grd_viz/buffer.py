@@ -3,8 +3,8 @@
 Steps are stored in a ring of ``capacity`` rows (obs, action, next obs, terminated, dense reward).
 Each finished episode is recorded as (start row, length, return R). L_rew samples M whole
 episodes; L_dyn and SAC sample N transitions. When the ring wraps, the episodes whose rows are
-overwritten leave the table. The dense reward is stored for evaluation and drawing only: no
-sampling method returns it to the learner.
+overwritten leave the table. The dense reward is stored for evaluation and drawing, and for the
+``sac-dense`` oracle only: :class:`TransitionBatch` carries it, and no other method reads it.
 """
 
 from __future__ import annotations
@@ -24,6 +24,9 @@ class TransitionBatch:
     next_obs: torch.Tensor
     done: torch.Tensor          # terminated (not truncated): no bootstrap
     episode_return: torch.Tensor  # R of the transition's episode (NaN while it is unfinished)
+    delayed: torch.Tensor  # the delayed reward as the env gave it: R at an episode's last step, else 0
+    dense: torch.Tensor    # the dense reward: read by the sac-dense oracle only
+    return_range: tuple[float, float] = (0.0, 0.0)  # min and max R over the buffer's episodes
 
 
 @dataclass
@@ -79,11 +82,29 @@ class ReplayBuffer:
         self._cur_len = 0
 
     # ---------------------------------------------------------------- sampling
-    def sample_transitions(self, n: int, rng: np.random.Generator) -> TransitionBatch:
+    def sample_transitions(self, n: int, rng: np.random.Generator, complete_only: bool = False) -> TransitionBatch:
+        """N transitions uniformly from the filled rows; ``complete_only``: only rows of finished
+        episodes (IRCR needs each transition's return), redrawing the others."""
         idx = rng.integers(0, self.size, size=n)
-        ret = np.array([self.episodes.get(int(e), (0, 0, np.nan))[2] for e in self.ep_id[idx]], np.float32)
+        ep = [self.episodes.get(int(e)) for e in self.ep_id[idx]]
+        if complete_only:
+            if not self.episodes:
+                raise ValueError("no complete episode in the buffer yet")
+            for _ in range(1000):
+                bad = [j for j, e in enumerate(ep) if e is None]
+                if not bad:
+                    break
+                idx[bad] = rng.integers(0, self.size, size=len(bad))
+                for j in bad:
+                    ep[j] = self.episodes.get(int(self.ep_id[idx[j]]))
+        ret = np.array([np.nan if e is None else e[2] for e in ep], np.float32)
+        last = np.array([e is not None and (e[0] + e[1] - 1) % self.capacity == i for e, i in zip(ep, idx)])
+        delayed = np.where(last, ret, 0.0).astype(np.float32)
         t = torch.from_numpy
-        return TransitionBatch(t(self.obs[idx]), t(self.act[idx]), t(self.next_obs[idx]), t(self.done[idx]), t(ret))
+        r = self.episode_returns()
+        rr = (float(r.min()), float(r.max())) if len(r) else (0.0, 0.0)
+        return TransitionBatch(t(self.obs[idx]), t(self.act[idx]), t(self.next_obs[idx]), t(self.done[idx]), t(ret),
+                               t(delayed), t(self.dense[idx]), rr)
 
     def sample_trajectories(self, m: int, rng: np.random.Generator) -> TrajectoryBatch:
         keys = list(self.episodes)

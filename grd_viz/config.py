@@ -49,7 +49,7 @@ def default_sparsity(env_id: str) -> tuple[float, float, float, float, float]:
     return DEFAULT_SPARSITY
 
 
-METHODS = ("grd",)
+METHODS = ("grd", "rrd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense")
 
 
 @dataclass
@@ -64,7 +64,8 @@ class TrainConfig:
     max_episode_steps: int = 0
     """Episode cut (truncation); 0 keeps the env's registered limit (1000 for MuJoCo v5, as the paper)."""
     method: str = "grd"
-    """Reward-redistribution method (see grd_viz.redistribution). 'grd' is the paper's."""
+    """Reward-redistribution method: grd (the paper's), rrd, rrd-unbiased, ircr, sac-delayed (SAC on the
+    delayed reward: the floor), sac-dense (SAC on the dense reward: the oracle)."""
     seed: int = 0
     """Seed of torch, numpy and the environments; same seed + config = same checkpoint on the CPU."""
 
@@ -90,7 +91,9 @@ class TrainConfig:
     batch_size: int = 256
     """N: transitions per update for L_dyn and SAC (paper: 256)."""
     num_trajectories: int = 4
-    """M: whole episodes per update for L_rew (paper: 4)."""
+    """M: whole episodes per update for L_rew (paper: 4); RRD samples from as many."""
+    rrd_samples: int = 64
+    """K: steps sampled from each of the M episodes per RRD update (Ren et al.: 64)."""
 
     # --- networks and optimisation (Table A1, A3) -------------------------------------------------
     hidden: int = 256
@@ -152,7 +155,7 @@ class TrainConfig:
 
         need(self.method in METHODS, f"--method {self.method!r} is unknown; choose one of {', '.join(METHODS)}")
         for name in ("steps", "eval_every", "checkpoint_every", "log_every", "buffer_size",
-                     "batch_size", "num_trajectories", "hidden", "n_gaussians", "policy_horizon"):
+                     "batch_size", "num_trajectories", "rrd_samples", "hidden", "n_gaussians", "policy_horizon"):
             need(getattr(self, name) >= 1, f"--{name.replace('_', '-')} must be >= 1 (got {getattr(self, name)})")
         for name in ("warmup_steps", "eval_episodes", "max_episode_steps", "threads"):
             need(getattr(self, name) >= 0, f"--{name.replace('_', '-')} must be >= 0 (got {getattr(self, name)})")

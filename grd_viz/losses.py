@@ -30,6 +30,29 @@ def reward_loss(pred: torch.Tensor, valid: torch.Tensor, returns: torch.Tensor, 
     return loss, {"loss/rew": loss.detach()}
 
 
+def randomized_return_loss(pred: torch.Tensor, picked: torch.Tensor, returns: torch.Tensor,
+                           lengths: torch.Tensor, unbiased: bool = False):
+    """RRD's loss on K sampled steps per episode (Ren et al. 2022, Eq. 6 and its unbiased form).
+
+    pred (M, K) r^ on the sampled steps, picked (M, K) 1 for a real step (an episode shorter than K
+    gives all its T steps), returns (M,) R, lengths (M,) T. Per episode (R/T - mean_k r^_k)^2;
+    ``unbiased`` subtracts Var_k(r^) (1 - K/T) / K (sample variance, ddof 1), the variance of a
+    K-of-T mean drawn without replacement, so the expectation is the full-episode loss.
+    """
+    k = picked.sum(dim=1)
+    mean = (pred * picked).sum(dim=1) / k
+    per = (returns / lengths - mean) ** 2
+    metrics = {}
+    if unbiased:
+        var = (((pred - mean[:, None]) ** 2) * picked).sum(dim=1) / (k - 1).clamp(min=1)
+        correction = var * (1 - k / lengths) / k
+        per = per - correction
+        metrics["loss/rrd_var"] = correction.detach().mean()
+    loss = per.mean()
+    metrics["loss/rew"] = loss.detach()
+    return loss, metrics
+
+
 def dynamics_loss(logit_pi: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor, next_obs: torch.Tensor):
     """L_dyn: the MDN's negative log-likelihood of s_{t+1}, averaged over samples and dims."""
     nll = -MDNDynamics.log_prob(logit_pi, mean, log_std, next_obs).mean()

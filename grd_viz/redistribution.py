@@ -1,13 +1,19 @@
 """Reward redistribution: the one pluggable piece between the buffer and SAC.
 
 A :class:`Redistributor` turns delayed returns into a per-step reward for SAC. The training loop
-only ever calls the four methods below, so a baseline (IRCR, RRD, ...) is a new subclass
-registered in :data:`METHODS`, and the loop does not change.
+only ever calls the methods below, so a baseline is a subclass registered in :data:`METHODS`,
+and the loop does not change.
 
 - ``update(traj, trans)``: one gradient step of whatever it learns; returns its metrics.
-- ``reward(obs, act, next_obs)``: the redistributed reward r~ for a batch (no gradient).
+- ``train_reward(trans)``: the per-step reward SAC learns from, for a sampled batch.
+- ``reward(obs, act, next_obs)``: the redistributed reward r~ of a learned per-step model, for
+  any states (eval, replay, drawing); None for a method that has no such model (IRCR, SAC).
 - ``policy_mask()``: which state dims SAC sees (c^{s->pi}), or None for the whole state.
 - ``masks()``: the learned causal masks (logits, P(edge), greedy), or None for a method without.
+
+Methods (GRD-NOTES.md, appendix C.1): ``grd``; ``rrd`` and ``rrd-unbiased`` (Ren et al. 2022);
+``ircr`` (Gangwani et al. 2020); ``sac-delayed`` (SAC on the delayed reward as given: the floor)
+and ``sac-dense`` (SAC on the dense reward: the oracle, the only reader of the dense reward).
 """
 
 from __future__ import annotations
@@ -18,20 +24,25 @@ from torch import nn
 from .buffer import TrajectoryBatch, TransitionBatch
 from .causal import CausalStructure, compact_state
 from .config import TrainConfig
-from .losses import dynamics_loss, reward_loss, sparsity_loss
-from .networks import MDNDynamics, RewardModel
+from .losses import dynamics_loss, randomized_return_loss, reward_loss, sparsity_loss
+from .networks import MDNDynamics, RewardModel, mlp
 
 
 class Redistributor(nn.Module):
     """The interface. Subclasses hold their own networks and optimizer(s)."""
 
     name = "base"
-    uses_trajectories = True  # does update() need M whole episodes?
+    uses_trajectories = True    # does update() need M whole episodes?
+    complete_transitions = False  # must SAC's transitions come from finished episodes?
+    has_reward_model = True     # does reward() give a per-step r~ for any (s, a, s')?
 
     def update(self, traj: TrajectoryBatch | None, trans: TransitionBatch) -> dict[str, torch.Tensor]:
         raise NotImplementedError
 
-    def reward(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+    def train_reward(self, trans: TransitionBatch) -> torch.Tensor:
+        return self.reward(trans.obs, trans.act, trans.next_obs)
+
+    def reward(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor | None:
         raise NotImplementedError
 
     def policy_mask(self) -> torch.Tensor | None:
@@ -99,8 +110,109 @@ class GRD(Redistributor):
         return {"model": self.opt}
 
 
-#: method name -> class; the CLI's --method choices.
-METHODS: dict[str, type[Redistributor]] = {"grd": GRD}
+class RRD(Redistributor):
+    """Randomized Return Decomposition (Ren et al., ICLR 2022): a reward MLP on (s, a, s' - s).
+
+    Per update, K steps (``cfg.rrd_samples``, 64) drawn without replacement from each of M episodes;
+    mean r^ over them regressed onto R / T. ``unbiased`` subtracts the sampling variance of that
+    mean, Var(r^) (1 - K/T) / K, so the loss estimates the full-episode one without bias.
+    """
+
+    name = "rrd"
+    unbiased = False
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: TrainConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.net = mlp(obs_dim + act_dim + obs_dim, cfg.hidden, 1)
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, fused=True)
+
+    def _r(self, obs, act, next_obs):
+        return self.net(torch.cat([obs, act, next_obs - obs], dim=-1)).squeeze(-1)
+
+    def update(self, traj, trans):
+        k = min(self.cfg.rrd_samples, traj.valid.shape[1])
+        # K distinct valid steps per episode: the top-K of uniform keys, invalid steps keyed last
+        keys = torch.rand(traj.valid.shape).masked_fill(traj.valid == 0, -1.0)
+        idx = keys.topk(k, dim=1).indices                                        # (M, K)
+        take = lambda x: x.gather(1, idx[..., None].expand(-1, -1, x.shape[-1]))  # noqa: E731
+        picked = traj.valid.gather(1, idx)                                       # 0 where T < K
+        pred = self._r(take(traj.obs), take(traj.act), take(traj.next_obs))
+        loss, metrics = randomized_return_loss(pred, picked, traj.returns, traj.valid.sum(1), self.unbiased)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        return metrics
+
+    @torch.no_grad()
+    def reward(self, obs, act, next_obs):
+        return self._r(obs, act, next_obs)
+
+    def optimizers(self):
+        return {"model": self.opt}
+
+
+class RRDUnbiased(RRD):
+    name = "rrd-unbiased"
+    unbiased = True
+
+
+class IRCR(Redistributor):
+    """Iterative Relative Credit Refinement (Gangwani et al. 2020), as in the GRD/RRD code: every
+    transition's reward is its episode's return, min-max normalised over the buffer's episodes.
+    No learned model; SAC samples transitions of finished episodes only."""
+
+    name = "ircr"
+    uses_trajectories = False
+    complete_transitions = True
+    has_reward_model = False
+
+    def update(self, traj, trans):
+        return {}
+
+    def train_reward(self, trans):
+        lo, hi = trans.return_range
+        return (trans.episode_return - lo) / (hi - lo) if hi > lo else torch.zeros_like(trans.episode_return)
+
+    def reward(self, obs, act, next_obs):
+        return None
+
+
+class SACDelayed(Redistributor):
+    """The floor: SAC on the delayed reward as the env gives it (R at the last step, 0 before)."""
+
+    name = "sac-delayed"
+    uses_trajectories = False
+    has_reward_model = False
+
+    def update(self, traj, trans):
+        return {}
+
+    def train_reward(self, trans):
+        return trans.delayed
+
+    def reward(self, obs, act, next_obs):
+        return None
+
+
+class SACDense(SACDelayed):
+    """The oracle: SAC on the dense per-step reward, which no other method ever sees."""
+
+    name = "sac-dense"
+
+    def train_reward(self, trans):
+        return trans.dense
+
+
+def _no_args(cls):
+    return lambda obs_dim, act_dim, cfg: cls()
+
+
+#: method name -> constructor(obs_dim, act_dim, cfg); the CLI's --method choices.
+METHODS: dict[str, type[Redistributor]] = {
+    "grd": GRD, "rrd": RRD, "rrd-unbiased": RRDUnbiased,
+    "ircr": _no_args(IRCR), "sac-delayed": _no_args(SACDelayed), "sac-dense": _no_args(SACDense),
+}
 
 
 def make_redistributor(method: str, obs_dim: int, act_dim: int, cfg: TrainConfig) -> Redistributor:

@@ -129,10 +129,13 @@ def evaluate(agent: Agent, env, episodes: int, seed: int) -> dict[str, Any]:
         pred = agent.predicted_reward(np.array(o), np.array(a), np.array(o2))
         returns.append(float(np.sum(dense)))
         dense_all.append(np.array(dense)), pred_all.append(pred)
-    d, p = np.concatenate(dense_all), np.concatenate(pred_all)
-    return {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
-            "reward_corr": _pearson(p, d), "reward_mse": float(np.mean((p - d) ** 2)),
-            "pred_return": float(np.sum(p) / max(episodes, 1))}
+    out = {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
+           "reward_corr": math.nan, "reward_mse": math.nan, "pred_return": math.nan}
+    if agent.has_reward_model:  # methods without a per-step model have no r~ to compare
+        d, p = np.concatenate(dense_all), np.concatenate(pred_all)
+        out.update(reward_corr=_pearson(p, d), reward_mse=float(np.mean((p - d) ** 2)),
+                   pred_return=float(np.sum(p) / max(episodes, 1)))
+    return out
 
 
 @contextmanager

@@ -27,12 +27,28 @@ def test_trajectories_are_whole_padded_episodes():
         assert (tb.obs[j, L:] == 0).all()
 
 
-def test_transitions_never_carry_the_dense_reward_and_bootstrap_flags():
+def test_transitions_carry_bootstrap_flags_return_and_delayed_reward():
     buf = ReplayBuffer(10, 2, 1)
     buf.add(np.zeros(2), np.zeros(1), np.ones(2), True, 7.0)
     buf.end_episode(7.0)
     tb = buf.sample_transitions(4, np.random.default_rng(0))
-    assert not hasattr(tb, "dense") and tb.done.tolist() == [1.0] * 4 and tb.episode_return.tolist() == [7.0] * 4
+    assert tb.done.tolist() == [1.0] * 4 and tb.episode_return.tolist() == [7.0] * 4
+    assert tb.delayed.tolist() == [7.0] * 4  # the one step is the episode's last
+
+
+def test_delayed_reward_is_the_return_at_the_last_step_only_and_complete_only_skips_running_episodes():
+    buf = ReplayBuffer(100, 2, 1)
+    _fill(buf, [3, 5])                                     # rows 0-2 (R 3), 3-7 (R 5)
+    buf.add(np.full(2, 99.0), np.zeros(1), np.zeros(2), False, 0.0)  # row 8: a running episode
+    rng = np.random.default_rng(0)
+    tb = buf.sample_transitions(200, rng)
+    v = tb.obs[:, 0].numpy()
+    want = np.select([v == 2, v == 7], [3.0, 5.0], 0.0)   # last rows of the two episodes
+    np.testing.assert_array_equal(tb.delayed.numpy(), want)
+    assert np.isnan(tb.episode_return.numpy()[v == 99]).all() and (v == 99).any()
+    assert tb.return_range == (3.0, 5.0)
+    tc = buf.sample_transitions(200, rng, complete_only=True)
+    assert (tc.obs[:, 0] != 99).all() and not np.isnan(tc.episode_return.numpy()).any()
 
 
 def test_ring_wrap_drops_overwritten_episodes():
