@@ -64,6 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="CKPT", help="continue the run of this checkpoint (its config; "
                    "flags given here override it, e.g. a larger --steps)")
     _add_config_flags(p)
+    live = p.add_argument_group("live plots in Rerun (off unless a sink is given)")
+    _rerun_io().add_sink_args(live, prefix="rerun-")
+    live.add_argument("--rerun-frames-every", type=int, default=0, metavar="E",
+                      help="also render an eval episode every E evaluations (every 10th frame; 0: never)")
 
     p = sub.add_parser("info", help="print what a checkpoint holds")
     p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
@@ -85,6 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _rerun_io():
+    """The Rerun sink helpers, imported only when a command needs them."""
+    from . import rerun_io
+
+    return rerun_io
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from .trainer import Interrupted, train
 
@@ -99,12 +110,25 @@ def cmd_train(args: argparse.Namespace) -> int:
         cfg = TrainConfig.from_dict({**base, **given})
     else:
         cfg = TrainConfig(**given)
+    sink = _rerun_io().sink_from_args(args, prefix="rerun-")
+    if args.rerun_frames_every < 0:
+        raise GrdVizError(f"--rerun-frames-every must be >= 0 (got {args.rerun_frames_every})")
+    logger = None
+    if sink.kind != "none":
+        from .live import LiveLogger
+
+        logger = LiveLogger(sink, frames_every=args.rerun_frames_every)
     try:
-        path = train(cfg, resume=args.resume)
+        path = train(cfg, resume=args.resume, on_event=logger)
     except Interrupted as e:
         print(f"grd-viz: {e}", file=sys.stderr)
         return 130
+    finally:
+        if logger is not None:
+            logger.close()
     print(f"checkpoint: {path}")
+    if logger is not None and logger.opened is not None:
+        _rerun_io().wait_while_serving(logger.opened)
     return 0
 
 

@@ -9,7 +9,7 @@ import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
 from .causal import MASK_NAMES
-from .graph import MaskSet
+from .graph import MaskSet, node_positions  # noqa: F401  (node_positions: re-exported)
 
 KIND_STYLE = {
     "state": dict(symbol="circle", color="#4C78A8"),
@@ -18,7 +18,6 @@ KIND_STYLE = {
     "return": dict(symbol="star", color="#B279A2"),
 }
 LAGGED_COLOR, WITHIN_COLOR = "rgba(60,60,60,{a})", "rgba(228,87,86,{a})"
-REWARD_X_OFFSET = 0.35  # r@t sits right of its slice, so within-slice arrows are not vertical
 MAX_ANNOTATED_EDGES = 1500
 
 
@@ -28,24 +27,6 @@ def edge_width(p: float) -> float:
 
 def edge_opacity(p: float) -> float:
     return 0.25 + 0.75 * p
-
-
-def node_positions(g: nx.DiGraph) -> dict[str, tuple[float, float]]:
-    """Column = time slice; rows in a fixed order: state dims, then actions, then the reward."""
-    n_states = 1 + max([d["index"] for _, d in g.nodes(data=True) if d["kind"] == "state"], default=-1)
-    n_actions = 1 + max([d["index"] for _, d in g.nodes(data=True) if d["kind"] == "action"], default=-1)
-    pos = {}
-    for n, d in g.nodes(data=True):
-        t = d["slice"]
-        if d["kind"] == "state":
-            pos[n] = (float(t), -float(d["index"]))
-        elif d["kind"] == "action":
-            pos[n] = (float(t), -float(n_states + 0.5 + d["index"]))
-        elif d["kind"] == "reward":
-            pos[n] = (t + REWARD_X_OFFSET, -float(n_states + n_actions + 1.0))
-        else:  # the return, below the reward row so r@t -> R do not run through other r@t
-            pos[n] = (t + 0.5, -float(n_states + n_actions + 2.5))
-    return pos
 
 
 def _edge_hover(g, u, v, d) -> str:

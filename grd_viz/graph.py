@@ -224,6 +224,27 @@ def _target_label(ms: MaskSet, name: str, idx) -> str:
 
 
 # ------------------------------------------------------------------------------------- exports
+REWARD_X_OFFSET = 0.35  # r@t sits right of its slice, so within-slice arrows are not vertical
+
+
+def node_positions(g: nx.DiGraph) -> dict[str, tuple[float, float]]:
+    """Column = time slice; rows in a fixed order: state dims, then actions, then the reward."""
+    n_states = 1 + max([d["index"] for _, d in g.nodes(data=True) if d["kind"] == "state"], default=-1)
+    n_actions = 1 + max([d["index"] for _, d in g.nodes(data=True) if d["kind"] == "action"], default=-1)
+    pos = {}
+    for n, d in g.nodes(data=True):
+        t = d["slice"]
+        if d["kind"] == "state":
+            pos[n] = (float(t), -float(d["index"]))
+        elif d["kind"] == "action":
+            pos[n] = (float(t), -float(n_states + 0.5 + d["index"]))
+        elif d["kind"] == "reward":
+            pos[n] = (t + REWARD_X_OFFSET, -float(n_states + n_actions + 1.0))
+        else:  # the return, below the reward row so r@t -> R do not run through other r@t
+            pos[n] = (t + 0.5, -float(n_states + n_actions + 2.5))
+    return pos
+
+
 def write_graphml(g: nx.DiGraph, path: str | Path) -> None:
     nx.write_graphml(g, path)
 

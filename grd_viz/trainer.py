@@ -114,9 +114,14 @@ def _pearson(x: np.ndarray, y: np.ndarray) -> float:
     return c if math.isfinite(c) else float("nan")
 
 
+def _rounded(x) -> list[float]:
+    return [float(f"{v:.6g}") for v in np.asarray(x, np.float64).tolist()]
+
+
 def evaluate(agent: Agent, env, episodes: int, seed: int) -> dict[str, Any]:
     """Deterministic episodes: return under the dense reward, and how well r~ tracks it per step."""
     returns, dense_all, pred_all = [], [], []
+    curve: dict[str, list[float] | None] = {}
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
         o, a, o2, dense = [], [], [], []
@@ -129,8 +134,10 @@ def evaluate(agent: Agent, env, episodes: int, seed: int) -> dict[str, Any]:
         pred = agent.predicted_reward(np.array(o), np.array(a), np.array(o2))
         returns.append(float(np.sum(dense)))
         dense_all.append(np.array(dense)), pred_all.append(pred)
+        if ep == 0:  # Figure A1 of this evaluation: the first episode's two per-step rewards
+            curve = {"grounded": _rounded(dense), "redistributed": None if pred is None else _rounded(pred)}
     out = {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
-           "reward_corr": math.nan, "reward_mse": math.nan, "pred_return": math.nan}
+           "reward_corr": math.nan, "reward_mse": math.nan, "pred_return": math.nan, "curve": curve}
     if agent.has_reward_model:  # methods without a per-step model have no r~ to compare
         d, p = np.concatenate(dense_all), np.concatenate(pred_all)
         out.update(reward_corr=_pearson(p, d), reward_mse=float(np.mean((p - d) ** 2)),
@@ -210,11 +217,12 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
     metrics = MetricsLog(run_dir / "metrics.jsonl", keep_until=step if resume is not None else None)
     refill_until = step + cfg.warmup_steps if resume is not None and buffer.size == 0 else cfg.warmup_steps
 
-    def emit(kind: str, record: dict[str, Any]) -> None:
+    def emit(kind: str, record: dict[str, Any], extra: dict[str, Any] | None = None) -> None:
+        """A metrics.jsonl line; ``on_event`` also gets ``extra`` (live objects, not written)."""
         record = {"kind": kind, "step": step, **record}
         metrics.write(record)
         if on_event is not None:
-            on_event(kind, record)
+            on_event(kind, {**record, **(extra or {})})
 
     def write_checkpoint() -> None:
         if cfg.save_buffer:
@@ -246,6 +254,9 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
     n_sum = 0
     t_log, s_log = time.perf_counter(), step
     obs = reset_env()
+    if on_event is not None:  # not a metrics line: what a live viewer needs to lay itself out
+        on_event("start", {"kind": "start", "step": step, "spec": spec, "config": cfg, "run_dir": str(run_dir),
+                           "resumed": resume is not None, "agent": agent})
     last_eval = history.eval_return[-1] if history.eval_return else float("nan")
     try:
         with _graceful_stop():
@@ -301,7 +312,10 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
                     history.append(step, ev, masks["probs"] if masks is not None else None)
                     last_eval = ev["eval_return"]
                     best_return = max(best_return, last_eval)
-                    emit("eval", ev)
+                    if masks is not None:
+                        ev["p_edge"] = {k: _rounded(masks["probs"][k]) for k in ("s2r", "a2r")}
+                        ev["kept"] = {k: int(v.sum()) for k, v in masks["greedy"].items()}
+                    emit("eval", ev, {"masks": masks, "agent": agent})
                 if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                     write_checkpoint()
                 bar.update(1)
@@ -309,10 +323,14 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
         bar.close()
         write_checkpoint()
         metrics.close()
+        if on_event is not None:
+            on_event("end", {"kind": "end", "step": step, "interrupted": True})
         raise Interrupted(ckpt_path, step) from None
     finally:
         bar.close()
         env.close()
         eval_env.close()
     metrics.close()
+    if on_event is not None:
+        on_event("end", {"kind": "end", "step": step, "interrupted": False})
     return ckpt_path

@@ -1,0 +1,225 @@
+"""Rerun plumbing shared by ``grd-viz replay`` and ``grd-viz train --rerun-*``: the four sinks of
+Rerun's examples (save / spawn / serve / connect), with clear errors instead of hangs, and the
+causal graph as GraphNodes / GraphEdges. Only this module, :mod:`grd_viz.live` and
+:mod:`grd_viz.replay` import rerun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import urlparse
+
+# Rerun's Rust side logs gRPC retries to stderr; grd-viz reports a lost viewer once, itself.
+os.environ.setdefault("RUST_LOG", "error,re_grpc_client=off,re_sdk=off")
+
+import networkx as nx  # noqa: E402
+import rerun as rr  # noqa: E402
+
+from .errors import GrdVizError  # noqa: E402
+from .graph import node_positions  # noqa: E402
+
+DEFAULT_GRPC_PORT = 9876
+DEFAULT_WEB_PORT = 9090
+GRAPH_SCALE = 120.0  # graph-view units per time slice / row
+
+
+@dataclass
+class Sink:
+    """Where a recording goes. ``kind``: save | spawn | serve | connect | none."""
+
+    kind: str
+    path: str | None = None       # save
+    url: str | None = None        # connect
+    bind: str = "127.0.0.1"       # serve
+    port: int = DEFAULT_GRPC_PORT  # serve / spawn: the gRPC port
+    web_port: int = DEFAULT_WEB_PORT
+
+    def describe(self) -> str:
+        return {"save": f"saving to {self.path}", "spawn": f"viewer spawned on port {self.port}",
+                "serve": f"serving on {self.bind}:{self.port} (web viewer on port {self.web_port})",
+                "connect": f"streaming to {self.url}", "none": "no sink"}[self.kind]
+
+
+def has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or sys.platform in ("darwin", "win32")
+
+
+def add_sink_args(p: argparse.ArgumentParser, prefix: str = "", default_save: str | None = None) -> None:
+    """``--save/--spawn/--serve/--connect`` (with ``prefix``, e.g. ``--rerun-save``), as Rerun's
+    examples. ``default_save``: the file used when no sink is given on a machine without a display."""
+    d = prefix.replace("-", "_")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(f"--{prefix}save", dest=f"{d}save", metavar="RRD",
+                   help="write the recording to this .rrd file" + (f" (default here, with no display: {default_save})"
+                                                                    if default_save else ""))
+    g.add_argument(f"--{prefix}spawn", dest=f"{d}spawn", action="store_true", help="spawn a Rerun viewer and stream to it")
+    g.add_argument(f"--{prefix}serve", dest=f"{d}serve", action="store_true",
+                   help="serve gRPC plus the web viewer (see --bind, --port, --web-port)")
+    g.add_argument(f"--{prefix}connect", dest=f"{d}connect", nargs="?", metavar="URL",
+                   const=f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy",
+                   help=f"stream to a running viewer (default rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy)")
+    if not any(a.dest == "bind" for a in p._actions):
+        p.add_argument("--bind", default="127.0.0.1", help="address --serve binds to (default 127.0.0.1)")
+        p.add_argument("--port", type=int, default=DEFAULT_GRPC_PORT, help="gRPC port of --serve / --spawn")
+        p.add_argument("--web-port", type=int, default=DEFAULT_WEB_PORT, help="web viewer port of --serve")
+
+
+def sink_from_args(args: argparse.Namespace, prefix: str = "", default_save: str | None = None) -> Sink:
+    d = prefix.replace("-", "_")
+    common = {"bind": args.bind, "port": args.port, "web_port": args.web_port}
+    if getattr(args, f"{d}save"):
+        return Sink("save", path=getattr(args, f"{d}save"), **common)
+    if getattr(args, f"{d}spawn"):
+        return Sink("spawn", **common)
+    if getattr(args, f"{d}serve"):
+        return Sink("serve", **common)
+    if getattr(args, f"{d}connect"):
+        return Sink("connect", url=getattr(args, f"{d}connect"), **common)
+    if default_save is None:
+        return Sink("none", **common)
+    return Sink("spawn", **common) if has_display() else Sink("save", path=default_save, **common)
+
+
+def _answers(host: str, port: int, timeout: float = 2.0) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def _wait_listening(host: str, port: int, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if _answers(host, port, 0.5):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def _rerun_binary() -> str:
+    try:
+        import rerun_cli
+
+        exe = Path(rerun_cli.__file__).parent / "rerun"
+        if exe.exists():
+            return str(exe)
+    except ImportError:
+        pass
+    exe = shutil.which("rerun")
+    if exe is None:
+        raise GrdVizError("the Rerun viewer binary is not installed (pip install rerun-sdk); use --save instead")
+    return exe
+
+
+class Opened:
+    """An open sink; ``close()`` flushes (bounded) and stops a server grd-viz started."""
+
+    def __init__(self, rec: rr.RecordingStream, sink: Sink, server: subprocess.Popen | None = None,
+                 viewer_url: str | None = None):
+        self.rec, self.sink, self.server, self.viewer_url = rec, sink, server, viewer_url
+
+    def flush(self, timeout: float = 10.0) -> None:
+        self.rec.flush(timeout_sec=timeout)
+
+    def close(self, timeout: float = 10.0) -> str | None:
+        """Flush and disconnect; returns an error text if the flush failed (the data may be lost)."""
+        err = None
+        try:
+            self.rec.flush(timeout_sec=timeout)
+        except RuntimeError as e:
+            err = str(e).splitlines()[0]
+        self.rec.disconnect()
+        return err
+
+    def stop_server(self) -> None:
+        if self.server is not None and self.server.poll() is None:
+            self.server.terminate()
+            try:
+                self.server.wait(5)
+            except subprocess.TimeoutExpired:
+                self.server.kill()
+
+
+def open_sink(rec: rr.RecordingStream, sink: Sink, blueprint=None) -> Opened:
+    """Attach ``rec`` to ``sink``; every failure a one-line GrdVizError (never a hang)."""
+    if sink.kind == "save":
+        path = Path(sink.path)
+        if path.suffix.lower() != ".rrd":
+            raise GrdVizError(f"{path}: a Rerun recording is written as .rrd")
+        if not path.parent.exists():
+            raise GrdVizError(f"{path}: folder {path.parent} does not exist")
+        rec.save(path, default_blueprint=blueprint)
+        return Opened(rec, sink)
+    if sink.kind == "connect":
+        u = urlparse(sink.url.replace("rerun+", "", 1))
+        if u.scheme not in ("http", "https") or not u.hostname:
+            raise GrdVizError(f"--connect {sink.url!r} is not a Rerun URL like rerun+http://127.0.0.1:9876/proxy")
+        port = u.port or (443 if u.scheme == "https" else 80)
+        if not _answers(u.hostname, port):
+            raise GrdVizError(f"nothing answers at {sink.url}: start a viewer there (`rerun`), or use --save")
+        rec.connect_grpc(sink.url, default_blueprint=blueprint)
+        return Opened(rec, sink)
+    if sink.kind == "spawn":
+        if not has_display():
+            raise GrdVizError("no display to spawn a viewer on: use --save FILE.rrd, --serve or --connect")
+        rec.spawn(port=sink.port, default_blueprint=blueprint)
+        return Opened(rec, sink)
+    if sink.kind == "serve":
+        for port in (sink.port, sink.web_port):
+            if _answers(sink.bind if sink.bind not in ("0.0.0.0", "::") else "127.0.0.1", port, 0.5):
+                raise GrdVizError(f"port {port} on {sink.bind} is in use: pick others with --port / --web-port")
+        # Rerun's own serve_grpc binds every interface; its CLI honours --bind, so run that.
+        server = subprocess.Popen([_rerun_binary(), "--serve-web", "--bind", sink.bind, "--port", str(sink.port),
+                                   "--web-viewer-port", str(sink.web_port)],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        host = "127.0.0.1" if sink.bind in ("0.0.0.0", "::") else sink.bind
+        if not _wait_listening(host, sink.port, 20.0):
+            server.kill()
+            raise GrdVizError(f"the Rerun server did not start on {sink.bind}:{sink.port}")
+        url = f"rerun+http://{host}:{sink.port}/proxy"
+        rec.connect_grpc(url, default_blueprint=blueprint)
+        viewer = f"http://{host}:{sink.web_port}/?url={url.replace(':', '%3A').replace('/', '%2F')}"
+        return Opened(rec, sink, server, viewer)
+    raise GrdVizError(f"unknown sink {sink.kind!r}")
+
+
+def wait_while_serving(opened: Opened) -> None:
+    """After a job with --serve: keep the server up for the viewer until Ctrl-C (Rerun's convention)."""
+    if opened.server is None:
+        return
+    print(f"serving the recording at {opened.viewer_url}  (Ctrl-C to stop)", file=sys.stderr)
+    try:
+        while opened.server.poll() is None:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        opened.stop_server()
+
+
+# ---------------------------------------------------------------------------------------- graph
+def graph_archetypes(g: nx.DiGraph) -> tuple[rr.GraphNodes, rr.GraphEdges]:
+    """A causal graph (grd_viz.graph) as Rerun's GraphNodes / GraphEdges, positions pinned in
+    time-slice columns (state rows, then actions, then the reward), as in the plotly DAG."""
+    pos = node_positions(g)
+    ids = list(g.nodes)
+    colors = {"state": (76, 120, 168), "action": (84, 162, 75), "reward": (228, 87, 86), "return": (178, 121, 162)}
+    nodes = rr.GraphNodes(
+        node_ids=ids,
+        labels=[f"{g.nodes[n]['label']} @t{g.nodes[n]['slice']}" if g.nodes[n]["kind"] != "return" else "R" for n in ids],
+        positions=[(pos[n][0] * GRAPH_SCALE * 3, -pos[n][1] * GRAPH_SCALE / 3) for n in ids],
+        colors=[colors[g.nodes[n]["kind"]] for n in ids],
+        radii=[6.0 if g.nodes[n].get("reward_parent") or g.nodes[n].get("compact") else 4.0 for n in ids],
+        show_labels=True,
+    )
+    edges = rr.GraphEdges(edges=[(u, v) for u, v in g.edges], graph_type="directed")
+    return nodes, edges
