@@ -13,8 +13,9 @@ import sys
 import typing
 from pathlib import Path
 
+from . import sinks
 from .config import TrainConfig, field_docs
-from .errors import GrdVizError
+from .errors import GrdVizError, NoFramesError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -65,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "flags given here override it, e.g. a larger --steps)")
     _add_config_flags(p)
     live = p.add_argument_group("live plots in Rerun (off unless a sink is given)")
-    _rerun_io().add_sink_args(live, prefix="rerun-")
+    sinks.add_sink_args(live, prefix="rerun-")
     live.add_argument("--rerun-frames-every", type=int, default=0, metavar="E",
                       help="also render an eval episode every E evaluations (every 10th frame; 0: never)")
 
@@ -86,11 +87,132 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which masks to draw: s2r a2r s2s a2s (default: all)")
     p.add_argument("--summary", action="store_true", help="the rolled-up graph (one node per variable) instead")
     p.add_argument("--return-node", action="store_true", help="add the return R with an edge from every r_t")
+
+    p = sub.add_parser("replay", help="roll a policy out and stream rewards and frames to Rerun",
+                       description="Roll the checkpoint's policy out and stream, per step, the grounded and the "
+                                   "redistributed reward beside the rendered frame to Rerun (Figure A1, alive).")
+    p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
+    sinks.add_sink_args(p, default_save="replay.rrd")
+    p.add_argument("--episodes", type=int, default=1, help="episodes to replay (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode's reset; episode k uses seed+k")
+    p.add_argument("--width", type=int, default=320, help="frame width (default 320)")
+    p.add_argument("--height", type=int, default=240, help="frame height (default 240)")
+    p.add_argument("--render-every", type=int, default=1, metavar="K", help="render every K-th step (default 1)")
+    p.add_argument("--no-render", action="store_true", help="log no frames (rewards and states only)")
+    p.add_argument("--scene3d", action="store_true", help="log the MuJoCo scene in 3D (geoms once, body poses "
+                   "per step) instead of rendering images")
+    p.add_argument("--max-steps", type=int, default=0, help="cut each episode after this many steps (0: the env's)")
+    p.add_argument("--no-contributions", action="store_true", help="skip the gradient x input attribution")
+    p.add_argument("--jpeg-quality", type=int, default=30, help="JPEG quality of the frames (default 30: about "
+                   "7.5 KB a 320x240 MuJoCo frame)")
+    p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
+                   help="also log the redistributed reward of these checkpoints (same env) on the same episodes")
+    p.add_argument("--env", default=None, help="replay on this env id instead of the checkpoint's (spaces checked)")
+
+    p = sub.add_parser("figure", help="Figure A1: redistributed vs grounded reward along one episode",
+                       description="Write Figure A1 of the paper for one deterministic episode: the redistributed "
+                                   "reward beside the grounded one (.html, or .json for the data).")
+    p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
+    p.add_argument("-o", "--output", default="figure_a1.html", help="output file: .html or .json (the data)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the episode's reset (default 0)")
+    p.add_argument("--max-steps", type=int, default=0, help="cut the episode after this many steps (0: the env's)")
+    p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
+                   help="add the redistributed reward of these checkpoints (same env)")
     return parser
 
 
+def _checkpoint_arg(path):
+    from .checkpoint import load_checkpoint
+
+    if path is None:
+        from .shipped import default_checkpoint
+
+        path = default_checkpoint()
+    return load_checkpoint(path)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    rio = _rerun_io()
+    from .replay import ReplayOptions, blueprint, open_replay_env, replay
+
+    opts = ReplayOptions(episodes=args.episodes, seed=args.seed, width=args.width, height=args.height,
+                         render_every=args.render_every, render=not args.no_render, scene3d=args.scene3d,
+                         max_steps=args.max_steps, contributions=not args.no_contributions,
+                         jpeg_quality=args.jpeg_quality, env_id=args.env)
+    opts.check()
+    ckpt = _checkpoint_arg(args.checkpoint)
+    compare = [_checkpoint_arg(c) for c in args.compare]
+    sink = sinks.sink_from_args(args, default_save="replay.rrd")
+    try:  # every env / renderer problem before anything is written
+        env = open_replay_env(ckpt, opts)
+    except NoFramesError as e:
+        if args.render_every != 1 or args.width != 320 or args.height != 240:
+            raise  # frames were asked for explicitly
+        print(f"grd-viz: {ckpt.env.id if args.env is None else args.env} renders no frames; replaying rewards "
+              f"and states only", file=sys.stderr)
+        opts.render = False
+        env = open_replay_env(ckpt, opts)
+    import rerun as rr
+
+    rec = rr.RecordingStream("grd-viz-replay")
+    try:
+        opened = rio.open_sink(rec, sink, blueprint(ckpt, opts))
+    except GrdVizError:
+        env.close()
+        raise
+    print(f"grd-viz: replaying {ckpt.path} ({ckpt.env.id}, {ckpt.method}, step {ckpt.step}); {sink.describe()}",
+          file=sys.stderr)
+    try:
+        replay(ckpt, rec, opts, compare, env=env)
+    finally:
+        err = opened.close()
+    if err:
+        raise GrdVizError(f"the recording did not reach its sink: {err}")
+    if sink.kind == "save":
+        print(f"{sink.path}: open it with `rerun {sink.path}`")
+    rio.wait_while_serving(opened)
+    return 0
+
+
+def cmd_figure(args: argparse.Namespace) -> int:
+    from .rollout import episode
+
+    out = Path(args.output)
+    ext = out.suffix.lower()
+    if ext in (".png", ".svg", ".pdf"):
+        raise GrdVizError(f"{out}: static images are not offered yet (plotly's export needs kaleido and a "
+                          f"Chromium); write .html and use its camera button, or .json for the data")
+    if ext not in (".html", ".json"):
+        raise GrdVizError(f"{out}: unknown output type {ext or '(none)'!r}; use .html or .json")
+    if not out.parent.exists():
+        raise GrdVizError(f"{out}: folder {out.parent} does not exist")
+    if args.max_steps < 0:
+        raise GrdVizError(f"--max-steps must be >= 0 (got {args.max_steps})")
+    ckpt = _checkpoint_arg(args.checkpoint)
+    compare = [_checkpoint_arg(c) for c in args.compare]
+    data = episode(ckpt, args.seed, args.max_steps)
+    others = {}
+    for o in compare:
+        if (o.env.obs_dim, o.env.act_dim) != (ckpt.env.obs_dim, ckpt.env.act_dim):
+            raise GrdVizError(f"--compare {o.path}: trained on {o.env.id!r}, not on {ckpt.env.id!r}")
+        p = o.agent().predicted_reward(data.obs, data.action, data.next_obs)
+        if p is not None:
+            others[f"{o.method} (seed {o.config.seed})"] = p.astype(float).tolist()
+    if ext == ".json":
+        out.write_text(json.dumps({"checkpoint": str(ckpt.path), "env": ckpt.env.id, "method": ckpt.method,
+                                   "step": ckpt.step, **data.to_dict(), "compare": others}))
+    else:
+        from .figures import figure_a1
+
+        figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others).write_html(
+            out, include_plotlyjs=True, full_html=True)
+    print(data.summary.line())
+    print(f"{out}: written")
+    return 0
+
+
 def _rerun_io():
-    """The Rerun sink helpers, imported only when a command needs them."""
+    """Rerun itself (slow to import), only when a command logs."""
     from . import rerun_io
 
     return rerun_io
@@ -110,7 +232,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         cfg = TrainConfig.from_dict({**base, **given})
     else:
         cfg = TrainConfig(**given)
-    sink = _rerun_io().sink_from_args(args, prefix="rerun-")
+    sink = sinks.sink_from_args(args, prefix="rerun-")
     if args.rerun_frames_every < 0:
         raise GrdVizError(f"--rerun-frames-every must be >= 0 (got {args.rerun_frames_every})")
     logger = None
@@ -232,7 +354,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return {"train": cmd_train, "info": cmd_info, "graph": cmd_graph}[args.command](args)
+        return {"train": cmd_train, "info": cmd_info, "graph": cmd_graph, "replay": cmd_replay,
+                "figure": cmd_figure}[args.command](args)
     except GrdVizError as e:
         print(f"grd-viz: error: {e}", file=sys.stderr)
         return 2

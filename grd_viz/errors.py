@@ -7,3 +7,7 @@ class GrdVizError(Exception):
 
 class CheckpointError(GrdVizError):
     """A file that cannot be used as a grd-viz checkpoint. The message names the file and why."""
+
+
+class NoFramesError(GrdVizError):
+    """The env renders no rgb frames (a non-MuJoCo env): a replay can go on without them."""

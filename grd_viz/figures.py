@@ -146,3 +146,24 @@ def diff_figure(diff: dict, title: str = "graph diff (b − a)") -> go.Figure:
     fig.update_layout(title=title, xaxis_title="Δ P(edge)", yaxis=dict(autorange="reversed"),
                       height=max(300, 22 * len(rows) + 120))
     return fig
+
+
+def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = None) -> go.Figure:
+    """The paper's Figure A1 for one episode (:class:`grd_viz.rollout.EpisodeData`): the
+    redistributed reward r~_t beside the grounded r_t, with the episode's figures in the title."""
+    t = np.arange(len(data.grounded))
+    fig = go.Figure()
+    fig.add_trace(go.Scatter(x=t, y=data.grounded, name="grounded r_t (env, dense)", line={"color": "#6e6e6e"}))
+    if data.redistributed is not None:
+        fig.add_trace(go.Scatter(x=t, y=data.redistributed, name="redistributed r~_t", line={"color": "#E45756"}))
+    for name, values in (others or {}).items():
+        fig.add_trace(go.Scatter(x=t, y=values, name=f"redistributed: {name}", line={"dash": "dot"}))
+    s = data.summary
+    sub = f"return {s.grounded_return:.1f}"
+    if data.redistributed is not None:
+        sub += f" · sum r~ {s.redistributed_return:.1f} · corr {s.corr:.3f} · mse {s.mse:.3g}"
+    else:
+        sub += " · this method has no per-step reward model"
+    fig.update_layout(title=f"{title}<br><sup>seed {data.seed} · {sub}</sup>", xaxis_title="step t",
+                      yaxis_title="reward", template="plotly_white", legend={"orientation": "h", "y": -0.2})
+    return fig

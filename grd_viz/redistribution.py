@@ -45,6 +45,10 @@ class Redistributor(nn.Module):
     def reward(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor | None:
         raise NotImplementedError
 
+    def score(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        """``reward`` with gradients (methods with a reward model only)."""
+        raise NotImplementedError(f"{self.name} has no per-step reward model")
+
     def policy_mask(self) -> torch.Tensor | None:
         return None
 
@@ -89,10 +93,14 @@ class GRD(Redistributor):
         self.opt.step()
         return {**m_rew, **m_dyn, **m_sp}
 
-    @torch.no_grad()
-    def reward(self, obs, act, next_obs):
+    def score(self, obs, act, next_obs):
+        """r~ under the greedy masks, differentiable in its inputs (for attributions)."""
         g = self.causal.greedy()
         return self.reward_model(obs, act, g["s2r"], g["a2r"])
+
+    @torch.no_grad()
+    def reward(self, obs, act, next_obs):
+        return self.score(obs, act, next_obs)
 
     @torch.no_grad()
     def policy_mask(self):
@@ -129,6 +137,9 @@ class RRD(Redistributor):
 
     def _r(self, obs, act, next_obs):
         return self.net(torch.cat([obs, act, next_obs - obs], dim=-1)).squeeze(-1)
+
+    def score(self, obs, act, next_obs):
+        return self._r(obs, act, next_obs)
 
     def update(self, traj, trans):
         k = min(self.cfg.rrd_samples, traj.valid.shape[1])

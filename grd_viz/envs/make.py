@@ -64,6 +64,9 @@ def make_env(env_id: str, kwargs: dict[str, Any] | None = None, max_episode_step
     except TypeError as e:
         raise GrdVizError(f"environment {env_id!r} refused its arguments {kwargs}: {e}") from None
     except Exception as e:  # a broken env constructor: name it, do not dump its traceback
+        if "MUJOCO_GL" in str(e):
+            raise GrdVizError(f"MuJoCo cannot start its renderer ({str(e).splitlines()[0]}): set MUJOCO_GL=egl "
+                              f"(or osmesa) for offscreen rendering, or unset it") from None
         raise GrdVizError(f"environment {env_id!r} failed to start: {type(e).__name__}: {e}") from None
     if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
         env.close()

@@ -1,0 +1,346 @@
+"""``grd-viz replay``: a trained policy rolled out, every step streamed to Rerun beside the
+offscreen-rendered MuJoCo frame: the paper's Figure A1, alive.
+
+Timelines: ``step`` (global over the replay, so episodes never overwrite each other) and
+``episode_step``. Entities (``<k>`` = episode index):
+
+``camera``                              the rendered frame, JPEG
+``reward/ep<k>/grounded``               the env's dense reward r_t
+``reward/ep<k>/redistributed``          phi_rew(greedy masks) r~_t (and ``redistributed_<name>``
+                                        for each ``--compare`` checkpoint with a reward model)
+``return/ep<k>/{grounded,redistributed}``  their running sums; ``return/ep<k>/delayed`` the
+                                        delayed return R at the episode's last step
+``parents/ep<k>/<i>``                   the reward-parent state dims, labelled
+``action/ep<k>/<j>``                    the actions, labelled
+``contribution/ep<k>/<name>``           gradient x input of r~ per reward parent
+``summary``                             per-episode return, sum r~, corr, mse (timeline ``episode``)
+``graph``                               the learned causal graph (static)
+``scene/...``                           with ``--scene3d``: geoms once, body poses per step
+
+Scalars are sent in columns every ``CHUNK`` steps (cheap); frames are logged as they render.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .checkpoint import Checkpoint, load_checkpoint
+from .errors import GrdVizError
+from .rerun_io import graph_archetypes
+from .rollout import EpisodeSummary, attributions, open_env, reward_parents, single_thread, steps, summarize
+
+import rerun as rr  # noqa: E402, I001  (after rerun_io set the log level)
+import rerun.blueprint as rrb  # noqa: E402
+
+CHUNK = 50
+
+
+@dataclass
+class ReplayOptions:
+    episodes: int = 1
+    seed: int = 0
+    width: int = 320
+    height: int = 240
+    render_every: int = 1     # render every K-th step
+    render: bool = True
+    scene3d: bool = False
+    max_steps: int = 0        # 0: the env's episode limit
+    contributions: bool = True
+    jpeg_quality: int = 30  # MuJoCo frames (a checkered floor) stay clear; ~7.5 KB per 320x240 frame
+    env_id: str | None = None  # replay on another env id (checked against the checkpoint's spaces)
+
+    def check(self) -> None:
+        for name in ("episodes", "width", "height", "render_every"):
+            if getattr(self, name) < 1:
+                raise GrdVizError(f"--{name.replace('_', '-')} must be >= 1 (got {getattr(self, name)})")
+        if self.max_steps < 0:
+            raise GrdVizError(f"--max-steps must be >= 0 (got {self.max_steps})")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise GrdVizError(f"--jpeg-quality must be in 1..100 (got {self.jpeg_quality})")
+
+
+def encode_jpeg(frame: np.ndarray, quality: int) -> bytes:
+    """Baseline JPEG with optimised Huffman tables (about 15% smaller than without, same pixels)."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(frame)).save(buf, format="JPEG", quality=quality, optimize=True)
+    return buf.getvalue()
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in text)
+
+
+def blueprint(ckpt: Checkpoint, opts: ReplayOptions) -> rrb.Blueprint:
+    """Camera (or the 3D scene), both rewards on one plot, the reward parents, and the graph."""
+    view = (rrb.Spatial3DView(name="Scene", origin="/scene") if opts.scene3d or not opts.render
+            else rrb.Spatial2DView(name="Camera", origin="/camera"))
+    right = [rrb.TimeSeriesView(name="Reward: grounded r_t vs redistributed r~_t", origin="/reward"),
+             rrb.TimeSeriesView(name="Reward parents (state dims that cause r_t)", origin="/parents")]
+    tabs = rrb.Tabs(
+        rrb.TimeSeriesView(name="Running sums and the delayed return", origin="/return"),
+        rrb.TimeSeriesView(name="Contribution to r~ (gradient x input)", origin="/contribution"),
+        rrb.TimeSeriesView(name="Actions", origin="/action"),
+        rrb.TimeSeriesView(name="Episode summaries", origin="/summary"),
+    )
+    left = [view]
+    if ckpt.masks is not None:
+        left.append(rrb.GraphView(name="Learned causal graph", origin="/graph"))
+    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right, tabs)), collapse_panels=True)
+
+
+class _Columns:
+    """Per-step scalars buffered and sent as columns (one send per entity per chunk)."""
+
+    def __init__(self, rec: rr.RecordingStream):
+        self.rec = rec
+        self.t_global: list[int] = []
+        self.t_episode: list[int] = []
+        self.data: dict[str, list] = {}
+
+    def add(self, g: int, t: int, values: dict[str, float | np.ndarray]) -> None:
+        self.t_global.append(g)
+        self.t_episode.append(t)
+        for k, v in values.items():
+            self.data.setdefault(k, []).append(v)
+
+    def flush(self) -> None:
+        if not self.t_global:
+            return
+        idx = [rr.TimeColumn("step", sequence=self.t_global), rr.TimeColumn("episode_step", sequence=self.t_episode)]
+        for ent, vals in self.data.items():
+            arr = np.asarray(vals, np.float64)
+            if arr.ndim == 1:
+                cols = rr.Scalars.columns(scalars=arr)
+            else:  # a vector per step: one scalar batch per row
+                cols = rr.Scalars.columns(scalars=arr.reshape(-1)).partition([arr.shape[1]] * arr.shape[0])
+            self.rec.send_columns(ent, indexes=idx, columns=cols)
+        self.t_global, self.t_episode, self.data = [], [], {}
+
+
+class _Scene:
+    """MuJoCo geoms logged once (static), body poses per step as Transform3D columns."""
+
+    def __init__(self, rec: rr.RecordingStream, env):
+        import mujoco
+
+        self.rec, self.mujoco = rec, mujoco
+        u = env.unwrapped
+        self.model, self.data = u.model, u.data
+        m = self.model
+        self.bodies = sorted({int(b) for b in m.geom_bodyid})
+        self.poses: dict[int, tuple[list, list]] = {b: ([], []) for b in self.bodies}
+        self.times: list[int] = []
+        self._log_geoms()
+
+    def _body_path(self, b: int) -> str:
+        name = self.mujoco.mj_id2name(self.model, self.mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}"
+        return f"scene/{_slug(name)}"
+
+    def _log_geoms(self) -> None:
+        m, mj = self.model, self.mujoco
+        T = mj.mjtGeom
+        for g in range(m.ngeom):
+            b = int(m.geom_bodyid[g])
+            path = f"{self._body_path(b)}/{_slug(mj.mj_id2name(m, mj.mjtObj.mjOBJ_GEOM, g) or f'geom{g}')}"
+            size, typ = m.geom_size[g], int(m.geom_type[g])
+            rgba = (np.clip(m.geom_rgba[g], 0, 1) * 255).astype(np.uint8)
+            pos, q = m.geom_pos[g], m.geom_quat[g]
+            self.rec.log(path, rr.Transform3D(translation=pos, quaternion=rr.Quaternion(xyzw=[q[1], q[2], q[3], q[0]])),
+                         static=True)
+            if typ == T.mjGEOM_CAPSULE:
+                arch = rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[[0, 0, -size[1]]], colors=[rgba])
+            elif typ == T.mjGEOM_CYLINDER:
+                arch = rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=[rgba])
+            elif typ == T.mjGEOM_SPHERE:
+                arch = rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=[rgba], fill_mode="solid")
+            elif typ == T.mjGEOM_ELLIPSOID:
+                arch = rr.Ellipsoids3D(half_sizes=[size], colors=[rgba], fill_mode="solid")
+            elif typ == T.mjGEOM_BOX:
+                arch = rr.Boxes3D(half_sizes=[size], colors=[rgba], fill_mode="solid")
+            elif typ == T.mjGEOM_PLANE:
+                hx, hy = (size[0] or 20.0), (size[1] or 20.0)
+                arch = rr.Boxes3D(half_sizes=[[hx, hy, 0.001]], colors=[[200, 200, 200, 255]], fill_mode="solid")
+            elif typ == T.mjGEOM_MESH:
+                mid = int(m.geom_dataid[g])
+                v0, nv = int(m.mesh_vertadr[mid]), int(m.mesh_vertnum[mid])
+                f0, nf = int(m.mesh_faceadr[mid]), int(m.mesh_facenum[mid])
+                arch = rr.Mesh3D(vertex_positions=m.mesh_vert[v0:v0 + nv], triangle_indices=m.mesh_face[f0:f0 + nf],
+                                 albedo_factor=rgba)
+            else:
+                continue
+            self.rec.log(path, arch, static=True)
+
+    def add(self, g: int) -> None:
+        d = self.data
+        self.times.append(g)
+        for b in self.bodies:
+            self.poses[b][0].append(d.xpos[b].copy())
+            q = d.xquat[b]
+            self.poses[b][1].append([q[1], q[2], q[3], q[0]])
+
+    def flush(self) -> None:
+        if not self.times:
+            return
+        idx = [rr.TimeColumn("step", sequence=self.times)]
+        for b in self.bodies:
+            tr, qu = self.poses[b]
+            self.rec.send_columns(self._body_path(b), indexes=idx,
+                                  columns=rr.Transform3D.columns(translation=np.array(tr), quaternion=np.array(qu)))
+            self.poses[b] = ([], [])
+        self.times = []
+
+
+def open_replay_env(ckpt: Checkpoint, opts: ReplayOptions):
+    """The env a replay runs on (checked and, unless --no-render / --scene3d, rendering)."""
+    return open_env(ckpt, opts.env_id, render=opts.render and not opts.scene3d, width=opts.width,
+                    height=opts.height, max_steps=opts.max_steps)
+
+
+def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayOptions | None = None,
+           compare: list[Checkpoint] | None = None, echo=print, env=None) -> list[EpisodeSummary]:
+    """Roll the checkpoint's policy out for ``opts.episodes`` episodes, logging to ``rec``.
+    ``env``: one from :func:`open_replay_env` (opened here if not given; closed at the end)."""
+    opts = opts or ReplayOptions()
+    opts.check()
+    ckpt = ckpt if isinstance(ckpt, Checkpoint) else load_checkpoint(ckpt)
+    compare = compare or []
+    for other in compare:
+        if (other.env.obs_dim, other.env.act_dim) != (ckpt.env.obs_dim, ckpt.env.act_dim):
+            raise GrdVizError(f"--compare {other.path}: trained on {other.env.id!r} "
+                              f"({other.env.obs_dim}/{other.env.act_dim} dims), not like {ckpt.path} "
+                              f"({ckpt.env.id!r}, {ckpt.env.obs_dim}/{ckpt.env.act_dim})")
+    agent = ckpt.agent()
+    others = [(f"{o.method}_s{o.config.seed}", o.agent()) for o in compare]
+    others = [(n, a) for n, a in others if a.has_reward_model]
+    render = opts.render and not opts.scene3d
+    env = env or open_replay_env(ckpt, opts)
+    obs_labels, act_labels = ckpt.obs_labels, ckpt.act_labels
+    s_par, a_par = reward_parents(ckpt)
+    summaries: list[EpisodeSummary] = []
+    threads = single_thread()
+    threads.__enter__()
+    try:
+        _log_static(rec, ckpt, s_par, others)
+        scene = _Scene(rec, env) if opts.scene3d else None
+        cols = _Columns(rec)
+        g = 0
+        for k in range(opts.episodes):
+            seed = opts.seed + k
+            _log_episode_static(rec, k, obs_labels, act_labels, s_par, a_par, others, ckpt.masks is not None)
+            buf: list = []
+            grounded_all, pred_all = [], []
+            sums = {"grounded": 0.0, "redistributed": 0.0, **{n: 0.0 for n, _ in others}}
+            for st in steps(agent, env, seed, opts.render_every if render else 0, opts.max_steps):
+                if st.frame is not None:
+                    rec.set_time("step", sequence=g)
+                    rec.set_time("episode_step", sequence=st.t)
+                    rec.log("camera", rr.EncodedImage(contents=encode_jpeg(st.frame, opts.jpeg_quality),
+                                                      media_type="image/jpeg"))
+                if scene is not None:
+                    scene.add(g)
+                buf.append((g, st))
+                g += 1
+                if len(buf) >= CHUNK or st.done:
+                    gr, pr = _log_chunk(cols, k, buf, agent, others, s_par, a_par, sums, opts.contributions)
+                    grounded_all.extend(gr)
+                    if pr is not None:
+                        pred_all.extend(pr)
+                    if scene is not None:
+                        scene.flush()
+                    buf = []
+            summary = summarize(k, seed, np.array(grounded_all), np.array(pred_all) if agent.has_reward_model else None)
+            rec.set_time("step", sequence=g - 1)
+            rec.set_time("episode_step", sequence=summary.length - 1)
+            rec.log(f"return/ep{k}/delayed", rr.Scalars(summary.grounded_return))
+            _log_summary(rec, k, summary)
+            summaries.append(summary)
+            echo(summary.line())
+    finally:
+        threads.__exit__(None, None, None)
+        env.close()
+    return summaries
+
+
+def _log_static(rec, ckpt: Checkpoint, s_par, others) -> None:
+    if ckpt.masks is not None:
+        from .graph import MaskSet, unrolled_graph
+
+        g = unrolled_graph(MaskSet.from_checkpoint(ckpt), slices=2, hide_unused=True)
+        nodes, edges = graph_archetypes(g)
+        rec.log("graph", nodes, edges, static=True)
+    parents = ", ".join(ckpt.obs_labels[i] for i in s_par) if ckpt.masks is not None else "(no masks: all state dims)"
+    rec.log("about", rr.TextDocument(
+        f"# {ckpt.env.id} · {ckpt.method} · step {ckpt.step}\n\n"
+        f"Checkpoint `{ckpt.path}`.\n\nReward parents: {parents}.\n\n"
+        + (f"Compared with: {', '.join(n for n, _ in others)}.\n" if others else ""),
+        media_type="text/markdown"), static=True)
+
+
+def _log_episode_static(rec, k, obs_labels, act_labels, s_par, a_par, others, has_masks) -> None:
+    colors = {"grounded": (110, 110, 110), "redistributed": (228, 87, 86)}
+    for name, color in colors.items():
+        rec.log(f"reward/ep{k}/{name}", rr.SeriesLines(names=f"{name} (ep {k})", colors=color), static=True)
+        rec.log(f"return/ep{k}/{name}", rr.SeriesLines(names=f"sum {name} (ep {k})", colors=color), static=True)
+    for n, _ in others:
+        rec.log(f"reward/ep{k}/redistributed_{n}", rr.SeriesLines(names=f"redistributed {n} (ep {k})"), static=True)
+    rec.log(f"return/ep{k}/delayed", rr.SeriesPoints(names=f"delayed return R (ep {k})", markers="diamond",
+                                                     marker_sizes=6.0), static=True)
+    for i in s_par:
+        rec.log(f"parents/ep{k}/{i}", rr.SeriesLines(names=obs_labels[i]), static=True)
+        rec.log(f"contribution/ep{k}/s{i}", rr.SeriesLines(names=obs_labels[i]), static=True)
+    for j in range(len(act_labels)):
+        rec.log(f"action/ep{k}/{j}", rr.SeriesLines(names=act_labels[j]), static=True)
+        if j in a_par:
+            rec.log(f"contribution/ep{k}/a{j}", rr.SeriesLines(names=act_labels[j]), static=True)
+
+
+def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contributions):
+    obs = np.array([s.obs for _, s in buf], np.float32)
+    act = np.array([s.action for _, s in buf], np.float32)
+    nxt = np.array([s.next_obs for _, s in buf], np.float32)
+    grounded = [s.grounded for _, s in buf]
+    pred = agent.predicted_reward(obs, act, nxt)
+    extra = {n: a.predicted_reward(obs, act, nxt) for n, a in others}
+    attr = attributions(agent, obs, act, nxt) if contributions else None
+    for row, (g, st) in enumerate(buf):
+        v: dict = {f"reward/ep{k}/grounded": st.grounded}
+        sums["grounded"] += st.grounded
+        v[f"return/ep{k}/grounded"] = sums["grounded"]
+        if pred is not None:
+            sums["redistributed"] += float(pred[row])
+            v[f"reward/ep{k}/redistributed"] = float(pred[row])
+            v[f"return/ep{k}/redistributed"] = sums["redistributed"]
+        for n, p in extra.items():
+            v[f"reward/ep{k}/redistributed_{n}"] = float(p[row])
+        for i in s_par:
+            v[f"parents/ep{k}/{i}"] = float(obs[row, i])
+        for j in range(act.shape[1]):
+            v[f"action/ep{k}/{j}"] = float(act[row, j])
+        if attr is not None:
+            for i in s_par:
+                v[f"contribution/ep{k}/s{i}"] = float(attr[0][row, i])
+            for j in a_par:
+                v[f"contribution/ep{k}/a{j}"] = float(attr[1][row, j])
+        cols.add(g, st.t, v)
+    cols.flush()
+    return grounded, (None if pred is None else pred.tolist())
+
+
+def _log_summary(rec, k: int, s: EpisodeSummary) -> None:
+    rec.set_time("episode", sequence=k)
+    rec.log("summary/return", rr.Scalars(s.grounded_return))
+    if math.isfinite(s.redistributed_return):
+        rec.log("summary/redistributed_return", rr.Scalars(s.redistributed_return))
+    for name in ("corr", "mse"):
+        x = getattr(s, name)
+        if math.isfinite(x):
+            rec.log(f"summary/{name}", rr.Scalars(x))
+    rec.log("summary/text", rr.TextLog(s.line()))
+    rec.reset_time()

@@ -1,0 +1,198 @@
+"""Rolling a trained policy out, for the viewers: per-step grounded and redistributed rewards,
+reward-parent values, per-dimension attributions and (optionally) rendered frames. No rerun, no
+streamlit: ``grd_viz.replay`` streams what this produces, the dashboard draws it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
+
+import numpy as np
+import torch
+
+from .checkpoint import Checkpoint
+from .envs.make import make_env
+from .errors import GrdVizError, NoFramesError
+
+
+@contextmanager
+def single_thread():
+    """One intra-op thread while rolling out: a single-row forward pass gains nothing from more,
+    and on a busy machine their spin-waits cost milliseconds per step."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
+def ensure_gl_backend() -> None:
+    """MUJOCO_GL=egl on a Linux machine without a display, when the user has not chosen."""
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@dataclass
+class Step:
+    """One step of a rollout (what a viewer logs)."""
+
+    t: int
+    obs: np.ndarray
+    action: np.ndarray
+    next_obs: np.ndarray
+    grounded: float               # the env's dense reward r_t
+    frame: np.ndarray | None      # H x W x 3 uint8, when rendered this step
+    done: bool
+
+
+@dataclass
+class EpisodeSummary:
+    episode: int
+    seed: int
+    length: int
+    grounded_return: float        # sum of dense rewards (what the delayed reward reveals at the end)
+    redistributed_return: float   # sum of r~ (NaN for a method without a reward model)
+    corr: float                   # Pearson corr(r~_t, r_t) over the episode
+    mse: float
+    extra: dict[str, float] = field(default_factory=dict)
+
+    def line(self) -> str:
+        f = lambda x: "-" if not math.isfinite(x) else f"{x:.3f}"  # noqa: E731
+        return (f"episode {self.episode} (seed {self.seed}): {self.length} steps, return {self.grounded_return:.2f}, "
+                f"sum r~ {f(self.redistributed_return)}, corr(r~, r) {f(self.corr)}, mse {f(self.mse)}")
+
+
+def open_env(ckpt: Checkpoint, env_id: str | None = None, render: bool = False, width: int = 320, height: int = 240,
+             max_steps: int = 0):
+    """The checkpoint's env (or ``env_id``), checked against the checkpoint's spaces; with
+    ``render``, an rgb_array renderer of the given size, checked to really produce a frame.
+    Each failure is a GrdVizError saying what to do (install the env, use its own env, set
+    MUJOCO_GL or use --no-render)."""
+    ensure_gl_backend()
+    env_id = env_id or ckpt.env.id
+    kwargs = ckpt.env.kwargs if env_id == ckpt.env.id else {}
+    limit = max_steps or ckpt.env.max_episode_steps or 0
+    env = make_env(env_id, kwargs, limit)  # is it installed, and are its spaces the checkpoint's?
+    got_o, got_a = env.observation_space.shape[0], env.action_space.shape[0]
+    if (got_o, got_a) != (ckpt.env.obs_dim, ckpt.env.act_dim):
+        env.close()
+        raise GrdVizError(f"{ckpt.path} was trained on {ckpt.env.id!r} ({ckpt.env.obs_dim} observation / "
+                          f"{ckpt.env.act_dim} action dims) but {env_id!r} has {got_o} / {got_a}: replay it on "
+                          f"{ckpt.env.id!r}, or pass a checkpoint trained on {env_id!r}")
+    if not render:
+        return env
+    modes = env.metadata.get("render_modes", [])
+    env.close()
+    if "rgb_array" not in modes:
+        raise NoFramesError(f"environment {env_id!r} does not render frames: use --no-render")
+    try:
+        env = make_env(env_id, kwargs, limit, render_mode="rgb_array", width=width, height=height)
+        env.reset(seed=0)
+        frame = env.render()
+    except (GrdVizError, Exception) as e:  # the GL backend failing is not a user's bug: say what to do
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise GrdVizError(f"no renderer available ({first}): set MUJOCO_GL=egl (or osmesa) for offscreen "
+                          f"rendering, or use --no-render") from None
+    if frame is None or np.asarray(frame).ndim != 3:
+        env.close()
+        raise NoFramesError(f"environment {env_id!r} does not render rgb frames: use --no-render")
+    return env
+
+
+def steps(agent, env, seed: int, render_every: int = 0, max_steps: int = 0) -> Iterator[Step]:
+    """A deterministic-policy episode, one :class:`Step` at a time; ``render_every`` K > 0 renders
+    every K-th step (0: never)."""
+    obs, _ = env.reset(seed=seed)
+    t, done = 0, False
+    while not done:
+        frame = env.render() if render_every and t % render_every == 0 else None
+        act = agent.act(obs, deterministic=True)
+        nxt, _, term, trunc, info = env.step(act)
+        t += 1
+        done = bool(term or trunc) or (max_steps and t >= max_steps)
+        yield Step(t - 1, obs, act, nxt, float(info["dense_reward"]), frame, bool(done))
+        obs = nxt
+
+
+def reward_parents(ckpt: Checkpoint) -> tuple[list[int], list[int]]:
+    """Indices of the state and action reward parents (all dims for a method without masks)."""
+    if ckpt.masks is None:
+        return list(range(ckpt.env.obs_dim)), list(range(ckpt.env.act_dim))
+    g = ckpt.masks["greedy"]
+    return ([i for i, m in enumerate(g["s2r"].tolist()) if m > 0.5],
+            [j for j, m in enumerate(g["a2r"].tolist()) if m > 0.5])
+
+
+def attributions(agent, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Gradient x input of r~ for every state and action dim, per step: ((T, d_s), (T, d_a)).
+
+    For GRD a masked-out dim has zero attribution by construction. None without a reward model.
+    """
+    if not agent.has_reward_model:
+        return None
+    o = torch.as_tensor(obs, dtype=torch.float32).requires_grad_(True)
+    a = torch.as_tensor(act, dtype=torch.float32).requires_grad_(True)
+    o2 = torch.as_tensor(next_obs, dtype=torch.float32)
+    with torch.enable_grad():
+        r = agent.redistributor.score(o, a, o2)
+        go, ga = torch.autograd.grad(r.sum(), (o, a))
+    return (go * o).detach().numpy(), (ga * a).detach().numpy()
+
+
+def pearson(x: np.ndarray, y: np.ndarray) -> float:
+    if len(x) < 2 or np.std(x) == 0 or np.std(y) == 0:
+        return math.nan
+    return float(np.corrcoef(x, y)[0, 1])
+
+
+def summarize(episode: int, seed: int, grounded: np.ndarray, redistributed: np.ndarray | None) -> EpisodeSummary:
+    g = np.asarray(grounded, np.float64)
+    if redistributed is None:
+        return EpisodeSummary(episode, seed, len(g), float(g.sum()), math.nan, math.nan, math.nan)
+    p = np.asarray(redistributed, np.float64)
+    return EpisodeSummary(episode, seed, len(g), float(g.sum()), float(p.sum()), pearson(p, g),
+                          float(np.mean((p - g) ** 2)))
+
+
+@dataclass
+class EpisodeData:
+    """A whole episode as arrays (the Figure A1 data, plus what the dashboard shows beside it)."""
+
+    seed: int
+    obs: np.ndarray
+    action: np.ndarray
+    next_obs: np.ndarray
+    grounded: np.ndarray
+    redistributed: np.ndarray | None
+    summary: EpisodeSummary
+
+    def to_dict(self) -> dict:
+        return {"seed": self.seed, "grounded": self.grounded.tolist(),
+                "redistributed": None if self.redistributed is None else self.redistributed.tolist(),
+                "summary": self.summary.__dict__}
+
+
+def episode(ckpt: Checkpoint, seed: int = 0, max_steps: int = 0, agent=None, env=None) -> EpisodeData:
+    """One deterministic episode of the checkpoint's policy, as arrays: the data of Figure A1."""
+    agent = agent or ckpt.agent()
+    own = env is None
+    env = env or open_env(ckpt)
+    try:
+        with single_thread():
+            rows = list(steps(agent, env, seed, 0, max_steps))
+    finally:
+        if own:
+            env.close()
+    obs, act, nxt = (np.array([getattr(s, k) for s in rows], np.float32) for k in ("obs", "action", "next_obs"))
+    grounded = np.array([s.grounded for s in rows], np.float64)
+    pred = agent.predicted_reward(obs, act, nxt)
+    pred = None if pred is None else pred.astype(np.float64)
+    return EpisodeData(seed, obs, act, nxt, grounded, pred, summarize(0, seed, grounded, pred))
+
+
