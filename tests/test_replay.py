@@ -1,0 +1,178 @@
+"""grd-viz replay and grd-viz figure: what the .rrd holds (read back with RrdReader), the Figure A1
+data, and every refusal."""
+
+import io
+import json
+import os
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from grd_viz.checkpoint import load_checkpoint
+from grd_viz.cli import main
+from grd_viz.graph import MaskSet, unrolled_graph
+from grd_viz.rollout import episode, open_env, steps
+from grd_viz.trainer import train
+
+from .conftest import tiny_config
+from .rrd_util import read_rrd, scalar_series
+
+STEPS = 30
+
+
+@pytest.fixture(scope="module")
+def cheetah(tmp_path_factory):
+    """A short HalfCheetah-v5 GRD checkpoint (100-step episodes, so it updates)."""
+    tmp = tmp_path_factory.mktemp("cheetah")
+    return train(tiny_config(tmp, env="HalfCheetah-v5", steps=300, warmup_steps=200, max_episode_steps=100,
+                             eval_every=300, eval_episodes=1, checkpoint_every=300))
+
+
+@pytest.fixture(scope="module")
+def replayed(cheetah, tmp_path_factory):
+    rrd = tmp_path_factory.mktemp("replay") / "r.rrd"
+    assert main(["replay", str(cheetah), "--save", str(rrd), "--max-steps", str(STEPS), "--width", "64",
+                 "--height", "48", "--seed", "3"]) == 0
+    return read_rrd(rrd)
+
+
+def _reference_rollout(ckpt, seed=3, n=STEPS):
+    agent = ckpt.agent()
+    env = open_env(ckpt)
+    rows = list(steps(agent, env, seed, 0, n))
+    env.close()
+    return agent, rows
+
+
+def test_replay_logs_one_row_per_step_of_both_rewards_equal_to_env_and_model(cheetah, replayed):
+    ckpt = load_checkpoint(cheetah)
+    agent, rows = _reference_rollout(ckpt)
+    grounded = scalar_series(replayed["/reward/ep0/grounded"])
+    pred = scalar_series(replayed["/reward/ep0/redistributed"])
+    assert [t for t, _ in grounded] == list(range(STEPS)) == [t for t, _ in pred]
+    np.testing.assert_allclose([v for _, v in grounded], [r.grounded for r in rows], rtol=1e-6)
+    # the redistributed series is phi_rew (greedy masks) on the logged parent states and actions
+    s_idx = [i for i, m in enumerate(ckpt.masks["greedy"]["s2r"].tolist()) if m > 0.5]
+    obs = np.zeros((STEPS, ckpt.env.obs_dim), np.float32)
+    for i in s_idx:
+        obs[:, i] = [v for _, v in scalar_series(replayed[f"/parents/ep0/{i}"])]
+    act = np.stack([[v for _, v in scalar_series(replayed[f"/action/ep0/{j}"])] for j in range(ckpt.env.act_dim)], 1)
+    np.testing.assert_allclose([v for _, v in pred], agent.predicted_reward(obs, act.astype(np.float32), obs),
+                               rtol=1e-4, atol=1e-5)
+    # running sums and the delayed return at the last step
+    sums = scalar_series(replayed["/return/ep0/grounded"])
+    assert sums[-1][1] == pytest.approx(sum(r.grounded for r in rows), rel=1e-5)
+    delayed = scalar_series(replayed["/return/ep0/delayed"])
+    assert delayed == [(STEPS - 1, pytest.approx(sums[-1][1], rel=1e-5))]
+
+
+def test_replay_frames_decode_to_the_requested_size(replayed):
+    from PIL import Image
+
+    frames = [r for r in replayed["/camera"] if not r["_static"]]
+    assert len(frames) == STEPS
+    blob = frames[0]["EncodedImage:blob"][0]
+    img = Image.open(io.BytesIO(bytes(blob)))
+    assert img.format == "JPEG" and img.size == (64, 48)
+
+
+def test_replay_graph_holds_the_kept_edges_and_labels(cheetah, replayed):
+    ckpt = load_checkpoint(cheetah)
+    g = unrolled_graph(MaskSet.from_checkpoint(ckpt), slices=2, hide_unused=True)
+    row = replayed["/graph"][0]
+    assert row["_static"]
+    edges = {(e["first"], e["second"]) for e in row["GraphEdges:edges"]}
+    assert edges == set(g.edges) and set(row["GraphNodes:node_ids"]) == set(g.nodes)
+    assert any("velocity" in lab or "angle" in lab for lab in row["GraphNodes:labels"])
+
+
+def test_replay_logs_labels_contributions_summary_and_a_blueprint(cheetah, replayed):
+    ckpt = load_checkpoint(cheetah)
+    names = [r["SeriesLines:names"][0] for r in replayed["/action/ep0/0"] if r["_static"]]
+    assert names == [ckpt.act_labels[0]]
+    contrib = [k for k in replayed if k.startswith("/contribution/ep0/")]
+    assert contrib and all(len(scalar_series(replayed[k])) == STEPS for k in contrib)
+    assert scalar_series(replayed["/summary/return"], "episode")[0][0] == 0
+
+
+def test_several_episodes_do_not_overwrite_each_other_and_scene3d_skips_images(cheetah, tmp_path):
+    rrd = tmp_path / "s.rrd"
+    assert main(["replay", str(cheetah), "--save", str(rrd), "--episodes", "2", "--max-steps", "10",
+                 "--scene3d"]) == 0
+    ents = read_rrd(rrd)
+    assert [t for t, _ in scalar_series(ents["/reward/ep0/grounded"])] == list(range(10))
+    assert [t for t, _ in scalar_series(ents["/reward/ep1/grounded"])] == list(range(10, 20))
+    assert "/camera" not in ents
+    bodies = [k for k, rows in ents.items() if k.startswith("/scene/") and any("Transform3D:translation" in r and not r["_static"] for r in rows)]
+    assert bodies and all(sum(1 for r in ents[b] if not r["_static"]) == 20 for b in bodies)
+    assert any(any("Capsules3D:lengths" in r for r in rows) for k, rows in ents.items() if k.startswith("/scene/"))
+
+
+def test_figure_a1_data_is_deterministic_for_a_seed(cheetah, tmp_path):
+    ckpt = load_checkpoint(cheetah)
+    a, b = episode(ckpt, seed=5, max_steps=40), episode(ckpt, seed=5, max_steps=40)
+    np.testing.assert_array_equal(a.grounded, b.grounded)
+    np.testing.assert_array_equal(a.redistributed, b.redistributed)
+    out1, out2 = tmp_path / "a.json", tmp_path / "b.json"
+    for out in (out1, out2):
+        assert main(["figure", str(cheetah), "-o", str(out), "--seed", "5", "--max-steps", "40"]) == 0
+    assert out1.read_text() == out2.read_text()
+    d = json.loads(out1.read_text())
+    assert d["grounded"] == pytest.approx(a.grounded.tolist()) and len(d["redistributed"]) == 40
+    html = tmp_path / "f.html"
+    assert main(["figure", str(cheetah), "-o", str(html), "--max-steps", "20"]) == 0
+    assert "redistributed" in html.read_text()
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--env", "Hopper-v5"], "was trained on 'HalfCheetah-v5' (17 observation / 6 action dims) but 'Hopper-v5' has 11 / 3"),
+    (["--env", "nosuchmodule:Nope-v0"], "not installed"),
+    (["--episodes", "0"], "--episodes must be >= 1"),
+    (["--jpeg-quality", "0"], "--jpeg-quality"),
+])
+def test_replay_refusals(cheetah, tmp_path, capsys, extra, message):
+    assert main(["replay", str(cheetah), "--save", str(tmp_path / "x.rrd"), *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "x.rrd").exists()  # nothing written for a refused replay
+
+
+def test_replay_refuses_missing_and_invalid_checkpoints_and_a_silent_viewer(tmp_path, capsys, cheetah):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert main(["replay", str(tmp_path / "none.pt")]) == 2
+    assert main(["replay", str(bad)]) == 2
+    assert main(["replay", str(cheetah), "--connect", f"rerun+http://127.0.0.1:{_free_port()}/proxy"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert "no such file" in err[0] and "bad.pt" in err[1] and "nothing answers" in err[2]
+
+
+def test_no_renderer_says_to_set_mujoco_gl(cheetah, tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "nonsense"}
+    r = subprocess.run([sys.executable, "-m", "grd_viz.cli", "replay", str(cheetah), "--save", str(tmp_path / "x.rrd")],
+                       env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "MUJOCO_GL" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_an_env_without_frames_replays_rewards_only(tmp_checkpoint_syn, tmp_path, capsys):
+    rrd = tmp_path / "c.rrd"
+    assert main(["replay", str(tmp_checkpoint_syn), "--save", str(rrd)]) == 0
+    assert "renders no frames" in capsys.readouterr().err
+    ents = read_rrd(rrd)
+    assert "/camera" not in ents and len(scalar_series(ents["/reward/ep0/redistributed"])) == 50
+    assert main(["replay", str(tmp_checkpoint_syn), "--save", str(rrd), "--width", "100"]) == 2
+    assert "use --no-render" in capsys.readouterr().err
+
+
+@pytest.fixture
+def tmp_checkpoint_syn(tiny_checkpoint):
+    return tiny_checkpoint
