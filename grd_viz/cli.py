@@ -78,7 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Write the learned causal graph of a checkpoint: an interactive page (.html), "
                                    "or the data (.graphml, .json node-link, .dot).")
     p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
-    p.add_argument("-o", "--output", default="graph.html", help="output file: .html, .graphml, .json or .dot")
+    p.add_argument("-o", "--output", default="graph.html",
+                   help="output file: .html (interactive), .png/.svg/.pdf (static, via kaleido + Chromium), "
+                        ".graphml, .json or .dot")
     p.add_argument("-k", "--slices", type=int, default=2, help="time slices of the unrolled DAG (default 2)")
     p.add_argument("--threshold", type=float, default=None,
                    help="draw edges with P(edge) >= this (default: the greedy mask)")
@@ -113,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Write Figure A1 of the paper for one deterministic episode: the redistributed "
                                    "reward beside the grounded one (.html, or .json for the data).")
     p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
-    p.add_argument("-o", "--output", default="figure_a1.html", help="output file: .html or .json (the data)")
+    p.add_argument("-o", "--output", default="figure_a1.html", help="output file: .html, .png/.svg/.pdf (via kaleido + Chromium) or .json (the data)")
     p.add_argument("--seed", type=int, default=0, help="seed of the episode's reset (default 0)")
     p.add_argument("--max-steps", type=int, default=0, help="cut the episode after this many steps (0: the env's)")
     p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
@@ -179,11 +181,8 @@ def cmd_figure(args: argparse.Namespace) -> int:
 
     out = Path(args.output)
     ext = out.suffix.lower()
-    if ext in (".png", ".svg", ".pdf"):
-        raise GrdVizError(f"{out}: static images are not offered yet (plotly's export needs kaleido and a "
-                          f"Chromium); write .html and use its camera button, or .json for the data")
-    if ext not in (".html", ".json"):
-        raise GrdVizError(f"{out}: unknown output type {ext or '(none)'!r}; use .html or .json")
+    if ext not in (".html", ".png", ".svg", ".pdf", ".json"):
+        raise GrdVizError(f"{out}: unknown output type {ext or '(none)'!r}; use .html, .png, .svg, .pdf or .json")
     if not out.parent.exists():
         raise GrdVizError(f"{out}: folder {out.parent} does not exist")
     if args.max_steps < 0:
@@ -202,10 +201,13 @@ def cmd_figure(args: argparse.Namespace) -> int:
         out.write_text(json.dumps({"checkpoint": str(ckpt.path), "env": ckpt.env.id, "method": ckpt.method,
                                    "step": ckpt.step, **data.to_dict(), "compare": others}))
     else:
-        from .figures import figure_a1
+        from .figures import figure_a1, write_static
 
-        figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others).write_html(
-            out, include_plotlyjs=True, full_html=True)
+        fig = figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others)
+        if ext == ".html":
+            fig.write_html(out, include_plotlyjs=True, full_html=True)
+        else:
+            write_static(fig, out, width=1000, height=450)
     print(data.summary.line())
     print(f"{out}: written")
     return 0
@@ -304,7 +306,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
-GRAPH_FORMATS = (".html", ".graphml", ".json", ".dot")
+GRAPH_FORMATS = (".html", ".png", ".svg", ".pdf", ".graphml", ".json", ".dot")
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
@@ -313,13 +315,10 @@ def cmd_graph(args: argparse.Namespace) -> int:
 
     out = Path(args.output)
     ext = out.suffix.lower()
-    if ext in (".png", ".svg", ".pdf"):
-        raise GrdVizError(f"{out}: static images are not offered yet (plotly's export needs kaleido and a "
-                          f"Chromium); write .html and use its camera button, or export .dot for Graphviz")
     if ext not in GRAPH_FORMATS:
         raise GrdVizError(f"{out}: unknown output type {ext or '(none)'!r}; use one of {', '.join(GRAPH_FORMATS)}")
-    if ext == ".html" and args.summary:
-        raise GrdVizError("--summary is written as data (.graphml, .json, .dot); the page draws the unrolled DAG")
+    if ext in (".html", ".png", ".svg", ".pdf") and args.summary:
+        raise GrdVizError("--summary is written as data (.graphml, .json, .dot); pictures draw the unrolled DAG")
     if not out.parent.exists():
         raise GrdVizError(f"{out}: folder {out.parent} does not exist")
     if args.checkpoint is None:
@@ -332,11 +331,15 @@ def cmd_graph(args: argparse.Namespace) -> int:
         g = summary_graph(ms, args.threshold, args.hide_unused, args.masks)
     else:
         g = unrolled_graph(ms, args.slices, args.threshold, args.hide_unused, args.return_node, args.masks)
-    if ext == ".html":
-        from .figures import dag_figure
+    if ext in (".html", ".png", ".svg", ".pdf"):
+        from .figures import dag_figure, write_static
 
         title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
-        dag_figure(g, title=title).write_html(out, include_plotlyjs=True, full_html=True)
+        fig = dag_figure(g, title=title)
+        if ext == ".html":
+            fig.write_html(out, include_plotlyjs=True, full_html=True)
+        else:
+            write_static(fig, out)
     elif ext == ".graphml":
         write_graphml(g, out)
     elif ext == ".json":

@@ -167,3 +167,31 @@ def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = Non
     fig.update_layout(title=f"{title}<br><sup>seed {data.seed} · {sub}</sup>", xaxis_title="step t",
                       yaxis_title="reward", template="plotly_white", legend={"orientation": "h", "y": -0.2})
     return fig
+
+
+STATIC_FORMATS = (".png", ".svg", ".pdf")
+CHROMIUM_CANDIDATES = ("/usr/bin/chromium", "/usr/bin/chromium-browser", "/usr/bin/google-chrome")
+
+
+def write_static(fig: go.Figure, path, width: int | None = None, height: int | None = None, scale: float = 2.0) -> None:
+    """PNG / SVG / PDF through plotly's kaleido, which drives a Chromium; Debian's chromium is used
+    when no browser is configured (BROWSER_PATH). A missing piece is a GrdVizError saying which."""
+    import os
+    from pathlib import Path
+
+    from .errors import GrdVizError
+
+    try:
+        import kaleido  # noqa: F401
+    except ImportError:
+        raise GrdVizError(f"{path}: static images need kaleido (pip install kaleido); or write .html") from None
+    if not os.environ.get("BROWSER_PATH"):
+        found = next((c for c in CHROMIUM_CANDIDATES if Path(c).exists()), None)
+        if found is None:
+            raise GrdVizError(f"{path}: static images need a Chromium for kaleido (apt install chromium, or set "
+                              f"BROWSER_PATH); or write .html")
+        os.environ["BROWSER_PATH"] = found
+    try:
+        fig.write_image(str(path), width=width, height=height, scale=scale if str(path).endswith(".png") else 1)
+    except Exception as e:  # kaleido / the browser failing: one line, not its traceback
+        raise GrdVizError(f"{path}: static export failed ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None

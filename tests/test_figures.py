@@ -89,3 +89,25 @@ def test_graph_cli_writes_every_format(tmp_path):
                         (["/nonexistent.pt"], "no such file")):
         r = subprocess.run([sys.executable, "-m", "grd_viz.cli", "graph", *args], capture_output=True, text=True)
         assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
+
+
+def test_static_png_and_svg_through_kaleido_and_chromium(tmp_path, tiny_checkpoint, capsys):
+    from grd_viz.cli import main
+
+    png, svg, fig_png = tmp_path / "g.png", tmp_path / "g.svg", tmp_path / "a1.png"
+    assert main(["graph", str(tiny_checkpoint), "-o", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    assert main(["graph", str(tiny_checkpoint), "-o", str(svg), "--hide-unused"]) == 0
+    text = svg.read_text()
+    assert text.lstrip().startswith("<svg") and "x1" in text  # node labels are drawn in the SVG
+    assert main(["figure", str(tiny_checkpoint), "-o", str(fig_png)]) == 0
+    assert fig_png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_static_export_without_a_browser_is_a_clear_error(tmp_path, tiny_checkpoint, capsys, monkeypatch):
+    from grd_viz.cli import main
+
+    monkeypatch.setenv("BROWSER_PATH", str(tmp_path / "no-chromium"))
+    assert main(["graph", str(tiny_checkpoint), "-o", str(tmp_path / "g.png")]) == 2
+    err = capsys.readouterr().err
+    assert "static export failed" in err and "Traceback" not in err and not (tmp_path / "g.png").exists()
