@@ -137,6 +137,10 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         raise _refuse(path, "no such file")
     if not path.is_file():
         raise _refuse(path, "is not a file")
+    with open(path, "rb") as f:
+        head = f.read(4)
+    if not (head.startswith(b"PK") or head[:1] == b"\x80"):  # a torch zip archive, or a legacy pickle
+        raise _refuse(path, "is not a torch file (not a checkpoint)")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError:

@@ -120,7 +120,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=0, help="cut the episode after this many steps (0: the env's)")
     p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
                    help="add the redistributed reward of these checkpoints (same env)")
+
+    p = sub.add_parser("dashboard", help="browse the learned graphs of a folder of checkpoints (Streamlit)",
+                       description="Start the Streamlit dashboard on a folder of checkpoints.")
+    p.add_argument("folder", nargs="?", default=None, help="folder searched recursively for checkpoints "
+                   "(default: the shipped models/)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8501, help="port (default 8501)")
     return parser
+
+
+def cmd_dashboard(args: argparse.Namespace) -> int:
+    import os
+    import subprocess
+
+    from .shipped import MODELS_DIR
+
+    app = Path(__file__).resolve().parent.parent / "app" / "dashboard.py"
+    if not app.exists():
+        raise GrdVizError(f"the dashboard app is not installed ({app} is missing): install grd-viz from its "
+                          f"repository with pip install -e .")
+    folder = Path(args.folder) if args.folder else MODELS_DIR
+    if not folder.is_dir():
+        raise GrdVizError(f"{folder}: no such folder (pass the folder that holds your checkpoints)")
+    if not 0 < args.port < 65536:
+        raise GrdVizError(f"--port must be in 1..65535 (got {args.port})")
+    env = {**os.environ, "GRD_VIZ_FOLDER": str(folder.resolve())}
+    cmd = [sys.executable, "-m", "streamlit", "run", str(app), "--server.address", args.host,
+           "--server.port", str(args.port), "--server.headless", "true", "--browser.gatherUsageStats", "false", "--client.toolbarMode", "minimal"]
+    print(f"grd-viz: dashboard on http://{args.host}:{args.port} for {folder} (Ctrl-C to stop)", file=sys.stderr)
+    try:
+        return subprocess.call(cmd, env=env)
+    except KeyboardInterrupt:
+        return 0
 
 
 def _checkpoint_arg(path):
@@ -358,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return {"train": cmd_train, "info": cmd_info, "graph": cmd_graph, "replay": cmd_replay,
-                "figure": cmd_figure}[args.command](args)
+                "figure": cmd_figure, "dashboard": cmd_dashboard}[args.command](args)
     except GrdVizError as e:
         print(f"grd-viz: error: {e}", file=sys.stderr)
         return 2

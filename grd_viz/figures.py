@@ -133,6 +133,21 @@ def evolution_figure(history: dict, obs_labels: list[str], act_labels: list[str]
     return fig
 
 
+def evolution_heatmap(history: dict, obs_labels: list[str], act_labels: list[str], mask: str = "s2r") -> go.Figure:
+    """P(edge) over training as a heatmap: evaluation step (x) by dimension (y). For s2r / a2r."""
+    if mask not in ("s2r", "a2r"):
+        raise ValueError("evolution_heatmap draws s2r or a2r")
+    steps = [int(s) for s in history["step"].tolist()]
+    labels = obs_labels if mask == "s2r" else act_labels
+    z = history["probs"][mask].float().numpy().T if len(steps) else np.zeros((len(labels), 0))
+    fig = go.Figure(go.Heatmap(z=z, x=steps, y=labels, zmin=0, zmax=1, colorscale="Blues",
+                               hovertemplate="step %{x}<br>%{y}<br>P(edge) = %{z:.3f}<extra></extra>"))
+    fig.update_layout(title=f"P(edge) over training: {'state' if mask == 's2r' else 'action'} → reward",
+                      xaxis_title="environment step", yaxis={"autorange": "reversed"},
+                      height=max(300, 18 * len(labels) + 150))
+    return fig
+
+
 def diff_figure(diff: dict, title: str = "graph diff (b − a)") -> go.Figure:
     """Probability changes, largest first; gained edges green, lost red, others gray."""
     gained = {(r["mask"], tuple(r["index"])) for r in diff["gained"]}

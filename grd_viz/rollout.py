@@ -196,3 +196,19 @@ def episode(ckpt: Checkpoint, seed: int = 0, max_steps: int = 0, agent=None, env
     return EpisodeData(seed, obs, act, nxt, grounded, pred, summarize(0, seed, grounded, pred))
 
 
+
+
+def frame_at(ckpt: Checkpoint, seed: int, t: int, width: int = 320, height: int = 240) -> np.ndarray:
+    """The rendered frame at step ``t`` of the deterministic episode of ``seed``."""
+    agent = ckpt.agent()
+    env = open_env(ckpt, render=True, width=width, height=height)
+    try:
+        with single_thread():
+            obs, _ = env.reset(seed=seed)
+            for _ in range(t):
+                obs, _, term, trunc, _ = env.step(agent.act(obs, deterministic=True))
+                if term or trunc:
+                    break
+            return env.render()
+    finally:
+        env.close()

@@ -1,0 +1,97 @@
+"""What every page shares: the folder, the chosen checkpoint, and cached reads through the
+library (keyed on each file's path and modification time, so a rewritten checkpoint is re-read).
+The app holds no model logic: it calls grd_viz and draws grd_viz's figures."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import streamlit as st
+
+from grd_viz import catalog
+from grd_viz.checkpoint import load_checkpoint
+from grd_viz.errors import GrdVizError
+
+FOLDER_ENV = "GRD_VIZ_FOLDER"
+
+
+def folder() -> Path:
+    return Path(st.session_state.get("folder") or os.environ.get(FOLDER_ENV) or "models")
+
+
+def mtime(path: str | Path) -> float:
+    try:
+        return Path(path).stat().st_mtime
+    except OSError:
+        return -1.0
+
+
+@st.cache_data(show_spinner=False, max_entries=512)
+def _row(path: str, modified: float) -> dict:
+    return catalog.row_for(path).as_dict()
+
+
+def rows(root: Path) -> list[dict]:
+    """The Runs table: one dict per checkpoint file (cached per file)."""
+    return [_row(str(p), mtime(p)) for p in catalog.find_checkpoints(root)]
+
+
+@st.cache_resource(show_spinner=False, max_entries=32)
+def _checkpoint(path: str, modified: float):
+    return load_checkpoint(path)
+
+
+def checkpoint(path: str | Path):
+    """The loaded checkpoint (cached); a GrdVizError for an unreadable one."""
+    return _checkpoint(str(path), mtime(path))
+
+
+@st.cache_data(show_spinner=False, max_entries=64)
+def _env_problem(env_id: str, kwargs_json: str) -> str | None:
+    import json
+
+    return catalog.env_problem(env_id, json.loads(kwargs_json))
+
+
+def env_problem(ckpt) -> str | None:
+    import json
+
+    return _env_problem(ckpt.env.id, json.dumps(ckpt.env.kwargs, sort_keys=True))
+
+
+def readable(root: Path) -> list[dict]:
+    return [r for r in rows(root) if r["error"] is None]
+
+
+def chosen(root: Path | None = None) -> str | None:
+    """The checkpoint chosen in the sidebar (it stays chosen across pages)."""
+    return st.session_state.get("chosen")
+
+
+def require_checkpoint():
+    """The chosen checkpoint, loaded; or a friendly message and None."""
+    path = chosen()
+    if not path:
+        st.info("No checkpoint chosen: pick one in the sidebar (the Runs page lists what this folder holds).")
+        return None
+    try:
+        return checkpoint(path)
+    except GrdVizError as e:
+        st.error(f"This checkpoint cannot be read: {e}")
+        return None
+
+
+def label(row: dict) -> str:
+    return f"{Path(row['path']).parent.name}/{Path(row['path']).name} · {row['env']} · {row['method']} · step {row['steps']}"
+
+
+def preferred(paths: list[str]) -> str:
+    """The first choice: the shipped default model if it is in the list, else the first file."""
+    from grd_viz.shipped import DEFAULT_MODELS
+
+    for rel in DEFAULT_MODELS:
+        for p in paths:
+            if p.endswith(rel):
+                return p
+    return paths[0]

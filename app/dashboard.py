@@ -1,0 +1,58 @@
+"""grd-viz dashboard: browse the learned causal graphs of every checkpoint in a folder.
+
+Started by ``grd-viz dashboard [FOLDER]`` (default ``models/``); the folder can also be changed in
+the sidebar. Pages: Runs, Graph, Masks, Rewards, Compare, Training.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import streamlit as st
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # app/common.py for the views
+
+import common  # noqa: E402
+
+from grd_viz.errors import GrdVizError  # noqa: E402
+
+st.set_page_config(page_title="grd-viz", page_icon=":material/hub:", layout="wide")
+
+PAGES = [
+    st.Page("views/runs.py", title="Runs", icon=":material/table_view:", default=True),
+    st.Page("views/graph.py", title="Graph", icon=":material/hub:"),
+    st.Page("views/masks.py", title="Masks", icon=":material/grid_on:"),
+    st.Page("views/rewards.py", title="Rewards", icon=":material/show_chart:"),
+    st.Page("views/compare.py", title="Compare", icon=":material/compare_arrows:"),
+    st.Page("views/training.py", title="Training", icon=":material/timeline:"),
+]
+nav = st.navigation(PAGES)
+
+with st.sidebar:
+    st.markdown("### grd-viz")
+    st.text_input("Folder", value=str(common.folder()), key="folder",
+                  help="searched recursively for checkpoints (*.pt)")
+    root = common.folder()
+    try:
+        good = common.readable(root)
+    except GrdVizError as e:
+        good = None
+        st.warning(f"{e}")
+    if good:
+        paths = [r["path"] for r in good]
+        by_path = {r["path"]: r for r in good}
+        # the choice lives under a plain key (widget state is dropped when a page switch reruns)
+        if st.session_state.get("chosen") not in paths:
+            st.session_state["chosen"] = common.preferred(paths)
+
+        def _choose():
+            st.session_state["chosen"] = st.session_state["chosen_widget"]
+
+        st.selectbox("Checkpoint", paths, index=paths.index(st.session_state["chosen"]), key="chosen_widget",
+                     on_change=_choose, format_func=lambda p: common.label(by_path[p]))
+    elif good is not None:
+        st.session_state.pop("chosen", None)
+        st.caption("No readable checkpoint in this folder.")
+
+nav.run()

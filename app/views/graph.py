@@ -1,0 +1,59 @@
+"""Graph: the time-unrolled DAG of the chosen checkpoint, its summary graph and its edges."""
+
+import io
+
+import pandas as pd
+import streamlit as st
+
+import common
+from grd_viz.causal import MASK_NAMES
+from grd_viz.figures import dag_figure
+from grd_viz.graph import MaskSet, summary_graph, to_json, unrolled_graph, write_graphml
+
+st.title("Learned causal graph")
+ckpt = common.require_checkpoint()
+if ckpt is None:
+    st.stop()
+if ckpt.masks is None:
+    st.info(f"Method '{ckpt.method}' learns no causal masks: there is no graph to draw for this checkpoint. "
+            "Its rewards are on the Rewards page.")
+    st.stop()
+
+c1, c2, c3, c4 = st.columns([1, 2, 1, 2])
+k = c1.slider("Time slices K", 1, 5, 2, key="graph_k")
+greedy = c2.checkbox("Draw the greedy mask", value=True, key="graph_greedy",
+                     help="off: draw every edge with P(edge) at or above the threshold")
+threshold = None if greedy else c2.slider("P(edge) threshold", 0.0, 1.0, 0.5, 0.01, key="graph_threshold")
+hide = c3.checkbox("Hide unused dims", value=ckpt.env.obs_dim > 12, key="graph_hide")
+masks = c4.multiselect("Masks", list(MASK_NAMES), default=list(MASK_NAMES), key="graph_masks",
+                       help="s2r / a2r: into the reward; s2s / a2s: into the next state")
+ms = MaskSet.from_checkpoint(ckpt)
+g = unrolled_graph(ms, k, threshold, hide, False, masks or [])
+title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
+fig = dag_figure(g, title=title)
+st.plotly_chart(fig, key="dag", config={"displaylogo": False})
+st.caption(f"{g.number_of_nodes()} nodes, {g.number_of_edges()} edges drawn")
+
+edges = [{"from": g.nodes[u]["label"], "t": g.nodes[u]["slice"], "to": g.nodes[v]["label"], "t'": g.nodes[v]["slice"],
+          "mask": d["mask"], "P(edge)": round(d["prob"], 4), "greedy mask": "kept" if d["kept"] else "dropped"}
+         for u, v, d in g.edges(data=True)]
+sg = summary_graph(ms, threshold, hide, masks or [])
+summary = [{"from": sg.nodes[u]["label"], "to": sg.nodes[v]["label"], "mask": d["mask"],
+            "lagged": bool(d["lag"]), "P(edge)": round(d["prob"], 4)} for u, v, d in sg.edges(data=True)]
+t1, t2 = st.tabs(["Edges (unrolled)", "Summary graph (one node per variable)"])
+t1.dataframe(pd.DataFrame(edges), hide_index=True, width="stretch", key="edge_table")
+t2.dataframe(pd.DataFrame(summary), hide_index=True, width="stretch", key="summary_table")
+
+
+def graphml_bytes() -> bytes:
+    buf = io.BytesIO()
+    write_graphml(g, buf)  # the same file as grd-viz graph -o graph.graphml
+    return buf.getvalue()
+
+
+d1, d2, d3 = st.columns(3)
+d1.download_button("Download HTML", fig.to_html(include_plotlyjs="cdn"), file_name="graph.html", mime="text/html",
+                   key="dl_html")
+d2.download_button("Download GraphML", graphml_bytes(), file_name="graph.graphml", mime="application/xml",
+                   key="dl_graphml")
+d3.download_button("Download JSON", to_json(g), file_name="graph.json", mime="application/json", key="dl_json")

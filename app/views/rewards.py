@@ -1,0 +1,62 @@
+"""Rewards: Figure A1 for a fresh rollout of the chosen policy, and what drove it."""
+
+import numpy as np
+import plotly.graph_objects as go
+import streamlit as st
+
+import common
+from grd_viz.figures import figure_a1
+from grd_viz.rollout import episode, frame_at, reward_parents
+
+st.title("Rewards: redistributed vs grounded (Figure A1)")
+ckpt = common.require_checkpoint()
+if ckpt is None:
+    st.stop()
+problem = common.env_problem(ckpt)
+if problem:
+    st.warning(f"Rollouts are disabled for this checkpoint: {problem}. Its graph and masks still show on "
+               "the Graph and Masks pages.")
+    st.stop()
+
+
+@st.cache_data(show_spinner="Rolling the policy out...", max_entries=32)
+def rollout(path: str, modified: float, seed: int, max_steps: int) -> dict:
+    data = episode(common.checkpoint(path), seed, max_steps)
+    return {"data": data}
+
+
+c1, c2 = st.columns(2)
+seed = int(c1.number_input("Seed", min_value=0, value=0, step=1, key="rw_seed"))
+limit = ckpt.env.max_episode_steps or 1000
+length = int(c2.number_input("Episode length (steps)", min_value=1, max_value=int(limit), value=int(min(limit, 1000)),
+                             step=50, key="rw_len"))
+data = rollout(str(ckpt.path), common.mtime(ckpt.path), seed, length)["data"]
+s = data.summary
+m1, m2, m3, m4 = st.columns(4)
+m1.metric("Return (grounded)", f"{s.grounded_return:.1f}")
+if data.redistributed is None:
+    st.info(f"Method '{ckpt.method}' has no per-step reward model: only the grounded reward is drawn.")
+else:
+    m2.metric("Sum of r~", f"{s.redistributed_return:.1f}")
+    m3.metric("corr(r~, r)", f"{s.corr:.3f}")
+    m4.metric("MSE", f"{s.mse:.4g}")
+st.plotly_chart(figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"), key="figure_a1")
+
+s_par, _ = reward_parents(ckpt)
+st.subheader("Reward parents over the episode")
+fig = go.Figure()
+for i in s_par:
+    fig.add_trace(go.Scatter(x=np.arange(len(data.obs)), y=data.obs[:, i], name=ckpt.obs_labels[i], mode="lines"))
+fig.update_layout(xaxis_title="step t", yaxis_title="value", height=350)
+st.plotly_chart(fig, key="parents")
+
+if st.checkbox("Show the rendered frame at a step", key="rw_frame"):
+    t = st.slider("Step", 0, len(data.grounded) - 1, 0, key="rw_frame_t")
+    try:
+        st.image(frame_at(ckpt, seed, t), caption=f"step {t}")
+    except Exception as e:  # no renderer here: say so, keep the page
+        st.warning(f"No frame: {e}")
+
+st.subheader("Replay in Rerun")
+st.code(f"grd-viz replay {ckpt.path} --seed {seed} --max-steps {length} --save replay.rrd && rerun replay.rrd",
+        language="bash")

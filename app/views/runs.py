@@ -1,0 +1,31 @@
+"""Runs: every checkpoint in the folder, sortable; unreadable files with their reason."""
+
+import pandas as pd
+import streamlit as st
+
+import common
+from grd_viz.errors import GrdVizError
+
+st.title("Runs")
+root = common.folder()
+try:
+    rows = common.rows(root)
+except GrdVizError as e:
+    st.warning(f"{e}. Choose another folder in the sidebar, or train a model with `grd-viz train`.")
+    st.stop()
+if not rows:
+    st.info(f"No checkpoints (*.pt) in {root}. Train one with `grd-viz train --out {root}/my-run`.")
+    st.stop()
+good = [r for r in rows if r["error"] is None]
+bad = [r for r in rows if r["error"] is not None]
+st.caption(f"{len(good)} checkpoint(s) in `{root}`" + (f", {len(bad)} unreadable" if bad else ""))
+if good:
+    df = pd.DataFrame(good).drop(columns=["error"]).rename(columns={
+        "path": "checkpoint", "steps": "steps", "final_return": "final eval return", "best_return": "best eval return",
+        "state_parents": "state reward parents", "action_parents": "action reward parents", "modified": "file date"})
+    st.dataframe(df, hide_index=True, width="stretch", key="runs_table")
+    st.caption("Click a column header to sort. The checkpoint chosen in the sidebar is used by every page.")
+if bad:
+    st.subheader("Unreadable files")
+    st.dataframe(pd.DataFrame([{"file": r["path"], "reason": r["error"]} for r in bad]), hide_index=True,
+                 width="stretch", key="bad_table")

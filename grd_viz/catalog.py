@@ -1,0 +1,119 @@
+"""A folder of runs as data, for the dashboard (and anyone scripting over many checkpoints): every
+checkpoint found recursively with its summary, unreadable files with their reason, run folders
+with a metrics.jsonl (a live run shows up before its first checkpoint). No streamlit here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from .checkpoint import Checkpoint, load_checkpoint
+from .errors import GrdVizError
+
+
+@dataclass
+class RunRow:
+    """One line of the Runs table."""
+
+    path: str
+    env: str = ""
+    method: str = ""
+    seed: int | None = None
+    steps: int | None = None
+    final_return: float | None = None
+    best_return: float | None = None
+    state_parents: int | None = None
+    action_parents: int | None = None
+    modified: str = ""
+    error: str | None = None  # why the file could not be read (the other fields then stay empty)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def find_checkpoints(folder: str | Path) -> list[Path]:
+    """Every ``*.pt`` under ``folder`` (recursively, sorted), temporary ``.tmp`` files excluded."""
+    root = Path(folder)
+    if not root.exists():
+        raise GrdVizError(f"{root}: no such folder")
+    if not root.is_dir():
+        raise GrdVizError(f"{root}: is not a folder")
+    return sorted(p for p in root.rglob("*.pt") if p.is_file())
+
+
+def _modified(p: Path) -> str:
+    return datetime.fromtimestamp(p.stat().st_mtime, timezone.utc).strftime("%Y-%m-%d %H:%M")
+
+
+def summarize(ckpt: Checkpoint) -> RunRow:
+    s, a = ckpt.reward_parents()
+    ev = ckpt.data["eval"]
+    masks = ckpt.masks is not None
+    return RunRow(path=str(ckpt.path), env=ckpt.env.id, method=ckpt.method, seed=ckpt.config.seed, steps=ckpt.step,
+                  final_return=_num(ev.get("last_return")), best_return=_num(ev.get("best_return")),
+                  state_parents=len(s) if masks else None, action_parents=len(a) if masks else None,
+                  modified=_modified(ckpt.path))
+
+
+def row_for(path: str | Path) -> RunRow:
+    """The Runs-table row of one file; an unreadable one gets its one-line reason."""
+    path = Path(path)
+    try:
+        return summarize(load_checkpoint(path))
+    except GrdVizError as e:
+        reason = str(e)
+        prefix = f"{path}: "
+        return RunRow(path=str(path), modified=_modified(path) if path.exists() else "",
+                      error=reason[len(prefix):] if reason.startswith(prefix) else reason)
+
+
+def scan(folder: str | Path) -> list[RunRow]:
+    return [row_for(p) for p in find_checkpoints(folder)]
+
+
+def find_runs(folder: str | Path) -> list[Path]:
+    """Run folders (holding a metrics.jsonl), newest first."""
+    root = Path(folder)
+    if not root.is_dir():
+        return []
+    return sorted({p.parent for p in root.rglob("metrics.jsonl")}, key=lambda d: -(d / "metrics.jsonl").stat().st_mtime)
+
+
+def read_metrics(run_dir: str | Path) -> list[dict[str, Any]]:
+    """The records of a run's metrics.jsonl; a half-written last line (a live run) is skipped."""
+    path = Path(run_dir) / "metrics.jsonl"
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        line = line.strip()
+        if not line:
+            continue
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def env_problem(env_id: str, kwargs: dict | None = None) -> str | None:
+    """None if the env can be made here, else the one-line reason (rollouts need it; graphs do not)."""
+    from .envs.make import make_env
+
+    try:
+        make_env(env_id, kwargs or {}).close()
+    except GrdVizError as e:
+        return str(e)
+    return None
+
+
+def _num(x) -> float | None:
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None

@@ -1,0 +1,178 @@
+"""The Streamlit dashboard: every page through AppTest on a folder of small checkpoints written
+here (two GRD runs, an RRD run, a corrupt file, a checkpoint of an env that is not installed),
+the bad folders, and one real browser test (Debian's chromium through Playwright)."""
+
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+import torch
+
+from grd_viz.checkpoint import save_atomic
+from grd_viz.trainer import train
+
+from .conftest import tiny_config
+
+APP = str(Path(__file__).resolve().parent.parent / "app" / "dashboard.py")
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory, tiny_checkpoint):
+    root = tmp_path_factory.mktemp("models")
+    shutil.copytree(Path(tiny_checkpoint).parent, root / "syn-grd-s0")
+    train(tiny_config(root, seed=1, out=str(root / "syn-grd-s1")))
+    train(tiny_config(root, method="rrd", steps=300, eval_every=300, checkpoint_every=300, out=str(root / "syn-rrd-s0")))
+    (root / "broken").mkdir()
+    (root / "broken" / "checkpoint.pt").write_bytes(b"definitely not a checkpoint")
+    data = torch.load(tiny_checkpoint, weights_only=True)
+    data["env"]["id"] = "nosuchmodule:Nope-v0"
+    data["config"]["env"] = "nosuchmodule:Nope-v0"
+    save_atomic(data, root / "elsewhere" / "checkpoint.pt")
+    return root
+
+
+def app(folder, monkeypatch):
+    from streamlit.testing.v1 import AppTest
+
+    monkeypatch.setenv("GRD_VIZ_FOLDER", str(folder))
+    at = AppTest.from_file(APP, default_timeout=120)
+    at.run()
+    assert not at.exception
+    return at
+
+
+def choose(at, name: str):
+    sb = at.sidebar.selectbox(key="chosen_widget")
+    sb.set_value(next(p for p in sb.options if name in p)).run()
+    assert not at.exception
+    return at
+
+
+def drawn_edges(at) -> int:
+    spec = json.loads(at.get("plotly_chart")[0].proto.spec)
+    return sum(1 for a in spec["layout"].get("annotations", []) if "->" in a.get("name", ""))
+
+
+def test_runs_lists_every_file_and_the_reasons_of_unreadable_ones(folder, monkeypatch):
+    at = app(folder, monkeypatch)
+    tables = at.dataframe
+    good, bad = tables[0].value, tables[1].value
+    assert len(good) == 4 and len(bad) == 1  # syn-grd-s0, syn-grd-s1, syn-rrd-s0, elsewhere; broken
+    assert set(good["method"]) == {"grd", "rrd"} and "final eval return" in good.columns
+    assert "not a torch file" in bad["reason"][0] or "truncated" in bad["reason"][0]
+    assert len(at.sidebar.selectbox(key="chosen_widget").options) == 4
+
+
+def test_graph_page_widgets_threshold_changes_the_drawn_edges_and_choice_persists(folder, monkeypatch):
+    at = choose(app(folder, monkeypatch), "syn-grd-s0")
+    at.switch_page("views/graph.py").run()
+    assert not at.exception
+    assert at.slider(key="graph_k").value == 2 and at.multiselect(key="graph_masks").value
+    greedy = drawn_edges(at)
+    at.checkbox(key="graph_greedy").uncheck().run()
+    at.slider(key="graph_threshold").set_value(0.0).run()
+    every = drawn_edges(at)
+    at.slider(key="graph_threshold").set_value(0.99).run()
+    few = drawn_edges(at)
+    assert every > greedy > few >= 0 and every == 2 * (6 + 3) + 1 * (36 + 18)  # K=2: every possible edge
+    assert at.get("download_button")  # HTML, GraphML, JSON
+    at.switch_page("views/masks.py").run()
+    assert at.session_state["chosen"].endswith("syn-grd-s0/checkpoint.pt")  # stays chosen across pages
+
+
+def test_masks_page_heatmaps_evolution_and_history_slider(folder, monkeypatch):
+    at = choose(app(folder, monkeypatch), "syn-grd-s0")
+    at.switch_page("views/masks.py").run()
+    assert not at.exception and len(at.get("plotly_chart")) == 3
+    at.select_slider(key="history_step").set_value(200).run()
+    assert not at.exception and "step 200" in at.get("plotly_chart")[2].proto.spec
+    at.radio(key="evo_style").set_value("heatmap").run()
+    assert '"heatmap"' in at.get("plotly_chart")[1].proto.spec
+
+
+def test_rewards_page_figure_a1_and_a_missing_env(folder, monkeypatch):
+    at = choose(app(folder, monkeypatch), "syn-grd-s0")
+    at.switch_page("views/rewards.py").run()
+    assert not at.exception
+    spec = json.loads(at.get("plotly_chart")[0].proto.spec)
+    assert {t["name"] for t in spec["data"]} >= {"grounded r_t (env, dense)", "redistributed r~_t"}
+    assert len(at.metric) == 4 and "grd-viz replay" in at.code[0].value
+    choose(at, "elsewhere").switch_page("views/rewards.py").run()
+    assert not at.exception and "Rollouts are disabled" in at.warning[0].value
+    at.switch_page("views/graph.py").run()  # its graph still shows
+    assert not at.exception and drawn_edges(at) > 0
+
+
+def test_methods_without_masks_say_so(folder, monkeypatch):
+    at = choose(app(folder, monkeypatch), "syn-rrd-s0")
+    at.switch_page("views/graph.py").run()
+    assert not at.exception and "learns no causal masks" in at.info[0].value
+    at.switch_page("views/rewards.py").run()
+    assert not at.exception and len(at.get("plotly_chart")) >= 1
+
+
+def test_compare_and_training_pages(folder, monkeypatch):
+    at = choose(app(folder, monkeypatch), "syn-grd-s0")
+    at.switch_page("views/compare.py").run()
+    assert not at.exception
+    assert at.selectbox(key="cmp_b").value.endswith("checkpoint.pt")
+    assert len(at.get("plotly_chart")) == 2 and "Graph diff" in at.subheader[0].value
+    at.switch_page("views/training.py").run()
+    assert not at.exception and len(at.get("plotly_chart")) == 3
+
+
+@pytest.mark.parametrize("kind", ["empty", "missing"])
+def test_bad_folders_show_a_message_and_no_exception(tmp_path, monkeypatch, kind):
+    target = tmp_path / "empty" if kind == "empty" else tmp_path / "nope"
+    if kind == "empty":
+        target.mkdir()
+    at = app(target, monkeypatch)
+    msgs = [m.value for m in (*at.info, *at.warning)]
+    assert any(("No checkpoints" in m) if kind == "empty" else ("no such folder" in m) for m in msgs), msgs
+    for page in ("graph", "masks", "rewards", "compare", "training"):
+        at.switch_page(f"views/{page}.py").run()
+        assert not at.exception, page
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_the_dashboard_in_a_real_browser(folder, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "grd_viz.cli", "dashboard", str(folder), "--port", str(port)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(120):
+            try:
+                if urllib.request.urlopen(f"http://127.0.0.1:{port}/_stcore/health", timeout=1).read() == b"ok":
+                    break
+            except OSError:
+                time.sleep(0.5)
+        else:
+            pytest.fail("the dashboard did not answer its health check")
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox", "--disable-gpu"])
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.goto(f"http://127.0.0.1:{port}/graph")
+            page.wait_for_selector(".js-plotly-plot .main-svg", timeout=90_000)
+            page.wait_for_timeout(1000)
+            html = page.content()
+            for label in ("x0", "x1", "u0", "reward"):
+                assert label in html
+            page.screenshot(path=str(tmp_path / "graph.png"))
+            browser.close()
+        assert (tmp_path / "graph.png").stat().st_size > 10_000
+    finally:
+        proc.terminate()
+        proc.wait(10)
