@@ -64,12 +64,13 @@ def test_ctrl_c_writes_checkpoint_and_exits_cleanly(tmp_path):
     out = tmp_path / "int"
     proc = subprocess.Popen([*CLI, "train", "--env", SYN, "--steps", "100000", "--warmup-steps", "100",
                              "--hidden", "32", "--eval-every", "100000", "--checkpoint-every", "100000",
-                             "--out", str(out), "--no-progress"],
+                             "--out", str(out), "--no-progress", "--threads", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     metrics = out / "metrics.jsonl"
-    deadline = time.time() + 120
+    deadline = time.time() + 500  # generous: a busy machine is slow, the test is about behaviour
     while time.time() < deadline and not (metrics.exists() and "loss/rew" in metrics.read_text()):
         time.sleep(0.5)
+    assert "loss/rew" in metrics.read_text(), "training never reached its first logging interval"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
