@@ -98,6 +98,26 @@ def bench_grd(env_id: str, steps: int, warm: int) -> dict:
     return {"sps": sps, "sac_sps": sac_sps, "flops": flops, "update_s": update_s}
 
 
+def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int) -> float:
+    """grd-viz's ``--method sac-dense`` (SAC on the dense reward, whole state): steps/s with one
+    update per step, the loop of the trainer (act, env step, store, sample, update)."""
+    torch.set_num_threads(threads)
+    cfg = TrainConfig(env=env_id, method="sac-dense", progress=False)
+    env = make_env(env_id)
+    spec = describe(env, env_id, {})
+    rng = np.random.default_rng(0)
+    agent = Agent(cfg, spec)
+    buf = filled_buffer(env, spec, warm, rng)
+    obs, _ = env.reset(seed=1)
+    for _ in range(20):
+        agent.update(buf, rng)
+    t = time.perf_counter()
+    for _ in range(steps):
+        obs = step_into(env, buf, obs, agent.act(obs))
+        agent.update(buf, rng)
+    return steps / (time.perf_counter() - t)
+
+
 def bench_sb3(env_id: str, steps: int, warm: int) -> float | None:
     try:
         from stable_baselines3 import SAC
@@ -133,7 +153,15 @@ def main() -> None:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, env {args.env}")
     rate = matmul_rate()
     g = bench_grd(args.env, args.steps, args.warmup)
-    sb3 = bench_sb3(args.env, args.steps, args.warmup)
+    n_threads = torch.get_num_threads()
+    dense = {t: bench_sac_dense(args.env, max(args.steps, 1000), args.warmup, t) for t in sorted({1, n_threads})}
+    torch.set_num_threads(n_threads)
+    sb3_by = {}
+    for t in dense:
+        torch.set_num_threads(t)
+        sb3_by[t] = bench_sb3(args.env, max(args.steps, 1000), args.warmup)
+    torch.set_num_threads(n_threads)
+    sb3 = sb3_by[n_threads]
     floor = g["flops"] / rate
     print(f"float32 matmul rate (1024^3 GEMM):   {rate / 1e9:8.1f} GFLOP/s")
     print(f"FLOPs per GRD update (fwd + bwd):     {g['flops'] / 1e9:8.3f} GFLOP")
@@ -146,6 +174,9 @@ def main() -> None:
     else:
         print(f"Stable-Baselines3 SAC, 1 update/step: {sb3:8.1f} steps/s")
         print(f"ratio grd-viz SAC / SB3 SAC:          {g['sac_sps'] / sb3:8.2f}x")
+        for t, v in dense.items():
+            print(f"{t} thread(s): grd-viz --method sac-dense {v:7.1f} steps/s, SB3 SAC {sb3_by[t]:7.1f} steps/s: "
+                  f"{v / sb3_by[t]:.2f}x (target >= 2x)")
         print(f"ratio grd-viz GRD (full) / SB3 SAC:   {g['sps'] / sb3:8.2f}x")
 
 

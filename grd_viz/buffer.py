@@ -48,6 +48,9 @@ class ReplayBuffer:
         self.done = np.zeros(self.capacity, np.float32)
         self.dense = np.zeros(self.capacity, np.float32)
         self.ep_id = np.full(self.capacity, -1, np.int64)  # episode index of each row
+        # per row, filled when its episode ends: the episode's return (NaN before) and "last step"
+        self.row_return = np.full(self.capacity, np.nan, np.float32)
+        self.row_last = np.zeros(self.capacity, bool)
         self.ptr = 0          # next row to write
         self.size = 0         # rows filled
         self.n_episodes = 0   # episodes begun so far (index of the current one)
@@ -64,6 +67,7 @@ class ReplayBuffer:
             self.episodes.pop(old, None)  # its first row is being overwritten
         self.obs[i], self.act[i], self.next_obs[i] = obs, act, next_obs
         self.done[i], self.dense[i], self.ep_id[i] = float(terminated), dense, self.n_episodes
+        self.row_return[i], self.row_last[i] = np.nan, False
         if self._cur_len == 0:
             self._cur_start = i
         self._cur_len += 1
@@ -74,7 +78,13 @@ class ReplayBuffer:
         """Close the current episode with its observed return R."""
         if self._cur_len and self._cur_len <= self.capacity:
             self.episodes[self.n_episodes] = (self._cur_start, self._cur_len, float(episode_return))
+            self._mark(self._cur_start, self._cur_len, episode_return)
         self.abandon_episode()
+
+    def _mark(self, start: int, length: int, episode_return: float) -> None:
+        rows = (start + np.arange(length)) % self.capacity
+        self.row_return[rows] = episode_return
+        self.row_last[rows[-1]] = True
 
     def abandon_episode(self) -> None:
         """Start a new episode without recording the current one (its steps stay as transitions)."""
@@ -86,23 +96,18 @@ class ReplayBuffer:
         """N transitions uniformly from the filled rows; ``complete_only``: only rows of finished
         episodes (IRCR needs each transition's return), redrawing the others."""
         idx = rng.integers(0, self.size, size=n)
-        ep = [self.episodes.get(int(e)) for e in self.ep_id[idx]]
         if complete_only:
             if not self.episodes:
                 raise ValueError("no complete episode in the buffer yet")
             for _ in range(1000):
-                bad = [j for j, e in enumerate(ep) if e is None]
-                if not bad:
+                bad = np.flatnonzero(np.isnan(self.row_return[idx]))
+                if not len(bad):
                     break
                 idx[bad] = rng.integers(0, self.size, size=len(bad))
-                for j in bad:
-                    ep[j] = self.episodes.get(int(self.ep_id[idx[j]]))
-        ret = np.array([np.nan if e is None else e[2] for e in ep], np.float32)
-        last = np.array([e is not None and (e[0] + e[1] - 1) % self.capacity == i for e, i in zip(ep, idx)])
-        delayed = np.where(last, ret, 0.0).astype(np.float32)
+        ret = self.row_return[idx]
+        delayed = np.where(self.row_last[idx], ret, 0.0).astype(np.float32)
         t = torch.from_numpy
-        r = self.episode_returns()
-        rr = (float(r.min()), float(r.max())) if len(r) else (0.0, 0.0)
+        rr = self.return_range()
         return TransitionBatch(t(self.obs[idx]), t(self.act[idx]), t(self.next_obs[idx]), t(self.done[idx]), t(ret),
                                t(delayed), t(self.dense[idx]), rr)
 
@@ -123,6 +128,15 @@ class ReplayBuffer:
     @property
     def n_complete(self) -> int:
         return len(self.episodes)
+
+    def return_range(self) -> tuple[float, float]:
+        """Min and max R over the buffer's complete episodes (cached until the table changes)."""
+        key = (self.n_episodes, len(self.episodes))
+        if getattr(self, "_rr_key", None) != key:
+            r = self.episode_returns()
+            self._rr = (float(r.min()), float(r.max())) if len(r) else (0.0, 0.0)
+            self._rr_key = key
+        return self._rr
 
     def episode_returns(self) -> np.ndarray:
         return np.array([r for _, _, r in self.episodes.values()], np.float32)
@@ -153,6 +167,10 @@ class ReplayBuffer:
                 getattr(self, name)[:size] = z[name]
             self.ptr, self.size, self.n_episodes = ptr, size, n_episodes
             self.episodes = {int(k): (int(s), int(l), float(r)) for k, s, l, r in z["episodes"]}
+        self.row_return[:] = np.nan
+        self.row_last[:] = False
+        for s, l, r in self.episodes.values():
+            self._mark(s, l, r)
         # An episode that was running at save time is not resumed: its steps stay as transitions.
         self.n_episodes += 1 if cur_len else 0
         self._cur_len = 0

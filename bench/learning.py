@@ -1,0 +1,143 @@
+"""Learning benchmark: the redistribution methods side by side on one task and budget.
+
+    python bench/learning.py --env HalfCheetah-v5 --steps 100000 --seeds 0 1 \
+        --methods grd rrd-unbiased ircr sac-delayed sac-dense [--jobs 2] [--out bench/out/learning]
+
+Each (method, seed) is one ``grd-viz train`` run in ``OUT/<env>-<method>-s<seed>/`` (metrics.jsonl,
+checkpoint.pt). Stopping and starting again is safe: a finished run (its checkpoint at --steps) is
+skipped, an unfinished one resumes from its last checkpoint (``--resume``), a missing one starts.
+When every run is done (or with ``--report`` at any time) it writes ``results.md`` (mean and spread
+of the final eval return per method), ``results.json`` and ``curves.html`` (+ ``curves.png`` when
+a static export works here).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from grd_viz.catalog import read_metrics  # noqa: E402
+from grd_viz.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.errors import GrdVizError  # noqa: E402
+
+
+def run_dir(out: Path, env: str, method: str, seed: int) -> Path:
+    return out / f"{env.split(':')[-1].replace('/', '_')}-{method}-s{seed}"
+
+
+def state(d: Path, steps: int) -> tuple[str, int]:
+    ck = d / "checkpoint.pt"
+    if not ck.exists():
+        return "new", 0
+    try:
+        step = load_checkpoint(ck).step
+    except GrdVizError:
+        return "new", 0
+    return ("done" if step >= steps else "resume"), step
+
+
+def command(a, d: Path, method: str, seed: int, how: str) -> list[str]:
+    base = [sys.executable, "-m", "grd_viz.cli", "train", "--no-progress", "--threads", str(a.threads)]
+    if how == "resume":
+        return [*base, "--resume", str(d / "checkpoint.pt"), "--steps", str(a.steps)]
+    return [*base, "--env", a.env, "--method", method, "--seed", str(seed), "--steps", str(a.steps),
+            "--eval-every", str(a.eval_every), "--checkpoint-every", str(a.eval_every), "--out", str(d), *a.extra]
+
+
+def run_all(a) -> None:
+    todo = []
+    for method in a.methods:
+        for seed in a.seeds:
+            d = run_dir(a.out, a.env, method, seed)
+            how, step = state(d, a.steps)
+            print(f"{d.name}: {how}" + (f" from step {step}" if how == "resume" else ""), flush=True)
+            if how != "done":
+                todo.append((d, method, seed, how))
+    running: list[tuple[subprocess.Popen, Path, float]] = []
+    while todo or running:
+        while todo and len(running) < a.jobs:
+            d, method, seed, how = todo.pop(0)
+            d.mkdir(parents=True, exist_ok=True)
+            log = open(d / "train.log", "a")
+            running.append((subprocess.Popen(command(a, d, method, seed, how), stdout=log, stderr=log), d, time.time()))
+        time.sleep(5)
+        for p, d, t0 in list(running):
+            if p.poll() is not None:
+                running.remove((p, d, t0))
+                print(f"{d.name}: exit {p.returncode} after {(time.time() - t0) / 60:.1f} min", flush=True)
+
+
+def report(a) -> None:
+    import plotly.graph_objects as go
+
+    results, fig = {}, go.Figure()
+    colors = {"grd": "#E45756", "rrd": "#4C78A8", "rrd-unbiased": "#72B7B2", "ircr": "#F58518",
+              "sac-delayed": "#9D9D9D", "sac-dense": "#54A24B"}
+    for method in a.methods:
+        finals, curves = [], []
+        for seed in a.seeds:
+            d = run_dir(a.out, a.env, method, seed)
+            ev = [r for r in read_metrics(d) if r.get("kind") == "eval"]
+            if not ev:
+                continue
+            curves.append(([r["step"] for r in ev], [r["eval_return"] for r in ev]))
+            finals.append({"seed": seed, "step": ev[-1]["step"], "return": ev[-1]["eval_return"],
+                           "corr": ev[-1].get("reward_corr")})
+        if not finals:
+            continue
+        rets = np.array([f["return"] for f in finals])
+        results[method] = {"runs": finals, "mean": float(rets.mean()), "std": float(rets.std()),
+                           "min": float(rets.min()), "max": float(rets.max())}
+        for i, (x, y) in enumerate(curves):
+            fig.add_trace(go.Scatter(x=x, y=y, mode="lines", name=f"{method} s{finals[i]['seed']}",
+                                     line={"color": colors.get(method)}, legendgroup=method, opacity=0.85))
+    fig.update_layout(title=f"{a.env}: eval return (deterministic policy, dense reward) over training",
+                      xaxis_title="environment steps", yaxis_title="return", template="plotly_white")
+    a.out.mkdir(parents=True, exist_ok=True)
+    fig.write_html(a.out / "curves.html", include_plotlyjs="cdn")
+    try:
+        from grd_viz.figures import write_static
+
+        write_static(fig, a.out / "curves.png", width=900, height=500)
+    except GrdVizError as e:
+        print(f"no PNG: {e}")
+    lines = [f"| method | final eval return (mean ± std over {len(a.seeds)} seeds) | min | max | steps | seeds done |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for m, r in results.items():
+        lines.append(f"| {m} | {r['mean']:.1f} ± {r['std']:.1f} | {r['min']:.1f} | {r['max']:.1f} | "
+                     f"{max(f['step'] for f in r['runs'])} | {len(r['runs'])} |")
+    table = "\n".join(lines)
+    (a.out / "results.md").write_text(table + "\n")
+    (a.out / "results.json").write_text(json.dumps({"env": a.env, "steps": a.steps, "results": results}, indent=1))
+    print(table)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="HalfCheetah-v5")
+    ap.add_argument("--steps", type=int, default=100_000)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--methods", nargs="+", default=["grd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense"])
+    ap.add_argument("--eval-every", type=int, default=10_000)
+    ap.add_argument("--jobs", type=int, default=1, help="runs at once (each with --threads threads)")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=Path("bench/out/learning"))
+    ap.add_argument("--report", action="store_true", help="only write the table and figure from what exists")
+    ap.add_argument("extra", nargs="*", help="more grd-viz train flags after --, e.g. -- --eval-episodes 5")
+    a = ap.parse_args()
+    if not a.report:
+        run_all(a)
+    report(a)
+
+
+if __name__ == "__main__":
+    main()
