@@ -84,6 +84,32 @@ def pure_render(ckpt, n: int, width: int, height: int, seed: int) -> float:
     return dt
 
 
+def sdk_control(path: Path, episodes: int, steps_: int, n_entities: int) -> float:
+    """RSS growth per episode of the Rerun SDK alone with the replay's logging pattern: new
+    per-episode entities, scalar columns every 50 steps, one 5 KB JPEG-sized blob per step."""
+    import gc
+
+    rec = rr.RecordingStream("bench-control")
+    rec.save(path)
+    blob, marks = os.urandom(5000), []
+    for k in range(episodes):
+        for j in range(n_entities):
+            rec.log(f"reward/ep{k}/x{j}", rr.SeriesLines(names=f"x{j}"), static=True)
+        for c in range(0, steps_, 50):
+            t = np.arange(c, min(c + 50, steps_)) + k * steps_
+            for i in t:
+                rec.set_time("step", sequence=int(i))
+                rec.log("camera", rr.EncodedImage(contents=blob, media_type="image/jpeg"))
+            for j in range(n_entities):
+                rec.send_columns(f"reward/ep{k}/x{j}", indexes=[rr.TimeColumn("step", sequence=t)],
+                                 columns=rr.Scalars.columns(scalars=np.random.rand(len(t))))
+        rec.flush(timeout_sec=60)
+        gc.collect()
+        marks.append(rss_mb())
+    rec.disconnect()
+    return (marks[-1] - marks[1]) / max(len(marks) - 2, 1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoint", nargs="?", default=None)
@@ -123,9 +149,12 @@ def main() -> None:
         replay(ckpt, rec, opts, echo=lambda s: marks.append(round(rss_mb(), 1)))  # echo: at each episode's end
         rec.disconnect()
         growth = (marks[-1] - marks[1]) / max(len(marks) - 2, 1)
-        out.update(memory_mb_after_each_episode=marks, memory_growth_mb_per_episode=round(growth, 2))
+        control = sdk_control(Path(tmp) / "control.rrd", a.memory_episodes, a.memory_steps, n_entities=45)
+        out.update(memory_mb_after_each_episode=marks, memory_growth_mb_per_episode=round(growth, 2),
+                   rerun_sdk_alone_growth_mb_per_episode=round(control, 2))
         print(f"RSS after each of {a.memory_episodes} episodes ({a.memory_steps} rendered steps each): {marks} MB")
-        print(f"growth after the first episode: {growth:+.2f} MB per episode")
+        print(f"growth after the first episode: {growth:+.2f} MB per episode; the Rerun SDK alone, logging the "
+              f"same number of new per-episode entities and rows (no model, no env): {control:+.2f} MB per episode")
     print(json.dumps(out))
 
 

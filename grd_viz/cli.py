@@ -149,6 +149,9 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     cmd = [sys.executable, "-m", "streamlit", "run", str(app), "--server.address", args.host,
            "--server.port", str(args.port), "--server.headless", "true", "--browser.gatherUsageStats", "false", "--client.toolbarMode", "minimal"]
     print(f"grd-viz: dashboard on http://{args.host}:{args.port} for {folder} (Ctrl-C to stop)", file=sys.stderr)
+    sys.stderr.flush()
+    if os.name == "posix":  # become the server: a signal to this process reaches Streamlit itself
+        os.execve(sys.executable, cmd, env)
     try:
         return subprocess.call(cmd, env=env)
     except KeyboardInterrupt:

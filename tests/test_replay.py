@@ -176,3 +176,42 @@ def test_an_env_without_frames_replays_rewards_only(tmp_checkpoint_syn, tmp_path
 @pytest.fixture
 def tmp_checkpoint_syn(tiny_checkpoint):
     return tiny_checkpoint
+
+
+def _listening_addresses(port: int) -> set[str]:
+    """Local addresses listening on ``port`` (from /proc/net/tcp: state 0A = LISTEN)."""
+    out = set()
+    for line in open("/proc/net/tcp").read().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        addr, p = local.split(":")
+        if state == "0A" and int(p, 16) == port:
+            out.add(".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+    return out
+
+
+def test_serve_binds_localhost_and_keeps_serving_until_ctrl_c(tiny_checkpoint):
+    import signal
+    import time
+
+    from grd_viz.rerun_io import _wait_listening
+
+    port, web = _free_port(), _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "grd_viz.cli", "replay", str(tiny_checkpoint), "--serve", "--port",
+                             str(port), "--web-port", str(web), "--no-render"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _wait_listening("127.0.0.1", web, 60), "the web viewer never listened"
+        deadline = time.time() + 60
+        while time.time() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+            if _listening_addresses(port) and _listening_addresses(web):
+                break
+        assert _listening_addresses(port) == {"127.0.0.1"} and _listening_addresses(web) == {"127.0.0.1"}
+        time.sleep(3)
+        assert proc.poll() is None  # the replay is done, the server stays up for the viewer
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0 and "serving the recording at http://127.0.0.1:" in err
+        assert not _listening_addresses(port)  # the server went with it
+    finally:
+        proc.kill()
