@@ -34,11 +34,28 @@ def masks(obs: int, act: int, density: float, seed: int = 0) -> MaskSet:
     return MaskSet.from_arrays(p)
 
 
+def browser_seconds(page: Path) -> float:
+    """Seconds until headless chromium (Playwright, Debian's /usr/bin/chromium) has drawn the plot."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox"])
+        pg = b.new_page()
+        t = time.perf_counter()
+        pg.goto(page.as_uri())
+        pg.wait_for_selector(".js-plotly-plot .main-svg", timeout=120_000)
+        pg.wait_for_function("document.querySelector('.js-plotly-plot')._fullLayout !== undefined")
+        dt = time.perf_counter() - t
+        b.close()
+    return dt
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--obs", type=int, default=348)
     ap.add_argument("--act", type=int, default=17)
     ap.add_argument("--density", type=float, default=0.02)
+    ap.add_argument("--no-browser", action="store_true", help="skip timing the page in headless chromium")
     a = ap.parse_args()
     ms = masks(a.obs, a.act, a.density)
     settings = [("greedy mask, K=2", dict(slices=2)),
@@ -56,8 +73,10 @@ def main() -> None:
             out = Path(tmp) / "g.html"
             fig.write_html(out, include_plotlyjs=True)
             t3 = time.perf_counter()
+            shown = "" if a.no_browser else f"  browser {browser_seconds(out):5.2f} s"
             print(f"{name:40s} {g.number_of_nodes():6d} nodes {g.number_of_edges():6d} edges | graph {t1 - t0:5.2f} s  "
-                  f"figure {t2 - t1:5.2f} s  html {t3 - t2:5.2f} s ({out.stat().st_size / 1e6:.1f} MB)  total {t3 - t0:5.2f} s")
+                  f"figure {t2 - t1:5.2f} s  html {t3 - t2:5.2f} s ({out.stat().st_size / 1e6:.1f} MB)  total "
+                  f"{t3 - t0:5.2f} s{shown}")
 
 
 if __name__ == "__main__":

@@ -40,14 +40,15 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
     pos = node_positions(g)
     fig = go.Figure()
     edges = list(g.edges(data=True))
+    annotations = []
     if len(edges) <= MAX_ANNOTATED_EDGES:
-        for u, v, d in edges:
+        for u, v, d in edges:  # plain dicts, set once below: add_annotation one by one is quadratic
             (x0, y0), (x1, y1) = pos[u], pos[v]
             color = (LAGGED_COLOR if d["lag"] else WITHIN_COLOR).format(a=round(edge_opacity(d["prob"]), 3))
-            fig.add_annotation(x=x1, y=y1, ax=x0, ay=y0, xref="x", yref="y", axref="x", ayref="y", showarrow=True,
-                               arrowhead=2, arrowsize=0.7, arrowwidth=edge_width(d["prob"]), arrowcolor=color,
-                               standoff=7, startstandoff=7, text="", name=f"{u}->{v}",
-                               hovertext=_edge_hover(g, u, v, d))
+            annotations.append(dict(x=x1, y=y1, ax=x0, ay=y0, xref="x", yref="y", axref="x", ayref="y",
+                                    showarrow=True, arrowhead=2, arrowsize=0.7, arrowwidth=edge_width(d["prob"]),
+                                    arrowcolor=color, standoff=7, startstandoff=7, text="", name=f"{u}->{v}",
+                                    hovertext=_edge_hover(g, u, v, d)))
     else:  # large graphs: few traces, no per-edge objects
         for lo, hi in ((0.0, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 1.01)):
             for lag in (1, 0):
@@ -59,7 +60,7 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
                 if xs:
                     mid = (lo + min(hi, 1.0)) / 2
                     color = (LAGGED_COLOR if lag else WITHIN_COLOR).format(a=round(edge_opacity(mid), 3))
-                    fig.add_trace(go.Scattergl(x=xs, y=ys, mode="lines", hoverinfo="skip", showlegend=False,
+                    fig.add_trace(go.Scatter(x=xs, y=ys, mode="lines", hoverinfo="skip", showlegend=False,
                                                line=dict(width=edge_width(mid), color=color),
                                                name=f"edges P in [{lo:.2f}, {min(hi, 1):.2f})"))
     for kind, style in KIND_STYLE.items():
@@ -87,7 +88,7 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
         legend=dict(orientation="v", x=1.0, y=1.0),
         xaxis=dict(tickvals=list(range(slices)), ticktext=[f"t{'' if t == 0 else f'+{t}'}" for t in range(slices)],
                    showgrid=False, zeroline=False, range=[-0.6, slices - 0.3 + (0.3 if "R" in g else 0)]),
-        yaxis=dict(showticklabels=False, showgrid=False, zeroline=False))
+        yaxis=dict(showticklabels=False, showgrid=False, zeroline=False), annotations=annotations)
     return fig
 
 
