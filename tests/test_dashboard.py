@@ -48,9 +48,10 @@ def app(folder, monkeypatch):
 
 
 def choose(at, name: str):
-    sb = at.sidebar.selectbox(key="chosen_widget")
-    sb.set_value(next(p for p in sb.options if name in p)).run()
-    assert not at.exception
+    """Pick the run folder ``name`` in the sidebar (by its real path: AppTest's options are labels)."""
+    root = Path(at.session_state["chosen"]).parent.parent
+    at.sidebar.selectbox(key="chosen_widget").set_value(str(root / name / "checkpoint.pt")).run()
+    assert not at.exception and at.session_state["chosen"] == str(root / name / "checkpoint.pt")
     return at
 
 
@@ -67,6 +68,12 @@ def test_runs_lists_every_file_and_the_reasons_of_unreadable_ones(folder, monkey
     assert set(good["method"]) == {"grd", "rrd"} and "final eval return" in good.columns
     assert "not a torch file" in bad["reason"][0] or "truncated" in bad["reason"][0]
     assert len(at.sidebar.selectbox(key="chosen_widget").options) == 4
+    # a checkpoint opened here stays chosen on the other pages
+    pick = str(folder / "syn-grd-s1" / "checkpoint.pt")
+    at.selectbox(key="runs_choice").set_value(pick).run()
+    at.switch_page("views/graph.py").run()
+    assert not at.exception and at.session_state["chosen"] == pick
+    assert "step 400" in json.loads(at.get("plotly_chart")[0].proto.spec)["layout"]["title"]["text"]
 
 
 def test_graph_page_widgets_threshold_changes_the_drawn_edges_and_choice_persists(folder, monkeypatch):
@@ -115,6 +122,23 @@ def test_methods_without_masks_say_so(folder, monkeypatch):
     assert not at.exception and "learns no causal masks" in at.info[0].value
     at.switch_page("views/rewards.py").run()
     assert not at.exception and len(at.get("plotly_chart")) >= 1
+
+
+def test_a_run_that_starts_writing_shows_up_without_restarting(folder, monkeypatch, tmp_path):
+    at = app(folder, monkeypatch)
+    at.switch_page("views/training.py").run()
+    before = at.selectbox(key="tr_run").options
+    live = folder / "live-run"
+    live.mkdir(exist_ok=True)
+    (live / "metrics.jsonl").write_text(json.dumps({"kind": "eval", "step": 100, "eval_return": 1.0}) + "\n"
+                                        + '{"kind": "train", "st')  # a half-written last line
+    at.run()
+    assert not at.exception
+    options = at.selectbox(key="tr_run").options
+    assert str(live) in options and str(live) not in before
+    at.selectbox(key="tr_run").set_value(str(live)).run()
+    assert not at.exception and "1 records" in at.caption[0].value
+    shutil.rmtree(live)
 
 
 def test_compare_and_training_pages(folder, monkeypatch):

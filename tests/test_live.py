@@ -64,6 +64,23 @@ def test_rerun_save_holds_losses_evals_figure_a1_and_edge_probabilities(tmp_path
     assert len(graph_rows) == 3 and all(r["GraphNodes:node_ids"] for r in graph_rows)
     assert len(scalar_series(ents["/episode/return"])) == 12
     assert "live logging: saving to" in capsys.readouterr().err
+    from rerun.chunk import RrdReader
+
+    assert len(RrdReader(str(rrd)).blueprints()) == 1  # the default layout travels with the recording
+
+
+def test_eval_frames_every_e_evaluations(tmp_path):
+    from PIL import Image
+    import io
+
+    rrd = tmp_path / "f.rrd"
+    assert main([*TRAIN, "--env", "HalfCheetah-v5", "--max-episode-steps", "100", "--steps", "400",
+                 "--warmup-steps", "200", "--out", str(tmp_path / "run"), "--rerun-save", str(rrd),
+                 "--rerun-frames-every", "2"]) == 0
+    frames = [r for r in read_rrd(rrd)["/eval/frames"] if not r["_static"]]
+    assert len(frames) == 10  # evaluations at 200 and 400: the 2nd renders its 100-step episode, every 10th frame
+    img = Image.open(io.BytesIO(bytes(frames[0]["EncodedImage:blob"][0])))
+    assert img.size == (320, 240)
 
 
 def test_a_run_pointed_where_nothing_listens_finishes_and_checkpoints(tmp_path, capsys):

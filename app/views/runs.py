@@ -24,7 +24,17 @@ if good:
         "path": "checkpoint", "steps": "steps", "final_return": "final eval return", "best_return": "best eval return",
         "state_parents": "state reward parents", "action_parents": "action reward parents", "modified": "file date"})
     st.dataframe(df, hide_index=True, width="stretch", key="runs_table")
-    st.caption("Click a column header to sort. The checkpoint chosen in the sidebar is used by every page.")
+    st.caption("Click a column header to sort.")
+    paths = [r["path"] for r in good]
+    by_path = {r["path"]: r for r in good}
+    current = st.session_state.get("chosen")
+
+    def _open():
+        st.session_state["chosen"] = st.session_state["runs_choice"]
+
+    st.selectbox("Open checkpoint (it stays chosen on every page, like the sidebar's)", paths,
+                 index=paths.index(current) if current in paths else 0, key="runs_choice", on_change=_open,
+                 format_func=lambda p: common.label(by_path[p]))
 if bad:
     st.subheader("Unreadable files")
     st.dataframe(pd.DataFrame([{"file": r["path"], "reason": r["error"]} for r in bad]), hide_index=True,
