@@ -135,6 +135,7 @@ class LiveLogger:
 
     def _render_episode(self, agent) -> list[np.ndarray]:
         from .envs.make import make_env
+        from .rollout import track_camera
         from .trainer import EVAL_SEED_OFFSET
 
         try:
@@ -142,6 +143,7 @@ class LiveLogger:
                 w, h = self.frame_size
                 self._render_env = make_env(self._cfg.env, self._cfg.env_kwargs, self._cfg.max_episode_steps,
                                             render_mode="rgb_array", width=w, height=h)
+                track_camera(self._render_env)
             env = self._render_env
             obs, _ = env.reset(seed=self._cfg.seed + EVAL_SEED_OFFSET)
             frames, t, done = [], 0, False

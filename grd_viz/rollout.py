@@ -93,6 +93,7 @@ def open_env(ckpt: Checkpoint, env_id: str | None = None, render: bool = False, 
         raise NoFramesError(f"environment {env_id!r} does not render frames: use --no-render")
     try:
         env = make_env(env_id, kwargs, limit, render_mode="rgb_array", width=width, height=height)
+        track_camera(env)
         env.reset(seed=0)
         frame = env.render()
     except (GrdVizError, Exception) as e:  # the GL backend failing is not a user's bug: say what to do
@@ -103,6 +104,22 @@ def open_env(ckpt: Checkpoint, env_id: str | None = None, render: bool = False, 
         env.close()
         raise NoFramesError(f"environment {env_id!r} does not render rgb frames: use --no-render")
     return env
+
+
+def track_camera(env) -> None:
+    """Make a MuJoCo env's default free camera follow its root body (HalfCheetah's and Ant's v5
+    defaults stay put, and a running agent leaves the frame). Envs with a named or fixed camera,
+    and non-MuJoCo envs, are left alone. Call before the first render."""
+    r = getattr(env.unwrapped, "mujoco_renderer", None)
+    if r is None or getattr(r, "camera_name", None) is not None or getattr(r, "camera_id", None) not in (None, -1):
+        return
+    import mujoco
+
+    cfg = dict(getattr(r, "default_cam_config", None) or {})
+    cfg.setdefault("trackbodyid", 1)
+    cfg["type"] = mujoco.mjtCamera.mjCAMERA_TRACKING
+    r.default_cam_config = cfg
+    r.camera_id = None  # -1 makes gymnasium's viewer reset the camera to FREE at every render
 
 
 def steps(agent, env, seed: int, render_every: int = 0, max_steps: int = 0) -> Iterator[Step]:

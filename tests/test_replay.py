@@ -215,3 +215,17 @@ def test_serve_binds_localhost_and_keeps_serving_until_ctrl_c(tiny_checkpoint):
         assert not _listening_addresses(port)  # the server went with it
     finally:
         proc.kill()
+
+
+def test_the_camera_follows_the_agent(cheetah):
+    """HalfCheetah-v5's default camera stays put (the agent runs out of the frame); replays track it."""
+    import mujoco
+
+    ckpt = load_checkpoint(cheetah)
+    env = open_env(ckpt, render=True, width=64, height=48)
+    try:
+        viewer = env.unwrapped.mujoco_renderer._get_viewer("rgb_array")
+        env.render()
+        assert viewer.cam.type == mujoco.mjtCamera.mjCAMERA_TRACKING and viewer.cam.trackbodyid == 1
+    finally:
+        env.close()
