@@ -32,7 +32,7 @@ import numpy as np
 from .checkpoint import Checkpoint, load_checkpoint
 from .errors import GrdVizError
 from .rerun_io import graph_archetypes
-from .rollout import EpisodeSummary, attributions, open_env, reward_parents, single_thread, steps, summarize
+from .rollout import EpisodeSummary, attributions, close_env, open_env, reward_parents, single_thread, steps, summarize
 
 import rerun as rr  # noqa: E402, I001  (after rerun_io set the log level)
 import rerun.blueprint as rrb  # noqa: E402
@@ -264,7 +264,7 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
             echo(summary.line())
     finally:
         threads.__exit__(None, None, None)
-        env.close()
+        close_env(env)
     return summaries
 
 

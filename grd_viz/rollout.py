@@ -95,7 +95,8 @@ def open_env(ckpt: Checkpoint, env_id: str | None = None, render: bool = False, 
         env = make_env(env_id, kwargs, limit, render_mode="rgb_array", width=width, height=height)
         track_camera(env)
         env.reset(seed=0)
-        frame = env.render()
+        env.grd_viz_frames = frame_source(env, width, height)
+        frame = env.grd_viz_frames()
     except (GrdVizError, Exception) as e:  # the GL backend failing is not a user's bug: say what to do
         first = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise GrdVizError(f"no renderer available ({first}): set MUJOCO_GL=egl (or osmesa) for offscreen "
@@ -104,6 +105,58 @@ def open_env(ckpt: Checkpoint, env_id: str | None = None, render: bool = False, 
         env.close()
         raise NoFramesError(f"environment {env_id!r} does not render rgb frames: use --no-render")
     return env
+
+
+class MujocoFrames:
+    """Frames straight from ``mujoco.Renderer`` on the env's own model and data, through a camera
+    that tracks the root body with the env's default camera settings (distance, elevation, ...).
+    The same path as a bare MuJoCo render loop, without gymnasium's viewer layer."""
+
+    def __init__(self, env, width: int, height: int):
+        import mujoco
+
+        u = env.unwrapped
+        self.model, self.data, self.mujoco = u.model, u.data, mujoco
+        g = self.model.vis.global_
+        g.offwidth, g.offheight = max(g.offwidth, width), max(g.offheight, height)
+        self.renderer = mujoco.Renderer(self.model, height=height, width=width)
+        self.cam = mujoco.MjvCamera()
+        mujoco.mjv_defaultFreeCamera(self.model, self.cam)
+        cfg = dict(getattr(getattr(u, "mujoco_renderer", None), "default_cam_config", None) or {})
+        for key, value in cfg.items():
+            if key == "type":
+                continue
+            if isinstance(value, np.ndarray):
+                getattr(self.cam, key)[:] = value
+            else:
+                setattr(self.cam, key, value)
+        self.cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        self.cam.trackbodyid = int(cfg.get("trackbodyid", 1))
+
+    def __call__(self) -> np.ndarray:
+        self.renderer.update_scene(self.data, camera=self.cam)
+        return self.renderer.render()
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def frame_source(env, width: int, height: int):
+    """A callable returning the current frame: MujocoFrames for a MuJoCo env, else env.render."""
+    if getattr(env.unwrapped, "model", None) is not None and getattr(env.unwrapped, "data", None) is not None:
+        try:
+            return MujocoFrames(env, width, height)
+        except (ImportError, AttributeError, TypeError):
+            pass
+    return env.render
+
+
+def close_env(env) -> None:
+    """Close the env and the frame renderer open_env attached to it."""
+    frames = getattr(env, "grd_viz_frames", None)
+    if frames is not None and hasattr(frames, "close"):
+        frames.close()
+    env.close()
 
 
 def track_camera(env) -> None:
@@ -125,10 +178,11 @@ def track_camera(env) -> None:
 def steps(agent, env, seed: int, render_every: int = 0, max_steps: int = 0) -> Iterator[Step]:
     """A deterministic-policy episode, one :class:`Step` at a time; ``render_every`` K > 0 renders
     every K-th step (0: never)."""
+    frames = getattr(env, "grd_viz_frames", env.render)
     obs, _ = env.reset(seed=seed)
     t, done = 0, False
     while not done:
-        frame = env.render() if render_every and t % render_every == 0 else None
+        frame = frames() if render_every and t % render_every == 0 else None
         act = agent.act(obs, deterministic=True)
         nxt, _, term, trunc, info = env.step(act)
         t += 1
@@ -226,6 +280,6 @@ def frame_at(ckpt: Checkpoint, seed: int, t: int, width: int = 320, height: int 
                 obs, _, term, trunc, _ = env.step(agent.act(obs, deterministic=True))
                 if term or trunc:
                     break
-            return env.render()
+            return env.grd_viz_frames()
     finally:
-        env.close()
+        close_env(env)

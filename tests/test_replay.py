@@ -218,14 +218,18 @@ def test_serve_binds_localhost_and_keeps_serving_until_ctrl_c(tiny_checkpoint):
 
 
 def test_the_camera_follows_the_agent(cheetah):
-    """HalfCheetah-v5's default camera stays put (the agent runs out of the frame); replays track it."""
+    """HalfCheetah-v5's default camera stays put (the agent runs out of the frame); replays render
+    with mujoco.Renderer through a camera that tracks the root body."""
     import mujoco
+
+    from grd_viz.rollout import MujocoFrames, close_env
 
     ckpt = load_checkpoint(cheetah)
     env = open_env(ckpt, render=True, width=64, height=48)
     try:
-        viewer = env.unwrapped.mujoco_renderer._get_viewer("rgb_array")
-        env.render()
-        assert viewer.cam.type == mujoco.mjtCamera.mjCAMERA_TRACKING and viewer.cam.trackbodyid == 1
+        frames = env.grd_viz_frames
+        assert isinstance(frames, MujocoFrames) and frames().shape == (48, 64, 3)
+        assert frames.cam.type == mujoco.mjtCamera.mjCAMERA_TRACKING and frames.cam.trackbodyid == 1
+        assert frames.cam.distance == 4.0  # the env's own default camera distance
     finally:
-        env.close()
+        close_env(env)
