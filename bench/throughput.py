@@ -59,16 +59,22 @@ def step_into(env, buf: ReplayBuffer, obs, action):
     return nxt
 
 
-def bench_grd(env_id: str, steps: int, warm: int) -> dict:
-    cfg = TrainConfig(env=env_id, progress=False)
+def setup(env_id: str, method: str, warm: int, warm_updates: int):
+    """An agent of ``method``, a buffer of ``warm`` random steps, a reset env, warmed updates."""
+    cfg = TrainConfig(env=env_id, method=method, progress=False)
     env = make_env(env_id)
     spec = describe(env, env_id, {})
     rng = np.random.default_rng(0)
     agent = Agent(cfg, spec)
     buf = filled_buffer(env, spec, warm, rng)
     obs, _ = env.reset(seed=1)
-    for _ in range(5):  # warm the allocator
+    for _ in range(warm_updates):  # warm the allocator
         agent.update(buf, rng)
+    return cfg, env, agent, buf, obs, rng
+
+
+def bench_grd(env_id: str, steps: int, warm: int) -> dict:
+    cfg, env, agent, buf, obs, rng = setup(env_id, "grd", warm, 5)
 
     with FlopCounterMode(display=False) as fc:
         agent.update(buf, rng)
@@ -102,15 +108,7 @@ def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int) -> float:
     """grd-viz's ``--method sac-dense`` (SAC on the dense reward, whole state): steps/s with one
     update per step, the loop of the trainer (act, env step, store, sample, update)."""
     torch.set_num_threads(threads)
-    cfg = TrainConfig(env=env_id, method="sac-dense", progress=False)
-    env = make_env(env_id)
-    spec = describe(env, env_id, {})
-    rng = np.random.default_rng(0)
-    agent = Agent(cfg, spec)
-    buf = filled_buffer(env, spec, warm, rng)
-    obs, _ = env.reset(seed=1)
-    for _ in range(20):
-        agent.update(buf, rng)
+    _, env, agent, buf, obs, rng = setup(env_id, "sac-dense", warm, 20)
     t = time.perf_counter()
     for _ in range(steps):
         obs = step_into(env, buf, obs, agent.act(obs))
