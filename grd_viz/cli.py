@@ -182,7 +182,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     sink = sinks.sink_from_args(args, default_save="replay.rrd")
     try:  # every env / renderer problem before anything is written
         env = open_replay_env(ckpt, opts)
-    except NoFramesError as e:
+    except NoFramesError:
         if args.render_every != 1 or args.width != 320 or args.height != 240:
             raise  # frames were asked for explicitly
         print(f"grd-viz: {ckpt.env.id if args.env is None else args.env} renders no frames; replaying rewards "
