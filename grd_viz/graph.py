@@ -101,6 +101,12 @@ def _check(threshold: float | None, slices: int, masks: Iterable[str]) -> tuple[
     return masks
 
 
+def _included(inc: dict[str, np.ndarray], masks) -> list[tuple[str, tuple[int, ...]]]:
+    """(mask, index) of every drawn edge of the chosen masks, in the fixed order s2r, a2r, s2s, a2s."""
+    return [(name, tuple(int(x) for x in idx)) for name in MASK_NAMES if name in masks
+            for idx in zip(*np.nonzero(inc[name]))]
+
+
 def _edge_adder(g: nx.DiGraph, ms: MaskSet):
     """add(u, v, mask name, index, lag): an edge carrying its P(edge) and greedy-mask value."""
     def add(u, v, name, idx, lag):
@@ -126,19 +132,11 @@ def unrolled_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None,
     edge = _edge_adder(g, ms)
     inc = {name: ms.included(name, threshold) for name in MASK_NAMES}
     for t in range(slices):
-        if "s2r" in masks:
-            for i in np.flatnonzero(inc["s2r"]):
-                edge(f"s{i}@{t}", f"r@{t}", "s2r", (i,), 0)
-        if "a2r" in masks:
-            for k in np.flatnonzero(inc["a2r"]):
-                edge(f"a{k}@{t}", f"r@{t}", "a2r", (k,), 0)
-        if t + 1 < slices:
-            if "s2s" in masks:
-                for i, j in zip(*np.nonzero(inc["s2s"])):
-                    edge(f"s{i}@{t}", f"s{j}@{t + 1}", "s2s", (i, j), 1)
-            if "a2s" in masks:
-                for k, j in zip(*np.nonzero(inc["a2s"])):
-                    edge(f"a{k}@{t}", f"s{j}@{t + 1}", "a2s", (k, j), 1)
+        for name, idx in _included(inc, masks):
+            if name in ("s2r", "a2r"):
+                edge(f"{name[0]}{idx[0]}@{t}", f"r@{t}", name, idx, 0)
+            elif t + 1 < slices:
+                edge(f"{name[0]}{idx[0]}@{t}", f"s{idx[1]}@{t + 1}", name, idx, 1)
     if include_return:
         g.add_node("R", label="return", kind="return", index=0, slice=slices - 1, compact=False, reward_parent=False)
         for t in range(slices):
@@ -175,18 +173,11 @@ def summary_graph(ms: MaskSet, threshold: float | None = None, hide_unused: bool
     g.add_node("r", label="reward", kind="reward", index=0, slice=0, compact=False, reward_parent=False)
     inc = {name: ms.included(name, threshold) for name in MASK_NAMES}
     edge = _edge_adder(g, ms)
-    if "s2r" in masks:
-        for i in np.flatnonzero(inc["s2r"]):
-            edge(f"s{i}", "r", "s2r", (i,), 0)
-    if "a2r" in masks:
-        for k in np.flatnonzero(inc["a2r"]):
-            edge(f"a{k}", "r", "a2r", (k,), 0)
-    if "s2s" in masks:
-        for i, j in zip(*np.nonzero(inc["s2s"])):
-            edge(f"s{i}", f"s{j}", "s2s", (i, j), 1)
-    if "a2s" in masks:
-        for k, j in zip(*np.nonzero(inc["a2s"])):
-            edge(f"a{k}", f"s{j}", "a2s", (k, j), 1)
+    for name, idx in _included(inc, masks):
+        if name in ("s2r", "a2r"):
+            edge(f"{name[0]}{idx[0]}", "r", name, idx, 0)
+        else:
+            edge(f"{name[0]}{idx[0]}", f"s{idx[1]}", name, idx, 1)
     if hide_unused:
         _hide_unused(g)
     return g
