@@ -23,17 +23,22 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
+from grd_viz import networks  # noqa: E402
 from grd_viz.agent import Agent  # noqa: E402
 from grd_viz.buffer import ReplayBuffer  # noqa: E402
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.make import describe, make_env  # noqa: E402
+from grd_viz.perf import keep_freed_memory  # noqa: E402
+
+keep_freed_memory()  # as grd_viz.trainer.train does (the SB3 runs below get it too)
 
 
-def matmul_rate(n: int = 1024, reps: int = 20) -> float:
-    """Measured float32 GEMM FLOP/s (square n x n), the best of a few rounds."""
+def matmul_rate(n: int = 1024, reps: int = 20, tries: int = 3) -> float:
+    """Measured float32 GEMM FLOP/s (square n x n), the best of a few tries."""
     a, b = torch.randn(n, n), torch.randn(n, n)
+    torch.mm(a, b)
     best = 0.0
-    for _ in range(3):
+    for _ in range(tries):
         t = time.perf_counter()
         for _ in range(reps):
             torch.mm(a, b)
@@ -73,12 +78,38 @@ def setup(env_id: str, method: str, warm: int, warm_updates: int):
     return cfg, env, agent, buf, obs, rng
 
 
-def bench_grd(env_id: str, steps: int, warm: int) -> dict:
-    cfg, env, agent, buf, obs, rng = setup(env_id, "grd", warm, 5)
+def floor_rounds(update, flops: float, rounds: int, per_round: int) -> dict:
+    """Update time against the compute floor, measured in alternating rounds: each round times
+    the float32 GEMM rate, then ``per_round`` updates, so that a slow patch of a shared machine
+    slows both and the per-round ratio stays honest. Medians over rounds."""
+    times, rates, ratios = [], [], []
+    for _ in range(rounds):
+        rate = matmul_rate(reps=10, tries=2)
+        t = time.perf_counter()
+        for _ in range(per_round):
+            update()
+        dt = (time.perf_counter() - t) / per_round
+        times.append(dt), rates.append(rate), ratios.append(dt * rate / flops)
+    med = lambda v: float(np.median(v))  # noqa: E731
+    return {"update_s": med(times), "rate": med(rates), "ratio": med(ratios), "ratio_min": min(ratios),
+            "ratio_max": max(ratios)}
 
-    with FlopCounterMode(display=False) as fc:
-        agent.update(buf, rng)
-    flops = fc.get_total_flops()
+
+def count_flops(fn) -> float:
+    """FLOPs of ``fn`` (forward + backward), counted on the plain PyTorch path: torch's counter
+    does not see the fused oneDNN Linear+ReLU calls, which compute the same products."""
+    fused, networks.FUSED = networks.FUSED, False
+    try:
+        with FlopCounterMode(display=False) as fc:
+            fn()
+    finally:
+        networks.FUSED = fused
+    return float(fc.get_total_flops())
+
+
+def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
+    cfg, env, agent, buf, obs, rng = setup(env_id, "grd", warm, 5)
+    flops = count_flops(lambda: agent.update(buf, rng))
 
     def loop(n, update):
         nonlocal obs
@@ -97,11 +128,16 @@ def bench_grd(env_id: str, steps: int, warm: int) -> dict:
         agent.sac.update(agent.policy_obs(tb.obs), tb.act, r, agent.policy_obs(tb.next_obs), tb.done)
 
     sac_sps = loop(steps, sac_only)
-    t = time.perf_counter()
-    for _ in range(steps):
-        agent.update(buf, rng)
-    update_s = (time.perf_counter() - t) / steps
-    return {"sps": sps, "sac_sps": sac_sps, "flops": flops, "update_s": update_s}
+
+    # the generative model's step alone (phi_rew + phi_dyn + phi_cau), on fixed batches
+    red = agent.redistributor
+    traj = buf.sample_trajectories(cfg.num_trajectories, rng)
+    trans = buf.sample_transitions(cfg.batch_size, rng)
+    model_flops = count_flops(lambda: red.update(traj, trans))
+    full = floor_rounds(lambda: agent.update(buf, rng), flops, rounds, 10)
+    model = floor_rounds(lambda: red.update(traj, trans), model_flops, rounds, 10)
+    return {"sps": sps, "sac_sps": sac_sps, "flops": flops, "model_flops": model_flops, "full": full,
+            "model": model}
 
 
 def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int) -> float:
@@ -141,16 +177,28 @@ def bench_sb3(env_id: str, steps: int, warm: int) -> float | None:
     return steps / (time.perf_counter() - clock.t0)
 
 
+def report_floor(g: dict) -> None:
+    for name, key, fl in (("GRD full update", "full", g["flops"]), ("generative model step", "model", g["model_flops"])):
+        m = g[key]
+        print(f"{name + ':':25s} {fl / 1e9:6.3f} GFLOP (fwd + bwd), {m['update_s'] * 1e3:6.2f} ms, "
+              f"GEMM rate {m['rate'] / 1e9:5.1f} GFLOP/s -> floor {fl / m['rate'] * 1e3:5.2f} ms, "
+              f"ratio to floor {m['ratio']:.2f}x (rounds {m['ratio_min']:.2f}-{m['ratio_max']:.2f}; target <= 2x)")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="HalfCheetah-v5")
     p.add_argument("--steps", type=int, default=300, help="timed steps per measurement")
     p.add_argument("--warmup", type=int, default=5000, help="random steps in the buffer before timing")
+    p.add_argument("--rounds", type=int, default=12, help="alternating GEMM-rate / update rounds for the floor")
+    p.add_argument("--only-floor", action="store_true", help="only the GRD update against its floor")
     args = p.parse_args()
 
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, env {args.env}")
-    rate = matmul_rate()
-    g = bench_grd(args.env, args.steps, args.warmup)
+    g = bench_grd(args.env, args.steps, args.warmup, args.rounds)
+    report_floor(g)
+    if args.only_floor:
+        return
     n_threads = torch.get_num_threads()
     dense = {t: bench_sac_dense(args.env, max(args.steps, 1000), args.warmup, t) for t in sorted({1, n_threads})}
     torch.set_num_threads(n_threads)
@@ -160,11 +208,6 @@ def main() -> None:
         sb3_by[t] = bench_sb3(args.env, max(args.steps, 1000), args.warmup)
     torch.set_num_threads(n_threads)
     sb3 = sb3_by[n_threads]
-    floor = g["flops"] / rate
-    print(f"float32 matmul rate (1024^3 GEMM):   {rate / 1e9:8.1f} GFLOP/s")
-    print(f"FLOPs per GRD update (fwd + bwd):     {g['flops'] / 1e9:8.3f} GFLOP")
-    print(f"GRD update time:                      {g['update_s'] * 1e3:8.2f} ms   floor {floor * 1e3:.2f} ms"
-          f"   ratio to floor {g['update_s'] / floor:.2f}x")
     print(f"grd-viz GRD, 1 update/step:           {g['sps']:8.1f} steps/s")
     print(f"grd-viz SAC part alone, 1 update/step:{g['sac_sps']:8.1f} steps/s")
     if sb3 is None:

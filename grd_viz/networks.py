@@ -12,10 +12,98 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0     # actor (CleanRL's bounds)
 MDN_LOG_STD_MIN, MDN_LOG_STD_MAX = -7.0, 4.0
 
 
-def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
-    """FC(hidden) - ReLU - FC(hidden) - ReLU - FC(out)."""
-    return nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+def _fusable() -> bool:
+    try:
+        return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+    except (AttributeError, RuntimeError):
+        return False
+
+
+FUSED = _fusable()
+"""Whether Linear + ReLU run as one oneDNN call (the same function; see :func:`linear_relu`).
+Set it to False for the plain PyTorch path (the FLOP counter of ``bench/throughput.py`` does)."""
+
+
+class _LinearReLU(torch.autograd.Function):
+    """relu(x W^T + b) in one oneDNN call (bias and ReLU fused into the GEMM: the activation is
+    written once instead of three times); the backward is the usual one, with the weight gradient
+    taken in the faster layout for narrow inputs."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        y = torch.ops.mkldnn._linear_pointwise(x, weight, bias, "relu", [], "")
+        ctx.save_for_backward(x, weight, y)
+        return y
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, weight, y = ctx.saved_tensors
+        g = torch.ops.aten.threshold_backward(grad, y, 0.0)
+        gx = g @ weight if ctx.needs_input_grad[0] else None
+        gw = None
+        if ctx.needs_input_grad[1]:
+            gw = (x.t() @ g).t() if x.shape[1] < 64 else g.t() @ x
+        gb = g.sum(0) if ctx.needs_input_grad[2] else None
+        return gx, gw, gb
+
+
+class _NarrowLinear(torch.autograd.Function):
+    """x W^T + b for a layer with few outputs (the MDN's 3K): the input gradient ``g W`` has an
+    inner dimension of K, a GEMM shape MKL runs at a small fraction of its rate inside the
+    update; it is taken as ``(W^T g^T)^T`` instead. The same numbers up to rounding."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        ctx.save_for_backward(x, weight)
+        return torch.addmm(bias, x, weight.t())
+
+    @staticmethod
+    def backward(ctx, g):
+        x, weight = ctx.saved_tensors
+        gx = torch.mm(weight.t(), g.t()).t() if ctx.needs_input_grad[0] else None
+        gw = torch.mm(g.t(), x) if ctx.needs_input_grad[1] else None
+        gb = g.sum(0) if ctx.needs_input_grad[2] else None
+        return gx, gw, gb
+
+
+def linear_relu(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """``relu(F.linear(x, weight, bias))`` for x of shape (..., in)."""
+    if not FUSED:
+        return F.relu(F.linear(x, weight, bias))
+    lead = x.shape[:-1]
+    y = _LinearReLU.apply(x.reshape(-1, x.shape[-1]).contiguous(), weight.contiguous(), bias)
+    return y.view(*lead, y.shape[-1])
+
+
+class MLP(nn.Sequential):
+    """FC(hidden) - ReLU - FC(hidden) - ReLU - FC(out), an ``nn.Sequential`` (its parameter names
+    are those of the plain form), each FC-ReLU pair through :func:`linear_relu`."""
+
+    def __init__(self, inp: int, hidden: int, out: int):
+        super().__init__(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
                          nn.Linear(hidden, out))
+
+    def forward(self, x):
+        return self.head(linear_relu(x, self[0].weight, self[0].bias))
+
+    def head(self, h):
+        """The layers after the first FC-ReLU."""
+        h = linear_relu(h, self[2].weight, self[2].bias)
+        last = self[4]
+        lead = h.shape[:-1]
+        h = h.reshape(-1, h.shape[-1])
+        if last.out_features == 1:  # a matrix-vector product: its backward is an outer product,
+            y = torch.mv(h, last.weight[0]) + last.bias  # not a GEMM with an inner dimension of 1
+        elif FUSED:
+            y = _NarrowLinear.apply(h, last.weight, last.bias)
+        else:
+            y = last(h)
+        return y.view(*lead, last.out_features)
+
+
+def mlp(inp: int, hidden: int, out: int) -> MLP:
+    """FC(hidden) - ReLU - FC(hidden) - ReLU - FC(out)."""
+    return MLP(inp, hidden, out)
 
 
 class RewardModel(nn.Module):
@@ -45,7 +133,29 @@ class MDNDynamics(nn.Module):
         self.register_buffer("eye", torch.eye(obs_dim), persistent=False)
 
     def forward(self, obs, act, s2s, a2s):
-        """obs (N, d_s), act (N, d_a), s2s (d_s, d_s), a2s (d_a, d_s) -> 3 x (N, d_s, K)."""
+        """obs (N, d_s), act (N, d_a), s2s (d_s, d_s), a2s (d_a, d_s) -> 3 x (N, d_s, K).
+
+        The first layer is evaluated without building the (N, d_s, 2 d_s + d_a) masked inputs:
+        the masks are shared by the batch, so they fold into one weight per target,
+        ``W_j = [diag(C^{s->s}[:, j]) W_s ; diag(C^{a->s}[:, j]) W_a]``, and the one-hot's
+        columns become a per-target bias. One (N, d_s + d_a) x (d_s + d_a, d_s H) product gives
+        every target's first hidden layer: the same function as the concatenated form
+        (``forward_concat``), with a fraction of its memory traffic.
+        """
+        first = self.net[0]
+        d_s, d_a = self.obs_dim, act.shape[-1]
+        w_s, w_a, w_e = first.weight.split([d_s, d_a, d_s], dim=1)       # (H, d_s), (H, d_a), (H, d_s)
+        w = torch.cat([s2s[:, :, None] * w_s.T[:, None, :],            # (source, target, H)
+                       a2s[:, :, None] * w_a.T[:, None, :]], dim=0)    # (d_s + d_a, target, H)
+        bias = (w_e.T + first.bias).reshape(-1)                        # onehot(j) W_e + b, per target
+        # a plain GEMM here: oneDNN's fused kernel is slow with an inner dimension of d_s + d_a
+        h = torch.relu(torch.addmm(bias, torch.cat([obs, act], dim=-1), w.reshape(d_s + d_a, -1)))  # (N, target*H)
+        out = self.net.head(h.view(obs.shape[0], d_s, -1))
+        logit_pi, mean, log_std = out.split(self.k, dim=-1)
+        return logit_pi, mean, log_std.clamp(MDN_LOG_STD_MIN, MDN_LOG_STD_MAX)
+
+    def forward_concat(self, obs, act, s2s, a2s):
+        """The literal form of Eq. A17 with the one-hot: a reference for ``forward``."""
         n = obs.shape[0]
         xs = obs[:, None, :] * s2s.T[None]          # (N, target, source)
         xa = act[:, None, :] * a2s.T[None]          # (N, target, action)
@@ -80,10 +190,11 @@ class Actor(nn.Module):
     def sample(self, obs):
         """(action, log pi(action)) with the reparameterisation trick."""
         mean, log_std = self(obs)
-        std = log_std.exp()
-        u = mean + std * torch.randn_like(mean)
+        eps = torch.randn_like(mean)
+        u = mean + log_std.exp() * eps
         y = torch.tanh(u)
-        logp = (-0.5 * ((u - mean) / std) ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+        # log N(u; mean, std) with (u - mean) / std written as the noise it is (same value and gradients)
+        logp = (-0.5 * eps * eps - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
         logp = logp - torch.log(self.scale * (1 - y * y) + 1e-6).sum(-1)
         return y * self.scale + self.bias, logp
 

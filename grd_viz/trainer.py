@@ -34,6 +34,7 @@ from .checkpoint import FORMAT, FORMAT_VERSION, library_versions, load_checkpoin
 from .config import TrainConfig
 from .envs.make import check_spaces, describe, make_env
 from .errors import GrdVizError
+from .perf import keep_freed_memory
 
 EVAL_SEED_OFFSET = 1_000_003  # eval episodes use their own seeds, the same at every evaluation
 
@@ -172,6 +173,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
 
     ``on_event(kind, record)`` is called with every metrics record ("train", "eval", "episode").
     """
+    keep_freed_memory()
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     _seed_everything(cfg.seed)
