@@ -8,7 +8,7 @@ Trains GRD on grd_viz/CausalChain-v0 (evaluating every ``--every`` steps, so the
 history holds the masks over training), then for each of those steps runs PCMCI (ParCorr, tau 1)
 on the first n transitions of the run's replay buffer. Prints a table of F1 and structural Hamming
 distance (SHD) of C^{s->s}, C^{a->s}, c^{s->r}, c^{a->r}. Targets: GRD's dynamics-mask F1 at least
-PCMCI's; GRD's reward-mask F1 >= 0.95. Needs ``pip install tigramite joblib``.
+PCMCI's; GRD's reward-mask F1 >= 0.95. Needs the [bench] extra (``pip install -e ".[bench]"``).
 """
 
 from __future__ import annotations

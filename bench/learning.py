@@ -76,6 +76,28 @@ def run_all(a) -> None:
                 print(f"{d.name}: exit {p.returncode} after {(time.time() - t0) / 60:.1f} min", flush=True)
 
 
+# What the paper reports (GRD-NOTES.md, read off its main figure: 5 seeds, MuJoCo v2 tasks).
+PAPER = {
+    "HalfCheetah": {"budget": "3M steps, v2", "grd": "~15.2k", "rrd": "~12.6k", "rrd-unbiased": "~10.8k", "ircr": "~7.6k"},
+    "Ant": {"budget": "3M steps, v2", "grd": "~6.2k", "rrd": "~3.8k", "rrd-unbiased": "~5.8k", "ircr": "~0.4k"},
+    "Walker2d": {"budget": "~2.3M steps, v2", "grd": "~5.7k", "rrd": "~5.5k", "rrd-unbiased": "~5.1k", "ircr": "~4.7k"},
+    "Hopper": {"budget": "1.5M steps, v2", "grd": "~3.3k", "rrd": "~3.3k", "rrd-unbiased": "~2.9k", "ircr": "~3.2k"},
+    "Swimmer": {"budget": "1M steps, v2", "grd": "~340", "rrd": "~310", "rrd-unbiased": "~250", "ircr": "~130"},
+    "Reacher": {"budget": "2M steps, v2", "grd": "~-25", "rrd": "~-40", "rrd-unbiased": "~-80", "ircr": "~-350"},
+}
+
+
+def train_seconds(records: list[dict]) -> float:
+    """Training time of a run, summed over its logging intervals (steps / steps-per-second), so
+    that the time a run spent stopped between sessions does not count; evaluations excluded."""
+    total, last = 0.0, 0
+    for r in records:
+        if r.get("kind") == "train" and r.get("sps"):
+            total += (r["step"] - last) / r["sps"]
+            last = r["step"]
+    return total
+
+
 def report(a) -> None:
     import plotly.graph_objects as go
 
@@ -91,7 +113,7 @@ def report(a) -> None:
                 continue
             curves.append(([r["step"] for r in ev], [r["eval_return"] for r in ev]))
             finals.append({"seed": seed, "step": ev[-1]["step"], "return": ev[-1]["eval_return"],
-                           "corr": ev[-1].get("reward_corr")})
+                           "corr": ev[-1].get("reward_corr"), "train_s": train_seconds(read_metrics(d))})
         if not finals:
             continue
         rets = np.array([f["return"] for f in finals])
@@ -110,11 +132,18 @@ def report(a) -> None:
         write_static(fig, a.out / "curves.png", width=900, height=500)
     except GrdVizError as e:
         print(f"no PNG: {e}")
-    lines = [f"| method | final eval return (mean ± std over {len(a.seeds)} seeds) | min | max | steps | seeds done |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    paper = PAPER.get(a.env.split(":")[-1].split("-v")[0], {})
+    lines = [f"| method | final eval return (mean ± std over seeds) | per seed | steps | corr(r~, r) | "
+             f"training time per run | paper, {paper.get('budget', '-')} |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for m, r in results.items():
-        lines.append(f"| {m} | {r['mean']:.1f} ± {r['std']:.1f} | {r['min']:.1f} | {r['max']:.1f} | "
-                     f"{max(f['step'] for f in r['runs'])} | {len(r['runs'])} |")
+        per_seed = ", ".join(f"s{f['seed']}: {f['return']:.0f}" for f in r["runs"])
+        corr = [f["corr"] for f in r["runs"] if f.get("corr") is not None]
+        corr_s = f"{np.mean(corr):.2f}" if corr else "-"
+        hours = [f["train_s"] / 3600 for f in r["runs"] if f.get("train_s")]
+        time_s = f"{np.mean(hours):.2f} h" if hours else "-"
+        lines.append(f"| {m} | {r['mean']:.0f} ± {r['std']:.0f} | {per_seed} | "
+                     f"{min(f['step'] for f in r['runs'])} | {corr_s} | {time_s} | {paper.get(m, '-')} |")
     table = "\n".join(lines)
     (a.out / "results.md").write_text(table + "\n")
     (a.out / "results.json").write_text(json.dumps({"env": a.env, "steps": a.steps, "results": results}, indent=1))
