@@ -149,7 +149,7 @@ class MDNDynamics(nn.Module):
                        a2s[:, :, None] * w_a.T[:, None, :]], dim=0)    # (d_s + d_a, target, H)
         bias = (w_e.T + first.bias).reshape(-1)                        # onehot(j) W_e + b, per target
         # a plain GEMM here: oneDNN's fused kernel is slow with an inner dimension of d_s + d_a
-        h = torch.relu(torch.addmm(bias, torch.cat([obs, act], dim=-1), w.reshape(d_s + d_a, -1)))  # (N, target*H)
+        h = torch.relu_(torch.addmm(bias, torch.cat([obs, act], dim=-1), w.reshape(d_s + d_a, -1)))  # (N, target*H)
         out = self.net.head(h.view(obs.shape[0], d_s, -1))
         logit_pi, mean, log_std = out.split(self.k, dim=-1)
         return logit_pi, mean, log_std.clamp(MDN_LOG_STD_MIN, MDN_LOG_STD_MAX)
