@@ -98,10 +98,26 @@ def train_seconds(records: list[dict]) -> float:
     return total
 
 
+def comparison(results: dict, curves_by: dict) -> str:
+    """The target's check (GRD above RRD, IRCR and sac-delayed), at the last step every run
+    being compared has reached, so that unfinished runs are compared fairly."""
+    others = [m for m in ("rrd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense") if m in results]
+    common = min(x[-1] for m in ["grd", *others] for x, _ in curves_by[m])
+    at = {m: float(np.mean([dict(zip(x, y)).get(common, np.nan) for x, y in curves_by[m]]))
+          for m in ["grd", *others]}
+    baselines = [m for m in others if m != "sac-dense"]
+    above = [m for m in baselines if at["grd"] > at[m]]
+    text = (f"At step {common} (the last all runs reached), mean eval return: "
+            + ", ".join(f"{m} {v:.0f}" for m, v in at.items())
+            + f". GRD is above {len(above)} of {len(baselines)} baselines"
+            + (f" ({', '.join(above)})" if above else "") + ".")
+    return text
+
+
 def report(a) -> None:
     import plotly.graph_objects as go
 
-    results, fig = {}, go.Figure()
+    results, fig, curves_by = {}, go.Figure(), {}
     colors = {"grd": "#E45756", "rrd": "#4C78A8", "rrd-unbiased": "#72B7B2", "ircr": "#F58518",
               "sac-delayed": "#9D9D9D", "sac-dense": "#54A24B"}
     for method in a.methods:
@@ -116,6 +132,7 @@ def report(a) -> None:
                            "corr": ev[-1].get("reward_corr"), "train_s": train_seconds(read_metrics(d))})
         if not finals:
             continue
+        curves_by[method] = curves
         rets = np.array([f["return"] for f in finals])
         results[method] = {"runs": finals, "mean": float(rets.mean()), "std": float(rets.std()),
                            "min": float(rets.min()), "max": float(rets.max())}
@@ -144,6 +161,8 @@ def report(a) -> None:
         time_s = f"{np.mean(hours):.2f} h" if hours else "-"
         lines.append(f"| {m} | {r['mean']:.0f} ± {r['std']:.0f} | {per_seed} | "
                      f"{min(f['step'] for f in r['runs'])} | {corr_s} | {time_s} | {paper.get(m, '-')} |")
+    if "grd" in results:
+        lines += ["", comparison(results, curves_by)]
     table = "\n".join(lines)
     (a.out / "results.md").write_text(table + "\n")
     (a.out / "results.json").write_text(json.dumps({"env": a.env, "steps": a.steps, "results": results}, indent=1))
