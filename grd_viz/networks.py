@@ -66,9 +66,18 @@ class _NarrowLinear(torch.autograd.Function):
         return gx, gw, gb
 
 
+FUSED_MIN_ROWS = 1024
+"""Below this many rows (SAC's batch of 256, one acting step) oneDNN's per-call setup costs more
+than the fusion saves, and the plain layers run (measured with ``bench/throughput.py``)."""
+
+
+def _fuse(x: torch.Tensor) -> bool:
+    return FUSED and x.numel() >= FUSED_MIN_ROWS * x.shape[-1]
+
+
 def linear_relu(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
     """``relu(F.linear(x, weight, bias))`` for x of shape (..., in)."""
-    if not FUSED:
+    if not _fuse(x):
         return F.relu(F.linear(x, weight, bias))
     lead = x.shape[:-1]
     y = _LinearReLU.apply(x.reshape(-1, x.shape[-1]).contiguous(), weight.contiguous(), bias)
@@ -94,7 +103,7 @@ class MLP(nn.Sequential):
         h = h.reshape(-1, h.shape[-1])
         if last.out_features == 1:  # a matrix-vector product: its backward is an outer product,
             y = torch.mv(h, last.weight[0]) + last.bias  # not a GEMM with an inner dimension of 1
-        elif FUSED:
+        elif _fuse(h):
             y = _NarrowLinear.apply(h, last.weight, last.bias)
         else:
             y = last(h)

@@ -52,13 +52,24 @@ def test_mdn_folded_first_layer_equals_the_concatenated_form():
 def test_fused_mlp_equals_the_plain_layers(plain, out):
     torch.manual_seed(0)
     net = N.mlp(23, 64, out)
-    x = torch.randn(4, 50, 23, requires_grad=True)
+    x = torch.randn(4, 300, 23, requires_grad=True)  # >= FUSED_MIN_ROWS rows: the fused path
     params = [x, *net.parameters()]
     fused = _grads(lambda: net(x), params)
     ref = plain(lambda: _grads(lambda: torch.nn.Sequential.forward(net, x), params))
     _close(fused[0], ref[0], 1e-6)
     _close(fused[1], ref[1], 1e-5)
-    assert fused[0][0].shape == (4, 50, out)
+    assert fused[0][0].shape == (4, 300, out)
+
+
+def test_small_batches_take_the_plain_path(monkeypatch):
+    calls = []
+    monkeypatch.setattr(N._LinearReLU, "apply", lambda *a: calls.append(a) or torch.relu(torch.nn.functional.linear(*a)))
+    net = N.mlp(5, 8, 3)
+    net(torch.randn(N.FUSED_MIN_ROWS - 1, 5))
+    assert not calls
+    if N.FUSED:
+        net(torch.randn(N.FUSED_MIN_ROWS, 5))
+        assert len(calls) == 2
 
 
 def test_mlp_keeps_the_sequential_parameter_names():
