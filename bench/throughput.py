@@ -107,6 +107,27 @@ def count_flops(fn) -> float:
     return float(fc.get_total_flops())
 
 
+def fast_vs_reference(update, rounds: int, per_round: int = 15) -> tuple[float, float]:
+    """Median update time of the fast layers (fused Linear+ReLU, folded MDN input) and of their
+    plain reference forms, in alternating rounds in this process: the speed-up of
+    grd_viz.networks' fast paths, measured at the same moments of the machine."""
+    fold = networks.MDNDynamics.forward
+    times = {True: [], False: []}
+    try:
+        for _ in range(rounds):
+            for fast in (True, False):
+                networks.FUSED = fast and networks._fusable()
+                networks.MDNDynamics.forward = fold if fast else networks.MDNDynamics.forward_concat
+                update(), update()
+                t = time.perf_counter()
+                for _ in range(per_round):
+                    update()
+                times[fast].append((time.perf_counter() - t) / per_round)
+    finally:
+        networks.FUSED, networks.MDNDynamics.forward = networks._fusable(), fold
+    return float(np.median(times[True])), float(np.median(times[False]))
+
+
 def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
     cfg, env, agent, buf, obs, rng = setup(env_id, "grd", warm, 5)
     flops = count_flops(lambda: agent.update(buf, rng))
@@ -136,8 +157,9 @@ def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
     model_flops = count_flops(lambda: red.update(traj, trans))
     full = floor_rounds(lambda: agent.update(buf, rng), flops, rounds, 10)
     model = floor_rounds(lambda: red.update(traj, trans), model_flops, rounds, 10)
+    fast, ref = fast_vs_reference(lambda: agent.update(buf, rng), rounds)
     return {"sps": sps, "sac_sps": sac_sps, "flops": flops, "model_flops": model_flops, "full": full,
-            "model": model}
+            "model": model, "fast": fast, "reference": ref}
 
 
 def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int) -> float:
@@ -178,6 +200,8 @@ def bench_sb3(env_id: str, steps: int, warm: int) -> float | None:
 
 
 def report_floor(g: dict) -> None:
+    print(f"full GRD update, fast layers vs their plain reference forms (alternating rounds): "
+          f"{g['fast'] * 1e3:.2f} ms vs {g['reference'] * 1e3:.2f} ms = {g['reference'] / g['fast']:.2f}x faster")
     for name, key, fl in (("GRD full update", "full", g["flops"]), ("generative model step", "model", g["model_flops"])):
         m = g[key]
         print(f"{name + ':':25s} {fl / 1e9:6.3f} GFLOP (fwd + bwd), {m['update_s'] * 1e3:6.2f} ms, "

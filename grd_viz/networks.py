@@ -20,8 +20,9 @@ def _fusable() -> bool:
 
 
 FUSED = _fusable()
-"""Whether Linear + ReLU run as one oneDNN call (the same function; see :func:`linear_relu`).
-Set it to False for the plain PyTorch path (the FLOP counter of ``bench/throughput.py`` does)."""
+"""Whether the fast paths run: Linear + ReLU as one oneDNN call (:func:`linear_relu`), narrow
+output layers with hand-written gradients. The same functions; False gives the plain PyTorch
+layers (the FLOP counter and the side-by-side timing of ``bench/throughput.py`` use it)."""
 
 
 class _LinearReLU(torch.autograd.Function):
@@ -99,6 +100,8 @@ class MLP(nn.Sequential):
         """The layers after the first FC-ReLU."""
         h = linear_relu(h, self[2].weight, self[2].bias)
         last = self[4]
+        if not FUSED:
+            return last(h)
         lead = h.shape[:-1]
         h = h.reshape(-1, h.shape[-1])
         if last.out_features == 1:  # a matrix-vector product: its backward is an outer product,
