@@ -8,7 +8,8 @@ checkpoint.pt). Stopping and starting again is safe: a finished run (its checkpo
 skipped, an unfinished one resumes from its last checkpoint (``--resume``), a missing one starts.
 When every run is done (or with ``--report`` at any time) it writes ``results.md`` (mean and spread
 of the final eval return per method), ``results.json`` and ``curves.html`` (+ ``curves.png`` when
-a static export works here).
+a static export works here). ``--ship METHOD...`` copies each method's best finished run into
+``models/`` (how the shipped comparison models are made).
 """
 
 from __future__ import annotations
@@ -169,6 +170,30 @@ def report(a) -> None:
     print(table)
 
 
+def ship(a, methods: list[str], models: Path) -> None:
+    """Copy each method's best finished run (highest final eval return) into
+    ``models/<env>-<method>-s<seed>/`` (checkpoint.pt and metrics.jsonl, not the buffer)."""
+    import shutil
+
+    for method in methods:
+        best = None
+        for seed in a.seeds:
+            d = run_dir(a.out, a.env, method, seed)
+            how, step = state(d, a.steps)
+            ev = [r for r in read_metrics(d) if r.get("kind") == "eval"] if how == "done" else []
+            if ev and (best is None or ev[-1]["eval_return"] > best[1]):
+                best = (d, ev[-1]["eval_return"], seed)
+        if best is None:
+            print(f"ship {method}: no finished run yet")
+            continue
+        d, ret, seed = best
+        dest = models / f"{a.env.split(':')[-1].split('-v')[0]}-{method}-s{seed}"
+        dest.mkdir(parents=True, exist_ok=True)
+        for name in ("checkpoint.pt", "metrics.jsonl"):
+            shutil.copy2(d / name, dest / name)
+        print(f"ship {method}: {d.name} (final eval return {ret:.0f}) -> {dest}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="HalfCheetah-v5")
@@ -180,8 +205,14 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("bench/out/learning"))
     ap.add_argument("--report", action="store_true", help="only write the table and figure from what exists")
+    ap.add_argument("--ship", nargs="+", metavar="METHOD", default=[],
+                    help="copy these methods' best finished runs into --models (and do nothing else)")
+    ap.add_argument("--models", type=Path, default=Path("models"))
     ap.add_argument("extra", nargs="*", help="more grd-viz train flags after --, e.g. -- --eval-episodes 5")
     a = ap.parse_args()
+    if a.ship:
+        ship(a, a.ship, a.models)
+        return
     if not a.report:
         run_all(a)
     report(a)
