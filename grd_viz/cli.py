@@ -179,6 +179,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     opts.check()
     ckpt = _checkpoint_arg(args.checkpoint)
     compare = [_checkpoint_arg(c) for c in args.compare]
+    from .rollout import check_comparable
+
+    check_comparable(ckpt, compare)
     sink = sinks.sink_from_args(args, default_save="replay.rrd")
     try:  # every env / renderer problem before anything is written
         env = open_replay_env(ckpt, opts)
@@ -212,7 +215,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_figure(args: argparse.Namespace) -> int:
-    from .rollout import episode
+    from .rollout import check_comparable, episode, rewards_of
 
     out = Path(args.output)
     ext = out.suffix.lower()
@@ -224,14 +227,9 @@ def cmd_figure(args: argparse.Namespace) -> int:
         raise GrdVizError(f"--max-steps must be >= 0 (got {args.max_steps})")
     ckpt = _checkpoint_arg(args.checkpoint)
     compare = [_checkpoint_arg(c) for c in args.compare]
+    check_comparable(ckpt, compare)
     data = episode(ckpt, args.seed, args.max_steps)
-    others = {}
-    for o in compare:
-        if (o.env.obs_dim, o.env.act_dim) != (ckpt.env.obs_dim, ckpt.env.act_dim):
-            raise GrdVizError(f"--compare {o.path}: trained on {o.env.id!r}, not on {ckpt.env.id!r}")
-        p = o.agent().predicted_reward(data.obs, data.action, data.next_obs)
-        if p is not None:
-            others[f"{o.method} (seed {o.config.seed})"] = p.astype(float).tolist()
+    others = {name: r.tolist() for name, r in rewards_of(compare, data).items()}
     if ext == ".json":
         out.write_text(json.dumps({"checkpoint": str(ckpt.path), "env": ckpt.env.id, "method": ckpt.method,
                                    "step": ckpt.step, **data.to_dict(), "compare": others}))

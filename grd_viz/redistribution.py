@@ -219,11 +219,17 @@ def _no_args(cls):
     return lambda obs_dim, act_dim, cfg: cls()
 
 
-#: method name -> constructor(obs_dim, act_dim, cfg); the CLI's --method choices.
-METHODS: dict[str, type[Redistributor]] = {
-    "grd": GRD, "rrd": RRD, "rrd-unbiased": RRDUnbiased,
-    "ircr": _no_args(IRCR), "sac-delayed": _no_args(SACDelayed), "sac-dense": _no_args(SACDense),
+#: method name -> its Redistributor class
+CLASSES: dict[str, type[Redistributor]] = {
+    "grd": GRD, "rrd": RRD, "rrd-unbiased": RRDUnbiased, "ircr": IRCR, "sac-delayed": SACDelayed, "sac-dense": SACDense,
 }
+#: method name -> constructor(obs_dim, act_dim, cfg); the CLI's --method choices.
+METHODS = {name: (cls if name in ("grd", "rrd", "rrd-unbiased") else _no_args(cls)) for name, cls in CLASSES.items()}
+
+
+def has_reward_model(method: str) -> bool:
+    """Whether ``method`` learns a per-step reward model (so it can score any episode)."""
+    return method in CLASSES and CLASSES[method].has_reward_model
 
 
 def make_redistributor(method: str, obs_dim: int, act_dim: int, cfg: TrainConfig) -> Redistributor:

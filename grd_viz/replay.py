@@ -32,7 +32,8 @@ import numpy as np
 from .checkpoint import Checkpoint, load_checkpoint
 from .errors import GrdVizError
 from .rerun_io import graph_archetypes
-from .rollout import EpisodeSummary, attributions, close_env, open_env, reward_parents, single_thread, steps, summarize
+from .rollout import (EpisodeSummary, attributions, check_comparable, close_env, open_env, reward_parents, single_thread,
+                      steps, summarize)
 
 import rerun as rr  # noqa: E402, I001  (after rerun_io set the log level)
 import rerun.blueprint as rrb  # noqa: E402
@@ -211,11 +212,7 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
     opts.check()
     ckpt = ckpt if isinstance(ckpt, Checkpoint) else load_checkpoint(ckpt)
     compare = compare or []
-    for other in compare:
-        if (other.env.obs_dim, other.env.act_dim) != (ckpt.env.obs_dim, ckpt.env.act_dim):
-            raise GrdVizError(f"--compare {other.path}: trained on {other.env.id!r} "
-                              f"({other.env.obs_dim}/{other.env.act_dim} dims), not like {ckpt.path} "
-                              f"({ckpt.env.id!r}, {ckpt.env.obs_dim}/{ckpt.env.act_dim})")
+    check_comparable(ckpt, compare)
     agent = ckpt.agent()
     others = [(f"{o.method}_s{o.config.seed}", o.agent()) for o in compare]
     others = [(n, a) for n, a in others if a.has_reward_model]

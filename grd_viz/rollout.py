@@ -269,6 +269,31 @@ def episode(ckpt: Checkpoint, seed: int = 0, max_steps: int = 0, agent=None, env
 
 
 
+def comparable(ckpt: Checkpoint, other: Checkpoint) -> bool:
+    """Whether ``other``'s reward model can score ``ckpt``'s episodes: the same env, with the same
+    state and action spaces."""
+    return (other.env.id, other.env.obs_dim, other.env.act_dim) == (ckpt.env.id, ckpt.env.obs_dim, ckpt.env.act_dim)
+
+
+def check_comparable(ckpt: Checkpoint, others: list[Checkpoint]) -> None:
+    """Refuse (one GrdVizError naming both files) a --compare checkpoint of another env."""
+    for o in others:
+        if not comparable(ckpt, o):
+            raise GrdVizError(f"--compare {o.path}: trained on {o.env.id!r} ({o.env.obs_dim}/{o.env.act_dim} dims), "
+                              f"not on {ckpt.env.id!r} ({ckpt.env.obs_dim}/{ckpt.env.act_dim}) like {ckpt.path}")
+
+
+def rewards_of(others: list[Checkpoint], data: EpisodeData) -> dict[str, np.ndarray]:
+    """Each other checkpoint's redistributed reward r~ on the same episode's (s, a, s'), by
+    ``"<method> (seed <s>)"``; methods without a per-step reward model are left out."""
+    out = {}
+    for o in others:
+        p = o.agent().predicted_reward(data.obs, data.action, data.next_obs)
+        if p is not None:
+            out[f"{o.method} (seed {o.config.seed})"] = p.astype(np.float64)
+    return out
+
+
 def frame_at(ckpt: Checkpoint, seed: int, t: int, width: int = 320, height: int = 240) -> np.ndarray:
     """The rendered frame at step ``t`` of the deterministic episode of ``seed``."""
     agent = ckpt.agent()

@@ -116,6 +116,30 @@ def test_rewards_page_figure_a1_and_a_missing_env(folder, monkeypatch):
     assert not at.exception and drawn_edges(at) > 0
 
 
+def test_rewards_page_draws_other_methods_on_the_same_episode(folder, monkeypatch):
+    """GRD and RRD compared on one episode: RRD's reward model scores GRD's rollout."""
+    from grd_viz.checkpoint import load_checkpoint
+    from grd_viz.rollout import episode
+
+    at = choose(app(folder, monkeypatch), "syn-grd-s0")
+    at.switch_page("views/rewards.py").run()
+    pick = at.multiselect(key="rw_compare")
+    assert len(pick.options) == 2  # syn-grd-s1 and syn-rrd-s0; not the broken or foreign-env files
+    rrd = str(folder / "syn-rrd-s0" / "checkpoint.pt")
+    pick.set_value([rrd]).run()
+    assert not at.exception
+    spec = json.loads(at.get("plotly_chart")[0].proto.spec)
+    extra = [t for t in spec["data"] if t["name"].startswith("redistributed: rrd")]
+    assert len(extra) == 1
+    # the drawn values are RRD's reward model on GRD's episode (seed 0)
+    data = episode(load_checkpoint(folder / "syn-grd-s0" / "checkpoint.pt"), 0, 1000)
+    want = load_checkpoint(rrd).agent().predicted_reward(data.obs, data.action, data.next_obs)
+    assert extra[0]["y"] == pytest.approx(want.tolist(), rel=1e-5, abs=1e-6)
+    table = at.dataframe[0].value
+    assert list(table["reward model"]) == [extra[0]["name"].removeprefix("redistributed: ")]
+    assert table["corr(r~, r)"].notna().all()
+
+
 def test_methods_without_masks_say_so(folder, monkeypatch):
     at = choose(app(folder, monkeypatch), "syn-rrd-s0")
     at.switch_page("views/graph.py").run()

@@ -233,3 +233,34 @@ def test_the_camera_follows_the_agent(cheetah):
         assert frames.cam.distance == 4.0  # the env's own default camera distance
     finally:
         close_env(env)
+
+
+@pytest.fixture(scope="module")
+def rrd_syn(tmp_path_factory):
+    """A short RRD run on the synthetic env: a second reward model for the same episodes."""
+    return train(tiny_config(tmp_path_factory.mktemp("rrd"), method="rrd", steps=300, eval_every=300,
+                             checkpoint_every=300))
+
+
+def test_replay_and_figure_draw_another_methods_reward_on_the_same_episode(tiny_checkpoint, rrd_syn, tmp_path):
+    rrd = tmp_path / "cmp.rrd"
+    assert main(["replay", str(tiny_checkpoint), "--compare", str(rrd_syn), "--save", str(rrd), "--seed", "2"]) == 0
+    ents = read_rrd(rrd)
+    data = episode(load_checkpoint(tiny_checkpoint), 2)
+    want = load_checkpoint(rrd_syn).agent().predicted_reward(data.obs, data.action, data.next_obs)
+    got = [v for _, v in scalar_series(ents["/reward/ep0/redistributed_rrd_s0"])]
+    assert got == pytest.approx(want.tolist(), rel=1e-5, abs=1e-6)   # RRD's r~ on GRD's episode, step by step
+    out = tmp_path / "a1.json"
+    assert main(["figure", str(tiny_checkpoint), "--compare", str(rrd_syn), "--seed", "2", "-o", str(out)]) == 0
+    fig = json.loads(out.read_text())
+    assert fig["compare"]["rrd (seed 0)"] == pytest.approx(want.tolist(), rel=1e-5, abs=1e-6)
+    assert fig["redistributed"] == pytest.approx(data.redistributed.tolist())
+
+
+def test_compare_refuses_a_checkpoint_of_another_env(tiny_checkpoint, cheetah, tmp_path, capsys):
+    for cmd in (["replay", str(tiny_checkpoint), "--save", str(tmp_path / "x.rrd")],
+                ["figure", str(tiny_checkpoint), "-o", str(tmp_path / "x.json")]):
+        assert main([*cmd, "--compare", str(cheetah)]) == 2
+        err = capsys.readouterr().err
+        assert "--compare" in err and "HalfCheetah" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.rrd").exists() and not (tmp_path / "x.json").exists()

@@ -6,7 +6,9 @@ import streamlit as st
 
 import common
 from grd_viz.figures import figure_a1
-from grd_viz.rollout import episode, frame_at, reward_parents
+from grd_viz.errors import GrdVizError
+from grd_viz.redistribution import has_reward_model
+from grd_viz.rollout import comparable, episode, frame_at, pearson, reward_parents, rewards_of
 
 st.title("Rewards: redistributed vs grounded (Figure A1)")
 ckpt = common.require_checkpoint()
@@ -31,6 +33,35 @@ limit = ckpt.env.max_episode_steps or 1000
 length = int(c2.number_input("Episode length (steps)", min_value=1, max_value=int(limit), value=int(min(limit, 1000)),
                              step=50, key="rw_len"))
 data = rollout(str(ckpt.path), common.mtime(ckpt.path), seed, length)["data"]
+
+
+def scorers() -> dict[str, str]:
+    """Other checkpoints in the folder whose reward model can score this episode: path -> label."""
+    out = {}
+    for row in common.readable(common.folder()):
+        if row["path"] == str(ckpt.path):
+            continue
+        try:
+            other = common.checkpoint(row["path"])
+        except GrdVizError:
+            continue
+        if comparable(ckpt, other) and has_reward_model(other.method):
+            out[row["path"]] = common.label(row)
+    return out
+
+
+@st.cache_data(show_spinner="Scoring the episode...", max_entries=64)
+def scored(path: str, modified: float, episode_key: tuple) -> dict[str, list[float]]:
+    return {k: v.tolist() for k, v in rewards_of([common.checkpoint(path)], data).items()}
+
+
+options = scorers()
+picked = st.multiselect("Also draw the redistributed reward of (the same episode, scored by another "
+                        "checkpoint's reward model)", list(options), format_func=options.get, key="rw_compare")
+others = {}
+for p in picked:
+    for name, r in scored(p, common.mtime(p), (str(ckpt.path), common.mtime(ckpt.path), seed, length)).items():
+        others[f"{name}: {options[p].split(' · ')[0]}"] = r
 s = data.summary
 m1, m2, m3, m4 = st.columns(4)
 m1.metric("Return (grounded)", f"{s.grounded_return:.1f}")
@@ -40,7 +71,11 @@ else:
     m2.metric("Sum of r~", f"{s.redistributed_return:.1f}")
     m3.metric("corr(r~, r)", f"{s.corr:.3f}")
     m4.metric("MSE", f"{s.mse:.4g}")
-st.plotly_chart(figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"), key="figure_a1")
+st.plotly_chart(figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others),
+                key="figure_a1")
+if others:
+    st.dataframe([{"reward model": name, "sum of r~": float(np.sum(r)), "corr(r~, r)": pearson(np.array(r), data.grounded)}
+                  for name, r in others.items()], hide_index=True, key="rw_compare_table")
 
 s_par, _ = reward_parents(ckpt)
 st.subheader("Reward parents over the episode")
