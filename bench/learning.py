@@ -134,8 +134,9 @@ def report(a) -> None:
         if not finals:
             continue
         curves_by[method] = curves
-        rets = np.array([f["return"] for f in finals])
-        results[method] = {"runs": finals, "mean": float(rets.mean()), "std": float(rets.std()),
+        done = [f for f in finals if f["step"] >= a.steps]
+        rets = np.array([f["return"] for f in done]) if done else np.array([np.nan])
+        results[method] = {"runs": finals, "done": len(done), "mean": float(rets.mean()), "std": float(rets.std()),
                            "min": float(rets.min()), "max": float(rets.max())}
         for i, (x, y) in enumerate(curves):
             fig.add_trace(go.Scatter(x=x, y=y, mode="lines", name=f"{method} s{finals[i]['seed']}",
@@ -151,17 +152,20 @@ def report(a) -> None:
     except GrdVizError as e:
         print(f"no PNG: {e}")
     paper = PAPER.get(a.env.split(":")[-1].split("-v")[0], {})
-    lines = [f"| method | final eval return (mean ± std over seeds) | per seed | steps | corr(r~, r) | "
+    lines = [f"| method | eval return at {a.steps} steps (mean ± std over finished seeds) | per seed | corr(r~, r) | "
              f"training time per run | paper, {paper.get('budget', '-')} |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- |"]
     for m, r in results.items():
-        per_seed = ", ".join(f"s{f['seed']}: {f['return']:.0f}" for f in r["runs"])
-        corr = [f["corr"] for f in r["runs"] if f.get("corr") is not None]
+        per_seed = ", ".join(f"s{f['seed']}: {f['return']:.0f}" + ("" if f["step"] >= a.steps else
+                                                                  f" (at {f['step'] // 1000}k, running)")
+                             for f in r["runs"])
+        done = [f for f in r["runs"] if f["step"] >= a.steps]
+        corr = [f["corr"] for f in done if f.get("corr") is not None]
         corr_s = f"{np.mean(corr):.2f}" if corr else "-"
-        hours = [f["train_s"] / 3600 for f in r["runs"] if f.get("train_s")]
+        hours = [f["train_s"] / 3600 for f in done if f.get("train_s")]
         time_s = f"{np.mean(hours):.2f} h" if hours else "-"
-        lines.append(f"| {m} | {r['mean']:.0f} ± {r['std']:.0f} | {per_seed} | "
-                     f"{min(f['step'] for f in r['runs'])} | {corr_s} | {time_s} | {paper.get(m, '-')} |")
+        mean = f"{r['mean']:.0f} ± {r['std']:.0f} ({r['done']} of {len(a.seeds)})" if r["done"] else "not finished"
+        lines.append(f"| {m} | {mean} | {per_seed} | {corr_s} | {time_s} | {paper.get(m, '-')} |")
     if "grd" in results:
         lines += ["", comparison(results, curves_by)]
     table = "\n".join(lines)
