@@ -9,7 +9,8 @@ skipped, an unfinished one resumes from its last checkpoint (``--resume``), a mi
 When every run is done (or with ``--report`` at any time) it writes ``results.md`` (mean and spread
 of the final eval return per method), ``results.json`` and ``curves.html`` (+ ``curves.png`` when
 a static export works here). ``--ship METHOD...`` copies each method's best finished run into
-``models/`` (how the shipped comparison models are made).
+``models/`` (how the shipped comparison models are made); ``--readme README.md`` puts the table
+between the file's ``learning:start`` / ``learning:end`` markers.
 """
 
 from __future__ import annotations
@@ -140,7 +141,8 @@ def report(a) -> None:
                            "min": float(rets.min()), "max": float(rets.max())}
         for i, (x, y) in enumerate(curves):
             fig.add_trace(go.Scatter(x=x, y=y, mode="lines", name=f"{method} s{finals[i]['seed']}",
-                                     line={"color": colors.get(method)}, legendgroup=method, opacity=0.85))
+                                     line={"color": colors.get(method), "dash": ("solid", "dot", "dash", "dashdot")[i % 4]},
+                                     legendgroup=method, opacity=0.85))
     fig.update_layout(title=f"{a.env}: eval return (deterministic policy, dense reward) over training",
                       xaxis_title="environment steps", yaxis_title="return", template="plotly_white")
     a.out.mkdir(parents=True, exist_ok=True)
@@ -170,6 +172,13 @@ def report(a) -> None:
         lines += ["", comparison(results, curves_by)]
     table = "\n".join(lines)
     (a.out / "results.md").write_text(table + "\n")
+    if a.readme is not None:
+        text = a.readme.read_text()
+        start, end = "<!-- learning:start -->", "<!-- learning:end -->"
+        if start in text and end in text:
+            head, rest = text.split(start, 1)
+            a.readme.write_text(f"{head}{start}\n{table}\n{end}{rest.split(end, 1)[1]}")
+            print(f"{a.readme}: table updated")
     (a.out / "results.json").write_text(json.dumps({"env": a.env, "steps": a.steps, "results": results}, indent=1))
     print(table)
 
@@ -209,6 +218,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=Path("bench/out/learning"))
     ap.add_argument("--report", action="store_true", help="only write the table and figure from what exists")
+    ap.add_argument("--readme", type=Path, help="also put the table between the learning:start/end markers of this file")
     ap.add_argument("--ship", nargs="+", metavar="METHOD", default=[],
                     help="copy these methods' best finished runs into --models (and do nothing else)")
     ap.add_argument("--models", type=Path, default=Path("models"))
