@@ -111,12 +111,12 @@ def fast_vs_reference(update, rounds: int, per_round: int = 15) -> tuple[float, 
     """Median update time of the fast layers (fused Linear+ReLU, folded MDN input) and of their
     plain reference forms, in alternating rounds in this process: the speed-up of
     grd_viz.networks' fast paths, measured at the same moments of the machine."""
-    fold = networks.MDNDynamics.forward
+    fold, fused = networks.MDNDynamics.forward, networks.FUSED
     times = {True: [], False: []}
     try:
         for _ in range(rounds):
             for fast in (True, False):
-                networks.FUSED = fast and networks._fusable()
+                networks.FUSED = fast and fused
                 networks.MDNDynamics.forward = fold if fast else networks.MDNDynamics.forward_concat
                 update(), update()
                 t = time.perf_counter()
@@ -124,7 +124,7 @@ def fast_vs_reference(update, rounds: int, per_round: int = 15) -> tuple[float, 
                     update()
                 times[fast].append((time.perf_counter() - t) / per_round)
     finally:
-        networks.FUSED, networks.MDNDynamics.forward = networks._fusable(), fold
+        networks.FUSED, networks.MDNDynamics.forward = fused, fold
     return float(np.median(times[True])), float(np.median(times[False]))
 
 

@@ -51,8 +51,10 @@ def scorers() -> dict[str, str]:
 
 
 @st.cache_data(show_spinner="Scoring the episode...", max_entries=64)
-def scored(path: str, modified: float, episode_key: tuple) -> dict[str, list[float]]:
-    return {k: v.tolist() for k, v in rewards_of([common.checkpoint(path)], data).items()}
+def scored(path: str, modified: float, episode_key: tuple, _data) -> dict[str, list[float]]:
+    """The checkpoint at ``path`` scoring the episode ``_data`` (cached by ``episode_key``, which
+    names that episode; Streamlit does not hash the underscored argument)."""
+    return {k: v.tolist() for k, v in rewards_of([common.checkpoint(path)], _data).items()}
 
 
 options = scorers()
@@ -60,7 +62,7 @@ picked = st.multiselect("Also draw the redistributed reward of (the same episode
                         "checkpoint's reward model)", list(options), format_func=options.get, key="rw_compare")
 others = {}
 for p in picked:
-    for name, r in scored(p, common.mtime(p), (str(ckpt.path), common.mtime(ckpt.path), seed, length)).items():
+    for name, r in scored(p, common.mtime(p), (str(ckpt.path), common.mtime(ckpt.path), seed, length), data).items():
         others[f"{name}: {options[p].split(' · ')[0]}"] = r
 s = data.summary
 m1, m2, m3, m4 = st.columns(4)
