@@ -1,8 +1,8 @@
 """Reward redistribution: the one pluggable piece between the buffer and SAC.
 
 A :class:`Redistributor` turns delayed returns into a per-step reward for SAC. The training loop
-only ever calls the methods below, so a baseline is a subclass registered in :data:`METHODS`,
-and the loop does not change.
+only ever calls the methods below, so a baseline is a subclass registered in :data:`CLASSES`,
+and the loop does not change. Every subclass is built as ``cls(obs_dim, act_dim, cfg)``.
 
 - ``update(traj, trans)``: one gradient step of whatever it learns; returns its metrics.
 - ``train_reward(trans)``: the per-step reward SAC learns from, for a sampled batch.
@@ -36,6 +36,10 @@ class Redistributor(nn.Module):
     complete_transitions = False  # must SAC's transitions come from finished episodes?
     has_reward_model = True     # does reward() give a per-step r~ for any (s, a, s')?
 
+    def __init__(self, obs_dim: int, act_dim: int, cfg: TrainConfig):
+        super().__init__()
+        self.cfg = cfg
+
     def update(self, traj: TrajectoryBatch | None, trans: TransitionBatch) -> dict[str, torch.Tensor]:
         raise NotImplementedError
 
@@ -65,8 +69,7 @@ class GRD(Redistributor):
     name = "grd"
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: TrainConfig):
-        super().__init__()
-        self.cfg = cfg
+        super().__init__(obs_dim, act_dim, cfg)
         self.lambdas = cfg.lambdas
         self.causal = CausalStructure(obs_dim, act_dim, init_gap=cfg.mask_init)
         self.reward_model = RewardModel(obs_dim, act_dim, cfg.hidden)
@@ -130,8 +133,7 @@ class RRD(Redistributor):
     unbiased = False
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: TrainConfig):
-        super().__init__()
-        self.cfg = cfg
+        super().__init__(obs_dim, act_dim, cfg)
         self.net = mlp(obs_dim + act_dim + obs_dim, cfg.hidden, 1)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, fused=True)
 
@@ -215,16 +217,10 @@ class SACDense(SACDelayed):
         return trans.dense
 
 
-def _no_args(cls):
-    return lambda obs_dim, act_dim, cfg: cls()
-
-
-#: method name -> its Redistributor class
+#: method name (the CLI's --method choices) -> its Redistributor class
 CLASSES: dict[str, type[Redistributor]] = {
     "grd": GRD, "rrd": RRD, "rrd-unbiased": RRDUnbiased, "ircr": IRCR, "sac-delayed": SACDelayed, "sac-dense": SACDense,
 }
-#: method name -> constructor(obs_dim, act_dim, cfg); the CLI's --method choices.
-METHODS = {name: (cls if name in ("grd", "rrd", "rrd-unbiased") else _no_args(cls)) for name, cls in CLASSES.items()}
 
 
 def has_reward_model(method: str) -> bool:
@@ -233,4 +229,4 @@ def has_reward_model(method: str) -> bool:
 
 
 def make_redistributor(method: str, obs_dim: int, act_dim: int, cfg: TrainConfig) -> Redistributor:
-    return METHODS[method](obs_dim, act_dim, cfg)
+    return CLASSES[method](obs_dim, act_dim, cfg)

@@ -11,12 +11,20 @@ from grd_viz.buffer import ReplayBuffer, TrajectoryBatch
 from grd_viz.checkpoint import load_checkpoint
 from grd_viz.config import METHODS, TrainConfig
 from grd_viz.losses import randomized_return_loss
-from grd_viz.redistribution import make_redistributor
+from grd_viz.redistribution import CLASSES, make_redistributor
 from grd_viz.trainer import train
 
 from .conftest import tiny_config
 
 BASELINES = [m for m in METHODS if m != "grd"]
+
+
+def test_every_cli_method_has_a_redistributor_built_from_the_same_arguments():
+    assert list(CLASSES) == list(METHODS)
+    cfg = TrainConfig(env="x", hidden=8)
+    for m in METHODS:
+        red = make_redistributor(m, 3, 2, cfg)
+        assert red.name == m and red.cfg is cfg
 
 
 @pytest.mark.parametrize("method", BASELINES)
