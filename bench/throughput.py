@@ -174,6 +174,19 @@ def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int) -> float:
     return steps / (time.perf_counter() - t)
 
 
+def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
+    """SAC's update alone (``--method sac-dense``, batch 256) against its compute floor, at the
+    1024^3 GEMM rate and at the rate of a GEMM of its own size (256 x 256 x 256)."""
+    cfg, env, agent, buf, obs, rng = setup(env_id, "sac-dense", warm, 20)
+    tb = buf.sample_transitions(cfg.batch_size, rng)
+    update = lambda: agent.sac.update(tb.obs, tb.act, tb.dense, tb.next_obs, tb.done)  # noqa: E731
+    flops = count_flops(update)
+    out = floor_rounds(update, flops, rounds, 20)
+    out["flops"] = flops
+    out["rate_small"] = matmul_rate(n=cfg.batch_size, reps=200)
+    return out
+
+
 def bench_sb3(env_id: str, steps: int, warm: int) -> float | None:
     try:
         from stable_baselines3 import SAC
@@ -224,6 +237,7 @@ def main() -> None:
     if args.only_floor:
         return
     n_threads = torch.get_num_threads()
+    sac = sac_floor(args.env, args.warmup, max(3, args.rounds // 2))
     dense = {t: bench_sac_dense(args.env, max(args.steps, 1000), args.warmup, t) for t in sorted({1, n_threads})}
     torch.set_num_threads(n_threads)
     sb3_by = {}
@@ -243,6 +257,11 @@ def main() -> None:
             print(f"{t} thread(s): grd-viz --method sac-dense {v:7.1f} steps/s, SB3 SAC {sb3_by[t]:7.1f} steps/s: "
                   f"{v / sb3_by[t]:.2f}x (target >= 2x)")
         print(f"ratio grd-viz GRD (full) / SB3 SAC:   {g['sps'] / sb3:8.2f}x")
+        print(f"SAC update alone ({n_threads} threads): {sac['flops'] / 1e9:.3f} GFLOP, {sac['update_s'] * 1e3:.2f} ms; "
+              f"floor {sac['flops'] / sac['rate'] * 1e3:.2f} ms at the 1024^3 GEMM rate ({sac['ratio']:.2f}x), "
+              f"{sac['flops'] / sac['rate_small'] * 1e3:.2f} ms at the rate of a 256^3 GEMM "
+              f"({sac['rate_small'] / 1e9:.0f} GFLOP/s); 2x SB3 means a whole step (act, env, store, "
+              f"sample, update) in {1e3 / (2 * sb3):.2f} ms")
 
 
 if __name__ == "__main__":
