@@ -38,3 +38,19 @@ def test_the_shipped_halfcheetah_model_replays(tmp_path):
     ents = read_rrd(rrd)
     assert len(scalar_series(ents["/reward/ep0/redistributed"])) == 5
     assert sum(1 for r in ents["/camera"] if not r["_static"]) == 5
+
+
+def _last_metrics_step(path: Path) -> int:
+    import json
+    return max(json.loads(line).get("step", 0) for line in (path.parent / "metrics.jsonl").read_text().splitlines() if line.strip())
+
+
+@pytest.mark.skipif(not CHEETAH.exists(), reason="no shipped HalfCheetah model in this checkout")
+def test_the_shipped_halfcheetah_models_are_the_ones_the_readme_describes():
+    grd = load_checkpoint(CHEETAH)
+    assert grd.method == "grd" and grd.env.id == "HalfCheetah-v5" and grd.step >= 200_000
+    assert int(grd.history["step"][-1]) == grd.step  # evaluated at its last step
+    rrd = load_checkpoint(MODELS_DIR / "HalfCheetah-rrd-unbiased-s1" / "checkpoint.pt")
+    assert rrd.method == "rrd-unbiased" and rrd.masks is None and rrd.step >= 100_000
+    for ckpt in (grd, rrd):  # the metrics beside each checkpoint are its own, up to its step
+        assert _last_metrics_step(ckpt.path) == ckpt.step
