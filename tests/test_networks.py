@@ -82,3 +82,25 @@ def test_fused_path_runs_without_grad():
     with torch.no_grad():
         y = net(torch.randn(10, 5))
     assert y.shape == (10, 3) and not y.requires_grad
+
+
+def test_twin_critic_in_place_relus_give_the_out_of_place_values_and_gradients():
+    torch.manual_seed(0)
+    critic = N.TwinCritic(5, 2, 16)
+    obs, act = torch.randn(32, 5), torch.randn(32, 2, requires_grad=True)
+
+    def reference(obs, act):
+        x = torch.cat([obs, act], dim=-1).expand(2, -1, -1)
+        x = torch.nn.functional.relu(critic.l1(x))
+        x = torch.nn.functional.relu(critic.l2(x))
+        return critic.l3(x).squeeze(-1)
+
+    grads = []
+    for f in (critic, reference):
+        critic.zero_grad(), act.grad.zero_() if act.grad is not None else None
+        q = f(obs, act)
+        (q * torch.arange(1.0, 3.0)[:, None]).sum().backward()
+        grads.append((q.detach(), act.grad.clone(), [p.grad.clone() for p in critic.parameters()]))
+    (q1, a1, p1), (q2, a2, p2) = grads
+    assert torch.equal(q1, q2) and torch.equal(a1, a2)
+    assert all(torch.equal(x, y) for x, y in zip(p1, p2))
