@@ -27,6 +27,7 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from grd_viz.atomic import write_atomic  # noqa: E402
 from grd_viz.catalog import read_metrics  # noqa: E402
 from grd_viz.checkpoint import load_checkpoint  # noqa: E402
 from grd_viz.errors import GrdVizError  # noqa: E402
@@ -89,6 +90,11 @@ PAPER = {
 }
 
 
+def task_name(env: str) -> str:
+    """'HalfCheetah' for 'HalfCheetah-v5' (and for 'module:HalfCheetah-v5'): the paper's task name."""
+    return env.split(":")[-1].split("-v")[0]
+
+
 def train_seconds(records: list[dict]) -> float:
     """Training time of a run, summed over its logging intervals (steps / steps-per-second), so
     that the time a run spent stopped between sessions does not count; evaluations excluded."""
@@ -126,16 +132,18 @@ def report(a) -> None:
         finals, curves = [], []
         for seed in a.seeds:
             d = run_dir(a.out, a.env, method, seed)
-            ev = [r for r in read_metrics(d) if r.get("kind") == "eval"]
+            records = read_metrics(d)
+            ev = [r for r in records if r.get("kind") == "eval"]
             if not ev:
                 continue
             curves.append(([r["step"] for r in ev], [r["eval_return"] for r in ev]))
-            finals.append({"seed": seed, "step": ev[-1]["step"], "return": ev[-1]["eval_return"],
-                           "corr": ev[-1].get("reward_corr"), "train_s": train_seconds(read_metrics(d))})
+            finals.append({"seed": seed, "step": ev[-1]["step"], "finished": ev[-1]["step"] >= a.steps,
+                           "return": ev[-1]["eval_return"], "corr": ev[-1].get("reward_corr"),
+                           "train_s": train_seconds(records)})
         if not finals:
             continue
         curves_by[method] = curves
-        done = [f for f in finals if f["step"] >= a.steps]
+        done = [f for f in finals if f["finished"]]
         rets = np.array([f["return"] for f in done]) if done else np.array([np.nan])
         results[method] = {"runs": finals, "done": len(done), "mean": float(rets.mean()), "std": float(rets.std()),
                            "min": float(rets.min()), "max": float(rets.max())}
@@ -153,15 +161,15 @@ def report(a) -> None:
         write_static(fig, a.out / "curves.png", width=900, height=500)
     except GrdVizError as e:
         print(f"no PNG: {e}")
-    paper = PAPER.get(a.env.split(":")[-1].split("-v")[0], {})
+    paper = PAPER.get(task_name(a.env), {})
     lines = [f"| method | eval return at {a.steps} steps (mean ± std over finished seeds) | per seed | corr(r~, r) | "
              f"training time per run | paper, {paper.get('budget', '-')} |",
              "| --- | --- | --- | --- | --- | --- |"]
     for m, r in results.items():
-        per_seed = ", ".join(f"s{f['seed']}: {f['return']:.0f}" + ("" if f["step"] >= a.steps else
+        per_seed = ", ".join(f"s{f['seed']}: {f['return']:.0f}" + ("" if f["finished"] else
                                                                   f" (at {f['step'] // 1000}k, running)")
                              for f in r["runs"])
-        done = [f for f in r["runs"] if f["step"] >= a.steps]
+        done = [f for f in r["runs"] if f["finished"]]
         corr = [f["corr"] for f in done if f.get("corr") is not None]
         corr_s = f"{np.mean(corr):.2f}" if corr else "-"
         hours = [f["train_s"] / 3600 for f in done if f.get("train_s")]
@@ -172,22 +180,23 @@ def report(a) -> None:
         lines += ["", comparison(results, curves_by)]
     table = "\n".join(lines)
     (a.out / "results.md").write_text(table + "\n")
+    (a.out / "results.json").write_text(json.dumps({"env": a.env, "steps": a.steps, "results": results}, indent=1))
     if a.readme is not None:
+        if not a.readme.is_file():
+            raise SystemExit(f"--readme {a.readme}: no such file; give the README to put the table in")
         text = a.readme.read_text()
         start, end = "<!-- learning:start -->", "<!-- learning:end -->"
-        if start in text and end in text:
-            head, rest = text.split(start, 1)
-            a.readme.write_text(f"{head}{start}\n{table}\n{end}{rest.split(end, 1)[1]}")
-            print(f"{a.readme}: table updated")
-    (a.out / "results.json").write_text(json.dumps({"env": a.env, "steps": a.steps, "results": results}, indent=1))
+        if start not in text or end not in text:
+            raise SystemExit(f"--readme {a.readme}: no {start} ... {end} markers to put the table between; add them")
+        head, rest = text.split(start, 1)
+        write_atomic(a.readme, f"{head}{start}\n{table}\n{end}{rest.split(end, 1)[1]}".encode())
+        print(f"{a.readme}: table updated")
     print(table)
 
 
 def ship(a, methods: list[str], models: Path) -> None:
     """Copy each method's best finished run (highest final eval return) into
     ``models/<env>-<method>-s<seed>/`` (checkpoint.pt and metrics.jsonl, not the buffer)."""
-    import shutil
-
     for method in methods:
         best = None
         for seed in a.seeds:
@@ -200,10 +209,10 @@ def ship(a, methods: list[str], models: Path) -> None:
             print(f"ship {method}: no finished run yet")
             continue
         d, ret, seed = best
-        dest = models / f"{a.env.split(':')[-1].split('-v')[0]}-{method}-s{seed}"
+        dest = models / f"{task_name(a.env)}-{method}-s{seed}"
         dest.mkdir(parents=True, exist_ok=True)
-        for name in ("checkpoint.pt", "metrics.jsonl"):
-            shutil.copy2(d / name, dest / name)
+        for name in ("checkpoint.pt", "metrics.jsonl"):  # atomically: a killed copy leaves the old file
+            write_atomic(dest / name, (d / name).read_bytes())
         print(f"ship {method}: {d.name} (final eval return {ret:.0f}) -> {dest}")
 
 

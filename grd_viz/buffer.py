@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
 
+from .atomic import open_atomic
 
 @dataclass
 class TransitionBatch:
@@ -144,17 +144,12 @@ class ReplayBuffer:
     # ---------------------------------------------------------------- persistence
     def save(self, path: str | os.PathLike, step: int) -> None:
         """Write the filled rows atomically (npz, no pickles) tagged with the trainer's step."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
         n = self.size
         ep = np.array([(k, s, l, r) for k, (s, l, r) in self.episodes.items()], np.float64).reshape(-1, 4)
-        with open(tmp, "wb") as f:
+        with open_atomic(path) as f:
             np.savez(f, obs=self.obs[:n], act=self.act[:n], next_obs=self.next_obs[:n], done=self.done[:n],
                      dense=self.dense[:n], ep_id=self.ep_id[:n], episodes=ep,
                      meta=np.array([self.capacity, self.ptr, self.size, self.n_episodes, step, self._cur_len], np.int64))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
 
     def load(self, path: str | os.PathLike) -> int:
         """Read what ``save`` wrote; returns the step it was saved at."""

@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from . import __version__
+from .atomic import open_atomic
 from .causal import MASK_NAMES, mask_shapes
 from .config import TrainConfig
 from .envs.make import EnvSpec
@@ -63,14 +64,8 @@ def library_versions() -> dict[str, str]:
 
 def save_atomic(payload: dict[str, Any], path: str | os.PathLike) -> None:
     """torch.save to ``path.tmp`` in the same folder, fsync, then rename over ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
+    with open_atomic(path) as f:
         torch.save(payload, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 @dataclass

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from .agent import Agent
+from .atomic import write_atomic
 from .buffer import ReplayBuffer
 from .checkpoint import FORMAT, FORMAT_VERSION, library_versions, load_checkpoint, save_atomic
 from .config import TrainConfig
@@ -94,7 +95,7 @@ class MetricsLog:
         self.path = path
         if keep_until is not None and path.exists():
             kept = [l for l in path.read_text().splitlines() if l.strip() and json.loads(l).get("step", 0) <= keep_until]
-            path.write_text("".join(l + "\n" for l in kept))
+            write_atomic(path, "".join(l + "\n" for l in kept).encode())  # a kill here keeps the old lines
         elif keep_until is None:
             path.write_text("")
         self._f = open(path, "a", buffering=1)

@@ -1,5 +1,7 @@
 """Rewards: Figure A1 for a fresh rollout of the chosen policy, and what drove it."""
 
+from pathlib import Path
+
 import numpy as np
 import plotly.graph_objects as go
 import streamlit as st
@@ -35,8 +37,9 @@ length = int(c2.number_input("Episode length (steps)", min_value=1, max_value=in
 data = rollout(str(ckpt.path), common.mtime(ckpt.path), seed, length)["data"]
 
 
-def scorers() -> dict[str, str]:
-    """Other checkpoints in the folder whose reward model can score this episode: path -> label."""
+def scorers() -> dict[str, tuple[str, str]]:
+    """Other checkpoints in the folder whose reward model can score this episode:
+    path -> (label for the picker, the run folder's name for the legend)."""
     out = {}
     for row in common.readable(common.folder()):
         if row["path"] == str(ckpt.path):
@@ -46,7 +49,7 @@ def scorers() -> dict[str, str]:
         except GrdVizError:
             continue
         if comparable(ckpt, other) and has_reward_model(other.method):
-            out[row["path"]] = common.label(row)
+            out[row["path"]] = (common.label(row), Path(row["path"]).parent.name)
     return out
 
 
@@ -59,11 +62,11 @@ def scored(path: str, modified: float, episode_key: tuple, _data) -> dict[str, l
 
 options = scorers()
 picked = st.multiselect("Also draw the redistributed reward of (the same episode, scored by another "
-                        "checkpoint's reward model)", list(options), format_func=options.get, key="rw_compare")
+                        "checkpoint's reward model)", list(options), format_func=lambda p: options[p][0], key="rw_compare")
 others = {}
 for p in picked:
     for name, r in scored(p, common.mtime(p), (str(ckpt.path), common.mtime(ckpt.path), seed, length), data).items():
-        others[f"{name}: {options[p].split(' · ')[0]}"] = r
+        others[f"{name}: {options[p][1]}"] = r
 s = data.summary
 m1, m2, m3, m4 = st.columns(4)
 m1.metric("Return (grounded)", f"{s.grounded_return:.1f}")
