@@ -132,9 +132,41 @@ class MujocoFrames:
                 setattr(self.cam, key, value)
         self.cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
         self.cam.trackbodyid = int(cfg.get("trackbodyid", 1))
+        self.planes = self._floor_periods()
+
+    def _floor_periods(self) -> dict[int, np.ndarray]:
+        """Finite plane geoms (a floor) -> the period (x, y) of their texture pattern, in metres.
+        MuJoCo collides with a plane everywhere but draws it only within its size (HalfCheetah:
+        40 m, which a good policy leaves within ~150 steps, to run on through a dark void)."""
+        m, mj = self.model, self.mujoco
+        out = {}
+        for i in range(m.ngeom):
+            if m.geom_type[i] != mj.mjtGeom.mjGEOM_PLANE or m.geom_size[i][0] <= 0 or m.geom_size[i][1] <= 0:
+                continue
+            period = 2 * m.geom_size[i][:2].astype(np.float64)  # one repeat over the plane
+            mat = m.geom_matid[i]
+            if mat >= 0:
+                rep = np.maximum(m.mat_texrepeat[mat].astype(np.float64), 1e-9)
+                period = 1 / rep if m.mat_texuniform[mat] else period / rep
+            out[i] = period
+        return out
+
+    def _follow_floor(self) -> None:
+        """Move each drawn floor under the camera's target by whole texture periods (the pattern
+        stays where it was on the ground): only the drawing changes, not the simulation."""
+        scn = self.renderer.scene
+        target = np.asarray(self.cam.lookat[:2], np.float64)
+        for k in range(scn.ngeom):
+            g = scn.geoms[k]
+            if g.objtype == self.mujoco.mjtObj.mjOBJ_GEOM and g.objid in self.planes:
+                period = self.planes[g.objid]
+                origin = self.data.geom_xpos[g.objid][:2]
+                g.pos[:2] = origin + np.round((target - origin) / period) * period
 
     def __call__(self) -> np.ndarray:
         self.renderer.update_scene(self.data, camera=self.cam)
+        if self.planes:
+            self._follow_floor()
         return self.renderer.render()
 
     def close(self) -> None:

@@ -235,6 +235,30 @@ def test_the_camera_follows_the_agent(cheetah):
         close_env(env)
 
 
+def test_the_floor_is_drawn_under_an_agent_that_ran_past_its_edge(cheetah):
+    """HalfCheetah's floor is drawn 40 m wide; a 200k policy is 170 m out by step 500. The frame
+    there must still show the checkered floor (and, without the floor following, it would not)."""
+    import mujoco
+
+    from grd_viz.rollout import close_env
+
+    env = open_env(load_checkpoint(cheetah), render=True, width=64, height=48)
+    try:
+        frames, data = env.grd_viz_frames, env.unwrapped.data
+        env.reset(seed=0)
+        data.qpos[0] = 170.0
+        mujoco.mj_forward(env.unwrapped.model, data)
+        bright = lambda img: float((img.mean(axis=2) > 150).mean())  # noqa: E731  (the light squares)
+        with_floor = bright(frames())
+        planes, frames.planes = frames.planes, {}
+        without = bright(frames())
+        frames.planes = planes
+        assert with_floor > 0.2 and without < 0.02, (with_floor, without)
+        assert data.qpos[0] == 170.0  # drawing moved nothing in the simulation
+    finally:
+        close_env(env)
+
+
 @pytest.fixture(scope="module")
 def rrd_syn(tmp_path_factory):
     """A short RRD run on the synthetic env: a second reward model for the same episodes."""
