@@ -27,10 +27,10 @@ class Agent:
     def policy_obs(self, obs: torch.Tensor) -> torch.Tensor:
         return obs if self.policy_mask is None else obs * self.policy_mask
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         x = self.policy_obs(torch.as_tensor(obs, dtype=torch.float32)[None])
-        a = self.sac.actor.deterministic(x) if deterministic else self.sac.actor.sample(x)[0]
+        a = self.sac.actor.deterministic(x) if deterministic else self.sac.actor.sample(x, with_logp=False)[0]
         return a[0].numpy()
 
     @property

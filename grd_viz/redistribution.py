@@ -26,6 +26,7 @@ from .causal import CausalStructure, compact_state
 from .config import TrainConfig
 from .losses import dynamics_loss, randomized_return_loss, reward_loss, sparsity_loss
 from .networks import MDNDynamics, RewardModel, mlp
+from .optim import adam_step, zero_grad
 
 
 class Redistributor(nn.Module):
@@ -91,9 +92,9 @@ class GRD(Redistributor):
         logit_pi, mean, log_std = self.dynamics(trans.obs, trans.act, masks["s2s"], masks["a2s"])
         l_dyn, m_dyn = dynamics_loss(logit_pi, mean, log_std, trans.next_obs)
         l_sp, m_sp = sparsity_loss(self.causal.logits(), self.lambdas, cfg.sparsity_form)
-        self.opt.zero_grad(set_to_none=True)
+        zero_grad(self.opt)
         (l_rew + l_dyn + l_sp).backward()
-        self.opt.step()
+        adam_step(self.opt)
         return {**m_rew, **m_dyn, **m_sp}
 
     def score(self, obs, act, next_obs):
@@ -152,9 +153,9 @@ class RRD(Redistributor):
         picked = traj.valid.gather(1, idx)                                       # 0 where T < K
         pred = self._r(take(traj.obs), take(traj.act), take(traj.next_obs))
         loss, metrics = randomized_return_loss(pred, picked, traj.returns, traj.valid.sum(1), self.unbiased)
-        self.opt.zero_grad(set_to_none=True)
+        zero_grad(self.opt)
         loss.backward()
-        self.opt.step()
+        adam_step(self.opt)
         return metrics
 
     @torch.no_grad()

@@ -14,6 +14,7 @@ from torch import nn
 from .config import TrainConfig
 from .losses import actor_loss, alpha_loss, critic_loss
 from .networks import Actor, TwinCritic
+from .optim import adam_step, zero_grad
 
 
 class SAC(nn.Module):
@@ -35,22 +36,21 @@ class SAC(nn.Module):
             next_act, next_logp = self.actor.sample(next_obs)
             next_q = self.critic_target(next_obs, next_act)
         l_q, m_q = critic_loss(self.critic(obs, act), reward, done, next_q, next_logp, alpha, self.gamma)
-        self.opt_critic.zero_grad(set_to_none=True)
+        zero_grad(self.opt_critic)
         l_q.backward()
-        self.opt_critic.step()
+        adam_step(self.opt_critic)
 
+        # J_pi on the updated critics (their weights take no gradient from it), and J_alpha: one
+        # backward of the sum. The two share no parameter (J_pi uses alpha detached, J_alpha log pi
+        # detached), so each gets exactly its own gradient, and one fused Adam call steps both.
         pi, logp = self.actor.sample(obs)
         self.critic.requires_grad_(False)
         l_pi, m_pi = actor_loss(self.critic(obs, pi), logp, alpha)
-        self.opt_actor.zero_grad(set_to_none=True)
-        l_pi.backward()
-        self.opt_actor.step()
-        self.critic.requires_grad_(True)
-
         l_a, m_a = alpha_loss(self.log_alpha, logp, self.target_entropy)
-        self.opt_alpha.zero_grad(set_to_none=True)
-        l_a.backward()
-        self.opt_alpha.step()
+        zero_grad(self.opt_actor, self.opt_alpha)
+        (l_pi + l_a).backward()
+        self.critic.requires_grad_(True)
+        adam_step(self.opt_actor, self.opt_alpha)
 
         with torch.no_grad():
             tgt, src = list(self.critic_target.parameters()), list(self.critic.parameters())

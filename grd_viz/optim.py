@@ -1,0 +1,64 @@
+"""One Adam step for several ``torch.optim.Adam`` optimizers in one fused kernel call.
+
+``torch.optim.Adam(fused=True).step()`` spends about three times as long in Python (hooks,
+grouping tensors by device, a profiler record) as in its kernel; a SAC update steps three of them
+(critic, actor, temperature), a sixth of its time at batch 256 on this machine. :func:`adam_step`
+does the same arithmetic (``torch._fused_adam_``: the kernel ``step()`` calls) over the parameters
+of all the optimizers given, keeping their state in the optimizers themselves, so that
+``state_dict()`` / ``load_state_dict()`` and checkpoints are those of the plain optimizers.
+Any optimizer it cannot stand in for (not fused, AMSGrad, weight decay, ...) is stepped by its own
+``step()``. ``tests/test_optim.py`` checks parameters and states bit-equal to ``step()``.
+"""
+
+from __future__ import annotations
+
+import torch
+
+_PLAIN = {"amsgrad": False, "maximize": False, "weight_decay": 0.0, "differentiable": False,
+          "capturable": False, "foreach": None, "decoupled_weight_decay": False}
+
+
+def _stands_in_for(opt: torch.optim.Optimizer) -> bool:
+    if type(opt) is not torch.optim.Adam or not hasattr(torch, "_fused_adam_"):
+        return False
+    return all(g.get("fused") and not torch.is_tensor(g["lr"]) and not torch.is_tensor(g["betas"][0])
+               and all(g.get(k, v) == v for k, v in _PLAIN.items() if k != "foreach")
+               for g in opt.param_groups)
+
+
+def adam_step(*optimizers: torch.optim.Optimizer) -> None:
+    """``opt.step()`` for each optimizer: the same parameters, states and step counts after it."""
+    groups: dict[tuple, tuple[list, ...]] = {}
+    for opt in optimizers:
+        if not _stands_in_for(opt):
+            opt.step()
+            continue
+        for g in opt.param_groups:
+            key = (g["lr"], g["betas"][0], g["betas"][1], g["eps"])
+            lists = groups.setdefault(key, ([], [], [], [], []))
+            for p in g["params"]:
+                if p.grad is None:
+                    continue
+                if p.grad.is_sparse or p.device.type != "cpu" or p.dtype != torch.float32:
+                    raise ValueError("adam_step: dense float32 CPU parameters only")
+                state = opt.state[p]
+                if not state:  # as Adam initialises it (fused: a float32 step counter)
+                    state["step"] = torch.tensor(0.0, dtype=torch.float32)
+                    state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                    state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                for lst, t in zip(lists, (p, p.grad, state["exp_avg"], state["exp_avg_sq"], state["step"])):
+                    lst.append(t)
+    for (lr, beta1, beta2, eps), (params, grads, exp_avgs, exp_avg_sqs, steps) in groups.items():
+        if not params:
+            continue
+        torch._foreach_add_(steps, 1)
+        torch._fused_adam_(params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, lr=lr, beta1=beta1,
+                           beta2=beta2, weight_decay=0.0, eps=eps, maximize=False, grad_scale=None, found_inf=None)
+
+
+def zero_grad(*optimizers: torch.optim.Optimizer) -> None:
+    """``opt.zero_grad(set_to_none=True)`` without its per-call hooks and profiler record."""
+    for opt in optimizers:
+        for g in opt.param_groups:
+            for p in g["params"]:
+                p.grad = None

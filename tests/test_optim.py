@@ -1,0 +1,76 @@
+"""grd_viz.optim.adam_step is torch.optim.Adam's step: parameters and states bit-equal."""
+
+import copy
+
+import torch
+
+from grd_viz.optim import adam_step, zero_grad
+
+
+def _pair(**kw):
+    torch.manual_seed(0)
+    nets = [torch.nn.Sequential(torch.nn.Linear(5, 7), torch.nn.ReLU(), torch.nn.Linear(7, 2)) for _ in range(2)]
+    copies = copy.deepcopy(nets)
+    mk = lambda ns: [torch.optim.Adam(n.parameters(), lr=lr, **kw) for n, lr in zip(ns, (3e-4, 1e-3))]  # noqa: E731
+    return nets, mk(nets), copies, mk(copies)
+
+
+def _backward(nets, step):
+    gen = torch.Generator().manual_seed(step)
+    for i, n in enumerate(nets):
+        if step % 3 == 2 and i == 1:
+            continue  # a step in which the second optimizer's parameters have no gradient
+        n(torch.randn(16, 5, generator=gen)).pow(2).mean().backward()
+
+
+def _same(a_nets, a_opts, b_nets, b_opts):
+    assert all(torch.equal(x, y) for na, nb in zip(a_nets, b_nets) for x, y in zip(na.parameters(), nb.parameters()))
+    for oa, ob in zip(a_opts, b_opts):
+        sa, sb = oa.state_dict(), ob.state_dict()
+        assert sa["param_groups"] == sb["param_groups"] and sa["state"].keys() == sb["state"].keys()
+        for k in sa["state"]:
+            assert all(torch.equal(sa["state"][k][f], sb["state"][k][f]) for f in ("step", "exp_avg", "exp_avg_sq"))
+
+
+def test_adam_step_is_the_fused_adam_step_bit_for_bit():
+    nets, opts, copies, ref = _pair(fused=True)
+    for step in range(6):
+        zero_grad(*opts)
+        for o in ref:
+            o.zero_grad(set_to_none=True)
+        _backward(nets, step), _backward(copies, step)
+        adam_step(*opts)
+        for o in ref:
+            o.step()
+        _same(nets, opts, copies, ref)
+    assert all(p.grad is not None for p in nets[0].parameters())
+    zero_grad(*opts)
+    assert all(p.grad is None for n in nets for p in n.parameters())
+
+
+def test_adam_step_continues_from_a_loaded_state():
+    """A resumed run: states loaded into fresh optimizers, then stepped on."""
+    nets, opts, copies, ref = _pair(fused=True)
+    for step in range(3):
+        _backward(nets, step), _backward(copies, step)
+        for o in (*opts, *ref):
+            o.step()
+            o.zero_grad()
+    fresh = [torch.optim.Adam(n.parameters(), lr=o.param_groups[0]["lr"], fused=True) for n, o in zip(nets, opts)]
+    for f, o in zip(fresh, opts):
+        f.load_state_dict(o.state_dict())
+    _backward(nets, 3), _backward(copies, 3)
+    adam_step(*fresh)
+    for o in ref:
+        o.step()
+    _same(nets, fresh, copies, ref)
+
+
+def test_an_optimizer_it_cannot_stand_in_for_takes_its_own_step():
+    nets, opts, copies, ref = _pair(amsgrad=True)
+    _backward(nets, 0), _backward(copies, 0)
+    adam_step(*opts)
+    for o in ref:
+        o.step()
+    _same(nets, opts, copies, ref)
+    assert "max_exp_avg_sq" in opts[0].state[next(nets[0].parameters())]
