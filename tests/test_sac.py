@@ -1,5 +1,7 @@
-"""SAC's update (one backward for J_pi + J_alpha, one fused Adam call for actor and temperature)
-is the textbook sequence of three losses, three backwards and three Adam steps, bit for bit."""
+"""SAC's update: the autograd form (one backward for J_pi + J_alpha, one fused Adam call for actor
+and temperature) is the textbook sequence of three losses, three backwards and three Adam steps,
+bit for bit; the hand-written gradients (grd_viz.sac_grads, what ``update`` runs) are autograd's
+to float32 rounding."""
 
 import copy
 
@@ -8,6 +10,8 @@ import torch
 
 from grd_viz.config import TrainConfig
 from grd_viz.losses import actor_loss, alpha_loss, critic_loss
+from grd_viz import sac as sac_module
+from grd_viz import sac_grads
 from grd_viz.sac import SAC
 
 
@@ -36,17 +40,27 @@ def textbook_update(s: SAC, obs, act, reward, next_obs, done):
             t.lerp_(p, s.tau)
 
 
-def test_sac_update_is_the_textbook_sequence_bit_for_bit():
-    torch.manual_seed(0)
-    cfg = TrainConfig(env="HalfCheetah-v5", method="sac-dense", progress=False, hidden=32)
-    fast = SAC(5, 2, -np.ones(2), np.ones(2), cfg)
+def _sac(seed=0, hidden=32):
+    torch.manual_seed(seed)
+    cfg = TrainConfig(env="HalfCheetah-v5", method="sac-dense", progress=False, hidden=hidden)
+    return SAC(5, 2, -2 * np.ones(2), np.array([1.0, 3.0]), cfg)  # bounds: a scale and a shift
+
+
+def _batch(step, n=64):
+    gen = torch.Generator().manual_seed(step)
+    obs = torch.randn(n, 5, generator=gen)
+    obs[:, 3] = 0.0  # a dimension c^{s->pi} masks out
+    return (obs, torch.rand(n, 2, generator=gen) * 2 - 1, torch.randn(n, generator=gen),
+            torch.randn(n, 5, generator=gen), (torch.rand(n, generator=gen) < 0.1).float())
+
+
+def test_sac_update_autograd_is_the_textbook_sequence_bit_for_bit():
+    fast = _sac()
     ref = copy.deepcopy(fast)
     for step in range(4):
-        gen = torch.Generator().manual_seed(step)
-        batch = (torch.randn(64, 5, generator=gen), torch.rand(64, 2, generator=gen) * 2 - 1,
-                 torch.randn(64, generator=gen), torch.randn(64, 5, generator=gen), (torch.rand(64, generator=gen) < 0.1).float())
+        batch = _batch(step)
         torch.manual_seed(100 + step)
-        metrics = fast.update(*batch)
+        metrics = fast.update_autograd(*batch)
         torch.manual_seed(100 + step)
         textbook_update(ref, *batch)
     for (name, a), b in zip(fast.state_dict().items(), ref.state_dict().values()):
@@ -56,3 +70,54 @@ def test_sac_update_is_the_textbook_sequence_bit_for_bit():
         assert sa.keys() == sb.keys() and all(torch.equal(sa[i][f], sb[i][f]) for i in sa for f in sa[i])
     assert {"loss/critic", "loss/actor", "loss/alpha", "sac/alpha"} <= set(metrics)
     assert all(p.requires_grad for p in fast.critic.parameters())
+
+
+def _grads(s: SAC):
+    return {name: p.grad.clone() for name, p in s.named_parameters() if p.grad is not None}
+
+
+def _assert_close(a: torch.Tensor, b: torch.Tensor, what: str, rtol=2e-5):
+    scale = b.abs().max().clamp(min=1e-8)
+    assert ((a - b).abs().max() / scale) <= rtol, what
+
+
+def test_hand_written_gradients_are_autograds():
+    """One update from the same state and noise: every parameter's gradient (the critics' from
+    J_Q, the actor's from J_pi, log alpha's from J_alpha) and every metric agree."""
+    for seed, hidden in ((0, 32), (1, 256)):
+        hand = _sac(seed, hidden)
+        ref = copy.deepcopy(hand)
+        batch = _batch(seed, n=256 if hidden == 256 else 64)
+        torch.manual_seed(7)
+        m_hand = sac_grads.update(hand, *batch)
+        torch.manual_seed(7)
+        m_ref = ref.update_autograd(*batch)
+        g_hand, g_ref = _grads(hand), _grads(ref)
+        assert g_hand.keys() == g_ref.keys() and any(k.startswith("actor.") for k in g_ref) and "log_alpha" in g_ref
+        assert any(k.startswith("critic.") for k in g_ref)
+        for k in g_ref:
+            _assert_close(g_hand[k], g_ref[k], k)
+        assert m_hand.keys() == m_ref.keys()
+        for k in m_ref:
+            _assert_close(m_hand[k], m_ref[k], k, rtol=1e-5)
+
+
+def test_update_runs_the_hand_written_gradients_and_tracks_the_reference(monkeypatch):
+    """``SAC.update`` is sac_grads.update; over many updates it stays with the autograd form
+    (Adam amplifies rounding only in the last digits)."""
+    hand = _sac(3)
+    ref = copy.deepcopy(hand)
+    for step in range(30):
+        batch = _batch(step)
+        torch.manual_seed(step)
+        hand.update(*batch)
+        torch.manual_seed(step)
+        ref.update_autograd(*batch)
+    for (k, a), b in zip(hand.state_dict().items(), ref.state_dict().values()):
+        _assert_close(a, b, k, rtol=1e-3)
+    calls = []
+    monkeypatch.setattr(sac_grads, "update", lambda *a: calls.append(a) or {})
+    hand.update(*_batch(0))
+    monkeypatch.setattr(sac_module, "HAND_GRADS", False)
+    hand.update(*_batch(0))
+    assert len(calls) == 1

@@ -1,0 +1,149 @@
+"""SAC's update with hand-written gradients: the same losses as :mod:`grd_viz.losses`, the same
+networks and optimizers, no autograd graph.
+
+Why: at SAC's sizes (batch 256, 256-256 networks) autograd's bookkeeping (about 60 graph nodes a
+update, their views, transposes and gradient accumulation) and its out-of-place ReLU backward are
+a quarter of an update on this machine: measured side by side, 7.04 -> 5.23 ms at batch 256 and
+2.37 -> 1.82 ms at batch 4 (``bench/throughput.py``). What it computes, for the batch
+``(s, a, r, s', d)`` with alpha = exp(log alpha):
+
+- J_Q = sum_i mean_b (Q_i(s, a) - y)^2 with y = r + gamma (1 - d) (min_i Q'_i(s', a') - alpha log pi(a'|s')),
+  a' ~ pi(s'); then the critics' Adam step;
+- J_pi = mean_b (alpha log pi(a~|s) - min_i Q_i(s, a~)) on the updated critics, a~ = tanh(mu + sigma eps)
+  scaled to the action bounds; its gradient reaches the actor through a~ and log pi;
+- J_alpha = -mean_b log alpha (log pi(a~|s) + target entropy), log pi taken as a constant;
+  the actor's and the temperature's Adam steps in one fused call, then the Polyak step.
+
+The order, the noise drawn and the optimizer states are those of ``SAC.update_autograd`` (the
+reference, through autograd and ``grd_viz.losses``); ``tests/test_sac.py`` checks parameters,
+optimizer states and metrics against it to float32 rounding.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from .networks import LOG_STD_MAX, LOG_STD_MIN, MLP, TwinCritic
+from .optim import adam_step
+
+_LOG_STD_SPAN = 0.5 * (LOG_STD_MAX - LOG_STD_MIN)
+_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+
+
+def _relu_grad_(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """ReLU's backward in place on g: g where y > 0, else 0 (autograd's threshold_backward)."""
+    return torch.ops.aten.threshold_backward.grad_input(g, y, 0.0, grad_input=g)
+
+
+# ---------------------------------------------------------------- the MLP (actor) -------------
+def mlp_forward(net: MLP, x: torch.Tensor):
+    """FC-ReLU-FC-ReLU-FC on (B, in) -> (output, what the backward needs)."""
+    l1, l2, l3 = net[0], net[2], net[4]
+    h1 = torch.relu_(torch.addmm(l1.bias, x, l1.weight.t()))
+    h2 = torch.relu_(torch.addmm(l2.bias, h1, l2.weight.t()))
+    return torch.addmm(l3.bias, h2, l3.weight.t()), (x, h1, h2)
+
+
+def mlp_backward(net: MLP, cache, g: torch.Tensor) -> None:
+    """Sets the weight and bias gradients of ``net`` for the output gradient g."""
+    x, h1, h2 = cache
+    l1, l2, l3 = net[0], net[2], net[4]
+    l3.weight.grad, l3.bias.grad = torch.mm(g.t(), h2), g.sum(0)
+    g2 = _relu_grad_(torch.mm(g, l3.weight), h2)
+    l2.weight.grad, l2.bias.grad = torch.mm(g2.t(), h1), g2.sum(0)
+    g1 = _relu_grad_(torch.mm(g2, l2.weight), h1)
+    l1.weight.grad, l1.bias.grad = torch.mm(g1.t(), x), g1.sum(0)
+
+
+# ---------------------------------------------------------------- the twin critics -----------
+def twin_forward(critic: TwinCritic, x: torch.Tensor):
+    """Both Q networks on (B, in) -> ((2, B), what the backward needs)."""
+    xe = x.expand(2, -1, -1)
+    h1 = torch.relu_(torch.bmm(xe, critic.l1.weight).add_(critic.l1.bias))
+    h2 = torch.relu_(torch.bmm(h1, critic.l2.weight).add_(critic.l2.bias))
+    return torch.bmm(h2, critic.l3.weight).add_(critic.l3.bias).squeeze(-1), (xe, h1, h2)
+
+
+def twin_backward(critic: TwinCritic, cache, g: torch.Tensor, weights: bool = True, input_from: int | None = None):
+    """For the gradient g (2, B) of the Q values: sets the critics' parameter gradients
+    (``weights``), and returns the gradient of the input's columns ``input_from:`` (summed over
+    the two critics) when ``input_from`` is given."""
+    xe, h1, h2 = cache
+    g = g.unsqueeze(-1)
+    l1, l2, l3 = critic.l1, critic.l2, critic.l3
+    if weights:
+        l3.weight.grad, l3.bias.grad = torch.bmm(h2.transpose(1, 2), g), g.sum(1, keepdim=True)
+    g2 = _relu_grad_(torch.bmm(g, l3.weight.transpose(1, 2)), h2)
+    if weights:
+        l2.weight.grad, l2.bias.grad = torch.bmm(h1.transpose(1, 2), g2), g2.sum(1, keepdim=True)
+    g1 = _relu_grad_(torch.bmm(g2, l2.weight.transpose(1, 2)), h1)
+    if weights:
+        l1.weight.grad, l1.bias.grad = torch.bmm(xe.transpose(1, 2), g1), g1.sum(1, keepdim=True)
+    if input_from is not None:
+        return torch.bmm(g1, l1.weight[:, input_from:, :].transpose(1, 2)).sum(0)
+    return None
+
+
+# ---------------------------------------------------------------- the squashed Gaussian -------
+def squash_forward(actor, out: torch.Tensor, eps: torch.Tensor):
+    """The actor's head (``Actor.sample``): net output (B, 2 d_a) and noise -> (action, log pi, cache)."""
+    mean, raw = out.chunk(2, dim=-1)
+    t = torch.tanh(raw)
+    log_std = LOG_STD_MIN + _LOG_STD_SPAN * (t + 1)
+    std = log_std.exp()
+    y = torch.tanh(mean + std * eps)
+    den = actor.scale * (1 - y * y) + 1e-6
+    logp = (-0.5 * eps * eps - log_std - _HALF_LOG_2PI).sum(-1) - torch.log(den).sum(-1)
+    return y * actor.scale + actor.bias, logp, (t, std, eps, y, den)
+
+
+def squash_backward(actor, cache, g_action: torch.Tensor, g_logp: torch.Tensor | float) -> torch.Tensor:
+    """The gradient of the net output (B, 2 d_a) from those of the action and of log pi (a
+    scalar when it is the same for every sample)."""
+    t, std, eps, y, den = cache
+    if torch.is_tensor(g_logp) and g_logp.dim():
+        g_logp = g_logp[:, None]
+    g_y = g_action * actor.scale + g_logp * (2 * actor.scale * y) / den       # d/dy of -log(den)
+    g_u = g_y * (1 - y * y)
+    g_raw = (g_u * std * eps - g_logp) * _LOG_STD_SPAN * (1 - t * t)          # log std: via sigma and -log std
+    return torch.cat([g_u, g_raw], dim=-1)
+
+
+# ---------------------------------------------------------------- the update -----------------
+@torch.no_grad()
+def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
+    """One SAC update of ``sac`` (a :class:`grd_viz.sac.SAC`); returns the metrics of
+    ``SAC.update_autograd``."""
+    actor, critic = sac.actor, sac.critic
+    n, d_s = obs.shape
+    alpha = sac.log_alpha.exp()
+
+    out, _ = mlp_forward(actor.net, next_obs)
+    next_act, next_logp, _ = squash_forward(actor, out, torch.randn(n, out.shape[1] // 2))
+    next_q, _ = twin_forward(sac.critic_target, torch.cat([next_obs, next_act], dim=-1))
+    target = reward + sac.gamma * (1.0 - done) * (next_q.min(dim=0).values - alpha * next_logp)
+
+    q, cache = twin_forward(critic, torch.cat([obs, act], dim=-1))
+    err = q - target
+    l_q = (err * err).mean(dim=1).sum()
+    twin_backward(critic, cache, err.mul_(2.0 / n))
+    adam_step(sac.opt_critic)
+
+    out, a_cache = mlp_forward(actor.net, obs)
+    pi, logp, s_cache = squash_forward(actor, out, torch.randn(n, out.shape[1] // 2))
+    q_pi, c_cache = twin_forward(critic, torch.cat([obs, pi], dim=-1))
+    q_min, which = q_pi.min(dim=0)
+    l_pi = (alpha * logp - q_min).mean()
+    g_q = torch.zeros_like(q_pi).scatter_(0, which[None], -1.0 / n)  # min's gradient goes to the smaller Q
+    g_pi = twin_backward(critic, c_cache, g_q, weights=False, input_from=d_s)
+    mlp_backward(actor.net, a_cache, squash_backward(actor, s_cache, g_pi, alpha / n))
+    shifted = logp + sac.target_entropy
+    l_a = -(sac.log_alpha * shifted).mean()
+    sac.log_alpha.grad = -shifted.mean()
+    adam_step(sac.opt_actor, sac.opt_alpha)
+
+    torch._foreach_lerp_(list(sac.critic_target.parameters()), list(critic.parameters()), sac.tau)
+    return {"loss/critic": l_q, "sac/q": q.mean(), "loss/actor": l_pi, "sac/entropy": -logp.mean(),
+            "loss/alpha": l_a, "sac/alpha": alpha}
