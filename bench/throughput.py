@@ -24,6 +24,7 @@ import torch  # noqa: E402
 from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
 from grd_viz import networks  # noqa: E402
+from grd_viz import sac as sac_module  # noqa: E402
 from grd_viz.agent import Agent  # noqa: E402
 from grd_viz.buffer import ReplayBuffer  # noqa: E402
 from grd_viz.config import TrainConfig  # noqa: E402
@@ -184,7 +185,36 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     out = floor_rounds(update, flops, rounds, 20)
     out["flops"] = flops
     out["rate_small"] = matmul_rate(n=cfg.batch_size, reps=200)
+    times = {True: [], False: []}  # hand-written gradients vs autograd, alternating rounds
+    try:
+        for _ in range(rounds):
+            for hand in (True, False):
+                sac_module.HAND_GRADS = hand
+                update(), update()
+                t = time.perf_counter()
+                for _ in range(20):
+                    update()
+                times[hand].append((time.perf_counter() - t) / 20)
+    finally:
+        sac_module.HAND_GRADS = True
+    out["hand_s"], out["autograd_s"] = float(np.median(times[True])), float(np.median(times[False]))
     return out
+
+
+def dense_vs_sb3(env_id: str, steps: int, warm: int, threads: int, rounds: int) -> dict:
+    """``--method sac-dense`` and Stable-Baselines3's SAC in alternating rounds at ``threads``
+    threads: each round runs both, so a slow patch of the machine slows both; the per-round
+    ratios and their median."""
+    torch.set_num_threads(threads)
+    ours, theirs = [], []
+    for _ in range(rounds):
+        ours.append(bench_sac_dense(env_id, steps, warm, threads))
+        theirs.append(bench_sb3(env_id, steps, warm))
+        if theirs[-1] is None:
+            return {"ours": float(np.median(ours)), "sb3": None}
+    ratios = [a / b for a, b in zip(ours, theirs)]
+    return {"ours": float(np.median(ours)), "sb3": float(np.median(theirs)), "ratio": float(np.median(ratios)),
+            "ratio_min": min(ratios), "ratio_max": max(ratios)}
 
 
 def bench_sb3(env_id: str, steps: int, warm: int) -> float | None:
@@ -228,6 +258,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=300, help="timed steps per measurement")
     p.add_argument("--warmup", type=int, default=5000, help="random steps in the buffer before timing")
     p.add_argument("--rounds", type=int, default=12, help="alternating GEMM-rate / update rounds for the floor")
+    p.add_argument("--sb3-rounds", type=int, default=3, help="alternating sac-dense / SB3 rounds per thread count")
     p.add_argument("--only-floor", action="store_true", help="only the GRD update against its floor")
     args = p.parse_args()
 
@@ -238,14 +269,10 @@ def main() -> None:
         return
     n_threads = torch.get_num_threads()
     sac = sac_floor(args.env, args.warmup, max(3, args.rounds // 2))
-    dense = {t: bench_sac_dense(args.env, max(args.steps, 1000), args.warmup, t) for t in sorted({1, n_threads})}
+    dense = {t: dense_vs_sb3(args.env, max(args.steps, 1000), args.warmup, t, args.sb3_rounds)
+             for t in sorted({1, n_threads})}
     torch.set_num_threads(n_threads)
-    sb3_by = {}
-    for t in dense:
-        torch.set_num_threads(t)
-        sb3_by[t] = bench_sb3(args.env, max(args.steps, 1000), args.warmup)
-    torch.set_num_threads(n_threads)
-    sb3 = sb3_by[n_threads]
+    sb3 = dense[n_threads]["sb3"]
     print(f"grd-viz GRD, 1 update/step:           {g['sps']:8.1f} steps/s")
     print(f"grd-viz SAC part alone, 1 update/step:{g['sac_sps']:8.1f} steps/s")
     if sb3 is None:
@@ -253,15 +280,18 @@ def main() -> None:
     else:
         print(f"Stable-Baselines3 SAC, 1 update/step: {sb3:8.1f} steps/s")
         print(f"ratio grd-viz SAC / SB3 SAC:          {g['sac_sps'] / sb3:8.2f}x")
-        for t, v in dense.items():
-            print(f"{t} thread(s): grd-viz --method sac-dense {v:7.1f} steps/s, SB3 SAC {sb3_by[t]:7.1f} steps/s: "
-                  f"{v / sb3_by[t]:.2f}x (target >= 2x)")
+        for t, d in dense.items():
+            print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, SB3 SAC {d['sb3']:7.1f} steps/s "
+                  f"(medians of {args.sb3_rounds} alternating rounds): {d['ratio']:.2f}x, rounds "
+                  f"{d['ratio_min']:.2f}-{d['ratio_max']:.2f} (target >= 2x)")
         print(f"ratio grd-viz GRD (full) / SB3 SAC:   {g['sps'] / sb3:8.2f}x")
         print(f"SAC update alone ({n_threads} threads): {sac['flops'] / 1e9:.3f} GFLOP, {sac['update_s'] * 1e3:.2f} ms; "
               f"floor {sac['flops'] / sac['rate'] * 1e3:.2f} ms at the 1024^3 GEMM rate ({sac['ratio']:.2f}x), "
               f"{sac['flops'] / sac['rate_small'] * 1e3:.2f} ms at the rate of a 256^3 GEMM "
               f"({sac['rate_small'] / 1e9:.0f} GFLOP/s); 2x SB3 means a whole step (act, env, store, "
               f"sample, update) in {1e3 / (2 * sb3):.2f} ms")
+        print(f"SAC update, hand-written gradients vs autograd (alternating rounds): {sac['hand_s'] * 1e3:.2f} ms vs "
+              f"{sac['autograd_s'] * 1e3:.2f} ms = {sac['autograd_s'] / sac['hand_s']:.2f}x faster")
 
 
 if __name__ == "__main__":
