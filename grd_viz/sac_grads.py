@@ -120,8 +120,13 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     n, d_s = obs.shape
     alpha = sac.log_alpha.exp()
 
-    out, _ = mlp_forward(actor.net, next_obs)
-    next_act, next_logp, _ = squash_forward(actor, out, torch.randn(n, out.shape[1] // 2))
+    # the actor on s' (for the target) and on s (for J_pi) in one pass: its weights do not change
+    # between the two; the noise is drawn in the same order (s' first), the backward uses the s half
+    d_a = sac.actor.scale.shape[-1]
+    out, a_cache = mlp_forward(actor.net, torch.cat([next_obs, obs], dim=0))
+    eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)], dim=0)
+    acts, logps, s_cache = squash_forward(actor, out, eps)
+    next_act, pi, next_logp, logp = acts[:n], acts[n:], logps[:n], logps[n:]
     next_q, _ = twin_forward(sac.critic_target, torch.cat([next_obs, next_act], dim=-1))
     target = reward + sac.gamma * (1.0 - done) * (next_q.min(dim=0).values - alpha * next_logp)
 
@@ -131,14 +136,13 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     twin_backward(critic, cache, err.mul_(2.0 / n))
     adam_step(sac.opt_critic)
 
-    out, a_cache = mlp_forward(actor.net, obs)
-    pi, logp, s_cache = squash_forward(actor, out, torch.randn(n, out.shape[1] // 2))
     q_pi, c_cache = twin_forward(critic, torch.cat([obs, pi], dim=-1))
     q_min, which = q_pi.min(dim=0)
     l_pi = (alpha * logp - q_min).mean()
     g_q = torch.zeros_like(q_pi).scatter_(0, which[None], -1.0 / n)  # min's gradient goes to the smaller Q
     g_pi = twin_backward(critic, c_cache, g_q, weights=False, input_from=d_s)
-    mlp_backward(actor.net, a_cache, squash_backward(actor, s_cache, g_pi, alpha / n))
+    s_half = tuple(c[n:] for c in s_cache)
+    mlp_backward(actor.net, tuple(c[n:] for c in a_cache), squash_backward(actor, s_half, g_pi, alpha / n))
     shifted = logp + sac.target_entropy
     l_a = -(sac.log_alpha * shifted).mean()
     sac.log_alpha.grad = -shifted.mean()
