@@ -84,6 +84,14 @@ def pure_render(ckpt, n: int, width: int, height: int, seed: int) -> float:
     return dt
 
 
+def episode_entities(path: Path) -> int:
+    """How many entities a replay logs per episode (those under ``.../ep0``)."""
+    from rerun.chunk import RrdReader
+
+    return len({str(ch.entity_path) for ch in RrdReader(str(path)).stream().to_chunks()
+                if "/ep0" in str(ch.entity_path)})
+
+
 def sdk_control(path: Path, episodes: int, steps_: int, n_entities: int) -> float:
     """RSS growth per episode of the Rerun SDK alone with the replay's logging pattern: new
     per-episode entities, scalar columns every 50 steps, one 5 KB JPEG-sized blob per step."""
@@ -149,7 +157,8 @@ def main() -> None:
         replay(ckpt, rec, opts, echo=lambda s: marks.append(round(rss_mb(), 1)))  # echo: at each episode's end
         rec.disconnect()
         growth = (marks[-1] - marks[1]) / max(len(marks) - 2, 1)
-        control = sdk_control(Path(tmp) / "control.rrd", a.memory_episodes, a.memory_steps, n_entities=45)
+        control = sdk_control(Path(tmp) / "control.rrd", a.memory_episodes, a.memory_steps,
+                              n_entities=episode_entities(full_path))
         out.update(memory_mb_after_each_episode=marks, memory_growth_mb_per_episode=round(growth, 2),
                    rerun_sdk_alone_growth_mb_per_episode=round(control, 2))
         print(f"RSS after each of {a.memory_episodes} episodes ({a.memory_steps} rendered steps each): {marks} MB")

@@ -105,8 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "per step) instead of rendering images")
     p.add_argument("--max-steps", type=int, default=0, help="cut each episode after this many steps (0: the env's)")
     p.add_argument("--no-contributions", action="store_true", help="skip the gradient x input attribution")
-    p.add_argument("--jpeg-quality", type=int, default=30, help="JPEG quality of the frames (default 30: about "
-                   "7.5 KB a 320x240 MuJoCo frame)")
+    p.add_argument("--jpeg-quality", type=int, default=None, help="JPEG quality of the frames (default 22: about "
+                   "6.8 KB a 320x240 MuJoCo frame, 7.6 MB a 1000-step replay)")
     p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
                    help="also log the redistributed reward of these checkpoints (same env) on the same episodes")
     p.add_argument("--env", default=None, help="replay on this env id instead of the checkpoint's (spaces checked)")
@@ -175,7 +175,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     opts = ReplayOptions(episodes=args.episodes, seed=args.seed, width=args.width, height=args.height,
                          render_every=args.render_every, render=not args.no_render, scene3d=args.scene3d,
                          max_steps=args.max_steps, contributions=not args.no_contributions,
-                         jpeg_quality=args.jpeg_quality, env_id=args.env)
+                         env_id=args.env, **({} if args.jpeg_quality is None else {"jpeg_quality": args.jpeg_quality}))
     opts.check()
     ckpt = _checkpoint_arg(args.checkpoint)
     compare = [_checkpoint_arg(c) for c in args.compare]

@@ -10,14 +10,17 @@ Timelines: ``step`` (global over the replay, so episodes never overwrite each ot
                                         for each ``--compare`` checkpoint with a reward model)
 ``return/ep<k>/{grounded,redistributed}``  their running sums; ``return/ep<k>/delayed`` the
                                         delayed return R at the episode's last step
-``parents/ep<k>/<i>``                   the reward-parent state dims, labelled
-``action/ep<k>/<j>``                    the actions, labelled
-``contribution/ep<k>/<name>``           gradient x input of r~ per reward parent
+``parents/ep<k>``                       the reward-parent state dims, one labelled series each
+``action/ep<k>``                        the actions, one labelled series each
+``contribution/ep<k>``                  gradient x input of r~ per reward parent (state dims, then
+                                        actions), one labelled series each
 ``summary``                             per-episode return, sum r~, corr, mse (timeline ``episode``)
 ``graph``                               the learned causal graph (static)
 ``scene/...``                           with ``--scene3d``: geoms once, body poses per step
 
 Scalars are sent in columns every ``CHUNK`` steps (cheap); frames are logged as they render.
+A group of series (parents, actions, contributions) is one entity with a scalar batch per row:
+an entity a series cost a Rerun chunk per series per flush, 1.9 of a 1000-step replay's MB.
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ class ReplayOptions:
     scene3d: bool = False
     max_steps: int = 0        # 0: the env's episode limit
     contributions: bool = True
-    jpeg_quality: int = 30  # MuJoCo frames (a checkered floor) stay clear; ~7.5 KB per 320x240 frame
+    jpeg_quality: int = 22  # MuJoCo frames (a checkered floor) stay clear; ~6.8 KB per 320x240 frame
     env_id: str | None = None  # replay on another env id (checked against the checkpoint's spaces)
 
     def check(self) -> None:
@@ -289,13 +292,12 @@ def _log_episode_static(rec, k, obs_labels, act_labels, s_par, a_par, others, ha
         rec.log(f"reward/ep{k}/redistributed_{n}", rr.SeriesLines(names=f"redistributed {n} (ep {k})"), static=True)
     rec.log(f"return/ep{k}/delayed", rr.SeriesPoints(names=f"delayed return R (ep {k})", markers="diamond",
                                                      marker_sizes=6.0), static=True)
-    for i in s_par:
-        rec.log(f"parents/ep{k}/{i}", rr.SeriesLines(names=obs_labels[i]), static=True)
-        rec.log(f"contribution/ep{k}/s{i}", rr.SeriesLines(names=obs_labels[i]), static=True)
-    for j in range(len(act_labels)):
-        rec.log(f"action/ep{k}/{j}", rr.SeriesLines(names=act_labels[j]), static=True)
-        if j in a_par:
-            rec.log(f"contribution/ep{k}/a{j}", rr.SeriesLines(names=act_labels[j]), static=True)
+    if len(s_par):
+        rec.log(f"parents/ep{k}", rr.SeriesLines(names=[obs_labels[i] for i in s_par]), static=True)
+    rec.log(f"action/ep{k}", rr.SeriesLines(names=list(act_labels)), static=True)
+    if len(s_par) + len(a_par):
+        rec.log(f"contribution/ep{k}", rr.SeriesLines(names=[obs_labels[i] for i in s_par]
+                                                      + [act_labels[j] for j in a_par]), static=True)
 
 
 def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contributions):
@@ -306,6 +308,10 @@ def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contri
     pred = agent.predicted_reward(obs, act, nxt)
     extra = {n: a.predicted_reward(obs, act, nxt) for n, a in others}
     attr = attributions(agent, obs, act, nxt) if contributions else None
+    s_par, a_par = list(s_par), list(a_par)
+    contrib = None
+    if attr is not None and len(s_par) + len(a_par):
+        contrib = np.concatenate([attr[0][:, s_par], attr[1][:, a_par]], axis=1)
     for row, (g, st) in enumerate(buf):
         v: dict = {f"reward/ep{k}/grounded": st.grounded}
         sums["grounded"] += st.grounded
@@ -316,15 +322,11 @@ def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contri
             v[f"return/ep{k}/redistributed"] = sums["redistributed"]
         for n, p in extra.items():
             v[f"reward/ep{k}/redistributed_{n}"] = float(p[row])
-        for i in s_par:
-            v[f"parents/ep{k}/{i}"] = float(obs[row, i])
-        for j in range(act.shape[1]):
-            v[f"action/ep{k}/{j}"] = float(act[row, j])
-        if attr is not None:
-            for i in s_par:
-                v[f"contribution/ep{k}/s{i}"] = float(attr[0][row, i])
-            for j in a_par:
-                v[f"contribution/ep{k}/a{j}"] = float(attr[1][row, j])
+        if len(s_par):
+            v[f"parents/ep{k}"] = obs[row, s_par]
+        v[f"action/ep{k}"] = act[row]
+        if contrib is not None:
+            v[f"contribution/ep{k}"] = contrib[row]
         cols.add(g, st.t, v)
     cols.flush()
     return grounded, (None if pred is None else pred.tolist())

@@ -30,3 +30,9 @@ def scalar_series(rows: list[dict], timeline: str = "step") -> list[tuple[int, f
     """(time, value) of every non-static Scalars row, sorted by time."""
     pts = [(r[timeline], r["Scalars:scalars"][0]) for r in rows if not r["_static"] and "Scalars:scalars" in r]
     return sorted(pts)
+
+
+def vector_series(rows: list[dict], timeline: str = "step") -> list[tuple[int, list[float]]]:
+    """(time, the row's scalar batch) of every non-static Scalars row: an entity of several series."""
+    pts = [(r[timeline], list(r["Scalars:scalars"])) for r in rows if not r["_static"] and "Scalars:scalars" in r]
+    return sorted(pts)

@@ -14,11 +14,11 @@ import pytest
 from grd_viz.checkpoint import load_checkpoint
 from grd_viz.cli import main
 from grd_viz.graph import MaskSet, unrolled_graph
-from grd_viz.rollout import episode, open_env, steps
+from grd_viz.rollout import attributions, episode, open_env, steps
 from grd_viz.trainer import train
 
 from .conftest import tiny_config
-from .rrd_util import read_rrd, scalar_series
+from .rrd_util import read_rrd, scalar_series, vector_series
 
 STEPS = 30
 
@@ -57,9 +57,11 @@ def test_replay_logs_one_row_per_step_of_both_rewards_equal_to_env_and_model(che
     # the redistributed series is phi_rew (greedy masks) on the logged parent states and actions
     s_idx = [i for i, m in enumerate(ckpt.masks["greedy"]["s2r"].tolist()) if m > 0.5]
     obs = np.zeros((STEPS, ckpt.env.obs_dim), np.float32)
-    for i in s_idx:
-        obs[:, i] = [v for _, v in scalar_series(replayed[f"/parents/ep0/{i}"])]
-    act = np.stack([[v for _, v in scalar_series(replayed[f"/action/ep0/{j}"])] for j in range(ckpt.env.act_dim)], 1)
+    parents = vector_series(replayed["/parents/ep0"])
+    assert [t for t, _ in parents] == list(range(STEPS)) and all(len(v) == len(s_idx) for _, v in parents)
+    obs[:, s_idx] = [v for _, v in parents]
+    act = np.array([v for _, v in vector_series(replayed["/action/ep0"])])
+    assert act.shape == (STEPS, ckpt.env.act_dim)
     np.testing.assert_allclose([v for _, v in pred], agent.predicted_reward(obs, act.astype(np.float32), obs),
                                rtol=1e-4, atol=1e-5)
     # running sums and the delayed return at the last step
@@ -91,10 +93,19 @@ def test_replay_graph_holds_the_kept_edges_and_labels(cheetah, replayed):
 
 def test_replay_logs_labels_contributions_summary_and_a_blueprint(cheetah, replayed):
     ckpt = load_checkpoint(cheetah)
-    names = [r["SeriesLines:names"][0] for r in replayed["/action/ep0/0"] if r["_static"]]
-    assert names == [ckpt.act_labels[0]]
-    contrib = [k for k in replayed if k.startswith("/contribution/ep0/")]
-    assert contrib and all(len(scalar_series(replayed[k])) == STEPS for k in contrib)
+    names = [r["SeriesLines:names"] for r in replayed["/action/ep0"] if r["_static"]]
+    assert names == [list(ckpt.act_labels)]
+    s_par = [i for i, m in enumerate(ckpt.masks["greedy"]["s2r"].tolist()) if m > 0.5]
+    a_par = [j for j, m in enumerate(ckpt.masks["greedy"]["a2r"].tolist()) if m > 0.5]
+    labels = [r["SeriesLines:names"] for r in replayed["/contribution/ep0"] if r["_static"]]
+    assert labels == [[ckpt.obs_labels[i] for i in s_par] + [ckpt.act_labels[j] for j in a_par]]
+    contrib = vector_series(replayed["/contribution/ep0"])
+    assert len(contrib) == STEPS and all(len(v) == len(s_par) + len(a_par) for _, v in contrib)
+    agent, rows = _reference_rollout(ckpt)  # the values: gradient x input on the same steps
+    obs, act, nxt = (np.array([getattr(r, k) for r in rows], np.float32) for k in ("obs", "action", "next_obs"))
+    a_s, a_a = attributions(agent, obs, act, nxt)
+    np.testing.assert_allclose([v for _, v in contrib], np.concatenate([a_s[:, s_par], a_a[:, a_par]], axis=1),
+                               rtol=1e-4, atol=1e-6)
     assert scalar_series(replayed["/summary/return"], "episode")[0][0] == 0
 
 
