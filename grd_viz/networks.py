@@ -20,8 +20,8 @@ def _fusable() -> bool:
 
 
 FUSED = _fusable()
-"""Whether the fast paths run: Linear + ReLU as one oneDNN call (:func:`linear_relu`), narrow
-output layers with hand-written gradients. The same functions; False gives the plain PyTorch
+"""Whether the fast paths run: Linear + ReLU as one oneDNN call (:func:`linear_relu`), a
+one-output layer as a matrix-vector product. The same functions; False gives the plain PyTorch
 layers (the FLOP counter and the side-by-side timing of ``bench/throughput.py`` use it)."""
 
 
@@ -44,25 +44,6 @@ class _LinearReLU(torch.autograd.Function):
         gw = None
         if ctx.needs_input_grad[1]:
             gw = (x.t() @ g).t() if x.shape[1] < 64 else g.t() @ x
-        gb = g.sum(0) if ctx.needs_input_grad[2] else None
-        return gx, gw, gb
-
-
-class _NarrowLinear(torch.autograd.Function):
-    """x W^T + b for a layer with few outputs (the MDN's 3K): the input gradient ``g W`` has an
-    inner dimension of K, a GEMM shape MKL runs at a small fraction of its rate inside the
-    update; it is taken as ``(W^T g^T)^T`` instead. The same numbers up to rounding."""
-
-    @staticmethod
-    def forward(ctx, x, weight, bias):
-        ctx.save_for_backward(x, weight)
-        return torch.addmm(bias, x, weight.t())
-
-    @staticmethod
-    def backward(ctx, g):
-        x, weight = ctx.saved_tensors
-        gx = torch.mm(weight.t(), g.t()).t() if ctx.needs_input_grad[0] else None
-        gw = torch.mm(g.t(), x) if ctx.needs_input_grad[1] else None
         gb = g.sum(0) if ctx.needs_input_grad[2] else None
         return gx, gw, gb
 
@@ -106,10 +87,8 @@ class MLP(nn.Sequential):
         h = h.reshape(-1, h.shape[-1])
         if last.out_features == 1:  # a matrix-vector product: its backward is an outer product,
             y = torch.mv(h, last.weight[0]) + last.bias  # not a GEMM with an inner dimension of 1
-        elif _fuse(h):
-            y = _NarrowLinear.apply(h, last.weight, last.bias)
-        else:
-            y = last(h)
+        else:  # the MDN's 3K outputs: autograd's input gradient g W is row-major, so the ReLU
+            y = last(h)  # backward below reads it in order (a transposed one cost 3.3 ms, session 5)
         return y.view(*lead, last.out_features)
 
 
