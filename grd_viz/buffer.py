@@ -115,15 +115,21 @@ class ReplayBuffer:
         keys = list(self.episodes)
         chosen = [self.episodes[keys[int(k)]] for k in rng.integers(0, len(keys), size=m)]
         t_max = max(length for _, length, _ in chosen)
-        rows = np.zeros((m, t_max), np.int64)
         valid = np.zeros((m, t_max), np.float32)
-        for j, (start, length, _) in enumerate(chosen):
-            rows[j, :length] = (start + np.arange(length)) % self.capacity
+        for j, (_, length, _) in enumerate(chosen):
             valid[j, :length] = 1.0
-        t = torch.from_numpy
-        v = valid[..., None]
-        return TrajectoryBatch(t(self.obs[rows] * v), t(self.act[rows] * v), t(self.next_obs[rows] * v),
-                               t(valid), torch.tensor([r for _, _, r in chosen], dtype=torch.float32))
+
+        def gather(arr: np.ndarray) -> torch.Tensor:  # zero-padded; a slice copy unless it wraps around
+            out = np.zeros((m, t_max, arr.shape[1]), np.float32)
+            for j, (start, length, _) in enumerate(chosen):
+                if start + length <= self.capacity:
+                    out[j, :length] = arr[start:start + length]
+                else:
+                    out[j, :length] = arr[(start + np.arange(length)) % self.capacity]
+            return torch.from_numpy(out)
+
+        return TrajectoryBatch(gather(self.obs), gather(self.act), gather(self.next_obs), torch.from_numpy(valid),
+                               torch.tensor([r for _, _, r in chosen], dtype=torch.float32))
 
     @property
     def n_complete(self) -> int:
