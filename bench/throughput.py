@@ -79,21 +79,24 @@ def setup(env_id: str, method: str, warm: int, warm_updates: int):
     return cfg, env, agent, buf, obs, rng
 
 
-def floor_rounds(update, flops: float, rounds: int, per_round: int) -> dict:
-    """Update time against the compute floor, measured in alternating rounds: each round times
-    the float32 GEMM rate, then ``per_round`` updates, so that a slow patch of a shared machine
-    slows both and the per-round ratio stays honest. Medians over rounds."""
-    times, rates, ratios = [], [], []
+def floor_rounds(updates: dict, rounds: int, per_round: int) -> dict:
+    """Update times against the compute floor, in alternating rounds: each round times the float32
+    GEMM rate, then ``per_round`` calls of each update in turn, so that a slow patch of a shared
+    machine slows all of them and the per-round ratios stay honest. ``updates``: name -> (fn,
+    FLOPs). Medians over rounds, per name."""
+    rec = {k: ([], [], []) for k in updates}
     for _ in range(rounds):
         rate = matmul_rate(reps=10, tries=2)
-        t = time.perf_counter()
-        for _ in range(per_round):
-            update()
-        dt = (time.perf_counter() - t) / per_round
-        times.append(dt), rates.append(rate), ratios.append(dt * rate / flops)
+        for k, (update, flops) in updates.items():
+            t = time.perf_counter()
+            for _ in range(per_round):
+                update()
+            dt = (time.perf_counter() - t) / per_round
+            times, rates, ratios = rec[k]
+            times.append(dt), rates.append(rate), ratios.append(dt * rate / flops)
     med = lambda v: float(np.median(v))  # noqa: E731
-    return {"update_s": med(times), "rate": med(rates), "ratio": med(ratios), "ratio_min": min(ratios),
-            "ratio_max": max(ratios)}
+    return {k: {"update_s": med(t), "rate": med(r), "ratio": med(q), "ratio_min": min(q), "ratio_max": max(q)}
+            for k, (t, r, q) in rec.items()}
 
 
 def count_flops(fn) -> float:
@@ -156,8 +159,9 @@ def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
     traj = buf.sample_trajectories(cfg.num_trajectories, rng)
     trans = buf.sample_transitions(cfg.batch_size, rng)
     model_flops = count_flops(lambda: red.update(traj, trans))
-    full = floor_rounds(lambda: agent.update(buf, rng), flops, rounds, 10)
-    model = floor_rounds(lambda: red.update(traj, trans), model_flops, rounds, 10)
+    fl = floor_rounds({"full": (lambda: agent.update(buf, rng), flops),
+                       "model": (lambda: red.update(traj, trans), model_flops)}, rounds, 10)
+    full, model = fl["full"], fl["model"]
     fast, ref = fast_vs_reference(lambda: agent.update(buf, rng), rounds)
     return {"sps": sps, "sac_sps": sac_sps, "flops": flops, "model_flops": model_flops, "full": full,
             "model": model, "fast": fast, "reference": ref}
@@ -182,7 +186,7 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     tb = buf.sample_transitions(cfg.batch_size, rng)
     update = lambda: agent.sac.update(tb.obs, tb.act, tb.dense, tb.next_obs, tb.done)  # noqa: E731
     flops = count_flops(update)
-    out = floor_rounds(update, flops, rounds, 20)
+    out = floor_rounds({"sac": (update, flops)}, rounds, 20)["sac"]
     out["flops"] = flops
     out["rate_small"] = matmul_rate(n=cfg.batch_size, reps=200)
     times = {True: [], False: []}  # hand-written gradients vs autograd, alternating rounds
