@@ -15,14 +15,15 @@ from __future__ import annotations
 import torch
 
 _PLAIN = {"amsgrad": False, "maximize": False, "weight_decay": 0.0, "differentiable": False,
-          "capturable": False, "foreach": None, "decoupled_weight_decay": False}
+          "capturable": False, "decoupled_weight_decay": False}
+"""The Adam settings the fused call below is written for (torch.optim.Adam's defaults)."""
 
 
 def _stands_in_for(opt: torch.optim.Optimizer) -> bool:
     if type(opt) is not torch.optim.Adam or not hasattr(torch, "_fused_adam_"):
         return False
     return all(g.get("fused") and not torch.is_tensor(g["lr"]) and not torch.is_tensor(g["betas"][0])
-               and all(g.get(k, v) == v for k, v in _PLAIN.items() if k != "foreach")
+               and all(g.get(k, v) == v for k, v in _PLAIN.items())
                for g in opt.param_groups)
 
 

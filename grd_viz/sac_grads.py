@@ -3,8 +3,8 @@ networks and optimizers, no autograd graph.
 
 Why: at SAC's sizes (batch 256, 256-256 networks) autograd's bookkeeping (about 60 graph nodes a
 update, their views, transposes and gradient accumulation) and its out-of-place ReLU backward are
-a quarter of an update on this machine: measured side by side, 7.04 -> 5.23 ms at batch 256 and
-2.37 -> 1.82 ms at batch 4 (``bench/throughput.py``). What it computes, for the batch
+a fifth to a quarter of an update on this machine: in alternating rounds, 5.05 -> 4.06 ms at
+batch 256 (``bench/throughput.py``), 2.37 -> 1.82 ms at batch 4. What it computes, for the batch
 ``(s, a, r, s', d)`` with alpha = exp(log alpha):
 
 - J_Q = sum_i mean_b (Q_i(s, a) - y)^2 with y = r + gamma (1 - d) (min_i Q'_i(s', a') - alpha log pi(a'|s')),
@@ -122,7 +122,7 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
 
     # the actor on s' (for the target) and on s (for J_pi) in one pass: its weights do not change
     # between the two; the noise is drawn in the same order (s' first), the backward uses the s half
-    d_a = sac.actor.scale.shape[-1]
+    d_a = actor.scale.shape[-1]
     out, a_cache = mlp_forward(actor.net, torch.cat([next_obs, obs], dim=0))
     eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)], dim=0)
     acts, logps, s_cache = squash_forward(actor, out, eps)
