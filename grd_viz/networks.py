@@ -9,6 +9,8 @@ import torch.nn.functional as F
 from torch import nn
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0     # actor (CleanRL's bounds)
+LOG_STD_SPAN = 0.5 * (LOG_STD_MAX - LOG_STD_MIN)
+HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 MDN_LOG_STD_MIN, MDN_LOG_STD_MAX = -7.0, 4.0
 
 
@@ -159,7 +161,7 @@ class MDNDynamics(nn.Module):
     def log_prob(logit_pi, mean, log_std, target):
         """log p(target) under the mixture, per (sample, dim): (N, d_s)."""
         z = (target[..., None] - mean) * torch.exp(-log_std)
-        comp = -0.5 * z * z - log_std - 0.5 * math.log(2 * math.pi)
+        comp = -0.5 * z * z - log_std - HALF_LOG_2PI
         return torch.logsumexp(F.log_softmax(logit_pi, dim=-1) + comp, dim=-1)
 
 
@@ -174,23 +176,33 @@ class Actor(nn.Module):
         self.register_buffer("bias", (high + low) / 2)
 
     def forward(self, obs):
-        mean, log_std = self.net(obs).chunk(2, dim=-1)
-        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(log_std) + 1)
-        return mean, log_std
+        mean, raw = self.net(obs).chunk(2, dim=-1)
+        return mean, LOG_STD_MIN + LOG_STD_SPAN * (torch.tanh(raw) + 1)
+
+    def squash(self, out: torch.Tensor, eps: torch.Tensor, with_logp: bool = True):
+        """The head on the net's output (B, 2 d_a) and the noise eps: (action, log pi(action),
+        the intermediates its backward needs; ``grd_viz.sac_grads``). ``with_logp=False``: the
+        same action, then None, None."""
+        mean, raw = out.chunk(2, dim=-1)
+        t = torch.tanh(raw)
+        log_std = LOG_STD_MIN + LOG_STD_SPAN * (t + 1)
+        std = log_std.exp()
+        y = torch.tanh(mean + std * eps)
+        action = y * self.scale + self.bias
+        if not with_logp:
+            return action, None, None
+        den = self.scale * (1 - y * y) + 1e-6
+        # log N(u; mean, std) with (u - mean) / std written as the noise it is (same value and gradients)
+        logp = (-0.5 * eps * eps - log_std - HALF_LOG_2PI).sum(-1) - torch.log(den).sum(-1)
+        return action, logp, (t, std, eps, y, den)
 
     def sample(self, obs, with_logp: bool = True):
         """(action, log pi(action)) with the reparameterisation trick; ``with_logp=False``: the
         same action (the same noise drawn) and None, for acting."""
-        mean, log_std = self(obs)
-        eps = torch.randn_like(mean)
-        u = mean + log_std.exp() * eps
-        y = torch.tanh(u)
-        if not with_logp:
-            return y * self.scale + self.bias, None
-        # log N(u; mean, std) with (u - mean) / std written as the noise it is (same value and gradients)
-        logp = (-0.5 * eps * eps - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-        logp = logp - torch.log(self.scale * (1 - y * y) + 1e-6).sum(-1)
-        return y * self.scale + self.bias, logp
+        out = self.net(obs)
+        eps = torch.randn(*out.shape[:-1], out.shape[-1] // 2)
+        action, logp, _ = self.squash(out, eps, with_logp)
+        return action, logp
 
     def deterministic(self, obs):
         mean, _ = self(obs)

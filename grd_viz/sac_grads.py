@@ -21,15 +21,10 @@ optimizer states and metrics against it to float32 rounding.
 
 from __future__ import annotations
 
-import math
-
 import torch
 
-from .networks import LOG_STD_MAX, LOG_STD_MIN, MLP, TwinCritic
+from .networks import LOG_STD_SPAN, MLP, TwinCritic
 from .optim import adam_step
-
-_LOG_STD_SPAN = 0.5 * (LOG_STD_MAX - LOG_STD_MIN)
-_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
 
 def _relu_grad_(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -87,27 +82,16 @@ def twin_backward(critic: TwinCritic, cache, g: torch.Tensor, weights: bool = Tr
 
 
 # ---------------------------------------------------------------- the squashed Gaussian -------
-def squash_forward(actor, out: torch.Tensor, eps: torch.Tensor):
-    """The actor's head (``Actor.sample``): net output (B, 2 d_a) and noise -> (action, log pi, cache)."""
-    mean, raw = out.chunk(2, dim=-1)
-    t = torch.tanh(raw)
-    log_std = LOG_STD_MIN + _LOG_STD_SPAN * (t + 1)
-    std = log_std.exp()
-    y = torch.tanh(mean + std * eps)
-    den = actor.scale * (1 - y * y) + 1e-6
-    logp = (-0.5 * eps * eps - log_std - _HALF_LOG_2PI).sum(-1) - torch.log(den).sum(-1)
-    return y * actor.scale + actor.bias, logp, (t, std, eps, y, den)
-
-
+# forward: Actor.squash (the one formula, shared with the autograd path)
 def squash_backward(actor, cache, g_action: torch.Tensor, g_logp: torch.Tensor | float) -> torch.Tensor:
-    """The gradient of the net output (B, 2 d_a) from those of the action and of log pi (a
-    scalar when it is the same for every sample)."""
+    """The gradient of the net output (B, 2 d_a) through ``Actor.squash`` (its ``cache``) from those
+    of the action and of log pi (a scalar when it is the same for every sample)."""
     t, std, eps, y, den = cache
     if torch.is_tensor(g_logp) and g_logp.dim():
         g_logp = g_logp[:, None]
     g_y = g_action * actor.scale + g_logp * (2 * actor.scale * y) / den       # d/dy of -log(den)
     g_u = g_y * (1 - y * y)
-    g_raw = (g_u * std * eps - g_logp) * _LOG_STD_SPAN * (1 - t * t)          # log std: via sigma and -log std
+    g_raw = (g_u * std * eps - g_logp) * LOG_STD_SPAN * (1 - t * t)          # log std: via sigma and -log std
     return torch.cat([g_u, g_raw], dim=-1)
 
 
@@ -125,7 +109,7 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     d_a = actor.scale.shape[-1]
     out, a_cache = mlp_forward(actor.net, torch.cat([next_obs, obs], dim=0))
     eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)], dim=0)
-    acts, logps, s_cache = squash_forward(actor, out, eps)
+    acts, logps, s_cache = actor.squash(out, eps)
     next_act, pi, next_logp, logp = acts[:n], acts[n:], logps[:n], logps[n:]
     next_q, _ = twin_forward(sac.critic_target, torch.cat([next_obs, next_act], dim=-1))
     target = reward + sac.gamma * (1.0 - done) * (next_q.min(dim=0).values - alpha * next_logp)
