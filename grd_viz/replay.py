@@ -20,7 +20,8 @@ Timelines: ``step`` (global over the replay, so episodes never overwrite each ot
 
 Scalars are sent in columns every ``CHUNK`` steps (cheap); frames are logged as they render.
 A group of series (parents, actions, contributions) is one entity with a scalar batch per row:
-an entity a series cost a Rerun chunk per series per flush, 1.9 of a 1000-step replay's MB.
+with one entity per series, every flush wrote one Rerun chunk per series, and those chunks'
+overhead was 1.9 MB of a 1000-step replay.
 """
 
 from __future__ import annotations
@@ -308,7 +309,6 @@ def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contri
     pred = agent.predicted_reward(obs, act, nxt)
     extra = {n: a.predicted_reward(obs, act, nxt) for n, a in others}
     attr = attributions(agent, obs, act, nxt) if contributions else None
-    s_par, a_par = list(s_par), list(a_par)
     contrib = None
     if attr is not None and len(s_par) + len(a_par):
         contrib = np.concatenate([attr[0][:, s_par], attr[1][:, a_par]], axis=1)
