@@ -29,20 +29,52 @@ def mask_shapes(obs_dim: int, act_dim: int) -> dict[str, tuple[int, ...]]:
     return {"s2r": (obs_dim,), "a2r": (act_dim,), "s2s": (obs_dim, obs_dim), "a2s": (act_dim, obs_dim)}
 
 
-def straight_through_gumbel(logits: torch.Tensor, tau: float, noise: torch.Tensor | None = None) -> torch.Tensor:
+class _StraightThroughLogistic(torch.autograd.Function):
+    """hard = [l0 - l1 + noise > 0] forward; the soft sample's gradient backward.
+
+    The composite ``hard + (soft - soft.detach())`` takes about ten elementwise passes over the
+    (M, T, d) per-step samples forward and as many backward (a fifth of the generative model's
+    step at HalfCheetah's sizes); this is two forward and three backward, with the same values
+    and gradients. Leading ``batch`` dims of ``noise`` beyond ``logits``' are independent samples
+    of the same edges: their gradients are summed onto the logits here.
+    """
+
+    @staticmethod
+    def forward(ctx, logits, noise, tau: float):
+        z = (noise + (logits[..., 0] - logits[..., 1])).div_(tau)
+        ctx.save_for_backward(z)
+        ctx.tau, ctx.batch = tau, noise.dim() - (logits.dim() - 1)
+        return (z > 0).to(logits.dtype)
+
+    @staticmethod
+    def backward(ctx, grad):
+        (z,) = ctx.saved_tensors
+        g = torch.ops.aten.sigmoid_backward(grad, torch.sigmoid(z))  # grad * s (1 - s)
+        if ctx.batch:
+            g = g.sum(dim=tuple(range(ctx.batch)))
+        g = g / ctx.tau
+        return torch.stack([g, -g], dim=-1), None, None
+
+
+def logistic_noise(shape: tuple[int, ...], dtype=torch.float32) -> torch.Tensor:
+    """Logistic(0, 1) draws: the difference of two independent Gumbel(0, 1) draws."""
+    return torch.logit(torch.rand(shape, dtype=dtype).clamp_(1e-6, 1 - 1e-6))
+
+
+def straight_through_gumbel(logits: torch.Tensor, tau: float, noise: torch.Tensor | None = None,
+                            batch: tuple[int, ...] = ()) -> torch.Tensor:
     """A hard {0, 1} sample of 'exists' whose gradient is that of the soft Gumbel-Softmax sample.
 
     For two classes, Gumbel-Softmax over ``[exists, absent]`` is exactly the binary Concrete
     distribution: ``softmax((l + g) / tau)[0] = sigmoid((l0 - l1 + g0 - g1) / tau)`` and
     ``g0 - g1`` is Logistic(0, 1). One logistic draw per edge replaces two Gumbel draws and a
-    softmax (the same distribution, a third of the cost). ``noise`` fixes the draw (tests).
+    softmax (the same distribution, a third of the cost). The hard sample is ``soft > 1/2``, i.e.
+    ``l0 - l1 + noise > 0``. ``batch``: leading dims of independent samples, shape
+    ``(*batch, *logits.shape[:-1])``; ``noise`` fixes the draw (tests).
     """
     if noise is None:
-        u = torch.rand(logits.shape[:-1], dtype=logits.dtype).clamp_(1e-6, 1 - 1e-6)
-        noise = torch.log(u) - torch.log1p(-u)
-    soft = torch.sigmoid((logits[..., 0] - logits[..., 1] + noise) / tau)
-    hard = (soft > 0.5).to(soft.dtype)
-    return hard + (soft - soft.detach())
+        noise = logistic_noise((*batch, *logits.shape[:-1]), logits.dtype)
+    return _StraightThroughLogistic.apply(logits, noise, tau)
 
 
 def greedy_mask(logits: torch.Tensor) -> torch.Tensor:
@@ -87,8 +119,7 @@ class CausalStructure(nn.Module):
         batch = batch or {}
         out = {}
         for n, l in self.logits().items():
-            shape = batch.get(n, ())
-            out[n] = straight_through_gumbel(l.expand(*shape, *l.shape) if shape else l, tau)
+            out[n] = straight_through_gumbel(l, tau, batch=tuple(batch.get(n, ())))
         return out
 
     @torch.no_grad()

@@ -70,7 +70,7 @@ def twin_backward(critic: TwinCritic, cache, g: torch.Tensor, weights: bool = Tr
     l1, l2, l3 = critic.l1, critic.l2, critic.l3
     if weights:
         l3.weight.grad, l3.bias.grad = torch.bmm(h2.transpose(1, 2), g), g.sum(1, keepdim=True)
-    g2 = _relu_grad_(torch.bmm(g, l3.weight.transpose(1, 2)), h2)
+    g2 = _relu_grad_(g * l3.weight.transpose(1, 2), h2)  # an outer product: a bmm with inner dim 1 is 10x slower
     if weights:
         l2.weight.grad, l2.bias.grad = torch.bmm(h1.transpose(1, 2), g2), g2.sum(1, keepdim=True)
     g1 = _relu_grad_(torch.bmm(g2, l2.weight.transpose(1, 2)), h1)

@@ -20,6 +20,27 @@ def test_straight_through_forward_is_hard_and_gradient_is_soft():
     assert torch.allclose(g_st, logits.grad, atol=1e-6)
 
 
+def test_straight_through_batched_samples_match_the_composite_form():
+    # independent per-step samples of the same edges (GRD's per-step reward masks): the values
+    # and the logits' gradient (summed over the samples) are those of hard + (soft - soft.detach())
+    # on the expanded logits with the same noise
+    torch.manual_seed(1)
+    logits = torch.randn(5, 2, requires_grad=True)
+    noise = torch.logit(torch.rand(3, 4, 5))
+    w = torch.randn(3, 4, 5)
+    hard = straight_through_gumbel(logits, tau=0.5, noise=noise)
+    (hard * w).sum().backward()
+    g = logits.grad.clone()
+    logits.grad = None
+    soft = torch.sigmoid((logits.expand(3, 4, 5, 2)[..., 0] - logits.expand(3, 4, 5, 2)[..., 1] + noise) / 0.5)
+    ref = (soft > 0.5).float() + (soft - soft.detach())
+    (ref * w).sum().backward()
+    assert torch.equal(hard, ref.detach())
+    assert torch.allclose(g, logits.grad, rtol=1e-5, atol=1e-6)
+    # drawn noise has the batch's leading shape
+    assert straight_through_gumbel(logits, tau=0.5, batch=(3, 4)).shape == (3, 4, 5)
+
+
 def test_straight_through_samples_bernoulli_of_the_edge_probability():
     torch.manual_seed(0)
     logits = torch.tensor([[1.0, 0.0], [-2.0, 0.0]]).expand(20000, 2, 2)
