@@ -99,15 +99,17 @@ def floor_rounds(updates: dict, rounds: int, per_round: int) -> dict:
             for k, (t, r, q) in rec.items()}
 
 
-def count_flops(fn) -> float:
-    """FLOPs of ``fn`` (forward + backward), counted on the plain PyTorch path: torch's counter
-    does not see the fused oneDNN Linear+ReLU calls, which compute the same products."""
+def count_flops(fn, agent: Agent) -> float:
+    """FLOPs of ``fn`` (forward + backward), counted on the plain eager PyTorch path: torch's counter
+    sees neither the fused oneDNN Linear+ReLU calls nor inside compiled code, which compute the
+    same products."""
     fused, networks.FUSED = networks.FUSED, False
+    compiled, agent.sac.compiled = agent.sac.compiled, False
     try:
         with FlopCounterMode(display=False) as fc:
             fn()
     finally:
-        networks.FUSED = fused
+        networks.FUSED, agent.sac.compiled = fused, compiled
     return float(fc.get_total_flops())
 
 
@@ -134,7 +136,7 @@ def fast_vs_reference(update, rounds: int, per_round: int = 15) -> tuple[float, 
 
 def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
     cfg, env, agent, buf, obs, rng = setup(env_id, "grd", warm, 5)
-    flops = count_flops(lambda: agent.update(buf, rng))
+    flops = count_flops(lambda: agent.update(buf, rng), agent)
 
     def loop(n, update):
         nonlocal obs
@@ -158,7 +160,7 @@ def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
     red = agent.redistributor
     traj = buf.sample_trajectories(cfg.num_trajectories, rng)
     trans = buf.sample_transitions(cfg.batch_size, rng)
-    model_flops = count_flops(lambda: red.update(traj, trans))
+    model_flops = count_flops(lambda: red.update(traj, trans), agent)
     fl = floor_rounds({"full": (lambda: agent.update(buf, rng), flops),
                        "model": (lambda: red.update(traj, trans), model_flops)}, rounds, 10)
     full, model = fl["full"], fl["model"]
@@ -185,23 +187,26 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     cfg, env, agent, buf, obs, rng = setup(env_id, "sac-dense", warm, 20)
     tb = buf.sample_transitions(cfg.batch_size, rng)
     update = lambda: agent.sac.update(tb.obs, tb.act, tb.dense, tb.next_obs, tb.done)  # noqa: E731
-    flops = count_flops(update)
+    flops = count_flops(update, agent)
     out = floor_rounds({"sac": (update, flops)}, rounds, 20)["sac"]
     out["flops"] = flops
     out["rate_small"] = matmul_rate(n=cfg.batch_size, reps=200)
-    times = {True: [], False: []}  # hand-written gradients vs autograd, alternating rounds
+    # compiled hand-written gradients (the default) vs the same eagerly vs autograd, alternating rounds
+    forms = {"compiled": (True, True), "hand": (True, False), "autograd": (False, False)}
+    times = {k: [] for k in forms}
     try:
         for _ in range(rounds):
-            for hand in (True, False):
-                sac_module.HAND_GRADS = hand
+            for name, (hand, compiled) in forms.items():
+                sac_module.HAND_GRADS, agent.sac.compiled = hand, compiled
                 update(), update()
                 t = time.perf_counter()
                 for _ in range(20):
                     update()
-                times[hand].append((time.perf_counter() - t) / 20)
+                times[name].append((time.perf_counter() - t) / 20)
     finally:
-        sac_module.HAND_GRADS = True
-    out["hand_s"], out["autograd_s"] = float(np.median(times[True])), float(np.median(times[False]))
+        sac_module.HAND_GRADS, agent.sac.compiled = True, True
+    for name, v in times.items():
+        out[name + "_s"] = float(np.median(v))
     return out
 
 
@@ -294,8 +299,9 @@ def main() -> None:
               f"{sac['flops'] / sac['rate_small'] * 1e3:.2f} ms at the rate of a 256^3 GEMM "
               f"({sac['rate_small'] / 1e9:.0f} GFLOP/s); 2x SB3 means a whole step (act, env, store, "
               f"sample, update) in {1e3 / (2 * sb3):.2f} ms")
-        print(f"SAC update, hand-written gradients vs autograd (alternating rounds): {sac['hand_s'] * 1e3:.2f} ms vs "
-              f"{sac['autograd_s'] * 1e3:.2f} ms = {sac['autograd_s'] / sac['hand_s']:.2f}x faster")
+        print(f"SAC update (alternating rounds): hand-written gradients compiled {sac['compiled_s'] * 1e3:.2f} ms, "
+              f"eager {sac['hand_s'] * 1e3:.2f} ms, autograd {sac['autograd_s'] * 1e3:.2f} ms: compiled "
+              f"{sac['hand_s'] / sac['compiled_s']:.2f}x the eager hand-written, {sac['autograd_s'] / sac['compiled_s']:.2f}x autograd")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@ The losses are the pure functions of grd_viz.losses; this module owns the networ
 optimizers and the Polyak-averaged target critics. ``SAC.update`` runs the update with the
 hand-written gradients of :mod:`grd_viz.sac_grads` (a quarter faster at SAC's sizes);
 ``SAC.update_autograd`` is the same update through autograd and the loss functions, the reference
-it is tested against. ``HAND_GRADS = False`` makes ``update`` take the reference.
+it is tested against. ``HAND_GRADS = False`` makes ``update`` take the reference. With
+``TrainConfig.compile`` (the default) the hand-written update runs through ``torch.compile``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ class SAC(nn.Module):
         self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=True)
         self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=True)
         self.opt_alpha = torch.optim.Adam([self.log_alpha], lr=cfg.lr, fused=True)
+        self.compiled = cfg.compile  # update through torch.compile (sac_grads turns it off if that fails)
 
     def update(self, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
         """One update of the critics, the actor and the temperature, then the target critics."""

@@ -17,9 +17,19 @@ batch 256 (``bench/throughput.py``), 2.37 -> 1.82 ms at batch 4. What it compute
 The order, the noise drawn and the optimizer states are those of ``SAC.update_autograd`` (the
 reference, through autograd and ``grd_viz.losses``); ``tests/test_sac.py`` checks parameters,
 optimizer states and metrics against it to float32 rounding.
+
+The gradients come from two pure functions, :func:`critic_part` (everything up to the critics'
+Adam step) and :func:`actor_part` (J_pi and J_alpha on the updated critics), which return them
+rather than set them. So they can run eagerly or through ``torch.compile`` (``compiled=True``,
+the trainer's default, ``--compile``): inductor fuses the ~90 small elementwise ops of an update
+(the squashed Gaussian and its backward, the targets, biases, ReLUs) into a few C++ loops around
+the same GEMMs, about 1.3x faster at SAC's sizes on this machine, for ~10 s of compiling once per
+process. Where compiling fails (no C++ compiler, ...) the update says so once and runs eagerly.
 """
 
 from __future__ import annotations
+
+import sys
 
 import torch
 
@@ -41,15 +51,15 @@ def mlp_forward(net: MLP, x: torch.Tensor):
     return torch.addmm(l3.bias, h2, l3.weight.t()), (x, h1, h2)
 
 
-def mlp_backward(net: MLP, cache, g: torch.Tensor) -> None:
-    """Sets the weight and bias gradients of ``net`` for the output gradient g."""
+def mlp_backward(net: MLP, cache, g: torch.Tensor) -> list[torch.Tensor]:
+    """The gradients of ``net``'s parameters (in ``net.parameters()`` order) for the output gradient g."""
     x, h1, h2 = cache
-    l1, l2, l3 = net[0], net[2], net[4]
-    l3.weight.grad, l3.bias.grad = torch.mm(g.t(), h2), g.sum(0)
+    l2, l3 = net[2], net[4]
+    g_w3, g_b3 = torch.mm(g.t(), h2), g.sum(0)
     g2 = _relu_grad_(torch.mm(g, l3.weight), h2)
-    l2.weight.grad, l2.bias.grad = torch.mm(g2.t(), h1), g2.sum(0)
+    g_w2, g_b2 = torch.mm(g2.t(), h1), g2.sum(0)
     g1 = _relu_grad_(torch.mm(g2, l2.weight), h1)
-    l1.weight.grad, l1.bias.grad = torch.mm(g1.t(), x), g1.sum(0)
+    return [torch.mm(g1.t(), x), g1.sum(0), g_w2, g_b2, g_w3, g_b3]
 
 
 # ---------------------------------------------------------------- the twin critics -----------
@@ -62,23 +72,25 @@ def twin_forward(critic: TwinCritic, x: torch.Tensor):
 
 
 def twin_backward(critic: TwinCritic, cache, g: torch.Tensor, weights: bool = True, input_from: int | None = None):
-    """For the gradient g (2, B) of the Q values: sets the critics' parameter gradients
-    (``weights``), and returns the gradient of the input's columns ``input_from:`` (summed over
-    the two critics) when ``input_from`` is given."""
+    """For the gradient g (2, B) of the Q values: (the critics' parameter gradients in
+    ``critic.parameters()`` order, or None unless ``weights``; the gradient of the input's columns
+    ``input_from:`` summed over the two critics, or None unless ``input_from`` is given)."""
     xe, h1, h2 = cache
     g = g.unsqueeze(-1)
     l1, l2, l3 = critic.l1, critic.l2, critic.l3
+    grads = None
     if weights:
-        l3.weight.grad, l3.bias.grad = torch.bmm(h2.transpose(1, 2), g), g.sum(1, keepdim=True)
+        g_w3, g_b3 = torch.bmm(h2.transpose(1, 2), g), g.sum(1, keepdim=True)
     g2 = _relu_grad_(g * l3.weight.transpose(1, 2), h2)  # an outer product: a bmm with inner dim 1 is 10x slower
     if weights:
-        l2.weight.grad, l2.bias.grad = torch.bmm(h1.transpose(1, 2), g2), g2.sum(1, keepdim=True)
+        g_w2, g_b2 = torch.bmm(h1.transpose(1, 2), g2), g2.sum(1, keepdim=True)
     g1 = _relu_grad_(torch.bmm(g2, l2.weight.transpose(1, 2)), h1)
     if weights:
-        l1.weight.grad, l1.bias.grad = torch.bmm(xe.transpose(1, 2), g1), g1.sum(1, keepdim=True)
+        grads = [torch.bmm(xe.transpose(1, 2), g1), g1.sum(1, keepdim=True), g_w2, g_b2, g_w3, g_b3]
+    g_in = None
     if input_from is not None:
-        return torch.bmm(g1, l1.weight[:, input_from:, :].transpose(1, 2)).sum(0)
-    return None
+        g_in = torch.bmm(g1, l1.weight[:, input_from:, :].transpose(1, 2)).sum(0)
+    return grads, g_in
 
 
 # ---------------------------------------------------------------- the squashed Gaussian -------
@@ -95,20 +107,16 @@ def squash_backward(actor, cache, g_action: torch.Tensor, g_logp: torch.Tensor |
     return torch.cat([g_u, g_raw], dim=-1)
 
 
-# ---------------------------------------------------------------- the update -----------------
-@torch.no_grad()
-def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
-    """One SAC update of ``sac`` (a :class:`grd_viz.sac.SAC`); returns the metrics of
-    ``SAC.update_autograd``."""
+# ---------------------------------------------------------------- the two parts ---------------
+def critic_part(sac, obs, act, reward, next_obs, done, eps):
+    """J_Q's gradients on the critics (before their Adam step), with the actor's pass on s' and s
+    (for the target and for J_pi: its weights do not change between the two) in one 512-row pass.
+    ``eps`` (2B, d_a): the noise of s' then of s. Returns (critic grads, J_Q, mean Q, alpha, what
+    :func:`actor_part` needs)."""
     actor, critic = sac.actor, sac.critic
-    n, d_s = obs.shape
+    n = obs.shape[0]
     alpha = sac.log_alpha.exp()
-
-    # the actor on s' (for the target) and on s (for J_pi) in one pass: its weights do not change
-    # between the two; the noise is drawn in the same order (s' first), the backward uses the s half
-    d_a = actor.scale.shape[-1]
     out, a_cache = mlp_forward(actor.net, torch.cat([next_obs, obs], dim=0))
-    eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)], dim=0)
     acts, logps, s_cache = actor.squash(out, eps)
     next_act, pi, next_logp, logp = acts[:n], acts[n:], logps[:n], logps[n:]
     next_q, _ = twin_forward(sac.critic_target, torch.cat([next_obs, next_act], dim=-1))
@@ -117,21 +125,74 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     q, cache = twin_forward(critic, torch.cat([obs, act], dim=-1))
     err = q - target
     l_q = (err * err).mean(dim=1).sum()
-    twin_backward(critic, cache, err.mul_(2.0 / n))
-    adam_step(sac.opt_critic)
+    grads, _ = twin_backward(critic, cache, err * (2.0 / n))
+    # the s half of the actor's pass, for the backward of J_pi
+    keep = (pi, logp, tuple(c[n:] for c in a_cache), tuple(c[n:] for c in s_cache))
+    return grads, l_q, q.mean(), alpha, keep
 
+
+def actor_part(sac, obs, alpha, keep):
+    """J_pi's gradients on the actor through the updated critics (whose weights take none), and
+    J_alpha's on log alpha. Returns (actor grads, log-alpha grad, J_pi, J_alpha, entropy)."""
+    actor, critic = sac.actor, sac.critic
+    pi, logp, a_half, s_half = keep
+    n, d_s = obs.shape
     q_pi, c_cache = twin_forward(critic, torch.cat([obs, pi], dim=-1))
     q_min, which = q_pi.min(dim=0)
     l_pi = (alpha * logp - q_min).mean()
     g_q = torch.zeros_like(q_pi).scatter_(0, which[None], -1.0 / n)  # min's gradient goes to the smaller Q
-    g_pi = twin_backward(critic, c_cache, g_q, weights=False, input_from=d_s)
-    s_half = tuple(c[n:] for c in s_cache)
-    mlp_backward(actor.net, tuple(c[n:] for c in a_cache), squash_backward(actor, s_half, g_pi, alpha / n))
+    _, g_pi = twin_backward(critic, c_cache, g_q, weights=False, input_from=d_s)
+    grads = mlp_backward(actor.net, a_half, squash_backward(actor, s_half, g_pi, alpha / n))
     shifted = logp + sac.target_entropy
     l_a = -(sac.log_alpha * shifted).mean()
-    sac.log_alpha.grad = -shifted.mean()
+    return grads, -shifted.mean(), l_pi, l_a, -logp.mean()
+
+
+_COMPILED: tuple | None = None
+
+
+def _compiled_parts() -> tuple:
+    global _COMPILED
+    if _COMPILED is None:
+        # dynamic_threads: the C++ loops take the thread count at run time, not compile time
+        opts = {"cpp.dynamic_threads": True}
+        _COMPILED = (torch.compile(critic_part, dynamic=False, fullgraph=True, options=opts),
+                     torch.compile(actor_part, dynamic=False, fullgraph=True, options=opts))
+    return _COMPILED
+
+
+def _run(sac, part: int, eager, *args):
+    """``eager(*args)``, through its compiled form while ``sac.compiled`` holds; a compile that
+    fails turns that off (said once) and the part runs eagerly."""
+    if getattr(sac, "compiled", False):
+        try:
+            return _compiled_parts()[part](*args)
+        except Exception as e:  # noqa: BLE001 - inductor raises many kinds; eager below re-raises real bugs
+            sac.compiled = False
+            first = str(e).strip().splitlines()[0][:160] if str(e).strip() else ""
+            print(f"grd-viz: torch.compile of SAC's update failed ({type(e).__name__}: {first}); "
+                  "running it eagerly (--no-compile skips the attempt)", file=sys.stderr)
+    return eager(*args)
+
+
+# ---------------------------------------------------------------- the update -----------------
+@torch.no_grad()
+def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
+    """One SAC update of ``sac`` (a :class:`grd_viz.sac.SAC`); returns the metrics of
+    ``SAC.update_autograd``. Compiled while ``sac.compiled`` is true."""
+    n, d_a = obs.shape[0], sac.actor.scale.shape[-1]
+    eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)], dim=0)  # s' first, as the reference draws
+    grads, l_q, q_mean, alpha, keep = _run(sac, 0, critic_part, sac, obs, act, reward, next_obs, done, eps)
+    for p, g in zip(sac.critic.parameters(), grads):
+        p.grad = g
+    adam_step(sac.opt_critic)
+
+    grads, g_alpha, l_pi, l_a, entropy = _run(sac, 1, actor_part, sac, obs, alpha, keep)
+    for p, g in zip(sac.actor.parameters(), grads):
+        p.grad = g
+    sac.log_alpha.grad = g_alpha
     adam_step(sac.opt_actor, sac.opt_alpha)
 
-    torch._foreach_lerp_(list(sac.critic_target.parameters()), list(critic.parameters()), sac.tau)
-    return {"loss/critic": l_q, "sac/q": q.mean(), "loss/actor": l_pi, "sac/entropy": -logp.mean(),
+    torch._foreach_lerp_(list(sac.critic_target.parameters()), list(sac.critic.parameters()), sac.tau)
+    return {"loss/critic": l_q, "sac/q": q_mean, "loss/actor": l_pi, "sac/entropy": entropy,
             "loss/alpha": l_a, "sac/alpha": alpha}

@@ -12,7 +12,8 @@ SYN = "grd_viz/CausalChain-v0"
 def tiny_config(tmp_path, **kw) -> TrainConfig:
     """A run of a few hundred steps on the synthetic env with small networks."""
     base = dict(env=SYN, steps=400, warmup_steps=100, eval_every=200, eval_episodes=2, checkpoint_every=200,
-                log_every=100, hidden=32, batch_size=64, out=str(tmp_path / "run"), progress=False, threads=1)
+                log_every=100, hidden=32, batch_size=64, out=str(tmp_path / "run"), progress=False, threads=1,
+                compile=False)
     base.update(kw)
     return TrainConfig(**base)
 

@@ -40,9 +40,9 @@ def textbook_update(s: SAC, obs, act, reward, next_obs, done):
             t.lerp_(p, s.tau)
 
 
-def _sac(seed=0, hidden=32):
+def _sac(seed=0, hidden=32, compile=False):
     torch.manual_seed(seed)
-    cfg = TrainConfig(env="HalfCheetah-v5", method="sac-dense", progress=False, hidden=hidden)
+    cfg = TrainConfig(env="HalfCheetah-v5", method="sac-dense", progress=False, hidden=hidden, compile=compile)
     return SAC(5, 2, -2 * np.ones(2), np.array([1.0, 3.0]), cfg)  # bounds: a scale and a shift
 
 
@@ -121,3 +121,37 @@ def test_update_runs_the_hand_written_gradients_and_tracks_the_reference(monkeyp
     monkeypatch.setattr(sac_module, "HAND_GRADS", False)
     hand.update(*_batch(0))
     assert len(calls) == 1
+
+
+def test_compiled_update_is_the_eager_one(capsys):
+    """``compile=True`` (the trainer's default) runs the same two parts through torch.compile:
+    parameters and metrics stay with the eager hand-written update over several updates; a
+    compile that fails is said once and the update runs eagerly."""
+    comp = _sac(4, hidden=64, compile=True)
+    eager = copy.deepcopy(comp)
+    eager.compiled = False
+    for step in range(5):
+        batch = _batch(step, n=128)
+        torch.manual_seed(step)
+        m_c = comp.update(*batch)
+        torch.manual_seed(step)
+        m_e = eager.update(*batch)
+    assert comp.compiled, "the compiled path fell back to eager"
+    for (k, a), b in zip(comp.state_dict().items(), eager.state_dict().values()):
+        _assert_close(a, b, k, rtol=1e-4)
+    for k in m_e:
+        _assert_close(m_c[k], m_e[k], k, rtol=1e-4)
+
+    broken = _sac(5, compile=True)
+    def fail(*a, **k):
+        raise RuntimeError("no C++ compiler\nsecond line")
+    original = sac_grads._COMPILED
+    sac_grads._COMPILED = (fail, fail)
+    try:
+        m = broken.update(*_batch(0))
+        broken.update(*_batch(1))
+    finally:
+        sac_grads._COMPILED = original
+    err = capsys.readouterr().err
+    assert not broken.compiled and set(m) == set(m_e)
+    assert err.count("torch.compile of SAC's update failed (RuntimeError: no C++ compiler)") == 1
