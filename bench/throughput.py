@@ -103,35 +103,43 @@ def count_flops(fn, agent: Agent) -> float:
     """FLOPs of ``fn`` (forward + backward), counted on the plain eager PyTorch path: torch's counter
     sees neither the fused oneDNN Linear+ReLU calls nor inside compiled code, which compute the
     same products."""
+    owners = (agent.sac, agent.redistributor)
     fused, networks.FUSED = networks.FUSED, False
-    compiled, agent.sac.compiled = agent.sac.compiled, False
+    compiled = [getattr(o, "compiled", False) for o in owners]
     try:
+        for o in owners:
+            o.compiled = False
         with FlopCounterMode(display=False) as fc:
             fn()
     finally:
-        networks.FUSED, agent.sac.compiled = fused, compiled
+        networks.FUSED = fused
+        for o, c in zip(owners, compiled):
+            o.compiled = c
     return float(fc.get_total_flops())
 
 
-def fast_vs_reference(update, rounds: int, per_round: int = 15) -> tuple[float, float]:
-    """Median update time of the fast layers (fused Linear+ReLU, folded MDN input) and of their
-    plain reference forms, in alternating rounds in this process: the speed-up of
-    grd_viz.networks' fast paths, measured at the same moments of the machine."""
+def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[str, float]:
+    """Median update time of three forms of the generative model step in alternating rounds in
+    this process: compiled hand-written gradients (the default), autograd with the fast layers
+    (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd with their plain reference
+    forms. The SAC part stays as it is (compiled)."""
+    red = agent.redistributor
     fold, fused = networks.MDNDynamics.forward, networks.FUSED
-    times = {True: [], False: []}
+    forms = {"compiled": (True, fused, fold), "autograd": (False, fused, fold),
+             "reference": (False, False, networks.MDNDynamics.forward_concat)}
+    times = {k: [] for k in forms}
     try:
         for _ in range(rounds):
-            for fast in (True, False):
-                networks.FUSED = fast and fused
-                networks.MDNDynamics.forward = fold if fast else networks.MDNDynamics.forward_concat
+            for name, (compiled, fast, forward) in forms.items():
+                red.compiled, networks.FUSED, networks.MDNDynamics.forward = compiled, fast, forward
                 update(), update()
                 t = time.perf_counter()
                 for _ in range(per_round):
                     update()
-                times[fast].append((time.perf_counter() - t) / per_round)
+                times[name].append((time.perf_counter() - t) / per_round)
     finally:
-        networks.FUSED, networks.MDNDynamics.forward = fused, fold
-    return float(np.median(times[True])), float(np.median(times[False]))
+        red.compiled, networks.FUSED, networks.MDNDynamics.forward = True, fused, fold
+    return {k: float(np.median(v)) for k, v in times.items()}
 
 
 def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
@@ -164,9 +172,9 @@ def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
     fl = floor_rounds({"full": (lambda: agent.update(buf, rng), flops),
                        "model": (lambda: red.update(traj, trans), model_flops)}, rounds, 10)
     full, model = fl["full"], fl["model"]
-    fast, ref = fast_vs_reference(lambda: agent.update(buf, rng), rounds)
+    forms = forms_side_by_side(agent, lambda: agent.update(buf, rng), rounds)
     return {"sps": sps, "sac_sps": sac_sps, "flops": flops, "model_flops": model_flops, "full": full,
-            "model": model, "fast": fast, "reference": ref}
+            "model": model, "forms": forms}
 
 
 def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int) -> float:
@@ -252,8 +260,11 @@ def bench_sb3(env_id: str, steps: int, warm: int) -> float | None:
 
 
 def report_floor(g: dict) -> None:
-    print(f"full GRD update, fast layers vs their plain reference forms (alternating rounds): "
-          f"{g['fast'] * 1e3:.2f} ms vs {g['reference'] * 1e3:.2f} ms = {g['reference'] / g['fast']:.2f}x faster")
+    f = g["forms"]
+    print(f"full GRD update, generative model step as compiled hand-written gradients / autograd with the fast "
+          f"layers (--no-compile) / autograd with the plain layers (alternating rounds): {f['compiled'] * 1e3:.2f} / "
+          f"{f['autograd'] * 1e3:.2f} / {f['reference'] * 1e3:.2f} ms: compiled {f['autograd'] / f['compiled']:.2f}x "
+          f"and {f['reference'] / f['compiled']:.2f}x faster")
     for name, key, fl in (("GRD full update", "full", g["flops"]), ("generative model step", "model", g["model_flops"])):
         m = g[key]
         print(f"{name + ':':25s} {fl / 1e9:6.3f} GFLOP (fwd + bwd), {m['update_s'] * 1e3:6.2f} ms, "
@@ -267,7 +278,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=300, help="timed steps per measurement")
     p.add_argument("--warmup", type=int, default=5000, help="random steps in the buffer before timing")
     p.add_argument("--rounds", type=int, default=12, help="alternating GEMM-rate / update rounds for the floor")
-    p.add_argument("--sb3-rounds", type=int, default=3, help="alternating sac-dense / SB3 rounds per thread count")
+    p.add_argument("--sb3-rounds", type=int, default=5, help="alternating sac-dense / SB3 rounds per thread count")
     p.add_argument("--only-floor", action="store_true", help="only the GRD update against its floor")
     args = p.parse_args()
 

@@ -21,12 +21,17 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from . import grd_grads
 from .buffer import TrajectoryBatch, TransitionBatch
 from .causal import CausalStructure, compact_state
 from .config import TrainConfig
 from .losses import dynamics_loss, randomized_return_loss, reward_loss, sparsity_loss
 from .networks import MDNDynamics, RewardModel, mlp
 from .optim import adam_step, zero_grad
+
+
+HAND_GRADS = True
+"""Whether a compiled ``GRD.update`` uses the hand-written gradients (else autograd: the reference)."""
 
 
 class Redistributor(nn.Module):
@@ -81,8 +86,18 @@ class GRD(Redistributor):
             {"params": [*self.reward_model.parameters(), *self.dynamics.parameters()]},
             {"params": list(self.causal.parameters()), "lr": cfg.causal_lr or cfg.lr},
         ], lr=cfg.lr, fused=True)
+        self.compiled = cfg.compile  # update through torch.compile (turned off if that fails)
 
     def update(self, traj, trans):
+        """One step of the generative model. Compiled (``self.compiled``): the hand-written
+        gradients of grd_grads through torch.compile; else (or with ``HAND_GRADS = False``) the
+        autograd form, which is the faster of the two eagerly (its fused oneDNN layers)."""
+        if HAND_GRADS and self.compiled:
+            return grd_grads.update(self, traj, trans)
+        return self.update_autograd(traj, trans)
+
+    def update_autograd(self, traj, trans):
+        """The step through autograd and grd_viz.losses (the reference of ``update``)."""
         cfg = self.cfg
         # reward masks: one sample per trajectory step ('step') or one for the batch ('batch')
         per = {"s2r": traj.valid.shape, "a2r": traj.valid.shape} if cfg.reward_mask_sampling == "step" else {}

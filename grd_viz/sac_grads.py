@@ -29,10 +29,9 @@ process. Where compiling fails (no C++ compiler, ...) the update says so once an
 
 from __future__ import annotations
 
-import sys
-
 import torch
 
+from .compiling import CompiledPart
 from .networks import LOG_STD_SPAN, MLP, TwinCritic
 from .optim import adam_step
 
@@ -148,31 +147,8 @@ def actor_part(sac, obs, alpha, keep):
     return grads, -shifted.mean(), l_pi, l_a, -logp.mean()
 
 
-_COMPILED: tuple | None = None
-
-
-def _compiled_parts() -> tuple:
-    global _COMPILED
-    if _COMPILED is None:
-        # dynamic_threads: the C++ loops take the thread count at run time, not compile time
-        opts = {"cpp.dynamic_threads": True}
-        _COMPILED = (torch.compile(critic_part, dynamic=False, fullgraph=True, options=opts),
-                     torch.compile(actor_part, dynamic=False, fullgraph=True, options=opts))
-    return _COMPILED
-
-
-def _run(sac, part: int, eager, *args):
-    """``eager(*args)``, through its compiled form while ``sac.compiled`` holds; a compile that
-    fails turns that off (said once) and the part runs eagerly."""
-    if getattr(sac, "compiled", False):
-        try:
-            return _compiled_parts()[part](*args)
-        except Exception as e:  # noqa: BLE001 - inductor raises many kinds; eager below re-raises real bugs
-            sac.compiled = False
-            first = str(e).strip().splitlines()[0][:160] if str(e).strip() else ""
-            print(f"grd-viz: torch.compile of SAC's update failed ({type(e).__name__}: {first}); "
-                  "running it eagerly (--no-compile skips the attempt)", file=sys.stderr)
-    return eager(*args)
+CRITIC_PART = CompiledPart(critic_part, "SAC's update")
+ACTOR_PART = CompiledPart(actor_part, "SAC's update")
 
 
 # ---------------------------------------------------------------- the update -----------------
@@ -182,12 +158,12 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     ``SAC.update_autograd``. Compiled while ``sac.compiled`` is true."""
     n, d_a = obs.shape[0], sac.actor.scale.shape[-1]
     eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)], dim=0)  # s' first, as the reference draws
-    grads, l_q, q_mean, alpha, keep = _run(sac, 0, critic_part, sac, obs, act, reward, next_obs, done, eps)
+    grads, l_q, q_mean, alpha, keep = CRITIC_PART(sac, sac, obs, act, reward, next_obs, done, eps)
     for p, g in zip(sac.critic.parameters(), grads):
         p.grad = g
     adam_step(sac.opt_critic)
 
-    grads, g_alpha, l_pi, l_a, entropy = _run(sac, 1, actor_part, sac, obs, alpha, keep)
+    grads, g_alpha, l_pi, l_a, entropy = ACTOR_PART(sac, sac, obs, alpha, keep)
     for p, g in zip(sac.actor.parameters(), grads):
         p.grad = g
     sac.log_alpha.grad = g_alpha

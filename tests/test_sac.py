@@ -127,6 +127,9 @@ def test_compiled_update_is_the_eager_one(capsys):
     """``compile=True`` (the trainer's default) runs the same two parts through torch.compile:
     parameters and metrics stay with the eager hand-written update over several updates; a
     compile that fails is said once and the update runs eagerly."""
+    from torch._dynamo.utils import counters
+
+    counters.clear()
     comp = _sac(4, hidden=64, compile=True)
     eager = copy.deepcopy(comp)
     eager.compiled = False
@@ -137,6 +140,7 @@ def test_compiled_update_is_the_eager_one(capsys):
         torch.manual_seed(step)
         m_e = eager.update(*batch)
     assert comp.compiled, "the compiled path fell back to eager"
+    assert not counters["graph_break"], dict(counters["graph_break"])  # one graph per part
     for (k, a), b in zip(comp.state_dict().items(), eager.state_dict().values()):
         _assert_close(a, b, k, rtol=1e-4)
     for k in m_e:
@@ -145,13 +149,16 @@ def test_compiled_update_is_the_eager_one(capsys):
     broken = _sac(5, compile=True)
     def fail(*a, **k):
         raise RuntimeError("no C++ compiler\nsecond line")
-    original = sac_grads._COMPILED
-    sac_grads._COMPILED = (fail, fail)
+    parts = (sac_grads.CRITIC_PART, sac_grads.ACTOR_PART)
+    original = [p._compiled for p in parts]
+    for p in parts:
+        p._compiled = fail
     try:
         m = broken.update(*_batch(0))
         broken.update(*_batch(1))
     finally:
-        sac_grads._COMPILED = original
+        for p, o in zip(parts, original):
+            p._compiled = o
     err = capsys.readouterr().err
     assert not broken.compiled and set(m) == set(m_e)
     assert err.count("torch.compile of SAC's update failed (RuntimeError: no C++ compiler)") == 1

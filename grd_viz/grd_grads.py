@@ -1,0 +1,184 @@
+"""GRD's generative model step with hand-written gradients: the same losses as
+``GRD.update_autograd`` (L_rew on M trajectories, L_dyn on N transitions, through the
+straight-through masks of phi_cau), no autograd graph for the big part.
+
+Why: at HalfCheetah's sizes the step is ~24 ms, of which the six 256-wide GEMMs take ~12.5 ms
+and the rest is elementwise passes over (4000-4352, 256) activations (ReLU backwards, bias sums,
+the masks, the mixture likelihood) and autograd's nodes around them. Written out as one pure
+function, :func:`model_part`, it runs through ``torch.compile`` (``TrainConfig.compile``), which
+fuses each ReLU backward with its bias sum and the likelihood's forward and backward into a few
+loops around the same GEMMs. L_sp (a few hundred logits) keeps autograd.
+
+What it computes, for the straight-through masks m = [l0 - l1 + noise > 0] (gradient: that of
+sigmoid((l0 - l1 + noise) / tau), :class:`grd_viz.causal._StraightThroughLogistic`):
+
+- phi_rew on x = [c^{s->r} * s, c^{a->r} * a] per trajectory step; L_rew (``reward_loss``);
+- phi_dyn with its first layer folded per target (``MDNDynamics.forward``); L_dyn = -mean log p
+  of s' under the 3-component mixture, log std clamped as the forward does.
+
+The noise is drawn in ``CausalStructure.sample``'s order (s2r, a2r, s2s, a2s), so with the same
+seed the masks are those of the reference; ``tests/test_grd_grads.py`` checks every gradient and
+loss against autograd.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .compiling import CompiledPart
+from .losses import sparsity_loss
+from .networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
+from .optim import adam_step, zero_grad
+
+
+def _mask(logits: torch.Tensor, u: torch.Tensor, tau: float):
+    """The hard sample from uniforms u (shape (*batch, *edges)) and its pre-threshold z."""
+    z = (torch.logit(u) + (logits[..., 0] - logits[..., 1])) / tau
+    return (z > 0).to(logits.dtype), z
+
+
+def _mask_backward(g_mask: torch.Tensor, z: torch.Tensor, tau: float, edge_dims: int) -> torch.Tensor:
+    """The logits' gradient (*edges, 2) from the hard sample's (summed over the batch dims)."""
+    s = torch.sigmoid(z)
+    g = g_mask * s * (1 - s)
+    if g.dim() > edge_dims:
+        g = g.sum(dim=tuple(range(g.dim() - edge_dims)))
+    g = g / tau
+    return torch.stack([g, -g], dim=-1)
+
+
+def _linear_relu(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return torch.relu(torch.addmm(b, x, w.t()))  # (mm, then the bias in the ReLU's loop: the same speed)
+
+
+def _relu_back(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return torch.where(y > 0, g, torch.zeros_like(g))
+
+
+def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str):
+    """L_rew and the gradients of phi_rew's parameters and of the s2r, a2r logits."""
+    causal, net = grd.causal, grd.reward_model.net
+    w1, b1, w2, b2, w3, b3 = (net[0].weight, net[0].bias, net[2].weight, net[2].bias, net[4].weight, net[4].bias)
+    m, t_len = valid.shape
+    d_s = obs.shape[-1]
+    ms, zs = _mask(causal.s2r, u_s, tau)
+    ma, za = _mask(causal.a2r, u_a, tau)
+    x = torch.cat([obs * ms, act * ma], dim=-1).reshape(m * t_len, -1)
+    h1 = _linear_relu(x, w1, b1)
+    h2 = _linear_relu(h1, w2, b2)
+    pred = (torch.mv(h2, w3[0]) + b3).view(m, t_len)
+
+    lengths = valid.sum(dim=1)
+    total = (pred * valid).sum(dim=1)
+    err = (returns - total) / lengths if form == "mean" else returns - total
+    loss = (err * err).mean()
+
+    g_total = -2.0 * err / m
+    if form == "mean":
+        g_total = g_total / lengths
+    g_pred = (g_total[:, None] * valid).reshape(-1)                 # (M T,)
+    g_w3, g_b3 = torch.mv(h2.t(), g_pred)[None], g_pred.sum()[None]
+    g2 = _relu_back(g_pred[:, None] * w3, h2)
+    g_w2, g_b2 = torch.mm(g2.t(), h1), g2.sum(0)
+    g1 = _relu_back(torch.mm(g2, w2), h1)
+    g_w1, g_b1 = torch.mm(g1.t(), x), g1.sum(0)
+    g_x = torch.mm(g1, w1).view(m, t_len, -1)
+    g_ms, g_ma = g_x[..., :d_s] * obs, g_x[..., d_s:] * act
+    if zs.dim() == 1:  # one mask for the whole batch ('batch' sampling)
+        g_ms, g_ma = g_ms.sum(dim=(0, 1)), g_ma.sum(dim=(0, 1))
+    g_s2r, g_a2r = _mask_backward(g_ms, zs, tau, 1), _mask_backward(g_ma, za, tau, 1)
+    return loss, [g_w1, g_b1, g_w2, g_b2, g_w3, g_b3], g_s2r, g_a2r
+
+
+def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
+    """L_dyn and the gradients of phi_dyn's parameters and of the s2s, a2s logits."""
+    causal, dyn = grd.causal, grd.dynamics
+    net = dyn.net
+    w1, b1, w2, b2, w3, b3 = (net[0].weight, net[0].bias, net[2].weight, net[2].bias, net[4].weight, net[4].bias)
+    n, d_s = obs.shape
+    d_a, k = act.shape[-1], dyn.k
+    s2s, z_ss = _mask(causal.s2s, u_ss, tau)                          # (source, target)
+    a2s, z_as = _mask(causal.a2s, u_as, tau)
+    # the folded first layer (MDNDynamics.forward): one weight per target, the one-hot as a bias
+    w_s, w_a, w_e = w1.split([d_s, d_a, d_s], dim=1)
+    ws_t, wa_t = w_s.t(), w_a.t()                                     # (d_s, H), (d_a, H)
+    wf = torch.cat([s2s[:, :, None] * ws_t[:, None, :], a2s[:, :, None] * wa_t[:, None, :]], dim=0)
+    xin = torch.cat([obs, act], dim=-1)
+    h1 = _linear_relu(xin, wf.reshape(d_s + d_a, -1).t(), (w_e.t() + b1).reshape(-1))  # (N, d_s H)
+    h1r = h1.view(n * d_s, -1)
+    h2 = _linear_relu(h1r, w2, b2)
+    out = torch.addmm(b3, h2, w3.t()).view(n, d_s, 3 * k)
+    logit, mean, ls_raw = out.split(k, dim=-1)
+
+    # the mixture's log-likelihood (MDNDynamics.log_prob on the clamped log std)
+    ls = ls_raw.clamp(MDN_LOG_STD_MIN, MDN_LOG_STD_MAX)
+    inv = torch.exp(-ls)
+    z = (next_obs[..., None] - mean) * inv
+    log_pi = torch.log_softmax(logit, dim=-1)
+    a = log_pi + (-0.5 * z * z - ls - HALF_LOG_2PI)
+    lp = torch.logsumexp(a, dim=-1)                                   # (N, d_s)
+    loss = -lp.mean()
+
+    g_a = torch.exp(a - lp[..., None]) * (-1.0 / lp.numel())         # responsibilities * d loss / d lp
+    g_logit = g_a - torch.exp(log_pi) * g_a.sum(dim=-1, keepdim=True)
+    g_mean = g_a * z * inv
+    inside = (ls_raw >= MDN_LOG_STD_MIN) & (ls_raw <= MDN_LOG_STD_MAX)
+    g_ls = torch.where(inside, g_a * (z * z - 1), torch.zeros_like(g_a))
+    g_out = torch.cat([g_logit, g_mean, g_ls], dim=-1).view(n * d_s, 3 * k)
+    g_w3, g_b3 = torch.mm(g_out.t(), h2), g_out.sum(0)
+    g2 = _relu_back(torch.mm(g_out, w3), h2)
+    g_w2, g_b2 = torch.mm(g2.t(), h1r), g2.sum(0)
+    g1 = _relu_back(torch.mm(g2, w2), h1r).view(n, -1)               # (N, d_s H)
+    g_wf = torch.mm(xin.t(), g1).view(d_s + d_a, d_s, -1)             # (source, target, H)
+    g_bias = g1.sum(0).view(d_s, -1)                                  # (target, H)
+    g_ws_t = (s2s[:, :, None] * g_wf[:d_s]).sum(1)
+    g_wa_t = (a2s[:, :, None] * g_wf[d_s:]).sum(1)
+    g_w1 = torch.cat([g_ws_t.t(), g_wa_t.t(), g_bias.t()], dim=1)
+    g_b1 = g_bias.sum(0)
+    g_s2s = _mask_backward((g_wf[:d_s] * ws_t[:, None, :]).sum(-1), z_ss, tau, 2)
+    g_a2s = _mask_backward((g_wf[d_s:] * wa_t[:, None, :]).sum(-1), z_as, tau, 2)
+    return loss, [g_w1, g_b1, g_w2, g_b2, g_w3, g_b3], g_s2s, g_a2s
+
+
+def model_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s):
+    """(L_rew, L_dyn, phi_rew's gradients, phi_dyn's, and the logits' {name: gradient})."""
+    cfg = grd.cfg
+    tau = cfg.gumbel_tau
+    l_rew, g_rew, g_s2r, g_a2r = _reward_part(grd, traj_obs, traj_act, valid, returns, u_s2r, u_a2r, tau,
+                                              cfg.reward_loss_form)
+    l_dyn, g_dyn, g_s2s, g_a2s = _dynamics_part(grd, obs, act, next_obs, u_s2s, u_a2s, tau)
+    return l_rew, l_dyn, g_rew, g_dyn, {"s2r": g_s2r, "a2r": g_a2r, "s2s": g_s2s, "a2s": g_a2s}
+
+
+# episodes of varying length change the trajectories' padded length: dynamic shapes after one change
+MODEL_PART = CompiledPart(model_part, "GRD's model step", dynamic=None)
+
+
+def _uniforms(grd, valid: torch.Tensor) -> list[torch.Tensor]:
+    """The masks' uniforms, drawn as ``CausalStructure.sample`` draws them (logistic_noise)."""
+    per_step = grd.cfg.reward_mask_sampling == "step"
+    out = []
+    for name, logits in grd.causal.logits().items():
+        batch = tuple(valid.shape) if per_step and name in ("s2r", "a2r") else ()
+        out.append(torch.rand((*batch, *logits.shape[:-1]), dtype=logits.dtype).clamp_(1e-6, 1 - 1e-6))
+    return out
+
+
+def update(grd, traj, trans) -> dict[str, torch.Tensor]:
+    """One step of phi_rew, phi_dyn and phi_cau (``GRD.update_autograd``'s): the same metrics."""
+    u = _uniforms(grd, traj.valid)
+    with torch.no_grad():
+        l_rew, l_dyn, g_rew, g_dyn, g_logits = MODEL_PART(grd, grd, traj.obs, traj.act, traj.valid, traj.returns,
+                                                          trans.obs, trans.act, trans.next_obs, *u)
+    zero_grad(grd.opt)
+    logits = grd.causal.logits()
+    l_sp, m_sp = sparsity_loss(logits, grd.lambdas, grd.cfg.sparsity_form)
+    if torch.is_tensor(l_sp) and l_sp.requires_grad:
+        l_sp.backward()
+    with torch.no_grad():
+        for p, g in zip([*grd.reward_model.parameters(), *grd.dynamics.parameters()], [*g_rew, *g_dyn]):
+            p.grad = g
+        for name, p in logits.items():
+            p.grad = g_logits[name] if p.grad is None else p.grad.add_(g_logits[name])
+    adam_step(grd.opt)
+    return {"loss/rew": l_rew, "loss/dyn": l_dyn, **m_sp}

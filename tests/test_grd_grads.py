@@ -1,0 +1,123 @@
+"""GRD's generative model step with hand-written gradients (grd_viz.grd_grads, what
+``GRD.update`` runs) against the autograd reference ``GRD.update_autograd``: the same masks from
+the same seed, every parameter's gradient and every loss to float32 rounding, across the config's
+forms; over many steps the parameters stay with the reference; the compiled form tracks eager."""
+
+import copy
+
+import pytest
+import torch
+
+from grd_viz import grd_grads
+from grd_viz import redistribution as red_module
+from grd_viz.buffer import TrajectoryBatch, TransitionBatch
+from grd_viz.config import TrainConfig
+from grd_viz.redistribution import GRD
+
+D_S, D_A = 5, 2
+
+
+def _grd(seed=0, compile=False, **kw):
+    torch.manual_seed(seed)
+    cfg = TrainConfig(env="HalfCheetah-v5", hidden=32, compile=compile, **kw)
+    g = GRD(D_S, D_A, cfg)
+    with torch.no_grad():  # logits away from 0, so that masks differ between edges
+        for p in g.causal.parameters():
+            p.add_(torch.randn_like(p))
+        # the MDN's log stds: one component above the clamp's range, one below, one inside
+        g.dynamics.net[4].bias[2 * g.dynamics.k:] = torch.tensor([5.0, -8.0, 0.0])
+    return g
+
+
+def _batches(step, m=3, t=7, n=16):
+    gen = torch.Generator().manual_seed(step)
+    valid = torch.ones(m, t)
+    valid[1, 5:] = 0  # a shorter episode, zero-padded
+    traj = TrajectoryBatch(obs=torch.randn(m, t, D_S, generator=gen) * valid[..., None],
+                           act=torch.rand(m, t, D_A, generator=gen) * valid[..., None],
+                           next_obs=torch.randn(m, t, D_S, generator=gen), valid=valid,
+                           returns=torch.randn(m, generator=gen) * 5)
+    z = torch.zeros(n)
+    next_obs = torch.randn(n, D_S, generator=gen)
+    trans = TransitionBatch(obs=torch.randn(n, D_S, generator=gen), act=torch.rand(n, D_A, generator=gen),
+                            next_obs=next_obs, done=z, episode_return=z, delayed=z, dense=z)
+    return traj, trans
+
+
+def _grads(g):
+    return {k: p.grad.clone() for k, p in g.named_parameters() if p.grad is not None}
+
+
+def _close(a, b, what, rtol=2e-5):
+    scale = b.abs().max().clamp(min=1e-8)
+    assert ((a - b).abs().max() / scale) <= rtol, what
+
+
+@pytest.mark.parametrize("kw", [{}, {"reward_mask_sampling": "batch"}, {"reward_loss_form": "sum"},
+                                {"sparsity_form": "l1", "gumbel_tau": 0.5}])
+def test_hand_written_gradients_are_autograds(kw):
+    hand = _grd(**kw)
+    ref = copy.deepcopy(hand)
+    traj, trans = _batches(0)
+    torch.manual_seed(11)
+    m_hand = grd_grads.update(hand, traj, trans)
+    torch.manual_seed(11)
+    m_ref = ref.update_autograd(traj, trans)
+    g_hand, g_ref = _grads(hand), _grads(ref)
+    assert g_hand.keys() == g_ref.keys()
+    assert {"causal.s2r", "causal.a2s", "reward_model.net.0.weight", "dynamics.net.4.bias"} <= set(g_ref)
+    for k in g_ref:
+        _close(g_hand[k], g_ref[k], k)
+    assert m_hand.keys() == m_ref.keys()
+    for k in m_ref:
+        _close(m_hand[k], m_ref[k], k, rtol=1e-5)
+    for (k, a), b in zip(hand.state_dict().items(), ref.state_dict().values()):
+        _close(a, b, k, rtol=1e-5)
+
+
+def test_hand_written_steps_track_the_reference_and_update_dispatches(monkeypatch):
+    """Over many steps the hand-written form stays with autograd's. ``GRD.update`` runs it when
+    compiled; eagerly (``--no-compile``, or after a failed compile) it runs the autograd form,
+    the faster one without inductor."""
+    hand = _grd(2)
+    ref = copy.deepcopy(hand)
+    for step in range(25):
+        traj, trans = _batches(step)
+        torch.manual_seed(step)
+        grd_grads.update(hand, traj, trans)
+        torch.manual_seed(step)
+        ref.update_autograd(traj, trans)
+    for (k, a), b in zip(hand.state_dict().items(), ref.state_dict().values()):
+        _close(a, b, k, rtol=1e-3)
+    calls = []
+    monkeypatch.setattr(grd_grads, "update", lambda *a: calls.append(a) or {})
+    hand.compiled = True
+    hand.update(*_batches(0))
+    hand.compiled = False
+    hand.update(*_batches(0))
+    hand.compiled = True
+    monkeypatch.setattr(red_module, "HAND_GRADS", False)
+    hand.update(*_batches(0))
+    assert len(calls) == 1
+
+
+def test_compiled_model_step_is_the_eager_one():
+    from torch._dynamo.utils import counters
+
+    counters.clear()
+    comp = _grd(3, compile=True)
+    eager = copy.deepcopy(comp)
+    eager.compiled = False
+    for step in range(4):
+        # the second shape (a longer padded episode) recompiles once, with dynamic shapes
+        traj, trans = _batches(step, t=7 if step < 2 else 9)
+        torch.manual_seed(step)
+        m_c = comp.update(traj, trans)
+        torch.manual_seed(step)
+        m_e = eager.update(traj, trans)
+    assert comp.compiled, "the compiled path fell back to eager"
+    assert not counters["graph_break"], dict(counters["graph_break"])  # one graph, no Python in between
+    for (k, a), b in zip(comp.state_dict().items(), eager.state_dict().values()):
+        _close(a, b, k, rtol=1e-4)
+    for k in m_e:
+        _close(m_c[k], m_e[k], k, rtol=1e-4)
