@@ -7,7 +7,7 @@ and the rest is elementwise passes over (4000-4352, 256) activations (ReLU backw
 the masks, the mixture likelihood) and autograd's nodes around them. Written out as one pure
 function, :func:`model_part`, it runs through ``torch.compile`` (``TrainConfig.compile``), which
 fuses each ReLU backward with its bias sum and the likelihood's forward and backward into a few
-loops around the same GEMMs. L_sp (a few hundred logits) keeps autograd.
+loops around the same GEMMs. L_sp's gradient on the logits is written out too.
 
 What it computes, for the straight-through masks m = [l0 - l1 + noise > 0] (gradient: that of
 sigmoid((l0 - l1 + noise) / tau), :class:`grd_viz.causal._StraightThroughLogistic`):
@@ -28,12 +28,12 @@ import torch
 from .compiling import CompiledPart
 from .losses import sparsity_loss
 from .networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
-from .optim import adam_step, zero_grad
+from .optim import adam_step
 
 
 def _mask(logits: torch.Tensor, u: torch.Tensor, tau: float):
     """The hard sample from uniforms u (shape (*batch, *edges)) and its pre-threshold z."""
-    z = (torch.logit(u) + (logits[..., 0] - logits[..., 1])) / tau
+    z = (torch.logit(u.clamp(1e-6, 1 - 1e-6)) + (logits[..., 0] - logits[..., 1])) / tau  # logistic_noise's clamp
     return (z > 0).to(logits.dtype), z
 
 
@@ -140,14 +140,35 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     return loss, [g_w1, g_b1, g_w2, g_b2, g_w3, g_b3], g_s2s, g_a2s
 
 
+def _sparsity_grads(grd) -> dict[str, torch.Tensor]:
+    """L_sp's gradient on each logit tensor (``sparsity_loss``: lambda_1..5 on s->r, a->r,
+    off-diagonal s->s, diagonal s->s, a->s). Per edge with p = P(exists) = softmax(l)[0]: 'ce'
+    penalises -log P(absent), whose gradient is (p, -p); 'l1' penalises p, (p (1 - p), -p (1 - p))."""
+    lam = grd.lambdas
+    out = {}
+    for name, l in grd.causal.logits().items():
+        p = torch.softmax(l, dim=-1)[..., 0]
+        g = p if grd.cfg.sparsity_form == "ce" else p * (1 - p)
+        if name == "s2s":
+            eye = torch.eye(l.shape[0], dtype=l.dtype)
+            g = g * (lam[3] * eye + lam[2] * (1 - eye))
+        else:
+            g = g * lam[{"s2r": 0, "a2r": 1, "a2s": 4}[name]]
+        out[name] = torch.stack([g, -g], dim=-1)
+    return out
+
+
 def model_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s):
-    """(L_rew, L_dyn, phi_rew's gradients, phi_dyn's, and the logits' {name: gradient})."""
+    """(L_rew, L_dyn, L_sp's metrics, phi_rew's gradients, phi_dyn's, and the logits' {name: gradient})."""
     cfg = grd.cfg
     tau = cfg.gumbel_tau
     l_rew, g_rew, g_s2r, g_a2r = _reward_part(grd, traj_obs, traj_act, valid, returns, u_s2r, u_a2r, tau,
                                               cfg.reward_loss_form)
     l_dyn, g_dyn, g_s2s, g_a2s = _dynamics_part(grd, obs, act, next_obs, u_s2s, u_a2s, tau)
-    return l_rew, l_dyn, g_rew, g_dyn, {"s2r": g_s2r, "a2r": g_a2r, "s2s": g_s2s, "a2s": g_a2s}
+    _, m_sp = sparsity_loss(grd.causal.logits(), grd.lambdas, cfg.sparsity_form)
+    g_sp = _sparsity_grads(grd)
+    g_logits = {"s2r": g_s2r, "a2r": g_a2r, "s2s": g_s2s, "a2s": g_a2s}
+    return l_rew, l_dyn, m_sp, g_rew, g_dyn, {k: g + g_sp[k] for k, g in g_logits.items()}
 
 
 # episodes of varying length change the trajectories' padded length: dynamic shapes after one change
@@ -155,12 +176,13 @@ MODEL_PART = CompiledPart(model_part, "GRD's model step", dynamic=None)
 
 
 def _uniforms(grd, valid: torch.Tensor) -> list[torch.Tensor]:
-    """The masks' uniforms, drawn as ``CausalStructure.sample`` draws them (logistic_noise)."""
+    """The masks' uniforms, drawn in ``CausalStructure.sample``'s order and shapes (its
+    ``logistic_noise``; the clamp and the logit are in :func:`_mask`)."""
     per_step = grd.cfg.reward_mask_sampling == "step"
     out = []
     for name, logits in grd.causal.logits().items():
         batch = tuple(valid.shape) if per_step and name in ("s2r", "a2r") else ()
-        out.append(torch.rand((*batch, *logits.shape[:-1]), dtype=logits.dtype).clamp_(1e-6, 1 - 1e-6))
+        out.append(torch.rand((*batch, *logits.shape[:-1]), dtype=logits.dtype))  # clamped in _mask
     return out
 
 
@@ -168,17 +190,10 @@ def update(grd, traj, trans) -> dict[str, torch.Tensor]:
     """One step of phi_rew, phi_dyn and phi_cau (``GRD.update_autograd``'s): the same metrics."""
     u = _uniforms(grd, traj.valid)
     with torch.no_grad():
-        l_rew, l_dyn, g_rew, g_dyn, g_logits = MODEL_PART(grd, grd, traj.obs, traj.act, traj.valid, traj.returns,
-                                                          trans.obs, trans.act, trans.next_obs, *u)
-    zero_grad(grd.opt)
-    logits = grd.causal.logits()
-    l_sp, m_sp = sparsity_loss(logits, grd.lambdas, grd.cfg.sparsity_form)
-    if torch.is_tensor(l_sp) and l_sp.requires_grad:
-        l_sp.backward()
-    with torch.no_grad():
-        for p, g in zip([*grd.reward_model.parameters(), *grd.dynamics.parameters()], [*g_rew, *g_dyn]):
+        l_rew, l_dyn, m_sp, g_rew, g_dyn, g_logits = MODEL_PART(
+            grd, grd, traj.obs, traj.act, traj.valid, traj.returns, trans.obs, trans.act, trans.next_obs, *u)
+        params = [*grd.reward_model.parameters(), *grd.dynamics.parameters(), *grd.causal.logits().values()]
+        for p, g in zip(params, [*g_rew, *g_dyn, *g_logits.values()]):
             p.grad = g
-        for name, p in logits.items():
-            p.grad = g_logits[name] if p.grad is None else p.grad.add_(g_logits[name])
     adam_step(grd.opt)
     return {"loss/rew": l_rew, "loss/dyn": l_dyn, **m_sp}

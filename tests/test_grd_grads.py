@@ -53,8 +53,12 @@ def _close(a, b, what, rtol=2e-5):
     assert ((a - b).abs().max() / scale) <= rtol, what
 
 
+BIG_SPARSITY = (0.3, 0.2, 0.1, 0.05, 0.4)  # so that L_sp's share of the logits' gradient shows
+
+
 @pytest.mark.parametrize("kw", [{}, {"reward_mask_sampling": "batch"}, {"reward_loss_form": "sum"},
-                                {"sparsity_form": "l1", "gumbel_tau": 0.5}])
+                                {"sparsity_form": "l1", "gumbel_tau": 0.5}, {"sparsity": BIG_SPARSITY},
+                                {"sparsity": BIG_SPARSITY, "sparsity_form": "l1"}])
 def test_hand_written_gradients_are_autograds(kw):
     hand = _grd(**kw)
     ref = copy.deepcopy(hand)
