@@ -51,8 +51,7 @@ class Agent:
         traj = buffer.sample_trajectories(cfg.num_trajectories, rng) if self.redistributor.uses_trajectories else None
         trans = buffer.sample_transitions(cfg.batch_size, rng, self.redistributor.complete_transitions)
         metrics = self.redistributor.update(traj, trans)
-        self.refresh_policy_mask()
-        reward = self.redistributor.train_reward(trans)
+        self.policy_mask, reward = self.redistributor.policy_and_reward(trans)  # c^{s->pi} after the step
         metrics.update(self.sac.update(self.policy_obs(trans.obs), trans.act, reward,
                                        self.policy_obs(trans.next_obs), trans.done))
         metrics["reward/pred_mean"] = reward.mean()

@@ -11,9 +11,13 @@ the function itself fails eagerly too, so it is not hidden.
 from __future__ import annotations
 
 import sys
+import warnings
 from typing import Any, Callable
 
 import torch
+
+# inductor's own lowering calls a torch helper it has deprecated: not the user's to act on
+warnings.filterwarnings("ignore", message=r"`torch\._prims_common\.check` is deprecated", category=FutureWarning)
 
 
 class CompiledPart:

@@ -175,6 +175,15 @@ def model_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs, u_s2
 MODEL_PART = CompiledPart(model_part, "GRD's model step", dynamic=None)
 
 
+def policy_and_reward(grd, obs, act, next_obs):
+    """``GRD.policy_mask()`` and ``GRD.train_reward`` of the batch, after the step: ~40 small ops
+    eagerly, one graph compiled."""
+    return grd.policy_mask(), grd.reward(obs, act, next_obs)
+
+
+POLICY_AND_REWARD = CompiledPart(policy_and_reward, "GRD's model step")
+
+
 def _uniforms(grd, valid: torch.Tensor) -> list[torch.Tensor]:
     """The masks' uniforms, drawn in ``CausalStructure.sample``'s order and shapes (its
     ``logistic_noise``; the clamp and the logit are in :func:`_mask`)."""

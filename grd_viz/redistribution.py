@@ -6,6 +6,8 @@ and the loop does not change. Every subclass is built as ``cls(obs_dim, act_dim,
 
 - ``update(traj, trans)``: one gradient step of whatever it learns; returns its metrics.
 - ``train_reward(trans)``: the per-step reward SAC learns from, for a sampled batch.
+- ``policy_and_reward(trans)``: ``(policy_mask(), train_reward(trans))`` after an update, in one
+  call (GRD computes the two in one compiled graph).
 - ``reward(obs, act, next_obs)``: the redistributed reward r~ of a learned per-step model, for
   any states (eval, replay, drawing); None for a method that has no such model (IRCR, SAC).
 - ``policy_mask()``: which state dims SAC sees (c^{s->pi}), or None for the whole state.
@@ -61,6 +63,9 @@ class Redistributor(nn.Module):
 
     def policy_mask(self) -> torch.Tensor | None:
         return None
+
+    def policy_and_reward(self, trans: TransitionBatch) -> tuple[torch.Tensor | None, torch.Tensor]:
+        return self.policy_mask(), self.train_reward(trans)
 
     def masks(self) -> dict[str, dict[str, torch.Tensor]] | None:
         return None
@@ -127,6 +132,12 @@ class GRD(Redistributor):
             return None
         g = self.causal.greedy()
         return compact_state(g["s2r"], g["s2s"], self.cfg.policy_horizon)
+
+    @torch.no_grad()
+    def policy_and_reward(self, trans):
+        if self.compiled:
+            return grd_grads.POLICY_AND_REWARD(self, self, trans.obs, trans.act, trans.next_obs)
+        return self.policy_mask(), self.train_reward(trans)
 
     @torch.no_grad()
     def masks(self):

@@ -125,3 +125,18 @@ def test_compiled_model_step_is_the_eager_one():
         _close(a, b, k, rtol=1e-4)
     for k in m_e:
         _close(m_c[k], m_e[k], k, rtol=1e-4)
+
+
+def test_policy_mask_and_training_reward_in_one_compiled_call():
+    from torch._dynamo.utils import counters
+
+    counters.clear()
+    comp = _grd(4, compile=True)
+    traj, trans = _batches(0)
+    mask_c, reward_c = comp.policy_and_reward(trans)
+    comp.compiled = False
+    mask_e, reward_e = comp.policy_and_reward(trans)
+    assert torch.equal(mask_c, mask_e) and torch.equal(mask_e, comp.policy_mask())
+    assert torch.allclose(reward_c, reward_e, rtol=1e-5, atol=1e-6)
+    assert torch.allclose(reward_e, comp.train_reward(trans))
+    assert not counters["graph_break"], dict(counters["graph_break"])
