@@ -9,6 +9,8 @@ Layers (a newcomer's map):
 - ``grd_viz.redistribution`` the pluggable reward-redistribution step (GRD; baselines slot in here).
 - ``grd_viz.sac``           the SAC learner on redistributed reward and compact state.
 - ``grd_viz.sac_grads``     SAC's update with hand-written gradients (what ``SAC.update`` runs).
+- ``grd_viz.grd_grads``     GRD's model step with hand-written gradients (what a compiled ``GRD.update`` runs).
+- ``grd_viz.compiling``     torch.compile for those two, with a one-line fallback to eager.
 - ``grd_viz.optim``         one fused Adam step for several torch Adam optimizers.
 - ``grd_viz.buffer``        the trajectory replay buffer.
 - ``grd_viz.trainer``       Algorithm 1, top to bottom.

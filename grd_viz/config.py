@@ -141,9 +141,10 @@ class TrainConfig:
     threads: int = 0
     """torch intra-op threads; 0 leaves torch's default."""
     compile: bool = True
-    """Run SAC's update through torch.compile: its small elementwise ops fused into C++ loops, about
-    1.3x faster at 256-256 networks; ~10 s of compiling at the start (cached on disk after). If it
-    fails (no C++ compiler) the run says so and goes on eagerly. Same arithmetic up to float rounding."""
+    """Run SAC's update and GRD's model step (their hand-written gradients) through torch.compile:
+    the elementwise work fused into C++ loops around the same GEMMs, 1.1-1.3x faster here; 10-30 s
+    of compiling at the first update (cached on disk after). If it fails (no C++ compiler) the run
+    says so and goes on eagerly. The same arithmetic up to float rounding."""
 
     def __post_init__(self) -> None:
         if self.sparsity is not None:
