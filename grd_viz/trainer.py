@@ -261,6 +261,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
         on_event("start", {"kind": "start", "step": step, "spec": spec, "config": cfg, "run_dir": str(run_dir),
                            "resumed": resume is not None, "agent": agent})
     last_eval = history.eval_return[-1] if history.eval_return else float("nan")
+    updates_here = 0  # updates in this process (the first one compiles)
     try:
         with _graceful_stop():
             while step < cfg.steps:
@@ -286,7 +287,10 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
                     update_credit += cfg.updates_per_step
                     while update_credit >= 1.0:
                         update_credit -= 1.0
+                        if updates_here == 0 and cfg.compile and cfg.progress:
+                            bar.write("grd-viz: compiling the updates (torch.compile, 10-30 s once; --no-compile skips it)")
                         m = agent.update(buffer, rng)
+                        updates_here += 1
                         updates += 1
                         for k, v in m.items():
                             sums[k] = sums[k] + v if k in sums else v.clone()

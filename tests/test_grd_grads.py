@@ -140,3 +140,24 @@ def test_policy_mask_and_training_reward_in_one_compiled_call():
     assert torch.allclose(reward_c, reward_e, rtol=1e-5, atol=1e-6)
     assert torch.allclose(reward_e, comp.train_reward(trans))
     assert not counters["graph_break"], dict(counters["graph_break"])
+
+
+def test_a_failed_compile_is_said_once_and_the_autograd_form_goes_on(capsys, monkeypatch):
+    g = _grd(5, compile=True)
+
+    def fail(*a, **k):
+        raise RuntimeError("no C++ compiler")
+
+    monkeypatch.setattr(grd_grads.MODEL_PART, "_compiled", fail)
+    ref = copy.deepcopy(g)
+    ref.compiled = False
+    for step in range(2):
+        torch.manual_seed(step)
+        m = g.update(*_batches(step))
+        torch.manual_seed(step)
+        m_ref = ref.update_autograd(*_batches(step))
+    assert not g.compiled and m.keys() == m_ref.keys()
+    for (k, a), b in zip(g.state_dict().items(), ref.state_dict().values()):
+        _close(a, b, k, rtol=1e-4)
+    err = capsys.readouterr().err
+    assert err.count("torch.compile of GRD's model step failed (RuntimeError: no C++ compiler)") == 1
