@@ -48,7 +48,7 @@ def _mask_backward(g_mask: torch.Tensor, z: torch.Tensor, tau: float, edge_dims:
 
 
 def _linear_relu(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    return torch.relu(torch.addmm(b, x, w.t()))  # (mm, then the bias in the ReLU's loop: the same speed)
+    return torch.relu(torch.addmm(b, x, w.t()))  # mm with the bias added in the ReLU's loop: measured the same
 
 
 def _relu_back(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
