@@ -29,36 +29,55 @@ def mask_shapes(obs_dim: int, act_dim: int) -> dict[str, tuple[int, ...]]:
     return {"s2r": (obs_dim,), "a2r": (act_dim,), "s2s": (obs_dim, obs_dim), "a2s": (act_dim, obs_dim)}
 
 
+def st_forward(logits: torch.Tensor, noise: torch.Tensor, tau: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The hard sample ``[l0 - l1 + noise > 0]`` of logits (*edges, 2) and noise (*batch, *edges),
+    and z = (l0 - l1 + noise) / tau, which its backward needs."""
+    z = (noise + (logits[..., 0] - logits[..., 1])).div_(tau)
+    return (z > 0).to(logits.dtype), z
+
+
+def st_backward(grad: torch.Tensor, z: torch.Tensor, tau: float, batch_dims: int) -> torch.Tensor:
+    """The logits' gradient (*edges, 2) from the hard sample's ``grad``: that of the soft sample
+    sigmoid(z), summed over the ``batch_dims`` leading dims of independent samples."""
+    g = torch.ops.aten.sigmoid_backward(grad, torch.sigmoid(z))  # grad * s (1 - s)
+    if batch_dims:
+        g = g.sum(dim=tuple(range(batch_dims)))
+    g = g / tau
+    return torch.stack([g, -g], dim=-1)
+
+
 class _StraightThroughLogistic(torch.autograd.Function):
-    """hard = [l0 - l1 + noise > 0] forward; the soft sample's gradient backward.
+    """:func:`st_forward` forward, :func:`st_backward` backward.
 
     The composite ``hard + (soft - soft.detach())`` takes about ten elementwise passes over the
-    (M, T, d) per-step samples forward and as many backward (a fifth of the generative model's
-    step at HalfCheetah's sizes); this is two forward and three backward, with the same values
-    and gradients. Leading ``batch`` dims of ``noise`` beyond ``logits``' are independent samples
-    of the same edges: their gradients are summed onto the logits here.
+    (M, T, d) per-step samples forward and as many backward (~1.4 ms of the ~24 ms generative
+    model step at HalfCheetah's sizes); this is two forward and three backward, with the same
+    values and gradients. Leading ``batch`` dims of ``noise`` beyond ``logits``' are independent
+    samples of the same edges: their gradients are summed onto the logits here.
+    ``grd_viz.grd_grads`` calls the same two functions without autograd.
     """
 
     @staticmethod
     def forward(ctx, logits, noise, tau: float):
-        z = (noise + (logits[..., 0] - logits[..., 1])).div_(tau)
+        hard, z = st_forward(logits, noise, tau)
         ctx.save_for_backward(z)
         ctx.tau, ctx.batch = tau, noise.dim() - (logits.dim() - 1)
-        return (z > 0).to(logits.dtype)
+        return hard
 
     @staticmethod
     def backward(ctx, grad):
         (z,) = ctx.saved_tensors
-        g = torch.ops.aten.sigmoid_backward(grad, torch.sigmoid(z))  # grad * s (1 - s)
-        if ctx.batch:
-            g = g.sum(dim=tuple(range(ctx.batch)))
-        g = g / ctx.tau
-        return torch.stack([g, -g], dim=-1), None, None
+        return st_backward(grad, z, ctx.tau, ctx.batch), None, None
+
+
+def logistic_from_uniform(u: torch.Tensor) -> torch.Tensor:
+    """Logistic(0, 1) draws from Uniform(0, 1) ones (clamped away from 0 and 1)."""
+    return torch.logit(u.clamp(1e-6, 1 - 1e-6))
 
 
 def logistic_noise(shape: tuple[int, ...], dtype=torch.float32) -> torch.Tensor:
     """Logistic(0, 1) draws: the difference of two independent Gumbel(0, 1) draws."""
-    return torch.logit(torch.rand(shape, dtype=dtype).clamp_(1e-6, 1 - 1e-6))
+    return logistic_from_uniform(torch.rand(shape, dtype=dtype))
 
 
 def straight_through_gumbel(logits: torch.Tensor, tau: float, noise: torch.Tensor | None = None,

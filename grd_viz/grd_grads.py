@@ -10,7 +10,7 @@ fuses each ReLU backward with its bias sum and the likelihood's forward and back
 loops around the same GEMMs. L_sp's gradient on the logits is written out too.
 
 What it computes, for the straight-through masks m = [l0 - l1 + noise > 0] (gradient: that of
-sigmoid((l0 - l1 + noise) / tau), :class:`grd_viz.causal._StraightThroughLogistic`):
+sigmoid((l0 - l1 + noise) / tau); ``causal.st_forward`` / ``st_backward``, as the autograd path uses):
 
 - phi_rew on x = [c^{s->r} * s, c^{a->r} * a] per trajectory step; L_rew (``reward_loss``);
 - phi_dyn with its first layer folded per target (``MDNDynamics.forward``); L_dyn = -mean log p
@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import torch
 
+from .causal import logistic_from_uniform, st_backward, st_forward
 from .compiling import CompiledPart
 from .losses import sparsity_loss
 from .networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
@@ -32,19 +33,13 @@ from .optim import adam_step
 
 
 def _mask(logits: torch.Tensor, u: torch.Tensor, tau: float):
-    """The hard sample from uniforms u (shape (*batch, *edges)) and its pre-threshold z."""
-    z = (torch.logit(u.clamp(1e-6, 1 - 1e-6)) + (logits[..., 0] - logits[..., 1])) / tau  # logistic_noise's clamp
-    return (z > 0).to(logits.dtype), z
+    """The hard sample from uniforms u (shape (*batch, *edges)) and its z (``causal.st_forward``)."""
+    return st_forward(logits, logistic_from_uniform(u), tau)
 
 
 def _mask_backward(g_mask: torch.Tensor, z: torch.Tensor, tau: float, edge_dims: int) -> torch.Tensor:
     """The logits' gradient (*edges, 2) from the hard sample's (summed over the batch dims)."""
-    s = torch.sigmoid(z)
-    g = g_mask * s * (1 - s)
-    if g.dim() > edge_dims:
-        g = g.sum(dim=tuple(range(g.dim() - edge_dims)))
-    g = g / tau
-    return torch.stack([g, -g], dim=-1)
+    return st_backward(g_mask, z, tau, g_mask.dim() - edge_dims)
 
 
 def _linear_relu(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
