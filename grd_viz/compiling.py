@@ -34,14 +34,15 @@ class CompiledPart:
         return self._compiled
 
     def __call__(self, owner: Any, *args):
-        """``fn(*args)``, compiled while ``owner.compiled`` is true."""
+        """``fn(owner, *args)``, compiled while ``owner.compiled`` is true (the owner, a SAC or GRD
+        module, is the function's first argument)."""
         if getattr(owner, "compiled", False):
             try:
-                return self.compiled()(*args)
+                return self.compiled()(owner, *args)
             except Exception as e:  # noqa: BLE001 - inductor raises many kinds; eager below re-raises real bugs
                 owner.compiled = False
                 text = str(e).strip()
                 first = text.splitlines()[0][:160] if text else ""
                 print(f"grd-viz: torch.compile of {self.what} failed ({type(e).__name__}: {first}); "
                       "running it eagerly (--no-compile skips the attempt)", file=sys.stderr)
-        return self.fn(*args)
+        return self.fn(owner, *args)

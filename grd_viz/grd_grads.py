@@ -195,7 +195,7 @@ def update(grd, traj, trans) -> dict[str, torch.Tensor]:
     u = _uniforms(grd, traj.valid)
     with torch.no_grad():
         l_rew, l_dyn, m_sp, g_rew, g_dyn, g_logits = MODEL_PART(
-            grd, grd, traj.obs, traj.act, traj.valid, traj.returns, trans.obs, trans.act, trans.next_obs, *u)
+            grd, traj.obs, traj.act, traj.valid, traj.returns, trans.obs, trans.act, trans.next_obs, *u)
         params = [*grd.reward_model.parameters(), *grd.dynamics.parameters(), *grd.causal.logits().values()]
         for p, g in zip(params, [*g_rew, *g_dyn, *g_logits.values()]):
             p.grad = g

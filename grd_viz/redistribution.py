@@ -136,8 +136,8 @@ class GRD(Redistributor):
     @torch.no_grad()
     def policy_and_reward(self, trans):
         if self.compiled:
-            return grd_grads.POLICY_AND_REWARD(self, self, trans.obs, trans.act, trans.next_obs)
-        return self.policy_mask(), self.train_reward(trans)
+            return grd_grads.POLICY_AND_REWARD(self, trans.obs, trans.act, trans.next_obs)
+        return super().policy_and_reward(trans)
 
     @torch.no_grad()
     def masks(self):

@@ -158,12 +158,12 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     ``SAC.update_autograd``. Compiled while ``sac.compiled`` is true."""
     n, d_a = obs.shape[0], sac.actor.scale.shape[-1]
     eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)], dim=0)  # s' first, as the reference draws
-    grads, l_q, q_mean, alpha, keep = CRITIC_PART(sac, sac, obs, act, reward, next_obs, done, eps)
+    grads, l_q, q_mean, alpha, keep = CRITIC_PART(sac, obs, act, reward, next_obs, done, eps)
     for p, g in zip(sac.critic.parameters(), grads):
         p.grad = g
     adam_step(sac.opt_critic)
 
-    grads, g_alpha, l_pi, l_a, entropy = ACTOR_PART(sac, sac, obs, alpha, keep)
+    grads, g_alpha, l_pi, l_a, entropy = ACTOR_PART(sac, obs, alpha, keep)
     for p, g in zip(sac.actor.parameters(), grads):
         p.grad = g
     sac.log_alpha.grad = g_alpha
