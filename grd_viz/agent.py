@@ -46,15 +46,16 @@ class Agent:
 
     # ------------------------------------------------------------------ learning
     def update(self, buffer: ReplayBuffer, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        """One iteration of Algorithm 1's inner loop: the generative model, then SAC on r~."""
+        """One iteration of Algorithm 1's inner loop: the SAC batch's compact state and r~ from the
+        generative model as sampled (lines 149-151), its update (152-154), then SAC (155)."""
         cfg = self.cfg
         traj = buffer.sample_trajectories(cfg.num_trajectories, rng) if self.redistributor.uses_trajectories else None
         trans = buffer.sample_transitions(cfg.batch_size, rng, self.redistributor.complete_transitions)
-        metrics = self.redistributor.update(traj, trans)
-        self.policy_mask, reward = self.redistributor.policy_and_reward(trans)  # c^{s->pi} after the step
-        metrics.update(self.sac.update(self.policy_obs(trans.obs), trans.act, reward,
-                                       self.policy_obs(trans.next_obs), trans.done))
+        metrics, mask, reward = self.redistributor.step(traj, trans)
+        masked = (lambda x: x) if mask is None else (lambda x: x * mask)  # noqa: E731
+        metrics.update(self.sac.update(masked(trans.obs), trans.act, reward, masked(trans.next_obs), trans.done))
         metrics["reward/pred_mean"] = reward.mean()
+        self.refresh_policy_mask()  # acting and checkpoints: c^{s->pi} of the model as it is now
         return metrics
 
     # ------------------------------------------------------------------ state

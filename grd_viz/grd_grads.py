@@ -43,7 +43,10 @@ def _mask_backward(g_mask: torch.Tensor, z: torch.Tensor, tau: float, edge_dims:
 
 
 def _linear_relu(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    return torch.relu(torch.addmm(b, x, w.t()))  # mm with the bias added in the ReLU's loop: measured the same
+    """relu(x w^T + b), the bias added in the ReLU's loop. Written ``- (-b)`` because inductor turns
+    ``mm + b`` back into ``addmm``, which first copies the bias over the whole output (0.25 ms for
+    phi_rew's first layer here, more than its GEMM); the result is the same to the bit."""
+    return torch.relu(torch.mm(x, w.t()) - (-b))
 
 
 def _relu_back(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -76,7 +79,7 @@ def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str)
     g2 = _relu_back(g_pred[:, None] * w3, h2)
     g_w2, g_b2 = torch.mm(g2.t(), h1), g2.sum(0)
     g1 = _relu_back(torch.mm(g2, w2), h1)
-    g_w1, g_b1 = torch.mm(g1.t(), x), g1.sum(0)
+    g_w1, g_b1 = torch.mm(x.t(), g1).t().contiguous(), g1.sum(0)  # (x^T g)^T: 1.9x faster than g^T x here
     g_x = torch.mm(g1, w1).view(m, t_len, -1)
     g_ms, g_ma = g_x[..., :d_s] * obs, g_x[..., d_s:] * act
     if zs.dim() == 1:  # one mask for the whole batch ('batch' sampling)
@@ -99,7 +102,8 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     ws_t, wa_t = w_s.t(), w_a.t()                                     # (d_s, H), (d_a, H)
     wf = torch.cat([s2s[:, :, None] * ws_t[:, None, :], a2s[:, :, None] * wa_t[:, None, :]], dim=0)
     xin = torch.cat([obs, act], dim=-1)
-    h1 = _linear_relu(xin, wf.reshape(d_s + d_a, -1).t(), (w_e.t() + b1).reshape(-1))  # (N, d_s H)
+    # addmm here: with the bias in the ReLU's loop inductor recomputes the folded weight beside it
+    h1 = torch.relu(torch.addmm((w_e.t() + b1).reshape(-1), xin, wf.reshape(d_s + d_a, -1)))  # (N, d_s H)
     h1r = h1.view(n * d_s, -1)
     h2 = _linear_relu(h1r, w2, b2)
     out = torch.addmm(b3, h2, w3.t()).view(n, d_s, 3 * k)
@@ -170,13 +174,16 @@ def model_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs, u_s2
 MODEL_PART = CompiledPart(model_part, "GRD's model step", dynamic=None)
 
 
-def policy_and_reward(grd, obs, act, next_obs):
-    """``GRD.policy_mask()`` and ``GRD.train_reward`` of the batch, after the step: ~40 small ops
-    eagerly, one graph compiled."""
-    return grd.policy_mask(), grd.reward(obs, act, next_obs)
+def step_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s):
+    """``(policy mask, reward, *model_part)``: the SAC batch's c^{s->pi} and r~ from the model
+    before the step (Algorithm 1, lines 149-151), then the step's losses and gradients, in one
+    graph (the two small forwards cost ~0.4 ms more as a graph of their own)."""
+    mask, reward = grd.policy_mask(), grd.reward(obs, act, next_obs)
+    return (mask, reward, *model_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs,
+                                      u_s2r, u_a2r, u_s2s, u_a2s))
 
 
-POLICY_AND_REWARD = CompiledPart(policy_and_reward, "GRD's model step")
+STEP_PART = CompiledPart(step_part, "GRD's model step", dynamic=None)
 
 
 def _uniforms(grd, valid: torch.Tensor) -> list[torch.Tensor]:
@@ -190,14 +197,32 @@ def _uniforms(grd, valid: torch.Tensor) -> list[torch.Tensor]:
     return out
 
 
-def update(grd, traj, trans) -> dict[str, torch.Tensor]:
-    """One step of phi_rew, phi_dyn and phi_cau (``GRD.update_autograd``'s): the same metrics."""
-    u = _uniforms(grd, traj.valid)
+def _args(grd, traj, trans) -> tuple:
+    return (grd, traj.obs, traj.act, traj.valid, traj.returns, trans.obs, trans.act, trans.next_obs,
+            *_uniforms(grd, traj.valid))
+
+
+def _apply(grd, out) -> dict[str, torch.Tensor]:
+    """Set the gradients of ``model_part``'s output, take the Adam step; the step's metrics."""
+    l_rew, l_dyn, m_sp, g_rew, g_dyn, g_logits = out
     with torch.no_grad():
-        l_rew, l_dyn, m_sp, g_rew, g_dyn, g_logits = MODEL_PART(
-            grd, traj.obs, traj.act, traj.valid, traj.returns, trans.obs, trans.act, trans.next_obs, *u)
         params = [*grd.reward_model.parameters(), *grd.dynamics.parameters(), *grd.causal.logits().values()]
         for p, g in zip(params, [*g_rew, *g_dyn, *g_logits.values()]):
             p.grad = g
     adam_step(grd.opt)
     return {"loss/rew": l_rew, "loss/dyn": l_dyn, **m_sp}
+
+
+def update(grd, traj, trans) -> dict[str, torch.Tensor]:
+    """One step of phi_rew, phi_dyn and phi_cau (``GRD.update_autograd``'s): the same metrics."""
+    with torch.no_grad():
+        out = MODEL_PART(*_args(grd, traj, trans))
+    return _apply(grd, out)
+
+
+def step(grd, traj, trans):
+    """``Redistributor.step``: ``(update's metrics, policy mask, reward)``, the mask and reward
+    from the model before the step, all in one compiled call."""
+    with torch.no_grad():
+        mask, reward, *out = STEP_PART(*_args(grd, traj, trans))
+    return _apply(grd, out), mask, reward

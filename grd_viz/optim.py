@@ -42,12 +42,15 @@ def adam_step(*optimizers: torch.optim.Optimizer) -> None:
                     continue
                 if p.grad.is_sparse or p.device.type != "cpu" or p.dtype != torch.float32:
                     raise ValueError("adam_step: dense float32 CPU parameters only")
+                grad = p.grad
+                if grad.stride() != p.stride():  # the fused kernel walks memory in p's layout (a
+                    grad = torch.empty_like(p).copy_(grad)  # transposed grad is silently misread)
                 state = opt.state[p]
                 if not state:  # as Adam initialises it (fused: a float32 step counter)
                     state["step"] = torch.tensor(0.0, dtype=torch.float32)
                     state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
                     state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                for lst, t in zip(lists, (p, p.grad, state["exp_avg"], state["exp_avg_sq"], state["step"])):
+                for lst, t in zip(lists, (p, grad, state["exp_avg"], state["exp_avg_sq"], state["step"])):
                     lst.append(t)
     for (lr, beta1, beta2, eps), (params, grads, exp_avgs, exp_avg_sqs, steps) in groups.items():
         if not params:

@@ -4,10 +4,12 @@ A :class:`Redistributor` turns delayed returns into a per-step reward for SAC. T
 only ever calls the methods below, so a baseline is a subclass registered in :data:`CLASSES`,
 and the loop does not change. Every subclass is built as ``cls(obs_dim, act_dim, cfg)``.
 
+- ``step(traj, trans)``: one iteration of Algorithm 1's model part, ``(metrics, policy_mask,
+  reward)``: the SAC batch's compact-state mask and per-step reward from the model as it is
+  (lines 149-151), then ``update`` (lines 152-154). GRD runs the two in one compiled graph.
 - ``update(traj, trans)``: one gradient step of whatever it learns; returns its metrics.
 - ``train_reward(trans)``: the per-step reward SAC learns from, for a sampled batch.
-- ``policy_and_reward(trans)``: ``(policy_mask(), train_reward(trans))`` after an update, in one
-  call (GRD computes the two in one compiled graph).
+- ``policy_and_reward(trans)``: ``(policy_mask(), train_reward(trans))``.
 - ``reward(obs, act, next_obs)``: the redistributed reward r~ of a learned per-step model, for
   any states (eval, replay, drawing); None for a method that has no such model (IRCR, SAC).
 - ``policy_mask()``: which state dims SAC sees (c^{s->pi}), or None for the whole state.
@@ -47,6 +49,12 @@ class Redistributor(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, cfg: TrainConfig):
         super().__init__()
         self.cfg = cfg
+
+    def step(self, traj: TrajectoryBatch | None, trans: TransitionBatch):
+        """``(update's metrics, policy_mask, reward)``, the mask and reward computed before the update
+        as Algorithm 1 orders it: SAC learns this iteration from the model it sampled with."""
+        mask, reward = self.policy_and_reward(trans)
+        return self.update(traj, trans), mask, reward
 
     def update(self, traj: TrajectoryBatch | None, trans: TransitionBatch) -> dict[str, torch.Tensor]:
         raise NotImplementedError
@@ -133,11 +141,11 @@ class GRD(Redistributor):
         g = self.causal.greedy()
         return compact_state(g["s2r"], g["s2s"], self.cfg.policy_horizon)
 
-    @torch.no_grad()
-    def policy_and_reward(self, trans):
-        if self.compiled:
-            return grd_grads.POLICY_AND_REWARD(self, trans.obs, trans.act, trans.next_obs)
-        return super().policy_and_reward(trans)
+    def step(self, traj, trans):
+        """Compiled: the mask, the reward and the model step in one graph (``grd_grads.step``)."""
+        if HAND_GRADS and self.compiled:
+            return grd_grads.step(self, traj, trans)
+        return super().step(traj, trans)
 
     @torch.no_grad()
     def masks(self):

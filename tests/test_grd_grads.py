@@ -127,19 +127,30 @@ def test_compiled_model_step_is_the_eager_one():
         _close(m_c[k], m_e[k], k, rtol=1e-4)
 
 
-def test_policy_mask_and_training_reward_in_one_compiled_call():
+def test_step_takes_the_mask_and_reward_before_the_update_in_one_compiled_graph():
+    """``GRD.step``: c^{s->pi} and r~ of the SAC batch from the model as sampled (Algorithm 1,
+    lines 149-151), then the update; compiled, all of it is one graph."""
     from torch._dynamo.utils import counters
 
     counters.clear()
     comp = _grd(4, compile=True)
+    eager = copy.deepcopy(comp)
+    eager.compiled = False
     traj, trans = _batches(0)
-    mask_c, reward_c = comp.policy_and_reward(trans)
-    comp.compiled = False
-    mask_e, reward_e = comp.policy_and_reward(trans)
-    assert torch.equal(mask_c, mask_e) and torch.equal(mask_e, comp.policy_mask())
-    assert torch.allclose(reward_c, reward_e, rtol=1e-5, atol=1e-6)
-    assert torch.allclose(reward_e, comp.train_reward(trans))
-    assert not counters["graph_break"], dict(counters["graph_break"])
+    mask_before, reward_before = eager.policy_and_reward(trans)
+    torch.manual_seed(0)
+    m_c, mask_c, reward_c = comp.step(traj, trans)
+    torch.manual_seed(0)
+    m_e, mask_e, reward_e = eager.step(traj, trans)
+    assert comp.compiled and not counters["graph_break"], dict(counters["graph_break"])
+    assert torch.equal(mask_c, mask_before) and torch.equal(mask_e, mask_before)
+    assert torch.equal(reward_e, reward_before)
+    assert torch.allclose(reward_c, reward_before, rtol=1e-5, atol=1e-6)
+    for (k, a), b in zip(comp.state_dict().items(), eager.state_dict().values()):
+        _close(a, b, k, rtol=1e-4)
+    for k in m_e:
+        _close(m_c[k], m_e[k], k, rtol=1e-4)
+    assert not torch.allclose(comp.train_reward(trans), reward_before)  # the step came after
 
 
 def test_a_failed_compile_is_said_once_and_the_autograd_form_goes_on(capsys, monkeypatch):

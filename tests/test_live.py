@@ -45,7 +45,10 @@ def test_rerun_save_holds_losses_evals_figure_a1_and_edge_probabilities(tmp_path
     for key, field in (("return", "eval_return"), ("reward_corr", "reward_corr"), ("reward_mse", "reward_mse")):
         pts = scalar_series(ents[f"/eval/{key}"])
         assert [s for s, _ in pts] == [200, 400, 600]
-        assert [v for _, v in pts] == pytest.approx([e[field] for e in evals])
+        # an undefined value (corr of a constant r~, as when every reward edge is off) is null in
+        # the jsonl and NaN in Rerun
+        expect = [float("nan") if e[field] is None else e[field] for e in evals]
+        assert [v for _, v in pts] == pytest.approx(expect, nan_ok=True)
     # Figure A1 of each evaluation, on its own entity, equal to the jsonl curves
     for e in evals:
         for name in ("grounded", "redistributed"):

@@ -74,3 +74,19 @@ def test_an_optimizer_it_cannot_stand_in_for_takes_its_own_step():
         o.step()
     _same(nets, opts, copies, ref)
     assert "max_exp_avg_sq" in opts[0].state[next(nets[0].parameters())]
+
+
+def test_a_gradient_in_another_layout_than_its_parameter_is_read_by_index():
+    """torch's fused kernel walks a gradient's memory in its parameter's layout: a transposed
+    gradient view would be misread (torch.optim.Adam(fused=True).step() misreads it too)."""
+    torch.manual_seed(0)
+    p, q = torch.nn.Parameter(torch.randn(6, 4)), torch.nn.Parameter(torch.zeros(6, 4))
+    with torch.no_grad():
+        q.copy_(p)
+    o_p, o_q = torch.optim.Adam([p], fused=True), torch.optim.Adam([q], fused=True)
+    for step in range(3):
+        g = torch.randn(4, 6)
+        p.grad, q.grad = g.t(), g.t().contiguous()  # the same values, two layouts
+        adam_step(o_p)
+        adam_step(o_q)
+    assert torch.equal(p, q)
