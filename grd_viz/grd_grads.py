@@ -44,8 +44,8 @@ def _mask_backward(g_mask: torch.Tensor, z: torch.Tensor, tau: float, edge_dims:
 
 def _linear_relu(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """relu(x w^T + b), the bias added in the ReLU's loop. Written ``- (-b)`` because inductor turns
-    ``mm + b`` back into ``addmm``, which first copies the bias over the whole output (0.25 ms for
-    phi_rew's first layer here, more than its GEMM); the result is the same to the bit."""
+    ``mm + b`` back into ``addmm``, which first copies the bias over the whole output (~0.25 ms a
+    layer of 4000 x 256 here); the result is the same to the bit."""
     return torch.relu(torch.mm(x, w.t()) - (-b))
 
 
@@ -61,8 +61,12 @@ def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str)
     d_s = obs.shape[-1]
     ms, zs = _mask(causal.s2r, u_s, tau)
     ma, za = _mask(causal.a2r, u_a, tau)
-    x = torch.cat([obs * ms, act * ma], dim=-1).reshape(m * t_len, -1)
-    h1 = _linear_relu(x, w1, b1)
+    # the first layer's bias as a last input column of ones, [x, 1] [w1, b1]^T: nothing adds it
+    # forward (inductor's addmm first copies a bias over the whole output) and the weight
+    # gradient's GEMM gives its gradient (no sum over the rows); 4% of the model step
+    ones = torch.ones_like(valid)[..., None]
+    x = torch.cat([obs * ms, act * ma, ones], dim=-1).reshape(m * t_len, -1)
+    h1 = torch.relu(torch.mm(x, torch.cat([w1, b1[:, None]], dim=1).t()))
     h2 = _linear_relu(h1, w2, b2)
     pred = (torch.mv(h2, w3[0]) + b3).view(m, t_len)
 
@@ -79,7 +83,8 @@ def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str)
     g2 = _relu_back(g_pred[:, None] * w3, h2)
     g_w2, g_b2 = torch.mm(g2.t(), h1), g2.sum(0)
     g1 = _relu_back(torch.mm(g2, w2), h1)
-    g_w1, g_b1 = torch.mm(x.t(), g1).t().contiguous(), g1.sum(0)  # (x^T g)^T: 1.9x faster than g^T x here
+    g_w1b = torch.mm(x.t(), g1).t()                                  # (x^T g)^T: 1.9x faster than g^T x here
+    g_w1, g_b1 = g_w1b[:, :-1].contiguous(), g_w1b[:, -1].contiguous()
     g_x = torch.mm(g1, w1).view(m, t_len, -1)
     g_ms, g_ma = g_x[..., :d_s] * obs, g_x[..., d_s:] * act
     if zs.dim() == 1:  # one mask for the whole batch ('batch' sampling)
@@ -101,9 +106,10 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     w_s, w_a, w_e = w1.split([d_s, d_a, d_s], dim=1)
     ws_t, wa_t = w_s.t(), w_a.t()                                     # (d_s, H), (d_a, H)
     wf = torch.cat([s2s[:, :, None] * ws_t[:, None, :], a2s[:, :, None] * wa_t[:, None, :]], dim=0)
-    xin = torch.cat([obs, act], dim=-1)
-    # addmm here: with the bias in the ReLU's loop inductor recomputes the folded weight beside it
-    h1 = torch.relu(torch.addmm((w_e.t() + b1).reshape(-1), xin, wf.reshape(d_s + d_a, -1)))  # (N, d_s H)
+    # the per-target bias as the folded weight's last row against a column of ones, as in phi_rew
+    xin = torch.cat([obs, act, torch.ones_like(obs[:, :1])], dim=-1)
+    wfb = torch.cat([wf.reshape(d_s + d_a, -1), (w_e.t() + b1).reshape(1, -1)], dim=0)
+    h1 = torch.relu(torch.mm(xin, wfb))                               # (N, d_s H)
     h1r = h1.view(n * d_s, -1)
     h2 = _linear_relu(h1r, w2, b2)
     out = torch.addmm(b3, h2, w3.t()).view(n, d_s, 3 * k)
@@ -128,8 +134,9 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     g2 = _relu_back(torch.mm(g_out, w3), h2)
     g_w2, g_b2 = torch.mm(g2.t(), h1r), g2.sum(0)
     g1 = _relu_back(torch.mm(g2, w2), h1r).view(n, -1)               # (N, d_s H)
-    g_wf = torch.mm(xin.t(), g1).view(d_s + d_a, d_s, -1)             # (source, target, H)
-    g_bias = g1.sum(0).view(d_s, -1)                                  # (target, H)
+    g_wfb = torch.mm(xin.t(), g1)
+    g_wf = g_wfb[:-1].view(d_s + d_a, d_s, -1)                         # (source, target, H)
+    g_bias = g_wfb[-1].view(d_s, -1)                                  # (target, H)
     g_ws_t = (s2s[:, :, None] * g_wf[:d_s]).sum(1)
     g_wa_t = (a2s[:, :, None] * g_wf[d_s:]).sum(1)
     g_w1 = torch.cat([g_ws_t.t(), g_wa_t.t(), g_bias.t()], dim=1)
