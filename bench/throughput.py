@@ -99,6 +99,29 @@ def floor_rounds(updates: dict, rounds: int, per_round: int) -> dict:
             for k, (t, r, q) in rec.items()}
 
 
+def paired_ratios(update, flops: float, pairs: int, n: int = 1024) -> dict:
+    """The update against the floor, pair by pair: the GEMM rate (the better of two back-to-back
+    n^3 GEMMs, ~14 ms) sampled right before each call. On this shared VM the machine's speed
+    decorrelates within a few calls (an update's time correlates with the rate sampled just
+    before it at ~0.5, with one sampled a round earlier at ~0.1), so a fine pairing tracks the
+    drift that the rounds of :func:`floor_rounds` average over. Median and quartiles of the ratios."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    torch.mm(a, b)
+    ratios, times = [], []
+    for _ in range(pairs):
+        gemm = []
+        for _ in range(2):
+            t = time.perf_counter()
+            torch.mm(a, b)
+            gemm.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        update()
+        dt = time.perf_counter() - t
+        times.append(dt), ratios.append(dt * (2 * n ** 3 / min(gemm)) / flops)
+    q1, med, q3 = np.percentile(ratios, [25, 50, 75])
+    return {"ratio": float(med), "q1": float(q1), "q3": float(q3), "update_s": float(np.median(times)), "pairs": pairs}
+
+
 def count_flops(fn, agent: Agent) -> float:
     """FLOPs of ``fn`` (forward + backward), counted on the plain eager PyTorch path: torch's counter
     sees neither the fused oneDNN Linear+ReLU calls nor inside compiled code, which compute the
@@ -169,12 +192,15 @@ def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
     traj = buf.sample_trajectories(cfg.num_trajectories, rng)
     trans = buf.sample_transitions(cfg.batch_size, rng)
     model_flops = count_flops(lambda: red.update(traj, trans), agent)
+    for _ in range(2):  # its own compiled graph (the full update's also holds c^{s->pi} and r~): compile it here
+        red.update(traj, trans)
     fl = floor_rounds({"full": (lambda: agent.update(buf, rng), flops),
                        "model": (lambda: red.update(traj, trans), model_flops)}, rounds, 10)
     full, model = fl["full"], fl["model"]
+    paired = paired_ratios(lambda: agent.update(buf, rng), flops, 15 * rounds)
     forms = forms_side_by_side(agent, lambda: agent.update(buf, rng), rounds)
     return {"sps": sps, "sac_sps": sac_sps, "flops": flops, "model_flops": model_flops, "full": full,
-            "model": model, "forms": forms}
+            "model": model, "forms": forms, "paired": paired}
 
 
 def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int) -> float:
@@ -270,6 +296,10 @@ def report_floor(g: dict) -> None:
         print(f"{name + ':':25s} {fl / 1e9:6.3f} GFLOP (fwd + bwd), {m['update_s'] * 1e3:6.2f} ms, "
               f"GEMM rate {m['rate'] / 1e9:5.1f} GFLOP/s -> floor {fl / m['rate'] * 1e3:5.2f} ms, "
               f"ratio to floor {m['ratio']:.2f}x (rounds {m['ratio_min']:.2f}-{m['ratio_max']:.2f}; target <= 2x)")
+    p = g["paired"]
+    print(f"GRD full update, paired:   median {p['update_s'] * 1e3:6.2f} ms, ratio to floor {p['ratio']:.2f}x "
+          f"(quartiles {p['q1']:.2f}-{p['q3']:.2f}) over {p['pairs']} updates, each right after its own "
+          f"GEMM-rate sample (target <= 2x)")
 
 
 def main() -> None:
