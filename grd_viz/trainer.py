@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import signal
+import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -147,20 +148,39 @@ def evaluate(agent: Agent, env, episodes: int, seed: int) -> dict[str, Any]:
     return out
 
 
+class _StopRequest:
+    """Ctrl-C (SIGINT) and SIGTERM ask the training loop to stop at the end of the current step,
+    which then writes the checkpoint of a whole step. The handler raises nothing the first time:
+    a KeyboardInterrupt raised wherever the main thread happens to be can land in code that
+    swallows it (a finaliser, a library's broad except), and the run would go on as if the signal
+    never came. A second signal raises at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("grd-viz: stopping after this step (Ctrl-C again to stop at once)", file=sys.stderr, flush=True)
+
+
 @contextmanager
 def _graceful_stop():
-    """Turn SIGTERM into KeyboardInterrupt so a killed run writes its checkpoint too."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt
+    """Install a :class:`_StopRequest` for SIGINT and SIGTERM while training (main thread only:
+    elsewhere the signals keep their handlers and ``stop.requested`` stays False)."""
+    stop = _StopRequest()
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[sig] = signal.signal(sig, stop)
+        except ValueError:  # not the main thread
+            break
     try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        old = None
-    try:
-        yield
+        yield stop
     finally:
-        if old is not None:
-            signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def _seed_everything(seed: int) -> None:
@@ -263,7 +283,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
     last_eval = history.eval_return[-1] if history.eval_return else float("nan")
     updates_here = 0  # updates in this process (the first one compiles)
     try:
-        with _graceful_stop():
+        with _graceful_stop() as stop:
             while step < cfg.steps:
                 # ---- collect one step (uniform random during warm-up / refill)
                 if step < refill_until:
@@ -326,6 +346,8 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
                 if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                     write_checkpoint()
                 bar.update(1)
+                if stop.requested:
+                    raise KeyboardInterrupt
     except KeyboardInterrupt:
         bar.close()
         write_checkpoint()

@@ -1,4 +1,5 @@
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -72,7 +73,14 @@ def test_ctrl_c_writes_checkpoint_and_exits_cleanly(tmp_path):
         time.sleep(0.5)
     assert "loss/rew" in metrics.read_text(), "training never reached its first logging interval"
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    try:
+        _, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:  # say where it was, then fail
+        spy = shutil.which("py-spy")
+        where = subprocess.run([spy, "dump", "--pid", str(proc.pid)], capture_output=True, text=True).stdout if spy else ""
+        proc.kill()
+        _, err = proc.communicate()
+        pytest.fail(f"still running 120 s after SIGINT\nstderr: {err[-3000:]}\n{where}")
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "checkpoint written" in err
     info = run("info", str(out / "checkpoint.pt"), "--json")

@@ -1,4 +1,6 @@
 import json
+import os
+import signal
 
 import pytest
 import torch
@@ -89,3 +91,22 @@ def test_interrupt_writes_a_final_checkpoint(tmp_path):
     # and the run resumes from there
     ck2 = load_checkpoint(train(tiny_config(tmp_path, steps=400), resume=e.value.path))
     assert ck2.step == 400
+
+
+def test_a_signal_stops_the_run_at_the_end_of_its_step(tmp_path, capsys):
+    """SIGINT (Ctrl-C) or SIGTERM sets a flag: the step in flight finishes, then the checkpoint of
+    that whole step is written. Nothing is raised inside the step, where library code could
+    swallow a KeyboardInterrupt and let the run go on."""
+    sent = []
+
+    def signal_at_250(kind, record):
+        if record["step"] == 250 and kind == "episode" and not sent:
+            sent.append(kind)
+            os.kill(os.getpid(), signal.SIGINT)  # handled at the next bytecode: the step goes on
+
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(Interrupted) as e:
+        train(tiny_config(tmp_path, steps=400, log_every=50), on_event=signal_at_250)
+    assert load_checkpoint(e.value.path).step == 250
+    assert "stopping after this step" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGINT) is before  # restored
