@@ -184,7 +184,7 @@ MODEL_PART = CompiledPart(model_part, "GRD's model step", dynamic=None)
 def step_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s):
     """``(policy mask, reward, *model_part)``: the SAC batch's c^{s->pi} and r~ from the model
     before the step (Algorithm 1, lines 149-151), then the step's losses and gradients, in one
-    graph (the two small forwards cost ~0.4 ms more as a graph of their own)."""
+    graph: one compiled call fewer than the two small forwards as a graph of their own."""
     mask, reward = grd.policy_mask(), grd.reward(obs, act, next_obs)
     return (mask, reward, *model_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs,
                                       u_s2r, u_a2r, u_s2s, u_a2s))
