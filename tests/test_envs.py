@@ -101,3 +101,28 @@ def test_space_mismatch_names_both():
     env = make_env(SYN)
     with pytest.raises(GrdVizError, match="17 observation / 6 action.*6 / 3"):
         check_spaces(env, 17, 6, "HalfCheetah-v5", "ckpt.pt")
+
+
+def test_mujoco_warnings_go_through_python_warnings_and_leave_no_log_file(tmp_path, monkeypatch, capsys):
+    """MuJoCo's C warnings (gymnasium's HalfCheetah XML sets an attribute MuJoCo 4 deprecates) come
+    as MujocoWarning, not printed on every env made nor written to MUJOCO_LOG.TXT in the working
+    folder; with warnings turned into errors they are printed, since an exception must not cross
+    MuJoCo's C code (it aborts the process)."""
+    import warnings
+
+    import mujoco
+
+    from grd_viz.envs.make import MujocoWarning
+
+    monkeypatch.chdir(tmp_path)
+    make_env("HalfCheetah-v5").close()
+    handler = mujoco.get_mju_user_warning()
+    assert handler is not None
+    with pytest.warns(MujocoWarning, match="a test warning"):
+        handler("a test warning\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        handler("another test warning")
+    assert "MuJoCo warning: another test warning" in capsys.readouterr().err
+    make_env("HalfCheetah-v5").close()
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import sys
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,6 +35,31 @@ class EnvSpec:
         return dict(self.__dict__)
 
 
+class MujocoWarning(UserWarning):
+    """A warning of MuJoCo's C library (e.g. a deprecated XML attribute in an env's model)."""
+
+
+def _route_mujoco_warnings() -> None:
+    """Send MuJoCo's C-level warnings through Python's ``warnings`` (once per message, and
+    filterable) instead of its default handler, which prints one on every env made (gymnasium's
+    HalfCheetah XML sets a compiler attribute MuJoCo 4 deprecates) and writes MUJOCO_LOG.TXT
+    into the working folder. A handler someone else installed is left alone."""
+    try:
+        import mujoco
+    except ImportError:
+        return
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_mujoco_warning)
+
+
+def _mujoco_warning(msg) -> None:
+    text = str(msg).strip()
+    try:
+        warnings.warn(text, MujocoWarning, stacklevel=2)
+    except Exception:  # warnings made errors (-W error): an exception must not cross MuJoCo's C code
+        print(f"MuJoCo warning: {text}", file=sys.stderr)
+
+
 def _ensure_registered(env_id: str) -> None:
     # grd_viz's own envs register on import of grd_viz.envs.synthetic
     if env_id.startswith("grd_viz/"):
@@ -48,6 +75,7 @@ def make_env(env_id: str, kwargs: dict[str, Any] | None = None, max_episode_step
     """
     kwargs = dict(kwargs or {})
     _ensure_registered(env_id)
+    _route_mujoco_warnings()
     make_kwargs: dict[str, Any] = dict(kwargs)
     if max_episode_steps:
         make_kwargs["max_episode_steps"] = max_episode_steps
