@@ -46,7 +46,7 @@ def _route_mujoco_warnings() -> None:
     into the working folder. A handler someone else installed is left alone."""
     try:
         import mujoco
-    except ImportError:
+    except Exception:  # not installed, or it cannot start (a bad MUJOCO_GL): gym.make says why below
         return
     if mujoco.get_mju_user_warning() is None:
         mujoco.set_mju_user_warning(_mujoco_warning)
