@@ -147,7 +147,7 @@ def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[
     (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd with their plain reference
     forms. The SAC part stays as it is (compiled)."""
     red = agent.redistributor
-    fold, fused = networks.MDNDynamics.forward, networks.FUSED
+    fold, fused, was_compiled = networks.MDNDynamics.forward, networks.FUSED, red.compiled
     forms = {"compiled": (True, fused, fold), "autograd": (False, fused, fold),
              "reference": (False, False, networks.MDNDynamics.forward_concat)}
     times = {k: [] for k in forms}
@@ -161,7 +161,7 @@ def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[
                     update()
                 times[name].append((time.perf_counter() - t) / per_round)
     finally:
-        red.compiled, networks.FUSED, networks.MDNDynamics.forward = True, fused, fold
+        red.compiled, networks.FUSED, networks.MDNDynamics.forward = was_compiled, fused, fold
     return {k: float(np.median(v)) for k, v in times.items()}
 
 
