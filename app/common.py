@@ -13,11 +13,41 @@ from grd_viz import catalog
 from grd_viz.checkpoint import load_checkpoint
 from grd_viz.errors import GrdVizError
 
-FOLDER_ENV = "GRD_VIZ_FOLDER"
+FOLDER_ENV = "GRD_VIZ_FOLDER"  # the folder given at start (grd-viz dashboard FOLDER)
+ANY_FOLDER_ENV = "GRD_VIZ_ANY_FOLDER"  # "1": the sidebar may open folders outside it (--any-folder)
+ENV_MODULES_ENV = "GRD_VIZ_ENV_MODULES"  # modules named with --env-module, comma-separated
+
+
+def _trust_env_modules() -> None:
+    from grd_viz.envs.make import trust_env_module
+
+    for name in filter(None, os.environ.get(ENV_MODULES_ENV, "").split(",")):
+        trust_env_module(name.strip())
+
+
+_trust_env_modules()
+
+
+def root() -> Path:
+    """The folder the dashboard was started on."""
+    return Path(os.environ.get(FOLDER_ENV) or "models")
+
+
+def folder_problem(path: str | Path) -> str | None:
+    """Why the sidebar may not open ``path``, or None: outside the start folder (unless the
+    dashboard was started with --any-folder), or not a folder."""
+    if os.environ.get(ANY_FOLDER_ENV) != "1" and not catalog.within(root(), path):
+        return (f"{path} lies outside {root()}, the folder this dashboard was started on "
+                f"(start it with --any-folder to browse others)")
+    return None
 
 
 def folder() -> Path:
-    return Path(st.session_state.get("folder") or os.environ.get(FOLDER_ENV) or "models")
+    """The folder the sidebar shows: the start folder, or a folder under it the visitor typed."""
+    typed = st.session_state.get("folder")
+    if typed and folder_problem(typed) is None:
+        return Path(typed)
+    return root()
 
 
 def mtime(path: str | Path) -> float:
@@ -79,7 +109,9 @@ def require_checkpoint():
         return checkpoint(path)
     except GrdVizError as e:
         st.error(f"This checkpoint cannot be read: {e}")
-        return None
+    except Exception as e:  # the loader's checks missed it: this page says so, the others stay up
+        st.error(f"This checkpoint cannot be read: {type(e).__name__}: {e}")
+    return None
 
 
 def label(row: dict) -> str:

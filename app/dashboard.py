@@ -1,7 +1,8 @@
 """grd-viz dashboard: browse the learned causal graphs of every checkpoint in a folder.
 
-Started by ``grd-viz dashboard [FOLDER]`` (default ``models/``); the folder can also be changed in
-the sidebar. Pages: Runs, Graph, Masks, Rewards, Compare, Training.
+Started by ``grd-viz dashboard [FOLDER]`` (default: the shipped models); the sidebar can switch to
+a folder under FOLDER (any folder with ``--any-folder``). Pages: Runs, Graph, Masks, Rewards,
+Compare, Training.
 """
 
 from __future__ import annotations
@@ -32,7 +33,10 @@ nav = st.navigation(PAGES)
 with st.sidebar:
     st.markdown("### grd-viz")
     st.text_input("Folder", value=str(common.folder()), key="folder",
-                  help="searched recursively for checkpoints (*.pt)")
+                  help=f"searched recursively for checkpoints (*.pt); {common.root()} or a folder under it")
+    problem = common.folder_problem(st.session_state["folder"]) if st.session_state.get("folder") else None
+    if problem:
+        st.warning(problem)
     root = common.folder()
     try:
         good = common.readable(root)

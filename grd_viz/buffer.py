@@ -59,6 +59,11 @@ class ReplayBuffer:
         # complete episodes: index -> (start, length, return)
         self.episodes: dict[int, tuple[int, int, float]] = {}
 
+    @staticmethod
+    def bytes_for(capacity: int, obs_dim: int, act_dim: int) -> int:
+        """Memory of a full buffer of ``capacity`` rows (the arrays of ``__init__``)."""
+        return int(capacity) * (4 * (2 * obs_dim + act_dim) + 4 + 4 + 8 + 4 + 1)
+
     # ---------------------------------------------------------------- writing
     def add(self, obs, act, next_obs, terminated: bool, dense: float) -> None:
         i = self.ptr

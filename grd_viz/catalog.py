@@ -5,8 +5,8 @@ with a metrics.jsonl (a live run shows up before its first checkpoint). No strea
 
 from __future__ import annotations
 
-import json
 import math
+import os
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -14,6 +14,7 @@ from typing import Any
 
 from .checkpoint import Checkpoint, load_checkpoint
 from .errors import GrdVizError
+from .metrics import MetricsFile, read_metrics_file
 
 
 @dataclass
@@ -43,11 +44,18 @@ def find_checkpoints(folder: str | Path) -> list[Path]:
         raise GrdVizError(f"{root}: no such folder")
     if not root.is_dir():
         raise GrdVizError(f"{root}: is not a folder")
-    return sorted(p for p in root.rglob("*.pt") if p.is_file())
+    found = []
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=False):  # no symlink loops
+        dirnames.sort()
+        found += [Path(dirpath) / f for f in filenames if f.endswith(".pt")]
+    return sorted(p for p in found if p.is_file())
 
 
 def _modified(p: Path) -> str:
-    return datetime.fromtimestamp(p.stat().st_mtime, timezone.utc).strftime("%Y-%m-%d %H:%M")
+    try:
+        return datetime.fromtimestamp(p.stat().st_mtime, timezone.utc).strftime("%Y-%m-%d %H:%M")
+    except OSError:
+        return ""
 
 
 def summarize(ckpt: Checkpoint) -> RunRow:
@@ -68,8 +76,10 @@ def row_for(path: str | Path) -> RunRow:
     except GrdVizError as e:
         reason = str(e)
         prefix = f"{path}: "
-        return RunRow(path=str(path), modified=_modified(path) if path.exists() else "",
-                      error=reason[len(prefix):] if reason.startswith(prefix) else reason)
+        reason = reason[len(prefix):] if reason.startswith(prefix) else reason
+    except Exception as e:  # a file the loader's checks missed: one row says so, the table stays
+        reason = f"cannot be read ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
+    return RunRow(path=str(path), modified=_modified(path), error=reason)
 
 
 def scan(folder: str | Path) -> list[RunRow]:
@@ -85,20 +95,22 @@ def find_runs(folder: str | Path) -> list[Path]:
 
 
 def read_metrics(run_dir: str | Path) -> list[dict[str, Any]]:
-    """The records of a run's metrics.jsonl; a half-written last line (a live run) is skipped."""
-    path = Path(run_dir) / "metrics.jsonl"
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        line = line.strip()
-        if not line:
-            continue
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return out
+    """The readable records of a run's metrics.jsonl (see :mod:`grd_viz.metrics`)."""
+    return read_metrics_file(Path(run_dir) / "metrics.jsonl").records
+
+
+def metrics_file(run_dir: str | Path) -> MetricsFile:
+    """The records and the number of lines skipped as unreadable."""
+    return read_metrics_file(Path(run_dir) / "metrics.jsonl")
+
+
+def within(root: str | Path, folder: str | Path) -> bool:
+    """Whether ``folder`` is ``root`` or lies under it (after resolving links and '..')."""
+    try:
+        Path(folder).resolve().relative_to(Path(root).resolve())
+    except ValueError:
+        return False
+    return True
 
 
 def env_problem(env_id: str, kwargs: dict | None = None) -> str | None:

@@ -26,11 +26,14 @@ The replay buffer is not in the checkpoint (it would dwarf the models): it is sa
 
 from __future__ import annotations
 
+import math
 import os
 import pickle
 import platform
+import stat
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +63,64 @@ def library_versions() -> dict[str, str]:
         mj = "absent"
     return {"grd_viz": __version__, "torch": torch.__version__.split("+")[0], "gymnasium": gymnasium.__version__,
             "mujoco": mj, "numpy": np.__version__, "python": platform.python_version()}
+
+
+@dataclass
+class History:
+    """The checkpoint's ``history``: one entry per evaluation (what the dashboard draws)."""
+
+    step: list[int] = field(default_factory=list)
+    eval_return: list[float] = field(default_factory=list)
+    eval_return_std: list[float] = field(default_factory=list)
+    reward_corr: list[float] = field(default_factory=list)
+    reward_mse: list[float] = field(default_factory=list)
+    probs: dict[str, list[torch.Tensor]] = field(default_factory=dict)
+
+    def append(self, step: int, ev: dict[str, float], probs: dict[str, torch.Tensor] | None) -> None:
+        self.step.append(step)
+        self.eval_return.append(ev["eval_return"])
+        self.eval_return_std.append(ev["eval_return_std"])
+        self.reward_corr.append(ev["reward_corr"])
+        self.reward_mse.append(ev["reward_mse"])
+        for k, v in (probs or {}).items():
+            self.probs.setdefault(k, []).append(v.detach().clone())
+
+    def to_payload(self) -> dict[str, Any]:
+        def stack(name, xs):
+            t = torch.stack(xs) if xs else torch.zeros(0)
+            return t.half() if name in ("s2s", "a2s") else t.float()
+        return {"step": torch.tensor(self.step, dtype=torch.int64),
+                "eval_return": torch.tensor(self.eval_return, dtype=torch.float64),
+                "eval_return_std": torch.tensor(self.eval_return_std, dtype=torch.float64),
+                "reward_corr": torch.tensor(self.reward_corr, dtype=torch.float64),
+                "reward_mse": torch.tensor(self.reward_mse, dtype=torch.float64),
+                "probs": {k: stack(k, v) for k, v in self.probs.items()}}
+
+    @classmethod
+    def from_payload(cls, d: dict[str, Any]) -> "History":
+        h = cls(step=d["step"].tolist(), eval_return=d["eval_return"].tolist(),
+                eval_return_std=d["eval_return_std"].tolist(), reward_corr=d["reward_corr"].tolist(),
+                reward_mse=d["reward_mse"].tolist())
+        h.probs = {k: [row.float() for row in v] for k, v in d["probs"].items()}
+        return h
+
+
+def make_payload(cfg: TrainConfig, spec: EnvSpec, agent, counters: dict[str, Any], history: History,
+                 best_return: float, rng: np.random.Generator) -> dict[str, Any]:
+    """The checkpoint of a run as plain data (what :func:`load_checkpoint` reads back)."""
+    masks = agent.redistributor.masks()
+    if masks is not None:
+        masks["compact"] = agent.policy_mask.clone() if agent.policy_mask is not None else None
+    return {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "versions": library_versions(),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "config": cfg.to_dict(), "method": cfg.method, "env": spec.to_dict(), "counters": dict(counters),
+        "models": agent.model_state(), "optimizers": agent.optimizer_state(), "masks": masks,
+        "history": history.to_payload(),
+        "eval": {"last_return": history.eval_return[-1] if history.eval_return else None,
+                 "best_return": best_return if history.eval_return else None},
+        "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state},
+    }
 
 
 def save_atomic(payload: dict[str, Any], path: str | os.PathLike) -> None:
@@ -121,21 +182,54 @@ def _refuse(path: Path, reason: str) -> CheckpointError:
     return CheckpointError(f"{path}: {reason}")
 
 
+#: A torch checkpoint is a zip of stored (uncompressed) entries: its data cannot be much larger than
+#: the file. A zip that declares more (a "zip bomb") is refused before anything is inflated.
+MAX_INFLATION = 2.0
+MAX_ENTRIES = 100_000
+
+
+def _read_guard(path: Path) -> None:
+    """Refuse, cheaply, what cannot be a checkpoint: no regular file, unreadable, empty, not a
+    torch file, or a zip declaring far more data than it holds."""
+    if not path.exists():
+        raise _refuse(path, "no such file")
+    try:
+        st = path.stat()
+    except OSError as e:
+        raise _refuse(path, f"cannot be read ({e.strerror})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise _refuse(path, "is not a file")
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError as e:
+        raise _refuse(path, f"cannot be read ({e.strerror})") from None
+    if not head:
+        raise _refuse(path, "is empty (not a checkpoint)")
+    if not (head.startswith(b"PK") or head[:1] == b"\x80"):  # a torch zip archive, or a legacy pickle
+        raise _refuse(path, "is not a torch file (not a checkpoint)")
+    if head.startswith(b"PK"):
+        try:
+            with zipfile.ZipFile(path) as z:
+                infos = z.infolist()
+        except (zipfile.BadZipFile, OSError, ValueError):
+            raise _refuse(path, "is truncated or not a torch file") from None
+        declared = sum(i.file_size for i in infos)
+        if len(infos) > MAX_ENTRIES or declared > MAX_INFLATION * st.st_size + (1 << 20):
+            raise _refuse(path, f"declares {declared / 2**20:.0f} MiB of data in a {st.st_size / 2**20:.1f} MiB file "
+                                f"(a compressed archive, not a torch checkpoint); refused")
+
+
 def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     """Load and validate a checkpoint; any problem is a one-line CheckpointError naming the file.
 
     Always ``torch.load(weights_only=True)``: a file holding anything but plain data (a pickle that
-    would run code) is refused before anything in it runs.
+    would run code) is refused before anything in it runs. Then every section is checked for its
+    structure, types, shapes (against the env's dims and the config's networks, built on the meta
+    device so a huge config costs nothing) and finiteness, before any model is built.
     """
     path = Path(path)
-    if not path.exists():
-        raise _refuse(path, "no such file")
-    if not path.is_file():
-        raise _refuse(path, "is not a file")
-    with open(path, "rb") as f:
-        head = f.read(4)
-    if not (head.startswith(b"PK") or head[:1] == b"\x80"):  # a torch zip archive, or a legacy pickle
-        raise _refuse(path, "is not a torch file (not a checkpoint)")
+    _read_guard(path)
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError:
@@ -147,13 +241,15 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         if "central directory" in msg or "zip archive" in msg or "PytorchStreamReader" in msg:
             raise _refuse(path, "is truncated or not a torch file") from None
         raise _refuse(path, f"cannot be read: {msg}") from None
+    except MemoryError:
+        raise _refuse(path, "needs more memory to read than this machine has") from None
     except Exception as e:  # anything else torch raises on garbage
         raise _refuse(path, f"is not a torch file ({type(e).__name__})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise _refuse(path, "is not a grd-viz checkpoint")
     version = data.get("format_version")
-    if not isinstance(version, int) or version < 1:
-        raise _refuse(path, f"has an unknown format version {version!r}")
+    if type(version) is not int or version < 1:
+        raise _refuse(path, f"has an unknown format version {version!r:.40}")
     if version > FORMAT_VERSION:
         raise _refuse(path, f"was written by a newer grd-viz (format {version}; this one reads up to "
                             f"{FORMAT_VERSION}): upgrade grd-viz")
@@ -161,25 +257,184 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     if missing:
         raise _refuse(path, f"is incomplete (missing {', '.join(missing)})")
     try:
-        config = TrainConfig.from_dict(data["config"])
-        env = EnvSpec(**data["env"])
-    except (GrdVizError, TypeError) as e:
-        raise _refuse(path, f"has an invalid config: {e}") from None
-    if len(env.obs_labels) != env.obs_dim or len(env.act_labels) != env.act_dim:
-        raise _refuse(path, "has labels that do not match its dimensions")
-    if data["masks"] is not None:
-        shapes = mask_shapes(env.obs_dim, env.act_dim)
-        for kind in ("logits", "probs", "greedy"):
-            for name in MASK_NAMES:
-                t = data["masks"].get(kind, {}).get(name)
-                want = shapes[name] + ((2,) if kind == "logits" else ())
-                if not torch.is_tensor(t) or tuple(t.shape) != want:
-                    got = tuple(t.shape) if torch.is_tensor(t) else type(t).__name__
-                    raise _refuse(path, f"mask {kind}/{name} has shape {got}, its config needs {want}")
+        config, env = _validate(data)
+    except _Invalid as e:
+        raise _refuse(path, str(e)) from None
     ckpt = Checkpoint(path=path, data=data, config=config, env=env)
-    try:  # rebuild every model from the stored config alone; strict shapes
+    try:  # the shapes matched on the meta device; this is the real, strict load
         ckpt.agent(with_optimizers=True)
-    except (RuntimeError, KeyError, ValueError) as e:
-        first = str(e).strip().splitlines()
+    except (RuntimeError, KeyError, ValueError, TypeError, IndexError) as e:
+        first = str(e).strip().splitlines() or [type(e).__name__]
         raise _refuse(path, f"its weights do not match its config ({first[1].strip() if len(first) > 1 else first[0]})") from None
     return ckpt
+
+
+class _Invalid(Exception):
+    """What is wrong with a checkpoint's content (the loader prefixes the file's name)."""
+
+
+def _need(ok: bool, msg: str) -> None:
+    if not ok:
+        raise _Invalid(msg)
+
+
+def _dict(d: Any, what: str, keys: tuple[str, ...] = ()) -> dict:
+    _need(isinstance(d, dict), f"{what} must be a dict, got {type(d).__name__}")
+    missing = [k for k in keys if k not in d]
+    _need(not missing, f"{what} is missing {', '.join(missing)}")
+    return d
+
+
+def _int(x: Any, what: str, lo: int = 0) -> int:
+    _need(type(x) is int and x >= lo, f"{what} must be an integer >= {lo}, got {x!r:.40}")
+    return x
+
+
+def _number(x: Any, what: str, optional: bool = False) -> None:
+    if optional and x is None:
+        return
+    _need(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x),
+          f"{what} must be a finite number{' or null' if optional else ''}, got {x!r:.40}")
+
+
+def _tensor(t: Any, what: str, shape: tuple[int, ...] | None = None, finite: bool = True) -> torch.Tensor:
+    _need(torch.is_tensor(t), f"{what} must be a tensor, got {type(t).__name__}")
+    if shape is not None:
+        _need(tuple(t.shape) == tuple(shape), f"{what} has shape {tuple(t.shape)}, its config needs {tuple(shape)}")
+    if finite and t.is_floating_point():
+        _need(bool(torch.isfinite(t).all()), f"{what} holds NaN or infinite values")
+    return t
+
+
+def _state_like(stored: Any, ref: dict[str, torch.Tensor], what: str) -> None:
+    """A state dict with exactly ``ref``'s keys, shapes and dtypes, all finite."""
+    _dict(stored, what)
+    extra, missing = set(stored) - set(ref), set(ref) - set(stored)
+    _need(not missing and not extra, f"{what} does not match its config (missing {sorted(missing)[:3]}, "
+                                     f"unexpected {sorted(extra)[:3]})")
+    for k, r in ref.items():
+        t = _tensor(stored[k], f"{what}.{k}", tuple(r.shape))
+        _need(t.dtype == r.dtype, f"{what}.{k} is {t.dtype}, its config needs {r.dtype}")
+
+
+def _optimizer_like(stored: Any, ref: torch.optim.Optimizer, what: str) -> None:
+    _dict(stored, what, ("state", "param_groups"))
+    groups, want = stored["param_groups"], ref.state_dict()["param_groups"]
+    _need(isinstance(groups, list) and len(groups) == len(want), f"{what} has other parameter groups than its config")
+    params = [p for g in ref.param_groups for p in g["params"]]
+    for g, w in zip(groups, want):
+        _dict(g, f"{what}.param_groups", ("params", "lr"))
+        _need(g["params"] == w["params"], f"{what} holds other parameters than its config")
+        _number(g["lr"], f"{what} learning rate")
+    state = _dict(stored["state"], f"{what}.state")
+    for i, st in state.items():
+        _need(type(i) is int and 0 <= i < len(params), f"{what}.state has an unknown parameter {i!r:.20}")
+        _dict(st, f"{what}.state[{i}]")
+        for k, t in st.items():
+            _tensor(t, f"{what}.state[{i}].{k}", () if k == "step" else tuple(params[i].shape))
+
+
+def _validate(data: dict[str, Any]) -> tuple[TrainConfig, EnvSpec]:
+    """Every section's structure, types, shapes and finiteness; returns the config and env."""
+    from .agent import Agent
+
+    versions = _dict(data["versions"], "versions")
+    _need(all(isinstance(k, str) and isinstance(v, str) for k, v in versions.items()), "versions must map names to strings")
+    _need(data.get("created") is None or isinstance(data.get("created"), str), "created must be a time string")
+    try:
+        config = TrainConfig.from_dict(_dict(data["config"], "config"))
+    except GrdVizError as e:
+        raise _Invalid(f"has an invalid config: {e}") from None
+    env = _env_spec(_dict(data["env"], "env"))
+    _need(data["method"] == config.method, f"method {data['method']!r:.30} differs from its config's {config.method!r}")
+    _need(env.id == config.env, f"env {env.id!r:.60} differs from its config's {config.env!r}")
+
+    c = _dict(data["counters"], "counters", ("step", "episodes", "updates", "update_credit"))
+    for k in ("step", "episodes", "updates"):
+        _int(c[k], f"counters.{k}")
+    _number(c["update_credit"], "counters.update_credit")
+    _need(0 <= c["update_credit"] < 1, f"counters.update_credit must be in [0, 1), got {c['update_credit']}")
+
+    ev = _dict(data["eval"], "eval", ("last_return", "best_return"))
+    _number(ev["last_return"], "eval.last_return", optional=True)
+    _number(ev["best_return"], "eval.best_return", optional=True)
+
+    with torch.device("meta"):  # the config's networks, shapes only: no memory, whatever the config says
+        ref = Agent(config, env)
+    models = _dict(data["models"], "models", ("redistributor", "sac"))
+    for name, sd in ref.model_state().items():
+        _state_like(models[name], sd, f"models.{name}")
+    opts = _dict(data["optimizers"], "optimizers")
+    for name, opt in ref.optimizers().items():
+        _need(name in opts, f"optimizers is missing {name}")
+        _optimizer_like(opts[name], opt, f"optimizers.{name}")
+
+    shapes = mask_shapes(env.obs_dim, env.act_dim)
+    has_masks = ref.redistributor.masks() is not None
+    masks = data["masks"]
+    if not has_masks:
+        _need(masks is None, f"masks must be null for method {config.method!r}")
+    else:
+        _dict(masks, "masks", ("logits", "probs", "greedy"))
+        for kind in ("logits", "probs", "greedy"):
+            _dict(masks[kind], f"masks.{kind}", MASK_NAMES)
+            for name in MASK_NAMES:
+                t = _tensor(masks[kind][name], f"mask {kind}/{name}", shapes[name] + ((2,) if kind == "logits" else ()))
+                if kind != "logits":
+                    _need(bool(((t >= 0) & (t <= 1)).all()), f"mask {kind}/{name} must lie in [0, 1]")
+        if masks.get("compact") is not None:
+            _tensor(masks["compact"], "mask compact", (env.obs_dim,))
+
+    h = _dict(data["history"], "history", ("step", "eval_return", "eval_return_std", "reward_corr", "reward_mse", "probs"))
+    n = len(_tensor(h["step"], "history.step"))
+    _tensor(h["step"], "history.step", (n,))
+    _need(not h["step"].is_floating_point() and h["step"].dtype != torch.bool, "history.step must hold integers")
+    for k in ("eval_return", "eval_return_std"):
+        _tensor(h[k], f"history.{k}", (n,))
+    for k in ("reward_corr", "reward_mse"):  # NaN: undefined (no reward model, or a constant r~)
+        _tensor(h[k], f"history.{k}", (n,), finite=False)
+    probs = _dict(h["probs"], "history.probs")
+    for k, t in probs.items():
+        _need(has_masks and k in shapes, f"history.probs has an unknown mask {k!r:.20}")
+        _tensor(t, f"history.probs.{k}", (n, *shapes[k]) if n else None)
+
+    rng = _dict(data["rng"], "rng", ("torch", "numpy"))
+    try:
+        torch.Generator().set_state(rng["torch"])
+        np.random.default_rng().bit_generator.state = rng["numpy"]
+    except (TypeError, ValueError, RuntimeError, KeyError):
+        raise _Invalid("has random generator states that cannot be restored") from None
+    return config, env
+
+
+def _env_spec(d: dict[str, Any]) -> EnvSpec:
+    try:
+        env = EnvSpec(**d)
+    except TypeError as e:
+        raise _Invalid(f"has an invalid env section: {e}") from None
+    _need(isinstance(env.id, str) and env.id != "", "env.id must be an env id")
+    _need(isinstance(env.kwargs, dict), "env.kwargs must be a dict")
+    _int(env.max_episode_steps, "env.max_episode_steps")
+    _int(env.obs_dim, "env.obs_dim", 1)
+    _int(env.act_dim, "env.act_dim", 1)
+    _need(env.obs_dim <= 100_000 and env.act_dim <= 100_000, "env has more than 100000 dims")
+    for k in ("action_low", "action_high"):
+        v = getattr(env, k)
+        _need(isinstance(v, list) and len(v) == env.act_dim, f"env.{k} must list {env.act_dim} bounds")
+        for x in v:
+            _number(x, f"env.{k}")
+    for k, dim in (("obs_labels", env.obs_dim), ("act_labels", env.act_dim)):
+        v = getattr(env, k)
+        _need(isinstance(v, list) and len(v) == dim and all(isinstance(x, str) for x in v),
+              "has labels that do not match its dimensions")
+    if env.true_masks is not None:
+        _dict(env.true_masks, "env.true_masks")
+        shapes = mask_shapes(env.obs_dim, env.act_dim)
+        for k, v in env.true_masks.items():
+            _need(k in shapes, f"env.true_masks has an unknown mask {k!r:.20}")
+            try:
+                a = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                raise _Invalid(f"env.true_masks.{k} must be a 0/1 array") from None
+            _need(a.shape == tuple(shapes[k]), f"env.true_masks.{k} has shape {a.shape}, the env needs {shapes[k]}")
+    return env

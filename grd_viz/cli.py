@@ -54,6 +54,29 @@ def _add_config_flags(p: argparse.ArgumentParser) -> None:
             p.add_argument(flag, type=hint, **kw)
 
 
+def _add_env_module_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--env-module", action="append", default=[], metavar="MODULE",
+                   help="let a checkpoint's 'MODULE:Env-vN' env id import MODULE (which registers the env). "
+                        "An id read from a file imports nothing otherwise; name only modules you trust")
+
+
+def _trust_env_modules(args: argparse.Namespace) -> None:
+    from .envs.make import trust_env_module
+
+    for name in getattr(args, "env_module", []):
+        trust_env_module(name)
+
+
+def _non_negative(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (got {v})")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="grd-viz", description="Train, inspect and replay GRD models.")
     from . import __version__
@@ -64,6 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Train GRD on a gymnasium env with delayed (episodic) reward.")
     p.add_argument("--resume", metavar="CKPT", help="continue the run of this checkpoint (its config; "
                    "flags given here override it, e.g. a larger --steps)")
+    p.add_argument("--overwrite", action="store_true", help="replace the run in --out if it holds one "
+                   "(its checkpoint, metrics and buffer are deleted)")
+    _add_env_module_flag(p)
     _add_config_flags(p)
     live = p.add_argument_group("live plots in Rerun (off unless a sink is given)")
     sinks.add_sink_args(live, prefix="rerun-")
@@ -96,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
     sinks.add_sink_args(p, default_save="replay.rrd")
     p.add_argument("--episodes", type=int, default=1, help="episodes to replay (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first episode's reset; episode k uses seed+k")
+    p.add_argument("--seed", type=_non_negative, default=0, help="seed of the first episode's reset; episode k uses seed+k")
     p.add_argument("--width", type=int, default=320, help="frame width (default 320)")
     p.add_argument("--height", type=int, default=240, help="frame height (default 240)")
     p.add_argument("--render-every", type=int, default=1, metavar="K", help="render every K-th step (default 1)")
@@ -110,16 +136,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
                    help="also log the redistributed reward of these checkpoints (same env) on the same episodes")
     p.add_argument("--env", default=None, help="replay on this env id instead of the checkpoint's (spaces checked)")
+    _add_env_module_flag(p)
 
     p = sub.add_parser("figure", help="Figure A1: redistributed vs grounded reward along one episode",
                        description="Write Figure A1 of the paper for one deterministic episode: the redistributed "
                                    "reward beside the grounded one (.html, or .json for the data).")
     p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
     p.add_argument("-o", "--output", default="figure_a1.html", help="output file: .html, .png/.svg/.pdf (via kaleido + Chromium) or .json (the data)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the episode's reset (default 0)")
+    p.add_argument("--seed", type=_non_negative, default=0, help="seed of the episode's reset (default 0)")
     p.add_argument("--max-steps", type=int, default=0, help="cut the episode after this many steps (0: the env's)")
     p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
                    help="add the redistributed reward of these checkpoints (same env)")
+    _add_env_module_flag(p)
 
     p = sub.add_parser("dashboard", help="browse the learned graphs of a folder of checkpoints (Streamlit)",
                        description="Start the Streamlit dashboard on a folder of checkpoints.")
@@ -127,6 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: the shipped models/)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8501, help="port (default 8501)")
+    p.add_argument("--any-folder", action="store_true", help="let the sidebar open folders outside FOLDER "
+                   "(by default a visitor can browse FOLDER and what lies under it, nothing else)")
+    _add_env_module_flag(p)
     return parser
 
 
@@ -145,8 +176,10 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         raise GrdVizError(f"{folder}: no such folder (pass the folder that holds your checkpoints)")
     if not 0 < args.port < 65536:
         raise GrdVizError(f"--port must be in 1..65535 (got {args.port})")
-    env = {**os.environ, "GRD_VIZ_FOLDER": str(folder.resolve())}
-    cmd = [sys.executable, "-m", "streamlit", "run", str(app), "--server.address", args.host,
+    env = {**os.environ, "GRD_VIZ_FOLDER": str(folder.resolve()), "GRD_VIZ_ENV_MODULES": ",".join(args.env_module),
+           "GRD_VIZ_ANY_FOLDER": "1" if args.any_folder else ""}
+    # -P: the working folder is not put on the import path (a run folder's .py files never shadow a module)
+    cmd = [sys.executable, "-P", "-m", "streamlit", "run", str(app), "--server.address", args.host,
            "--server.port", str(args.port), "--server.headless", "true", "--browser.gatherUsageStats", "false", "--client.toolbarMode", "minimal"]
     print(f"grd-viz: dashboard on http://{args.host}:{args.port} for {folder} (Ctrl-C to stop)", file=sys.stderr)
     sys.stderr.flush()
@@ -257,6 +290,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     from .trainer import Interrupted, train
 
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if hasattr(args, f.name)}
+    from .envs.make import env_module, trust_env_module
+
+    if "env" in given and env_module(given["env"]):  # typed here: the user's own choice
+        trust_env_module(env_module(given["env"]))
     if args.resume:
         from .checkpoint import load_checkpoint
 
@@ -276,7 +313,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
         logger = LiveLogger(sink, frames_every=args.rerun_frames_every)
     try:
-        path = train(cfg, resume=args.resume, on_event=logger)
+        path = train(cfg, resume=args.resume, on_event=logger, overwrite=args.overwrite)
     except Interrupted as e:
         print(f"grd-viz: {e}", file=sys.stderr)
         return 130
@@ -299,13 +336,7 @@ def _num(x: float) -> float | None:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from .checkpoint import load_checkpoint
-
-    if args.checkpoint is None:
-        from .shipped import default_checkpoint
-
-        args.checkpoint = default_checkpoint()
-    ckpt = load_checkpoint(args.checkpoint)
+    ckpt = _checkpoint_arg(args.checkpoint)
     s_par, a_par = ckpt.reward_parents()
     compact = []
     if ckpt.masks is not None and ckpt.masks.get("compact") is not None:
@@ -343,7 +374,6 @@ GRAPH_FORMATS = (".html", ".png", ".svg", ".pdf", ".graphml", ".json", ".dot")
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
-    from .checkpoint import load_checkpoint
     from .graph import MaskSet, summary_graph, to_dot, to_json, unrolled_graph, write_graphml
 
     out = Path(args.output)
@@ -354,11 +384,7 @@ def cmd_graph(args: argparse.Namespace) -> int:
         raise GrdVizError("--summary is written as data (.graphml, .json, .dot); pictures draw the unrolled DAG")
     if not out.parent.exists():
         raise GrdVizError(f"{out}: folder {out.parent} does not exist")
-    if args.checkpoint is None:
-        from .shipped import default_checkpoint
-
-        args.checkpoint = default_checkpoint()
-    ckpt = load_checkpoint(args.checkpoint)
+    ckpt = _checkpoint_arg(args.checkpoint)
     ms = MaskSet.from_checkpoint(ckpt)
     if args.summary:
         g = summary_graph(ms, args.threshold, args.hide_unused, args.masks)
@@ -390,6 +416,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        _trust_env_modules(args)
         return {"train": cmd_train, "info": cmd_info, "graph": cmd_graph, "replay": cmd_replay,
                 "figure": cmd_figure, "dashboard": cmd_dashboard}[args.command](args)
     except GrdVizError as e:

@@ -10,7 +10,9 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import math
 import textwrap
+import typing
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -49,6 +51,12 @@ def default_sparsity(env_id: str) -> tuple[float, float, float, float, float]:
     return DEFAULT_SPARSITY
 
 
+#: Upper bounds of the size fields: far above any sensible run, low enough that a typo (or a file)
+#: cannot make a run allocate the machine away before it fails.
+LIMITS = {"hidden": 4096, "n_gaussians": 64, "batch_size": 65_536, "num_trajectories": 1024, "rrd_samples": 65_536,
+          "policy_horizon": 64, "threads": 1024, "updates_per_step": 1000, "eval_episodes": 10_000,
+          "buffer_size": 1_000_000_000, "steps": 10_000_000_000, "max_episode_steps": 10_000_000}
+
 METHODS = ("grd", "rrd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense")
 
 
@@ -58,7 +66,8 @@ class TrainConfig:
 
     # --- the task -------------------------------------------------------------------------------
     env: str = "HalfCheetah-v5"
-    """Gymnasium env id (Box observations and actions); ``module:Env-vN`` imports module first."""
+    """Gymnasium env id (Box observations and actions); ``module:Env-vN`` imports module first (only
+    when the id is typed here, or the module is named with --env-module: never from a checkpoint)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments for ``gymnasium.make``, as JSON on the CLI (e.g. '{"ctrl_cost_weight": 0.1}')."""
     max_episode_steps: int = 0
@@ -133,7 +142,8 @@ class TrainConfig:
 
     # --- output ---------------------------------------------------------------------------------
     out: str = ""
-    """Run folder (checkpoint.pt, metrics.jsonl, buffer.npz); default models/<env>-<method>-s<seed>."""
+    """Run folder (checkpoint.pt, metrics.jsonl, the replay buffer); default runs/<env>-<method>-s<seed>
+    in the working folder. A folder that holds a run is refused unless resumed or --overwrite."""
     save_buffer: bool = True
     """Save the replay buffer beside the checkpoint (buffer.npz) so --resume continues exactly."""
     progress: bool = True
@@ -147,8 +157,11 @@ class TrainConfig:
     says so and goes on eagerly. The same arithmetic up to float rounding."""
 
     def __post_init__(self) -> None:
-        if self.sparsity is not None:
-            self.sparsity = tuple(float(x) for x in self.sparsity)  # type: ignore[assignment]
+        if isinstance(self.sparsity, (list, tuple)):
+            try:
+                self.sparsity = tuple(float(x) for x in self.sparsity)  # type: ignore[assignment]
+            except (TypeError, ValueError):
+                raise GrdVizError(f"--sparsity takes five numbers (got {self.sparsity!r:.60})") from None
         self.validate()
 
     # ---------------------------------------------------------------------------------------------
@@ -158,12 +171,19 @@ class TrainConfig:
             if not ok:
                 raise GrdVizError(msg)
 
+        self._check_types()
         need(self.method in METHODS, f"--method {self.method!r} is unknown; choose one of {', '.join(METHODS)}")
         for name in ("steps", "eval_every", "checkpoint_every", "log_every", "buffer_size",
                      "batch_size", "num_trajectories", "rrd_samples", "hidden", "n_gaussians", "policy_horizon"):
             need(getattr(self, name) >= 1, f"--{name.replace('_', '-')} must be >= 1 (got {getattr(self, name)})")
         for name in ("warmup_steps", "eval_episodes", "max_episode_steps", "threads"):
             need(getattr(self, name) >= 0, f"--{name.replace('_', '-')} must be >= 0 (got {getattr(self, name)})")
+        for name in ("updates_per_step", "lr", "causal_lr", "gamma", "tau", "init_alpha", "gumbel_tau", "mask_init"):
+            need(math.isfinite(getattr(self, name)), f"--{name.replace('_', '-')} must be a finite number "
+                                                     f"(got {getattr(self, name)})")
+        for name, top in LIMITS.items():  # sizes that would take the machine down before any error
+            need(getattr(self, name) <= top, f"--{name.replace('_', '-')} must be at most {top} (got {getattr(self, name)})")
+        need(0 <= self.seed < 2 ** 32, f"--seed must be in 0..2**32-1 (got {self.seed})")
         need(self.updates_per_step >= 0, f"--updates-per-step must be >= 0 (got {self.updates_per_step})")
         need(self.lr > 0, f"--lr must be > 0 (got {self.lr})")
         need(self.causal_lr >= 0, f"--causal-lr must be >= 0 (got {self.causal_lr})")
@@ -177,9 +197,35 @@ class TrainConfig:
         need(self.reward_loss_form in ("mean", "sum"),
              f"--reward-loss-form must be 'mean' or 'sum' (got {self.reward_loss_form!r})")
         if self.sparsity is not None:
-            need(len(self.sparsity) == 5 and all(x >= 0 for x in self.sparsity),
+            need(len(self.sparsity) == 5 and all(math.isfinite(x) and x >= 0 for x in self.sparsity),
                  "--sparsity takes five non-negative numbers (s->r a->r s->s-offdiag s->s-diag a->s)")
         need(isinstance(self.env_kwargs, dict), "--env-kwargs must be a JSON object")
+
+    def _check_types(self) -> None:
+        """Each field holds its annotated type (a checkpoint's config is data from a file)."""
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):
+            v, hint = getattr(self, f.name), hints[f.name]
+            flag = f"--{f.name.replace('_', '-')}"
+            if hint is bool:
+                ok = isinstance(v, bool)
+            elif hint is int:
+                ok = isinstance(v, int) and not isinstance(v, bool)
+            elif hint is float:
+                ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+            elif hint is str:
+                ok = isinstance(v, str)
+            elif f.name == "env_kwargs":
+                ok = isinstance(v, dict) and all(isinstance(k, str) for k in v)
+            elif f.name == "sparsity":
+                ok = v is None or (isinstance(v, tuple) and all(isinstance(x, float) for x in v))
+            else:  # pragma: no cover - a new field of another type must say how it is checked
+                raise TypeError(f"TrainConfig.{f.name}: no type check for {hint}")
+            if not ok:
+                raise GrdVizError(f"{flag} must be a {getattr(hint, '__name__', 'value of its type')}, "
+                                  f"got {type(v).__name__} {v!r:.60}")
+            if hint is float:
+                setattr(self, f.name, float(v))
 
     @property
     def lambdas(self) -> tuple[float, float, float, float, float]:
@@ -189,7 +235,7 @@ class TrainConfig:
         if self.out:
             return self.out
         name = task_name(self.env)
-        return f"models/{name}-{self.method}-s{self.seed}"
+        return f"runs/{name}-{self.method}-s{self.seed}"
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)

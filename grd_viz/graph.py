@@ -89,11 +89,15 @@ class MaskSet:
         return self.probs[name] >= threshold
 
 
+#: More time slices than anyone reads (a lag of 32 steps); past it the drawing only grows.
+MAX_SLICES = 32
+
+
 def _check(threshold: float | None, slices: int, masks: Iterable[str]) -> tuple[str, ...]:
     if threshold is not None and not 0.0 <= threshold <= 1.0:
         raise GrdVizError(f"threshold must be in [0, 1] (got {threshold})")
-    if slices < 1:
-        raise GrdVizError(f"the number of time slices K must be >= 1 (got {slices})")
+    if not 1 <= slices <= MAX_SLICES:
+        raise GrdVizError(f"the number of time slices K must be in 1..{MAX_SLICES} (got {slices})")
     masks = tuple(masks)
     bad = [m for m in masks if m not in MASK_NAMES]
     if bad:

@@ -60,9 +60,9 @@ class ReplayOptions:
     env_id: str | None = None  # replay on another env id (checked against the checkpoint's spaces)
 
     def check(self) -> None:
-        for name in ("episodes", "width", "height", "render_every"):
-            if getattr(self, name) < 1:
-                raise GrdVizError(f"--{name.replace('_', '-')} must be >= 1 (got {getattr(self, name)})")
+        for name, top in (("episodes", 10_000), ("width", 4096), ("height", 4096), ("render_every", 10**9)):
+            if not 1 <= getattr(self, name) <= top:
+                raise GrdVizError(f"--{name.replace('_', '-')} must be in 1..{top} (got {getattr(self, name)})")
         if self.max_steps < 0:
             raise GrdVizError(f"--max-steps must be >= 0 (got {self.max_steps})")
         if not 1 <= self.jpeg_quality <= 100:

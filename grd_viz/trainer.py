@@ -1,27 +1,27 @@
 """Algorithm 1 of the paper, top to bottom: collect, update the generative model and SAC, evaluate,
-checkpoint. ``train(cfg)`` is the whole of ``grd-viz train``.
+checkpoint. ``train(cfg)`` is the whole of ``grd-viz train``; :mod:`grd_viz.runfolder` says what
+its folder holds and how no run is lost.
 
-Run folder (``cfg.run_dir()``)::
-
-    checkpoint.pt   the checkpoint (grd_viz.checkpoint), rewritten atomically
-    metrics.jsonl   one JSON line per logging interval ("train") and per evaluation ("eval")
-    buffer.npz      the replay buffer, for --resume (not needed to use the model)
-
-Resume: ``train(cfg, resume="run/checkpoint.pt")`` restores models, optimizers, counters, RNG
-states and (when its step matches) the buffer; the env restarts a fresh episode (an episode that
-was running when the checkpoint was written is not replayed; its steps stay in the buffer as
-transitions). Checkpoints that fall on an episode boundary resume exactly.
+Resume: ``train(cfg, resume="run/checkpoint.pt")`` restores the models, optimizers, counters,
+RNG states, the evaluation history and the replay buffer of the checkpoint's step, and then
+continues from there. What it does not restore is the env itself: it starts a fresh episode
+(seeded by the episode count). So a checkpoint written at an episode boundary resumes exactly as
+the run would have gone on; one written mid-episode (Ctrl-C, or a ``--checkpoint-every`` that is
+not a multiple of the episode length) drops the unfinished episode from the episode table (its
+steps stay in the buffer as transitions), and the episodes and evaluations after it differ from
+those of an uninterrupted run.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import sys
 import time
+import zipfile
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
@@ -32,10 +32,12 @@ import torch
 from .agent import Agent
 from .atomic import write_atomic
 from .buffer import ReplayBuffer
-from .checkpoint import FORMAT, FORMAT_VERSION, library_versions, load_checkpoint, save_atomic
+from . import runfolder
+from .checkpoint import History, load_checkpoint, make_payload, save_atomic
 from .config import TrainConfig
 from .envs.make import check_spaces, describe, make_env
 from .errors import GrdVizError
+from .metrics import read_metrics_file
 from .perf import keep_freed_memory
 
 EVAL_SEED_OFFSET = 1_000_003  # eval episodes use their own seeds, the same at every evaluation
@@ -49,55 +51,17 @@ class Interrupted(Exception):
         self.path, self.step = path, step
 
 
-@dataclass
-class History:
-    """What the dashboard draws: one entry per evaluation."""
-
-    step: list[int] = field(default_factory=list)
-    eval_return: list[float] = field(default_factory=list)
-    eval_return_std: list[float] = field(default_factory=list)
-    reward_corr: list[float] = field(default_factory=list)
-    reward_mse: list[float] = field(default_factory=list)
-    probs: dict[str, list[torch.Tensor]] = field(default_factory=dict)
-
-    def append(self, step: int, ev: dict[str, float], probs: dict[str, torch.Tensor] | None) -> None:
-        self.step.append(step)
-        self.eval_return.append(ev["eval_return"])
-        self.eval_return_std.append(ev["eval_return_std"])
-        self.reward_corr.append(ev["reward_corr"])
-        self.reward_mse.append(ev["reward_mse"])
-        for k, v in (probs or {}).items():
-            self.probs.setdefault(k, []).append(v.detach().clone())
-
-    def to_payload(self) -> dict[str, Any]:
-        def stack(name, xs):
-            t = torch.stack(xs) if xs else torch.zeros(0)
-            return t.half() if name in ("s2s", "a2s") else t.float()
-        return {"step": torch.tensor(self.step, dtype=torch.int64),
-                "eval_return": torch.tensor(self.eval_return, dtype=torch.float64),
-                "eval_return_std": torch.tensor(self.eval_return_std, dtype=torch.float64),
-                "reward_corr": torch.tensor(self.reward_corr, dtype=torch.float64),
-                "reward_mse": torch.tensor(self.reward_mse, dtype=torch.float64),
-                "probs": {k: stack(k, v) for k, v in self.probs.items()}}
-
-    @classmethod
-    def from_payload(cls, d: dict[str, Any]) -> "History":
-        h = cls(step=d["step"].tolist(), eval_return=d["eval_return"].tolist(),
-                eval_return_std=d["eval_return_std"].tolist(), reward_corr=d["reward_corr"].tolist(),
-                reward_mse=d["reward_mse"].tolist())
-        h.probs = {k: [row.float() for row in v] for k, v in d["probs"].items()}
-        return h
-
-
 class MetricsLog:
-    """metrics.jsonl: appended line by line; on resume, lines past the checkpoint's step are cut."""
+    """metrics.jsonl: appended line by line. On resume the lines up to the checkpoint's step are
+    kept (from ``source``, the resumed run's file) and later ones, and unreadable ones, are cut."""
 
-    def __init__(self, path: Path, keep_until: int | None = None):
+    def __init__(self, path: Path, keep_until: int | None = None, source: Path | None = None):
         self.path = path
-        if keep_until is not None and path.exists():
-            kept = [l for l in path.read_text().splitlines() if l.strip() and json.loads(l).get("step", 0) <= keep_until]
+        source = source or path
+        if keep_until is not None and source.exists():
+            kept = [json.dumps(r) for r in read_metrics_file(source).records if r["step"] <= keep_until]
             write_atomic(path, "".join(l + "\n" for l in kept).encode())  # a kill here keeps the old lines
-        elif keep_until is None:
+        else:
             path.write_text("")
         self._f = open(path, "a", buffering=1)
 
@@ -188,57 +152,105 @@ def _seed_everything(seed: int) -> None:
     torch.use_deterministic_algorithms(True, warn_only=True)
 
 
+def check_resources(cfg: TrainConfig, obs_dim: int, act_dim: int) -> None:
+    """Refuse, before any work, what this machine cannot run: more threads than it has cores, a
+    replay buffer larger than its memory."""
+    cores = os.cpu_count() or 1
+    if cfg.threads > cores:
+        raise GrdVizError(f"--threads {cfg.threads} is more than this machine's {cores} cores: pass --threads "
+                          f"{cores} or fewer (0: torch's default)")
+    need = ReplayBuffer.bytes_for(cfg.buffer_size, obs_dim, act_dim)
+    have = _memory_bytes()
+    if have and need > 0.8 * have:
+        raise GrdVizError(f"--buffer-size {cfg.buffer_size} needs {need / 2**30:.1f} GiB for this env's "
+                          f"{obs_dim} + {act_dim} dims, more than this machine's {have / 2**30:.1f} GiB allow: "
+                          f"pass a smaller --buffer-size")
+
+
+def _memory_bytes() -> int:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return 0
+
+
 def train(cfg: TrainConfig, resume: str | Path | None = None,
-          on_event: Callable[[str, dict[str, Any]], None] | None = None) -> Path:
+          on_event: Callable[[str, dict[str, Any]], None] | None = None, overwrite: bool = False) -> Path:
     """Run Algorithm 1 for ``cfg.steps`` environment steps; returns the checkpoint's path.
 
     ``on_event(kind, record)`` is called with every metrics record ("train", "eval", "episode").
+    A run folder that holds a run is refused unless this is its ``resume`` or ``overwrite`` is
+    given; a folder another run trains in is refused (see :mod:`grd_viz.runfolder`).
     """
     keep_freed_memory()
+    ckpt = load_checkpoint(resume) if resume is not None else None
+    env = make_env(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
+    eval_env = make_env(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
+    spec = describe(env, cfg.env, cfg.env_kwargs)
+    try:
+        if ckpt is not None:
+            check_spaces(env, ckpt.env.obs_dim, ckpt.env.act_dim, ckpt.env.id, str(resume))
+            if ckpt.step >= cfg.steps:
+                raise GrdVizError(f"{resume} is already at step {ckpt.step} of --steps {cfg.steps}: "
+                                  f"pass a larger --steps to train further")
+        check_resources(cfg, spec.obs_dim, spec.act_dim)
+        run_dir = runfolder.prepare(cfg.run_dir())
+        lock = runfolder.RunLock(run_dir).acquire()
+    except BaseException:
+        env.close(), eval_env.close()
+        raise
+    try:
+        return _train(cfg, ckpt, env, eval_env, spec, run_dir, on_event, overwrite)
+    finally:
+        lock.release()
+        env.close()
+        eval_env.close()
+
+
+def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: bool) -> Path:
+    resumed_here = ckpt is not None and run_dir.resolve() == ckpt.path.parent.resolve()
+    if runfolder.holds_run(run_dir) and not resumed_here:
+        if not overwrite:
+            raise GrdVizError(f"{run_dir} holds a run already: continue it with --resume "
+                              f"{run_dir / runfolder.CHECKPOINT}, replace it with --overwrite, or pass another --out")
+        runfolder.clear_run(run_dir)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     _seed_everything(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-
-    env = make_env(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
-    eval_env = make_env(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
-    spec = describe(env, cfg.env, cfg.env_kwargs)
     agent = Agent(cfg, spec)
     buffer = ReplayBuffer(cfg.buffer_size, spec.obs_dim, spec.act_dim)  # lazily mapped
     history = History()
     step = episodes = updates = 0
     update_credit = 0.0
     best_return = -math.inf
+    ckpt_path = run_dir / runfolder.CHECKPOINT
 
-    run_dir = Path(cfg.run_dir())
-    run_dir.mkdir(parents=True, exist_ok=True)
-    ckpt_path, buffer_path = run_dir / "checkpoint.pt", run_dir / "buffer.npz"
-
-    if resume is not None:
-        ckpt = load_checkpoint(resume)
-        check_spaces(env, ckpt.env.obs_dim, ckpt.env.act_dim, ckpt.env.id, str(resume))
+    if ckpt is not None:
         agent.load_state(ckpt.data["models"], ckpt.data["optimizers"])
         c = ckpt.data["counters"]
         step, episodes, updates, update_credit = c["step"], c["episodes"], c["updates"], c["update_credit"]
         history = History.from_payload(ckpt.history)
         best_return = ckpt.data["eval"]["best_return"]
+        if best_return is None:
+            best_return = -math.inf
         torch.set_rng_state(ckpt.data["rng"]["torch"])
         rng.bit_generator.state = ckpt.data["rng"]["numpy"]
         resumed_buffer = False
-        bpath = Path(resume).parent / "buffer.npz"
-        if bpath.exists():
+        bpath = runfolder.buffer_for(ckpt.path.parent, step)
+        if bpath is not None:
             try:
                 resumed_buffer = buffer.load(bpath) == step
-            except (ValueError, KeyError, OSError):
+            except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile):
                 resumed_buffer = False
         if not resumed_buffer:  # documented choice: refill, with random actions, before updating again
             buffer = ReplayBuffer(buffer.capacity, spec.obs_dim, spec.act_dim)
             buffer.n_episodes = episodes
-        if step >= cfg.steps:
-            raise GrdVizError(f"{resume} is already at step {step} of --steps {cfg.steps}: "
-                              f"pass a larger --steps to train further")
-    metrics = MetricsLog(run_dir / "metrics.jsonl", keep_until=step if resume is not None else None)
-    refill_until = step + cfg.warmup_steps if resume is not None and buffer.size == 0 else cfg.warmup_steps
+            print(f"grd-viz: no replay buffer of step {step} beside {ckpt.path}; refilling it with "
+                  f"{cfg.warmup_steps} steps of random actions before updating again", file=sys.stderr)
+    metrics = MetricsLog(run_dir / runfolder.METRICS, keep_until=step if ckpt is not None else None,
+                         source=ckpt.path.parent / runfolder.METRICS if ckpt is not None else None)
+    refill_until = step + cfg.warmup_steps if ckpt is not None and buffer.size == 0 else cfg.warmup_steps
 
     def emit(kind: str, record: dict[str, Any], extra: dict[str, Any] | None = None) -> None:
         """A metrics.jsonl line; ``on_event`` also gets ``extra`` (live objects, not written)."""
@@ -248,23 +260,13 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
             on_event(kind, {**record, **(extra or {})})
 
     def write_checkpoint() -> None:
+        """Buffer first, under its step's name; then the checkpoint; then the older buffers go
+        (a kill between any two leaves a checkpoint with its own buffer beside it)."""
         if cfg.save_buffer:
-            buffer.save(buffer_path, step)
-        masks = agent.redistributor.masks()
-        if masks is not None:
-            masks["compact"] = agent.policy_mask.clone() if agent.policy_mask is not None else None
-        payload = {
-            "format": FORMAT, "format_version": FORMAT_VERSION, "versions": library_versions(),
-            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "config": cfg.to_dict(), "method": cfg.method, "env": spec.to_dict(),
-            "counters": {"step": step, "episodes": episodes, "updates": updates, "update_credit": update_credit},
-            "models": agent.model_state(), "optimizers": agent.optimizer_state(), "masks": masks,
-            "history": history.to_payload(),
-            "eval": {"last_return": history.eval_return[-1] if history.eval_return else None,
-                     "best_return": best_return if history.eval_return else None},
-            "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state},
-        }
-        save_atomic(payload, ckpt_path)
+            buffer.save(runfolder.buffer_path(run_dir, step), step)
+        counters = {"step": step, "episodes": episodes, "updates": updates, "update_credit": update_credit}
+        save_atomic(make_payload(cfg, spec, agent, counters, history, best_return, rng), ckpt_path)
+        runfolder.prune_buffers(run_dir, keep=step if cfg.save_buffer else None)
 
     def reset_env():
         return env.reset(seed=cfg.seed * 7919 + episodes)[0]
@@ -279,7 +281,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
     obs = reset_env()
     if on_event is not None:  # not a metrics line: what a live viewer needs to lay itself out
         on_event("start", {"kind": "start", "step": step, "spec": spec, "config": cfg, "run_dir": str(run_dir),
-                           "resumed": resume is not None, "agent": agent})
+                           "resumed": ckpt is not None, "agent": agent})
     last_eval = history.eval_return[-1] if history.eval_return else float("nan")
     updates_here = 0  # updates in this process (the first one compiles)
     try:
@@ -357,8 +359,6 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
         raise Interrupted(ckpt_path, step) from None
     finally:
         bar.close()
-        env.close()
-        eval_env.close()
     metrics.close()
     if on_event is not None:
         on_event("end", {"kind": "end", "step": step, "interrupted": False})

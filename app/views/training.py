@@ -22,16 +22,19 @@ live = st.toggle("Refresh every 5 s", value=True, key="tr_live")
 
 
 def curves() -> None:
-    recs = catalog.read_metrics(run)
+    mf = catalog.metrics_file(run)
+    recs = mf.records
+    if mf.skipped:
+        st.warning(f"{mf.skipped} line(s) of {run}/metrics.jsonl are not readable records and were skipped.")
     ev = [r for r in recs if r.get("kind") == "eval"]
     ep = [r for r in recs if r.get("kind") == "episode"]
     tr = [r for r in recs if r.get("kind") == "train"]
     last = max((r.get("step", 0) for r in recs), default=0)
     st.caption(f"{len(recs)} records, last at step {last}")
     fig = go.Figure()
-    fig.add_trace(go.Scatter(x=[r["step"] for r in ep], y=[r["return"] for r in ep], mode="markers",
+    fig.add_trace(go.Scatter(x=[r["step"] for r in ep], y=[r.get("return") for r in ep], mode="markers",
                              name="delayed return (collected episodes)", marker={"size": 4, "opacity": 0.5}))
-    fig.add_trace(go.Scatter(x=[r["step"] for r in ev], y=[r["eval_return"] for r in ev], mode="lines+markers",
+    fig.add_trace(go.Scatter(x=[r["step"] for r in ev], y=[r.get("eval_return") for r in ev], mode="lines+markers",
                              name="eval return"))
     fig.update_layout(title="Returns", xaxis_title="environment step", height=350)
     st.plotly_chart(fig, key="tr_returns")

@@ -60,10 +60,35 @@ def _mujoco_warning(msg) -> None:
         print(f"MuJoCo warning: {text}", file=sys.stderr)
 
 
+#: Modules that ``module:Env-vN`` ids may import: named by the user (``--env-module``, or the env
+#: typed on the command line), never by a file. See :func:`trust_env_module`.
+_TRUSTED_MODULES: set[str] = set()
+
+
+def trust_env_module(name: str) -> None:
+    """Let ``module:Env-vN`` ids with this module import it (an explicit choice of the user's)."""
+    if not name or not all(part.isidentifier() for part in name.split(".")):
+        raise GrdVizError(f"--env-module {name!r} is not a Python module name (like my_envs or pkg.envs)")
+    _TRUSTED_MODULES.add(name)
+
+
+def env_module(env_id: str) -> str | None:
+    """The module part of a ``module:Env-vN`` id, or None for a plain registered id."""
+    return env_id.split(":", 1)[0] if ":" in env_id else None
+
+
 def _ensure_registered(env_id: str) -> None:
-    # grd_viz's own envs register on import of grd_viz.envs.synthetic
+    """An id never imports a module on its own account: it may name a registered env, one of
+    grd_viz's own envs (registered by importing grd_viz.envs.synthetic), or ``module:Env-vN``
+    where the user trusted ``module`` (or it is imported already, so importing it runs nothing).
+    Checkpoints store the id, so an id read from a file could otherwise run any module on the
+    import path (gymnasium's ``make`` imports the part before ':')."""
     if env_id.startswith("grd_viz/"):
         importlib.import_module("grd_viz.envs.synthetic")
+    module = env_module(env_id)
+    if module is not None and module not in sys.modules and module not in _TRUSTED_MODULES:
+        raise GrdVizError(f"environment {env_id!r} needs its module {module!r} imported, which grd-viz does not "
+                          f"do for an id it did not get from you: pass --env-module {module} if you trust it")
 
 
 def make_env(env_id: str, kwargs: dict[str, Any] | None = None, max_episode_steps: int = 0,
@@ -71,7 +96,9 @@ def make_env(env_id: str, kwargs: dict[str, Any] | None = None, max_episode_step
     """``gymnasium.make`` with a clear one-line error, a time limit and the episodic wrapper.
 
     ``module:Env-vN`` ids import ``module`` first (gymnasium's own convention), so envs that
-    register themselves on import work. ``max_episode_steps=0`` keeps the env's own limit.
+    register themselves on import work, but only for a module the user trusted
+    (:func:`trust_env_module`) or one already imported. ``max_episode_steps=0`` keeps the env's
+    own limit.
     """
     kwargs = dict(kwargs or {})
     _ensure_registered(env_id)

@@ -1,0 +1,131 @@
+"""A training run's folder, and the rules that keep a run from being lost::
+
+    checkpoint.pt         the checkpoint (grd_viz.checkpoint), replaced atomically
+    buffer-<step>.npz     the replay buffer of the checkpoint's step, for --resume
+    metrics.jsonl         one JSON line per logging interval, evaluation and episode
+    run.lock              held by the one process that trains here
+
+- **No silent overwrite.** A folder that holds a run is trained into again only by resuming it
+  (``--resume``) or by asking to replace it (``--overwrite``, which removes just the files above).
+- **One writer.** ``run.lock`` is an ``flock``: the kernel drops it when its process dies (even
+  by kill -9), so a lock file left by a killed run is no obstacle, and a live one is.
+- **Buffer and checkpoint commit as one.** The buffer of step S is written under its own name
+  before the checkpoint of step S replaces that of the step before; the older buffer is removed
+  only after that. A kill at any instant leaves a checkpoint whose buffer is beside it.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import re
+from pathlib import Path
+
+from .errors import GrdVizError
+
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.jsonl"
+LOCK = "run.lock"
+LEGACY_BUFFER = "buffer.npz"  # one buffer, overwritten in place (folders written before step-named buffers)
+_BUFFER_RE = re.compile(r"buffer-(\d+)\.npz")
+
+
+def buffer_path(run_dir: str | os.PathLike, step: int) -> Path:
+    return Path(run_dir) / f"buffer-{int(step)}.npz"
+
+
+def buffers(run_dir: str | os.PathLike) -> dict[int, Path]:
+    """The step-named buffers in ``run_dir``, by step."""
+    out = {}
+    d = Path(run_dir)
+    if d.is_dir():
+        for p in d.iterdir():
+            m = _BUFFER_RE.fullmatch(p.name)
+            if m:
+                out[int(m.group(1))] = p
+    return out
+
+
+def buffer_for(run_dir: str | os.PathLike, step: int) -> Path | None:
+    """The buffer file written with the checkpoint of ``step``, if it is there (the legacy
+    ``buffer.npz`` is returned too: its own tag says which step it holds)."""
+    p = buffer_path(run_dir, step)
+    if p.is_file():
+        return p
+    legacy = Path(run_dir) / LEGACY_BUFFER
+    return legacy if legacy.is_file() else None
+
+
+def prune_buffers(run_dir: str | os.PathLike, keep: int | None) -> None:
+    """Remove every buffer but the one of step ``keep`` (after its checkpoint is written)."""
+    for step, p in buffers(run_dir).items():
+        if step != keep:
+            p.unlink(missing_ok=True)
+    (Path(run_dir) / LEGACY_BUFFER).unlink(missing_ok=True)
+
+
+def holds_run(run_dir: str | os.PathLike) -> bool:
+    d = Path(run_dir)
+    return (d / CHECKPOINT).exists() or (d / METRICS).exists() or (d / LEGACY_BUFFER).exists() or bool(buffers(d))
+
+
+def clear_run(run_dir: str | os.PathLike) -> None:
+    """``--overwrite``: remove the run's own files (nothing else in the folder)."""
+    d = Path(run_dir)
+    for name in (CHECKPOINT, METRICS, LEGACY_BUFFER, CHECKPOINT + ".tmp", METRICS + ".tmp"):
+        (d / name).unlink(missing_ok=True)
+    for p in list(buffers(d).values()) + list(d.glob("buffer-*.npz.tmp")):
+        p.unlink(missing_ok=True)
+
+
+def prepare(run_dir: str | os.PathLike) -> Path:
+    """Create the run folder, or say in one line why it cannot be (a file in the way, no rights)."""
+    d = Path(run_dir)
+    for parent in [d, *d.parents]:
+        if parent.exists() and not parent.is_dir():
+            what = "is a file" if parent == d else f"lies under {parent}, which is a file"
+            raise GrdVizError(f"--out {d} {what}: pass a folder")
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise GrdVizError(f"--out {d} cannot be created ({e.strerror}): pass a folder you can write") from None
+    if not os.access(d, os.W_OK | os.X_OK):
+        raise GrdVizError(f"--out {d} is not writable: pass a folder you can write")
+    return d
+
+
+class RunLock:
+    """An exclusive, non-blocking ``flock`` on ``run_dir/run.lock`` for as long as it is held."""
+
+    def __init__(self, run_dir: str | os.PathLike):
+        self.path = Path(run_dir) / LOCK
+        self._fd: int | None = None
+
+    def acquire(self) -> "RunLock":
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise GrdVizError(f"{self.path}: cannot create the run's lock file ({e.strerror})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise GrdVizError(f"{self.path.parent} is in use by another grd-viz train (pid {holder}): wait for it "
+                              f"to finish, or pass another --out") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> "RunLock":
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
