@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 
 from grd_viz.causal import structure_scores  # noqa: E402
 from grd_viz.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.runfolder import buffer_path  # noqa: E402
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.synthetic import CausalChainEnv  # noqa: E402
 from grd_viz.trainer import train  # noqa: E402
@@ -73,7 +74,7 @@ def main() -> None:
         t = time.perf_counter()
         ckpt = load_checkpoint(train(cfg))
         t_grd = time.perf_counter() - t
-        z = np.load(Path(tmp) / "run" / "buffer.npz")
+        z = np.load(buffer_path(Path(tmp) / "run", ckpt.step))
         obs, act, ep_id = z["obs"], z["act"], z["ep_id"]
     h = ckpt.history
     rows = []

@@ -21,7 +21,7 @@ so it loads with ``torch.load(weights_only=True)``: nothing in a file can run co
 ``rng``                 torch and numpy generator states (for --resume)
 
 The replay buffer is not in the checkpoint (it would dwarf the models): it is saved beside it as
-``buffer.npz`` (see :mod:`grd_viz.buffer`), and ``--resume`` uses it when its step matches.
+``buffer-<step>.npz`` (see :mod:`grd_viz.runfolder`), and ``--resume`` uses the one of its step.
 """
 
 from __future__ import annotations
@@ -310,11 +310,13 @@ def _state_like(stored: Any, ref: dict[str, torch.Tensor], what: str) -> None:
     """A state dict with exactly ``ref``'s keys, shapes and dtypes, all finite."""
     _dict(stored, what)
     extra, missing = set(stored) - set(ref), set(ref) - set(stored)
-    _need(not missing and not extra, f"{what} does not match its config (missing {sorted(missing)[:3]}, "
+    _need(not missing and not extra, f"its weights do not match its config ({what}: missing {sorted(missing)[:3]}, "
                                      f"unexpected {sorted(extra)[:3]})")
     for k, r in ref.items():
-        t = _tensor(stored[k], f"{what}.{k}", tuple(r.shape))
-        _need(t.dtype == r.dtype, f"{what}.{k} is {t.dtype}, its config needs {r.dtype}")
+        t = _tensor(stored[k], f"{what}.{k}")
+        _need(tuple(t.shape) == tuple(r.shape) and t.dtype == r.dtype,
+              f"its weights do not match its config ({what}.{k} is {t.dtype} {tuple(t.shape)}, the config "
+              f"needs {r.dtype} {tuple(r.shape)})")
 
 
 def _optimizer_like(stored: Any, ref: torch.optim.Optimizer, what: str) -> None:

@@ -9,8 +9,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import signal
 import sys
 import typing
+from contextlib import contextmanager
 from pathlib import Path
 
 from . import sinks
@@ -199,6 +201,25 @@ def _checkpoint_arg(path):
 
         path = default_checkpoint()
     return load_checkpoint(path)
+
+
+@contextmanager
+def _termination_as_interrupt():
+    """SIGTERM and SIGHUP (a closed terminal) end the command as Ctrl-C does: through its cleanup
+    (a Rerun server it started is stopped), not by the default action, which skips it."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        try:
+            old[sig] = signal.signal(sig, handler)
+        except (ValueError, OSError):  # not the main thread, or no such signal here
+            pass
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -417,8 +438,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         _trust_env_modules(args)
-        return {"train": cmd_train, "info": cmd_info, "graph": cmd_graph, "replay": cmd_replay,
-                "figure": cmd_figure, "dashboard": cmd_dashboard}[args.command](args)
+        with _termination_as_interrupt():
+            return {"train": cmd_train, "info": cmd_info, "graph": cmd_graph, "replay": cmd_replay,
+                    "figure": cmd_figure, "dashboard": cmd_dashboard}[args.command](args)
     except GrdVizError as e:
         print(f"grd-viz: error: {e}", file=sys.stderr)
         return 2

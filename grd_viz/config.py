@@ -145,7 +145,7 @@ class TrainConfig:
     """Run folder (checkpoint.pt, metrics.jsonl, the replay buffer); default runs/<env>-<method>-s<seed>
     in the working folder. A folder that holds a run is refused unless resumed or --overwrite."""
     save_buffer: bool = True
-    """Save the replay buffer beside the checkpoint (buffer.npz) so --resume continues exactly."""
+    """Save the replay buffer beside the checkpoint (buffer-<step>.npz) so --resume goes on with it."""
     progress: bool = True
     """Show a progress bar (steps/s, last eval return, losses)."""
     threads: int = 0
@@ -222,7 +222,7 @@ class TrainConfig:
             else:  # pragma: no cover - a new field of another type must say how it is checked
                 raise TypeError(f"TrainConfig.{f.name}: no type check for {hint}")
             if not ok:
-                raise GrdVizError(f"{flag} must be a {getattr(hint, '__name__', 'value of its type')}, "
+                raise GrdVizError(f"{flag} must be of type {getattr(hint, '__name__', hint)}, "
                                   f"got {type(v).__name__} {v!r:.60}")
             if hint is float:
                 setattr(self, f.name, float(v))

@@ -6,6 +6,7 @@ causal graph as GraphNodes / GraphEdges. Only this module, :mod:`grd_viz.live` a
 
 from __future__ import annotations
 
+import atexit
 import os
 import shutil
 import socket
@@ -58,6 +59,22 @@ def _rerun_binary() -> str:
     if exe is None:
         raise GrdVizError("the Rerun viewer binary is not installed (pip install rerun-sdk); use --save instead")
     return exe
+
+
+_SERVERS: list[subprocess.Popen] = []  # servers this process started: stopped at exit whatever the path
+
+
+def _stop_servers() -> None:
+    for server in _SERVERS:
+        if server.poll() is None:
+            server.terminate()
+            try:
+                server.wait(5)
+            except subprocess.TimeoutExpired:
+                server.kill()
+
+
+atexit.register(_stop_servers)
 
 
 class Opened:
@@ -121,6 +138,7 @@ def open_sink(rec: rr.RecordingStream, sink: Sink, blueprint=None) -> Opened:
         server = subprocess.Popen([_rerun_binary(), "--serve-web", "--bind", sink.bind, "--port", str(sink.port),
                                    "--web-viewer-port", str(sink.web_port)],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        _SERVERS.append(server)  # its own session: a Ctrl-C meant for grd-viz does not reach it; exit stops it
         host = "127.0.0.1" if sink.bind in ("0.0.0.0", "::") else sink.bind
         if not _wait_listening(host, sink.port, 20.0):
             server.kill()

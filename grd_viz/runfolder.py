@@ -26,7 +26,6 @@ from .errors import GrdVizError
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
 LOCK = "run.lock"
-LEGACY_BUFFER = "buffer.npz"  # one buffer, overwritten in place (folders written before step-named buffers)
 _BUFFER_RE = re.compile(r"buffer-(\d+)\.npz")
 
 
@@ -47,13 +46,9 @@ def buffers(run_dir: str | os.PathLike) -> dict[int, Path]:
 
 
 def buffer_for(run_dir: str | os.PathLike, step: int) -> Path | None:
-    """The buffer file written with the checkpoint of ``step``, if it is there (the legacy
-    ``buffer.npz`` is returned too: its own tag says which step it holds)."""
+    """The buffer file written with the checkpoint of ``step``, if it is there."""
     p = buffer_path(run_dir, step)
-    if p.is_file():
-        return p
-    legacy = Path(run_dir) / LEGACY_BUFFER
-    return legacy if legacy.is_file() else None
+    return p if p.is_file() else None
 
 
 def prune_buffers(run_dir: str | os.PathLike, keep: int | None) -> None:
@@ -61,18 +56,17 @@ def prune_buffers(run_dir: str | os.PathLike, keep: int | None) -> None:
     for step, p in buffers(run_dir).items():
         if step != keep:
             p.unlink(missing_ok=True)
-    (Path(run_dir) / LEGACY_BUFFER).unlink(missing_ok=True)
 
 
 def holds_run(run_dir: str | os.PathLike) -> bool:
     d = Path(run_dir)
-    return (d / CHECKPOINT).exists() or (d / METRICS).exists() or (d / LEGACY_BUFFER).exists() or bool(buffers(d))
+    return (d / CHECKPOINT).exists() or (d / METRICS).exists() or bool(buffers(d))
 
 
 def clear_run(run_dir: str | os.PathLike) -> None:
     """``--overwrite``: remove the run's own files (nothing else in the folder)."""
     d = Path(run_dir)
-    for name in (CHECKPOINT, METRICS, LEGACY_BUFFER, CHECKPOINT + ".tmp", METRICS + ".tmp"):
+    for name in (CHECKPOINT, METRICS, CHECKPOINT + ".tmp", METRICS + ".tmp"):
         (d / name).unlink(missing_ok=True)
     for p in list(buffers(d).values()) + list(d.glob("buffer-*.npz.tmp")):
         p.unlink(missing_ok=True)

@@ -113,7 +113,7 @@ def evaluate(agent: Agent, env, episodes: int, seed: int) -> dict[str, Any]:
 
 
 class _StopRequest:
-    """Ctrl-C (SIGINT) and SIGTERM ask the training loop to stop at the end of the current step,
+    """Ctrl-C (SIGINT), SIGTERM and SIGHUP ask the training loop to stop at the end of the current step,
     which then writes the checkpoint of a whole step. The handler raises nothing the first time:
     a KeyboardInterrupt raised wherever the main thread happens to be can land in code that
     swallows it (a finaliser, a library's broad except), and the run would go on as if the signal
@@ -131,11 +131,11 @@ class _StopRequest:
 
 @contextmanager
 def _graceful_stop():
-    """Install a :class:`_StopRequest` for SIGINT and SIGTERM while training (main thread only:
+    """Install a :class:`_StopRequest` for SIGINT, SIGTERM and SIGHUP while training (main thread only:
     elsewhere the signals keep their handlers and ``stop.requested`` stays False)."""
     stop = _StopRequest()
     old = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         try:
             old[sig] = signal.signal(sig, stop)
         except ValueError:  # not the main thread

@@ -7,6 +7,7 @@ import torch
 
 from grd_viz.checkpoint import load_checkpoint
 from grd_viz.errors import GrdVizError
+from grd_viz import runfolder
 from grd_viz.trainer import Interrupted, train
 
 from .conftest import tiny_config
@@ -67,7 +68,7 @@ def test_resume_matches_an_uninterrupted_run(tmp_path):
 
 def test_resume_without_buffer_refills_and_continues(tmp_path):
     half = train(tiny_config(tmp_path, steps=200))
-    (half.parent / "buffer.npz").unlink()
+    runfolder.buffer_path(half.parent, 200).unlink()
     resumed = train(tiny_config(tmp_path, steps=300, eval_every=100), resume=half)
     ck = load_checkpoint(resumed)
     assert ck.step == 300 and ck.history["step"].tolist() == [200, 300]
