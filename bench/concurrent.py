@@ -1,13 +1,14 @@
 """Runs that share the machine: N ``grd-viz train`` runs at once against one run alone.
 
-    python bench/concurrent.py [--env HalfCheetah-v5] [--runs 2] [--steps 4000] [--policies default PASSIVE ACTIVE]
+    python bench/concurrent.py [--env HalfCheetah-v5] [--runs 2] [--steps 2000] [--modes default all-cores PASSIVE]
 
-For each OpenMP wait policy given (``default`` is what ``grd-viz train`` does when the user sets
-nothing; ``PASSIVE`` / ``ACTIVE`` set ``OMP_WAIT_POLICY`` by hand), it runs one run alone, then
-``--runs`` runs side by side, each with the CLI's default threads, and reads each run's steps/s
-from its metrics.jsonl after the first updates (compiling excluded). It prints, per policy, the
-lone run's steps/s, each concurrent run's, their sum, and the ratio sum / lone (sharing the
-cores fairly gives about 1x; the target is >= 0.85x), plus each lone run against the default's.
+Modes: ``default`` is ``grd-viz train`` as a user runs it (``--threads 0``: the runs share the
+cores, see grd_viz.cores); ``all-cores`` gives every run ``--threads <cores>`` (what each would
+take without sharing); ``PASSIVE`` is all-cores with ``OMP_WAIT_POLICY=PASSIVE`` set by hand.
+For each mode it runs one run alone, then ``--runs`` runs side by side, and reads each run's
+steps/s from its metrics.jsonl after warm-up and the compile. It prints the lone run's steps/s,
+each concurrent run's, their sum, the ratio sum / lone (the target is >= 0.85x), and each
+mode's lone run against the default's (a lone run must lose nothing).
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def command(a, out: Path, seed: int) -> list[str]:
-    return [sys.executable, "-m", "grd_viz.cli", "train", "--env", a.env, "--steps", str(a.steps),
+def command(a, out: Path, seed: int, mode: str) -> list[str]:
+    threads = ["--threads", str(os.cpu_count())] if mode != "default" else []
+    return [sys.executable, "-m", "grd_viz.cli", "train", *threads, "--env", a.env, "--steps", str(a.steps),
             "--warmup-steps", str(a.warmup), "--log-every", str(a.log_every), "--eval-every", str(a.steps),
             "--eval-episodes", "1", "--checkpoint-every", str(a.steps), "--no-save-buffer", "--no-progress",
             "--seed", str(seed), "--out", str(out)]
@@ -39,12 +41,12 @@ def steady_sps(run: Path, skip_until: int) -> float:
     return statistics.median(sps) if sps else float("nan")
 
 
-def launch(a, n: int, policy: str, tmp: Path) -> list[float]:
+def launch(a, n: int, mode: str, tmp: Path) -> list[float]:
     env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
-    if policy != "default":
-        env["OMP_WAIT_POLICY"] = policy
-    runs = [tmp / f"{policy}-{n}-{i}-{time.monotonic_ns()}" for i in range(n)]
-    procs = [subprocess.Popen(command(a, d, i), env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    if mode == "PASSIVE":
+        env["OMP_WAIT_POLICY"] = "PASSIVE"
+    runs = [tmp / f"{mode}-{n}-{i}-{time.monotonic_ns()}" for i in range(n)]
+    procs = [subprocess.Popen(command(a, d, i, mode), env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                               text=True) for i, d in enumerate(runs)]
     for p in procs:
         _, err = p.communicate()
@@ -58,10 +60,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="HalfCheetah-v5")
     ap.add_argument("--runs", type=int, default=2)
-    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--warmup", type=int, default=1000)
     ap.add_argument("--log-every", type=int, default=250)
-    ap.add_argument("--policies", nargs="+", default=["default", "PASSIVE", "ACTIVE"])
+    ap.add_argument("--modes", nargs="+", default=["default", "all-cores", "PASSIVE"],
+                    choices=["default", "all-cores", "PASSIVE"])
     ap.add_argument("--out", default=str(ROOT / "bench" / "out" / "concurrent.txt"))
     a = ap.parse_args()
     lines = [f"{a.runs} runs of grd-viz train --env {a.env} side by side vs one alone; {os.cpu_count()} cores; "
@@ -69,12 +72,12 @@ def main() -> None:
     lone_default = None
     with tempfile.TemporaryDirectory() as t:
         tmp = Path(t)
-        for policy in a.policies:
-            lone = launch(a, 1, policy, tmp)[0]
-            together = launch(a, a.runs, policy, tmp)
-            lone_default = lone if policy == "default" else lone_default
-            vs = f", lone vs default's lone {lone / lone_default:.2f}x" if lone_default and policy != "default" else ""
-            line = (f"OMP_WAIT_POLICY {policy:>8}: alone {lone:6.1f} steps/s; together "
+        for mode in a.modes:
+            lone = launch(a, 1, mode, tmp)[0]
+            together = launch(a, a.runs, mode, tmp)
+            lone_default = lone if mode == "default" else lone_default
+            vs = f"; lone vs the default's lone {lone / lone_default:.2f}x" if lone_default and mode != "default" else ""
+            line = (f"{mode:>9}: alone {lone:6.1f} steps/s; together "
                     f"{' + '.join(f'{x:.1f}' for x in together)} = {sum(together):6.1f}: "
                     f"{sum(together) / lone:.2f}x a lone run (target >= 0.85x){vs}")
             print(line, flush=True)

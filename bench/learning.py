@@ -79,7 +79,7 @@ def run_all(a) -> None:
                 print(f"{d.name}: exit {p.returncode} after {(time.time() - t0) / 60:.1f} min", flush=True)
 
 
-# What the paper reports (GRD-NOTES.md, read off its main figure: 5 seeds, MuJoCo v2 tasks).
+# What the paper reports (read off its main results figure: 5 seeds, MuJoCo v2 tasks).
 PAPER = {
     "HalfCheetah": {"budget": "3M steps, v2", "grd": "~15.2k", "rrd": "~12.6k", "rrd-unbiased": "~10.8k", "ircr": "~7.6k"},
     "Ant": {"budget": "3M steps, v2", "grd": "~6.2k", "rrd": "~3.8k", "rrd-unbiased": "~5.8k", "ircr": "~0.4k"},

@@ -167,12 +167,11 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     import os
     import subprocess
 
-    from .shipped import MODELS_DIR
+    from .shipped import APP_DIR, MODELS_DIR
 
-    app = Path(__file__).resolve().parent.parent / "app" / "dashboard.py"
+    app = APP_DIR / "dashboard.py"
     if not app.exists():
-        raise GrdVizError(f"the dashboard app is not installed ({app} is missing): install grd-viz from its "
-                          f"repository with pip install -e .")
+        raise GrdVizError(f"the dashboard app is missing from this install ({app}): reinstall grd-viz")
     folder = Path(args.folder) if args.folder else MODELS_DIR
     if not folder.is_dir():
         raise GrdVizError(f"{folder}: no such folder (pass the folder that holds your checkpoints)")

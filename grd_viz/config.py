@@ -1,6 +1,6 @@
 """The training configuration: one typed dataclass, a docstring per field.
 
-Defaults follow the paper's Tables A2/A3 and ``GRD-NOTES.md``; where we chose, the field's
+Defaults follow the paper's Tables A2/A3 and the authors' code; where we chose, the field's
 docstring says so. Every field is a ``grd-viz train`` flag (``--field-name``); the help text of a
 flag is the field's docstring (read from this file's source, so it cannot drift).
 """
@@ -149,7 +149,8 @@ class TrainConfig:
     progress: bool = True
     """Show a progress bar (steps/s, last eval return, losses)."""
     threads: int = 0
-    """torch intra-op threads; 0 leaves torch's default."""
+    """torch intra-op threads; 0: all cores when the run is alone, and a fair share while other runs
+    train on the machine (rechecked every few seconds; see grd_viz.cores)."""
     compile: bool = True
     """Run SAC's update and GRD's model step (their hand-written gradients) through torch.compile:
     the elementwise work fused into C++ loops around the same GEMMs, 1.1-1.3x faster here; 10-30 s

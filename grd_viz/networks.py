@@ -90,7 +90,7 @@ class MLP(nn.Sequential):
         if last.out_features == 1:  # a matrix-vector product: its backward is an outer product,
             y = torch.mv(h, last.weight[0]) + last.bias  # not a GEMM with an inner dimension of 1
         else:  # the MDN's 3K outputs: autograd's input gradient g W is row-major, so the ReLU
-            y = last(h)  # backward below reads it in order (a transposed one cost 3.3 ms, session 5)
+            y = last(h)  # backward below reads it in order (a transposed one is a strided pass)
         return y.view(*lead, last.out_features)
 
 
@@ -114,7 +114,7 @@ class MDNDynamics(nn.Module):
     """phi_dyn (Eq. A17): one MDN shared by all next-state dims.
 
     For target dim j its input is ``[C^{s->s}[:, j] * s, C^{a->s}[:, j] * a, onehot(j)]``. The
-    one-hot is ours (GRD-NOTES.md): without it a shared net cannot tell apart two targets with the
+    one-hot is ours: without it a shared net cannot tell apart two targets with the
     same parents. Outputs per target: mixture logits, means and log standard deviations of
     ``n_gaussians`` components; the scale is exp(log std) (the authors' code skips the exp: a bug).
     """

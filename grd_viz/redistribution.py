@@ -15,7 +15,7 @@ and the loop does not change. Every subclass is built as ``cls(obs_dim, act_dim,
 - ``policy_mask()``: which state dims SAC sees (c^{s->pi}), or None for the whole state.
 - ``masks()``: the learned causal masks (logits, P(edge), greedy), or None for a method without.
 
-Methods (GRD-NOTES.md, appendix C.1): ``grd``; ``rrd`` and ``rrd-unbiased`` (Ren et al. 2022);
+Methods (the paper's appendix C.1): ``grd``; ``rrd`` and ``rrd-unbiased`` (Ren et al. 2022);
 ``ircr`` (Gangwani et al. 2020); ``sac-delayed`` (SAC on the delayed reward as given: the floor)
 and ``sac-dense`` (SAC on the dense reward: the oracle, the only reader of the dense reward).
 """

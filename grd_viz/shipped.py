@@ -1,12 +1,24 @@
-"""The models that ship in the repository's ``models/`` folder, and which one is the default."""
+"""The models that ship with grd-viz and which one is the default, and where the dashboard app
+lives: the repository's ``models/`` and ``app/`` in a checkout (or an editable install), and the
+same folders inside the package (``grd_viz/models``, ``grd_viz/app``) in an installed wheel."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import GrdVizError
+import grd_viz
+from grd_viz.errors import GrdVizError
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+_PACKAGE = Path(grd_viz.__file__).resolve().parent
+
+
+def _installed_or_checkout(name: str) -> Path:
+    inside = _PACKAGE / name  # a wheel maps the repository's folder here (pyproject's package-dir)
+    return inside if inside.is_dir() else _PACKAGE.parent / name
+
+
+MODELS_DIR = _installed_or_checkout("models")
+APP_DIR = _installed_or_checkout("app")
 #: Preference order for commands run without a checkpoint argument.
 DEFAULT_MODELS = ("HalfCheetah-grd-s0/checkpoint.pt", "CausalChain-grd-s0/checkpoint.pt")
 

@@ -35,6 +35,7 @@ from .buffer import ReplayBuffer
 from . import runfolder
 from .checkpoint import History, load_checkpoint, make_payload, save_atomic
 from .config import TrainConfig
+from .cores import CoreShare
 from .envs.make import check_spaces, describe, make_env
 from .errors import GrdVizError
 from .metrics import read_metrics_file
@@ -199,15 +200,17 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
     except BaseException:
         env.close(), eval_env.close()
         raise
+    share = CoreShare(cfg.threads)
     try:
-        return _train(cfg, ckpt, env, eval_env, spec, run_dir, on_event, overwrite)
+        return _train(cfg, ckpt, env, eval_env, spec, run_dir, on_event, overwrite, share)
     finally:
+        share.leave()
         lock.release()
         env.close()
         eval_env.close()
 
 
-def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: bool) -> Path:
+def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: bool, share: CoreShare) -> Path:
     resumed_here = ckpt is not None and run_dir.resolve() == ckpt.path.parent.resolve()
     if runfolder.holds_run(run_dir) and not resumed_here:
         if not overwrite:
@@ -216,6 +219,7 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
         runfolder.clear_run(run_dir)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
+    share.join()  # --threads 0: this run's share of the cores, while other runs train beside it
     _seed_everything(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     agent = Agent(cfg, spec)
@@ -348,6 +352,7 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
                 if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                     write_checkpoint()
                 bar.update(1)
+                share.poll()
                 if stop.requested:
                     raise KeyboardInterrupt
     except KeyboardInterrupt:

@@ -2,6 +2,8 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import shutil  # noqa: E402
+
 import pytest  # noqa: E402
 
 from grd_viz.config import TrainConfig  # noqa: E402
@@ -24,3 +26,20 @@ def tiny_checkpoint(tmp_path_factory):
     from grd_viz.trainer import train
 
     return train(tiny_config(tmp_path_factory.mktemp("tiny")))
+
+
+REQUIRE_BROWSER = "GRD_VIZ_REQUIRE_BROWSER"  # "1" (CI): a missing chromium fails these tests instead
+
+
+@pytest.fixture
+def chromium() -> str:
+    """The path of Debian's chromium, for the tests that drive a real browser (static export,
+    the dashboard in a page). Without one they skip, saying how to get it; under
+    GRD_VIZ_REQUIRE_BROWSER=1 (what .ci/run sets) they fail instead."""
+    path = next((c for c in ("/usr/bin/chromium", shutil.which("chromium") or "") if c and os.path.exists(c)), None)
+    if path is None:
+        why = "needs Debian's chromium: apt-get install chromium"
+        if os.environ.get(REQUIRE_BROWSER) == "1":
+            pytest.fail(f"{why} ({REQUIRE_BROWSER}=1)")
+        pytest.skip(why)
+    return path

@@ -194,7 +194,7 @@ def _free_port():
         return s.getsockname()[1]
 
 
-def test_the_dashboard_in_a_real_browser(folder, tmp_path):
+def test_the_dashboard_in_a_real_browser(folder, tmp_path, chromium):
     from playwright.sync_api import sync_playwright
 
     port = _free_port()
@@ -210,7 +210,7 @@ def test_the_dashboard_in_a_real_browser(folder, tmp_path):
         else:
             pytest.fail("the dashboard did not answer its health check")
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox", "--disable-gpu"])
+            browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox", "--disable-gpu"])
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
             page.goto(f"http://127.0.0.1:{port}/graph")
             page.wait_for_selector(".js-plotly-plot .main-svg", timeout=90_000)

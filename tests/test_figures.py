@@ -91,7 +91,7 @@ def test_graph_cli_writes_every_format(tmp_path):
         assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
 
 
-def test_static_png_and_svg_through_kaleido_and_chromium(tmp_path, tiny_checkpoint, capsys):
+def test_static_png_and_svg_through_kaleido_and_chromium(tmp_path, tiny_checkpoint, capsys, chromium):
     from grd_viz.cli import main
 
     png, svg, fig_png = tmp_path / "g.png", tmp_path / "g.svg", tmp_path / "a1.png"

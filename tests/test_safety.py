@@ -498,3 +498,33 @@ def test_a_mid_episode_checkpoint_resumes_as_documented(tmp_path):
     eps = [r for r in recs if r["kind"] == "episode"]
     assert [r["step"] for r in eps] == [50, 100, 150, 200, 275]  # the episode begun at 200 is not finished at 250
     assert load_checkpoint(ck.path).data["counters"]["episodes"] == 5  # finished ones: 4 + the one ended at 275
+
+
+# ------------------------------------------------------------------ 9. runs that share the machine
+def test_runs_share_the_cores_and_a_killed_run_stops_counting(tmp_path):
+    """A run alone takes every core; beside another it takes half; a run given --threads keeps
+    them and is counted; a killed run's stale entry is dropped. (bench/concurrent.py measures
+    what this is for: two runs on 2 cores at 1.2x one alone, where both on every core got 0.17x.)"""
+    import torch
+
+    from grd_viz.cores import CoreShare
+
+    before = torch.get_num_threads()
+    try:
+        a = CoreShare(0, folder=tmp_path, cores=4).join()
+        assert a.threads == 4
+        b = CoreShare(0, folder=tmp_path, cores=4).join()
+        assert b.threads == 2 and a.poll(force=True) == 2
+        fixed = CoreShare(3, folder=tmp_path, cores=4).join()
+        assert fixed.poll(force=True) == 3 and a.poll(force=True) == 1  # 4 cores // 3 runs
+        fixed.leave()
+        b.leave()
+        assert a.poll(force=True) == 4
+        code = (f"from grd_viz.cores import CoreShare; import os, signal; CoreShare(0, folder=__import__('pathlib')"
+                f".Path({str(tmp_path)!r}), cores=4).join(); os.kill(os.getpid(), signal.SIGKILL)")
+        assert subprocess.run([sys.executable, "-c", code]).returncode == -signal.SIGKILL
+        assert len(list(tmp_path.glob("*.run"))) == 2  # the killed run's file is still there
+        assert a.poll(force=True) == 4 and len(list(tmp_path.glob("*.run"))) == 1  # and is recognised as stale
+        a.leave()
+    finally:
+        torch.set_num_threads(before)

@@ -6,7 +6,7 @@ import gymnasium as gym
 
 
 class EpisodicReturn(gym.Wrapper):
-    """Turn a dense-reward env into an episodic-return one (GRD-NOTES.md, "The setting").
+    """Turn a dense-reward env into an episodic-return one (the paper's setting).
 
     ``step`` returns reward 0 at every step and the sum of the episode's dense rewards at its last
     step (terminated or truncated). The dense ("grounded") reward travels in
