@@ -9,9 +9,9 @@ from pathlib import Path
 
 import streamlit as st
 
-from grd_viz import catalog
-from grd_viz.checkpoint import load_checkpoint
 from grd_viz.errors import GrdVizError
+from grd_viz.store import catalog
+from grd_viz.store.checkpoint import load_checkpoint
 
 FOLDER_ENV = "GRD_VIZ_FOLDER"  # the folder given at start (grd-viz dashboard FOLDER)
 ANY_FOLDER_ENV = "GRD_VIZ_ANY_FOLDER"  # "1": the sidebar may open folders outside it (--any-folder)
@@ -120,7 +120,7 @@ def label(row: dict) -> str:
 
 def preferred(paths: list[str]) -> str:
     """The first choice: the shipped default model if it is in the list, else the first file."""
-    from grd_viz.shipped import DEFAULT_MODELS
+    from grd_viz.store.shipped import DEFAULT_MODELS
 
     for rel in DEFAULT_MODELS:
         for p in paths:

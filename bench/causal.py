@@ -24,12 +24,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from grd_viz.causal import structure_scores  # noqa: E402
-from grd_viz.checkpoint import load_checkpoint  # noqa: E402
-from grd_viz.runfolder import buffer_path  # noqa: E402
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.synthetic import CausalChainEnv  # noqa: E402
-from grd_viz.trainer import train  # noqa: E402
+from grd_viz.learn.causal import structure_scores  # noqa: E402
+from grd_viz.learn.trainer import train  # noqa: E402
+from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.store.runfolder import buffer_path  # noqa: E402
 
 
 def pcmci_masks(obs: np.ndarray, act: np.ndarray, ep_id: np.ndarray, alpha: float) -> dict[str, np.ndarray]:

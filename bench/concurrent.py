@@ -3,7 +3,7 @@
     python bench/concurrent.py [--env HalfCheetah-v5] [--runs 2] [--steps 2000] [--modes default all-cores PASSIVE]
 
 Modes: ``default`` is ``grd-viz train`` as a user runs it (``--threads 0``: the runs share the
-cores, see grd_viz.cores); ``all-cores`` gives every run ``--threads <cores>`` (what each would
+cores, see grd_viz.learn.cores); ``all-cores`` gives every run ``--threads <cores>`` (what each would
 take without sharing); ``PASSIVE`` is all-cores with ``OMP_WAIT_POLICY=PASSIVE`` set by hand.
 For each mode it runs one run alone, then ``--runs`` runs side by side, and reads each run's
 steps/s from its metrics.jsonl after warm-up and the compile. It prints the lone run's steps/s,

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from grd_viz.figures import dag_figure
-from grd_viz.graph import MaskSet, unrolled_graph
+from grd_viz.view.figures import dag_figure
+from grd_viz.view.graph import MaskSet, unrolled_graph
 
 
 def masks(obs: int, act: int, density: float, seed: int = 0) -> MaskSet:

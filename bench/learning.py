@@ -27,10 +27,10 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from grd_viz.atomic import write_atomic  # noqa: E402
-from grd_viz.catalog import read_metrics  # noqa: E402
-from grd_viz.checkpoint import load_checkpoint  # noqa: E402
 from grd_viz.errors import GrdVizError  # noqa: E402
+from grd_viz.store.atomic import write_atomic  # noqa: E402
+from grd_viz.store.catalog import read_metrics  # noqa: E402
+from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
 
 
 def run_dir(out: Path, env: str, method: str, seed: int) -> Path:
@@ -156,7 +156,7 @@ def report(a) -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     fig.write_html(a.out / "curves.html", include_plotlyjs="cdn")
     try:
-        from grd_viz.figures import write_static
+        from grd_viz.view.figures import write_static
 
         write_static(fig, a.out / "curves.png", width=900, height=500)
     except GrdVizError as e:

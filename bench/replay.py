@@ -28,10 +28,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import rerun as rr  # noqa: E402
 
-from grd_viz.checkpoint import load_checkpoint  # noqa: E402
-from grd_viz.replay import ReplayOptions, open_replay_env, replay  # noqa: E402
-from grd_viz.rollout import open_env, single_thread, steps  # noqa: E402
-from grd_viz.shipped import default_checkpoint  # noqa: E402
+from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.store.shipped import default_checkpoint  # noqa: E402
+from grd_viz.view.replay import ReplayOptions, open_replay_env, replay  # noqa: E402
+from grd_viz.view.rollout import open_env, single_thread, steps  # noqa: E402
 
 
 def rss_mb() -> float:

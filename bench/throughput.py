@@ -23,15 +23,15 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
-from grd_viz import networks  # noqa: E402
-from grd_viz import sac as sac_module  # noqa: E402
-from grd_viz.agent import Agent  # noqa: E402
-from grd_viz.buffer import ReplayBuffer  # noqa: E402
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.make import describe, make_env  # noqa: E402
-from grd_viz.perf import keep_freed_memory  # noqa: E402
+from grd_viz.fast import compiling  # noqa: E402
+from grd_viz.fast.perf import keep_freed_memory  # noqa: E402
+from grd_viz.learn import networks  # noqa: E402
+from grd_viz.learn.agent import Agent  # noqa: E402
+from grd_viz.learn.buffer import ReplayBuffer  # noqa: E402
 
-keep_freed_memory()  # as grd_viz.trainer.train does (the SB3 runs below get it too)
+keep_freed_memory()  # as grd_viz.learn.trainer.train does (the SB3 runs below get it too)
 
 
 def matmul_rate(n: int = 1024, reps: int = 20, tries: int = 3) -> float:
@@ -231,14 +231,14 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     try:
         for _ in range(rounds):
             for name, (hand, compiled) in forms.items():
-                sac_module.HAND_GRADS, agent.sac.compiled = hand, compiled
+                compiling.HAND_GRADS, agent.sac.compiled = hand, compiled
                 update(), update()
                 t = time.perf_counter()
                 for _ in range(20):
                     update()
                 times[name].append((time.perf_counter() - t) / 20)
     finally:
-        sac_module.HAND_GRADS, agent.sac.compiled = True, True
+        compiling.HAND_GRADS, agent.sac.compiled = True, True
     for name, v in times.items():
         out[name + "_s"] = float(np.median(v))
     return out

@@ -1,21 +1,14 @@
 """grd-viz: train, inspect and replay GRD (Generative Return Decomposition) models.
 
-Layers (a newcomer's map):
-- ``grd_viz.config``        the one typed training config (:class:`TrainConfig`).
-- ``grd_viz.envs``          env construction, the episodic-return wrapper, labels, the synthetic env.
-- ``grd_viz.causal``        phi_cau: mask logits, Gumbel straight-through, greedy masks, c^{s->pi}.
-- ``grd_viz.networks``      phi_rew, phi_dyn (MDN), SAC actor and critics.
-- ``grd_viz.losses``        every loss as a small pure function returning (loss, metrics).
-- ``grd_viz.redistribution`` the pluggable reward-redistribution step (GRD; baselines slot in here).
-- ``grd_viz.sac``           the SAC learner on redistributed reward and compact state.
-- ``grd_viz.sac_grads``     SAC's update with hand-written gradients (what ``SAC.update`` runs).
-- ``grd_viz.grd_grads``     GRD's model step with hand-written gradients (what a compiled ``GRD.update`` runs).
-- ``grd_viz.compiling``     torch.compile for those two, with a one-line fallback to eager.
-- ``grd_viz.optim``         one fused Adam step for several torch Adam optimizers.
-- ``grd_viz.buffer``        the trajectory replay buffer.
-- ``grd_viz.trainer``       Algorithm 1, top to bottom.
-- ``grd_viz.checkpoint``    the checkpoint format: atomic save, safe load, validation.
-- ``grd_viz.cli``           the ``grd-viz`` command.
+The data's path, as the packages lie (a newcomer's map):
+
+- ``grd_viz.config``  the one typed training config (:class:`~grd_viz.config.TrainConfig`).
+- ``grd_viz.envs``    env construction, the episodic-return wrapper, labels, the synthetic env.
+- ``grd_viz.learn``   learning: the causal model, losses, redistribution methods, SAC, buffer, Algorithm 1.
+- ``grd_viz.fast``    the optional speed layer: hand-written gradients, ``torch.compile``, fused Adam.
+- ``grd_viz.store``   checkpoints, run folders, metrics files, folders of runs, the shipped models.
+- ``grd_viz.view``    viewing: graphs, figures, rollouts, Rerun replay and live plots.
+- ``grd_viz.cli``     the ``grd-viz`` command; the Streamlit app is the repository's ``app/``.
 """
 
 __version__ = "0.1.0"

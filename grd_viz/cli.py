@@ -15,9 +15,9 @@ import typing
 from contextlib import contextmanager
 from pathlib import Path
 
-from . import sinks
-from .config import TrainConfig, field_docs
-from .errors import GrdVizError, NoFramesError
+from grd_viz.config import TrainConfig, field_docs
+from grd_viz.errors import GrdVizError, NoFramesError
+from grd_viz.view import sinks
 
 
 class _Parser(argparse.ArgumentParser):
@@ -52,6 +52,8 @@ def _add_config_flags(p: argparse.ArgumentParser) -> None:
             p.add_argument(flag, type=_json_object, metavar="JSON", **kw)
         elif f.name == "sparsity":
             p.add_argument(flag, type=float, nargs=5, metavar=("L1", "L2", "L3", "L4", "L5"), **kw)
+        elif typing.get_origin(hint) is typing.Literal:  # the config says which values, in one line
+            p.add_argument(flag, type=str, metavar="{" + ",".join(typing.get_args(hint)) + "}", **kw)
         else:
             p.add_argument(flag, type=hint, **kw)
 
@@ -63,7 +65,7 @@ def _add_env_module_flag(p: argparse.ArgumentParser) -> None:
 
 
 def _trust_env_modules(args: argparse.Namespace) -> None:
-    from .envs.make import trust_env_module
+    from grd_viz.envs.make import trust_env_module
 
     for name in getattr(args, "env_module", []):
         trust_env_module(name)
@@ -81,7 +83,7 @@ def _non_negative(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="grd-viz", description="Train, inspect and replay GRD models.")
-    from . import __version__
+    from grd_viz import __version__
     parser.add_argument("--version", action="version", version=f"grd-viz {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
@@ -133,8 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "per step) instead of rendering images")
     p.add_argument("--max-steps", type=int, default=0, help="cut each episode after this many steps (0: the env's)")
     p.add_argument("--no-contributions", action="store_true", help="skip the gradient x input attribution")
-    p.add_argument("--jpeg-quality", type=int, default=None, help="JPEG quality of the frames (default 22: about "
-                   "6.8 KB a 320x240 MuJoCo frame, 7.6 MB a 1000-step replay)")
+    p.add_argument("--jpeg-quality", type=int, default=None, help="JPEG quality of the frames, 1-100 "
+                   "(default 22: small files, still clear)")
     p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
                    help="also log the redistributed reward of these checkpoints (same env) on the same episodes")
     p.add_argument("--env", default=None, help="replay on this env id instead of the checkpoint's (spaces checked)")
@@ -167,7 +169,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     import os
     import subprocess
 
-    from .shipped import APP_DIR, MODELS_DIR
+    from grd_viz.store.shipped import APP_DIR, MODELS_DIR
 
     app = APP_DIR / "dashboard.py"
     if not app.exists():
@@ -193,10 +195,10 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 
 
 def _checkpoint_arg(path):
-    from .checkpoint import load_checkpoint
+    from grd_viz.store.checkpoint import load_checkpoint
 
     if path is None:
-        from .shipped import default_checkpoint
+        from grd_viz.store.shipped import default_checkpoint
 
         path = default_checkpoint()
     return load_checkpoint(path)
@@ -221,9 +223,18 @@ def _termination_as_interrupt():
             signal.signal(sig, h)
 
 
+def _trust_typed_env(env_id: str | None) -> None:
+    """An env id typed on the command line is the user's own choice: its module may be imported."""
+    from grd_viz.envs.make import env_module, trust_env_module
+
+    if env_id and env_module(env_id):
+        trust_env_module(env_module(env_id))
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
+    _trust_typed_env(args.env)
     rio = _rerun_io()
-    from .replay import ReplayOptions, blueprint, open_replay_env, replay
+    from grd_viz.view.replay import ReplayOptions, blueprint, open_replay_env, replay
 
     opts = ReplayOptions(episodes=args.episodes, seed=args.seed, width=args.width, height=args.height,
                          render_every=args.render_every, render=not args.no_render, scene3d=args.scene3d,
@@ -232,7 +243,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     opts.check()
     ckpt = _checkpoint_arg(args.checkpoint)
     compare = [_checkpoint_arg(c) for c in args.compare]
-    from .rollout import check_comparable
+    from grd_viz.view.rollout import check_comparable
 
     check_comparable(ckpt, compare)
     sink = sinks.sink_from_args(args, default_save="replay.rrd")
@@ -268,7 +279,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_figure(args: argparse.Namespace) -> int:
-    from .rollout import check_comparable, episode, rewards_of
+    from grd_viz.view.rollout import check_comparable, episode, rewards_of
 
     out = Path(args.output)
     ext = out.suffix.lower()
@@ -287,7 +298,7 @@ def cmd_figure(args: argparse.Namespace) -> int:
         out.write_text(json.dumps({"checkpoint": str(ckpt.path), "env": ckpt.env.id, "method": ckpt.method,
                                    "step": ckpt.step, **data.to_dict(), "compare": others}))
     else:
-        from .figures import figure_a1, write_static
+        from grd_viz.view.figures import figure_a1, write_static
 
         fig = figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others)
         if ext == ".html":
@@ -301,21 +312,18 @@ def cmd_figure(args: argparse.Namespace) -> int:
 
 def _rerun_io():
     """Rerun itself (slow to import), only when a command logs."""
-    from . import rerun_io
+    from grd_viz.view import rerun_io
 
     return rerun_io
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .trainer import Interrupted, train
+    from grd_viz.learn.trainer import Interrupted, train
 
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if hasattr(args, f.name)}
-    from .envs.make import env_module, trust_env_module
-
-    if "env" in given and env_module(given["env"]):  # typed here: the user's own choice
-        trust_env_module(env_module(given["env"]))
+    _trust_typed_env(given.get("env"))
     if args.resume:
-        from .checkpoint import load_checkpoint
+        from grd_viz.store.checkpoint import load_checkpoint
 
         ckpt = load_checkpoint(args.resume)
         base = ckpt.config.to_dict()
@@ -329,7 +337,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise GrdVizError(f"--rerun-frames-every must be >= 0 (got {args.rerun_frames_every})")
     logger = None
     if sink.kind != "none":
-        from .live import LiveLogger
+        from grd_viz.view.live import LiveLogger
 
         logger = LiveLogger(sink, frames_every=args.rerun_frames_every)
     try:
@@ -394,7 +402,7 @@ GRAPH_FORMATS = (".html", ".png", ".svg", ".pdf", ".graphml", ".json", ".dot")
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
-    from .graph import MaskSet, summary_graph, to_dot, to_json, unrolled_graph, write_graphml
+    from grd_viz.view.graph import MaskSet, summary_graph, to_dot, to_json, unrolled_graph, write_graphml
 
     out = Path(args.output)
     ext = out.suffix.lower()
@@ -411,7 +419,7 @@ def cmd_graph(args: argparse.Namespace) -> int:
     else:
         g = unrolled_graph(ms, args.slices, args.threshold, args.hide_unused, args.return_node, args.masks)
     if ext in (".html", ".png", ".svg", ".pdf"):
-        from .figures import dag_figure, write_static
+        from grd_viz.view.figures import dag_figure, write_static
 
         title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
         fig = dag_figure(g, title=title)

@@ -14,9 +14,9 @@ import math
 import textwrap
 import typing
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
-from .errors import GrdVizError
+from grd_viz.errors import GrdVizError
 
 #: Table A2: sparsity weights (lambda_1..lambda_5) = (s->r, a->r, s->s off-diagonal, s->s diagonal,
 #: a->s), keyed by the task's name (the env id without its version).
@@ -57,7 +57,11 @@ LIMITS = {"hidden": 4096, "n_gaussians": 64, "batch_size": 65_536, "num_trajecto
           "policy_horizon": 64, "threads": 1024, "updates_per_step": 1000, "eval_episodes": 10_000,
           "buffer_size": 1_000_000_000, "steps": 10_000_000_000, "max_episode_steps": 10_000_000}
 
-METHODS = ("grd", "rrd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense")
+Method = Literal["grd", "rrd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense"]
+SparsityForm = Literal["ce", "l1"]
+MaskSampling = Literal["step", "batch"]
+RewardLossForm = Literal["mean", "sum"]
+METHODS: tuple[str, ...] = typing.get_args(Method)
 
 
 @dataclass
@@ -72,7 +76,7 @@ class TrainConfig:
     """Keyword arguments for ``gymnasium.make``, as JSON on the CLI (e.g. '{"ctrl_cost_weight": 0.1}')."""
     max_episode_steps: int = 0
     """Episode cut (truncation); 0 keeps the env's registered limit (1000 for MuJoCo v5, as the paper)."""
-    method: str = "grd"
+    method: Method = "grd"
     """Reward-redistribution method: grd (the paper's), rrd, rrd-unbiased, ircr, sac-delayed (SAC on the
     delayed reward: the floor), sac-dense (SAC on the dense reward: the oracle)."""
     seed: int = 0
@@ -124,11 +128,11 @@ class TrainConfig:
     # --- the causal model ------------------------------------------------------------------------
     sparsity: tuple[float, float, float, float, float] | None = None
     """lambda_1..5 (s->r, a->r, s->s off-diag, s->s diag, a->s); default: Table A2 for the task."""
-    sparsity_form: str = "ce"
+    sparsity_form: SparsityForm = "ce"
     """'ce': each edge's cross-entropy against 'absent' (authors' code); 'l1': L1 on P(edge)."""
     gumbel_tau: float = 1.0
     """Gumbel-Softmax temperature of the straight-through masks (authors: 0.01; see docs/design.md)."""
-    reward_mask_sampling: str = "step"
+    reward_mask_sampling: MaskSampling = "step"
     """'step': a fresh Gumbel mask of s->r, a->r per step of the M trajectories (a T*M-sample
     gradient estimate); 'batch': one mask per update for all of them."""
     mask_init: float = 0.0
@@ -137,7 +141,7 @@ class TrainConfig:
     """K of c^{s->pi}: state dims that reach the reward within K steps through C^{s->s} (paper: 1)."""
     compact_policy_state: bool = True
     """Feed actor and critics c^{s->pi} * s (Eq. 7). False feeds the whole state (ablation)."""
-    reward_loss_form: str = "mean"
+    reward_loss_form: RewardLossForm = "mean"
     """L_rew as (R/T - mean r~)^2 ('mean', the authors' code) or (R - sum r~)^2 ('sum', Eq. 4)."""
 
     # --- output ---------------------------------------------------------------------------------
@@ -150,11 +154,11 @@ class TrainConfig:
     """Show a progress bar (steps/s, last eval return, losses)."""
     threads: int = 0
     """torch intra-op threads; 0: all cores when the run is alone, and a fair share while other runs
-    train on the machine (rechecked every few seconds; see grd_viz.cores)."""
+    train on the machine (rechecked every few seconds; see grd_viz.learn.cores)."""
     compile: bool = True
     """Run SAC's update and GRD's model step (their hand-written gradients) through torch.compile:
-    the elementwise work fused into C++ loops around the same GEMMs, 1.1-1.3x faster here; 10-30 s
-    of compiling at the first update (cached on disk after). If it fails (no C++ compiler) the run
+    the elementwise work fused into C++ loops around the same GEMMs; 10-30 s of compiling at the
+    first update (cached on disk after). If it fails (no C++ compiler) the run
     says so and goes on eagerly. The same arithmetic up to float rounding."""
 
     def __post_init__(self) -> None:
@@ -192,11 +196,11 @@ class TrainConfig:
         need(0 < self.tau <= 1, f"--tau must be in (0, 1] (got {self.tau})")
         need(self.gumbel_tau > 0, f"--gumbel-tau must be > 0 (got {self.gumbel_tau})")
         need(self.init_alpha > 0, f"--init-alpha must be > 0 (got {self.init_alpha})")
-        need(self.sparsity_form in ("ce", "l1"), f"--sparsity-form must be 'ce' or 'l1' (got {self.sparsity_form!r})")
-        need(self.reward_mask_sampling in ("step", "batch"),
-             f"--reward-mask-sampling must be 'step' or 'batch' (got {self.reward_mask_sampling!r})")
-        need(self.reward_loss_form in ("mean", "sum"),
-             f"--reward-loss-form must be 'mean' or 'sum' (got {self.reward_loss_form!r})")
+        hints = typing.get_type_hints(type(self))
+        for name in ("sparsity_form", "reward_mask_sampling", "reward_loss_form"):
+            allowed = typing.get_args(hints[name])
+            need(getattr(self, name) in allowed, f"--{name.replace('_', '-')} must be one of "
+                                                 f"{', '.join(map(repr, allowed))} (got {getattr(self, name)!r})")
         if self.sparsity is not None:
             need(len(self.sparsity) == 5 and all(math.isfinite(x) and x >= 0 for x in self.sparsity),
                  "--sparsity takes five non-negative numbers (s->r a->r s->s-offdiag s->s-diag a->s)")
@@ -214,7 +218,7 @@ class TrainConfig:
                 ok = isinstance(v, int) and not isinstance(v, bool)
             elif hint is float:
                 ok = isinstance(v, (int, float)) and not isinstance(v, bool)
-            elif hint is str:
+            elif hint is str or typing.get_origin(hint) is Literal:  # a Literal's values: validate()
                 ok = isinstance(v, str)
             elif f.name == "env_kwargs":
                 ok = isinstance(v, dict) and all(isinstance(k, str) for k in v)
@@ -223,7 +227,8 @@ class TrainConfig:
             else:  # pragma: no cover - a new field of another type must say how it is checked
                 raise TypeError(f"TrainConfig.{f.name}: no type check for {hint}")
             if not ok:
-                raise GrdVizError(f"{flag} must be of type {getattr(hint, '__name__', hint)}, "
+                kind = "str" if typing.get_origin(hint) is Literal else getattr(hint, "__name__", hint)
+                raise GrdVizError(f"{flag} must be of type {kind}, "
                                   f"got {type(v).__name__} {v!r:.60}")
             if hint is float:
                 setattr(self, f.name, float(v))

@@ -23,7 +23,7 @@ def tiny_config(tmp_path, **kw) -> TrainConfig:
 @pytest.fixture(scope="session")
 def tiny_checkpoint(tmp_path_factory):
     """A checkpoint written by a short real training run (shared by read-only tests)."""
-    from grd_viz.trainer import train
+    from grd_viz.learn.trainer import train
 
     return train(tiny_config(tmp_path_factory.mktemp("tiny")))
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from grd_viz.agent import Agent
-from grd_viz.buffer import ReplayBuffer
 from grd_viz.envs.make import describe, make_env
+from grd_viz.learn.agent import Agent
+from grd_viz.learn.buffer import ReplayBuffer
 
 from .conftest import SYN, tiny_config
 

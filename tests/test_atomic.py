@@ -1,6 +1,6 @@
 import pytest
 
-from grd_viz.atomic import open_atomic, write_atomic
+from grd_viz.store.atomic import open_atomic, write_atomic
 
 
 def test_a_write_replaces_the_file_whole(tmp_path):

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from grd_viz.buffer import ReplayBuffer, TrajectoryBatch
-from grd_viz.checkpoint import load_checkpoint
 from grd_viz.config import METHODS, TrainConfig
-from grd_viz.losses import randomized_return_loss
-from grd_viz.redistribution import CLASSES, make_redistributor
-from grd_viz.trainer import train
+from grd_viz.learn.buffer import ReplayBuffer, TrajectoryBatch
+from grd_viz.learn.losses import randomized_return_loss
+from grd_viz.learn.redistribution import CLASSES, make_redistributor
+from grd_viz.learn.trainer import train
+from grd_viz.store.checkpoint import load_checkpoint
 
 from .conftest import tiny_config
 

@@ -1,6 +1,6 @@
 import numpy as np
 
-from grd_viz.buffer import ReplayBuffer
+from grd_viz.learn.buffer import ReplayBuffer
 
 
 def _fill(buf, lengths, start_value=0.0):

@@ -1,7 +1,14 @@
 import torch
 
-from grd_viz.causal import (CausalStructure, compact_state, edge_probs, f1_score, greedy_mask,
-                            straight_through_gumbel, structure_scores)
+from grd_viz.learn.causal import (
+    CausalStructure,
+    compact_state,
+    edge_probs,
+    f1_score,
+    greedy_mask,
+    straight_through_gumbel,
+    structure_scores,
+)
 
 
 def test_straight_through_forward_is_hard_and_gradient_is_soft():

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from grd_viz.checkpoint import FORMAT_VERSION, load_checkpoint, save_atomic
 from grd_viz.errors import CheckpointError
+from grd_viz.store.checkpoint import FORMAT_VERSION, load_checkpoint, save_atomic
 
 
 def _raw(path):

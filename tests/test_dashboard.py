@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from grd_viz.checkpoint import save_atomic
-from grd_viz.trainer import train
+from grd_viz.learn.trainer import train
+from grd_viz.store.checkpoint import save_atomic
 
 from .conftest import tiny_config
 
@@ -118,8 +118,8 @@ def test_rewards_page_figure_a1_and_a_missing_env(folder, monkeypatch):
 
 def test_rewards_page_draws_other_methods_on_the_same_episode(folder, monkeypatch):
     """GRD and RRD compared on one episode: RRD's reward model scores GRD's rollout."""
-    from grd_viz.checkpoint import load_checkpoint
-    from grd_viz.rollout import episode
+    from grd_viz.store.checkpoint import load_checkpoint
+    from grd_viz.view.rollout import episode
 
     at = choose(app(folder, monkeypatch), "syn-grd-s0")
     at.switch_page("views/rewards.py").run()

@@ -86,12 +86,16 @@ def test_module_colon_ids_register_on_import():
     assert env.observation_space.shape == (6,)
 
 
-@pytest.mark.parametrize("env_id, words", [
-    ("NoSuchEnv-v0", "not available"),
-    ("no_such_module_xyz:Foo-v0", "not installed"),
-    ("CartPole-v1", "Box action space"),
+@pytest.mark.parametrize("env_id, trust, words", [
+    ("NoSuchEnv-v0", False, "not available"),
+    ("no_such_module_xyz:Foo-v0", False, "pass --env-module no_such_module_xyz"),  # never imported unasked
+    ("no_such_module_xyz:Foo-v0", True, "not installed"),
+    ("CartPole-v1", False, "Box action space"),
 ])
-def test_bad_envs_give_one_line_errors(env_id, words):
+def test_bad_envs_give_one_line_errors(env_id, trust, words, monkeypatch):
+    from grd_viz.envs import make
+
+    monkeypatch.setattr(make, "_TRUSTED_MODULES", {"no_such_module_xyz"} if trust else set())
     with pytest.raises(GrdVizError) as e:
         make_env(env_id)
     assert words in str(e.value) and "\n" not in str(e.value)

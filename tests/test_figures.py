@@ -3,8 +3,8 @@ import sys
 
 import numpy as np
 
-from grd_viz.figures import dag_figure, diff_figure, edge_width, evolution_figure, mask_heatmaps, node_positions
-from grd_viz.graph import graph_diff, unrolled_graph
+from grd_viz.view.figures import dag_figure, diff_figure, edge_width, evolution_figure, mask_heatmaps, node_positions
+from grd_viz.view.graph import graph_diff, unrolled_graph
 
 from .test_graph import fixed_masks
 
@@ -45,7 +45,7 @@ def test_threshold_changes_the_number_of_arrows():
 
 def test_large_graphs_use_traces_not_annotations():
     rng = np.random.default_rng(0)
-    from grd_viz.graph import MaskSet
+    from grd_viz.view.graph import MaskSet
     ds, da = 60, 8
     probs = {"s2r": rng.random(ds), "a2r": rng.random(da), "s2s": rng.random((ds, ds)), "a2s": rng.random((da, ds))}
     g = unrolled_graph(MaskSet.from_arrays(probs), slices=2)
@@ -66,7 +66,7 @@ def test_heatmaps_have_the_right_shapes_and_labels():
 
 
 def test_evolution_and_diff_figures(tiny_checkpoint):
-    from grd_viz.checkpoint import load_checkpoint
+    from grd_viz.store.checkpoint import load_checkpoint
 
     ck = load_checkpoint(tiny_checkpoint)
     fig = evolution_figure(ck.history, ck.obs_labels, ck.act_labels, "s2r")
@@ -85,7 +85,7 @@ def test_graph_cli_writes_every_format(tmp_path):
     assert "plotly" in (tmp_path / "g.html").read_text()[:100000].lower()
     for args, words in ((["-o", str(tmp_path / "g.txt")], "unknown output type"),
                         (["--threshold", "-0.1", "-o", str(tmp_path / "x.html")], "threshold must be in [0, 1]"),
-                        (["-k", "0", "-o", str(tmp_path / "x.html")], "K must be >= 1"),
+                        (["-k", "0", "-o", str(tmp_path / "x.html")], "K must be in 1..32"),
                         (["/nonexistent.pt"], "no such file")):
         r = subprocess.run([sys.executable, "-m", "grd_viz.cli", "graph", *args], capture_output=True, text=True)
         assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
@@ -111,3 +111,28 @@ def test_static_export_without_a_browser_is_a_clear_error(tmp_path, tiny_checkpo
     assert main(["graph", str(tiny_checkpoint), "-o", str(tmp_path / "g.png")]) == 2
     err = capsys.readouterr().err
     assert "static export failed" in err and "Traceback" not in err and not (tmp_path / "g.png").exists()
+
+
+def test_each_mask_heatmap_title_sits_over_the_matrix_of_its_shape():
+    """Four masks whose shapes all differ (5 state dims, 3 actions): each subplot title names the
+    matrix drawn under it."""
+    import numpy as np
+
+    from grd_viz.view.figures import mask_heatmaps
+    from grd_viz.view.graph import MaskSet
+
+    shapes = {"s2r": (5,), "a2r": (3,), "s2s": (5, 5), "a2s": (3, 5)}
+    rng = np.random.default_rng(0)
+    probs = {k: rng.uniform(size=v) for k, v in shapes.items()}
+    ms = MaskSet(probs=probs, greedy={k: (v > 0.5).astype(float) for k, v in probs.items()},
+                 obs_labels=[f"x{i}" for i in range(5)], act_labels=[f"u{i}" for i in range(3)])
+    fig = mask_heatmaps(ms)
+    want = {"state → reward": (5, 1), "action → reward": (3, 1), "state → next state": (5, 5),
+            "action → next state": (3, 5)}
+    titles = [a for a in fig.layout.annotations if a.text in want]
+    assert len(titles) == 4
+    for tr in fig.data:
+        xd = fig.layout[tr.xaxis.replace("x", "xaxis")].domain
+        yd = fig.layout[tr.yaxis.replace("y", "yaxis")].domain
+        over = [a.text for a in titles if abs(a.x - (xd[0] + xd[1]) / 2) < 1e-6 and abs(a.y - yd[1]) < 1e-6]
+        assert len(over) == 1 and np.asarray(tr.z).shape == want[over[0]], (tr.name, over, np.asarray(tr.z).shape)

@@ -4,10 +4,19 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from grd_viz.checkpoint import load_checkpoint
 from grd_viz.errors import GrdVizError
-from grd_viz.graph import (MaskSet, from_json, graph_diff, read_graphml, summary_graph, to_dot, to_json,
-                           unrolled_graph, write_graphml)
+from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.view.graph import (
+    MaskSet,
+    from_json,
+    graph_diff,
+    read_graphml,
+    summary_graph,
+    to_dot,
+    to_json,
+    unrolled_graph,
+    write_graphml,
+)
 
 
 def fixed_masks() -> MaskSet:
@@ -46,7 +55,7 @@ def test_threshold_hiding_and_return_node():
     assert set(r.predecessors("R")) == {"r@0", "r@1"}
     with pytest.raises(GrdVizError, match="threshold"):
         unrolled_graph(ms, threshold=1.5)
-    with pytest.raises(GrdVizError, match="K must be >= 1"):
+    with pytest.raises(GrdVizError, match="K must be in 1..32"):
         unrolled_graph(ms, slices=0)
 
 
@@ -86,7 +95,7 @@ def test_diff_of_a_graph_with_itself_is_empty_and_names_changes():
 
 
 def test_graph_of_a_trained_synthetic_checkpoint_shows_the_true_reward_parents():
-    from grd_viz.shipped import MODELS_DIR
+    from grd_viz.store.shipped import MODELS_DIR
 
     ckpt = load_checkpoint(MODELS_DIR / "CausalChain-grd-s0" / "checkpoint.pt")
     g = unrolled_graph(MaskSet.from_checkpoint(ckpt), slices=2)

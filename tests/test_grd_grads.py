@@ -1,4 +1,4 @@
-"""GRD's generative model step with hand-written gradients (grd_viz.grd_grads, what
+"""GRD's generative model step with hand-written gradients (grd_viz.fast.grd_grads, what
 ``GRD.update`` runs) against the autograd reference ``GRD.update_autograd``: the same masks from
 the same seed, every parameter's gradient and every loss to float32 rounding, across the config's
 forms; over many steps the parameters stay with the reference; the compiled form tracks eager."""
@@ -8,11 +8,10 @@ import copy
 import pytest
 import torch
 
-from grd_viz import grd_grads
-from grd_viz import redistribution as red_module
-from grd_viz.buffer import TrajectoryBatch, TransitionBatch
 from grd_viz.config import TrainConfig
-from grd_viz.redistribution import GRD
+from grd_viz.fast import compiling, grd_grads
+from grd_viz.learn.buffer import TrajectoryBatch, TransitionBatch
+from grd_viz.learn.redistribution import GRD
 
 D_S, D_A = 5, 2
 
@@ -100,7 +99,7 @@ def test_hand_written_steps_track_the_reference_and_update_dispatches(monkeypatc
     hand.compiled = False
     hand.update(*_batches(0))
     hand.compiled = True
-    monkeypatch.setattr(red_module, "HAND_GRADS", False)
+    monkeypatch.setattr(compiling, "HAND_GRADS", False)
     hand.update(*_batches(0))
     assert len(calls) == 1
 

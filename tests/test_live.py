@@ -1,4 +1,4 @@
-"""Live training plots in Rerun (grd_viz.live): what the .rrd holds, a dead or vanishing viewer,
+"""Live training plots in Rerun (grd_viz.view.live): what the .rrd holds, a dead or vanishing viewer,
 and a resumed run continuing the same recording and step axis."""
 
 import json
@@ -9,9 +9,9 @@ import time
 import pytest
 
 from grd_viz.cli import main
-from grd_viz.live import LiveLogger
-from grd_viz.rerun_io import Sink, _rerun_binary, _wait_listening
-from grd_viz.trainer import train
+from grd_viz.learn.trainer import train
+from grd_viz.view.live import LiveLogger
+from grd_viz.view.rerun_io import Sink, _rerun_binary, _wait_listening
 
 from .conftest import SYN, tiny_config
 from .rrd_util import read_rrd, recording_ids, scalar_series
@@ -73,8 +73,9 @@ def test_rerun_save_holds_losses_evals_figure_a1_and_edge_probabilities(tmp_path
 
 
 def test_eval_frames_every_e_evaluations(tmp_path):
-    from PIL import Image
     import io
+
+    from PIL import Image
 
     rrd = tmp_path / "f.rrd"
     assert main([*TRAIN, "--env", "HalfCheetah-v5", "--max-episode-steps", "100", "--steps", "400",

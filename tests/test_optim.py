@@ -1,10 +1,10 @@
-"""grd_viz.optim.adam_step is torch.optim.Adam's step: parameters and states bit-equal."""
+"""grd_viz.fast.optim.adam_step is torch.optim.Adam's step: parameters and states bit-equal."""
 
 import copy
 
 import torch
 
-from grd_viz.optim import adam_step, zero_grad
+from grd_viz.fast.optim import adam_step, zero_grad
 
 
 def _pair(**kw):

@@ -1,4 +1,4 @@
-"""grd_viz.perf: freed activation buffers are reused, not handed back to the OS each update."""
+"""grd_viz.fast.perf: freed activation buffers are reused, not handed back to the OS each update."""
 
 import subprocess
 import sys
@@ -10,7 +10,7 @@ import resource, sys
 import torch
 torch.set_num_threads(1)
 if sys.argv[1] == "on":
-    from grd_viz.perf import keep_freed_memory
+    from grd_viz.fast.perf import keep_freed_memory
     assert keep_freed_memory()
 def faults():
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt

@@ -2,10 +2,10 @@
 
 import pytest
 
-from grd_viz.causal import structure_scores
-from grd_viz.checkpoint import load_checkpoint
 from grd_viz.config import TrainConfig
-from grd_viz.trainer import train
+from grd_viz.learn.causal import structure_scores
+from grd_viz.learn.trainer import train
+from grd_viz.store.checkpoint import load_checkpoint
 
 from .conftest import SYN
 

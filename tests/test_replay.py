@@ -11,11 +11,11 @@ import sys
 import numpy as np
 import pytest
 
-from grd_viz.checkpoint import load_checkpoint
 from grd_viz.cli import main
-from grd_viz.graph import MaskSet, unrolled_graph
-from grd_viz.rollout import attributions, episode, open_env, steps
-from grd_viz.trainer import train
+from grd_viz.learn.trainer import train
+from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.view.graph import MaskSet, unrolled_graph
+from grd_viz.view.rollout import attributions, episode, open_env, steps
 
 from .conftest import tiny_config
 from .rrd_util import read_rrd, scalar_series, vector_series
@@ -147,7 +147,7 @@ def _free_port():
 @pytest.mark.parametrize("extra, message", [
     (["--env", "Hopper-v5"], "was trained on 'HalfCheetah-v5' (17 observation / 6 action dims) but 'Hopper-v5' has 11 / 3"),
     (["--env", "nosuchmodule:Nope-v0"], "not installed"),
-    (["--episodes", "0"], "--episodes must be >= 1"),
+    (["--episodes", "0"], "--episodes must be in 1..10000"),
     (["--jpeg-quality", "0"], "--jpeg-quality"),
 ])
 def test_replay_refusals(cheetah, tmp_path, capsys, extra, message):
@@ -204,7 +204,7 @@ def test_serve_binds_localhost_and_keeps_serving_until_ctrl_c(tiny_checkpoint):
     import signal
     import time
 
-    from grd_viz.rerun_io import _wait_listening
+    from grd_viz.view.rerun_io import _wait_listening
 
     port, web = _free_port(), _free_port()
     proc = subprocess.Popen([sys.executable, "-m", "grd_viz.cli", "replay", str(tiny_checkpoint), "--serve", "--port",
@@ -233,7 +233,7 @@ def test_the_camera_follows_the_agent(cheetah):
     with mujoco.Renderer through a camera that tracks the root body."""
     import mujoco
 
-    from grd_viz.rollout import MujocoFrames, close_env
+    from grd_viz.view.rollout import MujocoFrames, close_env
 
     ckpt = load_checkpoint(cheetah)
     env = open_env(ckpt, render=True, width=64, height=48)
@@ -251,7 +251,7 @@ def test_the_floor_is_drawn_under_an_agent_that_ran_past_its_edge(cheetah):
     there must still show the checkered floor (and, without the floor following, it would not)."""
     import mujoco
 
-    from grd_viz.rollout import close_env
+    from grd_viz.view.rollout import close_env
 
     env = open_env(load_checkpoint(cheetah), render=True, width=64, height=48)
     try:

@@ -1,6 +1,6 @@
 """SAC's update: the autograd form (one backward for J_pi + J_alpha, one fused Adam call for actor
 and temperature) is the textbook sequence of three losses, three backwards and three Adam steps,
-bit for bit; the hand-written gradients (grd_viz.sac_grads, what ``update`` runs) are autograd's
+bit for bit; the hand-written gradients (grd_viz.fast.sac_grads, what ``update`` runs) are autograd's
 to float32 rounding."""
 
 import copy
@@ -9,10 +9,9 @@ import numpy as np
 import torch
 
 from grd_viz.config import TrainConfig
-from grd_viz.losses import actor_loss, alpha_loss, critic_loss
-from grd_viz import sac as sac_module
-from grd_viz import sac_grads
-from grd_viz.sac import SAC
+from grd_viz.fast import compiling, sac_grads
+from grd_viz.learn.losses import actor_loss, alpha_loss, critic_loss
+from grd_viz.learn.sac import SAC
 
 
 def textbook_update(s: SAC, obs, act, reward, next_obs, done):
@@ -118,7 +117,7 @@ def test_update_runs_the_hand_written_gradients_and_tracks_the_reference(monkeyp
     calls = []
     monkeypatch.setattr(sac_grads, "update", lambda *a: calls.append(a) or {})
     hand.update(*_batch(0))
-    monkeypatch.setattr(sac_module, "HAND_GRADS", False)
+    monkeypatch.setattr(compiling, "HAND_GRADS", False)
     hand.update(*_batch(0))
     assert len(calls) == 1
 

@@ -20,11 +20,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from grd_viz import runfolder
-from grd_viz.buffer import ReplayBuffer
-from grd_viz.checkpoint import load_checkpoint, save_atomic
 from grd_viz.errors import CheckpointError, GrdVizError
-from grd_viz.trainer import train
+from grd_viz.learn.buffer import ReplayBuffer
+from grd_viz.learn.trainer import train
+from grd_viz.store import runfolder
+from grd_viz.store.checkpoint import load_checkpoint, save_atomic
 
 from .conftest import SYN, tiny_config
 
@@ -132,7 +132,7 @@ def test_training_into_a_folder_that_holds_a_run_is_refused(tmp_path):
 
 def test_the_default_run_folder_is_not_the_shipped_models():
     from grd_viz.config import TrainConfig
-    from grd_viz.shipped import MODELS_DIR
+    from grd_viz.store.shipped import MODELS_DIR
 
     for env in (SYN, "HalfCheetah-v5"):
         d = Path(TrainConfig(env=env).run_dir())
@@ -159,7 +159,7 @@ def test_a_second_run_on_one_folder_is_refused_and_a_stale_lock_is_not(tmp_path)
         with pytest.raises(GrdVizError, match=rf"in use by another grd-viz train \(pid {os.getpid()}\)"):
             train(tiny_config(tmp_path, steps=100))
     # a run killed with the lock held: the kernel drops the flock, its lock file stays
-    code = f"from grd_viz.runfolder import RunLock; import os, signal; RunLock({str(run)!r}).acquire(); os.kill(os.getpid(), signal.SIGKILL)"
+    code = f"from grd_viz.store.runfolder import RunLock; import os, signal; RunLock({str(run)!r}).acquire(); os.kill(os.getpid(), signal.SIGKILL)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == -signal.SIGKILL
     assert (run / "run.lock").exists()
     train(tiny_config(tmp_path, steps=100, eval_every=100, checkpoint_every=100))
@@ -187,7 +187,7 @@ def test_two_cli_runs_on_one_out_one_is_refused(tmp_path):
 KILLER = textwrap.dedent('''
     import os, signal, sys
     from contextlib import contextmanager
-    import grd_viz.atomic, grd_viz.buffer, grd_viz.checkpoint, grd_viz.runfolder, grd_viz.trainer
+    import grd_viz.store.atomic, grd_viz.learn.buffer, grd_viz.store.checkpoint, grd_viz.store.runfolder, grd_viz.learn.trainer
     from grd_viz.config import TrainConfig
 
     target, count = int(sys.argv[1]), [0]
@@ -203,20 +203,20 @@ KILLER = textwrap.dedent('''
             point(); n = self.f.write(b[: len(b) // 2]); point(); return n + self.f.write(b[len(b) // 2:])
         def __getattr__(self, k): return getattr(self.f, k)
 
-    real = grd_viz.atomic.open_atomic
+    real = grd_viz.store.atomic.open_atomic
     @contextmanager
     def open_atomic(path):
         with real(path) as f:
             yield Killing(f)
             point()   # written, not yet renamed
         point()       # renamed
-    grd_viz.buffer.open_atomic = grd_viz.checkpoint.open_atomic = open_atomic
-    prune = grd_viz.runfolder.prune_buffers
+    grd_viz.learn.buffer.open_atomic = grd_viz.store.checkpoint.open_atomic = open_atomic
+    prune = grd_viz.store.runfolder.prune_buffers
     def pruning(*a, **k):
         point(); prune(*a, **k); point()
-    grd_viz.runfolder.prune_buffers = pruning
+    grd_viz.store.runfolder.prune_buffers = pruning
     cfg = TrainConfig(**{**__import__("json").loads(sys.argv[2])})
-    grd_viz.trainer.train(cfg, resume=sys.argv[3] if len(sys.argv) > 3 else None)
+    grd_viz.learn.trainer.train(cfg, resume=sys.argv[3] if len(sys.argv) > 3 else None)
     print("points", count[0])
 ''')
 
@@ -327,7 +327,6 @@ def test_every_command_refuses_a_wrong_checkpoint_in_one_line(wrong, cmd):
 
 
 def test_a_zip_bomb_and_a_huge_config_are_refused_before_they_cost_anything(tmp_path, tiny_checkpoint):
-    import resource
     import zipfile
 
     bomb = tmp_path / "bomb.pt"
@@ -337,16 +336,17 @@ def test_a_zip_bomb_and_a_huge_config_are_refused_before_they_cost_anything(tmp_
             for _ in range(400):  # 400 MiB of zeros in a file of about 400 KB
                 f.write(block)
     assert bomb.stat().st_size < 2 << 20
-    code = textwrap.dedent(f"""
-        import resource, sys
-        from grd_viz.checkpoint import load_checkpoint
+    code = textwrap.dedent("""
+        import sys
+        from grd_viz.store.checkpoint import load_checkpoint
         from grd_viz.errors import CheckpointError
         for p in sys.argv[1:]:
             try:
                 load_checkpoint(p)
             except CheckpointError as e:
                 print(e)
-        print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+        # this process's peak (VmHWM, KiB; ru_maxrss would carry the forking test runner's over exec)
+        print(next(l.split()[1] for l in open("/proc/self/status") if l.startswith("VmHWM")))
     """)
     data = torch.load(tiny_checkpoint, weights_only=True)
     data["config"]["hidden"] = 4096  # the largest a config may have: 100s of MB of models, were they built
@@ -408,8 +408,9 @@ GARBAGE = [b"not json at all", b"\xff\xfe\x00 bytes that are not utf-8", b'["a",
 
 
 def test_garbage_metrics_lines_are_skipped_and_counted_and_resume_goes_on(tmp_path, monkeypatch):
-    from grd_viz.catalog import metrics_file
     from streamlit.testing.v1 import AppTest
+
+    from grd_viz.store.catalog import metrics_file
 
     cfg = tiny_config(tmp_path, steps=200, eval_every=100, checkpoint_every=200)
     train(cfg)
@@ -467,7 +468,7 @@ def _free_port():
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_a_serving_replay_stopped_by_a_signal_takes_its_server_with_it(tiny_checkpoint, sig):
-    from grd_viz.rerun_io import _answers, _wait_listening
+    from grd_viz.view.rerun_io import _answers, _wait_listening
 
     port, web = _free_port(), _free_port()
     proc = subprocess.Popen([*CLI, "replay", str(tiny_checkpoint), "--serve", "--port", str(port), "--web-port", str(web),
@@ -507,7 +508,7 @@ def test_runs_share_the_cores_and_a_killed_run_stops_counting(tmp_path):
     what this is for: two runs on 2 cores at 1.2x one alone, where both on every core got 0.17x.)"""
     import torch
 
-    from grd_viz.cores import CoreShare
+    from grd_viz.learn.cores import CoreShare
 
     before = torch.get_num_threads()
     try:
@@ -520,7 +521,7 @@ def test_runs_share_the_cores_and_a_killed_run_stops_counting(tmp_path):
         fixed.leave()
         b.leave()
         assert a.poll(force=True) == 4
-        code = (f"from grd_viz.cores import CoreShare; import os, signal; CoreShare(0, folder=__import__('pathlib')"
+        code = (f"from grd_viz.learn.cores import CoreShare; import os, signal; CoreShare(0, folder=__import__('pathlib')"
                 f".Path({str(tmp_path)!r}), cores=4).join(); os.kill(os.getpid(), signal.SIGKILL)")
         assert subprocess.run([sys.executable, "-c", code]).returncode == -signal.SIGKILL
         assert len(list(tmp_path.glob("*.run"))) == 2  # the killed run's file is still there

@@ -2,9 +2,9 @@ from pathlib import Path
 
 import pytest
 
-from grd_viz.causal import structure_scores
-from grd_viz.checkpoint import load_checkpoint
-from grd_viz.shipped import MODELS_DIR, default_checkpoint
+from grd_viz.learn.causal import structure_scores
+from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.store.shipped import MODELS_DIR, default_checkpoint
 
 SHIPPED = sorted(MODELS_DIR.glob("**/checkpoint.pt"))
 

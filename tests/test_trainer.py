@@ -5,10 +5,10 @@ import signal
 import pytest
 import torch
 
-from grd_viz.checkpoint import load_checkpoint
 from grd_viz.errors import GrdVizError
-from grd_viz import runfolder
-from grd_viz.trainer import Interrupted, train
+from grd_viz.learn.trainer import Interrupted, train
+from grd_viz.store import runfolder
+from grd_viz.store.checkpoint import load_checkpoint
 
 from .conftest import tiny_config
 

@@ -1,13 +1,13 @@
 """Compare: two checkpoints of the same env side by side."""
 
+import common
 import pandas as pd
 import plotly.graph_objects as go
 import streamlit as st
 
-import common
 from grd_viz.errors import GrdVizError
-from grd_viz.figures import diff_figure
-from grd_viz.graph import MaskSet, graph_diff
+from grd_viz.view.figures import diff_figure
+from grd_viz.view.graph import MaskSet, graph_diff
 
 st.title("Compare two checkpoints")
 root = common.folder()

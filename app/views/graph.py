@@ -2,13 +2,13 @@
 
 import io
 
+import common
 import pandas as pd
 import streamlit as st
 
-import common
-from grd_viz.causal import MASK_NAMES
-from grd_viz.figures import dag_figure
-from grd_viz.graph import MaskSet, summary_graph, to_json, unrolled_graph, write_graphml
+from grd_viz.learn.causal import MASK_NAMES
+from grd_viz.view.figures import dag_figure
+from grd_viz.view.graph import MaskSet, summary_graph, to_json, unrolled_graph, write_graphml
 
 st.title("Learned causal graph")
 ckpt = common.require_checkpoint()

@@ -1,10 +1,10 @@
 """Masks: the four heatmaps, edge probabilities over training, and the graph as it was then."""
 
+import common
 import streamlit as st
 
-import common
-from grd_viz.figures import dag_figure, evolution_figure, evolution_heatmap, mask_heatmaps
-from grd_viz.graph import MaskSet, unrolled_graph
+from grd_viz.view.figures import dag_figure, evolution_figure, evolution_heatmap, mask_heatmaps
+from grd_viz.view.graph import MaskSet, unrolled_graph
 
 st.title("Masks")
 ckpt = common.require_checkpoint()

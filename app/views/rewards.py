@@ -2,15 +2,15 @@
 
 from pathlib import Path
 
+import common
 import numpy as np
 import plotly.graph_objects as go
 import streamlit as st
 
-import common
-from grd_viz.figures import figure_a1
 from grd_viz.errors import GrdVizError
-from grd_viz.redistribution import has_reward_model
-from grd_viz.rollout import comparable, episode, frame_at, pearson, reward_parents, rewards_of
+from grd_viz.learn.redistribution import has_reward_model
+from grd_viz.view.figures import figure_a1
+from grd_viz.view.rollout import comparable, episode, frame_at, pearson, reward_parents, rewards_of
 
 st.title("Rewards: redistributed vs grounded (Figure A1)")
 ckpt = common.require_checkpoint()

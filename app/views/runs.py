@@ -1,9 +1,9 @@
 """Runs: every checkpoint in the folder, sortable; unreadable files with their reason."""
 
+import common
 import pandas as pd
 import streamlit as st
 
-import common
 from grd_viz.errors import GrdVizError
 
 st.title("Runs")

@@ -2,11 +2,11 @@
 
 from pathlib import Path
 
+import common
 import plotly.graph_objects as go
 import streamlit as st
 
-import common
-from grd_viz import catalog
+from grd_viz.store import catalog
 
 st.title("Training curves")
 root = common.folder()

@@ -5,7 +5,7 @@ import os
 # MuJoCo picks its GL backend at import; offscreen on a machine with no display needs EGL.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from .make import EnvSpec, check_spaces, make_env  # noqa: E402
-from .wrappers import EpisodicReturn  # noqa: E402
+from grd_viz.envs.make import EnvSpec, check_spaces, make_env  # noqa: E402
+from grd_viz.envs.wrappers import EpisodicReturn  # noqa: E402
 
 __all__ = ["EnvSpec", "EpisodicReturn", "check_spaces", "make_env"]

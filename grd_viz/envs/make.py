@@ -11,9 +11,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ..errors import GrdVizError
-from .labels import action_labels, observation_labels
-from .wrappers import EpisodicReturn
+from grd_viz.envs.labels import action_labels, observation_labels
+from grd_viz.envs.wrappers import EpisodicReturn
+from grd_viz.errors import GrdVizError
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Rolling a trained policy out, for the viewers: per-step grounded and redistributed rewards,
 reward-parent values, per-dimension attributions and (optionally) rendered frames. No rerun, no
-streamlit: ``grd_viz.replay`` streams what this produces, the dashboard draws it.
+streamlit: ``grd_viz.view.replay`` streams what this produces, the dashboard draws it.
 """
 
 from __future__ import annotations
@@ -10,14 +10,14 @@ import os
 import sys
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Iterator
 
 import numpy as np
 import torch
 
-from .checkpoint import Checkpoint
-from .envs.make import make_env
-from .errors import GrdVizError, NoFramesError
+from grd_viz.envs.make import make_env
+from grd_viz.errors import GrdVizError, NoFramesError
+from grd_viz.learn.evaluation import Step, pearson, steps  # noqa: F401 (the viewers' names too)
+from grd_viz.store.checkpoint import Checkpoint
 
 
 @contextmanager
@@ -36,19 +36,6 @@ def ensure_gl_backend() -> None:
     """MUJOCO_GL=egl on a Linux machine without a display, when the user has not chosen."""
     if sys.platform.startswith("linux") and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         os.environ.setdefault("MUJOCO_GL", "egl")
-
-
-@dataclass
-class Step:
-    """One step of a rollout (what a viewer logs)."""
-
-    t: int
-    obs: np.ndarray
-    action: np.ndarray
-    next_obs: np.ndarray
-    grounded: float               # the env's dense reward r_t
-    frame: np.ndarray | None      # H x W x 3 uint8, when rendered this step
-    done: bool
 
 
 @dataclass
@@ -207,22 +194,6 @@ def track_camera(env) -> None:
     r.camera_id = None  # -1 makes gymnasium's viewer reset the camera to FREE at every render
 
 
-def steps(agent, env, seed: int, render_every: int = 0, max_steps: int = 0) -> Iterator[Step]:
-    """A deterministic-policy episode, one :class:`Step` at a time; ``render_every`` K > 0 renders
-    every K-th step (0: never)."""
-    frames = getattr(env, "grd_viz_frames", env.render)
-    obs, _ = env.reset(seed=seed)
-    t, done = 0, False
-    while not done:
-        frame = frames() if render_every and t % render_every == 0 else None
-        act = agent.act(obs, deterministic=True)
-        nxt, _, term, trunc, info = env.step(act)
-        t += 1
-        done = bool(term or trunc) or (max_steps and t >= max_steps)
-        yield Step(t - 1, obs, act, nxt, float(info["dense_reward"]), frame, bool(done))
-        obs = nxt
-
-
 def reward_parents(ckpt: Checkpoint) -> tuple[list[int], list[int]]:
     """Indices of the state and action reward parents (all dims for a method without masks)."""
     if ckpt.masks is None:
@@ -246,12 +217,6 @@ def attributions(agent, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray) 
         r = agent.redistributor.score(o, a, o2)
         go, ga = torch.autograd.grad(r.sum(), (o, a))
     return (go * o).detach().numpy(), (ga * a).detach().numpy()
-
-
-def pearson(x: np.ndarray, y: np.ndarray) -> float:
-    if len(x) < 2 or np.std(x) == 0 or np.std(y) == 0:
-        return math.nan
-    return float(np.corrcoef(x, y)[0, 1])
 
 
 def summarize(episode: int, seed: int, grounded: np.ndarray, redistributed: np.ndarray | None) -> EpisodeSummary:

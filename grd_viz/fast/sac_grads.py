@@ -1,10 +1,10 @@
-"""SAC's update with hand-written gradients: the same losses as :mod:`grd_viz.losses`, the same
+"""SAC's update with hand-written gradients: the same losses as :mod:`grd_viz.learn.losses`, the same
 networks and optimizers, no autograd graph.
 
 Why: at SAC's sizes (batch 256, 256-256 networks) autograd's bookkeeping (about 60 graph nodes a
 update, their views, transposes and gradient accumulation) and its out-of-place ReLU backward are
-a fifth to a quarter of an update on this machine: in alternating rounds, 5.05 -> 4.06 ms at
-batch 256 (``bench/throughput.py``), 2.37 -> 1.82 ms at batch 4. What it computes, for the batch
+a large share of an update (``bench/throughput.py`` prints the two side by side). What it
+computes, for the batch
 ``(s, a, r, s', d)`` with alpha = exp(log alpha):
 
 - J_Q = sum_i mean_b (Q_i(s, a) - y)^2 with y = r + gamma (1 - d) (min_i Q'_i(s', a') - alpha log pi(a'|s')),
@@ -15,7 +15,7 @@ batch 256 (``bench/throughput.py``), 2.37 -> 1.82 ms at batch 4. What it compute
   the actor's and the temperature's Adam steps in one fused call, then the Polyak step.
 
 The order, the noise drawn and the optimizer states are those of ``SAC.update_autograd`` (the
-reference, through autograd and ``grd_viz.losses``); ``tests/test_sac.py`` checks parameters,
+reference, through autograd and ``grd_viz.learn.losses``); ``tests/test_sac.py`` checks parameters,
 optimizer states and metrics against it to float32 rounding.
 
 The gradients come from two pure functions, :func:`critic_part` (everything up to the critics'
@@ -23,17 +23,16 @@ Adam step) and :func:`actor_part` (J_pi and J_alpha on the updated critics), whi
 rather than set them. So they can run eagerly or through ``torch.compile`` (``compiled=True``,
 the trainer's default, ``--compile``): inductor fuses the ~90 small elementwise ops of an update
 (the squashed Gaussian and its backward, the targets, biases, ReLUs) into a few C++ loops around
-the same GEMMs, 1.1-1.3x faster at SAC's sizes on this machine (side by side, ``bench/throughput.py``),
-for ~10 s of compiling once per process. Where compiling fails (no C++ compiler, ...) the update says so once and runs eagerly.
+the same GEMMs, for some seconds of compiling once per process. Where compiling fails (no C++ compiler, ...) the update says so once and runs eagerly.
 """
 
 from __future__ import annotations
 
 import torch
 
-from .compiling import CompiledPart
-from .networks import LOG_STD_SPAN, MLP, TwinCritic
-from .optim import adam_step
+from grd_viz.fast.compiling import CompiledPart
+from grd_viz.fast.optim import adam_step
+from grd_viz.learn.networks import LOG_STD_SPAN, MLP, TwinCritic
 
 
 def _relu_grad_(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -44,7 +43,7 @@ def _relu_grad_(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 # ---------------------------------------------------------------- the MLP (actor) -------------
 def mlp_forward(net: MLP, x: torch.Tensor):
     """FC-ReLU-FC-ReLU-FC on (B, in) -> (output, what the backward needs)."""
-    l1, l2, l3 = net[0], net[2], net[4]
+    l1, l2, l3 = net.fc1, net.fc2, net.out
     h1 = torch.relu_(torch.addmm(l1.bias, x, l1.weight.t()))
     h2 = torch.relu_(torch.addmm(l2.bias, h1, l2.weight.t()))
     return torch.addmm(l3.bias, h2, l3.weight.t()), (x, h1, h2)
@@ -53,7 +52,7 @@ def mlp_forward(net: MLP, x: torch.Tensor):
 def mlp_backward(net: MLP, cache, g: torch.Tensor) -> list[torch.Tensor]:
     """The gradients of ``net``'s parameters (in ``net.parameters()`` order) for the output gradient g."""
     x, h1, h2 = cache
-    l2, l3 = net[2], net[4]
+    l2, l3 = net.fc2, net.out
     g_w3, g_b3 = torch.mm(g.t(), h2), g.sum(0)
     g2 = _relu_grad_(torch.mm(g, l3.weight), h2)
     g_w2, g_b2 = torch.mm(g2.t(), h1), g2.sum(0)
@@ -80,7 +79,7 @@ def twin_backward(critic: TwinCritic, cache, g: torch.Tensor, weights: bool = Tr
     grads = None
     if weights:
         g_w3, g_b3 = torch.bmm(h2.transpose(1, 2), g), g.sum(1, keepdim=True)
-    g2 = _relu_grad_(g * l3.weight.transpose(1, 2), h2)  # an outer product: a bmm with inner dim 1 is 10x slower
+    g2 = _relu_grad_(g * l3.weight.transpose(1, 2), h2)  # an outer product: a bmm with inner dim 1 is far slower
     if weights:
         g_w2, g_b2 = torch.bmm(h1.transpose(1, 2), g2), g2.sum(1, keepdim=True)
     g1 = _relu_grad_(torch.bmm(g2, l2.weight.transpose(1, 2)), h1)
@@ -154,7 +153,7 @@ ACTOR_PART = CompiledPart(actor_part, "SAC's update")
 # ---------------------------------------------------------------- the update -----------------
 @torch.no_grad()
 def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
-    """One SAC update of ``sac`` (a :class:`grd_viz.sac.SAC`); returns the metrics of
+    """One SAC update of ``sac`` (a :class:`grd_viz.learn.sac.SAC`); returns the metrics of
     ``SAC.update_autograd``. Compiled while ``sac.compiled`` is true."""
     n, d_a = obs.shape[0], sac.actor.scale.shape[-1]
     eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)], dim=0)  # s' first, as the reference draws

@@ -1,7 +1,7 @@
 """``torch.compile`` for the hand-written updates, with a fallback that never stops a run.
 
-The SAC update (:mod:`grd_viz.sac_grads`) and GRD's generative model step
-(:mod:`grd_viz.grd_grads`) are written as pure functions that return gradients. A
+The SAC update (:mod:`grd_viz.fast.sac_grads`) and GRD's generative model step
+(:mod:`grd_viz.fast.grd_grads`) are written as pure functions that return gradients. A
 :class:`CompiledPart` runs such a function through inductor while its owner's ``compiled`` flag
 holds (``TrainConfig.compile``); the first failure (no C++ compiler, an unsupported op) is said
 once on stderr, turns the owner's flag off and the function runs eagerly from then on. A bug in
@@ -15,6 +15,10 @@ import warnings
 from typing import Any, Callable
 
 import torch
+
+HAND_GRADS = True
+"""The one switch of the speed layer: whether ``SAC.update`` and a compiled ``GRD.update`` use the
+hand-written gradients (else both take their autograd reference)."""
 
 # inductor's own lowering calls a torch helper it has deprecated: not the user's to act on
 warnings.filterwarnings("ignore", message=r"`torch\._prims_common\.check` is deprecated", category=FutureWarning)

@@ -32,15 +32,23 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from .checkpoint import Checkpoint, load_checkpoint
-from .errors import GrdVizError
-from .rerun_io import graph_archetypes
-from .rollout import (EpisodeSummary, attributions, check_comparable, close_env, open_env, reward_parents, single_thread,
-                      steps, summarize)
-
 import rerun as rr  # noqa: E402, I001  (after rerun_io set the log level)
 import rerun.blueprint as rrb  # noqa: E402
+
+from grd_viz.errors import GrdVizError
+from grd_viz.store.checkpoint import Checkpoint, load_checkpoint
+from grd_viz.view.rerun_io import graph_archetypes
+from grd_viz.view.rollout import (
+    EpisodeSummary,
+    attributions,
+    check_comparable,
+    close_env,
+    open_env,
+    reward_parents,
+    single_thread,
+    steps,
+    summarize,
+)
 
 CHUNK = 50
 
@@ -56,7 +64,7 @@ class ReplayOptions:
     scene3d: bool = False
     max_steps: int = 0        # 0: the env's episode limit
     contributions: bool = True
-    jpeg_quality: int = 22  # MuJoCo frames (a checkered floor) stay clear; ~6.8 KB per 320x240 frame
+    jpeg_quality: int = 22  # MuJoCo frames (a checkered floor) stay clear at a small size
     env_id: str | None = None  # replay on another env id (checked against the checkpoint's spaces)
 
     def check(self) -> None:
@@ -271,7 +279,7 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
 
 def _log_static(rec, ckpt: Checkpoint, s_par, others) -> None:
     if ckpt.masks is not None:
-        from .graph import MaskSet, unrolled_graph
+        from grd_viz.view.graph import MaskSet, unrolled_graph
 
         g = unrolled_graph(MaskSet.from_checkpoint(ckpt), slices=2, hide_unused=True)
         nodes, edges = graph_archetypes(g)

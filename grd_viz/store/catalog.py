@@ -12,9 +12,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from .checkpoint import Checkpoint, load_checkpoint
-from .errors import GrdVizError
-from .metrics import MetricsFile, read_metrics_file
+from grd_viz.errors import GrdVizError
+from grd_viz.store.checkpoint import Checkpoint, load_checkpoint
+from grd_viz.store.metrics import MetricsFile, read_metrics_file
 
 
 @dataclass
@@ -95,7 +95,7 @@ def find_runs(folder: str | Path) -> list[Path]:
 
 
 def read_metrics(run_dir: str | Path) -> list[dict[str, Any]]:
-    """The readable records of a run's metrics.jsonl (see :mod:`grd_viz.metrics`)."""
+    """The readable records of a run's metrics.jsonl (see :mod:`grd_viz.store.metrics`)."""
     return read_metrics_file(Path(run_dir) / "metrics.jsonl").records
 
 
@@ -115,7 +115,7 @@ def within(root: str | Path, folder: str | Path) -> bool:
 
 def env_problem(env_id: str, kwargs: dict | None = None) -> str | None:
     """None if the env can be made here, else the one-line reason (rollouts need it; graphs do not)."""
-    from .envs.make import make_env
+    from grd_viz.envs.make import make_env
 
     try:
         make_env(env_id, kwargs or {}).close()

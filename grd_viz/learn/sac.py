@@ -1,10 +1,10 @@
 """Soft Actor-Critic on the redistributed reward and the compact state (Eq. 8).
 
-The losses are the pure functions of grd_viz.losses; this module owns the networks, the three
+The losses are the pure functions of grd_viz.learn.losses; this module owns the networks, the three
 optimizers and the Polyak-averaged target critics. ``SAC.update`` runs the update with the
-hand-written gradients of :mod:`grd_viz.sac_grads` (a quarter faster at SAC's sizes);
+hand-written gradients of :mod:`grd_viz.fast.sac_grads` (a quarter faster at SAC's sizes);
 ``SAC.update_autograd`` is the same update through autograd and the loss functions, the reference
-it is tested against. ``HAND_GRADS = False`` makes ``update`` take the reference. With
+it is tested against. ``grd_viz.fast.compiling.HAND_GRADS = False`` makes ``update`` take the reference. With
 ``TrainConfig.compile`` (the default) the hand-written update runs through ``torch.compile``.
 """
 
@@ -15,14 +15,11 @@ import copy
 import torch
 from torch import nn
 
-from . import sac_grads
-from .config import TrainConfig
-from .losses import actor_loss, alpha_loss, critic_loss
-from .networks import Actor, TwinCritic
-from .optim import adam_step, zero_grad
-
-HAND_GRADS = True
-"""Whether ``SAC.update`` uses the hand-written gradients (else autograd: the reference)."""
+from grd_viz.config import TrainConfig
+from grd_viz.fast import compiling, sac_grads
+from grd_viz.fast.optim import adam_step, zero_grad
+from grd_viz.learn.losses import actor_loss, alpha_loss, critic_loss
+from grd_viz.learn.networks import Actor, TwinCritic
 
 
 class SAC(nn.Module):
@@ -41,12 +38,12 @@ class SAC(nn.Module):
 
     def update(self, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
         """One update of the critics, the actor and the temperature, then the target critics."""
-        if HAND_GRADS:
+        if compiling.HAND_GRADS:
             return sac_grads.update(self, obs, act, reward, next_obs, done)
         return self.update_autograd(obs, act, reward, next_obs, done)
 
     def update_autograd(self, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
-        """The update through autograd and grd_viz.losses (the reference of ``update``)."""
+        """The update through autograd and grd_viz.learn.losses (the reference of ``update``)."""
         alpha = self.log_alpha.detach().exp()
         with torch.no_grad():
             next_act, next_logp = self.actor.sample(next_obs)

@@ -7,7 +7,7 @@ Edge attributes: ``prob`` (P(edge)), ``kept`` (the greedy mask keeps it), ``mask
 a2s, or "sum" for r@t -> R), ``lag`` (1 across slices, 0 within one).
 
 An edge is drawn when the greedy mask keeps it (``threshold=None``, the default) or when
-P(edge) >= ``threshold``. No plotting here: figures live in :mod:`grd_viz.figures`.
+P(edge) >= ``threshold``. No plotting here: figures live in :mod:`grd_viz.view.figures`.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from typing import Iterable
 import networkx as nx
 import numpy as np
 
-from .causal import MASK_NAMES
-from .errors import GrdVizError
+from grd_viz.errors import GrdVizError
+from grd_viz.learn.causal import MASK_NAMES
 
 
 @dataclass
@@ -69,7 +69,7 @@ class MaskSet:
         if compact is None:
             import torch
 
-            from .causal import compact_state
+            from grd_viz.learn.causal import compact_state
 
             compact = compact_state(torch.as_tensor(greedy["s2r"]), torch.as_tensor(greedy["s2s"]), horizon).numpy()
         return cls(probs, greedy, obs_labels, act_labels, np.asarray(compact, dtype=np.float32))

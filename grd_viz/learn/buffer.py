@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .atomic import open_atomic
+from grd_viz.store.atomic import open_atomic
+
 
 @dataclass
 class TransitionBatch:

@@ -25,17 +25,13 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from . import grd_grads
-from .buffer import TrajectoryBatch, TransitionBatch
-from .causal import CausalStructure, compact_state
-from .config import TrainConfig
-from .losses import dynamics_loss, randomized_return_loss, reward_loss, sparsity_loss
-from .networks import MDNDynamics, RewardModel, mlp
-from .optim import adam_step, zero_grad
-
-
-HAND_GRADS = True
-"""Whether a compiled ``GRD.update`` uses the hand-written gradients (else autograd: the reference)."""
+from grd_viz.config import TrainConfig
+from grd_viz.fast import compiling, grd_grads
+from grd_viz.fast.optim import adam_step, zero_grad
+from grd_viz.learn.buffer import TrajectoryBatch, TransitionBatch
+from grd_viz.learn.causal import CausalStructure, compact_state
+from grd_viz.learn.losses import dynamics_loss, randomized_return_loss, reward_loss, sparsity_loss
+from grd_viz.learn.networks import MDNDynamics, RewardModel, mlp
 
 
 class Redistributor(nn.Module):
@@ -103,14 +99,14 @@ class GRD(Redistributor):
 
     def update(self, traj, trans):
         """One step of the generative model. Compiled (``self.compiled``): the hand-written
-        gradients of grd_grads through torch.compile; else (or with ``HAND_GRADS = False``) the
+        gradients of grd_grads through torch.compile; else (or with ``compiling.HAND_GRADS = False``) the
         autograd form, which is the faster of the two eagerly (its fused oneDNN layers)."""
-        if HAND_GRADS and self.compiled:
+        if compiling.HAND_GRADS and self.compiled:
             return grd_grads.update(self, traj, trans)
         return self.update_autograd(traj, trans)
 
     def update_autograd(self, traj, trans):
-        """The step through autograd and grd_viz.losses (the reference of ``update``)."""
+        """The step through autograd and grd_viz.learn.losses (the reference of ``update``)."""
         cfg = self.cfg
         # reward masks: one sample per trajectory step ('step') or one for the batch ('batch')
         per = {"s2r": traj.valid.shape, "a2r": traj.valid.shape} if cfg.reward_mask_sampling == "step" else {}
@@ -143,7 +139,7 @@ class GRD(Redistributor):
 
     def step(self, traj, trans):
         """Compiled: the mask, the reward and the model step in one graph (``grd_grads.step``)."""
-        if HAND_GRADS and self.compiled:
+        if compiling.HAND_GRADS and self.compiled:
             return grd_grads.step(self, traj, trans)
         return super().step(traj, trans)
 

@@ -21,7 +21,7 @@ so it loads with ``torch.load(weights_only=True)``: nothing in a file can run co
 ``rng``                 torch and numpy generator states (for --resume)
 
 The replay buffer is not in the checkpoint (it would dwarf the models): it is saved beside it as
-``buffer-<step>.npz`` (see :mod:`grd_viz.runfolder`), and ``--resume`` uses the one of its step.
+``buffer-<step>.npz`` (see :mod:`grd_viz.store.runfolder`), and ``--resume`` uses the one of its step.
 """
 
 from __future__ import annotations
@@ -40,12 +40,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from . import __version__
-from .atomic import open_atomic
-from .causal import MASK_NAMES, mask_shapes
-from .config import TrainConfig
-from .envs.make import EnvSpec
-from .errors import CheckpointError, GrdVizError
+from grd_viz import __version__
+from grd_viz.config import TrainConfig
+from grd_viz.envs.make import EnvSpec
+from grd_viz.errors import CheckpointError, GrdVizError
+from grd_viz.learn.causal import MASK_NAMES, mask_shapes
+from grd_viz.store.atomic import open_atomic
 
 FORMAT = "grd-viz-checkpoint"
 FORMAT_VERSION = 1
@@ -171,7 +171,7 @@ class Checkpoint:
                 [l for l, m in zip(self.act_labels, g["a2r"].tolist()) if m > 0.5])
 
     def agent(self, with_optimizers: bool = False):
-        from .agent import Agent
+        from grd_viz.learn.agent import Agent
 
         agent = Agent(self.config, self.env)
         agent.load_state(self.data["models"], self.data["optimizers"] if with_optimizers else None)
@@ -338,7 +338,7 @@ def _optimizer_like(stored: Any, ref: torch.optim.Optimizer, what: str) -> None:
 
 def _validate(data: dict[str, Any]) -> tuple[TrainConfig, EnvSpec]:
     """Every section's structure, types, shapes and finiteness; returns the config and env."""
-    from .agent import Agent
+    from grd_viz.learn.agent import Agent
 
     versions = _dict(data["versions"], "versions")
     _need(all(isinstance(k, str) and isinstance(v, str) for k, v in versions.items()), "versions must map names to strings")

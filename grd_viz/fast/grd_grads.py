@@ -2,9 +2,9 @@
 ``GRD.update_autograd`` (L_rew on M trajectories, L_dyn on N transitions, through the
 straight-through masks of phi_cau), no autograd graph for the big part.
 
-Why: at HalfCheetah's sizes the step is ~24 ms, of which the six 256-wide GEMMs take ~12.5 ms
-and the rest is elementwise passes over (4000-4352, 256) activations (ReLU backwards, bias sums,
-the masks, the mixture likelihood) and autograd's nodes around them. Written out as one pure
+Why: at HalfCheetah's sizes about half the step is the six 256-wide GEMMs and the rest is
+elementwise passes over (4000-4352, 256) activations (ReLU backwards, bias sums, the masks, the
+mixture likelihood) and autograd's nodes around them. Written out as one pure
 function, :func:`model_part`, it runs through ``torch.compile`` (``TrainConfig.compile``), which
 fuses each ReLU backward with its bias sum and the likelihood's forward and backward into a few
 loops around the same GEMMs. L_sp's gradient on the logits is written out too.
@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import torch
 
-from .causal import logistic_from_uniform, st_backward, st_forward
-from .compiling import CompiledPart
-from .losses import sparsity_loss
-from .networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
-from .optim import adam_step
+from grd_viz.fast.compiling import CompiledPart
+from grd_viz.fast.optim import adam_step
+from grd_viz.learn.causal import logistic_from_uniform, st_backward, st_forward
+from grd_viz.learn.losses import edge_weights, sparsity_loss
+from grd_viz.learn.networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
 
 
 def _mask(logits: torch.Tensor, u: torch.Tensor, tau: float):
@@ -44,8 +44,8 @@ def _mask_backward(g_mask: torch.Tensor, z: torch.Tensor, tau: float, edge_dims:
 
 def _linear_relu(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """relu(x w^T + b), the bias added in the ReLU's loop. Written ``- (-b)`` because inductor turns
-    ``mm + b`` back into ``addmm``, which first copies the bias over the whole output (~0.25 ms a
-    layer of 4000 x 256 here); the result is the same to the bit."""
+    ``mm + b`` back into ``addmm``, which first copies the bias over the whole output; the result
+    is the same to the bit."""
     return torch.relu(torch.mm(x, w.t()) - (-b))
 
 
@@ -56,7 +56,7 @@ def _relu_back(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str):
     """L_rew and the gradients of phi_rew's parameters and of the s2r, a2r logits."""
     causal, net = grd.causal, grd.reward_model.net
-    w1, b1, w2, b2, w3, b3 = (net[0].weight, net[0].bias, net[2].weight, net[2].bias, net[4].weight, net[4].bias)
+    w1, b1, w2, b2, w3, b3 = (net.fc1.weight, net.fc1.bias, net.fc2.weight, net.fc2.bias, net.out.weight, net.out.bias)
     m, t_len = valid.shape
     d_s = obs.shape[-1]
     ms, zs = _mask(causal.s2r, u_s, tau)
@@ -83,7 +83,7 @@ def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str)
     g2 = _relu_back(g_pred[:, None] * w3, h2)
     g_w2, g_b2 = torch.mm(g2.t(), h1), g2.sum(0)
     g1 = _relu_back(torch.mm(g2, w2), h1)
-    g_w1b = torch.mm(x.t(), g1).t()                                  # (x^T g)^T: 1.9x faster than g^T x here
+    g_w1b = torch.mm(x.t(), g1).t()                                  # (x^T g)^T: faster than g^T x for this shape
     g_w1, g_b1 = g_w1b[:, :-1].contiguous(), g_w1b[:, -1].contiguous()
     g_x = torch.mm(g1, w1).view(m, t_len, -1)
     g_ms, g_ma = g_x[..., :d_s] * obs, g_x[..., d_s:] * act
@@ -97,7 +97,7 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     """L_dyn and the gradients of phi_dyn's parameters and of the s2s, a2s logits."""
     causal, dyn = grd.causal, grd.dynamics
     net = dyn.net
-    w1, b1, w2, b2, w3, b3 = (net[0].weight, net[0].bias, net[2].weight, net[2].bias, net[4].weight, net[4].bias)
+    w1, b1, w2, b2, w3, b3 = (net.fc1.weight, net.fc1.bias, net.fc2.weight, net.fc2.bias, net.out.weight, net.out.bias)
     n, d_s = obs.shape
     d_a, k = act.shape[-1], dyn.k
     s2s, z_ss = _mask(causal.s2s, u_ss, tau)                          # (source, target)
@@ -147,19 +147,15 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
 
 
 def _sparsity_grads(grd) -> dict[str, torch.Tensor]:
-    """L_sp's gradient on each logit tensor (``sparsity_loss``: lambda_1..5 on s->r, a->r,
-    off-diagonal s->s, diagonal s->s, a->s). Per edge with p = P(exists) = softmax(l)[0]: 'ce'
-    penalises -log P(absent), whose gradient is (p, -p); 'l1' penalises p, (p (1 - p), -p (1 - p))."""
-    lam = grd.lambdas
+    """L_sp's gradient on each logit tensor (``losses.sparsity_loss``, with the per-edge lambdas
+    of ``losses.edge_weights``). Per edge with p = P(exists) = softmax(l)[0]: 'ce' penalises
+    -log P(absent), whose gradient is (p, -p); 'l1' penalises p, (p (1 - p), -p (1 - p))."""
+    logits = grd.causal.logits()
+    weights = edge_weights(logits, grd.lambdas)
     out = {}
-    for name, l in grd.causal.logits().items():
+    for name, l in logits.items():
         p = torch.softmax(l, dim=-1)[..., 0]
-        g = p if grd.cfg.sparsity_form == "ce" else p * (1 - p)
-        if name == "s2s":
-            eye = torch.eye(l.shape[0], dtype=l.dtype)
-            g = g * (lam[3] * eye + lam[2] * (1 - eye))
-        else:
-            g = g * lam[{"s2r": 0, "a2r": 1, "a2s": 4}[name]]
+        g = (p if grd.cfg.sparsity_form == "ce" else p * (1 - p)) * weights[name]
         out[name] = torch.stack([g, -g], dim=-1)
     return out
 

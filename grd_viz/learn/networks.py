@@ -76,13 +76,26 @@ class MLP(nn.Sequential):
         super().__init__(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
                          nn.Linear(hidden, out))
 
+    # The layers by name (the state-dict keys stay the Sequential's indices 0, 2, 4).
+    @property
+    def fc1(self) -> nn.Linear:
+        return self[0]
+
+    @property
+    def fc2(self) -> nn.Linear:
+        return self[2]
+
+    @property
+    def out(self) -> nn.Linear:
+        return self[4]
+
     def forward(self, x):
-        return self.head(linear_relu(x, self[0].weight, self[0].bias))
+        return self.head(linear_relu(x, self.fc1.weight, self.fc1.bias))
 
     def head(self, h):
         """The layers after the first FC-ReLU."""
-        h = linear_relu(h, self[2].weight, self[2].bias)
-        last = self[4]
+        h = linear_relu(h, self.fc2.weight, self.fc2.bias)
+        last = self.out
         if not FUSED:
             return last(h)
         lead = h.shape[:-1]
@@ -135,7 +148,7 @@ class MDNDynamics(nn.Module):
         every target's first hidden layer: the same function as the concatenated form
         (``forward_concat``), with a fraction of its memory traffic.
         """
-        first = self.net[0]
+        first = self.net.fc1
         d_s, d_a = self.obs_dim, act.shape[-1]
         w_s, w_a, w_e = first.weight.split([d_s, d_a, d_s], dim=1)       # (H, d_s), (H, d_a), (H, d_s)
         w = torch.cat([s2s[:, :, None] * w_s.T[:, None, :],            # (source, target, H)
@@ -181,7 +194,7 @@ class Actor(nn.Module):
 
     def squash(self, out: torch.Tensor, eps: torch.Tensor, with_logp: bool = True):
         """The head on the net's output (B, 2 d_a) and the noise eps: (action, log pi(action),
-        the intermediates its backward needs; ``grd_viz.sac_grads``). ``with_logp=False``: the
+        the intermediates its backward needs; ``grd_viz.fast.sac_grads``). ``with_logp=False``: the
         same action, then None, None."""
         mean, raw = out.chunk(2, dim=-1)
         t = torch.tanh(raw)
@@ -219,9 +232,8 @@ class EnsembleLinear(nn.Module):
         self.bias = nn.Parameter(torch.empty(ensemble, 1, out).uniform_(-bound, bound))
 
     def forward(self, x):
-        # bmm, then the bias in place: baddbmm broadcasting a (E, 1, out) bias is up to 8x slower
-        # here (0.18 ms vs 0.02 ms for the critics' one-output layer at batch 256: a third of a
-        # SAC update went to it); bmm's backward needs its inputs, not its output
+        # bmm, then the bias in place: baddbmm broadcasting a (E, 1, out) bias is much slower for
+        # the critics' one-output layer; bmm's backward needs its inputs, not its output
         return torch.bmm(x, self.weight).add_(self.bias)
 
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .buffer import ReplayBuffer
-from .config import TrainConfig
-from .envs.make import EnvSpec
-from .redistribution import Redistributor, make_redistributor
-from .sac import SAC
+from grd_viz.config import TrainConfig
+from grd_viz.envs.make import EnvSpec
+from grd_viz.learn.buffer import ReplayBuffer
+from grd_viz.learn.redistribution import Redistributor, make_redistributor
+from grd_viz.learn.sac import SAC
 
 
 class Agent:

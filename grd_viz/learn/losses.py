@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .networks import MDNDynamics
+from grd_viz.learn.networks import MDNDynamics
 
 
 def reward_loss(pred: torch.Tensor, valid: torch.Tensor, returns: torch.Tensor, form: str = "mean"):
@@ -59,6 +59,23 @@ def dynamics_loss(logit_pi: torch.Tensor, mean: torch.Tensor, log_std: torch.Ten
     return nll, {"loss/dyn": nll.detach()}
 
 
+SPARSITY_GROUPS = ("s2r", "a2r", "s2s_offdiag", "s2s_diag", "a2s")
+"""L_sp's five groups, in the order of Table A2's lambda_1..5."""
+
+
+def edge_weights(logits: dict[str, torch.Tensor], lambdas) -> dict[str, torch.Tensor]:
+    """lambda per edge of each mask: the one place L_sp's groups are defined (the loss below and
+    its hand-written gradient in grd_viz.fast.grd_grads both read it)."""
+    l1, l2, l3, l4, l5 = (float(x) for x in lambdas)
+    s2s = logits["s2s"]
+    eye = torch.eye(s2s.shape[0], dtype=s2s.dtype, device=s2s.device)
+    shape = lambda name: logits[name].shape[:-1]  # noqa: E731 - a logit tensor is (..., 2)
+    return {"s2r": torch.full(shape("s2r"), l1, dtype=s2s.dtype, device=s2s.device),
+            "a2r": torch.full(shape("a2r"), l2, dtype=s2s.dtype, device=s2s.device),
+            "s2s": l4 * eye + l3 * (1 - eye),
+            "a2s": torch.full(shape("a2s"), l5, dtype=s2s.dtype, device=s2s.device)}
+
+
 def sparsity_loss(logits: dict[str, torch.Tensor], lambdas, form: str = "ce"):
     """L_sp (Eq. 6): lambda_1..5 on s->r, a->r, off-diagonal s->s, diagonal s->s, a->s.
 
@@ -70,18 +87,14 @@ def sparsity_loss(logits: dict[str, torch.Tensor], lambdas, form: str = "ce"):
             return torch.softmax(l, dim=-1)[..., 0]
         return -F.log_softmax(l, dim=-1)[..., 1]
 
-    s2s = per_edge(logits["s2s"])
-    diag = torch.diagonal(s2s)
-    parts = {
-        "s2r": per_edge(logits["s2r"]).sum(),
-        "a2r": per_edge(logits["a2r"]).sum(),
-        "s2s_offdiag": s2s.sum() - diag.sum(),
-        "s2s_diag": diag.sum(),
-        "a2s": per_edge(logits["a2s"]).sum(),
-    }
-    loss = sum(lam * p for lam, p in zip(lambdas, parts.values()))
+    w = edge_weights(logits, lambdas)
+    edges = {k: per_edge(logits[k]) for k in w}
+    loss = sum((w[k] * e).sum() for k, e in edges.items())
+    diag = torch.diagonal(edges["s2s"]).sum()
+    parts = dict(zip(SPARSITY_GROUPS, (edges["s2r"].sum(), edges["a2r"].sum(), edges["s2s"].sum() - diag, diag,
+                                       edges["a2s"].sum())))
     metrics = {f"loss/sp_{k}": v.detach() for k, v in parts.items()}
-    metrics["loss/sp"] = loss.detach() if torch.is_tensor(loss) else torch.tensor(float(loss))
+    metrics["loss/sp"] = loss.detach()
     return loss, metrics
 
 

@@ -1,6 +1,6 @@
 """A training run's folder, and the rules that keep a run from being lost::
 
-    checkpoint.pt         the checkpoint (grd_viz.checkpoint), replaced atomically
+    checkpoint.pt         the checkpoint (grd_viz.store.checkpoint), replaced atomically
     buffer-<step>.npz     the replay buffer of the checkpoint's step, for --resume
     metrics.jsonl         one JSON line per logging interval, evaluation and episode
     run.lock              held by the one process that trains here
@@ -21,7 +21,7 @@ import os
 import re
 from pathlib import Path
 
-from .errors import GrdVizError
+from grd_viz.errors import GrdVizError
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"

@@ -1,7 +1,7 @@
 """Rerun plumbing shared by ``grd-viz replay`` and ``grd-viz train --rerun-*``: the four sinks of
 Rerun's examples (save / spawn / serve / connect), with clear errors instead of hangs, and the
-causal graph as GraphNodes / GraphEdges. Only this module, :mod:`grd_viz.live` and
-:mod:`grd_viz.replay` import rerun.
+causal graph as GraphNodes / GraphEdges. Only this module, :mod:`grd_viz.view.live` and
+:mod:`grd_viz.view.replay` import rerun.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ os.environ.setdefault("RUST_LOG", "error,re_grpc_client=off,re_sdk=off")
 import networkx as nx  # noqa: E402
 import rerun as rr  # noqa: E402
 
-from .errors import GrdVizError  # noqa: E402
-from .graph import node_positions  # noqa: E402
-from .sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, Sink, add_sink_args, has_display, sink_from_args  # noqa: E402,F401
+from grd_viz.errors import GrdVizError  # noqa: E402
+from grd_viz.view.graph import node_positions  # noqa: E402
+from grd_viz.view.sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, Sink, add_sink_args, has_display, sink_from_args  # noqa: E402,F401
 
 GRAPH_SCALE = 120.0  # graph-view units per time slice / row
 
@@ -166,7 +166,7 @@ def wait_while_serving(opened: Opened) -> None:
 
 # ---------------------------------------------------------------------------------------- graph
 def graph_archetypes(g: nx.DiGraph) -> tuple[rr.GraphNodes, rr.GraphEdges]:
-    """A causal graph (grd_viz.graph) as Rerun's GraphNodes / GraphEdges, positions pinned in
+    """A causal graph (grd_viz.view.graph) as Rerun's GraphNodes / GraphEdges, positions pinned in
     time-slice columns (state rows, then actions, then the reward), as in the plotly DAG."""
     pos = node_positions(g)
     ids = list(g.nodes)

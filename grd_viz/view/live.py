@@ -28,12 +28,11 @@ import time
 from typing import Any
 
 import numpy as np
-
-from .errors import GrdVizError
-from .rerun_io import Opened, Sink, graph_archetypes, open_sink
-
 import rerun as rr  # noqa: E402, I001  (after rerun_io set the log level)
 import rerun.blueprint as rrb  # noqa: E402
+
+from grd_viz.errors import GrdVizError
+from grd_viz.view.rerun_io import Opened, Sink, graph_archetypes, open_sink
 
 FIGURE_A1 = "eval/figure_a1"
 CURVE_COLORS = {"grounded": (110, 110, 110), "redistributed": (228, 87, 86)}
@@ -66,7 +65,7 @@ def blueprint() -> rrb.Blueprint:
 
 
 class LiveLogger:
-    """``on_event`` for :func:`grd_viz.trainer.train` that streams the run to a Rerun sink."""
+    """``on_event`` for :func:`grd_viz.learn.trainer.train` that streams the run to a Rerun sink."""
 
     def __init__(self, sink: Sink, frames_every: int = 0, frame_size: tuple[int, int] = (320, 240),
                  frame_stride: int = 10, queue_size: int = 4096, echo=None):
@@ -125,7 +124,7 @@ class LiveLogger:
         self._worker.start()
 
     def _graph(self, masks):
-        from .graph import MaskSet, unrolled_graph
+        from grd_viz.view.graph import MaskSet, unrolled_graph
 
         ms = MaskSet.from_arrays({k: v.numpy() for k, v in masks["probs"].items()},
                                  {k: v.numpy() for k, v in masks["greedy"].items()},
@@ -134,9 +133,9 @@ class LiveLogger:
         return unrolled_graph(ms, slices=2, hide_unused=True)
 
     def _render_episode(self, agent) -> list[np.ndarray]:
-        from .envs.make import make_env
-        from .rollout import track_camera
-        from .trainer import EVAL_SEED_OFFSET
+        from grd_viz.envs.make import make_env
+        from grd_viz.learn.trainer import EVAL_SEED_OFFSET
+        from grd_viz.view.rollout import track_camera
 
         try:
             if self._render_env is None:

@@ -1,5 +1,5 @@
 """Algorithm 1 of the paper, top to bottom: collect, update the generative model and SAC, evaluate,
-checkpoint. ``train(cfg)`` is the whole of ``grd-viz train``; :mod:`grd_viz.runfolder` says what
+checkpoint. ``train(cfg)`` is the whole of ``grd-viz train``; :mod:`grd_viz.store.runfolder` says what
 its folder holds and how no run is lost.
 
 Resume: ``train(cfg, resume="run/checkpoint.pt")`` restores the models, optimizers, counters,
@@ -22,24 +22,24 @@ import sys
 import time
 import zipfile
 from contextlib import contextmanager
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 import torch
 
-from .agent import Agent
-from .atomic import write_atomic
-from .buffer import ReplayBuffer
-from . import runfolder
-from .checkpoint import History, load_checkpoint, make_payload, save_atomic
-from .config import TrainConfig
-from .cores import CoreShare
-from .envs.make import check_spaces, describe, make_env
-from .errors import GrdVizError
-from .metrics import read_metrics_file
-from .perf import keep_freed_memory
+from grd_viz.config import TrainConfig
+from grd_viz.envs.make import check_spaces, describe, make_env
+from grd_viz.errors import GrdVizError
+from grd_viz.fast.perf import keep_freed_memory
+from grd_viz.learn.agent import Agent
+from grd_viz.learn.buffer import ReplayBuffer
+from grd_viz.learn.cores import CoreShare
+from grd_viz.learn.evaluation import evaluate, rounded
+from grd_viz.store import runfolder
+from grd_viz.store.atomic import write_atomic
+from grd_viz.store.checkpoint import History, load_checkpoint, make_payload, save_atomic
+from grd_viz.store.metrics import read_metrics_file
 
 EVAL_SEED_OFFSET = 1_000_003  # eval episodes use their own seeds, the same at every evaluation
 
@@ -72,45 +72,6 @@ class MetricsLog:
 
     def close(self) -> None:
         self._f.close()
-
-
-def _pearson(x: np.ndarray, y: np.ndarray) -> float:
-    if len(x) < 2:
-        return float("nan")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = float(np.corrcoef(x, y)[0, 1])
-    return c if math.isfinite(c) else float("nan")
-
-
-def _rounded(x) -> list[float]:
-    return [float(f"{v:.6g}") for v in np.asarray(x, np.float64).tolist()]
-
-
-def evaluate(agent: Agent, env, episodes: int, seed: int) -> dict[str, Any]:
-    """Deterministic episodes: return under the dense reward, and how well r~ tracks it per step."""
-    returns, dense_all, pred_all = [], [], []
-    curve: dict[str, list[float] | None] = {}
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=seed + ep)
-        o, a, o2, dense = [], [], [], []
-        done = False
-        while not done:
-            act = agent.act(obs, deterministic=True)
-            nxt, _, term, trunc, info = env.step(act)
-            o.append(obs), a.append(act), o2.append(nxt), dense.append(info["dense_reward"])
-            obs, done = nxt, term or trunc
-        pred = agent.predicted_reward(np.array(o), np.array(a), np.array(o2))
-        returns.append(float(np.sum(dense)))
-        dense_all.append(np.array(dense)), pred_all.append(pred)
-        if ep == 0:  # Figure A1 of this evaluation: the first episode's two per-step rewards
-            curve = {"grounded": _rounded(dense), "redistributed": None if pred is None else _rounded(pred)}
-    out = {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
-           "reward_corr": math.nan, "reward_mse": math.nan, "pred_return": math.nan, "curve": curve}
-    if agent.has_reward_model:  # methods without a per-step model have no r~ to compare
-        d, p = np.concatenate(dense_all), np.concatenate(pred_all)
-        out.update(reward_corr=_pearson(p, d), reward_mse=float(np.mean((p - d) ** 2)),
-                   pred_return=float(np.sum(p) / max(episodes, 1)))
-    return out
 
 
 class _StopRequest:
@@ -181,7 +142,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
 
     ``on_event(kind, record)`` is called with every metrics record ("train", "eval", "episode").
     A run folder that holds a run is refused unless this is its ``resume`` or ``overwrite`` is
-    given; a folder another run trains in is refused (see :mod:`grd_viz.runfolder`).
+    given; a folder another run trains in is refused (see :mod:`grd_viz.store.runfolder`).
     """
     keep_freed_memory()
     ckpt = load_checkpoint(resume) if resume is not None else None
@@ -346,7 +307,7 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
                     last_eval = ev["eval_return"]
                     best_return = max(best_return, last_eval)
                     if masks is not None:
-                        ev["p_edge"] = {k: _rounded(masks["probs"][k]) for k in ("s2r", "a2r")}
+                        ev["p_edge"] = {k: rounded(masks["probs"][k]) for k in ("s2r", "a2r")}
                         ev["kept"] = {k: int(v.sum()) for k, v in masks["greedy"].items()}
                     emit("eval", ev, {"masks": masks, "agent": agent})
                 if step % cfg.checkpoint_every == 0 or step == cfg.steps:

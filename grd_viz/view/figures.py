@@ -8,8 +8,8 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from .causal import MASK_NAMES
-from .graph import MaskSet, node_positions  # noqa: F401  (node_positions: re-exported)
+from grd_viz.learn.causal import MASK_NAMES
+from grd_viz.view.graph import MaskSet, node_positions  # noqa: F401  (node_positions: re-exported)
 
 KIND_STYLE = {
     "state": dict(symbol="circle", color="#4C78A8"),
@@ -96,9 +96,10 @@ def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
     """The four masks coloured by P(edge); kept (greedy) edges marked with ●."""
     names = {"s2r": "state → reward", "a2r": "action → reward", "s2s": "state → next state",
              "a2s": "action → next state"}
-    fig = make_subplots(rows=2, cols=2, subplot_titles=[names[k] for k in MASK_NAMES],
-                        column_widths=[0.25, 0.75], horizontal_spacing=0.25, vertical_spacing=0.12)
     layout = {"s2r": (1, 1), "a2r": (2, 1), "s2s": (1, 2), "a2s": (2, 2)}
+    # make_subplots fills the titles row by row: order them by the cell each mask is placed in
+    fig = make_subplots(rows=2, cols=2, subplot_titles=[names[k] for k in sorted(MASK_NAMES, key=layout.get)],
+                        column_widths=[0.25, 0.75], horizontal_spacing=0.25, vertical_spacing=0.12)
     for name in MASK_NAMES:
         p, kept = ms.probs[name], ms.greedy[name] > 0.5
         if p.ndim == 1:
@@ -165,7 +166,7 @@ def diff_figure(diff: dict, title: str = "graph diff (b − a)") -> go.Figure:
 
 
 def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = None) -> go.Figure:
-    """The paper's Figure A1 for one episode (:class:`grd_viz.rollout.EpisodeData`): the
+    """The paper's Figure A1 for one episode (:class:`grd_viz.view.rollout.EpisodeData`): the
     redistributed reward r~_t beside the grounded r_t, with the episode's figures in the title."""
     t = np.arange(len(data.grounded))
     fig = go.Figure()
@@ -195,7 +196,7 @@ def write_static(fig: go.Figure, path, width: int | None = None, height: int | N
     import os
     from pathlib import Path
 
-    from .errors import GrdVizError
+    from grd_viz.errors import GrdVizError
 
     try:
         import kaleido  # noqa: F401

@@ -50,11 +50,11 @@ class _StraightThroughLogistic(torch.autograd.Function):
     """:func:`st_forward` forward, :func:`st_backward` backward.
 
     The composite ``hard + (soft - soft.detach())`` takes about ten elementwise passes over the
-    (M, T, d) per-step samples forward and as many backward (~1.4 ms of the ~24 ms generative
-    model step at HalfCheetah's sizes); this is two forward and three backward, with the same
+    (M, T, d) per-step samples forward and as many backward; this is two forward and three
+    backward, with the same
     values and gradients. Leading ``batch`` dims of ``noise`` beyond ``logits``' are independent
     samples of the same edges: their gradients are summed onto the logits here.
-    ``grd_viz.grd_grads`` calls the same two functions without autograd.
+    ``grd_viz.fast.grd_grads`` calls the same two functions without autograd.
     """
 
     @staticmethod

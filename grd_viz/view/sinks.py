@@ -1,6 +1,6 @@
 """The four Rerun sinks of Rerun's examples as CLI flags (``--save/--spawn/--serve/--connect``),
 without importing rerun: the ``grd-viz`` parser builds fast, and only a command that logs pays for
-the import (:mod:`grd_viz.rerun_io` opens a sink)."""
+the import (:mod:`grd_viz.view.rerun_io` opens a sink)."""
 
 from __future__ import annotations
 

@@ -1,0 +1,75 @@
+"""Deterministic episodes of a policy and how well r~ tracks the grounded reward: the one loop
+that both the trainer's evaluations and the viewers' rollouts run."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterator
+
+import numpy as np
+
+
+@dataclass
+class Step:
+    """One step of a deterministic episode (what a viewer logs)."""
+
+    t: int
+    obs: np.ndarray
+    action: np.ndarray
+    next_obs: np.ndarray
+    grounded: float               # the env's dense reward r_t
+    frame: np.ndarray | None      # H x W x 3 uint8, when rendered this step
+    done: bool
+
+
+def steps(agent, env, seed: int, render_every: int = 0, max_steps: int = 0) -> Iterator[Step]:
+    """A deterministic-policy episode, one :class:`Step` at a time; ``render_every`` K > 0 renders
+    every K-th step (0: never); ``max_steps`` > 0 cuts the episode there."""
+    frames = getattr(env, "grd_viz_frames", env.render)
+    obs, _ = env.reset(seed=seed)
+    t, done = 0, False
+    while not done:
+        frame = frames() if render_every and t % render_every == 0 else None
+        act = agent.act(obs, deterministic=True)
+        nxt, _, term, trunc, info = env.step(act)
+        t += 1
+        done = bool(term or trunc) or bool(max_steps and t >= max_steps)
+        yield Step(t - 1, obs, act, nxt, float(info["dense_reward"]), frame, done)
+        obs = nxt
+
+
+def pearson(x: np.ndarray, y: np.ndarray) -> float:
+    """Pearson's correlation; NaN where it is undefined (fewer than 2 points, a constant series)."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    if len(x) < 2 or np.std(x) == 0 or np.std(y) == 0:
+        return math.nan
+    c = float(np.corrcoef(x, y)[0, 1])
+    return c if math.isfinite(c) else math.nan
+
+
+def rounded(x) -> list[float]:
+    return [float(f"{v:.6g}") for v in np.asarray(x, np.float64).tolist()]
+
+
+def evaluate(agent, env, episodes: int, seed: int) -> dict[str, Any]:
+    """``episodes`` deterministic episodes (seeds seed, seed+1, ...): the return under the dense
+    reward, and how well r~ tracks it per step (corr, MSE) over all of them."""
+    returns, dense_all, pred_all = [], [], []
+    curve: dict[str, list[float] | None] = {}
+    for ep in range(episodes):
+        rows = list(steps(agent, env, seed + ep))
+        o, a, o2 = (np.array([getattr(s, k) for s in rows]) for k in ("obs", "action", "next_obs"))
+        dense = np.array([s.grounded for s in rows])
+        pred = agent.predicted_reward(o, a, o2)
+        returns.append(float(np.sum(dense)))
+        dense_all.append(dense), pred_all.append(pred)
+        if ep == 0:  # Figure A1 of this evaluation: the first episode's two per-step rewards
+            curve = {"grounded": rounded(dense), "redistributed": None if pred is None else rounded(pred)}
+    out = {"eval_return": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
+           "reward_corr": math.nan, "reward_mse": math.nan, "pred_return": math.nan, "curve": curve}
+    if agent.has_reward_model:  # methods without a per-step model have no r~ to compare
+        d, p = np.concatenate(dense_all), np.concatenate(pred_all)
+        out.update(reward_corr=pearson(p, d), reward_mse=float(np.mean((p - d) ** 2)),
+                   pred_return=float(np.sum(p) / max(episodes, 1)))
+    return out
