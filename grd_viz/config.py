@@ -59,6 +59,7 @@ LIMITS = {"hidden": 4096, "n_gaussians": 64, "batch_size": 65_536, "num_trajecto
 
 Method = Literal["grd", "rrd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense"]
 SparsityForm = Literal["ce", "l1"]
+SparsityReduce = Literal["sum", "mean"]
 MaskSampling = Literal["step", "batch"]
 RewardLossForm = Literal["mean", "sum"]
 METHODS: tuple[str, ...] = typing.get_args(Method)
@@ -130,6 +131,16 @@ class TrainConfig:
     """lambda_1..5 (s->r, a->r, s->s off-diag, s->s diag, a->s); default: Table A2 for the task."""
     sparsity_form: SparsityForm = "ce"
     """'ce': each edge's cross-entropy against 'absent' (authors' code); 'l1': L1 on P(edge)."""
+    sparsity_reduce: SparsityReduce = "sum"
+    """L_sp per group of edges: 'sum' over its edges, or 'mean' (the authors' code, for which
+    Table A2's lambdas were tuned: on HalfCheetah the sum is 6x (a->r) to 272x (s->s off-diag) it)."""
+    sparsity_gate: bool = False
+    """Count L_sp's reward terms only while L_rew <= --reward-gate and its dynamics terms only while
+    L_dyn <= --dynamics-gate, each on the current batch (the authors' code); off: always."""
+    reward_gate: float = 1e-4
+    """L_rew threshold of --sparsity-gate (the authors' --reward-loss-sh)."""
+    dynamics_gate: float = 0.5
+    """L_dyn threshold of --sparsity-gate (the authors' --dyn-loss-sh)."""
     gumbel_tau: float = 1.0
     """Gumbel-Softmax temperature of the straight-through masks (authors: 0.01; see docs/design.md)."""
     reward_mask_sampling: MaskSampling = "step"
@@ -183,7 +194,8 @@ class TrainConfig:
             need(getattr(self, name) >= 1, f"--{name.replace('_', '-')} must be >= 1 (got {getattr(self, name)})")
         for name in ("warmup_steps", "eval_episodes", "max_episode_steps", "threads"):
             need(getattr(self, name) >= 0, f"--{name.replace('_', '-')} must be >= 0 (got {getattr(self, name)})")
-        for name in ("updates_per_step", "lr", "causal_lr", "gamma", "tau", "init_alpha", "gumbel_tau", "mask_init"):
+        for name in ("updates_per_step", "lr", "causal_lr", "gamma", "tau", "init_alpha", "gumbel_tau", "mask_init",
+                     "reward_gate", "dynamics_gate"):
             need(math.isfinite(getattr(self, name)), f"--{name.replace('_', '-')} must be a finite number "
                                                      f"(got {getattr(self, name)})")
         for name, top in LIMITS.items():  # sizes that would take the machine down before any error
@@ -197,7 +209,7 @@ class TrainConfig:
         need(self.gumbel_tau > 0, f"--gumbel-tau must be > 0 (got {self.gumbel_tau})")
         need(self.init_alpha > 0, f"--init-alpha must be > 0 (got {self.init_alpha})")
         hints = typing.get_type_hints(type(self))
-        for name in ("sparsity_form", "reward_mask_sampling", "reward_loss_form"):
+        for name in ("sparsity_form", "sparsity_reduce", "reward_mask_sampling", "reward_loss_form"):
             allowed = typing.get_args(hints[name])
             need(getattr(self, name) in allowed, f"--{name.replace('_', '-')} must be one of "
                                                  f"{', '.join(map(repr, allowed))} (got {getattr(self, name)!r})")

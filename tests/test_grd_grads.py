@@ -57,7 +57,12 @@ BIG_SPARSITY = (0.3, 0.2, 0.1, 0.05, 0.4)  # so that L_sp's share of the logits'
 
 @pytest.mark.parametrize("kw", [{}, {"reward_mask_sampling": "batch"}, {"reward_loss_form": "sum"},
                                 {"sparsity_form": "l1", "gumbel_tau": 0.5}, {"sparsity": BIG_SPARSITY},
-                                {"sparsity": BIG_SPARSITY, "sparsity_form": "l1"}])
+                                {"sparsity": BIG_SPARSITY, "sparsity_form": "l1"},
+                                {"sparsity": BIG_SPARSITY, "sparsity_reduce": "mean"},  # the authors' L_sp, gates open
+                                {"sparsity": BIG_SPARSITY, "sparsity_reduce": "mean", "sparsity_gate": True,
+                                 "reward_gate": 1e9, "dynamics_gate": 1e9},
+                                {"sparsity": BIG_SPARSITY, "sparsity_gate": True, "reward_gate": 0.0,
+                                 "dynamics_gate": 1e9}])  # the reward terms gated off
 def test_hand_written_gradients_are_autograds(kw):
     hand = _grd(**kw)
     ref = copy.deepcopy(hand)

@@ -55,6 +55,22 @@ def test_sparsity_ce_and_l1_by_hand():
     assert math.isclose(m2["loss/sp_s2s_offdiag"].item(), 0.5 + torch.sigmoid(torch.tensor(5.0)).item(), rel_tol=1e-6)
 
 
+
+def test_sparsity_the_authors_form_mean_per_group_and_gated_by_hand():
+    """The authors' L_sp: each group's mean (2 s->r edges, 1 a->r, 2 off-diagonal and 2 diagonal
+    s->s, 2 a->s), its reward terms on only while L_rew <= 1e-4, its dynamics terms while L_dyn <= 0.5."""
+    logits = _logits(gap=0.0)
+    lam = (1.0, 10.0, 100.0, 1000.0, 10000.0)
+    loss, _ = losses.sparsity_loss(logits, lam, "l1", reduce="mean")
+    assert math.isclose(loss.item(), 0.5 * (1 + 10 + 100 + 1000 + 10000), rel_tol=1e-6)
+    for l_rew, l_dyn, want in ((1e-5, 0.1, 1 + 10 + 100 + 1000 + 10000), (1e-3, 0.1, 100 + 1000 + 10000),
+                               (1e-5, 0.9, 1 + 10), (1e-3, 0.9, 0)):
+        gates = losses.sparsity_gates(torch.tensor(l_rew), torch.tensor(l_dyn), 1e-4, 0.5)
+        loss, m = losses.sparsity_loss(logits, lam, "l1", reduce="mean", gates=gates)
+        assert math.isclose(loss.item(), 0.5 * want, rel_tol=1e-6, abs_tol=1e-9), (l_rew, l_dyn)
+        assert m["loss/sp_gate_rew"].item() == (l_rew <= 1e-4) and m["loss/sp_gate_dyn"].item() == (l_dyn <= 0.5)
+
+
 def test_sac_losses_by_hand():
     q = torch.tensor([[1.0, 2.0], [3.0, 0.0]])  # (2 critics, B = 2)
     reward, done = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0])

@@ -28,7 +28,7 @@ import torch
 from grd_viz.fast.compiling import CompiledPart
 from grd_viz.fast.optim import adam_step
 from grd_viz.learn.causal import logistic_from_uniform, st_backward, st_forward
-from grd_viz.learn.losses import edge_weights, sparsity_loss
+from grd_viz.learn.losses import edge_weights, sparsity_gates, sparsity_loss
 from grd_viz.learn.networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
 
 
@@ -146,12 +146,12 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     return loss, [g_w1, g_b1, g_w2, g_b2, g_w3, g_b3], g_s2s, g_a2s
 
 
-def _sparsity_grads(grd) -> dict[str, torch.Tensor]:
+def _sparsity_grads(grd, gates) -> dict[str, torch.Tensor]:
     """L_sp's gradient on each logit tensor (``losses.sparsity_loss``, with the per-edge lambdas
     of ``losses.edge_weights``). Per edge with p = P(exists) = softmax(l)[0]: 'ce' penalises
     -log P(absent), whose gradient is (p, -p); 'l1' penalises p, (p (1 - p), -p (1 - p))."""
     logits = grd.causal.logits()
-    weights = edge_weights(logits, grd.lambdas)
+    weights = edge_weights(logits, grd.lambdas, grd.cfg.sparsity_reduce, gates)
     out = {}
     for name, l in logits.items():
         p = torch.softmax(l, dim=-1)[..., 0]
@@ -167,8 +167,9 @@ def model_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs, u_s2
     l_rew, g_rew, g_s2r, g_a2r = _reward_part(grd, traj_obs, traj_act, valid, returns, u_s2r, u_a2r, tau,
                                               cfg.reward_loss_form)
     l_dyn, g_dyn, g_s2s, g_a2s = _dynamics_part(grd, obs, act, next_obs, u_s2s, u_a2s, tau)
-    _, m_sp = sparsity_loss(grd.causal.logits(), grd.lambdas, cfg.sparsity_form)
-    g_sp = _sparsity_grads(grd)
+    gates = sparsity_gates(l_rew, l_dyn, cfg.reward_gate, cfg.dynamics_gate) if cfg.sparsity_gate else None
+    _, m_sp = sparsity_loss(grd.causal.logits(), grd.lambdas, cfg.sparsity_form, cfg.sparsity_reduce, gates)
+    g_sp = _sparsity_grads(grd, gates)
     g_logits = {"s2r": g_s2r, "a2r": g_a2r, "s2s": g_s2s, "a2s": g_a2s}
     return l_rew, l_dyn, m_sp, g_rew, g_dyn, {k: g + g_sp[k] for k, g in g_logits.items()}
 

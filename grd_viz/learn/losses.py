@@ -61,33 +61,57 @@ def dynamics_loss(logit_pi: torch.Tensor, mean: torch.Tensor, log_std: torch.Ten
 
 SPARSITY_GROUPS = ("s2r", "a2r", "s2s_offdiag", "s2s_diag", "a2s")
 """L_sp's five groups, in the order of Table A2's lambda_1..5."""
+REWARD_MASKS, DYNAMICS_MASKS = ("s2r", "a2r"), ("s2s", "a2s")
 
 
-def edge_weights(logits: dict[str, torch.Tensor], lambdas) -> dict[str, torch.Tensor]:
+def edge_weights(logits: dict[str, torch.Tensor], lambdas, reduce: str = "sum",
+                 gates: dict[str, torch.Tensor | float] | None = None) -> dict[str, torch.Tensor]:
     """lambda per edge of each mask: the one place L_sp's groups are defined (the loss below and
-    its hand-written gradient in grd_viz.fast.grd_grads both read it)."""
+    its hand-written gradient in grd_viz.fast.grd_grads both read it).
+
+    ``reduce='mean'`` divides each group's lambda by its number of edges (the authors' code takes
+    each group's mean); ``gates`` {"reward": g, "dynamics": g} (0 or 1) switch the reward masks'
+    and the dynamics masks' terms off and on (the authors' gate on L_rew and L_dyn)."""
     l1, l2, l3, l4, l5 = (float(x) for x in lambdas)
     s2s = logits["s2s"]
-    eye = torch.eye(s2s.shape[0], dtype=s2s.dtype, device=s2s.device)
-    shape = lambda name: logits[name].shape[:-1]  # noqa: E731 - a logit tensor is (..., 2)
-    return {"s2r": torch.full(shape("s2r"), l1, dtype=s2s.dtype, device=s2s.device),
-            "a2r": torch.full(shape("a2r"), l2, dtype=s2s.dtype, device=s2s.device),
-            "s2s": l4 * eye + l3 * (1 - eye),
-            "a2s": torch.full(shape("a2s"), l5, dtype=s2s.dtype, device=s2s.device)}
+    d = s2s.shape[0]
+    kw = {"dtype": s2s.dtype, "device": s2s.device}
+    eye = torch.eye(d, **kw)
+    n = {"s2r": logits["s2r"].shape[0], "a2r": logits["a2r"].shape[0], "off": max(d * (d - 1), 1), "diag": d,
+         "a2s": logits["a2s"].shape[0] * d} if reduce == "mean" else dict.fromkeys(("s2r", "a2r", "off", "diag", "a2s"), 1)
+    w = {"s2r": torch.full(logits["s2r"].shape[:-1], l1 / n["s2r"], **kw),
+         "a2r": torch.full(logits["a2r"].shape[:-1], l2 / n["a2r"], **kw),
+         "s2s": (l4 / n["diag"]) * eye + (l3 / n["off"]) * (1 - eye),
+         "a2s": torch.full(logits["a2s"].shape[:-1], l5 / n["a2s"], **kw)}
+    if gates is not None:
+        for names, g in ((REWARD_MASKS, gates["reward"]), (DYNAMICS_MASKS, gates["dynamics"])):
+            for k in names:
+                w[k] = w[k] * g
+    return w
 
 
-def sparsity_loss(logits: dict[str, torch.Tensor], lambdas, form: str = "ce"):
+def sparsity_gates(l_rew: torch.Tensor, l_dyn: torch.Tensor, reward_gate: float, dynamics_gate: float):
+    """The authors' gate: the reward terms of L_sp count while L_rew <= ``reward_gate``, the
+    dynamics terms while L_dyn <= ``dynamics_gate`` (each on the current batch's loss)."""
+    return {"reward": (l_rew.detach() <= reward_gate).to(l_rew.dtype),
+            "dynamics": (l_dyn.detach() <= dynamics_gate).to(l_dyn.dtype)}
+
+
+def sparsity_loss(logits: dict[str, torch.Tensor], lambdas, form: str = "ce", reduce: str = "sum",
+                  gates: dict[str, torch.Tensor | float] | None = None):
     """L_sp (Eq. 6): lambda_1..5 on s->r, a->r, off-diagonal s->s, diagonal s->s, a->s.
 
     Each edge is penalised by ``-log P(absent)`` (``form='ce'``, the authors' code: the
-    cross-entropy of its softmax against 'absent') or by ``P(exists)`` (``'l1'``). Sums over edges.
+    cross-entropy of its softmax against 'absent') or by ``P(exists)`` (``'l1'``); summed over a
+    group's edges (``reduce='sum'``) or averaged (``'mean'``, the authors' code), and gated by
+    ``gates`` (see :func:`edge_weights`). The metrics' per-group parts are the ungated sums.
     """
     def per_edge(l: torch.Tensor) -> torch.Tensor:
         if form == "l1":
             return torch.softmax(l, dim=-1)[..., 0]
         return -F.log_softmax(l, dim=-1)[..., 1]
 
-    w = edge_weights(logits, lambdas)
+    w = edge_weights(logits, lambdas, reduce, gates)
     edges = {k: per_edge(logits[k]) for k in w}
     loss = sum((w[k] * e).sum() for k, e in edges.items())
     diag = torch.diagonal(edges["s2s"]).sum()
@@ -95,6 +119,9 @@ def sparsity_loss(logits: dict[str, torch.Tensor], lambdas, form: str = "ce"):
                                        edges["a2s"].sum())))
     metrics = {f"loss/sp_{k}": v.detach() for k, v in parts.items()}
     metrics["loss/sp"] = loss.detach()
+    if gates is not None:
+        metrics["loss/sp_gate_rew"] = torch.as_tensor(gates["reward"]).detach()
+        metrics["loss/sp_gate_dyn"] = torch.as_tensor(gates["dynamics"]).detach()
     return loss, metrics
 
 
