@@ -130,3 +130,28 @@ def test_atomic_write_keeps_the_previous_checkpoint(tmp_path, tiny_checkpoint, m
         save_atomic({"anything": 1}, target)
     assert target.read_bytes() == before
     assert load_checkpoint(target).step == 400
+
+
+def test_the_history_keeps_each_evaluations_greedy_masks_and_policy_mask(tmp_path):
+    """The graph "as it was" at an evaluation is that moment's greedy masks, not P >= 0.5 of the
+    float16 P(edge); and a run that feeds SAC the whole state says so (c^{s->pi} all ones)."""
+    import numpy as np
+
+    from grd_viz.learn.trainer import train
+    from grd_viz.view.graph import MaskSet
+
+    from .conftest import tiny_config
+
+    for compact in (True, False):
+        ckpt = load_checkpoint(train(tiny_config(tmp_path / str(compact), compact_policy_state=compact)))
+        h = ckpt.history
+        assert h["step"].tolist() == [200, 400] and h["compact"].shape == (2, 6)
+        last = MaskSet.from_checkpoint(ckpt, history_index=1)  # the evaluation at the checkpoint's step
+        for k in ("s2r", "a2r", "s2s", "a2s"):
+            assert h["greedy"][k].dtype == torch.uint8 and h["greedy"][k].shape[0] == 2
+            assert np.array_equal(last.greedy[k], ckpt.masks["greedy"][k].numpy())
+        if compact:
+            assert np.array_equal(last.compact, ckpt.masks["compact"].numpy())
+        else:
+            assert ckpt.masks["compact"].tolist() == [1.0] * 6 and h["compact"].tolist() == [[1] * 6] * 2
+            assert MaskSet.from_checkpoint(ckpt).compact.tolist() == [1.0] * 6

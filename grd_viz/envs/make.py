@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import re
 import sys
 import warnings
 from dataclasses import dataclass, field
@@ -153,6 +154,12 @@ def describe(env: gym.Env, env_id: str, kwargs: dict[str, Any]) -> EnvSpec:
     true = getattr(env.unwrapped, "true_masks", None)
     if callable(true):
         true = {k: np.asarray(v).astype(int).tolist() for k, v in true().items()}
+    elif not kwargs and re.fullmatch(r"[A-Za-z0-9]+-v5", env_id):  # a MuJoCo v5 task as registered
+        from grd_viz.config import task_name
+        from grd_viz.envs.truth import true_reward_parents
+
+        found = true_reward_parents(task_name(env_id), observation_labels(env), action_labels(env))
+        true = None if found is None else {k: v.astype(int).tolist() for k, v in found.items()}
     return EnvSpec(
         id=env_id, kwargs=dict(kwargs), max_episode_steps=episode_limit(env),
         obs_dim=int(env.observation_space.shape[0]), act_dim=int(env.action_space.shape[0]),

@@ -161,7 +161,8 @@ def f1_score(learned, true) -> float:
 
 
 def structure_scores(learned: dict, true: dict) -> dict[str, dict[str, float]]:
-    """Per mask: F1 and structural Hamming distance (edges added + removed) against the truth."""
+    """Per mask known in both: precision, recall, F1 and structural Hamming distance (edges added
+    + removed) against the truth (precision or recall 1.0 where nothing was kept or is true)."""
     import numpy as np
 
     out = {}
@@ -169,5 +170,7 @@ def structure_scores(learned: dict, true: dict) -> dict[str, dict[str, float]]:
         if name in learned and name in true:
             l = np.asarray(learned[name]).astype(bool)
             t = np.asarray(true[name]).astype(bool)
-            out[name] = {"f1": f1_score(l, t), "shd": int((l != t).sum())}
+            tp = int((l & t).sum())
+            out[name] = {"precision": tp / l.sum() if l.sum() else 1.0, "recall": tp / t.sum() if t.sum() else 1.0,
+                         "f1": f1_score(l, t), "shd": int((l != t).sum())}
     return out

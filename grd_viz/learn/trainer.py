@@ -38,7 +38,7 @@ from grd_viz.learn.cores import CoreShare
 from grd_viz.learn.evaluation import evaluate, rounded
 from grd_viz.store import runfolder
 from grd_viz.store.atomic import write_atomic
-from grd_viz.store.checkpoint import History, load_checkpoint, make_payload, save_atomic
+from grd_viz.store.checkpoint import History, load_checkpoint, make_payload, policy_mask_used, save_atomic
 from grd_viz.store.metrics import read_metrics_file
 
 EVAL_SEED_OFFSET = 1_000_003  # eval episodes use their own seeds, the same at every evaluation
@@ -303,7 +303,9 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
                 if step % cfg.eval_every == 0 and cfg.eval_episodes > 0:
                     ev = evaluate(agent, eval_env, cfg.eval_episodes, cfg.seed + EVAL_SEED_OFFSET)
                     masks = agent.redistributor.masks()
-                    history.append(step, ev, masks["probs"] if masks is not None else None)
+                    if masks is not None:
+                        masks["compact"] = policy_mask_used(agent, spec.obs_dim)
+                    history.append(step, ev, masks)
                     last_eval = ev["eval_return"]
                     best_return = max(best_return, last_eval)
                     if masks is not None:

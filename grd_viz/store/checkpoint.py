@@ -67,7 +67,10 @@ def library_versions() -> dict[str, str]:
 
 @dataclass
 class History:
-    """The checkpoint's ``history``: one entry per evaluation (what the dashboard draws)."""
+    """The checkpoint's ``history``: one entry per evaluation (what the dashboard draws). Beside
+    P(edge) it keeps the greedy masks of that moment and the policy mask SAC was fed then, so the
+    graph "as it was" is exact (P(edge) is stored as float16 for the dynamics masks, which rounds
+    many edges to exactly 0.5)."""
 
     step: list[int] = field(default_factory=list)
     eval_return: list[float] = field(default_factory=list)
@@ -75,26 +78,36 @@ class History:
     reward_corr: list[float] = field(default_factory=list)
     reward_mse: list[float] = field(default_factory=list)
     probs: dict[str, list[torch.Tensor]] = field(default_factory=dict)
+    greedy: dict[str, list[torch.Tensor]] = field(default_factory=dict)
+    compact: list[torch.Tensor] = field(default_factory=list)
 
-    def append(self, step: int, ev: dict[str, float], probs: dict[str, torch.Tensor] | None) -> None:
+    def append(self, step: int, ev: dict[str, float], masks: dict[str, Any] | None = None) -> None:
+        """One evaluation; ``masks`` is ``Redistributor.masks()`` with ``compact`` set (None: no masks)."""
         self.step.append(step)
         self.eval_return.append(ev["eval_return"])
         self.eval_return_std.append(ev["eval_return_std"])
         self.reward_corr.append(ev["reward_corr"])
         self.reward_mse.append(ev["reward_mse"])
-        for k, v in (probs or {}).items():
+        if masks is None:
+            return
+        for k, v in masks["probs"].items():
             self.probs.setdefault(k, []).append(v.detach().clone())
+        for k, v in masks["greedy"].items():
+            self.greedy.setdefault(k, []).append(v.detach().to(torch.uint8))
+        self.compact.append(masks["compact"].detach().to(torch.uint8))
 
     def to_payload(self) -> dict[str, Any]:
-        def stack(name, xs):
-            t = torch.stack(xs) if xs else torch.zeros(0)
-            return t.half() if name in ("s2s", "a2s") else t.float()
+        def stack(xs, dtype):
+            return torch.stack(xs).to(dtype) if xs else torch.zeros(0, dtype=dtype)
         return {"step": torch.tensor(self.step, dtype=torch.int64),
                 "eval_return": torch.tensor(self.eval_return, dtype=torch.float64),
                 "eval_return_std": torch.tensor(self.eval_return_std, dtype=torch.float64),
                 "reward_corr": torch.tensor(self.reward_corr, dtype=torch.float64),
                 "reward_mse": torch.tensor(self.reward_mse, dtype=torch.float64),
-                "probs": {k: stack(k, v) for k, v in self.probs.items()}}
+                "probs": {k: stack(v, torch.float16 if k in ("s2s", "a2s") else torch.float32)
+                          for k, v in self.probs.items()},
+                "greedy": {k: stack(v, torch.uint8) for k, v in self.greedy.items()},
+                "compact": stack(self.compact, torch.uint8)}
 
     @classmethod
     def from_payload(cls, d: dict[str, Any]) -> "History":
@@ -102,7 +115,14 @@ class History:
                 eval_return_std=d["eval_return_std"].tolist(), reward_corr=d["reward_corr"].tolist(),
                 reward_mse=d["reward_mse"].tolist())
         h.probs = {k: [row.float() for row in v] for k, v in d["probs"].items()}
+        h.greedy = {k: list(v) for k, v in d.get("greedy", {}).items()}  # absent in older checkpoints
+        h.compact = list(d["compact"]) if d.get("compact") is not None and len(d["compact"]) else []
         return h
+
+
+def policy_mask_used(agent, obs_dim: int) -> torch.Tensor:
+    """c^{s->pi} as SAC is fed it: all ones when the policy sees the whole state."""
+    return agent.policy_mask.clone() if agent.policy_mask is not None else torch.ones(obs_dim)
 
 
 def make_payload(cfg: TrainConfig, spec: EnvSpec, agent, counters: dict[str, Any], history: History,
@@ -110,7 +130,7 @@ def make_payload(cfg: TrainConfig, spec: EnvSpec, agent, counters: dict[str, Any
     """The checkpoint of a run as plain data (what :func:`load_checkpoint` reads back)."""
     masks = agent.redistributor.masks()
     if masks is not None:
-        masks["compact"] = agent.policy_mask.clone() if agent.policy_mask is not None else None
+        masks["compact"] = policy_mask_used(agent, spec.obs_dim)
     return {
         "format": FORMAT, "format_version": FORMAT_VERSION, "versions": library_versions(),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -399,6 +419,12 @@ def _validate(data: dict[str, Any]) -> tuple[TrainConfig, EnvSpec]:
     for k, t in probs.items():
         _need(has_masks and k in shapes, f"history.probs has an unknown mask {k!r:.20}")
         _tensor(t, f"history.probs.{k}", (n, *shapes[k]) if n else None)
+
+    for k, t in _dict(h.get("greedy", {}), "history.greedy").items():
+        _need(has_masks and k in shapes, f"history.greedy has an unknown mask {k!r:.20}")
+        _tensor(t, f"history.greedy.{k}", (n, *shapes[k]))
+    if h.get("compact") is not None and len(h["compact"]):
+        _tensor(h["compact"], "history.compact", (n, env.obs_dim))
 
     rng = _dict(data["rng"], "rng", ("torch", "numpy"))
     try:

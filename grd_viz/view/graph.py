@@ -36,8 +36,9 @@ class MaskSet:
 
     @classmethod
     def from_checkpoint(cls, ckpt, history_index: int | None = None) -> "MaskSet":
-        """The masks of a loaded checkpoint; ``history_index`` picks an evaluation's probabilities
-        from its history instead (the greedy mask then is P >= 0.5, as logits are not stored)."""
+        """The masks of a loaded checkpoint; ``history_index`` picks an evaluation from its history
+        instead: its P(edge), its greedy masks and the policy mask of that moment (a checkpoint
+        written before the history kept greedy masks gives P >= 0.5 and c^{s->pi} from it)."""
         if ckpt.masks is None:
             raise GrdVizError(f"{ckpt.path}: method {ckpt.method!r} learns no causal masks; there is no graph to draw")
         if history_index is None:
@@ -46,10 +47,14 @@ class MaskSet:
             compact = ckpt.masks.get("compact")
             compact = None if compact is None else compact.numpy()
         else:
-            hist = ckpt.history["probs"]
-            probs = {k: hist[k][history_index].float().numpy() for k in MASK_NAMES}
-            greedy = {k: (v >= 0.5).astype(np.float32) for k, v in probs.items()}
-            compact = None
+            h = ckpt.history
+            probs = {k: h["probs"][k][history_index].float().numpy() for k in MASK_NAMES}
+            if all(k in h.get("greedy", {}) for k in MASK_NAMES):
+                greedy = {k: h["greedy"][k][history_index].float().numpy() for k in MASK_NAMES}
+            else:
+                greedy = {k: (v >= 0.5).astype(np.float32) for k, v in probs.items()}
+            compact = h.get("compact")
+            compact = compact[history_index].float().numpy() if compact is not None and len(compact) else None
         return cls.from_arrays(probs, greedy, ckpt.obs_labels, ckpt.act_labels, compact,
                                horizon=ckpt.config.policy_horizon)
 
