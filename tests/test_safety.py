@@ -504,7 +504,7 @@ def test_a_mid_episode_checkpoint_resumes_as_documented(tmp_path):
 # ------------------------------------------------------------------ 9. runs that share the machine
 def test_runs_share_the_cores_and_a_killed_run_stops_counting(tmp_path):
     """A run alone takes every core; beside another it takes half; a run given --threads keeps
-    them and is counted; a killed run's stale entry is dropped. (bench/concurrent.py measures
+    them and is counted; a killed run's stale entry is dropped. (bench/sharing.py measures
     what this is for: two runs on 2 cores at 1.2x one alone, where both on every core got 0.17x.)"""
     import torch
 

@@ -76,3 +76,78 @@ class CausalChainEnv(gym.Env):
 
 
 gym.register(id="grd_viz/CausalChain-v0", entry_point=CausalChainEnv, max_episode_steps=50)
+
+
+class RandomMDPEnv(gym.Env):
+    """``grd_viz/RandomMDP-v0``: a sparse linear-Gaussian MDP drawn from ``structure_seed``, with
+    the traits of a real task that ``CausalChain`` lacks: 200-step episodes, a small quadratic
+    cost on every action (like MuJoCo's control cost, so every action is a reward parent), reward
+    parents that have parents of their own, and a distractor that echoes a reward parent one step
+    later. Its draw was fixed before any run was made on it; nothing about it is tuned.
+
+    For ``structure_seed`` s: 8 state dims, 3 actions. Each state dim keeps 0.75-0.9 of itself and
+    takes one other dim (weight +-0.3..0.6) with probability 1/2; each action drives one or two
+    dims (0.5). Three dims with a parent are the reward parents, r = sum_i w_i g_i(x_i) - 0.1 |u|^2
+    with w_i in +-0.5..1.5 and g_i the identity or tanh(2 x). One dim that is no reward parent
+    becomes the distractor, x_d' = 0.9 x_p + noise for a reward parent p. Noise std 0.1 on every dim.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, structure_seed: int = 1, state_dims: int = 8, action_dims: int = 3, noise: float = 0.1):
+        g = np.random.default_rng(int(structure_seed))
+        d, k = int(state_dims), int(action_dims)
+        A = np.diag(g.uniform(0.75, 0.9, d))
+        for i in range(d):
+            if g.random() < 0.5:
+                j = int(g.choice([j for j in range(d) if j != i]))
+                A[i, j] = g.choice([-1, 1]) * g.uniform(0.3, 0.6)
+        B = np.zeros((d, k))
+        for a in range(k):
+            for i in g.choice(d, size=int(g.integers(1, 3)), replace=False):
+                B[i, a] = 0.5
+        has_parent = [i for i in range(d) if np.count_nonzero(A[i]) > 1 or B[i].any()]
+        parents = sorted(int(i) for i in g.choice(has_parent, size=min(3, len(has_parent)), replace=False))
+        others = [i for i in range(d) if i not in parents]
+        distractor, echoed = int(g.choice(others)), int(g.choice(parents))
+        A[distractor] = 0.0
+        A[distractor, echoed] = 0.9
+        B[distractor] = 0.0
+        rho = max(abs(np.linalg.eigvals(A)))
+        if rho >= 0.95:  # keep the chain stable
+            A *= 0.95 / rho
+        self._A, self._B, self.noise = A, B, float(noise)
+        self._parents = parents
+        self._w = g.choice([-1, 1], size=len(parents)) * g.uniform(0.5, 1.5, size=len(parents))
+        self._tanh = g.random(len(parents)) < 0.5
+        self.distractor, self.echoed = distractor, echoed
+        self.observation_labels = [f"x{i}" for i in range(d)]
+        self.action_labels = [f"u{i}" for i in range(k)]
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(d,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(k,), dtype=np.float32)
+        self._s = np.zeros(d)
+
+    def true_masks(self) -> dict[str, np.ndarray]:
+        s2r = np.zeros(self._A.shape[0], int)
+        s2r[self._parents] = 1
+        return {"s2r": s2r, "a2r": np.ones(self._B.shape[1], int),
+                "s2s": (self._A.T != 0).astype(int), "a2s": (self._B.T != 0).astype(int)}
+
+    def reward(self, s: np.ndarray, a: np.ndarray) -> float:
+        x = s[self._parents]
+        terms = np.where(self._tanh, np.tanh(2.0 * x), x)
+        return float(self._w @ terms - 0.1 * np.sum(a ** 2))
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._s = self.np_random.normal(0.0, 0.5, size=self._A.shape[0])
+        return self._s.astype(np.float32), {}
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        r = self.reward(self._s, a)
+        self._s = self._A @ self._s + self._B @ a + self.noise * self.np_random.normal(size=self._s.shape[0])
+        return self._s.astype(np.float32), r, False, False, {}
+
+
+gym.register(id="grd_viz/RandomMDP-v0", entry_point=RandomMDPEnv, max_episode_steps=200)

@@ -1,6 +1,6 @@
 """Runs that share the machine: N ``grd-viz train`` runs at once against one run alone.
 
-    python bench/concurrent.py [--env HalfCheetah-v5] [--runs 2] [--steps 2000] [--modes default all-cores PASSIVE]
+    python bench/sharing.py [--env HalfCheetah-v5] [--runs 2] [--steps 2000] [--modes default all-cores PASSIVE]
 
 Modes: ``default`` is ``grd-viz train`` as a user runs it (``--threads 0``: the runs share the
 cores, see grd_viz.learn.cores); ``all-cores`` gives every run ``--threads <cores>`` (what each would
@@ -51,7 +51,7 @@ def launch(a, n: int, mode: str, tmp: Path) -> list[float]:
     for p in procs:
         _, err = p.communicate()
         if p.returncode != 0:
-            sys.exit(f"bench/concurrent.py: a run failed: {err.strip().splitlines()[-1] if err.strip() else p.returncode}")
+            sys.exit(f"bench/sharing.py: a run failed: {err.strip().splitlines()[-1] if err.strip() else p.returncode}")
     # skip warm-up and the first two intervals of updates (the compile)
     return [steady_sps(d, a.warmup + 2 * a.log_every) for d in runs]
 
@@ -65,7 +65,7 @@ def main() -> None:
     ap.add_argument("--log-every", type=int, default=250)
     ap.add_argument("--modes", nargs="+", default=["default", "all-cores", "PASSIVE"],
                     choices=["default", "all-cores", "PASSIVE"])
-    ap.add_argument("--out", default=str(ROOT / "bench" / "out" / "concurrent.txt"))
+    ap.add_argument("--out", default=str(ROOT / "bench" / "out" / "sharing.txt"))
     a = ap.parse_args()
     lines = [f"{a.runs} runs of grd-viz train --env {a.env} side by side vs one alone; {os.cpu_count()} cores; "
              f"steps/s after warm-up and compile (median of {a.log_every}-step intervals)"]
