@@ -365,19 +365,27 @@ def _num(x: float) -> float | None:
 
 def cmd_info(args: argparse.Namespace) -> int:
     ckpt = _checkpoint_arg(args.checkpoint)
-    s_par, a_par = ckpt.reward_parents()
-    compact = []
-    if ckpt.masks is not None and ckpt.masks.get("compact") is not None:
-        compact = [l for l, m in zip(ckpt.obs_labels, ckpt.masks["compact"].tolist()) if m > 0.5]
     h = ckpt.history
+    masks = ckpt.masks
+    if masks is None:
+        parents = compact = None  # a method without masks has no reward parents to list
+    else:
+        probs = {k: masks["probs"][k].tolist() for k in ("s2r", "a2r")}
+        s_idx = [i for i, m in enumerate(masks["greedy"]["s2r"].tolist()) if m > 0.5]
+        a_idx = [i for i, m in enumerate(masks["greedy"]["a2r"].tolist()) if m > 0.5]
+        parents = {"state": [{"label": ckpt.obs_labels[i], "p_edge": round(probs["s2r"][i], 4)} for i in s_idx],
+                   "action": [{"label": ckpt.act_labels[i], "p_edge": round(probs["a2r"][i], 4)} for i in a_idx]}
+        c = masks.get("compact")
+        compact = None if c is None else [l for l, m in zip(ckpt.obs_labels, c.tolist()) if m > 0.5]
+    updates = int(ckpt.data["counters"]["updates"])
     info = {
         "checkpoint": str(ckpt.path), "env": ckpt.env.id, "env_kwargs": ckpt.env.kwargs, "method": ckpt.method,
-        "step": ckpt.step, "episodes": ckpt.data["counters"]["episodes"], "seed": ckpt.config.seed,
+        "step": ckpt.step, "episodes": ckpt.data["counters"]["episodes"], "updates": updates, "seed": ckpt.config.seed,
         "obs_dim": ckpt.env.obs_dim, "act_dim": ckpt.env.act_dim,
         "last_eval_return": ckpt.data["eval"]["last_return"], "best_eval_return": ckpt.data["eval"]["best_return"],
         "evaluations": [{"step": int(s), "return": float(r), "reward_corr": _num(c)}
                         for s, r, c in zip(h["step"].tolist(), h["eval_return"].tolist(), h["reward_corr"].tolist())],
-        "reward_parents": {"state": s_par, "action": a_par}, "compact_policy_state": compact,
+        "reward_parents": parents, "compact_policy_state": compact,
         "versions": ckpt.data["versions"], "created": ckpt.data.get("created"),
     }
     if args.json:
@@ -385,16 +393,24 @@ def cmd_info(args: argparse.Namespace) -> int:
         return 0
     print(f"checkpoint  {info['checkpoint']}  (written {info['created']}, grd-viz {info['versions']['grd_viz']})")
     print(f"env         {info['env']} {info['env_kwargs'] or ''}  obs {info['obs_dim']}, act {info['act_dim']}")
-    print(f"method      {info['method']}   seed {info['seed']}   step {info['step']}   episodes {info['episodes']}")
+    print(f"method      {info['method']}   seed {info['seed']}   step {info['step']}   episodes {info['episodes']}   "
+          f"updates {updates}")
+    if updates == 0:
+        print("            never updated: the models are as initialised (the run stopped in its warm-up)")
     print(f"eval return last {_fmt(info['last_eval_return'])}   best {_fmt(info['best_eval_return'])}")
-    for e in info["evaluations"][-10:]:
-        print(f"  step {e['step']:>9}  return {e['return']:>10.2f}  corr(r~, r) {_fmt(e['reward_corr'], 3)}")
-    if ckpt.masks is None:
+    evals = info["evaluations"]
+    if evals:
+        shown = evals[-10:]
+        print(f"evaluations ({'all ' + str(len(evals)) if len(shown) == len(evals) else f'last 10 of {len(evals)}'}):")
+        for e in shown:
+            print(f"  step {e['step']:>9}  return {e['return']:>10.2f}  corr(r~, r) {_fmt(e['reward_corr'], 3)}")
+    if parents is None:
         print("masks       none (this method learns no causal structure)")
     else:
-        print(f"reward parents (state, {len(s_par)}/{ckpt.env.obs_dim}): {', '.join(s_par) or '-'}")
-        print(f"reward parents (action, {len(a_par)}/{ckpt.env.act_dim}): {', '.join(a_par) or '-'}")
-        print(f"policy state c^(s->pi) ({len(compact)}/{ckpt.env.obs_dim}): {', '.join(compact) or '-'}")
+        for kind, dim in (("state", ckpt.env.obs_dim), ("action", ckpt.env.act_dim)):
+            items = ", ".join(f"{p['label']} ({p['p_edge']:.2f})" for p in parents[kind]) or "-"
+            print(f"reward parents ({kind}, {len(parents[kind])}/{dim}, P(edge)): {items}")
+        print(f"policy state c^(s->pi) ({len(compact or [])}/{ckpt.env.obs_dim}): {', '.join(compact or []) or '-'}")
     return 0
 
 

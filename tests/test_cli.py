@@ -28,7 +28,8 @@ def test_train_halfcheetah_then_info(tmp_path):
     assert "HalfCheetah-v5" in info.stdout and "step 300" in info.stdout and "reward parents (state" in info.stdout
     j = json.loads(run("info", str(out / "checkpoint.pt"), "--json").stdout)
     assert j["env"] == "HalfCheetah-v5" and j["obs_dim"] == 17 and j["step"] == 300
-    assert set(j["reward_parents"]["state"]) <= {
+    assert all(0 <= p["p_edge"] <= 1 for p in j["reward_parents"]["state"] + j["reward_parents"]["action"])
+    assert {p["label"] for p in j["reward_parents"]["state"]} <= {
         "rootz position", "rooty angle", "bthigh angle", "bshin angle", "bfoot angle", "fthigh angle", "fshin angle",
         "ffoot angle", "rootx velocity", "rootz velocity", "rooty angular velocity", "bthigh angular velocity",
         "bshin angular velocity", "bfoot angular velocity", "fthigh angular velocity", "fshin angular velocity",
@@ -85,3 +86,20 @@ def test_ctrl_c_writes_checkpoint_and_exits_cleanly(tmp_path):
     assert "Traceback" not in err and "checkpoint written" in err
     info = run("info", str(out / "checkpoint.pt"), "--json")
     assert info.returncode == 0 and json.loads(info.stdout)["step"] > 1000
+
+
+def test_info_says_what_a_checkpoint_does_not_hold(tmp_path):
+    """A method without masks has no reward parents (null, not empty lists); a run stopped in
+    its warm-up says it never updated; the evaluations shown say how many there are."""
+    from grd_viz.learn.trainer import train
+
+    from .conftest import tiny_config
+
+    rrd = train(tiny_config(tmp_path / "rrd", method="rrd", steps=200, eval_every=100, checkpoint_every=200))
+    j = json.loads(run("info", str(rrd), "--json").stdout)
+    assert j["reward_parents"] is None and j["compact_policy_state"] is None
+    warm = train(tiny_config(tmp_path / "warm", steps=90, warmup_steps=100, eval_every=45, checkpoint_every=90))
+    out = run("info", str(warm)).stdout
+    assert "never updated" in out and "evaluations (all 2)" in out
+    out = run("info").stdout  # the shipped model: 20 evaluations
+    assert "evaluations (last 10 of 20)" in out and "rootx velocity (0.89)" in out
