@@ -349,9 +349,23 @@ def cmd_train(args: argparse.Namespace) -> int:
         if logger is not None:
             logger.close()
     print(f"checkpoint: {path}")
+    _print_outcome(path)
     if logger is not None and logger.opened is not None:
         _rerun_io().wait_while_serving(logger.opened)
     return 0
+
+
+def _print_outcome(path) -> None:
+    """The end of a run in two lines: its last evaluation and what it learned."""
+    from grd_viz.store.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(path)
+    ev = ckpt.data["eval"]
+    corr = ckpt.history["reward_corr"][-1].item() if len(ckpt.history["step"]) else float("nan")
+    print(f"final eval return {_fmt(ev['last_return'])} (best {_fmt(ev['best_return'])}), corr(r~, r) {_fmt(_num(corr), 3)}")
+    if ckpt.masks is not None:
+        s_par, a_par = ckpt.reward_parents()
+        print(f"reward parents: {', '.join(s_par + a_par) or '-'}")
 
 
 def _fmt(x, digits: int = 2) -> str:

@@ -103,3 +103,16 @@ def test_info_says_what_a_checkpoint_does_not_hold(tmp_path):
     assert "never updated" in out and "evaluations (all 2)" in out
     out = run("info").stdout  # the shipped model: 20 evaluations
     assert "evaluations (last 10 of 20)" in out and "rootx velocity (0.89)" in out
+
+
+def test_the_progress_bar_shows_this_steps_eval_one_speed_and_the_end_says_what_was_learned(tmp_path):
+    out = tmp_path / "pb"
+    r = run("train", "--env", SYN, "--steps", "600", "--warmup-steps", "200", "--eval-every", "300",
+            "--eval-episodes", "1", "--log-every", "100", "--hidden", "32", "--no-compile", "--threads", "1",
+            "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    last = r.stderr.replace("\r", "\n").strip().splitlines()[-1]
+    final = next(l for l in r.stdout.splitlines() if l.startswith("final eval return"))
+    assert f"eval={float(final.split()[3]):.1f}" in last, (last, final)  # the eval of step 600, not of 300
+    assert "sps=" not in last and last.count("step/s") == 1 and len(last) <= 120
+    assert any(l.startswith("reward parents:") for l in r.stdout.splitlines())

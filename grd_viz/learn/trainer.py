@@ -248,6 +248,7 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
         on_event("start", {"kind": "start", "step": step, "spec": spec, "config": cfg, "run_dir": str(run_dir),
                            "resumed": ckpt is not None, "agent": agent})
     last_eval = history.eval_return[-1] if history.eval_return else float("nan")
+    post = {"eval": f"{last_eval:.1f}"}  # the progress bar's postfix
     updates_here = 0  # updates in this process (the first one compiles)
     try:
         with _graceful_stop() as stop:
@@ -295,10 +296,8 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
                         rec.update({f"kept/{k}": int(v.sum()) for k, v in masks["greedy"].items()})
                     emit("train", rec)
                     sums, n_sum = {}, 0
-                    post = {"sps": f"{sps:.0f}", "eval": f"{last_eval:.1f}"}
-                    for k in ("loss/rew", "loss/dyn", "loss/critic"):
-                        if k in rec:
-                            post[k.split("/")[1]] = f"{rec[k]:.3g}"
+                    # tqdm shows the speed itself; the postfix stays short enough for 80 columns
+                    post.update({k.split("/")[1]: f"{rec[k]:.2g}" for k in ("loss/rew", "loss/dyn") if k in rec})
                     bar.set_postfix(post, refresh=False)
                 if step % cfg.eval_every == 0 and cfg.eval_episodes > 0:
                     ev = evaluate(agent, eval_env, cfg.eval_episodes, cfg.seed + EVAL_SEED_OFFSET)
@@ -312,6 +311,8 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
                         ev["p_edge"] = {k: rounded(masks["probs"][k]) for k in ("s2r", "a2r")}
                         ev["kept"] = {k: int(v.sum()) for k, v in masks["greedy"].items()}
                     emit("eval", ev, {"masks": masks, "agent": agent})
+                    post["eval"] = f"{last_eval:.1f}"  # the eval of this step, not of the one before
+                    bar.set_postfix(post, refresh=False)
                 if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                     write_checkpoint()
                 bar.update(1)
