@@ -26,8 +26,6 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-import numpy as np
-
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from grd_viz.errors import GrdVizError  # noqa: E402

@@ -292,11 +292,15 @@ def cmd_figure(args: argparse.Namespace) -> int:
     ckpt = _checkpoint_arg(args.checkpoint)
     compare = [_checkpoint_arg(c) for c in args.compare]
     check_comparable(ckpt, compare)
+    from grd_viz.view.figures import compared_stats
+
     data = episode(ckpt, args.seed, args.max_steps)
     others = {name: r.tolist() for name, r in rewards_of(compare, data).items()}
+    stats = compared_stats(data, others)
     if ext == ".json":
         out.write_text(json.dumps({"checkpoint": str(ckpt.path), "env": ckpt.env.id, "method": ckpt.method,
-                                   "step": ckpt.step, **data.to_dict(), "compare": others}))
+                                   "step": ckpt.step, **data.to_dict(), "compare": others,
+                                   "compare_summary": {k: {m: _num(v) for m, v in st.items()} for k, st in stats.items()}}))
     else:
         from grd_viz.view.figures import figure_a1, write_static
 
@@ -306,6 +310,9 @@ def cmd_figure(args: argparse.Namespace) -> int:
         else:
             write_static(fig, out, width=1000, height=450)
     print(data.summary.line())
+    for name, st in stats.items():
+        print(f"  {name} on the same episode: sum r~ {st['sum']:.3f}, corr(r~, r) {_fmt(_num(st['corr']), 3)}, "
+              f"mse {_fmt(_num(st['mse']), 4)}")
     print(f"{out}: written")
     return 0
 

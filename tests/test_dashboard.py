@@ -108,7 +108,8 @@ def test_rewards_page_figure_a1_and_a_missing_env(folder, monkeypatch):
     at.switch_page("views/rewards.py").run()
     assert not at.exception
     spec = json.loads(at.get("plotly_chart")[0].proto.spec)
-    assert {t["name"] for t in spec["data"]} >= {"grounded r_t (env, dense)", "redistributed r~_t"}
+    names = [t["name"] for t in spec["data"]]
+    assert names[0] == "grounded r_t (env, dense)" and names[1].startswith("redistributed r~_t (corr ")
     assert len(at.metric) == 4 and "grd-viz replay" in at.code[0].value
     choose(at, "elsewhere").switch_page("views/rewards.py").run()
     assert not at.exception and "Rollouts are disabled" in at.warning[0].value
@@ -136,7 +137,7 @@ def test_rewards_page_draws_other_methods_on_the_same_episode(folder, monkeypatc
     want = load_checkpoint(rrd).agent().predicted_reward(data.obs, data.action, data.next_obs)
     assert extra[0]["y"] == pytest.approx(want.tolist(), rel=1e-5, abs=1e-6)
     table = at.dataframe[0].value
-    assert list(table["reward model"]) == [extra[0]["name"].removeprefix("redistributed: ")]
+    assert list(table["reward model"]) == [extra[0]["name"].removeprefix("redistributed: ").rsplit(" (corr ", 1)[0]]
     assert table["corr(r~, r)"].notna().all()
 
 

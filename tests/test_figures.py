@@ -2,6 +2,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from grd_viz.view.figures import dag_figure, diff_figure, edge_width, evolution_figure, mask_heatmaps, node_positions
 from grd_viz.view.graph import graph_diff, unrolled_graph
@@ -136,3 +137,24 @@ def test_each_mask_heatmap_title_sits_over_the_matrix_of_its_shape():
         yd = fig.layout[tr.yaxis.replace("y", "yaxis")].domain
         over = [a.text for a in titles if abs(a.x - (xd[0] + xd[1]) / 2) < 1e-6 and abs(a.y - yd[1]) < 1e-6]
         assert len(over) == 1 and np.asarray(tr.z).shape == want[over[0]], (tr.name, over, np.asarray(tr.z).shape)
+
+
+def test_figure_a1_says_each_compared_models_corr_and_mse_and_opens_on_a_readable_window(tiny_checkpoint, tmp_path):
+    import json
+
+    from grd_viz.cli import main
+    from grd_viz.view.figures import FIGURE_A1_WINDOW, compared_stats, figure_a1
+    from grd_viz.view.rollout import EpisodeData, summarize
+
+    t = np.arange(1000)
+    g = np.sin(t / 5.0)
+    data = EpisodeData(0, None, None, None, g, g + 0.1, summarize(0, 0, g, g + 0.1))
+    fig = figure_a1(data, others={"rrd (seed 1)": list(-g)})
+    names = [tr.name for tr in fig.data]
+    assert names[2] == "redistributed: rrd (seed 1) (corr -1.000, mse 2)"  # mean (2g)^2 = 2 over whole periods
+    assert compared_stats(data, {"x": list(-g)})["x"]["corr"] == pytest.approx(-1.0)
+    assert list(fig.layout.xaxis.range) == [0, FIGURE_A1_WINDOW] and fig.layout.xaxis.rangeslider.visible
+    out = tmp_path / "a1.json"
+    assert main(["figure", str(tiny_checkpoint), "-o", str(out), "--compare", str(tiny_checkpoint)]) == 0
+    summary = json.loads(out.read_text())["compare_summary"]
+    assert list(summary) == ["grd (seed 0)"] and set(summary["grd (seed 0)"]) == {"corr", "mse", "sum"}

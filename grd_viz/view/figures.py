@@ -165,24 +165,48 @@ def diff_figure(diff: dict, title: str = "graph diff (b − a)") -> go.Figure:
     return fig
 
 
+#: Figure A1 opens on the first steps of a long episode (a 1000-step zigzag is unreadable); the
+#: range slider under it holds the whole episode.
+FIGURE_A1_WINDOW = 150
+
+
+def compared_stats(data, others: dict[str, list[float]] | None) -> dict[str, dict[str, float]]:
+    """corr, MSE and sum of each other model's r~ against the episode's grounded reward."""
+    from grd_viz.view.rollout import summarize
+
+    out = {}
+    for name, values in (others or {}).items():
+        s = summarize(0, data.seed, data.grounded, np.asarray(values, np.float64))
+        out[name] = {"corr": s.corr, "mse": s.mse, "sum": s.redistributed_return}
+    return out
+
+
 def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = None) -> go.Figure:
     """The paper's Figure A1 for one episode (:class:`grd_viz.view.rollout.EpisodeData`): the
-    redistributed reward r~_t beside the grounded r_t, with the episode's figures in the title."""
+    redistributed reward r~_t beside the grounded r_t, with the episode's figures in the title and
+    each compared model's corr and MSE in its legend entry; a range slider over the whole episode."""
     t = np.arange(len(data.grounded))
     fig = go.Figure()
     fig.add_trace(go.Scatter(x=t, y=data.grounded, name="grounded r_t (env, dense)", line={"color": "#6e6e6e"}))
-    if data.redistributed is not None:
-        fig.add_trace(go.Scatter(x=t, y=data.redistributed, name="redistributed r~_t", line={"color": "#E45756"}))
-    for name, values in (others or {}).items():
-        fig.add_trace(go.Scatter(x=t, y=values, name=f"redistributed: {name}", line={"dash": "dot"}))
     s = data.summary
+    if data.redistributed is not None:
+        fig.add_trace(go.Scatter(x=t, y=data.redistributed, line={"color": "#E45756"},
+                                 name=f"redistributed r~_t (corr {s.corr:.3f}, mse {s.mse:.3g})"))
+    for name, st in compared_stats(data, others).items():
+        fig.add_trace(go.Scatter(x=t, y=others[name], line={"dash": "dot"},
+                                 name=f"redistributed: {name} (corr {st['corr']:.3f}, mse {st['mse']:.3g})"))
     sub = f"return {s.grounded_return:.1f}"
     if data.redistributed is not None:
         sub += f" · sum r~ {s.redistributed_return:.1f} · corr {s.corr:.3f} · mse {s.mse:.3g}"
     else:
         sub += " · this method has no per-step reward model"
-    fig.update_layout(title=f"{title}<br><sup>seed {data.seed} · {sub}</sup>", xaxis_title="step t",
-                      yaxis_title="reward", template="plotly_white", legend={"orientation": "h", "y": -0.2})
+    xaxis = {"title": "step t"}
+    if len(t) > FIGURE_A1_WINDOW + 50:
+        xaxis.update(range=[0, FIGURE_A1_WINDOW], rangeslider={"visible": True, "thickness": 0.12})
+        sub += f" · steps 0-{FIGURE_A1_WINDOW} of {len(t)} (the slider below holds them all)"
+    fig.update_layout(title=f"{title}<br><sup>seed {data.seed} · {sub}</sup>", xaxis=xaxis,
+                      yaxis_title="reward", template="plotly_white", margin={"t": 130},
+                      legend={"orientation": "h", "x": 0, "y": 1.02, "yanchor": "bottom"})
     return fig
 
 
