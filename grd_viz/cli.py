@@ -135,6 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "per step) instead of rendering images")
     p.add_argument("--max-steps", type=int, default=0, help="cut each episode after this many steps (0: the env's)")
     p.add_argument("--no-contributions", action="store_true", help="skip the gradient x input attribution")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--jpeg-quality", type=int, default=None, help="JPEG quality of the frames, 1-100 "
                    "(default 22: small files, still clear)")
     p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
@@ -237,6 +238,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from grd_viz.view.replay import ReplayOptions, blueprint, open_replay_env, replay
 
     opts = ReplayOptions(episodes=args.episodes, seed=args.seed, width=args.width, height=args.height,
+                         progress=not args.no_progress,
                          render_every=args.render_every, render=not args.no_render, scene3d=args.scene3d,
                          max_steps=args.max_steps, contributions=not args.no_contributions,
                          env_id=args.env, **({} if args.jpeg_quality is None else {"jpeg_quality": args.jpeg_quality}))

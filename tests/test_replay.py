@@ -299,3 +299,12 @@ def test_compare_refuses_a_checkpoint_of_another_env(tiny_checkpoint, cheetah, t
         err = capsys.readouterr().err
         assert "--compare" in err and "HalfCheetah" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x.rrd").exists() and not (tmp_path / "x.json").exists()
+
+
+def test_replay_shows_a_progress_bar_unless_told_not_to(tiny_checkpoint, tmp_path):
+    base = [sys.executable, "-m", "grd_viz.cli", "replay", str(tiny_checkpoint), "--no-render", "--max-steps", "20"]
+    r = subprocess.run([*base, "--save", str(tmp_path / "a.rrd")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "replay:" in r.stderr and "/20 [" in r.stderr, r.stderr  # total: the cut episode
+    r = subprocess.run([*base, "--save", str(tmp_path / "b.rrd"), "--no-progress"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0 and "replay:" not in r.stderr

@@ -63,6 +63,7 @@ class ReplayOptions:
     render: bool = True
     scene3d: bool = False
     max_steps: int = 0        # 0: the env's episode limit
+    progress: bool = False    # a progress bar on stderr (the CLI's default)
     contributions: bool = True
     jpeg_quality: int = 22  # MuJoCo frames (a checkered floor) stay clear at a small size
     env_id: str | None = None  # replay on another env id (checked against the checkpoint's spaces)
@@ -233,6 +234,11 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
     obs_labels, act_labels = ckpt.obs_labels, ckpt.act_labels
     s_par, a_par = reward_parents(ckpt)
     summaries: list[EpisodeSummary] = []
+    from tqdm import tqdm
+
+    per_episode = min(opts.max_steps or ckpt.env.max_episode_steps, ckpt.env.max_episode_steps or opts.max_steps)
+    bar = tqdm(total=opts.episodes * per_episode if per_episode else None, disable=not opts.progress, unit="step",
+               desc="replay", dynamic_ncols=True, leave=False)
     threads = single_thread()
     threads.__enter__()
     try:
@@ -256,6 +262,7 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
                     scene.add(g)
                 buf.append((g, st))
                 g += 1
+                bar.update(1)
                 if len(buf) >= CHUNK or st.done:
                     gr, pr = _log_chunk(cols, k, buf, agent, others, s_par, a_par, sums, opts.contributions)
                     grounded_all.extend(gr)
@@ -270,8 +277,11 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
             rec.log(f"return/ep{k}/delayed", rr.Scalars(summary.grounded_return))
             _log_summary(rec, k, summary)
             summaries.append(summary)
+            bar.total = bar.n + (opts.episodes - k - 1) * per_episode if per_episode else None  # an early end
+            bar.clear()
             echo(summary.line())
     finally:
+        bar.close()
         threads.__exit__(None, None, None)
         close_env(env)
     return summaries
