@@ -99,8 +99,10 @@ def test_masks_page_heatmaps_evolution_and_history_slider(folder, monkeypatch):
     assert not at.exception and len(at.get("plotly_chart")) == 3
     at.select_slider(key="history_step").set_value(200).run()
     assert not at.exception and "step 200" in at.get("plotly_chart")[2].proto.spec
-    at.radio(key="evo_style").set_value("heatmap").run()
-    assert '"heatmap"' in at.get("plotly_chart")[1].proto.spec
+    kinds = lambda: {t.get("type") for t in json.loads(at.get("plotly_chart")[1].proto.spec)["data"]}  # noqa: E731
+    assert at.radio(key="evo_style").value == "heatmap" and kinds() == {"heatmap"}  # the default: 17 lines do not read
+    at.radio(key="evo_style").set_value("lines").run()
+    assert "heatmap" not in kinds()
 
 
 def test_rewards_page_figure_a1_and_a_missing_env(folder, monkeypatch):

@@ -27,7 +27,7 @@ if not steps or not h["probs"]:
 c1, c2 = st.columns([1, 1])
 mask = c1.radio("Reward parents of", ["s2r", "a2r"], horizontal=True, key="evo_mask",
                 format_func=lambda m: "states (s2r)" if m == "s2r" else "actions (a2r)")
-style = c2.radio("Draw as", ["lines", "heatmap"], horizontal=True, key="evo_style")
+style = c2.radio("Draw as", ["heatmap", "lines"], horizontal=True, key="evo_style")  # 17 lines do not read
 fig = (evolution_figure if style == "lines" else evolution_heatmap)(h, ckpt.obs_labels, ckpt.act_labels, mask)
 st.plotly_chart(fig, key="evolution")
 
