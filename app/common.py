@@ -114,6 +114,14 @@ def require_checkpoint():
     return None
 
 
+def relative(path: str | Path, root: Path) -> str:
+    """``path`` relative to the shown folder (where it lies under it)."""
+    try:
+        return str(Path(path).relative_to(root))
+    except ValueError:
+        return str(path)
+
+
 def label(row: dict) -> str:
     return f"{Path(row['path']).parent.name}/{Path(row['path']).name} · {row['env']} · {row['method']} · step {row['steps']}"
 

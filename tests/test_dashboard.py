@@ -11,11 +11,12 @@ import time
 import urllib.request
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import torch
 
 from grd_viz.learn.trainer import train
-from grd_viz.store.checkpoint import save_atomic
+from grd_viz.store.checkpoint import load_checkpoint, save_atomic
 
 from .conftest import tiny_config
 
@@ -67,6 +68,13 @@ def test_runs_lists_every_file_and_the_reasons_of_unreadable_ones(folder, monkey
     assert len(good) == 4 and len(bad) == 1  # syn-grd-s0, syn-grd-s1, syn-rrd-s0, elsewhere; broken
     assert set(good["method"]) == {"grd", "rrd"} and "final eval return" in good.columns
     assert "not a torch file" in bad["reason"][0] or "truncated" in bad["reason"][0]
+    # paths relative to the folder, the parents by name (null for RRD), the checkpoint's own time
+    assert set(good["checkpoint"]) == {f"{d}/checkpoint.pt" for d in ("syn-grd-s0", "syn-grd-s1", "syn-rrd-s0", "elsewhere")}
+    by = {c: r for c, r in zip(good["checkpoint"], good.to_dict("records"))}
+    ck = load_checkpoint(folder / "syn-grd-s0" / "checkpoint.pt")
+    assert by["syn-grd-s0/checkpoint.pt"]["reward parents"] == ", ".join(sum(ck.reward_parents(), []))
+    assert pd.isna(by["syn-rrd-s0/checkpoint.pt"]["reward parents"])  # null: RRD has no masks
+    assert by["syn-grd-s0/checkpoint.pt"]["written (UTC)"] == ck.data["created"].replace("T", " ")[:16]
     assert len(at.sidebar.selectbox(key="chosen_widget").options) == 4
     # a checkpoint opened here stays chosen on the other pages
     pick = str(folder / "syn-grd-s1" / "checkpoint.pt")

@@ -20,10 +20,15 @@ good = [r for r in rows if r["error"] is None]
 bad = [r for r in rows if r["error"] is not None]
 st.caption(f"{len(good)} checkpoint(s) in `{root}`" + (f", {len(bad)} unreadable" if bad else ""))
 if good:
-    df = pd.DataFrame(good).drop(columns=["error"]).rename(columns={
-        "path": "checkpoint", "steps": "steps", "final_return": "final eval return", "best_return": "best eval return",
-        "state_parents": "state reward parents", "action_parents": "action reward parents", "modified": "file date"})
-    st.dataframe(df, hide_index=True, width="stretch", key="runs_table")
+    df = pd.DataFrame(good).drop(columns=["error", "modified"])
+    df["path"] = [common.relative(p, root) for p in df["path"]]
+    df = df.rename(columns={"path": "checkpoint", "final_return": "final eval return", "best_return": "best eval return",
+                            "state_parents": "state parents", "action_parents": "action parents",
+                            "reward_parents": "reward parents", "written": "written (UTC)"})
+    st.dataframe(df, hide_index=True, width="stretch", key="runs_table", column_config={
+        "final eval return": st.column_config.NumberColumn(format="%.1f"),
+        "best eval return": st.column_config.NumberColumn(format="%.1f"),
+        "reward parents": st.column_config.TextColumn(width="large")})
     st.caption("Click a column header to sort.")
     paths = [r["path"] for r in good]
     by_path = {r["path"]: r for r in good}
@@ -37,5 +42,6 @@ if good:
                  format_func=lambda p: common.label(by_path[p]))
 if bad:
     st.subheader("Unreadable files")
-    st.dataframe(pd.DataFrame([{"file": r["path"], "reason": r["error"]} for r in bad]), hide_index=True,
+    st.dataframe(pd.DataFrame([{"file": common.relative(r["path"], root), "reason": r["error"]} for r in bad]),
+                 hide_index=True,
                  width="stretch", key="bad_table")

@@ -30,6 +30,8 @@ class RunRow:
     best_return: float | None = None
     state_parents: int | None = None
     action_parents: int | None = None
+    reward_parents: str | None = None  # their labels, for a method with masks
+    written: str = ""  # when the checkpoint was written (its own record), else the file's date
     modified: str = ""
     error: str | None = None  # why the file could not be read (the other fields then stay empty)
 
@@ -62,10 +64,12 @@ def summarize(ckpt: Checkpoint) -> RunRow:
     s, a = ckpt.reward_parents()
     ev = ckpt.data["eval"]
     masks = ckpt.masks is not None
+    created = ckpt.data.get("created") or ""
+    written = created.replace("T", " ")[:16] if created else _modified(ckpt.path)
     return RunRow(path=str(ckpt.path), env=ckpt.env.id, method=ckpt.method, seed=ckpt.config.seed, steps=ckpt.step,
                   final_return=_num(ev.get("last_return")), best_return=_num(ev.get("best_return")),
                   state_parents=len(s) if masks else None, action_parents=len(a) if masks else None,
-                  modified=_modified(ckpt.path))
+                  reward_parents=", ".join(s + a) if masks else None, written=written, modified=_modified(ckpt.path))
 
 
 def row_for(path: str | Path) -> RunRow:
