@@ -46,7 +46,11 @@ with st.sidebar:
     if good:
         paths = [r["path"] for r in good]
         by_path = {r["path"]: r for r in good}
-        # the choice lives under a plain key (widget state is dropped when a page switch reruns)
+        # the choice lives under a plain key (widget state is dropped when a page switch reruns), and
+        # in the URL (?ckpt=<path under the folder>) so that a reload or a shared link opens it again
+        linked = st.query_params.get("ckpt")
+        if "chosen" not in st.session_state and linked and str(root / linked) in paths:
+            st.session_state["chosen"] = str(root / linked)
         if st.session_state.get("chosen") not in paths:
             st.session_state["chosen"] = common.preferred(paths)
 
@@ -55,6 +59,7 @@ with st.sidebar:
 
         st.selectbox("Checkpoint", paths, index=paths.index(st.session_state["chosen"]), key="chosen_widget",
                      on_change=_choose, format_func=lambda p: common.label(by_path[p]))
+        st.query_params["ckpt"] = common.relative(st.session_state["chosen"], root)
     elif good is not None:
         st.session_state.pop("chosen", None)
         st.caption("No readable checkpoint in this folder.")

@@ -235,3 +235,19 @@ def test_the_dashboard_in_a_real_browser(folder, tmp_path, chromium):
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+def test_the_chosen_checkpoint_is_in_the_url(folder, monkeypatch):
+    """A reload or a shared link (?ckpt=<path under the folder>) opens the same checkpoint."""
+    at = choose(app(folder, monkeypatch), "syn-grd-s1")
+    assert at.query_params["ckpt"] == "syn-grd-s1/checkpoint.pt"
+    from streamlit.testing.v1 import AppTest
+
+    fresh = AppTest.from_file(APP, default_timeout=120)
+    fresh.query_params["ckpt"] = "syn-rrd-s0/checkpoint.pt"
+    fresh.run()
+    assert not fresh.exception and fresh.session_state["chosen"] == str(folder / "syn-rrd-s0" / "checkpoint.pt")
+    fresh = AppTest.from_file(APP, default_timeout=120)
+    fresh.query_params["ckpt"] = "../../etc/passwd"  # not a checkpoint of the folder: the default
+    fresh.run()
+    assert not fresh.exception and fresh.session_state["chosen"].startswith(str(folder))
