@@ -117,6 +117,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hide-unused", action="store_true", help="hide state/action dims with no drawn edge")
     p.add_argument("--masks", nargs="+", default=["s2r", "a2r", "s2s", "a2s"], metavar="MASK",
                    help="which masks to draw: s2r a2r s2s a2s (default: all)")
+    p.add_argument("--full", action="store_true", help="every edge of the chosen masks (default: the reward, its "
+                   "parents and the dynamics edges that lead to them, at most --max-edges)")
+    p.add_argument("--max-edges", type=int, default=100, help="edges drawn in the default view, the strongest "
+                   "dynamics edges first; the reward's own always stay (default 100)")
     p.add_argument("--summary", action="store_true", help="the rolled-up graph (one node per variable) instead")
     p.add_argument("--return-node", action="store_true", help="add the return R with an edge from every r_t")
 
@@ -441,12 +445,15 @@ GRAPH_FORMATS = (".html", ".png", ".svg", ".pdf", ".graphml", ".json", ".dot")
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
-    from grd_viz.view.graph import MaskSet, summary_graph, to_dot, to_json, unrolled_graph, write_graphml
+    from grd_viz.learn.causal import MASK_NAMES
+    from grd_viz.view.graph import MaskSet, reward_graph, summary_graph, to_dot, to_json, unrolled_graph, write_graphml
 
     out = Path(args.output)
     ext = out.suffix.lower()
     if ext not in GRAPH_FORMATS:
         raise GrdVizError(f"{out}: unknown output type {ext or '(none)'!r}; use one of {', '.join(GRAPH_FORMATS)}")
+    if args.max_edges < 1:
+        raise GrdVizError(f"--max-edges must be >= 1 (got {args.max_edges})")
     if ext in (".html", ".png", ".svg", ".pdf") and args.summary:
         raise GrdVizError("--summary is written as data (.graphml, .json, .dot); pictures draw the unrolled DAG")
     if not out.parent.exists():
@@ -455,8 +462,10 @@ def cmd_graph(args: argparse.Namespace) -> int:
     ms = MaskSet.from_checkpoint(ckpt)
     if args.summary:
         g = summary_graph(ms, args.threshold, args.hide_unused, args.masks)
-    else:
+    elif args.full or set(args.masks) != set(MASK_NAMES):  # a choice of masks is a choice of edges: all drawn
         g = unrolled_graph(ms, args.slices, args.threshold, args.hide_unused, args.return_node, args.masks)
+    else:
+        g = reward_graph(ms, args.slices, args.threshold, args.return_node, args.max_edges)
     if ext in (".html", ".png", ".svg", ".pdf"):
         from grd_viz.view.figures import dag_figure, write_static
 
@@ -472,7 +481,11 @@ def cmd_graph(args: argparse.Namespace) -> int:
         out.write_text(to_json(g))
     else:
         out.write_text(to_dot(g))
-    print(f"{out}: {g.number_of_nodes()} nodes, {g.number_of_edges()} edges")
+    view = ""
+    if g.graph.get("view") == "reward":
+        view = " (the reward and its ancestors" + (f"; {g.graph['dropped']} weaker dynamics edges left out" if
+                                                    g.graph["dropped"] else "") + "; --full for every edge)"
+    print(f"{out}: {g.number_of_nodes()} nodes, {g.number_of_edges()} edges{view}")
     return 0
 
 

@@ -90,6 +90,8 @@ def test_graph_page_widgets_threshold_changes_the_drawn_edges_and_choice_persist
     assert not at.exception
     assert at.slider(key="graph_k").value == 2 and at.multiselect(key="graph_masks").value
     greedy = drawn_edges(at)
+    at.radio(key="graph_view").set_value("the full graph").run()
+    greedy = drawn_edges(at)
     at.checkbox(key="graph_greedy").uncheck().run()
     at.slider(key="graph_threshold").set_value(0.0).run()
     every = drawn_edges(at)

@@ -34,7 +34,7 @@ def test_one_arrow_per_kept_edge_in_the_right_columns():
     # rows: states above actions above the reward; labels on the nodes
     assert pos["s0@0"][1] > pos["s2@0"][1] > pos["a0@0"][1] > pos["r@0"][1]
     texts = [t for tr in fig.data for t in (tr.text or [])]
-    assert {"pos", "vel", "noise", "push", "idle", "reward"} <= set(texts)
+    assert {"pos", "vel", "noise", "push", "idle", "r_t"} <= set(texts)
 
 
 def test_threshold_changes_the_number_of_arrows():

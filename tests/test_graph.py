@@ -10,7 +10,9 @@ from grd_viz.view.graph import (
     MaskSet,
     from_json,
     graph_diff,
+    node_positions,
     read_graphml,
+    reward_graph,
     summary_graph,
     to_dot,
     to_json,
@@ -50,7 +52,7 @@ def test_threshold_hiding_and_return_node():
     assert ("s2@2", "r@2") in g.edges and ("s2@0", "s2@1") in g.edges and not g.edges["s2@0", "s2@1"]["kept"]
     assert ("s0@0", "r@0") not in g.edges
     h = unrolled_graph(ms, slices=2, masks=("s2r", "a2r"), hide_unused=True)
-    assert {d["label"] for _, d in h.nodes(data=True)} == {"vel", "push", "reward"}
+    assert {d["label"] for _, d in h.nodes(data=True)} == {"vel", "push", "r_t", "r_t+1"}
     r = unrolled_graph(ms, slices=2, include_return=True)
     assert set(r.predecessors("R")) == {"r@0", "r@1"}
     with pytest.raises(GrdVizError, match="threshold"):
@@ -103,3 +105,36 @@ def test_graph_of_a_trained_synthetic_checkpoint_shows_the_true_reward_parents()
     assert parents == {"x1", "x3", "u0"}
     first = MaskSet.from_checkpoint(ckpt, history_index=0)
     assert first.probs["s2s"].shape == (6, 6)
+
+
+def test_the_default_view_is_the_reward_and_its_ancestors_within_the_edge_budget():
+    """Humanoid-size masks (348 state dims, 17 actions): the default draws the edges into r and
+    only dynamics edges that lead to a reward parent, the strongest first, at most 100 in all;
+    the dims without a drawn edge have no row (no gaps)."""
+    rng = np.random.default_rng(0)
+    ds, da = 348, 17
+    probs = {"s2r": (rng.random(ds) < 0.03) * rng.uniform(0.5, 1, ds), "a2r": rng.uniform(0, 1, da),
+             "s2s": (rng.random((ds, ds)) < 0.02) * rng.uniform(0.5, 1, (ds, ds)),
+             "a2s": (rng.random((da, ds)) < 0.05) * rng.uniform(0.5, 1, (da, ds))}
+    ms = MaskSet.from_arrays(probs)
+    full = unrolled_graph(ms, slices=2)
+    g = reward_graph(ms, slices=2)
+    into_r = [e for e in g.edges if g.nodes[e[1]]["kind"] == "reward"]
+    assert full.number_of_edges() > 2000 and g.number_of_edges() == 100 and g.graph["dropped"] > 0
+    assert len(into_r) == 2 * int((probs["s2r"] >= 0.5).sum() + (probs["a2r"] >= 0.5).sum())
+    parents_next = {f"s{i}@1" for i in np.flatnonzero(probs["s2r"] >= 0.5)}
+    dyn = [(u, v, d) for u, v, d in g.edges(data=True) if d["lag"]]
+    assert dyn and all(v in parents_next for _, v, _ in dyn)
+    weakest_kept = min(d["prob"] for _, _, d in dyn)
+    assert all(d["prob"] <= weakest_kept + 1e-12 for u, v, d in full.edges(data=True)
+               if d["lag"] and v in parents_next and (u, v) not in g.edges)
+    rows = sorted({-y for (x, y) in node_positions(g).values() if x == 0.0})
+    states = sorted({d["index"] for _, d in g.nodes(data=True) if d["kind"] == "state"})
+    assert rows[:len(states)] == list(range(len(states)))  # one row per drawn state dim, no gaps
+    assert g.nodes["r@0"]["label"] == "r_t" and g.nodes["r@1"]["label"] == "r_t+1"
+
+
+def test_reward_parent_outlines_follow_the_drawn_edges():
+    g = unrolled_graph(fixed_masks(), slices=1, threshold=0.35)  # s2 -> r at 0.4 is drawn, so s2 is outlined
+    assert g.nodes["s2@0"]["reward_parent"] and ("s2@0", "r@0") in g.edges
+    assert not unrolled_graph(fixed_masks(), slices=1).nodes["s2@0"]["reward_parent"]  # greedy: dropped

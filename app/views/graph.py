@@ -8,7 +8,15 @@ import streamlit as st
 
 from grd_viz.learn.causal import MASK_NAMES
 from grd_viz.view.figures import dag_figure
-from grd_viz.view.graph import MaskSet, summary_graph, to_json, unrolled_graph, write_graphml
+from grd_viz.view.graph import (
+    MAX_DRAWN_EDGES,
+    MaskSet,
+    reward_graph,
+    summary_graph,
+    to_json,
+    unrolled_graph,
+    write_graphml,
+)
 
 st.title("Learned causal graph")
 ckpt = common.require_checkpoint()
@@ -27,12 +35,19 @@ threshold = None if greedy else c2.slider("P(edge) threshold", 0.0, 1.0, 0.5, 0.
 hide = c3.checkbox("Hide unused dims", value=ckpt.env.obs_dim > 12, key="graph_hide")
 masks = c4.multiselect("Masks", list(MASK_NAMES), default=list(MASK_NAMES), key="graph_masks",
                        help="s2r / a2r: into the reward; s2s / a2s: into the next state")
+view = st.radio("Show", ["the reward and its ancestors", "the full graph"], horizontal=True, key="graph_view",
+                help="the reward view draws the edges into r and the dynamics edges that lead to a reward parent, "
+                     f"the strongest first, at most {MAX_DRAWN_EDGES}")
 ms = MaskSet.from_checkpoint(ckpt)
-g = unrolled_graph(ms, k, threshold, hide, False, masks or [])
+if view == "the full graph" or set(masks or []) != set(MASK_NAMES):
+    g = unrolled_graph(ms, k, threshold, hide, False, masks or [])
+else:
+    g = reward_graph(ms, k, threshold)
 title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
 fig = dag_figure(g, title=title)
 st.plotly_chart(fig, key="dag", config={"displaylogo": False})
-st.caption(f"{g.number_of_nodes()} nodes, {g.number_of_edges()} edges drawn")
+st.caption(f"{g.number_of_nodes()} nodes, {g.number_of_edges()} edges drawn"
+           + (f"; {g.graph['dropped']} weaker dynamics edges left out" if g.graph.get("dropped") else ""))
 
 edges = [{"from": g.nodes[u]["label"], "t": g.nodes[u]["slice"], "to": g.nodes[v]["label"], "t'": g.nodes[v]["slice"],
           "mask": d["mask"], "P(edge)": round(d["prob"], 4), "greedy mask": "kept" if d["kept"] else "dropped"}

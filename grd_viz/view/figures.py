@@ -44,7 +44,9 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
     if len(edges) <= MAX_ANNOTATED_EDGES:
         for u, v, d in edges:  # plain dicts, set once below: add_annotation one by one is quadratic
             (x0, y0), (x1, y1) = pos[u], pos[v]
-            color = (LAGGED_COLOR if d["lag"] else WITHIN_COLOR).format(a=round(edge_opacity(d["prob"]), 3))
+            # dynamics edges lighter than the edges into the reward, which are what the view is about
+            alpha = edge_opacity(d["prob"]) * (0.35 if d["lag"] else 1.0)
+            color = (LAGGED_COLOR if d["lag"] else WITHIN_COLOR).format(a=round(alpha, 3))
             annotations.append(dict(x=x1, y=y1, ax=x0, ay=y0, xref="x", yref="y", axref="x", ayref="y",
                                     showarrow=True, arrowhead=2, arrowsize=0.7, arrowwidth=edge_width(d["prob"]),
                                     arrowcolor=color, standoff=7, startstandoff=7, text="", name=f"{u}->{v}",
@@ -79,12 +81,23 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
             text=text, textposition="middle left" if kind in ("state", "action") else "bottom center",
             hovertext=hover, hoverinfo="text", customdata=[n for n, _ in nodes],
             marker=dict(size=14, symbol=style["symbol"], color=style["color"], line=dict(width=line_w, color=line_c))))
+    for p_edge in (0.25, 0.5, 1.0):  # what width and opacity mean
+        fig.add_trace(go.Scatter(x=[None], y=[None], mode="lines", name=f"P(edge) = {p_edge:g}", legendgroup="p",
+                                 legendgrouptitle_text="edge width, opacity" if p_edge == 0.25 else None,
+                                 line=dict(width=edge_width(p_edge), color=WITHIN_COLOR.format(a=edge_opacity(p_edge)))))
     slices = g.graph.get("slices", 1)
     n_rows = max(1, len({p[1] for p in pos.values()}))
-    note = "orange outline: reward parent · black outline: in the policy state c^(s→π) · red: edges into r_t"
+    drawn = "the greedy mask" if g.graph.get("threshold", -1.0) < 0 else f"P(edge) >= {g.graph['threshold']:g}"
+    note = (f"edges: {drawn} · red: into r · grey: dynamics · orange outline: reward parent (the same edges) · "
+            f"black outline: in the policy state c^(s→π)")
+    if g.graph.get("view") == "reward":
+        note += "<br>dynamics drawn: only those leading to a reward parent"
+        if g.graph.get("dropped"):
+            note += (f", the strongest first: {g.graph['dropped']} weaker ones left out (at most "
+                     f"{g.graph['max_edges']} edges; the full graph is one flag away)")
     fig.update_layout(
         title=dict(text=f"{title}<br><sup>{note}</sup>" if title else f"<sup>{note}</sup>"), plot_bgcolor="white", hovermode="closest", height=max(400, 28 * n_rows + 120),
-        width=max(600, 330 * slices + 250), margin=dict(l=180, r=40, t=60, b=40),
+        width=max(900, 330 * slices + 250), margin=dict(l=180, r=40, t=90, b=40),
         legend=dict(orientation="v", x=1.0, y=1.0),
         xaxis=dict(tickvals=list(range(slices)), ticktext=[f"t{'' if t == 0 else f'+{t}'}" for t in range(slices)],
                    showgrid=False, zeroline=False, range=[-0.6, slices - 0.3 + (0.3 if "R" in g else 0)]),

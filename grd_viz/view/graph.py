@@ -128,7 +128,7 @@ def unrolled_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None,
     """The time-unrolled DAG over ``slices`` time slices."""
     masks = _check(threshold, slices, masks)
     g = nx.DiGraph(slices=slices, threshold=-1.0 if threshold is None else float(threshold))
-    s_par, a_par = ms.greedy["s2r"] > 0.5, ms.greedy["a2r"] > 0.5
+    s_par, a_par = ms.included("s2r", threshold), ms.included("a2r", threshold)  # as the edges are drawn
     for t in range(slices):
         for i, label in enumerate(ms.obs_labels):
             g.add_node(f"s{i}@{t}", label=label, kind="state", index=i, slice=t,
@@ -136,7 +136,8 @@ def unrolled_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None,
         for k, label in enumerate(ms.act_labels):
             g.add_node(f"a{k}@{t}", label=label, kind="action", index=k, slice=t, compact=False,
                        reward_parent=bool(a_par[k]))
-        g.add_node(f"r@{t}", label="reward", kind="reward", index=0, slice=t, compact=False, reward_parent=False)
+        g.add_node(f"r@{t}", label="r_t" if t == 0 else f"r_t+{t}", kind="reward", index=0, slice=t, compact=False,
+                   reward_parent=False)
 
     edge = _edge_adder(g, ms)
     inc = {name: ms.included(name, threshold) for name in MASK_NAMES}
@@ -152,6 +153,36 @@ def unrolled_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None,
             g.add_edge(f"r@{t}", "R", prob=1.0, kept=True, mask="sum", lag=0)
     if hide_unused:
         _hide_unused(g)
+    return g
+
+
+#: The reward view draws at most this many edges unless asked for more (the strongest first).
+MAX_DRAWN_EDGES = 100
+
+
+def reward_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None, include_return: bool = False,
+                 max_edges: int = MAX_DRAWN_EDGES) -> nx.DiGraph:
+    """The readable default: the reward at every slice with its parents, and of the dynamics only
+    the edges that lead to a reward parent within the ``slices`` drawn (the reward's ancestors),
+    every dimension without a drawn edge hidden. Beyond ``max_edges`` the weakest dynamics edges
+    go (the reward's own edges always stay); ``g.graph["dropped"]`` says how many."""
+    full = unrolled_graph(ms, slices, threshold, False, include_return)
+    keep = set()
+    relevant = {n for n, d in full.nodes(data=True) if d["kind"] == "reward"}
+    for t in range(slices - 1, -1, -1):  # walk back: a node matters if an edge leads it to a relevant node
+        for u, v, d in full.edges(data=True):
+            if v in relevant and full.nodes[u]["slice"] == t:
+                keep.add((u, v))
+        relevant |= {u for u, v in keep}
+    if include_return:
+        keep |= {(u, v) for u, v in full.edges if v == "R"}
+    into_reward = [e for e in keep if full.nodes[e[1]]["kind"] in ("reward", "return")]
+    dynamics = sorted((e for e in keep if e not in into_reward), key=lambda e: -full.edges[e]["prob"])
+    room = max(0, max_edges - len(into_reward))
+    chosen = set(into_reward) | set(dynamics[:room])
+    g = full.edge_subgraph(chosen).copy()
+    g.add_nodes_from((n, d) for n, d in full.nodes(data=True) if d["kind"] in ("reward", "return"))
+    g.graph.update(full.graph, view="reward", dropped=len(dynamics) - min(room, len(dynamics)), max_edges=max_edges)
     return g
 
 
@@ -228,16 +259,18 @@ REWARD_X_OFFSET = 0.35  # r@t sits right of its slice, so within-slice arrows ar
 
 
 def node_positions(g: nx.DiGraph) -> dict[str, tuple[float, float]]:
-    """Column = time slice; rows in a fixed order: state dims, then actions, then the reward."""
-    n_states = 1 + max([d["index"] for _, d in g.nodes(data=True) if d["kind"] == "state"], default=-1)
-    n_actions = 1 + max([d["index"] for _, d in g.nodes(data=True) if d["kind"] == "action"], default=-1)
+    """Column = time slice; rows in a fixed order: state dims, then actions, then the reward. Only
+    the dims in the graph get a row (hidden ones leave no gap)."""
+    rows = {kind: {i: r for r, i in enumerate(sorted({d["index"] for _, d in g.nodes(data=True) if d["kind"] == kind}))}
+            for kind in ("state", "action")}
+    n_states, n_actions = len(rows["state"]), len(rows["action"])
     pos = {}
     for n, d in g.nodes(data=True):
         t = d["slice"]
         if d["kind"] == "state":
-            pos[n] = (float(t), -float(d["index"]))
+            pos[n] = (float(t), -float(rows["state"][d["index"]]))
         elif d["kind"] == "action":
-            pos[n] = (float(t), -float(n_states + 0.5 + d["index"]))
+            pos[n] = (float(t), -float(n_states + 0.5 + rows["action"][d["index"]]))
         elif d["kind"] == "reward":
             pos[n] = (t + REWARD_X_OFFSET, -float(n_states + n_actions + 1.0))
         else:  # the return, below the reward row so r@t -> R do not run through other r@t
