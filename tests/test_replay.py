@@ -12,9 +12,11 @@ import numpy as np
 import pytest
 
 from grd_viz.cli import main
+from grd_viz.envs.labels import by_quantity
 from grd_viz.learn.trainer import train
 from grd_viz.store.checkpoint import load_checkpoint
 from grd_viz.view.graph import MaskSet, unrolled_graph
+from grd_viz.view.replay import _slug
 from grd_viz.view.rollout import attributions, episode, open_env, steps
 
 from .conftest import tiny_config
@@ -57,9 +59,12 @@ def test_replay_logs_one_row_per_step_of_both_rewards_equal_to_env_and_model(che
     # the redistributed series is phi_rew (greedy masks) on the logged parent states and actions
     s_idx = [i for i, m in enumerate(ckpt.masks["greedy"]["s2r"].tolist()) if m > 0.5]
     obs = np.zeros((STEPS, ckpt.env.obs_dim), np.float32)
-    parents = vector_series(replayed["/parents/ep0"])
-    assert [t for t, _ in parents] == list(range(STEPS)) and all(len(v) == len(s_idx) for _, v in parents)
-    obs[:, s_idx] = [v for _, v in parents]
+    groups = by_quantity(ckpt.obs_labels, s_idx)  # one entity per physical quantity
+    assert len(groups) > 1 and sum(map(len, groups.values())) == len(s_idx)
+    for q, idx in groups.items():
+        parents = vector_series(replayed[f"/parents/{_slug(q)}/ep0"])
+        assert [t for t, _ in parents] == list(range(STEPS)) and all(len(v) == len(idx) for _, v in parents)
+        obs[:, idx] = [v for _, v in parents]
     act = np.array([v for _, v in vector_series(replayed["/action/ep0"])])
     assert act.shape == (STEPS, ckpt.env.act_dim)
     np.testing.assert_allclose([v for _, v in pred], agent.predicted_reward(obs, act.astype(np.float32), obs),

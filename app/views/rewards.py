@@ -6,7 +6,9 @@ import common
 import numpy as np
 import plotly.graph_objects as go
 import streamlit as st
+from plotly.subplots import make_subplots
 
+from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.redistribution import has_reward_model
 from grd_viz.view.figures import figure_a1
@@ -84,11 +86,19 @@ if others:
 
 s_par, _ = reward_parents(ckpt)
 st.subheader("Reward parents over the episode")
-fig = go.Figure()
-for i in s_par:
-    fig.add_trace(go.Scatter(x=np.arange(len(data.obs)), y=data.obs[:, i], name=ckpt.obs_labels[i], mode="lines"))
-fig.update_layout(xaxis_title="step t", yaxis_title="value", height=350)
-st.plotly_chart(fig, key="parents")
+groups = by_quantity(ckpt.obs_labels, s_par)  # one plot per physical quantity: angles are not flat lines
+if groups:
+    fig = make_subplots(rows=len(groups), cols=1, shared_xaxes=True, vertical_spacing=0.08,
+                        subplot_titles=list(groups))
+    for row, idx in enumerate(groups.values(), start=1):
+        for i in idx:
+            fig.add_trace(go.Scatter(x=np.arange(len(data.obs)), y=data.obs[:, i], name=ckpt.obs_labels[i],
+                                     mode="lines", legendgroup=str(row)), row=row, col=1)
+    fig.update_layout(height=200 + 220 * len(groups), legend={"tracegroupgap": 40})
+    fig.update_xaxes(title_text="step t", row=len(groups), col=1)
+    st.plotly_chart(fig, key="parents")
+else:
+    st.caption("No state dim is a reward parent.")
 
 if st.checkbox("Show the rendered frame at a step", key="rw_frame"):
     t = st.slider("Step", 0, len(data.grounded) - 1, 0, key="rw_frame_t")

@@ -129,3 +129,26 @@ def action_labels(env: gym.Env) -> list[str]:
         motor = [int(model.actuator_gaintype[i]) == 0 and int(model.actuator_biastype[i]) == 0 for i in range(n)]
         return [f"{name} torque" if m else f"{name} control" for name, m in zip(names, motor)]
     return [f"a{i}" for i in range(n)]
+
+
+#: Physical quantities in the labels above, most specific first, with their units.
+_UNITS = (("angular velocity", "angular velocity (rad/s)"), ("velocity", "velocity (m/s)"), ("angle", "angle (rad)"),
+          ("position", "position (m)"), ("quat", "orientation (quaternion)"), ("contact torque", "contact torque (N m)"),
+          ("contact force", "contact force (N)"), ("torque", "torque (control)"), ("control", "control"))
+
+
+def quantity(label: str) -> str:
+    """The physical quantity (and unit) a label names, for grouping dims that share an axis; labels
+    without one (``x0``, ``s3``) are ``value``."""
+    for key, name in _UNITS:
+        if key in label:
+            return name
+    return "value"
+
+
+def by_quantity(labels: list[str], indices) -> dict[str, list[int]]:
+    """``indices`` grouped by the quantity of their labels, in first-seen order."""
+    out: dict[str, list[int]] = {}
+    for i in indices:
+        out.setdefault(quantity(labels[i]), []).append(int(i))
+    return out

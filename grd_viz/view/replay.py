@@ -10,7 +10,8 @@ Timelines: ``step`` (global over the replay, so episodes never overwrite each ot
                                         for each ``--compare`` checkpoint with a reward model)
 ``return/ep<k>/{grounded,redistributed}``  their running sums; ``return/ep<k>/delayed`` the
                                         delayed return R at the episode's last step
-``parents/ep<k>``                       the reward-parent state dims, one labelled series each
+``parents/<quantity>/ep<k>``            the reward-parent state dims, one labelled series each, one
+                                        entity (and plot) per physical quantity (angles, velocities, ...)
 ``action/ep<k>``                        the actions, one labelled series each
 ``contribution/ep<k>``                  gradient x input of r~ per reward parent (state dims, then
                                         actions), one labelled series each
@@ -35,6 +36,7 @@ import numpy as np
 import rerun as rr  # noqa: E402, I001  (after rerun_io set the log level)
 import rerun.blueprint as rrb  # noqa: E402
 
+from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
 from grd_viz.store.checkpoint import Checkpoint, load_checkpoint
 from grd_viz.view.rerun_io import graph_archetypes
@@ -95,8 +97,10 @@ def blueprint(ckpt: Checkpoint, opts: ReplayOptions) -> rrb.Blueprint:
     """Camera (or the 3D scene), both rewards on one plot, the reward parents, and the graph."""
     view = (rrb.Spatial3DView(name="Scene", origin="/scene") if opts.scene3d or not opts.render
             else rrb.Spatial2DView(name="Camera", origin="/camera"))
+    s_par, _ = reward_parents(ckpt)
+    quantities = by_quantity(ckpt.obs_labels, s_par)  # one plot each: angles and velocities on one axis read flat
     right = [rrb.TimeSeriesView(name="Reward: grounded r_t vs redistributed r~_t", origin="/reward"),
-             rrb.TimeSeriesView(name="Reward parents (state dims that cause r_t)", origin="/parents")]
+             *[rrb.TimeSeriesView(name=f"Reward parents: {q}", origin=f"/parents/{_slug(q)}") for q in quantities]]
     tabs = rrb.Tabs(
         rrb.TimeSeriesView(name="Running sums and the delayed return", origin="/return"),
         rrb.TimeSeriesView(name="Contribution to r~ (gradient x input)", origin="/contribution"),
@@ -233,6 +237,7 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
     env = env or open_replay_env(ckpt, opts)
     obs_labels, act_labels = ckpt.obs_labels, ckpt.act_labels
     s_par, a_par = reward_parents(ckpt)
+    groups = {_slug(q): idx for q, idx in by_quantity(obs_labels, s_par).items()}  # parents, one plot per quantity
     summaries: list[EpisodeSummary] = []
     from tqdm import tqdm
 
@@ -264,7 +269,8 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
                 g += 1
                 bar.update(1)
                 if len(buf) >= CHUNK or st.done:
-                    gr, pr = _log_chunk(cols, k, buf, agent, others, s_par, a_par, sums, opts.contributions)
+                    gr, pr = _log_chunk(cols, k, buf, agent, others, s_par, a_par, sums, opts.contributions,
+                                        groups)
                     grounded_all.extend(gr)
                     if pr is not None:
                         pred_all.extend(pr)
@@ -311,15 +317,15 @@ def _log_episode_static(rec, k, obs_labels, act_labels, s_par, a_par, others, ha
         rec.log(f"reward/ep{k}/redistributed_{n}", rr.SeriesLines(names=f"redistributed {n} (ep {k})"), static=True)
     rec.log(f"return/ep{k}/delayed", rr.SeriesPoints(names=f"delayed return R (ep {k})", markers="diamond",
                                                      marker_sizes=6.0), static=True)
-    if len(s_par):
-        rec.log(f"parents/ep{k}", rr.SeriesLines(names=[obs_labels[i] for i in s_par]), static=True)
+    for q, idx in by_quantity(obs_labels, s_par).items():
+        rec.log(f"parents/{_slug(q)}/ep{k}", rr.SeriesLines(names=[obs_labels[i] for i in idx]), static=True)
     rec.log(f"action/ep{k}", rr.SeriesLines(names=list(act_labels)), static=True)
     if len(s_par) + len(a_par):
         rec.log(f"contribution/ep{k}", rr.SeriesLines(names=[obs_labels[i] for i in s_par]
                                                       + [act_labels[j] for j in a_par]), static=True)
 
 
-def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contributions):
+def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contributions, groups):
     obs = np.array([s.obs for _, s in buf], np.float32)
     act = np.array([s.action for _, s in buf], np.float32)
     nxt = np.array([s.next_obs for _, s in buf], np.float32)
@@ -340,8 +346,8 @@ def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contri
             v[f"return/ep{k}/redistributed"] = sums["redistributed"]
         for n, p in extra.items():
             v[f"reward/ep{k}/redistributed_{n}"] = float(p[row])
-        if len(s_par):
-            v[f"parents/ep{k}"] = obs[row, s_par]
+        for q, idx in groups.items():
+            v[f"parents/{q}/ep{k}"] = obs[row, idx]
         v[f"action/ep{k}"] = act[row]
         if contrib is not None:
             v[f"contribution/ep{k}"] = contrib[row]
