@@ -87,4 +87,6 @@ def test_structure_scores():
     assert f1_score([1, 1, 0], [1, 0, 1]) == 0.5
     assert f1_score([0, 0], [0, 0]) == 1.0
     s = structure_scores({"s2r": [1, 1, 0]}, {"s2r": [1, 0, 0], "a2r": [1]})
-    assert s == {"s2r": {"f1": 2 / 3, "shd": 1}}
+    assert s == {"s2r": {"precision": 0.5, "recall": 1.0, "f1": 2 / 3, "shd": 1}}  # masks known in both only
+    assert structure_scores({"s2r": [0, 0]}, {"s2r": [0, 1]})["s2r"] == {"precision": 1.0, "recall": 0.0, "f1": 0.0,
+                                                                         "shd": 1}

@@ -171,6 +171,7 @@ def structure_scores(learned: dict, true: dict) -> dict[str, dict[str, float]]:
             l = np.asarray(learned[name]).astype(bool)
             t = np.asarray(true[name]).astype(bool)
             tp = int((l & t).sum())
-            out[name] = {"precision": tp / l.sum() if l.sum() else 1.0, "recall": tp / t.sum() if t.sum() else 1.0,
+            out[name] = {"precision": float(tp / l.sum()) if l.sum() else 1.0,
+                         "recall": float(tp / t.sum()) if t.sum() else 1.0,
                          "f1": f1_score(l, t), "shd": int((l != t).sum())}
     return out
