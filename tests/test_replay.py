@@ -15,7 +15,7 @@ from grd_viz.cli import main
 from grd_viz.envs.labels import by_quantity
 from grd_viz.learn.trainer import train
 from grd_viz.store.checkpoint import load_checkpoint
-from grd_viz.view.graph import MaskSet, unrolled_graph
+from grd_viz.view.graph import MaskSet, reward_graph
 from grd_viz.view.replay import _slug
 from grd_viz.view.rollout import attributions, episode, open_env, steps
 
@@ -87,13 +87,22 @@ def test_replay_frames_decode_to_the_requested_size(replayed):
 
 
 def test_replay_graph_holds_the_kept_edges_and_labels(cheetah, replayed):
+    """The graph's structure, and its drawing: arrows coloured and sized by P(edge), reward
+    parents orange, the same readable subgraph as the DAG's default."""
     ckpt = load_checkpoint(cheetah)
-    g = unrolled_graph(MaskSet.from_checkpoint(ckpt), slices=2, hide_unused=True)
+    g = reward_graph(MaskSet.from_checkpoint(ckpt), slices=2)
     row = replayed["/graph"][0]
     assert row["_static"]
     edges = {(e["first"], e["second"]) for e in row["GraphEdges:edges"]}
     assert edges == set(g.edges) and set(row["GraphNodes:node_ids"]) == set(g.nodes)
     assert any("velocity" in lab or "angle" in lab for lab in row["GraphNodes:labels"])
+    arrows = replayed["/graph_view/edges"][0]
+    assert len(arrows["Arrows2D:vectors"]) == g.number_of_edges()
+    radii = np.array(arrows["Arrows2D:radii"], float)
+    probs = np.array([d["prob"] for _, _, d in g.edges(data=True)])
+    assert np.corrcoef(radii, probs)[0, 1] > 0.99  # width by P(edge)
+    labelled = replayed["/graph_view/labelled"][0]
+    assert "r_t" in labelled["Points2D:labels"] and labelled["Points2D:show_labels"] in (True, [True])
 
 
 def test_replay_logs_labels_contributions_summary_and_a_blueprint(cheetah, replayed):

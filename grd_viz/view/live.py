@@ -32,7 +32,7 @@ import rerun as rr  # noqa: E402, I001  (after rerun_io set the log level)
 import rerun.blueprint as rrb  # noqa: E402
 
 from grd_viz.errors import GrdVizError
-from grd_viz.view.rerun_io import Opened, Sink, graph_archetypes, open_sink
+from grd_viz.view.rerun_io import Opened, Sink, log_graph, open_sink
 
 FIGURE_A1 = "eval/figure_a1"
 CURVE_COLORS = {"grounded": (110, 110, 110), "redistributed": (228, 87, 86)}
@@ -50,7 +50,8 @@ def blueprint() -> rrb.Blueprint:
                 rrb.TimeSeriesView(name="Losses", origin="/train", contents=["/train/loss/**", "/train/sac/**"]),
             ),
             rrb.Vertical(
-                rrb.GraphView(name="Causal graph (at the latest evaluation)", origin="/graph"),
+                rrb.Spatial2DView(name="Causal graph at the latest evaluation (the reward and its ancestors)",
+                                  origin="/graph_view"),
                 rrb.TimeSeriesView(name="P(edge) into r_t", origin="/eval/p_edge"),
                 rrb.Tabs(
                     rrb.TimeSeriesView(name="Kept edges per mask", origin="/train/kept"),
@@ -124,13 +125,13 @@ class LiveLogger:
         self._worker.start()
 
     def _graph(self, masks):
-        from grd_viz.view.graph import MaskSet, unrolled_graph
+        from grd_viz.view.graph import MaskSet, reward_graph
 
         ms = MaskSet.from_arrays({k: v.numpy() for k, v in masks["probs"].items()},
                                  {k: v.numpy() for k, v in masks["greedy"].items()},
                                  self._spec.obs_labels, self._spec.act_labels,
                                  None if masks.get("compact") is None else masks["compact"].numpy())
-        return unrolled_graph(ms, slices=2, hide_unused=True)
+        return reward_graph(ms, slices=2)
 
     def _render_episode(self, agent) -> list[np.ndarray]:
         from grd_viz.envs.make import make_env
@@ -204,8 +205,7 @@ class LiveLogger:
                 for i, p in enumerate(probs):
                     rec.log(f"eval/p_edge/{name}/{i}", rr.Scalars(float(p)))
             if "_graph" in r:
-                nodes, edges = graph_archetypes(r["_graph"])
-                rec.log("graph", nodes, edges)
+                log_graph(rec, "graph", r["_graph"])
             self._log_curve(int(r["step"]), r.get("curve") or {})
             for j, frame in enumerate(r.get("_frames") or []):
                 rec.set_time("episode_step", sequence=j * self.frame_stride)

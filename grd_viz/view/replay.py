@@ -39,7 +39,7 @@ import rerun.blueprint as rrb  # noqa: E402
 from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
 from grd_viz.store.checkpoint import Checkpoint, load_checkpoint
-from grd_viz.view.rerun_io import graph_archetypes
+from grd_viz.view.rerun_io import log_graph
 from grd_viz.view.rollout import (
     EpisodeSummary,
     attributions,
@@ -109,7 +109,8 @@ def blueprint(ckpt: Checkpoint, opts: ReplayOptions) -> rrb.Blueprint:
     )
     left = [view]
     if ckpt.masks is not None:
-        left.append(rrb.GraphView(name="Learned causal graph", origin="/graph"))
+        left.append(rrb.Spatial2DView(name="Learned causal graph (the reward and its ancestors)",
+                                      origin="/graph_view"))
     return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right, tabs)), collapse_panels=True)
 
 
@@ -294,12 +295,10 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
 
 
 def _log_static(rec, ckpt: Checkpoint, s_par, others) -> None:
-    if ckpt.masks is not None:
-        from grd_viz.view.graph import MaskSet, unrolled_graph
+    if ckpt.masks is not None:  # the same readable default as grd-viz graph: the reward and its ancestors
+        from grd_viz.view.graph import MaskSet, reward_graph
 
-        g = unrolled_graph(MaskSet.from_checkpoint(ckpt), slices=2, hide_unused=True)
-        nodes, edges = graph_archetypes(g)
-        rec.log("graph", nodes, edges, static=True)
+        log_graph(rec, "graph", reward_graph(MaskSet.from_checkpoint(ckpt), slices=2), static=True)
     parents = ", ".join(ckpt.obs_labels[i] for i in s_par) if ckpt.masks is not None else "(no masks: all state dims)"
     rec.log("about", rr.TextDocument(
         f"# {ckpt.env.id} · {ckpt.method} · step {ckpt.step}\n\n"

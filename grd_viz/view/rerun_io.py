@@ -181,3 +181,37 @@ def graph_archetypes(g: nx.DiGraph) -> tuple[rr.GraphNodes, rr.GraphEdges]:
     )
     edges = rr.GraphEdges(edges=[(u, v) for u, v in g.edges], graph_type="directed")
     return nodes, edges
+
+
+GRAPH_X, GRAPH_Y = 420.0, 34.0  # drawing units per time slice / row: labels in screen pixels stay legible
+
+
+def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = False) -> None:
+    """The causal graph twice: ``path`` as GraphNodes / GraphEdges (the structure, for queries)
+    and ``path_view`` as a drawing (Points2D and Arrows2D) in the plotly DAG's layout, since
+    Rerun's graph view gives every edge the same grey: arrows coloured (red into r, grey for the
+    dynamics) and sized by P(edge), reward parents orange, labels in the first slice's column."""
+    from grd_viz.view.figures import edge_opacity, edge_width
+
+    nodes, edges = graph_archetypes(g)
+    rec.log(path, nodes, edges, static=static)
+    pos = node_positions(g)
+    xy = {n: (pos[n][0] * GRAPH_X, -pos[n][1] * GRAPH_Y) for n in g.nodes}
+    kind_color = {"state": (76, 120, 168), "action": (84, 162, 75), "reward": (228, 87, 86), "return": (178, 121, 162)}
+    labelled = [n for n, d in g.nodes(data=True) if d["slice"] == 0 or d["kind"] in ("reward", "return")]
+    for sub, ns, show in (("labelled", labelled, True), ("nodes", [n for n in g.nodes if n not in labelled], False)):
+        rec.log(f"{path}_view/{sub}", rr.Points2D(
+            [xy[n] for n in ns], labels=[g.nodes[n]["label"] for n in ns], show_labels=show,
+            colors=[(245, 133, 24) if g.nodes[n].get("reward_parent") else kind_color[g.nodes[n]["kind"]] for n in ns],
+            radii=[7.0 if g.nodes[n].get("reward_parent") else 5.0 for n in ns]), static=static)
+    origins, vectors, colors, radii = [], [], [], []
+    for u, v, d in g.edges(data=True):
+        (x0, y0), (x1, y1) = xy[u], xy[v]
+        dx, dy = x1 - x0, y1 - y0
+        shrink = max(1.0 - 9.0 / max((dx * dx + dy * dy) ** 0.5, 1e-6), 0.0)  # stop short of the node
+        origins.append((x0, y0)), vectors.append((dx * shrink, dy * shrink))
+        alpha = int(255 * edge_opacity(d["prob"]) * (0.45 if d["lag"] else 1.0))
+        colors.append((60, 60, 60, alpha) if d["lag"] else (228, 87, 86, alpha))
+        radii.append(0.5 * edge_width(d["prob"]))
+    rec.log(f"{path}_view/edges", rr.Arrows2D(origins=origins, vectors=vectors, colors=colors, radii=radii),
+            static=static)
