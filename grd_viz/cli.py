@@ -119,9 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which masks to draw: s2r a2r s2s a2s (default: all)")
     p.add_argument("--full", action="store_true", help="every edge of the chosen masks (default: the reward, its "
                    "parents and the dynamics edges that lead to them, at most --max-edges)")
-    p.add_argument("--max-edges", type=int, default=100, help="edges drawn in the default view, the strongest "
-                   "dynamics edges first; the reward's own always stay (default 100)")
-    p.add_argument("--summary", action="store_true", help="the rolled-up graph (one node per variable) instead")
+    p.add_argument("--max-edges", type=int, default=None, help="edges drawn in the default view, the strongest "
+                   "dynamics edges first; the reward's own always stay (default 100; 40 with --summary)")
+    p.add_argument("--summary", action="store_true", help="the rolled-up graph instead: one node per variable, "
+                   "arcs labelled by lag (drawn as tigramite draws one)")
     p.add_argument("--return-node", action="store_true", help="add the return R with an edge from every r_t")
 
     p = sub.add_parser("replay", help="roll a policy out and stream rewards and frames to Rerun",
@@ -446,31 +447,42 @@ GRAPH_FORMATS = (".html", ".png", ".svg", ".pdf", ".graphml", ".json", ".dot")
 
 def cmd_graph(args: argparse.Namespace) -> int:
     from grd_viz.learn.causal import MASK_NAMES
-    from grd_viz.view.graph import MaskSet, reward_graph, summary_graph, to_dot, to_json, unrolled_graph, write_graphml
+    from grd_viz.view.graph import (
+        MAX_DRAWN_EDGES,
+        MAX_SUMMARY_EDGES,
+        MaskSet,
+        reward_graph,
+        reward_summary,
+        summary_graph,
+        to_dot,
+        to_json,
+        unrolled_graph,
+        write_graphml,
+    )
 
     out = Path(args.output)
     ext = out.suffix.lower()
     if ext not in GRAPH_FORMATS:
         raise GrdVizError(f"{out}: unknown output type {ext or '(none)'!r}; use one of {', '.join(GRAPH_FORMATS)}")
-    if args.max_edges < 1:
+    if args.max_edges is not None and args.max_edges < 1:
         raise GrdVizError(f"--max-edges must be >= 1 (got {args.max_edges})")
-    if ext in (".html", ".png", ".svg", ".pdf") and args.summary:
-        raise GrdVizError("--summary is written as data (.graphml, .json, .dot); pictures draw the unrolled DAG")
     if not out.parent.exists():
         raise GrdVizError(f"{out}: folder {out.parent} does not exist")
     ckpt = _checkpoint_arg(args.checkpoint)
     ms = MaskSet.from_checkpoint(ckpt)
-    if args.summary:
+    if args.summary and not args.full and set(args.masks) == set(MASK_NAMES):
+        g = reward_summary(ms, args.threshold, args.max_edges or MAX_SUMMARY_EDGES)
+    elif args.summary:
         g = summary_graph(ms, args.threshold, args.hide_unused, args.masks)
     elif args.full or set(args.masks) != set(MASK_NAMES):  # a choice of masks is a choice of edges: all drawn
         g = unrolled_graph(ms, args.slices, args.threshold, args.hide_unused, args.return_node, args.masks)
     else:
-        g = reward_graph(ms, args.slices, args.threshold, args.return_node, args.max_edges)
+        g = reward_graph(ms, args.slices, args.threshold, args.return_node, args.max_edges or MAX_DRAWN_EDGES)
     if ext in (".html", ".png", ".svg", ".pdf"):
-        from grd_viz.view.figures import dag_figure, write_static
+        from grd_viz.view.figures import dag_figure, summary_figure, write_static
 
         title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
-        fig = dag_figure(g, title=title)
+        fig = summary_figure(g, title=title) if args.summary else dag_figure(g, title=title)
         if ext == ".html":
             fig.write_html(out, include_plotlyjs=True, full_html=True)
         else:

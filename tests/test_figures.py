@@ -158,3 +158,20 @@ def test_figure_a1_says_each_compared_models_corr_and_mse_and_opens_on_a_readabl
     assert main(["figure", str(tiny_checkpoint), "-o", str(out), "--compare", str(tiny_checkpoint)]) == 0
     summary = json.loads(out.read_text())["compare_summary"]
     assert list(summary) == ["grd (seed 0)"] and set(summary["grd (seed 0)"]) == {"corr", "mse", "sum"}
+
+
+def test_the_summary_graph_is_drawn_with_arcs_by_strength_and_lag():
+    from grd_viz.view.figures import summary_figure
+    from grd_viz.view.graph import reward_summary, summary_graph
+
+    g = summary_graph(fixed_masks())  # s1 -> r, a0 -> r (lag 0); s0 -> s1, a1 -> s2 (lag 1); s1 -> s1 (a loop)
+    fig = summary_figure(g, "t")
+    arcs = [tr for tr in fig.data if tr.mode == "lines"]
+    assert len(arcs) == g.number_of_edges() - 1  # the self-loop is the node's fill, not an arc
+    lags = sorted(a.text for a in fig.layout.annotations if a.text in ("0", "1"))
+    assert lags == ["0", "0", "1", "1"]
+    nodes = next(tr for tr in fig.data if tr.mode == "markers+text")
+    fill = dict(zip(nodes.text, nodes.marker.color))
+    assert fill["vel"] == pytest.approx(0.95) and fill["pos"] == 0.0  # vel's persistence P(vel -> vel')
+    r = reward_summary(fixed_masks(), max_edges=3)
+    assert {v for _, v in r.edges} <= {"r", "s1"} and r.number_of_edges() == 3  # into r, then into r's parents

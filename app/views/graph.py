@@ -7,11 +7,12 @@ import pandas as pd
 import streamlit as st
 
 from grd_viz.learn.causal import MASK_NAMES
-from grd_viz.view.figures import dag_figure
+from grd_viz.view.figures import dag_figure, summary_figure
 from grd_viz.view.graph import (
     MAX_DRAWN_EDGES,
     MaskSet,
     reward_graph,
+    reward_summary,
     summary_graph,
     to_json,
     unrolled_graph,
@@ -52,11 +53,14 @@ st.caption(f"{g.number_of_nodes()} nodes, {g.number_of_edges()} edges drawn"
 edges = [{"from": g.nodes[u]["label"], "t": g.nodes[u]["slice"], "to": g.nodes[v]["label"], "t'": g.nodes[v]["slice"],
           "mask": d["mask"], "P(edge)": round(d["prob"], 4), "greedy mask": "kept" if d["kept"] else "dropped"}
          for u, v, d in g.edges(data=True)]
-sg = summary_graph(ms, threshold, hide, masks or [])
+sg = (summary_graph(ms, threshold, hide, masks or []) if view == "the full graph" or set(masks or []) != set(MASK_NAMES)
+      else reward_summary(ms, threshold))
 summary = [{"from": sg.nodes[u]["label"], "to": sg.nodes[v]["label"], "mask": d["mask"],
             "lagged": bool(d["lag"]), "P(edge)": round(d["prob"], 4)} for u, v, d in sg.edges(data=True)]
 t1, t2 = st.tabs(["Edges (unrolled)", "Summary graph (one node per variable)"])
 t1.dataframe(pd.DataFrame(edges), hide_index=True, width="stretch", key="edge_table")
+if sg.number_of_edges():
+    t2.plotly_chart(summary_figure(sg, title=title), key="summary_graph", config={"displaylogo": False})
 t2.dataframe(pd.DataFrame(summary), hide_index=True, width="stretch", key="summary_table")
 
 

@@ -105,6 +105,67 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
     return fig
 
 
+def _curve(p0, p1, bend: float = 0.18, n: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """A quadratic Bezier from p0 to p1, bowed to the left of the direction of travel (so u->v
+    and v->u do not overlap)."""
+    (x0, y0), (x1, y1) = p0, p1
+    mx, my = (x0 + x1) / 2 - bend * (y1 - y0), (y0 + y1) / 2 + bend * (x1 - x0)
+    t = np.linspace(0, 1, n)
+    return ((1 - t) ** 2 * x0 + 2 * (1 - t) * t * mx + t ** 2 * x1, (1 - t) ** 2 * y0 + 2 * (1 - t) * t * my + t ** 2 * y1)
+
+
+def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
+    """The summary graph drawn as tigramite's ``plot_graph`` draws one: a node per variable on a
+    circle around the reward, curved arcs coloured and sized by P(edge) and labelled by lag (0:
+    into r_t, 1: into the next state), a node's persistence (its self-loop's P) as its fill."""
+    import plotly.colors as pc
+
+    others = [n for n in g.nodes if g.nodes[n]["kind"] != "reward"]
+    angle = {n: np.pi / 2 - 2 * np.pi * i / max(len(others), 1) for i, n in enumerate(others)}
+    pos = {n: (np.cos(a), np.sin(a)) for n, a in angle.items()}
+    pos.update({n: (0.0, 0.0) for n in g.nodes if g.nodes[n]["kind"] == "reward"})
+    scale = "Reds"
+    fig = go.Figure()
+    annotations = []
+    for u, v, d in g.edges(data=True):
+        if u == v:
+            continue
+        xs, ys = _curve(pos[u], pos[v])
+        # into r: the Reds scale; the dynamics: the Greys one, lighter, so the reward's arcs stand out
+        color = (pc.sample_colorscale(scale, [0.25 + 0.75 * d["prob"]])[0] if d["lag"] == 0 else
+                 pc.sample_colorscale("Greys", [0.15 + 0.5 * d["prob"]])[0])
+        fig.add_trace(go.Scatter(x=xs[:-2], y=ys[:-2], mode="lines", line=dict(width=edge_width(d["prob"]), color=color),
+                                 hoverinfo="text", showlegend=False,
+                                 text=f"{g.nodes[u]['label']} → {g.nodes[v]['label']}<br>lag {d['lag']}, "
+                                      f"P(edge) = {d['prob']:.3f}"))
+        annotations.append(dict(x=xs[-3], y=ys[-3], ax=xs[-6], ay=ys[-6], xref="x", yref="y", axref="x", ayref="y",
+                                showarrow=True, arrowhead=2, arrowsize=1.0, arrowwidth=edge_width(d["prob"]),
+                                arrowcolor=color, text=""))
+        annotations.append(dict(x=xs[len(xs) // 2], y=ys[len(ys) // 2], text=str(d["lag"]), showarrow=False,
+                                font=dict(size=9, color="#555"), bgcolor="rgba(255,255,255,0.6)"))
+    loops = {u: d["prob"] for u, v, d in g.edges(data=True) if u == v}
+    nodes = list(g.nodes)
+    fig.add_trace(go.Scatter(
+        x=[pos[n][0] for n in nodes], y=[pos[n][1] for n in nodes], mode="markers+text", showlegend=False,
+        text=[g.nodes[n]["label"] for n in nodes], textposition="top center", hoverinfo="text",
+        hovertext=[f"{g.nodes[n]['label']}<br>persistence P(self-edge) = {loops.get(n, 0.0):.2f}" for n in nodes],
+        marker=dict(size=22, symbol=[KIND_STYLE[g.nodes[n]["kind"]]["symbol"] for n in nodes],
+                    color=[loops.get(n, 0.0) for n in nodes], colorscale="Blues", cmin=0, cmax=1,
+                    colorbar=dict(title="persistence<br>P(self-edge)", x=1.02, len=0.45, y=0.75),
+                    line=dict(width=2, color=[KIND_STYLE[g.nodes[n]["kind"]]["color"] for n in nodes]))))
+    fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", showlegend=False, hoverinfo="skip",
+                             marker=dict(colorscale=scale, cmin=0, cmax=1, color=[0.5], showscale=True,
+                                         colorbar=dict(title="P(edge) into r<br>(grey: dynamics)", x=1.02, len=0.45,
+                                                       y=0.25))))
+    note = "arcs: P(edge) by colour and width, labelled by lag (0: into r_t, 1: into the next state)"
+    if g.graph.get("dropped"):
+        note += f" · {g.graph['dropped']} weaker arcs left out"
+    fig.update_layout(title=dict(text=f"{title}<br><sup>{note}</sup>"), plot_bgcolor="white", width=900, height=820,
+                      xaxis=dict(visible=False, range=[-1.35, 1.35]), annotations=annotations,
+                      yaxis=dict(visible=False, range=[-1.25, 1.3], scaleanchor="x"), margin=dict(l=20, r=120, t=80, b=20))
+    return fig
+
+
 def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
     """The four masks coloured by P(edge); kept (greedy) edges marked with ●."""
     names = {"s2r": "state → reward", "a2r": "action → reward", "s2s": "state → next state",

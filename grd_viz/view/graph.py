@@ -223,6 +223,24 @@ def summary_graph(ms: MaskSet, threshold: float | None = None, hide_unused: bool
     return g
 
 
+#: A summary graph folds every slice into one node per variable: fewer arcs read.
+MAX_SUMMARY_EDGES = 40
+
+
+def reward_summary(ms: MaskSet, threshold: float | None = None, max_edges: int = MAX_SUMMARY_EDGES) -> nx.DiGraph:
+    """The summary graph of the reward view: the reward's parents, and the lag-1 edges (self-loops
+    included) into them, the strongest first, at most ``max_edges``."""
+    full = summary_graph(ms, threshold)
+    parents = {u for u, v in full.edges if v == "r"}
+    into_r = [(u, v) for u, v in full.edges if v == "r"]
+    dyn = sorted(((u, v) for u, v in full.edges if v in parents), key=lambda e: -full.edges[e]["prob"])
+    room = max(0, max_edges - len(into_r))
+    g = full.edge_subgraph(into_r + dyn[:room]).copy()
+    g.add_node("r", **full.nodes["r"])
+    g.graph.update(full.graph, view="reward", dropped=len(dyn) - min(room, len(dyn)), max_edges=max_edges)
+    return g
+
+
 # ------------------------------------------------------------------------------------- diff
 def graph_diff(a: MaskSet, b: MaskSet, min_change: float = 0.0) -> dict[str, list[dict]]:
     """Edges gained (kept in b, not a), lost (kept in a, not b), and probability changes, per mask."""
