@@ -164,16 +164,16 @@ def test_methods_without_masks_say_so(folder, monkeypatch):
 def test_a_run_that_starts_writing_shows_up_without_restarting(folder, monkeypatch, tmp_path):
     at = app(folder, monkeypatch)
     at.switch_page("views/training.py").run()
-    before = at.selectbox(key="tr_run").options
+    before = at.multiselect(key="tr_runs").options
     live = folder / "live-run"
     live.mkdir(exist_ok=True)
     (live / "metrics.jsonl").write_text(json.dumps({"kind": "eval", "step": 100, "eval_return": 1.0}) + "\n"
                                         + '{"kind": "train", "st')  # a half-written last line
     at.run()
     assert not at.exception
-    options = at.selectbox(key="tr_run").options
-    assert str(live) in options and str(live) not in before
-    at.selectbox(key="tr_run").set_value(str(live)).run()
+    options = at.multiselect(key="tr_runs").options  # shown relative to the folder
+    assert "live-run" in options and "live-run" not in before
+    at.multiselect(key="tr_runs").set_value([str(live)]).run()
     assert not at.exception and "1 records" in at.caption[0].value
     shutil.rmtree(live)
 
@@ -185,7 +185,20 @@ def test_compare_and_training_pages(folder, monkeypatch):
     assert at.selectbox(key="cmp_b").value.endswith("checkpoint.pt")
     assert len(at.get("plotly_chart")) == 2 and "Graph diff" in at.subheader[0].value
     at.switch_page("views/training.py").run()
-    assert not at.exception and len(at.get("plotly_chart")) == 3
+    assert not at.exception
+    figs = {json.loads(c.proto.spec)["layout"]["title"]["text"]: json.loads(c.proto.spec) for c in at.get("plotly_chart")}
+    # one chart per scalar or group: the actor loss (negative, large) never shares L_rew's axis
+    assert {"L_rew", "L_dyn", "SAC actor loss", "SAC temperature alpha", "Kept edges per mask", "Steps per second",
+            "MSE of r~ at each evaluation"} <= set(figs)
+    assert figs["L_rew"]["layout"]["yaxis"]["type"] == "log" and figs["SAC actor loss"]["layout"]["yaxis"]["type"] == "linear"
+    assert len([t for t in figs["L_rew"]["data"] if t.get("showlegend") is not False]) == 1  # smoothed over the raw
+    at.toggle(key="tr_log").set_value(False).run()
+    figs = {json.loads(c.proto.spec)["layout"]["title"]["text"]: json.loads(c.proto.spec) for c in at.get("plotly_chart")}
+    assert figs["L_rew"]["layout"]["yaxis"]["type"] == "linear"
+    runs = at.multiselect(key="tr_runs")  # overlaid runs: one line per run and scalar
+    runs.set_value([str(folder / "syn-grd-s0"), str(folder / "syn-grd-s1")]).run()
+    figs = {json.loads(c.proto.spec)["layout"]["title"]["text"]: json.loads(c.proto.spec) for c in at.get("plotly_chart")}
+    assert len([t for t in figs["L_dyn"]["data"] if t.get("showlegend") is not False]) == 2
 
 
 @pytest.mark.parametrize("kind", ["empty", "missing"])
