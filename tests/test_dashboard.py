@@ -72,8 +72,10 @@ def test_runs_lists_every_file_and_the_reasons_of_unreadable_ones(folder, monkey
     assert set(good["checkpoint"]) == {f"{d}/checkpoint.pt" for d in ("syn-grd-s0", "syn-grd-s1", "syn-rrd-s0", "elsewhere")}
     by = {c: r for c, r in zip(good["checkpoint"], good.to_dict("records"))}
     ck = load_checkpoint(folder / "syn-grd-s0" / "checkpoint.pt")
-    assert by["syn-grd-s0/checkpoint.pt"]["reward parents"] == ", ".join(sum(ck.reward_parents(), []))
-    assert pd.isna(by["syn-rrd-s0/checkpoint.pt"]["reward parents"])  # null: RRD has no masks
+    s_par, a_par = ck.reward_parents()
+    assert by["syn-grd-s0/checkpoint.pt"]["reward parents (state + action)"] == \
+        f"{len(s_par)} + {len(a_par)}: {', '.join(s_par + a_par)}"
+    assert pd.isna(by["syn-rrd-s0/checkpoint.pt"]["reward parents (state + action)"])  # null: RRD has no masks
     assert by["syn-grd-s0/checkpoint.pt"]["written (UTC)"] == ck.data["created"].replace("T", " ")[:16]
     assert len(at.sidebar.selectbox(key="chosen_widget").options) == 4
     # a checkpoint opened here stays chosen on the other pages

@@ -11,7 +11,7 @@ from plotly.subplots import make_subplots
 from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.redistribution import has_reward_model
-from grd_viz.view.figures import figure_a1
+from grd_viz.view.figures import FIGURE_A1_WINDOW, figure_a1
 from grd_viz.view.rollout import comparable, episode, frame_at, pearson, reward_parents, rewards_of
 
 st.title("Rewards: redistributed vs grounded (Figure A1)")
@@ -96,6 +96,9 @@ if groups:
                                      mode="lines", legendgroup=str(row)), row=row, col=1)
     fig.update_layout(height=200 + 220 * len(groups), legend={"tracegroupgap": 40})
     fig.update_xaxes(title_text="step t", row=len(groups), col=1)
+    if len(data.obs) > FIGURE_A1_WINDOW + 50:  # the same readable window as Figure A1 above
+        fig.update_xaxes(range=[0, FIGURE_A1_WINDOW])
+        fig.update_layout(title=f"steps 0-{FIGURE_A1_WINDOW} of {len(data.obs)}: zoom out or pan to see the rest")
     st.plotly_chart(fig, key="parents")
 else:
     st.caption("No state dim is a reward parent.")

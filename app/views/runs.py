@@ -20,15 +20,21 @@ good = [r for r in rows if r["error"] is None]
 bad = [r for r in rows if r["error"] is not None]
 st.caption(f"{len(good)} checkpoint(s) in `{root}`" + (f", {len(bad)} unreadable" if bad else ""))
 if good:
-    df = pd.DataFrame(good).drop(columns=["error", "modified"])
+    df = pd.DataFrame(good)
     df["path"] = [common.relative(p, root) for p in df["path"]]
-    df = df.rename(columns={"path": "checkpoint", "final_return": "final eval return", "best_return": "best eval return",
-                            "state_parents": "state parents", "action_parents": "action parents",
-                            "reward_parents": "reward parents", "written": "written (UTC)"})
+    # the parents' count and names in one column, so that the table fits a 1500 px window
+    df["reward_parents"] = [None if r["reward_parents"] is None else
+                            f"{r['state_parents']} + {r['action_parents']}: {r['reward_parents']}" for r in good]
+    df = df.drop(columns=["error", "modified", "state_parents", "action_parents"]).rename(columns={
+        "path": "checkpoint", "final_return": "final eval return", "best_return": "best eval return",
+        "reward_parents": "reward parents (state + action)", "written": "written (UTC)"})
     st.dataframe(df, hide_index=True, width="stretch", key="runs_table", column_config={
-        "final eval return": st.column_config.NumberColumn(format="%.1f"),
-        "best eval return": st.column_config.NumberColumn(format="%.1f"),
-        "reward parents": st.column_config.TextColumn(width="large")})
+        "checkpoint": st.column_config.TextColumn(width="medium"),
+        "seed": st.column_config.NumberColumn(width="small"),
+        "steps": st.column_config.NumberColumn(width="small"),
+        "final eval return": st.column_config.NumberColumn(format="%.1f", width="small"),
+        "best eval return": st.column_config.NumberColumn(format="%.1f", width="small"),
+        "reward parents (state + action)": st.column_config.TextColumn(width="large")})
     st.caption("Click a column header to sort.")
     paths = [r["path"] for r in good]
     by_path = {r["path"]: r for r in good}

@@ -173,7 +173,7 @@ def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
     layout = {"s2r": (1, 1), "a2r": (2, 1), "s2s": (1, 2), "a2s": (2, 2)}
     # make_subplots fills the titles row by row: order them by the cell each mask is placed in
     fig = make_subplots(rows=2, cols=2, subplot_titles=[names[k] for k in sorted(MASK_NAMES, key=layout.get)],
-                        column_widths=[0.25, 0.75], horizontal_spacing=0.25, vertical_spacing=0.12)
+                        column_widths=[0.25, 0.75], horizontal_spacing=0.25, vertical_spacing=0.2)
     for name in MASK_NAMES:
         p, kept = ms.probs[name], ms.greedy[name] > 0.5
         if p.ndim == 1:
@@ -186,9 +186,11 @@ def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
                                  text=np.where(kept, "●", ""), texttemplate="%{text}", showscale=name == "s2s",
                                  hovertemplate="%{y} → %{x}<br>P(edge) = %{z:.3f}<extra>" + name + "</extra>"),
                       *layout[name])
+    small = ms.obs_dim + ms.act_dim <= 60  # every label while they fit (plotly skips every other one)
     for r, c in layout.values():
-        fig.update_yaxes(autorange="reversed", row=r, col=c)
-    fig.update_layout(title=title, height=max(500, 22 * (ms.obs_dim + ms.act_dim) + 200),
+        fig.update_yaxes(autorange="reversed", row=r, col=c, **({"dtick": 1, "tickfont_size": 10} if small else {}))
+        fig.update_xaxes(row=r, col=c, **({"dtick": 1, "tickfont_size": 10} if small else {}))
+    fig.update_layout(title=title, height=max(500, 26 * (ms.obs_dim + ms.act_dim) + 320),
                       width=max(800, 22 * ms.obs_dim + 600))
     return fig
 
