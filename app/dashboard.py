@@ -14,11 +14,12 @@ import streamlit as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # app/common.py for the views
 
-import common  # noqa: E402
-
-from grd_viz.errors import GrdVizError  # noqa: E402
-
 st.set_page_config(page_title="grd-viz", page_icon=":material/hub:", layout="wide")
+with st.spinner("Starting grd-viz (torch, MuJoCo) and reading the checkpoints: a few seconds the first time...",
+                show_time=True):  # the first run imports torch: a visible wait, not a blank page
+    import common  # noqa: E402
+
+    from grd_viz.errors import GrdVizError  # noqa: E402
 
 PAGES = [
     st.Page("views/runs.py", title="Runs", icon=":material/table_view:", default=True),
@@ -39,7 +40,8 @@ with st.sidebar:
         st.warning(problem)
     root = common.folder()
     try:
-        good = common.readable(root)
+        with st.spinner("Reading the checkpoints...", show_time=True):
+            good = common.readable(root)
     except GrdVizError as e:
         good = None
         st.warning(f"{e}")

@@ -9,7 +9,8 @@ from grd_viz.errors import GrdVizError
 st.title("Runs")
 root = common.folder()
 try:
-    rows = common.rows(root)
+    with st.spinner(f"Reading the checkpoints in {root}...", show_time=True):
+        rows = common.rows(root)
 except GrdVizError as e:
     st.warning(f"{e}. Choose another folder in the sidebar, or train a model with `grd-viz train`.")
     st.stop()
