@@ -1,5 +1,6 @@
-"""The pictures in docs/images/: every dashboard page and every figure of a shipped model, as a
-new user sees them (headless Debian chromium through Playwright; kaleido for the figures).
+"""The pictures in docs/images/: every dashboard page, every figure and the Rerun replay of a
+shipped model, as a new user sees them (headless Debian chromium through Playwright; kaleido for
+the figures; Rerun's web viewer for the replay).
 
     python docs/screenshots.py [--checkpoint models/HalfCheetah-grd-s0/checkpoint.pt] [--out docs/images]
 
@@ -95,6 +96,42 @@ def pages(folder: Path, out: Path) -> list[Path]:
     return made
 
 
+def replay_view(out: Path, ckpt: Path) -> list[Path]:
+    """``grd-viz replay`` of 150 steps, opened in Rerun's web viewer (software WebGL)."""
+    from playwright.sync_api import sync_playwright
+
+    from grd_viz.view.rerun_io import _rerun_binary
+
+    rrd = out / "replay.rrd.tmp"
+    subprocess.run([sys.executable, "-m", "grd_viz.cli", "replay", str(ckpt), "--max-steps", "150", "--save",
+                    str(rrd.with_suffix(".rrd")), "--no-progress"], check=True, capture_output=True)
+    rrd = rrd.with_suffix(".rrd")
+    ports = []
+    for _ in range(2):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    viewer = subprocess.Popen([_rerun_binary(), str(rrd), "--web-viewer", "--web-viewer-port", str(ports[0]), "--port",
+                               str(ports[1]), "--bind", "127.0.0.1"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    path = out / "replay-rerun.png"
+    try:
+        time.sleep(5)
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=[
+                "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                "--ignore-gpu-blocklist"])
+            page = browser.new_page(viewport={"width": 1600, "height": 1000})
+            page.goto(f"http://127.0.0.1:{ports[0]}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{ports[1]}%2Fproxy")
+            page.wait_for_timeout(25000)
+            page.screenshot(path=str(path))
+            browser.close()
+    finally:
+        viewer.terminate()
+        rrd.unlink(missing_ok=True)
+    return [path]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", default=str(ROOT / "models" / "HalfCheetah-grd-s0" / "checkpoint.pt"))
@@ -103,7 +140,7 @@ def main() -> None:
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    for path in figures(Path(a.checkpoint), out) + pages(Path(a.folder), out):
+    for path in figures(Path(a.checkpoint), out) + pages(Path(a.folder), out) + replay_view(out, Path(a.checkpoint)):
         shrink(path)
         print(f"{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}: {path.stat().st_size / 1000:.0f} KB")
 

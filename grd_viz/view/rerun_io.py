@@ -198,12 +198,19 @@ def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = 
     pos = node_positions(g)
     xy = {n: (pos[n][0] * GRAPH_X, -pos[n][1] * GRAPH_Y) for n in g.nodes}
     kind_color = {"state": (76, 120, 168), "action": (84, 162, 75), "reward": (228, 87, 86), "return": (178, 121, 162)}
+    ns = list(g.nodes)
+    rec.log(f"{path}_view/nodes", rr.Points2D(
+        [xy[n] for n in ns], labels=[g.nodes[n]["label"] for n in ns], show_labels=False,
+        colors=[(245, 133, 24) if g.nodes[n].get("reward_parent") else kind_color[g.nodes[n]["kind"]] for n in ns],
+        radii=[7.0 if g.nodes[n].get("reward_parent") else 5.0 for n in ns]), static=static)
+    # labels beside the first slice's column (left of their nodes, as in the plotly DAG) and under r
     labelled = [n for n, d in g.nodes(data=True) if d["slice"] == 0 or d["kind"] in ("reward", "return")]
-    for sub, ns, show in (("labelled", labelled, True), ("nodes", [n for n in g.nodes if n not in labelled], False)):
-        rec.log(f"{path}_view/{sub}", rr.Points2D(
-            [xy[n] for n in ns], labels=[g.nodes[n]["label"] for n in ns], show_labels=show,
-            colors=[(245, 133, 24) if g.nodes[n].get("reward_parent") else kind_color[g.nodes[n]["kind"]] for n in ns],
-            radii=[7.0 if g.nodes[n].get("reward_parent") else 5.0 for n in ns]), static=static)
+    at = [(xy[n][0] - 0.3 * GRAPH_X, xy[n][1]) if g.nodes[n]["kind"] in ("state", "action") else
+          (xy[n][0], xy[n][1] + 1.2 * GRAPH_Y) for n in labelled]
+    rec.log(f"{path}_view/labelled", rr.Points2D(
+        at, labels=[g.nodes[n]["label"] for n in labelled], show_labels=True, radii=0.1,
+        colors=[(245, 133, 24) if g.nodes[n].get("reward_parent") else kind_color[g.nodes[n]["kind"]]
+                for n in labelled]), static=static)
     origins, vectors, colors, radii = [], [], [], []
     for u, v, d in g.edges(data=True):
         (x0, y0), (x1, y1) = xy[u], xy[v]
@@ -211,7 +218,7 @@ def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = 
         shrink = max(1.0 - 9.0 / max((dx * dx + dy * dy) ** 0.5, 1e-6), 0.0)  # stop short of the node
         origins.append((x0, y0)), vectors.append((dx * shrink, dy * shrink))
         alpha = int(255 * edge_opacity(d["prob"]) * (0.45 if d["lag"] else 1.0))
-        colors.append((60, 60, 60, alpha) if d["lag"] else (228, 87, 86, alpha))
+        colors.append((165, 165, 165, alpha) if d["lag"] else (228, 87, 86, alpha))  # dynamics light grey
         radii.append(0.5 * edge_width(d["prob"]))
     rec.log(f"{path}_view/edges", rr.Arrows2D(origins=origins, vectors=vectors, colors=colors, radii=radii),
             static=static)
