@@ -47,6 +47,10 @@ if good:
     st.selectbox("Open checkpoint (it stays chosen on every page, like the sidebar's)", paths,
                  index=paths.index(current) if current in paths else 0, key="runs_choice", on_change=_open,
                  format_func=lambda p: common.label(by_path[p]))
+    row = by_path.get(st.session_state.get("chosen")) or by_path[paths[0]]
+    if row["reward_parents"] is not None:  # in full: a table cell cuts a long list
+        st.markdown(f"**Reward parents** of `{common.relative(row['path'], root)}` ({row['state_parents']} state, "
+                    f"{row['action_parents']} action): {row['reward_parents'] or '-'}")
 if bad:
     st.subheader("Unreadable files")
     st.dataframe(pd.DataFrame([{"file": common.relative(r["path"], root), "reason": r["error"]} for r in bad]),
