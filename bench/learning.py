@@ -52,8 +52,10 @@ def command(a, d: Path, method: str, seed: int, how: str) -> list[str]:
     base = [sys.executable, "-m", "grd_viz.cli", "train", "--no-progress", "--threads", str(a.threads)]
     if how == "resume":
         return [*base, "--resume", str(d / "checkpoint.pt"), "--steps", str(a.steps)]
+    # a folder left by a run killed before its first checkpoint holds metrics only: start it again
+    again = ["--overwrite"] if d.exists() else []
     return [*base, "--env", a.env, "--method", method, "--seed", str(seed), "--steps", str(a.steps),
-            "--eval-every", str(a.eval_every), "--checkpoint-every", str(a.eval_every), "--out", str(d), *a.extra]
+            "--eval-every", str(a.eval_every), "--checkpoint-every", str(a.eval_every), "--out", str(d), *again, *a.extra]
 
 
 def run_all(a) -> None:
