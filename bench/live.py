@@ -38,7 +38,7 @@ def run(cfg: TrainConfig, rrd: Path | None) -> tuple[float, float]:
         if kind == "end":
             marks["end"] = time.perf_counter()
 
-    train(cfg, on_event=on_event)
+    train(cfg, on_event=on_event, overwrite=True)  # every round in the same folder
     t_end = time.perf_counter()
     return (cfg.steps - cfg.warmup_steps) / (marks["end"] - marks["start"]), t_end - marks["end"]
 
