@@ -12,7 +12,8 @@ Entities (timeline ``step`` = environment steps, which a resumed run continues):
 ``episode/return``               the delayed return of every collected episode
 ``eval/return``, ``eval/reward_corr``, ``eval/reward_mse``   one row per evaluation
 ``eval/p_edge/{s2r,a2r}/<i>``    P(edge) of every reward-parent candidate, named by its label
-``graph``                        the causal graph (GraphNodes / GraphEdges) at each evaluation
+``graph``, ``graph_view``           the causal graph at each evaluation: its structure (GraphNodes /
+                                 GraphEdges) and its drawing (Points2D, Arrows2D by P(edge))
 ``eval/figure_a1/step_<N>/{grounded,redistributed}``  the first eval episode's two per-step
                                  rewards at evaluation N, on the ``episode_step`` timeline
 ``eval/frames``                  optionally the rendered eval episode every E evaluations

@@ -16,7 +16,9 @@ Timelines: ``step`` (global over the replay, so episodes never overwrite each ot
 ``contribution/ep<k>``                  gradient x input of r~ per reward parent (state dims, then
                                         actions), one labelled series each
 ``summary``                             per-episode return, sum r~, corr, mse (timeline ``episode``)
-``graph``                               the learned causal graph (static)
+``graph``, ``graph_view``               the learned causal graph (static): its structure (GraphNodes /
+                                        GraphEdges) and its drawing (Points2D, Arrows2D by P(edge)), the
+                                        reward and its ancestors as ``grd-viz graph`` draws them
 ``scene/...``                           with ``--scene3d``: geoms once, body poses per step
 
 Scalars are sent in columns every ``CHUNK`` steps (cheap); frames are logged as they render.

@@ -1,6 +1,6 @@
 """Rerun plumbing shared by ``grd-viz replay`` and ``grd-viz train --rerun-*``: the four sinks of
 Rerun's examples (save / spawn / serve / connect), with clear errors instead of hangs, and the
-causal graph as GraphNodes / GraphEdges. Only this module, :mod:`grd_viz.view.live` and
+causal graph as GraphNodes / GraphEdges and as a drawing. Only this module, :mod:`grd_viz.view.live` and
 :mod:`grd_viz.view.replay` import rerun.
 """
 
