@@ -54,6 +54,8 @@ def command(a, d: Path, method: str, seed: int, how: str) -> list[str]:
         return [*base, "--resume", str(d / "checkpoint.pt"), "--steps", str(a.steps)]
     # a folder left by a run killed before its first checkpoint holds metrics only: start it again
     again = ["--overwrite"] if d.exists() else []
+    if method == "ircr":  # the settings RRD's code ran IRCR with
+        again += ["--buffer-size", "300000", "--tau", "0.001", "--batch-size", "512"]
     return [*base, "--env", a.env, "--method", method, "--seed", str(seed), "--steps", str(a.steps),
             "--eval-every", str(a.eval_every), "--checkpoint-every", str(a.eval_every), "--out", str(d), *again, *a.extra]
 

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from grd_viz.learn.buffer import ReplayBuffer
 
@@ -73,3 +74,26 @@ def test_save_load_round_trip(tmp_path):
     assert np.array_equal(other.obs[:8], buf.obs[:8])
     assert other.n_episodes == buf.n_episodes + 1  # the unfinished one is closed, not continued
     assert not (tmp_path / "b.npz.tmp").exists()
+
+
+def test_ircr_keeps_the_top_episodes_past_the_ring_and_draws_half_its_batch_from_them(tmp_path):
+    """As RRD's code: the 10 highest-return episodes are copies the ring cannot overwrite; half of
+    a batch comes from them; the return range spans the ring's episodes and the top ones."""
+    rng = np.random.default_rng(0)
+    b = ReplayBuffer(100, 2, 1, top_k=3)
+    for ep, ret in enumerate([5.0, 1.0, 9.0, 2.0, 7.0, 3.0, 0.5, 0.2, 0.1, 0.3]):  # 10 episodes of 20 steps
+        for t in range(20):
+            b.add(np.full(2, ep, np.float32), np.zeros(1, np.float32), np.full(2, ep, np.float32), False, 0.0)
+        b.end_episode(ret)
+    assert sorted(r for r, _ in b.top) == [5.0, 7.0, 9.0]  # episodes 0, 2, 4: long gone from the ring of 100 rows
+    assert {int(e["obs"][0, 0]) for _, e in b.top} == {0, 2, 4}
+    batch = b.sample_ircr(64, rng)
+    assert batch.obs.shape == (64, 2)
+    assert np.isin(batch.episode_return[32:].numpy(), np.float32([5, 7, 9])).all()  # the second half: the top ones
+    assert np.isin(batch.episode_return[:32].numpy(), np.float32([3, 0.5, 0.2, 0.1, 0.3])).all()  # the ring's
+    assert batch.return_range == pytest.approx((0.1, 9.0))
+    assert all((batch.obs[32:, 0] == 0) | (batch.obs[32:, 0] == 2) | (batch.obs[32:, 0] == 4))
+    b.save(tmp_path / "b.npz", 200)
+    c = ReplayBuffer(100, 2, 1, top_k=3)
+    assert c.load(tmp_path / "b.npz") == 200
+    assert [(r, e["obs"].tolist()) for r, e in c.top] == [(r, e["obs"].tolist()) for r, e in b.top]  # resumed whole

@@ -50,7 +50,10 @@ class Agent:
         generative model as sampled (lines 149-151), its update (152-154), then SAC (155)."""
         cfg = self.cfg
         traj = buffer.sample_trajectories(cfg.num_trajectories, rng) if self.redistributor.uses_trajectories else None
-        trans = buffer.sample_transitions(cfg.batch_size, rng, self.redistributor.complete_transitions)
+        if self.redistributor.top_episodes:  # IRCR: half the batch from the best episodes
+            trans = buffer.sample_ircr(cfg.batch_size, rng)
+        else:
+            trans = buffer.sample_transitions(cfg.batch_size, rng, self.redistributor.complete_transitions)
         metrics, mask, reward = self.redistributor.step(traj, trans)
         masked = (lambda x: x) if mask is None else (lambda x: x * mask)  # noqa: E731
         metrics.update(self.sac.update(masked(trans.obs), trans.act, reward, masked(trans.next_obs), trans.done))

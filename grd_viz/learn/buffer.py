@@ -40,8 +40,12 @@ class TrajectoryBatch:
 
 
 class ReplayBuffer:
-    def __init__(self, capacity: int, obs_dim: int, act_dim: int):
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int, top_k: int = 0):
         self.capacity, self.obs_dim, self.act_dim = int(capacity), obs_dim, act_dim
+        # IRCR (as RRD's code has it): copies of the top_k highest-return episodes ever seen, kept
+        # after the ring overwrites them: (return, {"obs", "act", "next_obs", "done"})
+        self.top_k = int(top_k)
+        self.top: list[tuple[float, dict[str, np.ndarray]]] = []
         # np.zeros maps lazily: untouched capacity costs no memory.
         self.obs = np.zeros((self.capacity, obs_dim), np.float32)
         self.act = np.zeros((self.capacity, act_dim), np.float32)
@@ -85,7 +89,19 @@ class ReplayBuffer:
         if self._cur_len and self._cur_len <= self.capacity:
             self.episodes[self.n_episodes] = (self._cur_start, self._cur_len, float(episode_return))
             self._mark(self._cur_start, self._cur_len, episode_return)
+            if self.top_k:
+                self._keep_top(self._cur_start, self._cur_len, float(episode_return))
         self.abandon_episode()
+
+    def _keep_top(self, start: int, length: int, episode_return: float) -> None:
+        if len(self.top) >= self.top_k:
+            worst = min(range(len(self.top)), key=lambda i: self.top[i][0])
+            if self.top[worst][0] > episode_return:
+                return
+            self.top.pop(worst)
+        rows = (start + np.arange(length)) % self.capacity
+        self.top.append((episode_return, {"obs": self.obs[rows].copy(), "act": self.act[rows].copy(),
+                                          "next_obs": self.next_obs[rows].copy(), "done": self.done[rows].copy()}))
 
     def _mark(self, start: int, length: int, episode_return: float) -> None:
         rows = (start + np.arange(length)) % self.capacity
@@ -116,6 +132,28 @@ class ReplayBuffer:
         rr = self.return_range()
         return TransitionBatch(t(self.obs[idx]), t(self.act[idx]), t(self.next_obs[idx]), t(self.done[idx]), t(ret),
                                t(delayed), t(self.dense[idx]), rr)
+
+    def sample_ircr(self, n: int, rng: np.random.Generator) -> TransitionBatch:
+        """IRCR's batch as RRD's code draws it: half uniformly from the finished episodes' rows,
+        half uniformly over the steps of the top episodes; the return range over both."""
+        half = self.sample_transitions(n // 2, rng, complete_only=True)
+        lengths = np.array([len(ep["done"]) for _, ep in self.top])
+        steps = rng.integers(0, lengths.sum(), size=n - n // 2)
+        which = np.searchsorted(np.cumsum(lengths), steps, side="right")
+        offset = steps - np.concatenate([[0], np.cumsum(lengths)[:-1]])[which]
+        pick = lambda k: np.stack([self.top[w][1][k][o] for w, o in zip(which, offset)])  # noqa: E731
+        ret = np.array([self.top[w][0] for w in which], np.float32)
+        last = offset == lengths[which] - 1
+        t = torch.from_numpy
+        fifo = self.episode_returns()
+        tops = np.array([r for r, _ in self.top], np.float32)
+        every = np.concatenate([fifo, tops])
+        rr = (float(every.min()), float(every.max()))
+        cat = lambda a, b: torch.cat([a, t(np.ascontiguousarray(b))])  # noqa: E731
+        return TransitionBatch(cat(half.obs, pick("obs")), cat(half.act, pick("act")),
+                               cat(half.next_obs, pick("next_obs")), cat(half.done, pick("done")),
+                               cat(half.episode_return, ret), cat(half.delayed, np.where(last, ret, 0.0).astype(np.float32)),
+                               torch.cat([half.dense, torch.full((n - n // 2,), float("nan"))]), rr)
 
     def sample_trajectories(self, m: int, rng: np.random.Generator) -> TrajectoryBatch:
         keys = list(self.episodes)
@@ -159,8 +197,12 @@ class ReplayBuffer:
         n = self.size
         ep = np.array([(k, s, l, r) for k, (s, l, r) in self.episodes.items()], np.float64).reshape(-1, 4)
         with open_atomic(path) as f:
+            top = {f"top_{k}": np.concatenate([e[k] for _, e in self.top]) if self.top else np.zeros(0, np.float32)
+                   for k in ("obs", "act", "next_obs", "done")}
             np.savez(f, obs=self.obs[:n], act=self.act[:n], next_obs=self.next_obs[:n], done=self.done[:n],
-                     dense=self.dense[:n], ep_id=self.ep_id[:n], episodes=ep,
+                     dense=self.dense[:n], ep_id=self.ep_id[:n], episodes=ep, **top,
+                     top_returns=np.array([r for r, _ in self.top], np.float64),
+                     top_lengths=np.array([len(e["done"]) for _, e in self.top], np.int64),
                      meta=np.array([self.capacity, self.ptr, self.size, self.n_episodes, step, self._cur_len], np.int64))
 
     def load(self, path: str | os.PathLike) -> int:
@@ -174,6 +216,11 @@ class ReplayBuffer:
                 getattr(self, name)[:size] = z[name]
             self.ptr, self.size, self.n_episodes = ptr, size, n_episodes
             self.episodes = {int(k): (int(s), int(l), float(r)) for k, s, l, r in z["episodes"]}
+            self.top = []
+            if "top_lengths" in z.files and len(z["top_lengths"]):
+                bounds = np.concatenate([[0], np.cumsum(z["top_lengths"])])
+                for r, a, b in zip(z["top_returns"], bounds[:-1], bounds[1:]):
+                    self.top.append((float(r), {k: z[f"top_{k}"][a:b].copy() for k in ("obs", "act", "next_obs", "done")}))
         self.row_return[:] = np.nan
         self.row_last[:] = False
         for s, l, r in self.episodes.values():

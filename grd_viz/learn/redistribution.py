@@ -40,6 +40,7 @@ class Redistributor(nn.Module):
     name = "base"
     uses_trajectories = True    # does update() need M whole episodes?
     complete_transitions = False  # must SAC's transitions come from finished episodes?
+    top_episodes = 0  # > 0: half of SAC's batch from the buffer's top episodes (IRCR)
     has_reward_model = True     # does reward() give a per-step r~ for any (s, a, s')?
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: TrainConfig):
@@ -203,14 +204,18 @@ class RRDUnbiased(RRD):
 
 
 class IRCR(Redistributor):
-    """Iterative Relative Credit Refinement (Gangwani et al. 2020), as in the GRD/RRD code: every
-    transition's reward is its episode's return, min-max normalised over the buffer's episodes.
-    No learned model; SAC samples transitions of finished episodes only."""
+    """Iterative Relative Credit Refinement (Gangwani et al. 2020) as RRD's code implements it (the
+    paper's comparison used that code): every transition's reward is its episode's return,
+    min-max normalised over the buffer's finished episodes and the top ones; half of each SAC
+    batch comes from the 10 highest-return episodes seen so far, kept after the buffer drops them
+    (``ReplayBuffer.sample_ircr``). No learned model. RRD's code also ran it with a 300k buffer,
+    tau 0.001 and batch 512 (``--buffer-size 300000 --tau 0.001 --batch-size 512``)."""
 
     name = "ircr"
     uses_trajectories = False
     complete_transitions = True
     has_reward_model = False
+    top_episodes = 10
 
     def update(self, traj, trans):
         return {}

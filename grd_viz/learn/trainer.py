@@ -184,7 +184,8 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
     _seed_everything(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     agent = Agent(cfg, spec)
-    buffer = ReplayBuffer(cfg.buffer_size, spec.obs_dim, spec.act_dim)  # lazily mapped
+    top_k = agent.redistributor.top_episodes  # IRCR keeps its best episodes
+    buffer = ReplayBuffer(cfg.buffer_size, spec.obs_dim, spec.act_dim, top_k)  # lazily mapped
     history = History()
     step = episodes = updates = 0
     update_credit = 0.0
@@ -209,7 +210,7 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
             except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile):
                 resumed_buffer = False
         if not resumed_buffer:  # documented choice: refill, with random actions, before updating again
-            buffer = ReplayBuffer(buffer.capacity, spec.obs_dim, spec.act_dim)
+            buffer = ReplayBuffer(buffer.capacity, spec.obs_dim, spec.act_dim, top_k)
             buffer.n_episodes = episodes
             print(f"grd-viz: no replay buffer of step {step} beside {ckpt.path}; refilling it with "
                   f"{cfg.warmup_steps} steps of random actions before updating again", file=sys.stderr)
