@@ -146,6 +146,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
                    help="also log the redistributed reward of these checkpoints (same env) on the same episodes")
     p.add_argument("--env", default=None, help="replay on this env id instead of the checkpoint's (spaces checked)")
+    model = p.add_argument_group("what the learned model believes (GRD checkpoints)")
+    model.add_argument("--no-dynamics", action="store_true", help="skip the dynamics model's predictions of s_{t+1}")
+    model.add_argument("--imagine", type=_non_negative, default=25, metavar="H",
+                       help="imagine H steps ahead under the learned dynamics and the policy from every H-th real "
+                            "state (default 25; 0: none)")
+    model.add_argument("--cut", action="append", default=[], metavar="EDGE",
+                       help='score the episode with this kept edge cut as well: s2r:LABEL, a2r:LABEL, s2s:SRC->TGT '
+                            'or a2s:SRC->TGT, by label or index (--cut s2r:"rootx velocity"); repeatable')
+    model.add_argument("--add", action="append", default=[], metavar="EDGE",
+                       help="the same with an edge the model dropped put back; repeatable")
+    model.add_argument("--set", action="append", default=[], metavar="LABEL=VALUE",
+                       help='hold a state or action input of the model at a value (--set "rootx velocity=0"); '
+                            "repeatable")
+    model.add_argument("--at", type=_non_negative, default=None, metavar="T",
+                       help="apply --set at step T of each episode only (default: every step)")
     _add_env_module_flag(p)
 
     p = sub.add_parser("figure", help="Figure A1: redistributed vs grounded reward along one episode",
@@ -246,9 +261,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
                          progress=not args.no_progress,
                          render_every=args.render_every, render=not args.no_render, scene3d=args.scene3d,
                          max_steps=args.max_steps, contributions=not args.no_contributions,
-                         env_id=args.env, **({} if args.jpeg_quality is None else {"jpeg_quality": args.jpeg_quality}))
+                         env_id=args.env, dynamics=not args.no_dynamics, imagine=args.imagine,
+                         **({} if args.jpeg_quality is None else {"jpeg_quality": args.jpeg_quality}))
     opts.check()
     ckpt = _checkpoint_arg(args.checkpoint)
+    opts.edits = _edits(args, ckpt)
     compare = [_checkpoint_arg(c) for c in args.compare]
     from grd_viz.view.rollout import check_comparable
 
@@ -283,6 +300,31 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"{sink.path}: open it with `rerun {sink.path}`")
     rio.wait_while_serving(opened)
     return 0
+
+
+def _edits(args: argparse.Namespace, ckpt):
+    """--cut / --add / --set / --at as Edits (None without any), each checked against the
+    checkpoint's labels and masks."""
+    from grd_viz.view.beliefs import Edits, parse_edge, parse_setting
+
+    if not (args.cut or args.add or args.set):
+        if args.at is not None:
+            raise GrdVizError("--at T applies --set: give --set LABEL=VALUE too")
+        return None
+    if ckpt.masks is None:
+        raise GrdVizError(f"{ckpt.path}: method {ckpt.method!r} learns no causal graph: --cut, --add and --set need "
+                          f"a GRD checkpoint")
+    o, a = ckpt.obs_labels, ckpt.act_labels
+    greedy = ckpt.masks["greedy"]
+    edits = Edits([parse_edge(t, o, a, "--cut") for t in args.cut], [parse_edge(t, o, a, "--add") for t in args.add],
+                  [parse_setting(t, o, a) for t in args.set], args.at)
+    for flag, edges, kept in (("--cut", edits.cut, False), ("--add", edits.add, True)):
+        for e in edges:
+            if bool(greedy[e.mask][e.index()] > 0.5) == kept:
+                state = "already kept" if kept else "not kept"
+                print(f"grd-viz: {flag} {e.label(o, a)}: the edge is {state} by the model, so this changes nothing",
+                      file=sys.stderr)
+    return edits
 
 
 def cmd_figure(args: argparse.Namespace) -> int:

@@ -1,5 +1,6 @@
-"""Plotly figures of a learned causal graph: the time-unrolled DAG, mask heatmaps, the evolution
-of edge probabilities over training, and the diff of two graphs. No streamlit, no rerun."""
+"""Plotly figures of a learned model: the time-unrolled DAG, mask heatmaps, the evolution of edge
+probabilities over training, the diff of two graphs, Figure A1, and what the model believes (the
+dynamics model's predictions, imagined rollouts, interventions). No streamlit, no rerun."""
 
 from __future__ import annotations
 
@@ -282,6 +283,101 @@ def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = Non
         sub += f" · steps 0-{FIGURE_A1_WINDOW} of {len(t)} (the slider below holds them all)"
     fig.update_layout(title=f"{title}<br><sup>seed {data.seed} · {sub}</sup>", xaxis=xaxis,
                       yaxis_title="reward", template="plotly_white", margin={"t": 130},
+                      legend={"orientation": "h", "x": 0, "y": 1.02, "yanchor": "bottom"})
+    return fig
+
+
+DYN_COLORS = {"actual": "#333333", "predicted": "#4C78A8", "band": "rgba(76,120,168,0.18)", "imagined": "#F58518",
+              "edited": "#E45756"}
+
+
+def dynamics_figure(data, pred, labels: list[str], dims: list[int], imagined: np.ndarray | None = None,
+                    horizon: int = 0, edited=None, title: str = "") -> go.Figure:
+    """Predicted vs actual next state, one row per state dim in ``dims``: phi_dyn's mixture mean
+    of s_{t+1} with a band of +-2 std (:class:`grd_viz.view.beliefs.Prediction`), the actual s_{t+1},
+    and optionally the states imagined ``horizon`` steps ahead from each real s_{kH} and an
+    edited model's prediction. x is the step t+1 of the predicted state."""
+    x = np.arange(1, len(data.next_obs) + 1)
+    fig = make_subplots(rows=len(dims), cols=1, shared_xaxes=True, vertical_spacing=min(0.08, 0.3 / max(len(dims), 1)),
+                        subplot_titles=[labels[j] for j in dims])
+    for row, j in enumerate(dims, start=1):
+        first = row == 1
+        fig.add_trace(go.Scatter(x=x, y=pred.upper[:, j], line={"width": 0}, hoverinfo="skip", showlegend=False,
+                                 legendgroup="band"), row=row, col=1)
+        fig.add_trace(go.Scatter(x=x, y=pred.lower[:, j], line={"width": 0}, fill="tonexty",
+                                 fillcolor=DYN_COLORS["band"], name="predicted mean ± 2 std", legendgroup="band",
+                                 showlegend=first, hoverinfo="skip"), row=row, col=1)
+        fig.add_trace(go.Scatter(x=x, y=pred.mean[:, j], line={"color": DYN_COLORS["predicted"], "width": 1.5},
+                                 name="predicted s_{t+1} (one step, mixture mean)", legendgroup="pred",
+                                 showlegend=first), row=row, col=1)
+        fig.add_trace(go.Scatter(x=x, y=data.next_obs[:, j], line={"color": DYN_COLORS["actual"], "width": 1.2},
+                                 name="actual s_{t+1}", legendgroup="actual", showlegend=first), row=row, col=1)
+        if imagined is not None:
+            fig.add_trace(go.Scatter(x=x, y=imagined[:, j], line={"color": DYN_COLORS["imagined"], "width": 1.2,
+                                                                  "dash": "dot"},
+                                     name=f"imagined, {horizon} steps from each real s_{{kH}}", legendgroup="im",
+                                     showlegend=first), row=row, col=1)
+        if edited is not None:
+            fig.add_trace(go.Scatter(x=x, y=edited.mean[:, j], line={"color": DYN_COLORS["edited"], "width": 1.2},
+                                     name="predicted by the edited model", legendgroup="edited",
+                                     showlegend=first), row=row, col=1)
+    fig.update_xaxes(title_text="step t+1", row=len(dims), col=1)
+    if len(x) > FIGURE_A1_WINDOW + 50:
+        fig.update_xaxes(range=[0, FIGURE_A1_WINDOW])
+    fig.update_layout(height=160 + 190 * len(dims), template="plotly_white", title=title, margin={"t": 110},
+                      legend={"orientation": "h", "x": 0, "y": 1.0, "yanchor": "bottom"})
+    return fig
+
+
+def imagined_figure(data, im, real_reward: np.ndarray, labels: list[str], dims: list[int], title: str = "") -> go.Figure:
+    """An imagined rollout (:class:`grd_viz.view.beliefs.Imagined`) against the real one from the
+    same state: one row per dim in ``dims``, then r~ on both (and the grounded r_t)."""
+    h = len(im.action)
+    t = np.arange(im.start, im.start + h + 1)
+    real = data.obs[im.start:im.start + h + 1]
+    if len(real) < h + 1:  # the episode ended: its last next state closes the real curve
+        real = np.concatenate([real, data.next_obs[-1:]])[:h + 1]
+    fig = make_subplots(rows=len(dims) + 1, cols=1, shared_xaxes=True, vertical_spacing=0.06,
+                        subplot_titles=[labels[j] for j in dims] + ["reward"])
+    for row, j in enumerate(dims, start=1):
+        fig.add_trace(go.Scatter(x=t[:len(real)], y=real[:, j], name="real rollout", line={"color": DYN_COLORS["actual"]},
+                                 legendgroup="real", showlegend=row == 1), row=row, col=1)
+        fig.add_trace(go.Scatter(x=t, y=im.obs[:, j], name="imagined (learned dynamics + policy)",
+                                 line={"color": DYN_COLORS["imagined"]}, legendgroup="im", showlegend=row == 1),
+                      row=row, col=1)
+    r = len(dims) + 1
+    tr = t[:-1]
+    fig.add_trace(go.Scatter(x=tr, y=data.grounded[im.start:im.start + h], name="grounded r_t (real)",
+                             line={"color": "#9a9a9a"}), row=r, col=1)
+    fig.add_trace(go.Scatter(x=tr, y=real_reward[im.start:im.start + h], name="r~ on the real states",
+                             line={"color": DYN_COLORS["edited"]}), row=r, col=1)
+    fig.add_trace(go.Scatter(x=tr, y=im.reward, name="r~ on the imagined states",
+                             line={"color": DYN_COLORS["imagined"], "dash": "dot"}), row=r, col=1)
+    fig.update_xaxes(title_text="step t", row=r, col=1)
+    fig.update_layout(height=200 + 180 * (len(dims) + 1), template="plotly_white", title=title, margin={"t": 110},
+                      legend={"orientation": "h", "x": 0, "y": 1.0, "yanchor": "bottom"})
+    return fig
+
+
+def intervention_figure(data, original: np.ndarray, edited: np.ndarray, what: str, at: int | None = None) -> go.Figure:
+    """r~ over an episode as learned and under an intervention, beside the grounded r_t; their
+    sums in the legend."""
+    t = np.arange(len(original))
+    fig = go.Figure()
+    fig.add_trace(go.Scatter(x=t, y=data.grounded, name=f"grounded r_t (sum {np.sum(data.grounded):.1f})",
+                             line={"color": "#9a9a9a"}))
+    fig.add_trace(go.Scatter(x=t, y=original, name=f"r~_t as learned (sum {np.sum(original):.1f})",
+                             line={"color": DYN_COLORS["predicted"]}))
+    fig.add_trace(go.Scatter(x=t, y=edited, name=f"r~_t with {what} (sum {np.sum(edited):.1f})",
+                             line={"color": DYN_COLORS["edited"]}))
+    if at is not None:
+        fig.add_vline(x=at, line={"color": "#E45756", "dash": "dash", "width": 1})
+    xaxis = {"title": "step t"}
+    if len(t) > FIGURE_A1_WINDOW + 50:
+        xaxis.update(range=[0, FIGURE_A1_WINDOW], rangeslider={"visible": True, "thickness": 0.12})
+    fig.update_layout(template="plotly_white", xaxis=xaxis, yaxis_title="reward", margin={"t": 90},
+                      title=f"r~ with {what}<br><sup>sum r~ {np.sum(edited):.1f} vs {np.sum(original):.1f} as "
+                            f"learned ({np.sum(edited) - np.sum(original):+.1f})</sup>",
                       legend={"orientation": "h", "x": 0, "y": 1.02, "yanchor": "bottom"})
     return fig
 

@@ -15,6 +15,13 @@ Timelines: ``step`` (global over the replay, so episodes never overwrite each ot
 ``action/ep<k>``                        the actions, one labelled series each
 ``contribution/ep<k>``                  gradient x input of r~ per reward parent (state dims, then
                                         actions), one labelled series each
+``dynamics/<dim>/ep<k>``                phi_dyn's one-step prediction of each state dim: the actual s_{t+1},
+                                        the mixture mean, mean -+ 2 std, and the state imagined
+                                        ``--imagine H`` steps ahead from each real s_{kH} (GRD only)
+``dynamics/summary``                    per dim: NLL, RMSE, the share of s_{t+1} inside the band
+``reward/ep<k>/edited``, ``return/ep<k>/edited``  with ``--cut`` / ``--add`` / ``--set``: r~ of
+                                        the edited model, and ``edited`` in each dynamics entity;
+                                        ``reward/ep<k>/imagined``: r~ on the imagined states
 ``summary``                             per-episode return, sum r~, corr, mse (timeline ``episode``)
 ``graph``, ``graph_view``               the learned causal graph (static): its structure (GraphNodes /
                                         GraphEdges) and its drawing (Points2D, Arrows2D by P(edge)), the
@@ -41,6 +48,7 @@ import rerun.blueprint as rrb  # noqa: E402
 from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
 from grd_viz.store.checkpoint import Checkpoint, load_checkpoint
+from grd_viz.view.beliefs import Edits, LearnedModel, dynamics_summary
 from grd_viz.view.rerun_io import log_graph
 from grd_viz.view.rollout import (
     EpisodeSummary,
@@ -71,6 +79,10 @@ class ReplayOptions:
     contributions: bool = True
     jpeg_quality: int = 22  # MuJoCo frames (a checkered floor) stay clear at a small size
     env_id: str | None = None  # replay on another env id (checked against the checkpoint's spaces)
+    dynamics: bool = True     # log phi_dyn's predictions (GRD checkpoints)
+    imagine: int = 25         # H of the imagined rollouts (0: none)
+    edits: Edits | None = None  # interventions on the learned model (--cut, --add, --set, --at)
+    active_tab: int | None = None  # the blueprint's tab shown first (None: Rerun's default, the first)
 
     def check(self) -> None:
         for name, top in (("episodes", 10_000), ("width", 4096), ("height", 4096), ("render_every", 10**9)):
@@ -78,6 +90,8 @@ class ReplayOptions:
                 raise GrdVizError(f"--{name.replace('_', '-')} must be in 1..{top} (got {getattr(self, name)})")
         if self.max_steps < 0:
             raise GrdVizError(f"--max-steps must be >= 0 (got {self.max_steps})")
+        if not 0 <= self.imagine <= 10_000:
+            raise GrdVizError(f"--imagine must be in 0..10000 (got {self.imagine})")
         if not 1 <= self.jpeg_quality <= 100:
             raise GrdVizError(f"--jpeg-quality must be in 1..100 (got {self.jpeg_quality})")
 
@@ -96,24 +110,33 @@ def _slug(text: str) -> str:
 
 
 def blueprint(ckpt: Checkpoint, opts: ReplayOptions) -> rrb.Blueprint:
-    """Camera (or the 3D scene), both rewards on one plot, the reward parents, and the graph."""
+    """Tab 1: the camera (or the 3D scene), both rewards on one plot, the reward parents, and the
+    graph. Tab 2 (GRD): the dynamics model's fit and one plot per state dim."""
     view = (rrb.Spatial3DView(name="Scene", origin="/scene") if opts.scene3d or not opts.render
             else rrb.Spatial2DView(name="Camera", origin="/camera"))
     s_par, _ = reward_parents(ckpt)
     quantities = by_quantity(ckpt.obs_labels, s_par)  # one plot each: angles and velocities on one axis read flat
     right = [rrb.TimeSeriesView(name="Reward: grounded r_t vs redistributed r~_t", origin="/reward"),
              *[rrb.TimeSeriesView(name=f"Reward parents: {q}", origin=f"/parents/{_slug(q)}") for q in quantities]]
-    tabs = rrb.Tabs(
+    tabs = [
         rrb.TimeSeriesView(name="Running sums and the delayed return", origin="/return"),
         rrb.TimeSeriesView(name="Contribution to r~ (gradient x input)", origin="/contribution"),
         rrb.TimeSeriesView(name="Actions", origin="/action"),
         rrb.TimeSeriesView(name="Episode summaries", origin="/summary"),
-    )
+    ]
+    tabs = rrb.Tabs(*tabs)
     left = [view]
     if ckpt.masks is not None:
         left.append(rrb.Spatial2DView(name="Learned causal graph (the reward and its ancestors)",
                                       origin="/graph_view"))
-    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right, tabs)), collapse_panels=True)
+    main = rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right, tabs), name="Rewards and frames")
+    if ckpt.masks is None or not opts.dynamics:
+        return rrb.Blueprint(main, collapse_panels=True)
+    cells = [rrb.TimeSeriesView(name=label, origin=f"/dynamics/{_slug(label)}") for label in ckpt.obs_labels]
+    dyn = rrb.Vertical(rrb.TextDocumentView(name="Dynamics model: fit per state dim", origin="/dynamics/summary"),
+                       rrb.Grid(*cells, grid_columns=3 if len(cells) <= 12 else 4), row_shares=[1, 4],
+                       name="Dynamics model: predicted vs actual s_{t+1}")
+    return rrb.Blueprint(rrb.Tabs(main, dyn, active_tab=opts.active_tab), collapse_panels=True)
 
 
 class _Columns:
@@ -218,6 +241,119 @@ class _Scene:
         self.times = []
 
 
+class _Beliefs:
+    """What the learned model believes, per step of the replay: phi_dyn's prediction of s_{t+1}
+    (and an imagined rollout of H steps from each real s_{kH}) per state dim, and, with edits,
+    the edited model's r~ and prediction. One entity per state dim, a scalar batch per row."""
+
+    SERIES = (("actual s_{t+1}", (51, 51, 51)), ("predicted (mixture mean)", (76, 120, 168)),
+              ("mean - 2 std", (160, 185, 215)), ("mean + 2 std", (160, 185, 215)))
+
+    def __init__(self, agent, ckpt: Checkpoint, opts: ReplayOptions):
+        self.model = LearnedModel(agent, ckpt.method)
+        self.edited = self.model.edited(opts.edits) if opts.edits else None
+        self.dynamics, self.horizon = opts.dynamics, opts.imagine if opts.dynamics else 0
+        self.labels, self.act_labels = ckpt.obs_labels, ckpt.act_labels
+        self.slugs = [_slug(label) for label in ckpt.obs_labels]
+        self.what = opts.edits.describe(ckpt.obs_labels, ckpt.act_labels) if opts.edits else ""
+        self.start_episode()
+
+    def start_episode(self) -> None:
+        self.imagined_state = None
+        self.rows: list[tuple] = []
+
+    def log_static(self, rec, k: int) -> None:
+        if self.edited is not None:
+            color = (245, 133, 24)
+            rec.log(f"reward/ep{k}/edited", rr.SeriesLines(names=f"r~ edited: {self.what} (ep {k})", colors=color),
+                    static=True)
+            rec.log(f"return/ep{k}/edited", rr.SeriesLines(names=f"sum r~ edited (ep {k})", colors=color), static=True)
+        if self.horizon:
+            rec.log(f"reward/ep{k}/imagined", rr.SeriesLines(names=f"r~ on imagined states, H={self.horizon} (ep {k})",
+                                                             colors=(178, 121, 162)), static=True)
+        if not self.dynamics:
+            return
+        names, colors = [n for n, _ in self.SERIES], [c for _, c in self.SERIES]
+        if self.horizon:
+            names.append(f"imagined ({self.horizon} steps from each real s_{{kH}})")
+            colors.append((245, 133, 24))
+        if self.edited is not None:
+            names.append("predicted by the edited model")
+            colors.append((228, 87, 86))
+        for slug in self.slugs:
+            rec.log(f"dynamics/{slug}/ep{k}", rr.SeriesLines(names=names, colors=colors), static=True)
+
+    def chunk(self, k: int, ts: list[int], obs, act, nxt) -> list[dict]:
+        """Per row of the chunk, the values to log (entity -> scalar or vector)."""
+        out = [{} for _ in ts]
+        pred = self.model.predict(obs, act, t0=ts[0]) if self.dynamics else None
+        imagined, imagined_r = self._imagine(ts, obs) if self.horizon else (None, None)
+        if self.edited is not None:
+            edited_r = self.edited.reward(obs, act, t0=ts[0])
+            edited_p = self.edited.predict(obs, act, t0=ts[0]) if self.dynamics else None
+        for row in range(len(ts)):
+            v = out[row]
+            if self.edited is not None:
+                v[f"reward/ep{k}/edited"] = float(edited_r[row])
+            if imagined_r is not None:
+                v[f"reward/ep{k}/imagined"] = float(imagined_r[row])
+            if pred is None:
+                continue
+            cols = [nxt[row], pred.mean[row], pred.lower[row], pred.upper[row]]
+            if imagined is not None:
+                cols.append(imagined[row])
+            if self.edited is not None:
+                cols.append(edited_p.mean[row])
+            table = np.stack(cols, axis=1)  # (d_s, series)
+            for j, slug in enumerate(self.slugs):
+                v[f"dynamics/{slug}/ep{k}"] = table[j]
+        self.rows.append((obs, act, nxt, None if self.edited is None else edited_r))
+        return out
+
+    def _imagine(self, ts, obs):
+        """The imagined s_{t+1} and r~ for each step of the chunk, carried across chunks: every H
+        steps the imagined state restarts from the real one."""
+        nxt = np.zeros(obs.shape, np.float64)
+        rew = np.zeros(len(ts), np.float64)
+        m = self.model
+        for row, t in enumerate(ts):
+            if t % self.horizon == 0 or self.imagined_state is None:
+                self.imagined_state = obs[row].astype(np.float32)
+            s = self.imagined_state
+            a = m.agent.act(s, deterministic=True)
+            rew[row] = m.reward(s[None], a[None], t0=t)[0]
+            self.imagined_state = m.predict(s[None], a[None], t0=t).mean[0].astype(np.float32)
+            nxt[row] = self.imagined_state
+        return nxt, rew
+
+    def end_episode(self, rec, k: int, original_sum: float) -> list[str]:
+        """The episode's dynamics summary (logged, and as lines for the terminal)."""
+        lines = []
+        if not self.rows:
+            return lines
+        obs, act, nxt = (np.concatenate([r[i] for r in self.rows]) for i in range(3))
+        if self.dynamics:
+            rows = dynamics_summary(self.model, obs, act, nxt, self.labels)
+            text = [f"# Dynamics model, episode {k}\n", "Per state dim over the episode: the mean NLL of the actual "
+                    "s_{t+1} under phi_dyn's mixture, the RMSE of its mean, and the share of actual values inside "
+                    "mean ± 2 std (the actual values' std for scale).\n",
+                    "| state dim | NLL | RMSE | actual std | inside ± 2 std |", "| --- | --- | --- | --- | --- |"]
+            text += [f"| {r['dim']} | {r['nll']:.3f} | {r['rmse']:.4g} | {r['actual_std']:.4g} | "
+                     f"{100 * r['inside_band']:.1f}% |" for r in rows]
+            rec.log("dynamics/summary", rr.TextDocument("\n".join(text), media_type="text/markdown"))
+            worst = max(rows, key=lambda r: r["nll"])
+            inside = float(np.mean([r["inside_band"] for r in rows]))
+            lines.append(f"  dynamics: {100 * inside:.1f}% of s_{{t+1}} inside mean ± 2 std, mean NLL "
+                         f"{np.mean([r['nll'] for r in rows]):.3f} (worst: {worst['dim']}, NLL {worst['nll']:.3f})")
+        if self.edited is not None:
+            edited = float(np.concatenate([r[3] for r in self.rows]).sum())
+            lines.append(f"  edited ({self.what}): sum r~ {edited:.3f} vs {original_sum:.3f} as learned "
+                         f"({edited - original_sum:+.3f})")
+            rec.log("summary/redistributed_edited", rr.Scalars(edited))
+        self.start_episode()
+        return lines
+
+
 def open_replay_env(ckpt: Checkpoint, opts: ReplayOptions):
     """The env a replay runs on (checked and, unless --no-render / --scene3d, rendering)."""
     return open_env(ckpt, opts.env_id, render=opts.render and not opts.scene3d, width=opts.width,
@@ -236,6 +372,10 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
     agent = ckpt.agent()
     others = [(f"{o.method}_s{o.config.seed}", o.agent()) for o in compare]
     others = [(n, a) for n, a in others if a.has_reward_model]
+    if opts.edits and ckpt.masks is None:
+        raise GrdVizError(f"{ckpt.path}: method {ckpt.method!r} learns no causal graph to edit: --cut, --add and "
+                          f"--set need a GRD checkpoint")
+    beliefs = _Beliefs(agent, ckpt, opts) if ckpt.masks is not None and (opts.dynamics or opts.edits) else None
     render = opts.render and not opts.scene3d
     env = env or open_replay_env(ckpt, opts)
     obs_labels, act_labels = ckpt.obs_labels, ckpt.act_labels
@@ -257,9 +397,11 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
         for k in range(opts.episodes):
             seed = opts.seed + k
             _log_episode_static(rec, k, obs_labels, act_labels, s_par, a_par, others, ckpt.masks is not None)
+            if beliefs is not None:
+                beliefs.log_static(rec, k)
             buf: list = []
             grounded_all, pred_all = [], []
-            sums = {"grounded": 0.0, "redistributed": 0.0, **{n: 0.0 for n, _ in others}}
+            sums = {"grounded": 0.0, "redistributed": 0.0, "edited": 0.0, **{n: 0.0 for n, _ in others}}
             for st in steps(agent, env, seed, opts.render_every if render else 0, opts.max_steps):
                 if st.frame is not None:
                     rec.set_time("step", sequence=g)
@@ -273,7 +415,7 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
                 bar.update(1)
                 if len(buf) >= CHUNK or st.done:
                     gr, pr = _log_chunk(cols, k, buf, agent, others, s_par, a_par, sums, opts.contributions,
-                                        groups)
+                                        groups, beliefs)
                     grounded_all.extend(gr)
                     if pr is not None:
                         pred_all.extend(pr)
@@ -284,11 +426,14 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
             rec.set_time("step", sequence=g - 1)
             rec.set_time("episode_step", sequence=summary.length - 1)
             rec.log(f"return/ep{k}/delayed", rr.Scalars(summary.grounded_return))
+            more = beliefs.end_episode(rec, k, summary.redistributed_return) if beliefs is not None else []
             _log_summary(rec, k, summary)
             summaries.append(summary)
             bar.total = bar.n + (opts.episodes - k - 1) * per_episode if per_episode else None  # an early end
             bar.clear()
             echo(summary.line())
+            for line in more:
+                echo(line)
     finally:
         bar.close()
         threads.__exit__(None, None, None)
@@ -326,7 +471,7 @@ def _log_episode_static(rec, k, obs_labels, act_labels, s_par, a_par, others, ha
                                                       + [act_labels[j] for j in a_par]), static=True)
 
 
-def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contributions, groups):
+def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contributions, groups, beliefs=None):
     obs = np.array([s.obs for _, s in buf], np.float32)
     act = np.array([s.action for _, s in buf], np.float32)
     nxt = np.array([s.next_obs for _, s in buf], np.float32)
@@ -337,8 +482,14 @@ def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contri
     contrib = None
     if attr is not None and len(s_par) + len(a_par):
         contrib = np.concatenate([attr[0][:, s_par], attr[1][:, a_par]], axis=1)
+    believed = beliefs.chunk(k, [s.t for _, s in buf], obs, act, nxt) if beliefs is not None else None
     for row, (g, st) in enumerate(buf):
         v: dict = {f"reward/ep{k}/grounded": st.grounded}
+        if believed is not None:
+            v.update(believed[row])
+            if f"reward/ep{k}/edited" in v:
+                sums["edited"] += v[f"reward/ep{k}/edited"]
+                v[f"return/ep{k}/edited"] = sums["edited"]
         sums["grounded"] += st.grounded
         v[f"return/ep{k}/grounded"] = sums["grounded"]
         if pred is not None:
