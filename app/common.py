@@ -135,3 +135,46 @@ def preferred(paths: list[str]) -> str:
             if p.endswith(rel):
                 return p
     return paths[0]
+
+
+@st.cache_data(show_spinner="Rolling the policy out...", max_entries=32)
+def _episode(path: str, modified: float, seed: int, max_steps: int):
+    from grd_viz.view.rollout import episode
+
+    return episode(checkpoint(path), seed, max_steps)
+
+
+def episode(ckpt, seed: int, max_steps: int):
+    """One deterministic episode of the checkpoint's policy (cached per file, seed and length)."""
+    return _episode(str(ckpt.path), mtime(ckpt.path), seed, max_steps)
+
+
+def episode_inputs(ckpt, key: str) -> tuple[int, int]:
+    """The seed and episode length boxes of a page that rolls the policy out."""
+    c1, c2 = st.columns(2)
+    seed = int(c1.number_input("Seed", min_value=0, value=0, step=1, key=f"{key}_seed"))
+    limit = ckpt.env.max_episode_steps or 1000
+    length = int(c2.number_input("Episode length (steps)", min_value=1, max_value=int(limit),
+                                 value=int(min(limit, 1000)), step=50, key=f"{key}_len"))
+    return seed, length
+
+
+@st.cache_resource(show_spinner=False, max_entries=16)
+def _model(path: str, modified: float):
+    from grd_viz.view.beliefs import LearnedModel
+
+    return LearnedModel.of(checkpoint(path))
+
+
+def learned_model(ckpt):
+    """The checkpoint's reward and dynamics models under its greedy masks (cached); None, with a
+    message, for a method that learns no graph, or an env this machine cannot make."""
+    if ckpt.masks is None:
+        st.info(f"Method '{ckpt.method}' learns no causal graph nor dynamics model: this page needs a GRD checkpoint.")
+        return None
+    problem = env_problem(ckpt)
+    if problem:
+        st.warning(f"Rollouts are disabled for this checkpoint: {problem}. Its graph and masks still show on "
+                   "the Graph and Masks pages.")
+        return None
+    return _model(str(ckpt.path), mtime(ckpt.path))

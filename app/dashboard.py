@@ -2,7 +2,7 @@
 
 Started by ``grd-viz dashboard [FOLDER]`` (default: the shipped models); the sidebar can switch to
 a folder under FOLDER (any folder with ``--any-folder``). Pages: Runs, Graph, Masks, Rewards,
-Compare, Training.
+Dynamics, What if, Compare, Training.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ PAGES = [
     st.Page("views/graph.py", title="Graph", icon=":material/hub:"),
     st.Page("views/masks.py", title="Masks", icon=":material/grid_on:"),
     st.Page("views/rewards.py", title="Rewards", icon=":material/show_chart:"),
+    st.Page("views/dynamics.py", title="Dynamics", icon=":material/trending_flat:"),
+    st.Page("views/whatif.py", title="What if", icon=":material/call_split:"),
     st.Page("views/compare.py", title="Compare", icon=":material/compare_arrows:"),
     st.Page("views/training.py", title="Training", icon=":material/timeline:"),
 ]

@@ -3,6 +3,7 @@ shipped model, as a new user sees them (headless Debian chromium through Playwri
 the figures; Rerun's web viewer for the replay).
 
     python docs/screenshots.py [--checkpoint models/HalfCheetah-grd-s0/checkpoint.pt] [--out docs/images]
+                               [--only figures pages replay] [--pages dynamics whatif]
 
 Each PNG is reduced to a palette when it is over 300 KB. It prints every file with its size.
 """
@@ -21,7 +22,9 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 ROOT = Path(__file__).resolve().parent.parent
-PAGES = ["runs", "graph", "masks", "rewards", "compare", "training"]
+PAGES = ["runs", "graph", "masks", "rewards", "dynamics", "whatif", "compare", "training"]
+TALL = {"dynamics": 3500, "whatif": 2300}
+WHATIF_EDGE = "s2r: rootx velocity"  # the edit the What if picture shows: the forward velocity's edge cut
 LIMIT = 300_000
 
 
@@ -59,7 +62,27 @@ def figures(ckpt_path: Path, out: Path) -> list[Path]:
     return made
 
 
-def pages(folder: Path, out: Path) -> list[Path]:
+def settle(page) -> None:
+    """Wait until Streamlit has finished running the page: nothing running, no placeholder left,
+    and the page's elements unchanged for three seconds."""
+    page.wait_for_timeout(3000)
+    probe = """() => [document.querySelectorAll('*').length, document.body.innerText.length,
+                      document.querySelectorAll('[data-testid="stSkeleton"], .stSpinner, [data-stale="true"]').length,
+                      document.querySelectorAll('[data-testid="stDataFrame"]').length
+                      - document.querySelectorAll('[data-testid="data-grid-canvas"]').length].join(',')"""
+    last, quiet = None, 0
+    for _ in range(180):
+        now = page.evaluate(probe)
+        busy = page.locator('[data-testid="stStatusWidget"]').count() or now.split(",")[2:] != ["0", "0"]
+        quiet = 0 if busy or now != last else quiet + 1
+        if quiet >= 3:
+            break
+        last = now
+        page.wait_for_timeout(1000)
+    page.wait_for_timeout(1000)
+
+
+def pages(folder: Path, out: Path, names: list[str] = PAGES) -> list[Path]:
     from playwright.sync_api import sync_playwright
 
     with socket.socket() as s:
@@ -78,14 +101,17 @@ def pages(folder: Path, out: Path) -> list[Path]:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox", "--disable-gpu"])
             page = browser.new_page(viewport={"width": 1500, "height": 1700})
-            for name in PAGES:
+            for name in names:  # Streamlit scrolls inside the page: a tall window shows a long one whole
+                page.set_viewport_size({"width": 1500, "height": TALL.get(name, 1700)})
                 page.goto(f"http://127.0.0.1:{port}/{'' if name == 'runs' else name}")
-                page.wait_for_timeout(4000)
-                for _ in range(60):  # until Streamlit has finished running the page
-                    if not page.locator('[data-testid="stStatusWidget"]').count():
-                        break
-                    page.wait_for_timeout(500)
-                page.wait_for_timeout(1500)
+                settle(page)
+                if name == "whatif":  # an edit chosen, as a visitor would: type into the cut box
+                    box = page.locator('[data-testid="stMultiSelect"]').first
+                    box.click()
+                    page.keyboard.type(WHATIF_EDGE)
+                    page.keyboard.press("Enter")
+                    page.keyboard.press("Escape")
+                    settle(page)
                 path = out / f"dashboard-{name}.png"
                 page.screenshot(path=str(path), full_page=True)
                 made.append(path)
@@ -96,15 +122,22 @@ def pages(folder: Path, out: Path) -> list[Path]:
     return made
 
 
-def replay_view(out: Path, ckpt: Path) -> list[Path]:
+def replay_views(out: Path, ckpt: Path) -> list[Path]:
+    """``grd-viz replay`` of 150 steps in Rerun's web viewer: its first tab, and its dynamics tab."""
+    return [replay_view(out / "replay-rerun.png", ckpt, []),
+            replay_view(out / "replay-dynamics.png", ckpt, ["--open-tab", "dynamics"])]
+
+
+def replay_view(path: Path, ckpt: Path, extra: list[str]) -> Path:
     """``grd-viz replay`` of 150 steps, opened in Rerun's web viewer (software WebGL)."""
+    out = path.parent
     from playwright.sync_api import sync_playwright
 
     from grd_viz.view.rerun_io import _rerun_binary
 
     rrd = out / "replay.rrd.tmp"
     subprocess.run([sys.executable, "-m", "grd_viz.cli", "replay", str(ckpt), "--max-steps", "150", "--save",
-                    str(rrd.with_suffix(".rrd")), "--no-progress"], check=True, capture_output=True)
+                    str(rrd.with_suffix(".rrd")), "--no-progress", *extra], check=True, capture_output=True)
     rrd = rrd.with_suffix(".rrd")
     ports = []
     for _ in range(2):
@@ -114,7 +147,6 @@ def replay_view(out: Path, ckpt: Path) -> list[Path]:
     viewer = subprocess.Popen([_rerun_binary(), str(rrd), "--web-viewer", "--web-viewer-port", str(ports[0]), "--port",
                                str(ports[1]), "--bind", "127.0.0.1"], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
-    path = out / "replay-rerun.png"
     try:
         time.sleep(5)
         with sync_playwright() as p:
@@ -129,7 +161,7 @@ def replay_view(out: Path, ckpt: Path) -> list[Path]:
     finally:
         viewer.terminate()
         rrd.unlink(missing_ok=True)
-    return [path]
+    return path
 
 
 def main() -> None:
@@ -137,10 +169,16 @@ def main() -> None:
     ap.add_argument("--checkpoint", default=str(ROOT / "models" / "HalfCheetah-grd-s0" / "checkpoint.pt"))
     ap.add_argument("--folder", default=str(ROOT / "models"))
     ap.add_argument("--out", default=str(ROOT / "docs" / "images"))
+    ap.add_argument("--only", nargs="+", choices=["figures", "pages", "replay"], help="make only these pictures")
+    ap.add_argument("--pages", nargs="+", choices=PAGES, default=PAGES, help="the dashboard pages to take")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    for path in figures(Path(a.checkpoint), out) + pages(Path(a.folder), out) + replay_view(out, Path(a.checkpoint)):
+    only = set(a.only or ["figures", "pages", "replay"])
+    made = (figures(Path(a.checkpoint), out) if "figures" in only else []) + \
+        (pages(Path(a.folder), out, a.pages) if "pages" in only else []) + \
+        (replay_views(out, Path(a.checkpoint)) if "replay" in only else [])
+    for path in made:
         shrink(path)
         print(f"{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}: {path.stat().st_size / 1000:.0f} KB")
 

@@ -148,6 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", default=None, help="replay on this env id instead of the checkpoint's (spaces checked)")
     model = p.add_argument_group("what the learned model believes (GRD checkpoints)")
     model.add_argument("--no-dynamics", action="store_true", help="skip the dynamics model's predictions of s_{t+1}")
+    model.add_argument("--open-tab", choices=["rewards", "dynamics"], default="rewards",
+                       help="the viewer's tab to show first (default rewards: the frame and Figure A1)")
     model.add_argument("--imagine", type=_non_negative, default=25, metavar="H",
                        help="imagine H steps ahead under the learned dynamics and the policy from every H-th real "
                             "state (default 25; 0: none)")
@@ -262,6 +264,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
                          render_every=args.render_every, render=not args.no_render, scene3d=args.scene3d,
                          max_steps=args.max_steps, contributions=not args.no_contributions,
                          env_id=args.env, dynamics=not args.no_dynamics, imagine=args.imagine,
+                         active_tab=1 if args.open_tab == "dynamics" else None,
                          **({} if args.jpeg_quality is None else {"jpeg_quality": args.jpeg_quality}))
     opts.check()
     ckpt = _checkpoint_arg(args.checkpoint)

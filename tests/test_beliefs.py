@@ -206,8 +206,9 @@ def test_replay_logs_predictions_imagination_and_the_edited_reward(tmp_path, cap
     np.testing.assert_allclose(r_edit, edited.reward(data.obs, data.action), rtol=1e-4, atol=1e-4)
     assert not np.allclose(r_edit, data.redistributed)  # rootx velocity is a kept parent
     im = imagine(model, data.obs[25], horizon, start=25)
-    r_im = [x for _, x in scalar_series(logged["/reward/ep0/imagined"])]
-    np.testing.assert_allclose(r_im[25:50], im.reward, rtol=1e-4, atol=1e-4)
+    r_both = np.array([x for _, x in vector_series(logged["/imagination/reward/ep0"])])
+    np.testing.assert_allclose(r_both[:, 0], data.redistributed, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(r_both[25:50, 1], im.reward, rtol=1e-4, atol=1e-4)
     text = logged["/dynamics/summary"][-1]["TextDocument:text"]
     assert "| rootx velocity |" in str(text)
 

@@ -12,7 +12,7 @@ from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.redistribution import has_reward_model
 from grd_viz.view.figures import FIGURE_A1_WINDOW, figure_a1
-from grd_viz.view.rollout import comparable, episode, frame_at, pearson, reward_parents, rewards_of
+from grd_viz.view.rollout import comparable, frame_at, pearson, reward_parents, rewards_of
 
 st.title("Rewards: redistributed vs grounded (Figure A1)")
 ckpt = common.require_checkpoint()
@@ -25,18 +25,8 @@ if problem:
     st.stop()
 
 
-@st.cache_data(show_spinner="Rolling the policy out...", max_entries=32)
-def rollout(path: str, modified: float, seed: int, max_steps: int) -> dict:
-    data = episode(common.checkpoint(path), seed, max_steps)
-    return {"data": data}
-
-
-c1, c2 = st.columns(2)
-seed = int(c1.number_input("Seed", min_value=0, value=0, step=1, key="rw_seed"))
-limit = ckpt.env.max_episode_steps or 1000
-length = int(c2.number_input("Episode length (steps)", min_value=1, max_value=int(limit), value=int(min(limit, 1000)),
-                             step=50, key="rw_len"))
-data = rollout(str(ckpt.path), common.mtime(ckpt.path), seed, length)["data"]
+seed, length = common.episode_inputs(ckpt, "rw")
+data = common.episode(ckpt, seed, length)
 
 
 def scorers() -> dict[str, tuple[str, str]]:

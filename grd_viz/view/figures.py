@@ -324,8 +324,10 @@ def dynamics_figure(data, pred, labels: list[str], dims: list[int], imagined: np
     fig.update_xaxes(title_text="step t+1", row=len(dims), col=1)
     if len(x) > FIGURE_A1_WINDOW + 50:
         fig.update_xaxes(range=[0, FIGURE_A1_WINDOW])
-    fig.update_layout(height=160 + 190 * len(dims), template="plotly_white", title=title, margin={"t": 110},
-                      legend={"orientation": "h", "x": 0, "y": 1.0, "yanchor": "bottom"})
+        title += f"<br><sup>steps 0-{FIGURE_A1_WINDOW} of {len(x)}: zoom out or pan to see the rest</sup>"
+    height = 170 + 190 * len(dims)
+    fig.update_layout(height=height, template="plotly_white", title=title, margin={"t": 130},
+                      legend={"orientation": "h", "x": 0, "y": 1 + 34 / height, "yanchor": "bottom"})
     return fig
 
 
@@ -354,8 +356,9 @@ def imagined_figure(data, im, real_reward: np.ndarray, labels: list[str], dims: 
     fig.add_trace(go.Scatter(x=tr, y=im.reward, name="r~ on the imagined states",
                              line={"color": DYN_COLORS["imagined"], "dash": "dot"}), row=r, col=1)
     fig.update_xaxes(title_text="step t", row=r, col=1)
-    fig.update_layout(height=200 + 180 * (len(dims) + 1), template="plotly_white", title=title, margin={"t": 110},
-                      legend={"orientation": "h", "x": 0, "y": 1.0, "yanchor": "bottom"})
+    height = 200 + 180 * (len(dims) + 1)
+    fig.update_layout(height=height, template="plotly_white", title=title, margin={"t": 130},
+                      legend={"orientation": "h", "x": 0, "y": 1 + 34 / height, "yanchor": "bottom"})
     return fig
 
 
@@ -375,7 +378,7 @@ def intervention_figure(data, original: np.ndarray, edited: np.ndarray, what: st
     xaxis = {"title": "step t"}
     if len(t) > FIGURE_A1_WINDOW + 50:
         xaxis.update(range=[0, FIGURE_A1_WINDOW], rangeslider={"visible": True, "thickness": 0.12})
-    fig.update_layout(template="plotly_white", xaxis=xaxis, yaxis_title="reward", margin={"t": 90},
+    fig.update_layout(template="plotly_white", xaxis=xaxis, yaxis_title="reward", margin={"t": 120},
                       title=f"r~ with {what}<br><sup>sum r~ {np.sum(edited):.1f} vs {np.sum(original):.1f} as "
                             f"learned ({np.sum(edited) - np.sum(original):+.1f})</sup>",
                       legend={"orientation": "h", "x": 0, "y": 1.02, "yanchor": "bottom"})

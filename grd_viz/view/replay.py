@@ -20,8 +20,8 @@ Timelines: ``step`` (global over the replay, so episodes never overwrite each ot
                                         ``--imagine H`` steps ahead from each real s_{kH} (GRD only)
 ``dynamics/summary``                    per dim: NLL, RMSE, the share of s_{t+1} inside the band
 ``reward/ep<k>/edited``, ``return/ep<k>/edited``  with ``--cut`` / ``--add`` / ``--set``: r~ of
-                                        the edited model, and ``edited`` in each dynamics entity;
-                                        ``reward/ep<k>/imagined``: r~ on the imagined states
+                                        the edited model, and ``edited`` in each dynamics entity
+``imagination/reward/ep<k>``            r~ on the real states and on the imagined ones
 ``summary``                             per-episode return, sum r~, corr, mse (timeline ``episode``)
 ``graph``, ``graph_view``               the learned causal graph (static): its structure (GraphNodes /
                                         GraphEdges) and its drawing (Points2D, Arrows2D by P(edge)), the
@@ -132,10 +132,16 @@ def blueprint(ckpt: Checkpoint, opts: ReplayOptions) -> rrb.Blueprint:
     main = rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right, tabs), name="Rewards and frames")
     if ckpt.masks is None or not opts.dynamics:
         return rrb.Blueprint(main, collapse_panels=True)
-    cells = [rrb.TimeSeriesView(name=label, origin=f"/dynamics/{_slug(label)}") for label in ckpt.obs_labels]
-    dyn = rrb.Vertical(rrb.TextDocumentView(name="Dynamics model: fit per state dim", origin="/dynamics/summary"),
-                       rrb.Grid(*cells, grid_columns=3 if len(cells) <= 12 else 4), row_shares=[1, 4],
-                       name="Dynamics model: predicted vs actual s_{t+1}")
+    hidden = rrb.PlotLegend(visible=False)  # one legend, in the first plot: in every small plot they hide the lines
+    cells = [rrb.TimeSeriesView(name=label, origin=f"/dynamics/{_slug(label)}",
+                                plot_legend=rrb.PlotLegend(corner="LeftTop") if j == 0 else hidden)
+             for j, label in enumerate(ckpt.obs_labels)]
+    if opts.imagine:
+        cells.append(rrb.TimeSeriesView(name="r~ on the real and the imagined states", origin="/imagination/reward",
+                                        plot_legend=rrb.PlotLegend(corner="LeftTop")))
+    dyn = rrb.Horizontal(rrb.TextDocumentView(name="Dynamics model: fit per state dim", origin="/dynamics/summary"),
+                         rrb.Grid(*cells, grid_columns=3 if len(cells) <= 12 else 4), column_shares=[1.2, 3],
+                         name="Dynamics model: predicted vs actual s_{t+1}")
     return rrb.Blueprint(rrb.Tabs(main, dyn, active_tab=opts.active_tab), collapse_panels=True)
 
 
@@ -269,8 +275,9 @@ class _Beliefs:
                     static=True)
             rec.log(f"return/ep{k}/edited", rr.SeriesLines(names=f"sum r~ edited (ep {k})", colors=color), static=True)
         if self.horizon:
-            rec.log(f"reward/ep{k}/imagined", rr.SeriesLines(names=f"r~ on imagined states, H={self.horizon} (ep {k})",
-                                                             colors=(178, 121, 162)), static=True)
+            rec.log(f"imagination/reward/ep{k}", rr.SeriesLines(
+                names=["r~ on the real states", f"r~ on the imagined states (H={self.horizon})"],
+                colors=[(228, 87, 86), (245, 133, 24)]), static=True)
         if not self.dynamics:
             return
         names, colors = [n for n, _ in self.SERIES], [c for _, c in self.SERIES]
@@ -288,6 +295,7 @@ class _Beliefs:
         out = [{} for _ in ts]
         pred = self.model.predict(obs, act, t0=ts[0]) if self.dynamics else None
         imagined, imagined_r = self._imagine(ts, obs) if self.horizon else (None, None)
+        real_r = self.model.reward(obs, act) if self.horizon else None
         if self.edited is not None:
             edited_r = self.edited.reward(obs, act, t0=ts[0])
             edited_p = self.edited.predict(obs, act, t0=ts[0]) if self.dynamics else None
@@ -296,7 +304,7 @@ class _Beliefs:
             if self.edited is not None:
                 v[f"reward/ep{k}/edited"] = float(edited_r[row])
             if imagined_r is not None:
-                v[f"reward/ep{k}/imagined"] = float(imagined_r[row])
+                v[f"imagination/reward/ep{k}"] = np.array([real_r[row], imagined_r[row]])
             if pred is None:
                 continue
             cols = [nxt[row], pred.mean[row], pred.lower[row], pred.upper[row]]
@@ -336,10 +344,14 @@ class _Beliefs:
             rows = dynamics_summary(self.model, obs, act, nxt, self.labels)
             text = [f"# Dynamics model, episode {k}\n", "Per state dim over the episode: the mean NLL of the actual "
                     "s_{t+1} under phi_dyn's mixture, the RMSE of its mean, and the share of actual values inside "
-                    "mean ± 2 std (the actual values' std for scale).\n",
-                    "| state dim | NLL | RMSE | actual std | inside ± 2 std |", "| --- | --- | --- | --- | --- |"]
-            text += [f"| {r['dim']} | {r['nll']:.3f} | {r['rmse']:.4g} | {r['actual_std']:.4g} | "
-                     f"{100 * r['inside_band']:.1f}% |" for r in rows]
+                    "the band mean ± 2 std (in band), and the actual values' std for scale.\n",
+                    "In the plots: black the actual s_{t+1}, blue phi_dyn's mean, light blue mean ± 2 std"
+                    + (f", orange the state imagined {self.horizon} steps ahead from each real s_{{kH}}"
+                       if self.horizon else "")
+                    + (", red the edited model's prediction" if self.edited is not None else "") + ".\n",
+                    "| state dim | NLL | RMSE | std | in band |", "| --- | --- | --- | --- | --- |"]
+            text += [f"| {r['dim']} | {r['nll']:.2f} | {r['rmse']:.3g} | {r['actual_std']:.3g} | "
+                     f"{100 * r['inside_band']:.0f}% |" for r in rows]
             rec.log("dynamics/summary", rr.TextDocument("\n".join(text), media_type="text/markdown"))
             worst = max(rows, key=lambda r: r["nll"])
             inside = float(np.mean([r["inside_band"] for r in rows]))
