@@ -155,10 +155,81 @@ def test_rewards_page_draws_other_methods_on_the_same_episode(folder, monkeypatc
     assert table["corr(r~, r)"].notna().all()
 
 
+def _values(y) -> list[float]:
+    """A plotly trace's values: a list, or numpy's base64 form ({"dtype", "bdata"})."""
+    import base64
+
+    import numpy as np
+
+    if isinstance(y, dict):
+        return np.frombuffer(base64.b64decode(y["bdata"]), dtype=y["dtype"]).tolist()
+    return list(y)
+
+
+def test_dynamics_page_predictions_fit_and_an_imagined_rollout(folder, monkeypatch):
+    from grd_viz.view.beliefs import LearnedModel
+    from grd_viz.view.rollout import episode
+
+    at = choose(app(folder, monkeypatch), "syn-grd-s0")
+    at.switch_page("views/dynamics.py").run()
+    assert not at.exception
+    ckpt = load_checkpoint(folder / "syn-grd-s0" / "checkpoint.pt")
+    charts = [json.loads(c.proto.spec) for c in at.get("plotly_chart")]
+    assert len(charts) == 2
+    data = episode(ckpt, 0, 1000)
+    pred = LearnedModel.of(ckpt).predict(data.obs, data.action)
+    dims = at.multiselect(key="dyn_dims").value
+    drawn = [t for t in charts[0]["data"] if t.get("legendgroup") == "pred"]  # one per dim, the first in the legend
+    assert len(drawn) == len(dims) >= 1 and [t.get("showlegend") for t in drawn][0] is not False
+    assert _values(drawn[0]["y"]) == pytest.approx(pred.mean[:, dims[0]].tolist(), rel=1e-5, abs=1e-6)
+    table = at.dataframe[0].value
+    assert list(table["state dim"]) == ckpt.obs_labels
+    at.slider(key="dyn_h").set_value(0).run()  # imagination off: no imagined trace
+    assert not any("imagined" in t["name"] for t in json.loads(at.get("plotly_chart")[0].proto.spec)["data"]
+                   if "name" in t)
+    at.slider(key="dyn_ih").set_value(1).run()
+    assert not at.exception and "Over the 1 steps" in at.caption[-1].value
+
+
+def test_whatif_page_a_cut_edge_and_a_held_input_change_r(folder, monkeypatch):
+    from grd_viz.view.beliefs import Edits, LearnedModel, Setting, parse_edge
+    from grd_viz.view.rollout import episode
+
+    at = choose(app(folder, monkeypatch), "syn-grd-s0")
+    at.switch_page("views/whatif.py").run()
+    assert not at.exception and "Choose an edge" in at.info[0].value
+    ckpt = load_checkpoint(folder / "syn-grd-s0" / "checkpoint.pt")
+    model = LearnedModel.of(ckpt)
+    data = episode(ckpt, 0, 1000)
+    cut = at.multiselect(key="wi_cut")
+    first = cut.options[0]
+    assert first.startswith("s2r: ") or first.startswith("a2r: ")  # the reward's parents first
+    cut.select(first).run()
+    assert not at.exception
+    edge = parse_edge(first.replace(": ", ":", 1).replace(" → ", "->"), ckpt.obs_labels, ckpt.act_labels)
+    assert edge.label(ckpt.obs_labels, ckpt.act_labels) == first.replace(": ", ":", 1)
+    want = model.edited(Edits(cut=[edge])).reward(data.obs, data.action).sum()
+    sums = [m for m in at.metric if m.label == "sum of r~ over the episode"]
+    assert float(sums[0].value) == pytest.approx(want, abs=0.01)
+    cut.unselect(first).run()
+    at.checkbox(key="wi_hold").check().run()
+    at.radio(key="wi_every").set_value("every step").run()
+    at.slider(key="wi_value").set_value(1.5).run()
+    assert not at.exception
+    kind, idx = at.selectbox(key="wi_input").value
+    want = model.edited(Edits(settings=[Setting(kind, idx, 1.5)])).reward(data.obs, data.action).sum()
+    sums = [m for m in at.metric if m.label == "sum of r~ over the episode"]
+    assert float(sums[0].value) == pytest.approx(want, abs=0.01)
+    assert "--set" in at.code[0].value
+
+
 def test_methods_without_masks_say_so(folder, monkeypatch):
     at = choose(app(folder, monkeypatch), "syn-rrd-s0")
     at.switch_page("views/graph.py").run()
     assert not at.exception and "learns no causal masks" in at.info[0].value
+    for page in ("dynamics", "whatif"):
+        at.switch_page(f"views/{page}.py").run()
+        assert not at.exception and "learns no causal graph nor dynamics model" in at.info[0].value
     at.switch_page("views/rewards.py").run()
     assert not at.exception and len(at.get("plotly_chart")) >= 1
 
@@ -211,7 +282,7 @@ def test_bad_folders_show_a_message_and_no_exception(tmp_path, monkeypatch, kind
     at = app(target, monkeypatch)
     msgs = [m.value for m in (*at.info, *at.warning)]
     assert any(("No checkpoints" in m) if kind == "empty" else ("no such folder" in m) for m in msgs), msgs
-    for page in ("graph", "masks", "rewards", "compare", "training"):
+    for page in ("graph", "masks", "rewards", "dynamics", "whatif", "compare", "training"):
         at.switch_page(f"views/{page}.py").run()
         assert not at.exception, page
 
