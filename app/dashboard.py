@@ -2,7 +2,7 @@
 
 Started by ``grd-viz dashboard [FOLDER]`` (default: the shipped models); the sidebar can switch to
 a folder under FOLDER (any folder with ``--any-folder``). Pages: Runs, Graph, Masks, Rewards,
-Dynamics, What if, Compare, Training.
+Dynamics, What if, Compare, Sweep, Training.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ PAGES = [
     st.Page("views/dynamics.py", title="Dynamics", icon=":material/trending_flat:"),
     st.Page("views/whatif.py", title="What if", icon=":material/call_split:"),
     st.Page("views/compare.py", title="Compare", icon=":material/compare_arrows:"),
+    st.Page("views/sweep.py", title="Sweep", icon=":material/stacked_line_chart:"),
     st.Page("views/training.py", title="Training", icon=":material/timeline:"),
 ]
 nav = st.navigation(PAGES)

@@ -1,11 +1,13 @@
 """Learning benchmark: the redistribution methods side by side on one task and budget.
 
     python bench/learning.py --env HalfCheetah-v5 --steps 100000 --seeds 0 1 \
-        --methods grd rrd-unbiased ircr sac-delayed sac-dense [--jobs 2] [--out bench/out/learning]
+        --methods grd rrd-unbiased ircr sac-delayed sac-dense [--cpus-per-trial 1] [--out bench/out/learning]
 
-Each (method, seed) is one ``grd-viz train`` run in ``OUT/<env>-<method>-s<seed>/`` (metrics.jsonl,
-checkpoint.pt). Stopping and starting again is safe: a finished run (its checkpoint at --steps) is
-skipped, an unfinished one resumes from its last checkpoint (``--resume``), a missing one starts.
+The runs are a sweep on grd-viz's sweep engine (Ray: ``pip install -e ".[sweep]"``; ``--address``
+joins a cluster): each (method, seed) is one ``grd-viz train`` run in ``OUT/<env>-<method>-s<seed>/``
+(metrics.jsonl, checkpoint.pt), as many at once as the cores hold ``--cpus-per-trial`` each. Stopping
+and starting again is safe: a finished run (its checkpoint at --steps) is skipped, an unfinished one
+resumes from its last checkpoint, a missing one starts. The dashboard opens OUT as a sweep.
 When every run is done (or with ``--report`` at any time) it writes ``results.md`` (mean and spread
 of the final eval return per method), ``results.json`` and ``curves.html`` (+ ``curves.png`` when
 a static export works here). ``--ship METHOD...`` copies each method's best finished run into
@@ -18,9 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -31,10 +30,12 @@ from grd_viz.errors import GrdVizError  # noqa: E402
 from grd_viz.store.atomic import write_atomic  # noqa: E402
 from grd_viz.store.catalog import read_metrics  # noqa: E402
 from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.sweep.engine import run_sweep  # noqa: E402
+from grd_viz.sweep.spec import SweepSpec, parse_assignment, run_name  # noqa: E402
 
 
 def run_dir(out: Path, env: str, method: str, seed: int) -> Path:
-    return out / f"{env.split(':')[-1].replace('/', '_')}-{method}-s{seed}"
+    return out / run_name(env, method, seed)
 
 
 def state(d: Path, steps: int) -> tuple[str, int]:
@@ -48,39 +49,27 @@ def state(d: Path, steps: int) -> tuple[str, int]:
     return ("done" if step >= steps else "resume"), step
 
 
-def command(a, d: Path, method: str, seed: int, how: str) -> list[str]:
-    base = [sys.executable, "-m", "grd_viz.cli", "train", "--no-progress", "--threads", str(a.threads)]
-    if how == "resume":
-        return [*base, "--resume", str(d / "checkpoint.pt"), "--steps", str(a.steps)]
-    # a folder left by a run killed before its first checkpoint holds metrics only: start it again
-    again = ["--overwrite"] if d.exists() else []
-    if method == "ircr":  # the settings RRD's code ran IRCR with
-        again += ["--buffer-size", "300000", "--tau", "0.001", "--batch-size", "512"]
-    return [*base, "--env", a.env, "--method", method, "--seed", str(seed), "--steps", str(a.steps),
-            "--eval-every", str(a.eval_every), "--checkpoint-every", str(a.eval_every), "--out", str(d), *again, *a.extra]
+IRCR = {"buffer_size": 300_000, "tau": 0.001, "batch_size": 512}  # the settings RRD's code ran IRCR with
+
+
+def spec(a) -> SweepSpec:
+    """The benchmark as a sweep: one trial per (method, seed), the same folders as always."""
+    config = {"steps": a.steps, "eval_every": a.eval_every, "checkpoint_every": a.eval_every}
+    config.update(parse_assignment(t) for t in a.set)
+    return SweepSpec(envs=[a.env], methods=a.methods, seeds=a.seeds, out=a.out.resolve(), config=config,
+                     per_method={"ircr": IRCR} if "ircr" in a.methods else {}, cpus_per_trial=a.cpus_per_trial)
 
 
 def run_all(a) -> None:
-    todo = []
-    for method in a.methods:
-        for seed in a.seeds:
-            d = run_dir(a.out, a.env, method, seed)
-            how, step = state(d, a.steps)
-            print(f"{d.name}: {how}" + (f" from step {step}" if how == "resume" else ""), flush=True)
-            if how != "done":
-                todo.append((d, method, seed, how))
-    running: list[tuple[subprocess.Popen, Path, float]] = []
-    while todo or running:
-        while todo and len(running) < a.jobs:
-            d, method, seed, how = todo.pop(0)
-            d.mkdir(parents=True, exist_ok=True)
-            log = open(d / "train.log", "a")
-            running.append((subprocess.Popen(command(a, d, method, seed, how), stdout=log, stderr=log), d, time.time()))
-        time.sleep(5)
-        for p, d, t0 in list(running):
-            if p.poll() is not None:
-                running.remove((p, d, t0))
-                print(f"{d.name}: exit {p.returncode} after {(time.time() - t0) / 60:.1f} min", flush=True)
+    """Every unfinished run on the sweep engine (Ray): finished runs are skipped, unfinished ones
+    resume from their checkpoints."""
+    try:
+        states = run_sweep(spec(a), a.address)
+    except GrdVizError as e:
+        raise SystemExit(f"bench/learning.py: {e}") from None
+    failed = [s.trial.name for s in states if s.status == "failed"]
+    if failed:
+        print(f"failed: {', '.join(failed)} (each has a train.log); run again to resume them", flush=True)
 
 
 # What the paper reports (read off its main results figure: 5 seeds, MuJoCo v2 tasks).
@@ -227,15 +216,17 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--methods", nargs="+", default=["grd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense"])
     ap.add_argument("--eval-every", type=int, default=10_000)
-    ap.add_argument("--jobs", type=int, default=1, help="runs at once (each with --threads threads)")
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--cpus-per-trial", type=float, default=1.0,
+                    help="CPUs per run (runs at once: cores / this; threads per run: max(1, int(this)))")
+    ap.add_argument("--address", default=None, help="a Ray cluster to run on (default: a local Ray)")
     ap.add_argument("--out", type=Path, default=Path("bench/out/learning"))
     ap.add_argument("--report", action="store_true", help="only write the table and figure from what exists")
     ap.add_argument("--readme", type=Path, help="also put the table between the learning:start/end markers of this file")
     ap.add_argument("--ship", nargs="+", metavar="METHOD", default=[],
                     help="copy these methods' best finished runs into --models (and do nothing else)")
     ap.add_argument("--models", type=Path, default=Path("models"))
-    ap.add_argument("extra", nargs="*", help="more grd-viz train flags after --, e.g. -- --eval-episodes 5")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config field for every run, e.g. --set eval_episodes=5; repeatable")
     a = ap.parse_args()
     if a.ship:
         ship(a, a.ship, a.models)

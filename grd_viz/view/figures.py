@@ -385,6 +385,49 @@ def intervention_figure(data, original: np.ndarray, edited: np.ndarray, what: st
     return fig
 
 
+SWEEP_COLORS = ("#E45756", "#4C78A8", "#F58518", "#72B7B2", "#54A24B", "#B279A2", "#9D9D9D", "#EECA3B")
+
+
+def _rgba(hex_color: str, alpha: float) -> str:
+    h = hex_color.lstrip("#")
+    return f"rgba({int(h[0:2], 16)},{int(h[2:4], 16)},{int(h[4:6], 16)},{alpha})"
+
+
+def sweep_curves_figure(curves: dict[str, dict], title: str = "") -> go.Figure:
+    """Eval return over training per group: the mean over seeds with a band of ±1 std
+    (``grd_viz.sweep.results.curves`` per group); hover gives the seeds that reached each step."""
+    fig = go.Figure()
+    for i, (group, c) in enumerate(curves.items()):
+        color = SWEEP_COLORS[i % len(SWEEP_COLORS)]
+        x, m, sd = c["step"], c["mean"], c["std"]
+        if len(x) == 0:
+            continue
+        fig.add_trace(go.Scatter(x=np.concatenate([x, x[::-1]]), y=np.concatenate([m + sd, (m - sd)[::-1]]),
+                                 fill="toself", fillcolor=_rgba(color, 0.15), line={"width": 0}, hoverinfo="skip",
+                                 legendgroup=group, showlegend=False))
+        fig.add_trace(go.Scatter(x=x, y=m, name=f"{group} (seeds: {int(c['n'].max())})", line={"color": color},
+                                 legendgroup=group, customdata=np.stack([sd, c["n"]], axis=1),
+                                 hovertemplate="step %{x}<br>mean %{y:.1f} ± %{customdata[0]:.1f}"
+                                               "<br>%{customdata[1]} seeds<extra>" + group + "</extra>"))
+    fig.update_layout(title=title, xaxis_title="environment steps", yaxis_title="eval return (mean ± std over seeds)",
+                      template="plotly_white", legend={"orientation": "h", "x": 0, "y": -0.2})
+    return fig
+
+
+def agreement_figure(groups: list[str], labels: list[str], frac: np.ndarray, counts: list[int],
+                     title: str = "") -> go.Figure:
+    """How often each reward edge is kept across seeds: one row per group, one column per state
+    dim and action (the greedy s->r and a->r masks at each trial's checkpoint)."""
+    rows = [f"{g} ({n} seeds)" for g, n in zip(groups, counts)]
+    fig = go.Figure(go.Heatmap(z=frac, x=labels, y=rows, zmin=0, zmax=1, colorscale="Blues",
+                               text=[[f"{v:.0%}" for v in r] for r in frac], texttemplate="%{text}",
+                               colorbar={"title": "kept in"},
+                               hovertemplate="%{y}<br>%{x} -> r: kept in %{z:.0%} of seeds<extra></extra>"))
+    fig.update_layout(title=title, template="plotly_white", height=180 + 42 * len(rows),
+                      xaxis={"tickangle": -40}, margin={"l": 20, "b": 140})
+    return fig
+
+
 STATIC_FORMATS = (".png", ".svg", ".pdf")
 CHROMIUM_CANDIDATES = ("/usr/bin/chromium", "/usr/bin/chromium-browser", "/usr/bin/google-chrome")
 
