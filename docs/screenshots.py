@@ -3,7 +3,9 @@ shipped model, as a new user sees them (headless Debian chromium through Playwri
 the figures; Rerun's web viewer for the replay).
 
     python docs/screenshots.py [--checkpoint models/HalfCheetah-grd-s0/checkpoint.pt] [--out docs/images]
-                               [--only figures pages replay] [--pages dynamics whatif]
+                               [--only figures pages replay sweep] [--pages dynamics whatif] [--sweep FOLDER]
+
+The Sweep page's picture needs a sweep folder: SWEEP_DEMO below makes ``sweeps/demo``.
 
 Each PNG is reduced to a palette when it is over 300 KB. It prints every file with its size.
 """
@@ -22,8 +24,11 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 ROOT = Path(__file__).resolve().parent.parent
-PAGES = ["runs", "graph", "masks", "rewards", "dynamics", "whatif", "compare", "training"]
-TALL = {"dynamics": 3500, "whatif": 2300}
+PAGES = ["runs", "graph", "masks", "rewards", "dynamics", "whatif", "compare", "training"]  # on the shipped models
+SWEEP_DEMO = ("grd-viz sweep --envs grd_viz/RandomMDP-v0 --methods grd --grid sparsity_reduce=sum,mean --seeds 0 1 2 "
+              "--set steps=6000 --set warmup_steps=1000 --set causal_lr=5e-3 --set eval_every=500 "
+              "--set checkpoint_every=1000 --set eval_episodes=1 --out sweeps/demo")  # the Sweep page's picture
+TALL = {"dynamics": 3500, "whatif": 2300, "sweep": 1500}
 WHATIF_EDGE = "s2r: rootx velocity"  # the edit the What if picture shows: the forward velocity's edge cut
 LIMIT = 300_000
 
@@ -169,7 +174,10 @@ def main() -> None:
     ap.add_argument("--checkpoint", default=str(ROOT / "models" / "HalfCheetah-grd-s0" / "checkpoint.pt"))
     ap.add_argument("--folder", default=str(ROOT / "models"))
     ap.add_argument("--out", default=str(ROOT / "docs" / "images"))
-    ap.add_argument("--only", nargs="+", choices=["figures", "pages", "replay"], help="make only these pictures")
+    ap.add_argument("--only", nargs="+", choices=["figures", "pages", "replay", "sweep"],
+                    help="make only these pictures")
+    ap.add_argument("--sweep", default=str(ROOT / "sweeps" / "demo"),
+                    help="the grd-viz sweep folder of the Sweep page's picture (skipped when it is missing)")
     ap.add_argument("--pages", nargs="+", choices=PAGES, default=PAGES, help="the dashboard pages to take")
     a = ap.parse_args()
     out = Path(a.out)
@@ -177,7 +185,8 @@ def main() -> None:
     only = set(a.only or ["figures", "pages", "replay"])
     made = (figures(Path(a.checkpoint), out) if "figures" in only else []) + \
         (pages(Path(a.folder), out, a.pages) if "pages" in only else []) + \
-        (replay_views(out, Path(a.checkpoint)) if "replay" in only else [])
+        (replay_views(out, Path(a.checkpoint)) if "replay" in only else []) + \
+        (pages(Path(a.sweep), out, ["sweep"]) if ("sweep" in only or not a.only) and Path(a.sweep).is_dir() else [])
     for path in made:
         shrink(path)
         print(f"{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}: {path.stat().st_size / 1000:.0f} KB")

@@ -282,7 +282,7 @@ def test_bad_folders_show_a_message_and_no_exception(tmp_path, monkeypatch, kind
     at = app(target, monkeypatch)
     msgs = [m.value for m in (*at.info, *at.warning)]
     assert any(("No checkpoints" in m) if kind == "empty" else ("no such folder" in m) for m in msgs), msgs
-    for page in ("graph", "masks", "rewards", "dynamics", "whatif", "compare", "training"):
+    for page in ("graph", "masks", "rewards", "dynamics", "whatif", "compare", "sweep", "training"):
         at.switch_page(f"views/{page}.py").run()
         assert not at.exception, page
 
@@ -339,3 +339,59 @@ def test_the_chosen_checkpoint_is_in_the_url(folder, monkeypatch):
     fresh.query_params["ckpt"] = "../../etc/passwd"  # not a checkpoint of the folder: the default
     fresh.run()
     assert not fresh.exception and fresh.session_state["chosen"].startswith(str(folder))
+
+
+@pytest.fixture(scope="module")
+def sweep_folder(folder, tmp_path_factory):
+    """A sweep's folder as grd-viz sweep leaves it: its manifest and one run folder per trial
+    (here copies of the module's runs: GRD seeds 0 and 1, RRD seed 0)."""
+    from grd_viz.sweep.spec import FORMAT
+
+    root = tmp_path_factory.mktemp("sweeps")
+    out = root / "demo"
+    trials = []
+    for src, method, seed in (("syn-grd-s0", "grd", 0), ("syn-grd-s1", "grd", 1), ("syn-rrd-s0", "rrd", 0)):
+        name = f"grd_viz_CausalChain-v0-{method}-s{seed}"
+        shutil.copytree(folder / src, out / name)
+        steps = load_checkpoint(out / name / "checkpoint.pt").step
+        trials.append({"name": name, "env": "grd_viz/CausalChain-v0", "method": method, "seed": seed, "point": {},
+                       "group": f"grd_viz_CausalChain-v0-{method}", "steps": steps})
+    (out / "sweep.json").write_text(json.dumps({"format": FORMAT, "version": 1, "trials": trials}))
+    return root
+
+
+def test_sweep_page_curves_over_seeds_final_table_and_edge_agreement(sweep_folder, monkeypatch):
+    import numpy as np
+
+    from grd_viz.sweep import results
+
+    at = app(sweep_folder, monkeypatch)
+    at.switch_page("views/sweep.py").run()
+    assert not at.exception
+    charts = [json.loads(c.proto.spec) for c in at.get("plotly_chart")]
+    assert len(charts) == 2
+    means = [t for t in charts[0]["data"] if t.get("showlegend") is not False]
+    assert sorted(t["name"] for t in means) == ["grd_viz_CausalChain-v0-grd (seeds: 2)",
+                                                "grd_viz_CausalChain-v0-rrd (seeds: 1)"]
+    res = results.load(sweep_folder / "demo")
+    grd = results.curves(res.groups()["grd_viz_CausalChain-v0-grd"])
+    drawn = next(t for t in means if t["name"].startswith("grd_viz_CausalChain-v0-grd"))
+    assert _values(drawn["y"]) == pytest.approx(grd["mean"].tolist())
+    table = at.dataframe[0].value
+    assert list(table["seeds finished"]) == ["2 of 2", "1 of 1"]
+    finals = [t.evals[-1]["eval_return"] for t in res.groups()["grd_viz_CausalChain-v0-grd"]]
+    assert table["final return (mean ± std)"][0] == f"{np.mean(finals):.1f} ± {np.std(finals):.1f}"
+    heat = charts[1]["data"][0]
+    assert heat["y"] == ["grd_viz_CausalChain-v0-grd (2 seeds)"]  # RRD learns no masks
+    want = np.mean([np.concatenate([t.checkpoint.masks["greedy"]["s2r"].numpy(),
+                                    t.checkpoint.masks["greedy"]["a2r"].numpy()]) > 0.5
+                    for t in res.groups()["grd_viz_CausalChain-v0-grd"]], axis=0)
+    z = heat["z"]
+    z = np.frombuffer(__import__("base64").b64decode(z["bdata"]), dtype=z["dtype"]) if isinstance(z, dict) else z
+    assert np.ravel(z).tolist() == pytest.approx(want.tolist())
+
+
+def test_sweep_page_without_a_sweep_says_how_to_make_one(folder, monkeypatch):
+    at = app(folder, monkeypatch)
+    at.switch_page("views/sweep.py").run()
+    assert not at.exception and "grd-viz sweep" in at.info[0].value

@@ -289,6 +289,8 @@ def run_sweep(spec: SweepSpec, address: str | None = None, progress: bool = True
                     echo(f"{s.trial.name}: its Ray task failed ({type(e).__name__})")
                 s.status = "done" if s.rc == 0 else "failed"
                 _read_new(s)
+                if not progress:  # the progress line says it otherwise
+                    echo(f"{s.trial.name}: " + ("finished" if s.rc == 0 else f"failed (exit {s.rc}; see its {LOG})"))
                 bar.show(force=True)
             bar.show()
     except KeyboardInterrupt:
