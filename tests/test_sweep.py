@@ -148,3 +148,26 @@ def test_a_killed_trial_resumes_when_the_sweep_runs_again(tmp_path):
     manifest = read_manifest(out)
     assert manifest is not None and len(manifest["trials"]) == 4
     assert json.loads((out / "sweep.json").read_text())["methods"] == ["grd", "rrd"]
+
+
+def test_ctrl_c_stops_the_sweep_and_every_trial_keeps_its_checkpoint(tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "grd_viz.cli", "sweep", "--envs", SYN, "--methods", "grd", "--seeds", "0", "1",
+           "--out", str(out), "--no-progress", "--set", "steps=100000", "--set", "warmup_steps=200",
+           "--set", "hidden=32", "--set", "batch_size=64", "--set", "compile=false", "--set", "eval_every=100000"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "MUJOCO_GL": "egl"})
+    folders = [out / f"grd_viz_CausalChain-v0-grd-s{s}" for s in (0, 1)]
+    deadline = time.time() + 240
+    while time.time() < deadline and not all(_lock_pid(f) for f in folders):
+        time.sleep(0.5)
+    pids = [_lock_pid(f) for f in folders]
+    assert all(pids)
+    time.sleep(3)  # past the warm-up
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=180)
+    assert p.returncode == 130 and "run the same command again to resume it" in err
+    for f, pid in zip(folders, pids):
+        assert not Path(f"/proc/{pid}").exists()  # no trainer left behind
+        assert load_checkpoint(f / "checkpoint.pt").step > 0  # each wrote its checkpoint on the way out

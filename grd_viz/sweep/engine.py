@@ -149,6 +149,16 @@ def _run_trial(cmd: list[str], folder: str, run_id: str, env: dict) -> int:
                 raise
 
 
+def local_trainer(folder: Path) -> int | None:
+    """The pid of the grd-viz train process holding ``folder``'s lock on this machine, or None."""
+    try:
+        pid = int((folder / "run.lock").read_text().split()[0])
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except (OSError, ValueError, IndexError):
+        return None
+    return pid if b"grd_viz.cli" in cmdline and str(folder).encode() in cmdline else None
+
+
 def check_address(address: str) -> None:
     """A Ray address where nothing listens is refused in one line (Ray itself waits and retries)."""
     if address == "auto":
@@ -294,9 +304,18 @@ def run_sweep(spec: SweepSpec, address: str | None = None, progress: bool = True
                 bar.show(force=True)
             bar.show()
     except KeyboardInterrupt:
-        for r in pending:
-            ray.cancel(r)
         bar.end()
+        echo("stopping: each running trial writes its checkpoint first (Ctrl-C again to stop at once)")
+        remote = []
+        for r in pending:  # a trainer on this machine gets SIGTERM straight away: it checkpoints and exits
+            pid = local_trainer(refs[r].folder)
+            if pid is not None:
+                os.kill(pid, signal.SIGTERM)
+            else:  # elsewhere (or not started): the task forwards the stop to its trainer
+                remote.append(r)
+        for r in remote:
+            ray.cancel(r)
+        ray.wait(pending, num_returns=len(pending), timeout=180)
         raise
     finally:
         bar.end()
