@@ -147,12 +147,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also log the redistributed reward of these checkpoints (same env) on the same episodes")
     p.add_argument("--env", default=None, help="replay on this env id instead of the checkpoint's (spaces checked)")
     model = p.add_argument_group("what the learned model believes (GRD checkpoints)")
-    model.add_argument("--no-dynamics", action="store_true", help="skip the dynamics model's predictions of s_{t+1}")
+    model.add_argument("--dynamics", action="store_true",
+                       help="also log the dynamics model's prediction of every state dim, in a second tab (about "
+                            "1.3 MB more per 1000 HalfCheetah steps)")
     model.add_argument("--open-tab", choices=["rewards", "dynamics"], default="rewards",
-                       help="the viewer's tab to show first (default rewards: the frame and Figure A1)")
+                       help="the viewer's tab to show first (default rewards: the frame and Figure A1; "
+                            "dynamics implies --dynamics)")
     model.add_argument("--imagine", type=_non_negative, default=25, metavar="H",
-                       help="imagine H steps ahead under the learned dynamics and the policy from every H-th real "
-                            "state (default 25; 0: none)")
+                       help="with --dynamics: imagine H steps ahead under the learned dynamics and the policy from "
+                            "every H-th real state (default 25; 0: none)")
     model.add_argument("--cut", action="append", default=[], metavar="EDGE",
                        help='score the episode with this kept edge cut as well: s2r:LABEL, a2r:LABEL, s2s:SRC->TGT '
                             'or a2s:SRC->TGT, by label or index (--cut s2r:"rootx velocity"); repeatable')
@@ -286,7 +289,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
                          progress=not args.no_progress,
                          render_every=args.render_every, render=not args.no_render, scene3d=args.scene3d,
                          max_steps=args.max_steps, contributions=not args.no_contributions,
-                         env_id=args.env, dynamics=not args.no_dynamics, imagine=args.imagine,
+                         env_id=args.env, dynamics=args.dynamics or args.open_tab == "dynamics",
+                         imagine=args.imagine,
                          active_tab=1 if args.open_tab == "dynamics" else None,
                          **({} if args.jpeg_quality is None else {"jpeg_quality": args.jpeg_quality}))
     opts.check()

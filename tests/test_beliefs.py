@@ -181,7 +181,7 @@ def test_replay_logs_predictions_imagination_and_the_edited_reward(tmp_path, cap
     rrd = tmp_path / "r.rrd"
     steps, horizon = 60, 25
     assert main(["replay", str(CHEETAH), "--no-render", "--no-progress", "--max-steps", str(steps), "--save", str(rrd),
-                 "--imagine", str(horizon), "--cut", "s2r:rootx velocity", "--cut", "s2s:0->0"]) == 0
+                 "--dynamics", "--imagine", str(horizon), "--cut", "s2r:rootx velocity", "--cut", "s2s:0->0"]) == 0
     out = capsys.readouterr().out
     assert "inside mean ± 2 std" in out and "edited (cut s2r:rootx velocity; cut s2s:rootz position->rootz position)" in out
     logged = read_rrd(rrd)

@@ -15,13 +15,13 @@ Timelines: ``step`` (global over the replay, so episodes never overwrite each ot
 ``action/ep<k>``                        the actions, one labelled series each
 ``contribution/ep<k>``                  gradient x input of r~ per reward parent (state dims, then
                                         actions), one labelled series each
-``dynamics/<dim>/ep<k>``                phi_dyn's one-step prediction of each state dim: the actual s_{t+1},
+``dynamics/<dim>/ep<k>``                with ``--dynamics``: phi_dyn's one-step prediction of each state dim: the actual s_{t+1},
                                         the mixture mean, mean -+ 2 std, and the state imagined
                                         ``--imagine H`` steps ahead from each real s_{kH} (GRD only)
 ``dynamics/summary``                    per dim: NLL, RMSE, the share of s_{t+1} inside the band
 ``reward/ep<k>/edited``, ``return/ep<k>/edited``  with ``--cut`` / ``--add`` / ``--set``: r~ of
                                         the edited model, and ``edited`` in each dynamics entity
-``imagination/reward/ep<k>``            r~ on the real states and on the imagined ones
+``imagination/reward/ep<k>``            with ``--dynamics``: r~ on the real states and on the imagined ones
 ``summary``                             per-episode return, sum r~, corr, mse (timeline ``episode``)
 ``graph``, ``graph_view``               the learned causal graph (static): its structure (GraphNodes /
                                         GraphEdges) and its drawing (Points2D, Arrows2D by P(edge)), the
@@ -79,8 +79,8 @@ class ReplayOptions:
     contributions: bool = True
     jpeg_quality: int = 22  # MuJoCo frames (a checkered floor) stay clear at a small size
     env_id: str | None = None  # replay on another env id (checked against the checkpoint's spaces)
-    dynamics: bool = True     # log phi_dyn's predictions (GRD checkpoints)
-    imagine: int = 25         # H of the imagined rollouts (0: none)
+    dynamics: bool = False    # log phi_dyn's predictions (GRD checkpoints; --dynamics)
+    imagine: int = 25         # H of the imagined rollouts with dynamics (0: none)
     edits: Edits | None = None  # interventions on the learned model (--cut, --add, --set, --at)
     active_tab: int | None = None  # the blueprint's tab shown first (None: Rerun's default, the first)
 
@@ -165,7 +165,7 @@ class _Columns:
             return
         idx = [rr.TimeColumn("step", sequence=self.t_global), rr.TimeColumn("episode_step", sequence=self.t_episode)]
         for ent, vals in self.data.items():
-            arr = np.asarray(vals, np.float64)
+            arr = np.asarray(vals, np.float32).astype(np.float64)  # float32 values: half the bits compress away
             if arr.ndim == 1:
                 cols = rr.Scalars.columns(scalars=arr)
             else:  # a vector per step: one scalar batch per row
