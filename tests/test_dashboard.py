@@ -371,18 +371,17 @@ def test_sweep_page_curves_over_seeds_final_table_and_edge_agreement(sweep_folde
     charts = [json.loads(c.proto.spec) for c in at.get("plotly_chart")]
     assert len(charts) == 2
     means = [t for t in charts[0]["data"] if t.get("showlegend") is not False]
-    assert sorted(t["name"] for t in means) == ["grd_viz_CausalChain-v0-grd (seeds: 2)",
-                                                "grd_viz_CausalChain-v0-rrd (seeds: 1)"]
+    assert sorted(t["name"] for t in means) == ["grd (seeds: 2)", "rrd (seeds: 1)"]
     res = results.load(sweep_folder / "demo")
     grd = results.curves(res.groups()["grd_viz_CausalChain-v0-grd"])
-    drawn = next(t for t in means if t["name"].startswith("grd_viz_CausalChain-v0-grd"))
+    drawn = next(t for t in means if t["name"].startswith("grd "))
     assert _values(drawn["y"]) == pytest.approx(grd["mean"].tolist())
     table = at.dataframe[0].value
     assert list(table["seeds finished"]) == ["2 of 2", "1 of 1"]
     finals = [t.evals[-1]["eval_return"] for t in res.groups()["grd_viz_CausalChain-v0-grd"]]
     assert table["final return (mean ± std)"][0] == f"{np.mean(finals):.1f} ± {np.std(finals):.1f}"
     heat = charts[1]["data"][0]
-    assert heat["y"] == ["grd_viz_CausalChain-v0-grd (2 seeds)"]  # RRD learns no masks
+    assert heat["y"] == ["grd (2 seeds)"]  # RRD learns no masks
     want = np.mean([np.concatenate([t.checkpoint.masks["greedy"]["s2r"].numpy(),
                                     t.checkpoint.masks["greedy"]["a2r"].numpy()]) > 0.5
                     for t in res.groups()["grd_viz_CausalChain-v0-grd"]], axis=0)

@@ -30,10 +30,10 @@ st.caption(f"{len(res.trials)} trials in {len(res.groups())} groups (env, method
            "A group's seeds share everything but the seed.")
 env = st.radio("Env", res.envs, horizontal=True, key="sw_env") if len(res.envs) > 1 else res.envs[0]
 groups = res.groups(env)
-st.plotly_chart(sweep_curves_figure({g: results.curves(ts) for g, ts in groups.items()},
+st.plotly_chart(sweep_curves_figure({ts[0].label: results.curves(ts) for ts in groups.values()},
                                     title=f"{env}: eval return over training"), key="sw_curves")
 st.subheader("Final eval return")
-st.dataframe([{"group": r["group"], "method": r["method"],
+st.dataframe([{"group": r["label"],
                "final return (mean ± std)": "-" if math.isnan(r["mean"]) else f"{r['mean']:.1f} ± {r['std']:.1f}",
                "seeds finished": f"{r['finished']} of {r['seeds']}", "corr(r~, r)": None if math.isnan(r["corr"])
                else round(r["corr"], 3), "furthest eval step": r["at_step"]}

@@ -25,9 +25,15 @@ class TrialResult:
     seed: int
     group: str
     steps: int                       # the trial's budget
+    point: dict = field(default_factory=dict)  # its grid point
     evals: list[dict] = field(default_factory=list)   # eval records of metrics.jsonl
     checkpoint: object | None = None  # the loaded checkpoint, or None
     problem: str | None = None        # why the checkpoint could not be read
+
+    @property
+    def label(self) -> str:
+        """Its group as a reader names it within one env: the method and the grid point."""
+        return " · ".join([self.method, *(f"{k}={v}" for k, v in sorted(self.point.items()))])
 
     @property
     def last_step(self) -> int:
@@ -82,7 +88,7 @@ def load(folder: str | Path, load_ckpt=load_checkpoint) -> SweepResults:
     for t in manifest["trials"]:
         try:
             r = TrialResult(str(t["name"]), str(t["env"]), str(t["method"]), int(t["seed"]), str(t["group"]),
-                            int(t.get("steps", 0)))
+                            int(t.get("steps", 0)), dict(t.get("point") or {}))
         except (KeyError, TypeError, ValueError):
             continue
         d = folder / r.name
@@ -122,7 +128,8 @@ def final_table(res: SweepResults) -> list[dict]:
         finals = np.array([t.evals[-1]["eval_return"] for t in done], np.float64)
         corr = [t.evals[-1].get("reward_corr") for t in done]
         corr = [c for c in corr if isinstance(c, (int, float)) and math.isfinite(c)]
-        rows.append({"env": trials[0].env, "method": trials[0].method, "group": group, "seeds": len(trials),
+        rows.append({"env": trials[0].env, "method": trials[0].method, "group": group, "label": trials[0].label,
+                     "seeds": len(trials),
                      "finished": len(done), "mean": float(finals.mean()) if len(done) else math.nan,
                      "std": float(finals.std()) if len(done) else math.nan,
                      "corr": float(np.mean(corr)) if corr else math.nan,
@@ -132,7 +139,7 @@ def final_table(res: SweepResults) -> list[dict]:
 
 def edge_agreement(res: SweepResults, env: str) -> tuple[list[str], list[str], np.ndarray, list[int]]:
     """How often each reward edge is kept across seeds, for the groups of ``env`` whose trials have
-    learned masks: (group names, edge labels (state dims, then actions), fraction kept (groups x
+    learned masks: (group labels (method and grid point), edge labels (state dims, then actions), fraction kept (groups x
     edges), seeds counted per group). The greedy s->r and a->r masks of each trial's checkpoint."""
     groups, rows, counts, labels = [], [], [], None
     for group, trials in res.groups(env).items():
@@ -143,7 +150,7 @@ def edge_agreement(res: SweepResults, env: str) -> tuple[list[str], list[str], n
             labels = [*masks[0].obs_labels, *masks[0].act_labels]
         kept = np.array([np.concatenate([c.masks["greedy"]["s2r"].numpy(), c.masks["greedy"]["a2r"].numpy()])
                          for c in masks]) > 0.5
-        groups.append(group)
+        groups.append(trials[0].label)
         rows.append(kept.mean(axis=0))
         counts.append(len(masks))
     return groups, labels or [], np.array(rows) if rows else np.zeros((0, 0)), counts

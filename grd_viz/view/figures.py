@@ -423,8 +423,9 @@ def agreement_figure(groups: list[str], labels: list[str], frac: np.ndarray, cou
                                text=[[f"{v:.0%}" for v in r] for r in frac], texttemplate="%{text}",
                                colorbar={"title": "kept in"},
                                hovertemplate="%{y}<br>%{x} -> r: kept in %{z:.0%} of seeds<extra></extra>"))
-    fig.update_layout(title=title, template="plotly_white", height=180 + 42 * len(rows),
-                      xaxis={"tickangle": -40}, margin={"l": 20, "b": 140})
+    fig.update_layout(title=title, template="plotly_white", height=220 + 56 * len(rows),
+                      xaxis={"tickangle": -40, "automargin": True}, yaxis={"automargin": True, "autorange": "reversed"},
+                      margin={"l": 20, "b": 40, "t": 60})
     return fig
 
 
