@@ -247,7 +247,7 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
     obs = reset_env()
     if on_event is not None:  # not a metrics line: what a live viewer needs to lay itself out
         on_event("start", {"kind": "start", "step": step, "spec": spec, "config": cfg, "run_dir": str(run_dir),
-                           "resumed": ckpt is not None, "agent": agent})
+                           "resumed": ckpt is not None, "agent": agent, "buffer": buffer})
     last_eval = history.eval_return[-1] if history.eval_return else float("nan")
     post = {"eval": f"{last_eval:.1f}"}  # the progress bar's postfix
     updates_here = 0  # updates in this process (the first one compiles)
