@@ -3,10 +3,17 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import shutil  # noqa: E402
+import signal  # noqa: E402
 
 import pytest  # noqa: E402
 
 from grd_viz.config import TrainConfig  # noqa: E402
+
+# A shell without job control starts background commands with SIGINT ignored, and an ignored signal
+# stays ignored in every process started from them: the Ctrl-C tests' CLIs would never see theirs.
+# A handler here is reset to the default in each child at exec.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 SYN = "grd_viz/CausalChain-v0"
 
