@@ -2,7 +2,7 @@
 sparsity's pull (L_sp) on each s->r and a->r mask logit, over training, beside the truth.
 
     python bench/gradients.py [--envs grd_viz/CausalChain-v0 grd_viz/RandomMDP-v0] [--steps 12000]
-                              [--seed 0] [--batches 8] [--out bench/out/gradients]
+                              [--seed 0] [--batches 8] [--out bench/out/gradients] [--report]
 
 Each env is one ``grd-viz train`` run (the README's small-env settings, the default L_sp form) in
 this process. At every evaluation, on ``--batches`` fresh trajectory batches from the run's own
@@ -115,19 +115,21 @@ def plot(results: list[dict], out: Path) -> None:
         steps = [e["step"] for e in r["evals"]]
         for col, k in enumerate(("s2r", "a2r"), start=1):
             for i, label in enumerate(r["labels"][k]):
-                ratio = [e[k]["data"][i] / abs(e[k]["sparsity"][i]) if e[k]["sparsity"][i] else np.nan
+                ratio = [np.arcsinh(e[k]["data"][i] / abs(e[k]["sparsity"][i])) if e[k]["sparsity"][i] else np.nan
                          for e in r["evals"]]
                 true = r["truth"][k][i]
                 fig.add_trace(go.Scatter(x=steps, y=ratio, mode="lines", name=f"{label}{' (true)' if true else ''}",
                                          line={"color": "#E45756" if true else "#9D9D9D",
                                                "dash": "solid" if r["kept"][k][i] else "dot"},
-                                         showlegend=False, hovertemplate=f"{label}: %{{y:.2f}}<extra></extra>"),
+                                         showlegend=False, hovertemplate=f"{label}<extra></extra>"),
                               row=row, col=col)
-            fig.add_hline(y=1.0, line={"color": "#333", "width": 1, "dash": "dash"}, row=row, col=col)
-    fig.update_yaxes(type="log")
+            fig.add_hline(y=np.arcsinh(1.0), line={"color": "#333", "width": 1, "dash": "dash"}, row=row, col=col)
+            fig.add_hline(y=0.0, line={"color": "#bbb", "width": 1}, row=row, col=col)
+    ticks = [-1000, -100, -10, -1, 0, 1, 10, 100, 1000]  # a signed log scale: asinh(ratio), labelled by the ratio
+    fig.update_yaxes(tickvals=np.arcsinh(ticks).tolist(), ticktext=[str(t) for t in ticks])
     fig.update_layout(height=330 * len(results), width=1100, template="plotly_white",
-                      title="data push / sparsity pull per reward edge (red: true parent; solid: kept at the end; "
-                            "above 1: the data wins)")
+                      title="data push / |sparsity pull| per reward edge (signed log scale)<br><sup>red: true parent; "
+                            "solid: kept at the end; above the dashed 1, the data outweighs the sparsity</sup>")
     fig.write_html(out / "gradients.html", include_plotlyjs="cdn")
     try:
         from grd_viz.view.figures import write_static
@@ -146,10 +148,14 @@ def main() -> None:
     ap.add_argument("--batches", type=int, default=8)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "gradients")
+    ap.add_argument("--report", action="store_true", help="only the table and plot, from OUT/gradients.json")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
-    results = [run(env, a, a.out) for env in a.envs]
-    (a.out / "gradients.json").write_text(json.dumps(results))
+    if a.report:
+        results = json.loads((a.out / "gradients.json").read_text())
+    else:
+        results = [run(env, a, a.out) for env in a.envs]
+        (a.out / "gradients.json").write_text(json.dumps(results))
     text = table(results)
     (a.out / "gradients.md").write_text(text + "\n")
     print(text)
