@@ -178,3 +178,14 @@ def learned_model(ckpt):
                    "the Graph and Masks pages.")
         return None
     return _model(str(ckpt.path), mtime(ckpt.path))
+
+
+def require_model():
+    """The chosen checkpoint and its learned model; otherwise the page says why and stops."""
+    ckpt = require_checkpoint()
+    if ckpt is None:
+        st.stop()
+    model = learned_model(ckpt)
+    if model is None:
+        st.stop()
+    return ckpt, model

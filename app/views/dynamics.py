@@ -10,12 +10,7 @@ from grd_viz.view.figures import dynamics_figure, imagined_figure
 from grd_viz.view.rollout import reward_parents
 
 st.title("Dynamics: predicted vs actual next state")
-ckpt = common.require_checkpoint()
-if ckpt is None:
-    st.stop()
-model = common.learned_model(ckpt)
-if model is None:
-    st.stop()
+ckpt, model = common.require_model()
 st.caption("phi_dyn, the mixture-density network GRD learns beside the reward model, predicts each state dim "
            "$s_{j,t+1}$ from its parents in the learned graph. The state->state mask, and with it the compact "
            "state the policy sees, rests on these predictions.")

@@ -9,12 +9,7 @@ from grd_viz.view.beliefs import Edge, Edits, Setting
 from grd_viz.view.figures import intervention_figure
 
 st.title("What if: interventions on the learned model")
-ckpt = common.require_checkpoint()
-if ckpt is None:
-    st.stop()
-model = common.learned_model(ckpt)
-if model is None:
-    st.stop()
+ckpt, model = common.require_model()
 seed, length = common.episode_inputs(ckpt, "wi")
 data = common.episode(ckpt, seed, length)
 o, a = ckpt.obs_labels, ckpt.act_labels
