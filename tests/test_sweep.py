@@ -171,3 +171,14 @@ def test_ctrl_c_stops_the_sweep_and_every_trial_keeps_its_checkpoint(tmp_path):
     for f, pid in zip(folders, pids):
         assert not Path(f"/proc/{pid}").exists()  # no trainer left behind
         assert load_checkpoint(f / "checkpoint.pt").step > 0  # each wrote its checkpoint on the way out
+
+
+def test_a_sweep_file_is_read_by_the_command_and_its_flags_override_it(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text(f'out = "{tmp_path / "from-file"}"\nenvs = ["NoSuchEnv-v9"]\nmethods = ["grd"]\nseeds = [0]\n'
+                 '[config]\nsteps = 300\n')
+    assert main(["sweep", str(f)]) == 2  # the file's env is checked before anything starts
+    assert "env 'NoSuchEnv-v9' of the sweep:" in capsys.readouterr().err
+    assert main(["sweep", str(f), "--envs", SYN, "--methods", "magic"]) == 2  # the flags win over the file
+    assert "unknown method 'magic'" in capsys.readouterr().err
+    assert not (tmp_path / "from-file").exists()
