@@ -7,6 +7,7 @@ import torch
 
 from grd_viz.cli import main
 from grd_viz.errors import GrdVizError
+from grd_viz.learn.networks import MDNDynamics
 from grd_viz.store.checkpoint import load_checkpoint
 from grd_viz.store.shipped import MODELS_DIR
 from grd_viz.view.beliefs import (
@@ -84,6 +85,11 @@ def test_the_summary_counts_the_actual_values_inside_the_band(ckpt, data):
         assert r["inside_band"] == pytest.approx(inside[:, j].mean())
         assert r["rmse"] == pytest.approx(np.sqrt(np.mean((pred.mean[:, j] - data.next_obs[:, j]) ** 2)), rel=1e-6)
         assert np.isfinite(r["nll"])
+    red, g = model.red, model.masks  # the NLL is the one the MDN trains with
+    with torch.no_grad():
+        out = red.dynamics(torch.as_tensor(data.obs), torch.as_tensor(data.action), g["s2s"], g["a2s"])
+        want = -MDNDynamics.log_prob(*out, torch.as_tensor(data.next_obs)).double().numpy()
+    assert [r["nll"] for r in rows] == pytest.approx(want.mean(0).tolist(), rel=1e-5, abs=1e-6)
 
 
 def test_cutting_an_edge_that_is_not_kept_or_adding_a_kept_one_changes_nothing(ckpt, data):

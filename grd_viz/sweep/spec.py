@@ -87,11 +87,16 @@ def _slug(x) -> str:
     return "".join(c if c.isalnum() or c in "-_.=" else "_" for c in str(x))
 
 
-def run_name(env: str, method: str, seed: int, point: dict | None = None) -> str:
-    """``<env>-<method>[-<key>=<value>...]-s<seed>`` (the name bench/learning.py has always used)."""
+def group_name(env: str, method: str, point: dict | None = None) -> str:
+    """``<env>-<method>[-<key>=<value>...]``: what a trial's seeds share."""
     env_part = env.split(":")[-1].replace("/", "_")
     extra = "".join(f"-{_slug(k)}={_slug(v)}" for k, v in sorted((point or {}).items()))
-    return f"{env_part}-{method}{extra}-s{seed}"
+    return f"{env_part}-{method}{extra}"
+
+
+def run_name(env: str, method: str, seed: int, point: dict | None = None) -> str:
+    """``<group>-s<seed>`` (the name bench/learning.py has always used)."""
+    return f"{group_name(env, method, point)}-s{seed}"
 
 
 @dataclass
@@ -106,7 +111,7 @@ class Trial:
     @property
     def group(self) -> str:
         """What its seeds share: env, method and grid point."""
-        return run_name(self.env, self.method, 0, self.point).rsplit("-s0", 1)[0]
+        return group_name(self.env, self.method, self.point)
 
 
 @dataclass

@@ -153,7 +153,12 @@ class Edits:
         if not self.settings:
             return obs, act
         obs, act = np.array(obs, np.float32, copy=True), np.array(act, np.float32, copy=True)
-        rows = slice(None) if self.at is None else [self.at - t0] if 0 <= self.at - t0 < len(obs) else []
+        if self.at is None:
+            rows = slice(None)
+        elif 0 <= self.at - t0 < len(obs):
+            rows = [self.at - t0]
+        else:  # the step held at lies outside these rows
+            return obs, act
         for s in self.settings:
             (obs if s.kind == "state" else act)[rows, s.index] = s.value
         return obs, act
@@ -177,6 +182,14 @@ class Prediction:
     @property
     def upper(self) -> np.ndarray:
         return self.mean + BAND * self.std
+
+    def nll(self, actual) -> np.ndarray:
+        """-log p(actual) per step and dimension under the mixture (T, d_s)."""
+        x = np.asarray(actual, np.float64)[..., None]
+        z = (x - self.means) / self.stds
+        comp = np.log(self.weights) - 0.5 * z * z - np.log(self.stds) - 0.5 * math.log(2 * math.pi)
+        top = comp.max(-1, keepdims=True)
+        return -(top[..., 0] + np.log(np.exp(comp - top).sum(-1)))
 
 
 class LearnedModel:
@@ -228,24 +241,14 @@ class LearnedModel:
         var = (w * (sd * sd + mu * mu)).sum(-1) - mean * mean  # the law of total variance
         return Prediction(mean.numpy(), var.clamp(min=0).sqrt().numpy(), w.numpy(), mu.numpy(), sd.numpy())
 
-    @torch.no_grad()
-    def nll(self, obs, act, next_obs, t0: int = 0) -> np.ndarray:
-        """-log p(s_{t+1}) per step and dimension under the mixture (T, d_s)."""
-        from grd_viz.learn.networks import MDNDynamics
-
-        obs, act = self.edits.apply_inputs(np.atleast_2d(obs), np.atleast_2d(act), t0)
-        m = self.masks
-        out = self.red.dynamics(self._t(obs), self._t(act), m["s2s"], m["a2s"])
-        return (-MDNDynamics.log_prob(*out, self._t(np.atleast_2d(next_obs)))).numpy().astype(np.float64)
-
 
 def dynamics_summary(model: LearnedModel, obs, act, next_obs, labels: list[str]) -> list[dict]:
     """Per state dimension over an episode: mean NLL of the actual s_{t+1}, RMSE and mean absolute
     error of the mixture mean, the share of actual values inside mean +- 2 std, and the actual
     values' standard deviation (the scale the errors compare with)."""
     pred = model.predict(obs, act)
-    nll = model.nll(obs, act, next_obs)
     actual = np.asarray(next_obs, np.float64)
+    nll = pred.nll(actual)
     err = pred.mean - actual
     inside = (actual >= pred.lower) & (actual <= pred.upper)
     return [{"dim": labels[j], "nll": float(nll[:, j].mean()), "rmse": float(np.sqrt(np.mean(err[:, j] ** 2))),

@@ -290,12 +290,12 @@ class _Beliefs:
         for slug in self.slugs:
             rec.log(f"dynamics/{slug}/ep{k}", rr.SeriesLines(names=names, colors=colors), static=True)
 
-    def chunk(self, k: int, ts: list[int], obs, act, nxt) -> list[dict]:
-        """Per row of the chunk, the values to log (entity -> scalar or vector)."""
+    def chunk(self, k: int, ts: list[int], obs, act, nxt, learned_r) -> list[dict]:
+        """Per row of the chunk, the values to log (entity -> scalar or vector); ``learned_r`` is
+        r~ of the model as learned on these rows (the replay's own redistributed reward)."""
         out = [{} for _ in ts]
         pred = self.model.predict(obs, act, t0=ts[0]) if self.dynamics else None
         imagined, imagined_r = self._imagine(ts, obs) if self.horizon else (None, None)
-        real_r = self.model.reward(obs, act) if self.horizon else None
         if self.edited is not None:
             edited_r = self.edited.reward(obs, act, t0=ts[0])
             edited_p = self.edited.predict(obs, act, t0=ts[0]) if self.dynamics else None
@@ -304,7 +304,7 @@ class _Beliefs:
             if self.edited is not None:
                 v[f"reward/ep{k}/edited"] = float(edited_r[row])
             if imagined_r is not None:
-                v[f"imagination/reward/ep{k}"] = np.array([real_r[row], imagined_r[row]])
+                v[f"imagination/reward/ep{k}"] = np.array([learned_r[row], imagined_r[row]])
             if pred is None:
                 continue
             cols = [nxt[row], pred.mean[row], pred.lower[row], pred.upper[row]]
@@ -494,7 +494,7 @@ def _log_chunk(cols: _Columns, k, buf, agent, others, s_par, a_par, sums, contri
     contrib = None
     if attr is not None and len(s_par) + len(a_par):
         contrib = np.concatenate([attr[0][:, s_par], attr[1][:, a_par]], axis=1)
-    believed = beliefs.chunk(k, [s.t for _, s in buf], obs, act, nxt) if beliefs is not None else None
+    believed = beliefs.chunk(k, [s.t for _, s in buf], obs, act, nxt, pred) if beliefs is not None else None
     for row, (g, st) in enumerate(buf):
         v: dict = {f"reward/ep{k}/grounded": st.grounded}
         if believed is not None:
