@@ -4,9 +4,13 @@
                              [--forms default authors summed] [--steps 12000] [--jobs 2]
     python bench/fidelity.py --envs HalfCheetah-v5 Hopper-v5 --steps 100000 --eval-every 10000
 
-Forms: ``default`` is ``grd-viz train`` as it is; ``authors`` the authors' code's L_sp (each
-group's mean, gated on L_rew <= 1e-4 and L_dyn <= 0.5); ``summed`` the sum over each group's
-edges, ungated. A form whose config equals another's runs once and is reported under both.
+    python bench/fidelity.py --held-out --forms default authors   # envs the default was not tuned on
+
+Forms: ``default`` is ``grd-viz train`` as it is (for a task of Table A2 the authors' form; elsewhere
+relative weights, summed, ungated: grd_viz.config); ``authors`` the authors' code's L_sp (each
+group's mean, gated on L_rew <= 1e-4 and L_dyn <= 0.5, absolute lambdas); ``summed`` the sum over
+each group's edges, ungated, absolute lambdas. Outside Table A2 the absolute lambdas are
+HalfCheetah's (CausalChain: its own). Forms of equal L_sp run once and are reported under each.
 Each (env, form, seed) is one ``grd-viz train --threads 1`` run in ``OUT/<env>-<form>-s<seed>/``;
 a finished run is not run again. For every evaluation it scores the greedy s->r and a->r masks
 (from the checkpoint's history) against the truth the env records (grd_viz.envs.truth for the
@@ -33,31 +37,59 @@ from grd_viz.learn.causal import structure_scores  # noqa: E402
 from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-FORMS = {
-    "default": [],
-    "authors": ["--sparsity-reduce", "mean", "--sparsity-gate"],
-    "summed": ["--sparsity-reduce", "sum", "--no-sparsity-gate"],
-}
+FORMS = ("default", "authors", "summed")
 SYNTHETIC = ["--warmup-steps", "2000", "--causal-lr", "5e-3"]  # the README's small-env settings
+#: Envs the default was not tuned on: RandomMDP draws of other structure seeds, sizes, episode
+#: lengths and return scales, fixed before any run was made on them. name -> (env id, kwargs, T)
+HELD_OUT = {
+    "RandomMDP-s2-d10": ("grd_viz/RandomMDP-v0", {"structure_seed": 2, "state_dims": 10, "action_dims": 4}, 0),
+    "RandomMDP-s3-x10-T400": ("grd_viz/RandomMDP-v0", {"structure_seed": 3, "reward_scale": 10.0}, 400),
+    "RandomMDP-s4-x0.1-T50": ("grd_viz/RandomMDP-v0", {"structure_seed": 4, "state_dims": 6, "action_dims": 2,
+                                                       "reward_scale": 0.1}, 50),
+}
 
 
-def form_args(form: str) -> list[str]:
-    """The flags of a form, with the default's own values spelled out (to find equal forms)."""
+def env_spec(name: str) -> tuple[str, dict, int]:
+    """(gym id, env kwargs, episode limit) of an --envs entry: a HELD_OUT name or a gym id."""
+    return HELD_OUT.get(name, (name, {}, 0))
+
+
+def absolute_weights(env: str) -> list[float]:
+    """The absolute lambdas of the 'authors' and 'summed' forms: Table A2's for its task; elsewhere
+    HalfCheetah's (the paper's middle ground), CausalChain its own (grd_viz.config)."""
+    from grd_viz.config import DEFAULT_SPARSITY, SPARSITY_TABLE_A2, SYNTHETIC_SPARSITY, task_name
+
+    name = task_name(env)
+    return list(SPARSITY_TABLE_A2.get(name, SYNTHETIC_SPARSITY if name.startswith("CausalChain") else DEFAULT_SPARSITY))
+
+
+def form_args(form: str, env: str) -> list[str]:
+    """The train flags of a form on ``env``: ``default`` none (the task's own default);
+    ``authors`` each group's mean, gated, absolute lambdas; ``summed`` summed, ungated, absolute."""
+    if form == "default":
+        return []
+    lam = [repr(x) for x in absolute_weights(env)]
+    gate = "--sparsity-gate" if form == "authors" else "--no-sparsity-gate"
+    return ["--sparsity", *lam, "--sparsity-reduce", "mean" if form == "authors" else "sum", gate,
+            "--sparsity-scale", "none"]
+
+
+def plan(form: str, env: str):
+    """The form's L_sp as a run on ``env`` resolves it (equal plans run once)."""
     from grd_viz.config import TrainConfig
 
-    d = TrainConfig()
-    base = {"--sparsity-reduce": d.sparsity_reduce, "gate": d.sparsity_gate}
-    args = FORMS[form]
-    reduce = args[args.index("--sparsity-reduce") + 1] if "--sparsity-reduce" in args else base["--sparsity-reduce"]
-    gate = ("--sparsity-gate" in args) or (base["gate"] and "--no-sparsity-gate" not in args)
-    return ["--sparsity-reduce", reduce, "--sparsity-gate" if gate else "--no-sparsity-gate"]
+    args, kw = form_args(form, env), {}
+    if args:
+        kw = {"sparsity": tuple(float(x) for x in args[1:6]), "sparsity_reduce": args[7],
+              "sparsity_gate": args[8] == "--sparsity-gate", "sparsity_scale": "none"}
+    return TrainConfig(env=env, **kw).sparsity_plan
 
 
 def run_name(env: str, form: str, seed: int) -> str:
     return f"{env.split(':')[-1].replace('/', '_')}-{form}-s{seed}"
 
 
-def train_one(a, env: str, form: str, seed: int, out: Path) -> str:
+def train_one(a, name: str, form: str, seed: int, out: Path) -> str:
     ck = out / "checkpoint.pt"
     if ck.exists():
         try:
@@ -65,10 +97,15 @@ def train_one(a, env: str, form: str, seed: int, out: Path) -> str:
                 return "done"
         except GrdVizError:
             pass
+    env, kwargs, limit = env_spec(name)
     extra = SYNTHETIC if env.startswith("grd_viz/") else []
+    if kwargs:
+        extra = [*extra, "--env-kwargs", json.dumps(kwargs)]
+    if limit:
+        extra = [*extra, "--max-episode-steps", str(limit)]
     cmd = [sys.executable, "-m", "grd_viz.cli", "train", "--env", env, "--seed", str(seed), "--steps", str(a.steps),
            "--eval-every", str(a.eval_every), "--checkpoint-every", str(a.eval_every), "--eval-episodes",
-           str(a.eval_episodes), "--threads", "1", "--no-progress", "--out", str(out), *extra, *form_args(form)]
+           str(a.eval_episodes), "--threads", "1", "--no-progress", "--out", str(out), *extra, *form_args(form, env)]
     if ck.exists():
         cmd = [sys.executable, "-m", "grd_viz.cli", "train", "--resume", str(ck), "--steps", str(a.steps),
                "--threads", "1", "--no-progress"]
@@ -98,6 +135,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--envs", nargs="+", default=["grd_viz/CausalChain-v0", "grd_viz/RandomMDP-v0"])
     ap.add_argument("--forms", nargs="+", default=list(FORMS), choices=list(FORMS))
+    ap.add_argument("--held-out", action="store_true", help="add the HELD_OUT envs to --envs")
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     ap.add_argument("--steps", type=int, default=12000)
     ap.add_argument("--eval-every", type=int, default=1000)
@@ -105,32 +143,43 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "bench" / "out" / "fidelity"))
     ap.add_argument("--report", action="store_true", help="only tabulate the runs already there")
+    ap.add_argument("--score", metavar="DIR", help="only score every run folder under DIR (a sweep's), one line each")
     a = ap.parse_args()
+    if a.score:
+        return score_folder(Path(a.score))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    # a form equal to an earlier one runs once
+    if a.held_out:
+        a.envs = [*a.envs, *[e for e in HELD_OUT if e not in a.envs]]
+    # forms of equal L_sp run once, in the folder of one that has a run already (else the first)
     runs, alias = {}, {}
     for env in a.envs:
         for seed in a.seeds:
-            seen = {}
+            groups: dict = {}
             for form in a.forms:
-                key = tuple(form_args(form))
-                if key in seen:
-                    alias[(env, form, seed)] = seen[key]
-                else:
-                    seen[key] = (env, form, seed)
-                    runs[(env, form, seed)] = out / run_name(env, form, seed)
+                groups.setdefault(plan(form, env_spec(env)[0]), []).append(form)
+            for forms in groups.values():
+                there = [f for f in forms if (out / run_name(env, f, seed) / "checkpoint.pt").exists()]
+                lead = (there or forms)[0]
+                runs[(env, lead, seed)] = out / run_name(env, lead, seed)
+                for f in forms:
+                    if f != lead:
+                        alias[(env, f, seed)] = (env, lead, seed)
     if not a.report:
         t0 = time.time()
         with ThreadPoolExecutor(a.jobs) as pool:
             futures = {k: pool.submit(train_one, a, *k, d) for k, d in runs.items()}
             for k, f in futures.items():
                 print(f"{run_name(*k)}: {f.result()} ({time.time() - t0:.0f} s)", flush=True)
-    results = {}
+    # the rows of runs asked for now, merged into those of earlier invocations (other envs kept)
+    results = json.loads((out / "fidelity.json").read_text()) if (out / "fidelity.json").exists() else {}
     for k in [(e, f, s) for e in a.envs for f in a.forms for s in a.seeds]:
         src = runs.get(k) or runs[alias[k]]
         if (src / "checkpoint.pt").exists():
             results["|".join(map(str, k))] = {"run": src.name, "evals": scores(src / "checkpoint.pt")}
+    order = {f: i for i, f in enumerate(FORMS)}
+    results = dict(sorted(results.items(), key=lambda kv: (kv[0].split("|")[0], order.get(kv[0].split("|")[1], 9),
+                                                            int(kv[0].split("|")[2]))))
     (out / "fidelity.json").write_text(json.dumps(results, indent=1))
     lines = ["| env | form | seed | step | s->r P / R / F1 | a->r P / R / F1 | corr(r~, r) | eval return | kept s->r | kept a->r |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -144,6 +193,17 @@ def main() -> None:
     (out / "fidelity.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     _plot(results, out)
+
+
+def score_folder(folder: Path) -> None:
+    """The last evaluation of each run under ``folder`` against its env's truth, as a table."""
+    print("| run | step | s->r P / R / F1 | a->r P / R / F1 | corr(r~, r) | kept s->r | kept a->r |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for ck in sorted(folder.glob("*/checkpoint.pt")):
+        e = scores(ck)[-1]
+        print(f"| {ck.parent.name} | {e['step']} | {e['s2r_precision']:.2f} / {e['s2r_recall']:.2f} / {e['s2r_f1']:.2f} | "
+              f"{e['a2r_precision']:.2f} / {e['a2r_recall']:.2f} / {e['a2r_f1']:.2f} | {e['corr']:.3f} | "
+              f"{', '.join(e['s2r_kept']) or '-'} | {', '.join(e['a2r_kept']) or '-'} |")
 
 
 def _plot(results: dict, out: Path) -> None:

@@ -28,7 +28,7 @@ import torch  # noqa: E402
 
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.errors import GrdVizError  # noqa: E402
-from grd_viz.learn.losses import reward_loss, sparsity_gates, sparsity_loss  # noqa: E402
+from grd_viz.learn.losses import reward_loss, sparsity_loss, sparsity_terms  # noqa: E402
 from grd_viz.learn.trainer import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,7 +45,7 @@ def _pushes(agent, buffer, batches, rng):
     logits = red.causal.logits()
     data = {k: [] for k in ("s2r", "a2r")}
     for _ in range(batches):
-        traj = buffer.sample_trajectories(cfg.num_trajectories, rng)
+        traj = buffer.sample_trajectories(cfg.num_trajectories, rng, cfg.reward_loss_form)
         per = {"s2r": traj.valid.shape, "a2r": traj.valid.shape} if cfg.reward_mask_sampling == "step" else {}
         masks = red.causal.sample(cfg.gumbel_tau, per)
         pred = red.reward_model(traj.obs, traj.act, masks["s2r"], masks["a2r"])
@@ -53,10 +53,10 @@ def _pushes(agent, buffer, batches, rng):
         grads = torch.autograd.grad(l_rew, [logits["s2r"], logits["a2r"]])
         for k, g in zip(("s2r", "a2r"), grads):
             data[k].append(-(g[..., 0] - g[..., 1]).numpy())
-    gates = None
-    if cfg.sparsity_gate:  # the gate as the last batch's L_rew left it (L_dyn: not computed here, open)
-        gates = sparsity_gates(l_rew.detach(), torch.tensor(0.0), cfg.reward_gate, cfg.dynamics_gate)
-    l_sp, _ = sparsity_loss(logits, red.lambdas, cfg.sparsity_form, cfg.sparsity_reduce, gates)
+    # the gate as the last batch's L_rew left it (L_dyn: not computed here, open)
+    terms = sparsity_terms(red.sp, l_rew.detach(), torch.tensor(0.0), traj.target_var, cfg.reward_gate,
+                           cfg.dynamics_gate)
+    l_sp, _ = sparsity_loss(logits, red.lambdas, red.sp.form, red.sp.reduce, **terms)
     sp = torch.autograd.grad(l_sp, [logits["s2r"], logits["a2r"]])
     out = {}
     for k, g in zip(("s2r", "a2r"), sp):

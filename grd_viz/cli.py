@@ -46,7 +46,7 @@ def _add_config_flags(p: argparse.ArgumentParser) -> None:
         help_ = f"{docs.get(f.name, '')} (default: {default})"
         hint = hints[f.name]
         kw: dict = {"dest": f.name, "default": argparse.SUPPRESS, "help": help_}
-        if hint is bool:
+        if hint is bool or f.name == "sparsity_gate":  # (sparsity_gate: unset is the task's default)
             p.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
         elif f.name == "env_kwargs":
             p.add_argument(flag, type=_json_object, metavar="JSON", **kw)

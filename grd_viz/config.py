@@ -30,10 +30,14 @@ SPARSITY_TABLE_A2: dict[str, tuple[float, float, float, float, float]] = {
     "Hopper": (1e-6, 1e-6, 1e-6, 1e-7, 1e-6),
     "HumanoidStandup": (1e-5, 1e-4, 1e-6, 1e-7, 1e-7),
 }
-#: Elsewhere (a task the paper did not run): HalfCheetah's weights, the paper's middle ground.
+#: What a task outside Table A2 had before relative weights (HalfCheetah's): read for older checkpoints.
 DEFAULT_SPARSITY = SPARSITY_TABLE_A2["HalfCheetah"]
-#: The synthetic env is small and short; its weights are ours (see grd_viz/envs/synthetic.py).
+#: CausalChain's absolute weights before relative weights (ours): read for older checkpoints.
 SYNTHETIC_SPARSITY = (1e-2, 3e-3, 3e-3, 1e-3, 3e-3)
+#: A task outside Table A2: lambda_1, lambda_2 relative to the variance of L_rew's target over the
+#: buffer's episodes (--sparsity-scale target), lambda_3..5 absolute on L_dyn's per-dim NLL. See
+#: docs/design.md, "The default L_sp", for how they were chosen and on which envs they were checked.
+RELATIVE_SPARSITY = (3e-4, 1e-4, 3e-3, 1e-3, 3e-3)
 
 
 def task_name(env_id: str) -> str:
@@ -42,13 +46,29 @@ def task_name(env_id: str) -> str:
     return name.rsplit("-v", 1)[0]
 
 
+def in_table_a2(env_id: str) -> bool:
+    """Whether the paper tuned L_sp's weights for this task (Table A2)."""
+    return task_name(env_id) in SPARSITY_TABLE_A2
+
+
 def default_sparsity(env_id: str) -> tuple[float, float, float, float, float]:
+    """lambda_1..5 of a run that does not set --sparsity: Table A2's for its task (absolute, the
+    authors' form), else RELATIVE_SPARSITY (lambda_1, lambda_2 relative to the target's variance)."""
     name = task_name(env_id)
     if name in SPARSITY_TABLE_A2:
         return SPARSITY_TABLE_A2[name]
-    if name.startswith("CausalChain"):
-        return SYNTHETIC_SPARSITY
-    return DEFAULT_SPARSITY
+    return RELATIVE_SPARSITY
+
+
+@dataclass(frozen=True)
+class Sparsity:
+    """L_sp as a run applies it, its 'auto' fields resolved for the task (``TrainConfig.sparsity_plan``)."""
+
+    lambdas: tuple[float, float, float, float, float]
+    form: str      # 'ce' or 'l1'
+    reduce: str    # 'sum' or 'mean'
+    gate: bool     # the authors' gate on L_rew and L_dyn
+    relative: bool  # lambda_1, lambda_2 times the variance of L_rew's target over the buffer's episodes
 
 
 #: Upper bounds of the size fields: far above any sensible run, low enough that a typo (or a file)
@@ -59,7 +79,8 @@ LIMITS = {"hidden": 4096, "n_gaussians": 64, "batch_size": 65_536, "num_trajecto
 
 Method = Literal["grd", "rrd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense"]
 SparsityForm = Literal["ce", "l1"]
-SparsityReduce = Literal["sum", "mean"]
+SparsityReduce = Literal["auto", "sum", "mean"]
+SparsityScale = Literal["auto", "none", "target"]
 MaskSampling = Literal["step", "batch"]
 RewardLossForm = Literal["mean", "sum"]
 METHODS: tuple[str, ...] = typing.get_args(Method)
@@ -128,15 +149,23 @@ class TrainConfig:
 
     # --- the causal model ------------------------------------------------------------------------
     sparsity: tuple[float, float, float, float, float] | None = None
-    """lambda_1..5 (s->r, a->r, s->s off-diag, s->s diag, a->s); default: Table A2 for the task."""
+    """lambda_1..5 (s->r, a->r, s->s off-diag, s->s diag, a->s); default: Table A2 for the task, else
+    relative weights (see --sparsity-scale)."""
     sparsity_form: SparsityForm = "ce"
     """'ce': each edge's cross-entropy against 'absent' (authors' code); 'l1': L1 on P(edge)."""
-    sparsity_reduce: SparsityReduce = "sum"
+    sparsity_reduce: SparsityReduce = "auto"
     """L_sp per group of edges: 'sum' over its edges, or 'mean' (the authors' code, for which
-    Table A2's lambdas were tuned: on HalfCheetah the sum is 6x (a->r) to 272x (s->s off-diag) it)."""
-    sparsity_gate: bool = False
+    Table A2's lambdas were tuned: on HalfCheetah the sum is 6x (a->r) to 272x (s->s off-diag) it);
+    'auto': 'mean' for a task of Table A2, 'sum' elsewhere (a relative lambda is per edge)."""
+    sparsity_gate: bool | None = None
     """Count L_sp's reward terms only while L_rew <= --reward-gate and its dynamics terms only while
-    L_dyn <= --dynamics-gate, each on the current batch (the authors' code); off: always."""
+    L_dyn <= --dynamics-gate, each on the current batch (the authors' code); off: always. Unset: on
+    for a task of Table A2, off elsewhere."""
+    sparsity_scale: SparsityScale = "auto"
+    """'target': lambda_1 and lambda_2 multiply the variance, over the buffer's finished episodes, of
+    L_rew's target (R/T for --reward-loss-form mean, R for sum), so they are shares of that variance:
+    the same weights at any return scale and episode length. 'none': absolute weights (Table A2's).
+    'auto': 'none' for a task of Table A2, 'target' elsewhere."""
     reward_gate: float = 1e-4
     """L_rew threshold of --sparsity-gate (the authors' --reward-loss-sh)."""
     dynamics_gate: float = 0.5
@@ -209,7 +238,7 @@ class TrainConfig:
         need(self.gumbel_tau > 0, f"--gumbel-tau must be > 0 (got {self.gumbel_tau})")
         need(self.init_alpha > 0, f"--init-alpha must be > 0 (got {self.init_alpha})")
         hints = typing.get_type_hints(type(self))
-        for name in ("sparsity_form", "sparsity_reduce", "reward_mask_sampling", "reward_loss_form"):
+        for name in ("sparsity_form", "sparsity_reduce", "sparsity_scale", "reward_mask_sampling", "reward_loss_form"):
             allowed = typing.get_args(hints[name])
             need(getattr(self, name) in allowed, f"--{name.replace('_', '-')} must be one of "
                                                  f"{', '.join(map(repr, allowed))} (got {getattr(self, name)!r})")
@@ -236,6 +265,8 @@ class TrainConfig:
                 ok = isinstance(v, dict) and all(isinstance(k, str) for k in v)
             elif f.name == "sparsity":
                 ok = v is None or (isinstance(v, tuple) and all(isinstance(x, float) for x in v))
+            elif f.name == "sparsity_gate":
+                ok = v is None or isinstance(v, bool)
             else:  # pragma: no cover - a new field of another type must say how it is checked
                 raise TypeError(f"TrainConfig.{f.name}: no type check for {hint}")
             if not ok:
@@ -248,6 +279,16 @@ class TrainConfig:
     @property
     def lambdas(self) -> tuple[float, float, float, float, float]:
         return self.sparsity if self.sparsity is not None else default_sparsity(self.env)
+
+    @property
+    def sparsity_plan(self) -> Sparsity:
+        """L_sp with its 'auto' parts resolved: a task of Table A2 gets the authors' form (its
+        lambdas, each group's mean, gated); any other task summed, ungated, relative weights."""
+        a2 = in_table_a2(self.env)
+        return Sparsity(self.lambdas, self.sparsity_form,
+                        self.sparsity_reduce if self.sparsity_reduce != "auto" else ("mean" if a2 else "sum"),
+                        self.sparsity_gate if self.sparsity_gate is not None else a2,
+                        self.sparsity_scale == "target" or (self.sparsity_scale == "auto" and not a2))
 
     def run_dir(self) -> str:
         if self.out:
@@ -268,6 +309,12 @@ class TrainConfig:
         unknown = set(d) - names
         if unknown:
             raise GrdVizError(f"config has unknown fields {sorted(unknown)} (written by a newer grd-viz?)")
+        if "sparsity_reduce" in d and "sparsity_scale" not in d:
+            # written before the relative weights: its L_sp stays as it was trained
+            d = {**d, "sparsity_scale": "none"}
+            if d.get("sparsity") is None and not in_table_a2(d.get("env", cls.env)):
+                old = SYNTHETIC_SPARSITY if task_name(d.get("env", cls.env)).startswith("CausalChain") else DEFAULT_SPARSITY
+                d["sparsity"] = list(old)
         return cls(**d)
 
 

@@ -14,6 +14,17 @@ def _fill(buf, lengths, start_value=0.0):
     return v
 
 
+def test_the_target_variance_is_over_the_finished_episodes():
+    buf = ReplayBuffer(100, 2, 1)
+    assert buf.target_variance("mean") == 0.0
+    _fill(buf, [3, 5, 4])  # returns 3, 5, 4 (each episode's length)
+    buf.add(np.zeros(2), np.zeros(1), np.zeros(2), False, 0.0)  # an unfinished one is not counted
+    assert buf.target_variance("sum") == pytest.approx(np.var([3.0, 5.0, 4.0]))
+    assert buf.target_variance("mean") == pytest.approx(0.0)  # R/T = 1 for each
+    tb = buf.sample_trajectories(2, np.random.default_rng(0), "sum")
+    assert tb.target_var.item() == pytest.approx(np.var([3.0, 5.0, 4.0]))
+
+
 def test_trajectories_are_whole_padded_episodes():
     buf = ReplayBuffer(100, 2, 1)
     _fill(buf, [3, 5])

@@ -35,7 +35,7 @@ def _batches(step, m=3, t=7, n=16):
     traj = TrajectoryBatch(obs=torch.randn(m, t, D_S, generator=gen) * valid[..., None],
                            act=torch.rand(m, t, D_A, generator=gen) * valid[..., None],
                            next_obs=torch.randn(m, t, D_S, generator=gen), valid=valid,
-                           returns=torch.randn(m, generator=gen) * 5)
+                           returns=torch.randn(m, generator=gen) * 5, target_var=torch.tensor(2.5))
     z = torch.zeros(n)
     next_obs = torch.randn(n, D_S, generator=gen)
     trans = TransitionBatch(obs=torch.randn(n, D_S, generator=gen), act=torch.rand(n, D_A, generator=gen),
@@ -62,7 +62,11 @@ BIG_SPARSITY = (0.3, 0.2, 0.1, 0.05, 0.4)  # so that L_sp's share of the logits'
                                 {"sparsity": BIG_SPARSITY, "sparsity_reduce": "mean", "sparsity_gate": True,
                                  "reward_gate": 1e9, "dynamics_gate": 1e9},
                                 {"sparsity": BIG_SPARSITY, "sparsity_gate": True, "reward_gate": 0.0,
-                                 "dynamics_gate": 1e9}])  # the reward terms gated off
+                                 "dynamics_gate": 1e9},  # the reward terms gated off
+                                {"sparsity": BIG_SPARSITY, "sparsity_scale": "target"},  # relative weights
+                                {"sparsity": BIG_SPARSITY, "sparsity_scale": "none"},
+                                {"sparsity": BIG_SPARSITY, "sparsity_scale": "target", "sparsity_reduce": "mean",
+                                 "sparsity_gate": True, "reward_gate": 1e9, "dynamics_gate": 1e9}])
 def test_hand_written_gradients_are_autograds(kw):
     hand = _grd(**kw)
     ref = copy.deepcopy(hand)

@@ -71,6 +71,36 @@ def test_sparsity_the_authors_form_mean_per_group_and_gated_by_hand():
         assert m["loss/sp_gate_rew"].item() == (l_rew <= 1e-4) and m["loss/sp_gate_dyn"].item() == (l_dyn <= 0.5)
 
 
+def test_relative_weights_scale_the_reward_terms_only_by_hand():
+    """Relative lambdas: the reward masks' terms times the target's variance, the dynamics' untouched."""
+    logits = _logits(gap=0.0)
+    lam = (1.0, 10.0, 100.0, 1000.0, 10000.0)
+    loss, m = losses.sparsity_loss(logits, lam, "l1", reward_scale=torch.tensor(4.0))
+    assert math.isclose(loss.item(), 0.5 * (4 * (2 * 1 + 10) + 2 * 100 + 2 * 1000 + 2 * 10000), rel_tol=1e-6)
+    assert m["loss/sp_scale_rew"].item() == 4.0
+
+
+def test_the_default_plan_is_the_authors_form_on_table_a2_tasks_and_relative_elsewhere():
+    from grd_viz.config import RELATIVE_SPARSITY, SPARSITY_TABLE_A2, Sparsity, TrainConfig
+
+    assert TrainConfig(env="HalfCheetah-v5").sparsity_plan == Sparsity(SPARSITY_TABLE_A2["HalfCheetah"], "ce", "mean",
+                                                                       True, False)
+    for env in ("grd_viz/CausalChain-v0", "grd_viz/RandomMDP-v0", "mypkg:Thing-v1"):
+        assert TrainConfig(env=env).sparsity_plan == Sparsity(RELATIVE_SPARSITY, "ce", "sum", False, True)
+    # a flag given wins over the task's default
+    plan = TrainConfig(env="Hopper-v5", sparsity_reduce="sum", sparsity_gate=False, sparsity_scale="target").sparsity_plan
+    assert (plan.reduce, plan.gate, plan.relative) == ("sum", False, True)
+    assert not TrainConfig(env="grd_viz/RandomMDP-v0", sparsity_scale="none").sparsity_plan.relative
+    # a checkpoint written before relative weights trains on as it was trained
+    old = TrainConfig.from_dict({"env": "grd_viz/CausalChain-v0", "sparsity_reduce": "sum", "sparsity_gate": False})
+    assert old.sparsity_plan == Sparsity((1e-2, 3e-3, 3e-3, 1e-3, 3e-3), "ce", "sum", False, False)
+    old = TrainConfig.from_dict({"env": "grd_viz/RandomMDP-v0", "sparsity_reduce": "sum", "sparsity_gate": False})
+    assert old.sparsity_plan.lambdas == SPARSITY_TABLE_A2["HalfCheetah"] and not old.sparsity_plan.relative
+    # and one written with it keeps what it says
+    again = TrainConfig.from_dict(TrainConfig(env="grd_viz/RandomMDP-v0").to_dict())
+    assert again.sparsity_plan == TrainConfig(env="grd_viz/RandomMDP-v0").sparsity_plan
+
+
 def test_sac_losses_by_hand():
     q = torch.tensor([[1.0, 2.0], [3.0, 0.0]])  # (2 critics, B = 2)
     reward, done = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0])

@@ -90,11 +90,13 @@ class RandomMDPEnv(gym.Env):
     dims (0.5). Three dims with a parent are the reward parents, r = sum_i w_i g_i(x_i) - 0.1 |u|^2
     with w_i in +-0.5..1.5 and g_i the identity or tanh(2 x). One dim that is no reward parent
     becomes the distractor, x_d' = 0.9 x_p + noise for a reward parent p. Noise std 0.1 on every dim.
+    ``reward_scale`` multiplies r (the parents stay the same): a task of another return scale.
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, structure_seed: int = 1, state_dims: int = 8, action_dims: int = 3, noise: float = 0.1):
+    def __init__(self, structure_seed: int = 1, state_dims: int = 8, action_dims: int = 3, noise: float = 0.1,
+                 reward_scale: float = 1.0):
         g = np.random.default_rng(int(structure_seed))
         d, k = int(state_dims), int(action_dims)
         A = np.diag(g.uniform(0.75, 0.9, d))
@@ -116,7 +118,7 @@ class RandomMDPEnv(gym.Env):
         rho = max(abs(np.linalg.eigvals(A)))
         if rho >= 0.95:  # keep the chain stable
             A *= 0.95 / rho
-        self._A, self._B, self.noise = A, B, float(noise)
+        self._A, self._B, self.noise, self.reward_scale = A, B, float(noise), float(reward_scale)
         self._parents = parents
         self._w = g.choice([-1, 1], size=len(parents)) * g.uniform(0.5, 1.5, size=len(parents))
         self._tanh = g.random(len(parents)) < 0.5
@@ -136,7 +138,7 @@ class RandomMDPEnv(gym.Env):
     def reward(self, s: np.ndarray, a: np.ndarray) -> float:
         x = s[self._parents]
         terms = np.where(self._tanh, np.tanh(2.0 * x), x)
-        return float(self._w @ terms - 0.1 * np.sum(a ** 2))
+        return self.reward_scale * float(self._w @ terms - 0.1 * np.sum(a ** 2))
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)

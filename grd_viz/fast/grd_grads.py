@@ -28,7 +28,7 @@ import torch
 from grd_viz.fast.compiling import CompiledPart
 from grd_viz.fast.optim import adam_step
 from grd_viz.learn.causal import logistic_from_uniform, st_backward, st_forward
-from grd_viz.learn.losses import edge_weights, sparsity_gates, sparsity_loss
+from grd_viz.learn.losses import edge_weights, sparsity_loss, sparsity_terms
 from grd_viz.learn.networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
 
 
@@ -146,30 +146,30 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     return loss, [g_w1, g_b1, g_w2, g_b2, g_w3, g_b3], g_s2s, g_a2s
 
 
-def _sparsity_grads(grd, gates) -> dict[str, torch.Tensor]:
+def _sparsity_grads(grd, gates, reward_scale) -> dict[str, torch.Tensor]:
     """L_sp's gradient on each logit tensor (``losses.sparsity_loss``, with the per-edge lambdas
     of ``losses.edge_weights``). Per edge with p = P(exists) = softmax(l)[0]: 'ce' penalises
     -log P(absent), whose gradient is (p, -p); 'l1' penalises p, (p (1 - p), -p (1 - p))."""
     logits = grd.causal.logits()
-    weights = edge_weights(logits, grd.lambdas, grd.cfg.sparsity_reduce, gates)
+    weights = edge_weights(logits, grd.lambdas, grd.sp.reduce, gates, reward_scale)
     out = {}
     for name, l in logits.items():
         p = torch.softmax(l, dim=-1)[..., 0]
-        g = (p if grd.cfg.sparsity_form == "ce" else p * (1 - p)) * weights[name]
+        g = (p if grd.sp.form == "ce" else p * (1 - p)) * weights[name]
         out[name] = torch.stack([g, -g], dim=-1)
     return out
 
 
-def model_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s):
+def model_part(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s):
     """(L_rew, L_dyn, L_sp's metrics, phi_rew's gradients, phi_dyn's, and the logits' {name: gradient})."""
     cfg = grd.cfg
     tau = cfg.gumbel_tau
     l_rew, g_rew, g_s2r, g_a2r = _reward_part(grd, traj_obs, traj_act, valid, returns, u_s2r, u_a2r, tau,
                                               cfg.reward_loss_form)
     l_dyn, g_dyn, g_s2s, g_a2s = _dynamics_part(grd, obs, act, next_obs, u_s2s, u_a2s, tau)
-    gates = sparsity_gates(l_rew, l_dyn, cfg.reward_gate, cfg.dynamics_gate) if cfg.sparsity_gate else None
-    _, m_sp = sparsity_loss(grd.causal.logits(), grd.lambdas, cfg.sparsity_form, cfg.sparsity_reduce, gates)
-    g_sp = _sparsity_grads(grd, gates)
+    terms = sparsity_terms(grd.sp, l_rew, l_dyn, target_var, cfg.reward_gate, cfg.dynamics_gate)
+    _, m_sp = sparsity_loss(grd.causal.logits(), grd.lambdas, grd.sp.form, grd.sp.reduce, **terms)
+    g_sp = _sparsity_grads(grd, terms["gates"], terms["reward_scale"])
     g_logits = {"s2r": g_s2r, "a2r": g_a2r, "s2s": g_s2s, "a2s": g_a2s}
     return l_rew, l_dyn, m_sp, g_rew, g_dyn, {k: g + g_sp[k] for k, g in g_logits.items()}
 
@@ -178,12 +178,12 @@ def model_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs, u_s2
 MODEL_PART = CompiledPart(model_part, "GRD's model step", dynamic=None)
 
 
-def step_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s):
+def step_part(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s):
     """``(policy mask, reward, *model_part)``: the SAC batch's c^{s->pi} and r~ from the model
     before the step (Algorithm 1, lines 149-151), then the step's losses and gradients, in one
     graph: one compiled call fewer than the two small forwards as a graph of their own."""
     mask, reward = grd.policy_mask(), grd.reward(obs, act, next_obs)
-    return (mask, reward, *model_part(grd, traj_obs, traj_act, valid, returns, obs, act, next_obs,
+    return (mask, reward, *model_part(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, next_obs,
                                       u_s2r, u_a2r, u_s2s, u_a2s))
 
 
@@ -202,7 +202,7 @@ def _uniforms(grd, valid: torch.Tensor) -> list[torch.Tensor]:
 
 
 def _args(grd, traj, trans) -> tuple:
-    return (grd, traj.obs, traj.act, traj.valid, traj.returns, trans.obs, trans.act, trans.next_obs,
+    return (grd, traj.obs, traj.act, traj.valid, traj.returns, traj.target_var, trans.obs, trans.act, trans.next_obs,
             *_uniforms(grd, traj.valid))
 
 

@@ -10,7 +10,7 @@ overwritten leave the table. The dense reward is stored for evaluation and drawi
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -37,6 +37,9 @@ class TrajectoryBatch:
     next_obs: torch.Tensor
     valid: torch.Tensor   # (M, T) 1 where a real step
     returns: torch.Tensor  # (M,)
+    # () Var of L_rew's target over the buffer's finished episodes: R/T ('mean' form) or R ('sum'),
+    # what relative sparsity weights multiply (ReplayBuffer.target_variance)
+    target_var: torch.Tensor = field(default_factory=lambda: torch.tensor(1.0))
 
 
 class ReplayBuffer:
@@ -155,7 +158,9 @@ class ReplayBuffer:
                                cat(half.episode_return, ret), cat(half.delayed, np.where(last, ret, 0.0).astype(np.float32)),
                                torch.cat([half.dense, torch.full((n - n // 2,), float("nan"))]), rr)
 
-    def sample_trajectories(self, m: int, rng: np.random.Generator) -> TrajectoryBatch:
+    def sample_trajectories(self, m: int, rng: np.random.Generator, form: str = "mean") -> TrajectoryBatch:
+        """M whole finished episodes, uniformly, zero-padded to the longest; ``form`` (L_rew's) picks
+        the batch's ``target_var``."""
         keys = list(self.episodes)
         chosen = [self.episodes[keys[int(k)]] for k in rng.integers(0, len(keys), size=m)]
         t_max = max(length for _, length, _ in chosen)
@@ -173,7 +178,8 @@ class ReplayBuffer:
             return torch.from_numpy(out)
 
         return TrajectoryBatch(gather(self.obs), gather(self.act), gather(self.next_obs), torch.from_numpy(valid),
-                               torch.tensor([r for _, _, r in chosen], dtype=torch.float32))
+                               torch.tensor([r for _, _, r in chosen], dtype=torch.float32),
+                               torch.tensor(self.target_variance(form), dtype=torch.float32))
 
     @property
     def n_complete(self) -> int:
@@ -187,6 +193,17 @@ class ReplayBuffer:
             self._rr = (float(r.min()), float(r.max())) if len(r) else (0.0, 0.0)
             self._rr_key = key
         return self._rr
+
+    def target_variance(self, form: str = "mean") -> float:
+        """Var over the buffer's finished episodes of L_rew's target: R/T (``form='mean'``) or R
+        (``'sum'``); 0 with fewer than two episodes (cached until the table changes)."""
+        key = (self.n_episodes, len(self.episodes), form)
+        if getattr(self, "_tv_key", None) != key:
+            ep = np.array([(r, length) for _, length, r in self.episodes.values()], np.float64).reshape(-1, 2)
+            y = ep[:, 0] / ep[:, 1] if form == "mean" else ep[:, 0]
+            self._tv = float(y.var()) if len(y) > 1 else 0.0
+            self._tv_key = key
+        return self._tv
 
     def episode_returns(self) -> np.ndarray:
         return np.array([r for _, _, r in self.episodes.values()], np.float32)

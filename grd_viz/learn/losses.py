@@ -65,13 +65,16 @@ REWARD_MASKS, DYNAMICS_MASKS = ("s2r", "a2r"), ("s2s", "a2s")
 
 
 def edge_weights(logits: dict[str, torch.Tensor], lambdas, reduce: str = "sum",
-                 gates: dict[str, torch.Tensor | float] | None = None) -> dict[str, torch.Tensor]:
+                 gates: dict[str, torch.Tensor | float] | None = None,
+                 reward_scale: torch.Tensor | float | None = None) -> dict[str, torch.Tensor]:
     """lambda per edge of each mask: the one place L_sp's groups are defined (the loss below and
     its hand-written gradient in grd_viz.fast.grd_grads both read it).
 
     ``reduce='mean'`` divides each group's lambda by its number of edges (the authors' code takes
     each group's mean); ``gates`` {"reward": g, "dynamics": g} (0 or 1) switch the reward masks'
-    and the dynamics masks' terms off and on (the authors' gate on L_rew and L_dyn)."""
+    and the dynamics masks' terms off and on (the authors' gate on L_rew and L_dyn);
+    ``reward_scale`` multiplies the reward masks' lambdas (relative weights: the variance of
+    L_rew's target, so lambda_1 and lambda_2 are shares of it)."""
     l1, l2, l3, l4, l5 = (float(x) for x in lambdas)
     s2s = logits["s2s"]
     d = s2s.shape[0]
@@ -87,6 +90,9 @@ def edge_weights(logits: dict[str, torch.Tensor], lambdas, reduce: str = "sum",
         for names, g in ((REWARD_MASKS, gates["reward"]), (DYNAMICS_MASKS, gates["dynamics"])):
             for k in names:
                 w[k] = w[k] * g
+    if reward_scale is not None:
+        for k in REWARD_MASKS:
+            w[k] = w[k] * reward_scale
     return w
 
 
@@ -98,20 +104,22 @@ def sparsity_gates(l_rew: torch.Tensor, l_dyn: torch.Tensor, reward_gate: float,
 
 
 def sparsity_loss(logits: dict[str, torch.Tensor], lambdas, form: str = "ce", reduce: str = "sum",
-                  gates: dict[str, torch.Tensor | float] | None = None):
+                  gates: dict[str, torch.Tensor | float] | None = None,
+                  reward_scale: torch.Tensor | float | None = None):
     """L_sp (Eq. 6): lambda_1..5 on s->r, a->r, off-diagonal s->s, diagonal s->s, a->s.
 
     Each edge is penalised by ``-log P(absent)`` (``form='ce'``, the authors' code: the
     cross-entropy of its softmax against 'absent') or by ``P(exists)`` (``'l1'``); summed over a
-    group's edges (``reduce='sum'``) or averaged (``'mean'``, the authors' code), and gated by
-    ``gates`` (see :func:`edge_weights`). The metrics' per-group parts are the ungated sums.
+    group's edges (``reduce='sum'``) or averaged (``'mean'``, the authors' code), gated by
+    ``gates`` and the reward terms scaled by ``reward_scale`` (see :func:`edge_weights`). The
+    metrics' per-group parts are the unweighted sums.
     """
     def per_edge(l: torch.Tensor) -> torch.Tensor:
         if form == "l1":
             return torch.softmax(l, dim=-1)[..., 0]
         return -F.log_softmax(l, dim=-1)[..., 1]
 
-    w = edge_weights(logits, lambdas, reduce, gates)
+    w = edge_weights(logits, lambdas, reduce, gates, reward_scale)
     edges = {k: per_edge(logits[k]) for k in w}
     loss = sum((w[k] * e).sum() for k, e in edges.items())
     diag = torch.diagonal(edges["s2s"]).sum()
@@ -122,7 +130,17 @@ def sparsity_loss(logits: dict[str, torch.Tensor], lambdas, form: str = "ce", re
     if gates is not None:
         metrics["loss/sp_gate_rew"] = torch.as_tensor(gates["reward"]).detach()
         metrics["loss/sp_gate_dyn"] = torch.as_tensor(gates["dynamics"]).detach()
+    if reward_scale is not None:
+        metrics["loss/sp_scale_rew"] = torch.as_tensor(reward_scale).detach()
     return loss, metrics
+
+
+def sparsity_terms(sp, l_rew: torch.Tensor, l_dyn: torch.Tensor, target_var: torch.Tensor, reward_gate: float,
+                   dynamics_gate: float) -> dict:
+    """``sparsity_loss``'s keyword arguments for one update under the plan ``sp``
+    (``TrainConfig.sparsity_plan``): the gates if it is gated, the target's variance if relative."""
+    return {"gates": sparsity_gates(l_rew, l_dyn, reward_gate, dynamics_gate) if sp.gate else None,
+            "reward_scale": target_var if sp.relative else None}
 
 
 def critic_loss(q: torch.Tensor, reward: torch.Tensor, done: torch.Tensor, next_q_target: torch.Tensor,

@@ -30,7 +30,7 @@ from grd_viz.fast import compiling, grd_grads
 from grd_viz.fast.optim import adam_step, zero_grad
 from grd_viz.learn.buffer import TrajectoryBatch, TransitionBatch
 from grd_viz.learn.causal import CausalStructure, compact_state
-from grd_viz.learn.losses import dynamics_loss, randomized_return_loss, reward_loss, sparsity_gates, sparsity_loss
+from grd_viz.learn.losses import dynamics_loss, randomized_return_loss, reward_loss, sparsity_loss, sparsity_terms
 from grd_viz.learn.networks import MDNDynamics, RewardModel, mlp
 
 
@@ -86,7 +86,8 @@ class GRD(Redistributor):
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: TrainConfig):
         super().__init__(obs_dim, act_dim, cfg)
-        self.lambdas = cfg.lambdas
+        self.sp = cfg.sparsity_plan  # L_sp's weights and form, resolved for the task
+        self.lambdas = self.sp.lambdas
         self.causal = CausalStructure(obs_dim, act_dim, init_gap=cfg.mask_init)
         self.reward_model = RewardModel(obs_dim, act_dim, cfg.hidden)
         self.dynamics = MDNDynamics(obs_dim, act_dim, cfg.hidden, cfg.n_gaussians)
@@ -116,8 +117,8 @@ class GRD(Redistributor):
         l_rew, m_rew = reward_loss(pred, traj.valid, traj.returns, cfg.reward_loss_form)
         logit_pi, mean, log_std = self.dynamics(trans.obs, trans.act, masks["s2s"], masks["a2s"])
         l_dyn, m_dyn = dynamics_loss(logit_pi, mean, log_std, trans.next_obs)
-        gates = sparsity_gates(l_rew, l_dyn, cfg.reward_gate, cfg.dynamics_gate) if cfg.sparsity_gate else None
-        l_sp, m_sp = sparsity_loss(self.causal.logits(), self.lambdas, cfg.sparsity_form, cfg.sparsity_reduce, gates)
+        terms = sparsity_terms(self.sp, l_rew, l_dyn, traj.target_var, cfg.reward_gate, cfg.dynamics_gate)
+        l_sp, m_sp = sparsity_loss(self.causal.logits(), self.lambdas, self.sp.form, self.sp.reduce, **terms)
         zero_grad(self.opt)
         (l_rew + l_dyn + l_sp).backward()
         adam_step(self.opt)
