@@ -101,8 +101,12 @@ def test_info_says_what_a_checkpoint_does_not_hold(tmp_path):
     warm = train(tiny_config(tmp_path / "warm", steps=90, warmup_steps=100, eval_every=45, checkpoint_every=90))
     out = run("info", str(warm)).stdout
     assert "never updated" in out and "evaluations (all 2)" in out
-    out = run("info").stdout  # the shipped model: 20 evaluations
-    assert "evaluations (last 10 of 20)" in out and "rootx velocity (0.89)" in out
+    out = run("info").stdout  # the shipped model: 20 evaluations, and its P(edge) of each reward parent
+    from grd_viz.store.checkpoint import load_checkpoint
+    from grd_viz.store.shipped import default_checkpoint
+
+    p = load_checkpoint(default_checkpoint()).masks["probs"]["s2r"][8].item()
+    assert "evaluations (last 10 of 20)" in out and f"rootx velocity ({p:.2f})" in out
 
 
 def test_the_progress_bar_shows_this_steps_eval_one_speed_and_the_end_says_what_was_learned(tmp_path):
