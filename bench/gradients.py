@@ -2,10 +2,12 @@
 sparsity's pull (L_sp) on each s->r and a->r mask logit, over training, beside the truth.
 
     python bench/gradients.py [--envs grd_viz/CausalChain-v0 grd_viz/RandomMDP-v0] [--steps 12000]
-                              [--seed 0] [--batches 8] [--out bench/out/gradients] [--report]
+                              [--seed 0] [--batches 8] [--form default|summed] [--out DIR] [--report]
 
-Each env is one ``grd-viz train`` run (the README's small-env settings, the default L_sp form) in
-this process. At every evaluation, on ``--batches`` fresh trajectory batches from the run's own
+Each env is one ``grd-viz train`` run (the README's small-env settings) in this process, with the
+default L_sp (``--form default``) or the summed, ungated form of absolute weights that a task
+outside Table A2 had before relative weights (``--form summed``: HalfCheetah's, CausalChain its
+own; bench/fidelity.py's ``summed``). At every evaluation, on ``--batches`` fresh trajectory batches from the run's own
 buffer, with the masks sampled as training samples them, it takes the gradient of L_rew and of
 L_sp on each edge's logit gap (exists minus absent) through autograd. It reports each edge's
 "keep" push -dL/d(gap): positive pushes the edge in, negative out. Adam follows the sign of the
@@ -67,9 +69,15 @@ def _pushes(agent, buffer, batches, rng):
 
 
 def run(env: str, a, out: Path) -> dict:
+    form = {}
+    if a.form == "summed":
+        from fidelity import absolute_weights
+
+        form = {"sparsity": tuple(absolute_weights(env)), "sparsity_reduce": "sum", "sparsity_gate": False,
+                "sparsity_scale": "none"}
     cfg = TrainConfig(env=env, seed=a.seed, steps=a.steps, warmup_steps=2000, causal_lr=5e-3, eval_every=a.every,
                       checkpoint_every=a.steps, eval_episodes=1, out=str(out / env.replace("/", "_")),
-                      progress=False, threads=a.threads)
+                      progress=False, threads=a.threads, **form)
     live: dict = {}
     rows = []
     rng = np.random.default_rng(1234)
@@ -147,6 +155,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batches", type=int, default=8)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--form", choices=("default", "summed"), default="default")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "out" / "gradients")
     ap.add_argument("--report", action="store_true", help="only the table and plot, from OUT/gradients.json")
     a = ap.parse_args()
