@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -92,7 +93,8 @@ def main() -> None:
             ("evaluations keeping no action", lambda d: f"{d['evals_no_action']} of {d['evals']}"),
             ("seed-0 episode: corr(r~_t, r_t)", lambda d: f"{d['lag0']:.3f}"),
             ("seed-0 episode: corr(r~_t, r_{t-1})", lambda d: f"{d['lag1']:.3f}")]
-    lines = [f"`python bench/models.py {' '.join(str(p) for p in a.checkpoints)} --names {' '.join(a.names)}`", "",
+    cmd = shlex.join(["python", "bench/models.py", *map(str, a.checkpoints), "--names", *a.names])
+    lines = [f"`{cmd}`", "",
              f"| measure | {a.names[0]} | {a.names[1]} |", "| --- | --- | --- |"]
     lines += [f"| {name} | {f(m[0])} | {f(m[1])} |" for name, f in rows]
     a.out.write_text("\n".join(lines) + "\n")
