@@ -37,7 +37,7 @@ SYNTHETIC_SPARSITY = (1e-2, 3e-3, 3e-3, 1e-3, 3e-3)
 #: A task outside Table A2: lambda_1, lambda_2 relative to the variance of L_rew's target over the
 #: buffer's episodes (--sparsity-scale target), lambda_3..5 absolute on L_dyn's per-dim NLL. See
 #: docs/design.md, "The default L_sp", for how they were chosen and on which envs they were checked.
-RELATIVE_SPARSITY = (3e-4, 3e-5, 3e-3, 1e-3, 3e-3)
+RELATIVE_SPARSITY = (3e-4, 1e-4, 3e-3, 1e-3, 3e-3)
 
 
 def task_name(env_id: str) -> str:
