@@ -214,10 +214,12 @@ def test_whatif_page_a_cut_edge_and_a_held_input_change_r(folder, monkeypatch):
     cut.unselect(first).run()
     at.checkbox(key="wi_hold").check().run()
     at.radio(key="wi_every").set_value("every step").run()
-    at.slider(key="wi_value").set_value(1.5).run()
-    assert not at.exception
+    slider = at.slider(key="wi_value")
+    value = round(slider.min + 0.8 * (slider.max - slider.min), 2)  # inside the range the page offers
+    slider.set_value(value).run()
+    assert not at.exception and at.slider(key="wi_value").value == pytest.approx(value)
     kind, idx = at.selectbox(key="wi_input").value
-    want = model.edited(Edits(settings=[Setting(kind, idx, 1.5)])).reward(data.obs, data.action).sum()
+    want = model.edited(Edits(settings=[Setting(kind, idx, value)])).reward(data.obs, data.action).sum()
     sums = [m for m in at.metric if m.label == "sum of r~ over the episode"]
     assert float(sums[0].value) == pytest.approx(want, abs=0.01)
     assert "--set" in at.code[0].value
