@@ -18,10 +18,14 @@ def test_every_shipped_checkpoint_loads_and_is_small(path: Path):
     ckpt = load_checkpoint(path)
     assert path.stat().st_size < 20 * 2 ** 20
     assert (path.parent / "metrics.jsonl").exists()
-    if ckpt.env.true_masks is not None:  # the synthetic model shows the true structure
+    truth = ckpt.env.true_masks
+    if truth is not None:
         learned = {k: v.numpy() for k, v in ckpt.masks["greedy"].items()}
-        scores = structure_scores(learned, ckpt.env.true_masks)
-        assert all(scores[k]["f1"] >= 0.9 for k in ("s2r", "a2r", "s2s")), scores
+        scores = structure_scores(learned, truth)
+        if "s2s" in truth:  # the synthetic model shows the true structure
+            assert all(scores[k]["f1"] >= 0.9 for k in ("s2r", "a2r", "s2s")), scores
+        else:  # a MuJoCo task's label truth (reward parents only): every labelled parent is kept
+            assert scores["s2r"]["recall"] == 1.0 and scores["a2r"]["recall"] == 1.0, scores
 
 
 CHEETAH = MODELS_DIR / "HalfCheetah-grd-s0" / "checkpoint.pt"
