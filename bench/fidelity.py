@@ -63,26 +63,29 @@ def absolute_weights(env: str) -> list[float]:
     return list(SPARSITY_TABLE_A2.get(name, SYNTHETIC_SPARSITY if name.startswith("CausalChain") else DEFAULT_SPARSITY))
 
 
-def form_args(form: str, env: str) -> list[str]:
-    """The train flags of a form on ``env``: ``default`` none (the task's own default);
+def form_config(form: str, env: str) -> dict:
+    """The TrainConfig fields a form sets on ``env``: ``default`` none (the task's own default);
     ``authors`` each group's mean, gated, absolute lambdas; ``summed`` summed, ungated, absolute."""
     if form == "default":
+        return {}
+    return {"sparsity": tuple(absolute_weights(env)), "sparsity_reduce": "mean" if form == "authors" else "sum",
+            "sparsity_gate": form == "authors", "sparsity_scale": "none"}
+
+
+def form_args(form: str, env: str) -> list[str]:
+    """``form_config`` as ``grd-viz train`` flags."""
+    c = form_config(form, env)
+    if not c:
         return []
-    lam = [repr(x) for x in absolute_weights(env)]
-    gate = "--sparsity-gate" if form == "authors" else "--no-sparsity-gate"
-    return ["--sparsity", *lam, "--sparsity-reduce", "mean" if form == "authors" else "sum", gate,
-            "--sparsity-scale", "none"]
+    return ["--sparsity", *map(repr, c["sparsity"]), "--sparsity-reduce", c["sparsity_reduce"],
+            "--sparsity-gate" if c["sparsity_gate"] else "--no-sparsity-gate", "--sparsity-scale", c["sparsity_scale"]]
 
 
 def plan(form: str, env: str):
     """The form's L_sp as a run on ``env`` resolves it (equal plans run once)."""
     from grd_viz.config import TrainConfig
 
-    args, kw = form_args(form, env), {}
-    if args:
-        kw = {"sparsity": tuple(float(x) for x in args[1:6]), "sparsity_reduce": args[7],
-              "sparsity_gate": args[8] == "--sparsity-gate", "sparsity_scale": "none"}
-    return TrainConfig(env=env, **kw).sparsity_plan
+    return TrainConfig(env=env, **form_config(form, env)).sparsity_plan
 
 
 def run_name(env: str, form: str, seed: int) -> str:

@@ -69,12 +69,9 @@ def _pushes(agent, buffer, batches, rng):
 
 
 def run(env: str, a, out: Path) -> dict:
-    form = {}
-    if a.form == "summed":
-        from fidelity import absolute_weights
+    from fidelity import form_config
 
-        form = {"sparsity": tuple(absolute_weights(env)), "sparsity_reduce": "sum", "sparsity_gate": False,
-                "sparsity_scale": "none"}
+    form = form_config(a.form, env)
     cfg = TrainConfig(env=env, seed=a.seed, steps=a.steps, warmup_steps=2000, causal_lr=5e-3, eval_every=a.every,
                       checkpoint_every=a.steps, eval_episodes=1, out=str(out / env.replace("/", "_")),
                       progress=False, threads=a.threads, **form)
