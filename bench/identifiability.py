@@ -1,14 +1,15 @@
 """What can return decomposition tell apart? The returns a set of reward parents explains.
 
-    python bench/identifiability.py [RUN_DIR ...]   # default: bench/out/fidelity's synthetic default runs
+    python bench/identifiability.py [RUN_DIR ...]   # default: bench/out/fidelity's runs of the default
 
 L_rew sees each episode's return only. For a run on a synthetic env (whose reward is a sum of
-x, tanh(2 x), u and u^2 terms), this fits the episode returns of the run's own replay buffer by
-least squares on the episode sums of those features of a set of dims, and reports the share of
-the returns' variance each set explains (R^2), beside the share of the per-step reward's
-variance the same set explains:
+x, tanh(2 x), u and u^2 terms) or on a MuJoCo task (where the same features approximate the
+forward, healthy and control terms; the constant column is a healthy reward of 1 per step), this
+fits the episode returns of the run's own replay buffer by least squares on the episode sums of
+those features of a set of dims, and reports the share of the returns' variance each set
+explains (R^2), beside the share of the per-step reward's variance the same set explains:
 
-- ``truth``: the true reward parents (R^2 = 1 on both, by construction);
+- ``truth``: the true reward parents (on a synthetic env R^2 = 1 on both, by construction);
 - ``learned``: the parents the run's greedy masks keep at its last step;
 - ``truth - p``: the truth without one parent p: 1 - R^2 is the most that the data can ever
   push for keeping p, as a share of the variance that the relative sparsity weights are shares of.
@@ -122,13 +123,20 @@ def cheetah(run: Path) -> list[str]:
     return lines + [f"| {name} | {x:.4f} |" for name, x in rows] + [""]
 
 
+def default_runs(folder: Path) -> list[Path]:
+    """The fidelity bench's runs of the default L_sp: the synthetic ``*-default-*`` runs, and each
+    MuJoCo run with a saved buffer (there the default is the authors' form, one run under either name)."""
+    synthetic = sorted(p for p in folder.glob("*-default-s*") if p.is_dir() and p.name.startswith(("grd_viz_", "RandomMDP-")))
+    mujoco = sorted(p for p in folder.glob("*-v5-*-s*") if p.is_dir() and any(p.glob("buffer-*.npz")))
+    return synthetic + mujoco
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="*", type=Path)
     ap.add_argument("--cheetah", type=Path, metavar="RUN", help="a HalfCheetah-v5 run folder with a saved buffer")
     a = ap.parse_args()
-    runs = a.runs or sorted(p for p in (OUT / "fidelity").glob("*-default-s*")
-                            if p.is_dir() and p.name.startswith(("grd_viz_", "RandomMDP-")))
+    runs = a.runs or default_runs(OUT / "fidelity")
     lines = ["# What return decomposition can tell apart", "",
              "`python bench/identifiability.py`: per run, the share of the episode returns' variance (and of the",
              "per-step reward's) that least squares on a set of dims' x, tanh(2x), u, u^2 leaves unexplained.", ""]
