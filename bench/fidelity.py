@@ -16,7 +16,7 @@ a finished run is not run again. For every evaluation it scores the greedy s->r 
 (from the checkpoint's history) against the truth the env records (grd_viz.envs.truth for the
 MuJoCo tasks, ``true_masks`` for the synthetic ones): precision, recall, F1; with corr(r~, r) and
 the eval return. It writes ``OUT/fidelity.md`` (the final table), ``fidelity.json`` and
-``fidelity.html`` / ``fidelity.png`` (F1 over training).
+``fidelity.html`` / ``fidelity.png`` (F1 over training; a MuJoCo task's s->r recall).
 """
 
 from __future__ import annotations
@@ -214,18 +214,25 @@ def _plot(results: dict, out: Path) -> None:
     from plotly.subplots import make_subplots
 
     envs = sorted({k.split("|")[0] for k in results})
-    fig = make_subplots(rows=len(envs), cols=2, subplot_titles=[f"{e}: {m} F1" for e in envs for m in ("s->r", "a->r")])
+    # a MuJoCo task's label truth bounds s->r precision from below (docs/design.md): plot its recall
+    s2r = {e: ("recall", "s2r_recall") if e.endswith("-v5") else ("F1", "s2r_f1") for e in envs}
+    fig = make_subplots(rows=len(envs), cols=2, subplot_titles=[t for e in envs for t in
+                                                                (f"{e}: s->r {s2r[e][0]}", f"{e}: a->r F1")])
     colors = {"default": "#4C78A8", "authors": "#E45756", "summed": "#54A24B"}
+    shown = set()
     for key, r in results.items():
         env, form, seed = key.split("|")
         row = envs.index(env) + 1
         steps = [e["step"] for e in r["evals"]]
-        for col, m in ((1, "s2r_f1"), (2, "a2r_f1")):
+        for col, m in ((1, s2r[env][1]), (2, "a2r_f1")):
             fig.add_trace(go.Scatter(x=steps, y=[e[m] for e in r["evals"]], mode="lines", name=f"{form} s{seed}",
                                      line={"color": colors[form], "dash": "solid" if seed == "0" else "dot"},
-                                     legendgroup=f"{form}{seed}", showlegend=row == 1 and col == 1), row=row, col=col)
+                                     legendgroup=f"{form}{seed}", showlegend=(form, seed) not in shown),
+                          row=row, col=col)
+            shown.add((form, seed))
     fig.update_yaxes(range=[-0.05, 1.05])
-    fig.update_layout(height=300 * len(envs), width=1000, title="reward-parent F1 over training, by form and seed")
+    fig.update_layout(height=300 * len(envs), width=1000, title="reward-parent F1 (MuJoCo s->r: recall) over training, "
+                      "by form and seed (a form equal to the default is drawn over it)")
     fig.write_html(out / "fidelity.html", include_plotlyjs=True)
     try:
         from grd_viz.view.figures import write_static
