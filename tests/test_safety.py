@@ -130,6 +130,20 @@ def test_training_into_a_folder_that_holds_a_run_is_refused(tmp_path):
     assert load_checkpoint(run / "checkpoint.pt").step == 100
 
 
+def test_a_run_stopped_while_setting_up_leaves_nothing_that_refuses_the_same_command(tmp_path):
+    cfg = tiny_config(tmp_path, steps=100, eval_every=100, checkpoint_every=100)
+    run = Path(cfg.out)
+    run.mkdir(parents=True)
+    (run / "metrics.jsonl").write_text("")  # what a Ctrl-C before the first step leaves
+    train(cfg)
+    assert load_checkpoint(run / "checkpoint.pt").step == 100
+    other = Path(tmp_path / "logged")
+    other.mkdir()
+    (other / "metrics.jsonl").write_text('{"kind": "episode", "step": 50, "return": 1.0, "length": 50}\n')
+    with pytest.raises(GrdVizError, match="holds a run already"):  # one logged line is a run's
+        train(tiny_config(tmp_path, steps=100, out=str(other)))
+
+
 def test_the_default_run_folder_is_not_the_shipped_models():
     from grd_viz.config import TrainConfig
     from grd_viz.store.shipped import MODELS_DIR

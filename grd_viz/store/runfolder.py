@@ -59,8 +59,14 @@ def prune_buffers(run_dir: str | os.PathLike, keep: int | None) -> None:
 
 
 def holds_run(run_dir: str | os.PathLike) -> bool:
+    """Whether the folder holds anything of a run: a checkpoint, a buffer or a logged line (a run
+    stopped while it was still setting up leaves only an empty metrics.jsonl, and nothing to lose)."""
     d = Path(run_dir)
-    return (d / CHECKPOINT).exists() or (d / METRICS).exists() or bool(buffers(d))
+    try:
+        logged = (d / METRICS).stat().st_size > 0
+    except OSError:
+        logged = False
+    return (d / CHECKPOINT).exists() or logged or bool(buffers(d))
 
 
 def clear_run(run_dir: str | os.PathLike) -> None:
