@@ -13,6 +13,7 @@ import pytest
 
 from grd_viz.cli import main
 from grd_viz.errors import GrdVizError
+from grd_viz.store import runfolder
 from grd_viz.store.checkpoint import load_checkpoint
 from grd_viz.sweep.engine import check_address, train_flags
 from grd_viz.sweep.spec import SweepSpec, load_file, parse_assignment, parse_axis, read_manifest
@@ -98,13 +99,6 @@ def _sweep_cmd(out: Path) -> list[str]:
             "1", "--out", str(out), "--cpus-per-trial", "1", "--no-progress", *sets]
 
 
-def _has_metrics(folder: Path) -> bool:
-    try:
-        return (folder / "metrics.jsonl").stat().st_size > 0
-    except OSError:
-        return False
-
-
 def _lock_pid(folder: Path) -> int | None:
     try:
         pid = int((folder / "run.lock").read_text().strip())
@@ -173,9 +167,9 @@ def test_ctrl_c_stops_the_sweep_and_every_trial_keeps_its_checkpoint(tmp_path):
     assert all(pids)
     # each trainer in its loop (its signal handler installed), not still building its model:
     # it has logged its first episode
-    while time.time() < deadline and not all(_has_metrics(f) for f in folders):
+    while time.time() < deadline and not all(runfolder.has_logged(f) for f in folders):
         time.sleep(0.5)
-    assert all(_has_metrics(f) for f in folders)
+    assert all(runfolder.has_logged(f) for f in folders)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=180)
     assert p.returncode == 130 and "run the same command again to resume it" in err

@@ -58,15 +58,19 @@ def prune_buffers(run_dir: str | os.PathLike, keep: int | None) -> None:
             p.unlink(missing_ok=True)
 
 
+def has_logged(run_dir: str | os.PathLike) -> bool:
+    """Whether the run's metrics.jsonl holds a line (its loop has run)."""
+    try:
+        return (Path(run_dir) / METRICS).stat().st_size > 0
+    except OSError:
+        return False
+
+
 def holds_run(run_dir: str | os.PathLike) -> bool:
     """Whether the folder holds anything of a run: a checkpoint, a buffer or a logged line (a run
     stopped while it was still setting up leaves only an empty metrics.jsonl, and nothing to lose)."""
     d = Path(run_dir)
-    try:
-        logged = (d / METRICS).stat().st_size > 0
-    except OSError:
-        logged = False
-    return (d / CHECKPOINT).exists() or logged or bool(buffers(d))
+    return (d / CHECKPOINT).exists() or has_logged(d) or bool(buffers(d))
 
 
 def clear_run(run_dir: str | os.PathLike) -> None:

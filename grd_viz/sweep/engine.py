@@ -21,6 +21,7 @@ from pathlib import Path
 
 from grd_viz.config import TrainConfig
 from grd_viz.errors import GrdVizError
+from grd_viz.store import runfolder
 from grd_viz.store.atomic import write_atomic
 from grd_viz.store.checkpoint import load_checkpoint
 from grd_viz.sweep.spec import MANIFEST, SweepSpec, Trial
@@ -112,8 +113,7 @@ def command(state: TrialState, threads: int, env_modules: list[str] = ()) -> lis
     if state.how == "resume":
         return [*base, "--resume", str(state.folder / "checkpoint.pt"), "--steps", str(t.config.steps)]
     flags = train_flags(dataclasses.replace(t.config, threads=threads, progress=False))
-    again = ["--overwrite"] if (state.folder / "metrics.jsonl").exists() or (state.folder / "checkpoint.pt").exists() \
-        else []
+    again = ["--overwrite"] if runfolder.holds_run(state.folder) else []
     return [sys.executable, "-m", "grd_viz.cli", "train", "--out", str(state.folder), *flags, *trusted, *again]
 
 
