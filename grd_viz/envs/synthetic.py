@@ -91,13 +91,26 @@ class RandomMDPEnv(gym.Env):
     with w_i in +-0.5..1.5 and g_i the identity or tanh(2 x). One dim that is no reward parent
     becomes the distractor, x_d' = 0.9 x_p + noise for a reward parent p. Noise std 0.1 on every dim.
     ``reward_scale`` multiplies r (the parents stay the same): a task of another return scale.
+
+    Further traits, each drawn from a second generator of the same seed so that the defaults give
+    exactly the draw above: ``reward_parents`` state dims (instead of 3), ``distractors`` echoes
+    (instead of 1, each of a reward parent, never of another echo), and ``action_terms``:
+    ``"quadratic"`` (the 0.1 |u|^2 cost above) or ``"mixed"``, where each action adds either a
+    weak quadratic cost ``-w u^2`` or a weak linear term ``+-w u``, with w in 0.02..0.2. Every action
+    stays a reward parent.
     """
 
     metadata = {"render_modes": []}
 
     def __init__(self, structure_seed: int = 1, state_dims: int = 8, action_dims: int = 3, noise: float = 0.1,
-                 reward_scale: float = 1.0):
+                 reward_scale: float = 1.0, reward_parents: int = 3, distractors: int = 1,
+                 action_terms: str = "quadratic"):
+        if action_terms not in ("quadratic", "mixed"):
+            raise ValueError(f"action_terms must be 'quadratic' or 'mixed', got {action_terms!r}")
+        if int(reward_parents) < 1 or int(distractors) < 0:
+            raise ValueError("reward_parents must be >= 1 and distractors >= 0")
         g = np.random.default_rng(int(structure_seed))
+        g2 = np.random.default_rng([int(structure_seed), 2])  # the traits beyond the first draw
         d, k = int(state_dims), int(action_dims)
         A = np.diag(g.uniform(0.75, 0.9, d))
         for i in range(d):
@@ -109,12 +122,21 @@ class RandomMDPEnv(gym.Env):
             for i in g.choice(d, size=int(g.integers(1, 3)), replace=False):
                 B[i, a] = 0.5
         has_parent = [i for i in range(d) if np.count_nonzero(A[i]) > 1 or B[i].any()]
-        parents = sorted(int(i) for i in g.choice(has_parent, size=min(3, len(has_parent)), replace=False))
+        parents = sorted(int(i) for i in g.choice(has_parent, size=min(int(reward_parents), len(has_parent)),
+                                                  replace=False))
         others = [i for i in range(d) if i not in parents]
-        distractor, echoed = int(g.choice(others)), int(g.choice(parents))
-        A[distractor] = 0.0
-        A[distractor, echoed] = 0.9
-        B[distractor] = 0.0
+        echoes: list[tuple[int, int]] = []  # (distractor, the reward parent it echoes)
+        if distractors >= 1 and others:
+            echoes.append((int(g.choice(others)), int(g.choice(parents))))
+        for _ in range(int(distractors) - 1):
+            free = [i for i in others if i not in [e for e, _ in echoes]]
+            if not free:
+                break
+            echoes.append((int(g2.choice(free)), int(g2.choice(parents))))
+        for distractor, echoed in echoes:
+            A[distractor] = 0.0
+            A[distractor, echoed] = 0.9
+            B[distractor] = 0.0
         rho = max(abs(np.linalg.eigvals(A)))
         if rho >= 0.95:  # keep the chain stable
             A *= 0.95 / rho
@@ -122,7 +144,17 @@ class RandomMDPEnv(gym.Env):
         self._parents = parents
         self._w = g.choice([-1, 1], size=len(parents)) * g.uniform(0.5, 1.5, size=len(parents))
         self._tanh = g.random(len(parents)) < 0.5
-        self.distractor, self.echoed = distractor, echoed
+        self.echoes = echoes
+        self.distractor, self.echoed = echoes[0] if echoes else (-1, -1)
+        # per action: the weight of its quadratic cost and of its linear term
+        self._mixed = action_terms == "mixed"
+        if action_terms == "quadratic":
+            self._quad, self._lin = np.full(k, 0.1), np.zeros(k)
+        else:
+            w = g2.uniform(0.02, 0.2, size=k)
+            linear = g2.random(k) < 0.5
+            self._quad = np.where(linear, 0.0, w)
+            self._lin = np.where(linear, g2.choice([-1, 1], size=k) * w, 0.0)
         self.observation_labels = [f"x{i}" for i in range(d)]
         self.action_labels = [f"u{i}" for i in range(k)]
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(d,), dtype=np.float32)
@@ -138,6 +170,8 @@ class RandomMDPEnv(gym.Env):
     def reward(self, s: np.ndarray, a: np.ndarray) -> float:
         x = s[self._parents]
         terms = np.where(self._tanh, np.tanh(2.0 * x), x)
+        if self._mixed:
+            return self.reward_scale * float(self._w @ terms - self._quad @ a ** 2 + self._lin @ a)
         return self.reward_scale * float(self._w @ terms - 0.1 * np.sum(a ** 2))
 
     def reset(self, *, seed=None, options=None):
