@@ -54,16 +54,26 @@ with st.sidebar:
         # the choice lives under a plain key (widget state is dropped when a page switch reruns), and
         # in the URL (?ckpt=<path under the folder>) so that a reload or a shared link opens it again
         linked = st.query_params.get("ckpt")
-        if "chosen" not in st.session_state and linked and str(root / linked) in paths:
-            st.session_state["chosen"] = str(root / linked)
+        if "chosen" not in st.session_state and linked:
+            if str(root / linked) in paths:
+                st.session_state["chosen"] = str(root / linked)
+            else:
+                st.session_state["chosen"] = common.preferred(paths)
+                st.session_state["link_missing"] = linked
         if st.session_state.get("chosen") not in paths:
             st.session_state["chosen"] = common.preferred(paths)
+        if st.session_state.get("link_missing"):
+            st.warning(f"The link names `{st.session_state['link_missing']}`, which is no readable checkpoint in "
+                       f"this folder: showing `{common.relative(st.session_state['chosen'], root)}` instead.")
 
         def _choose():
             st.session_state["chosen"] = st.session_state["chosen_widget"]
+            st.session_state.pop("link_missing", None)
 
-        st.selectbox("Checkpoint", paths, index=paths.index(st.session_state["chosen"]), key="chosen_widget",
-                     on_change=_choose, format_func=lambda p: common.label(by_path[p]))
+        # the widget follows the one choice, whichever page made it (the Runs page has a picker too)
+        st.session_state["chosen_widget"] = st.session_state["chosen"]
+        st.selectbox("Checkpoint", paths, key="chosen_widget", on_change=_choose,
+                     format_func=lambda p: common.label(by_path[p]))
         st.query_params["ckpt"] = common.relative(st.session_state["chosen"], root)
     elif good is not None:
         st.session_state.pop("chosen", None)

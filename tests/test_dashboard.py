@@ -396,3 +396,37 @@ def test_sweep_page_without_a_sweep_says_how_to_make_one(folder, monkeypatch):
     at = app(folder, monkeypatch)
     at.switch_page("views/sweep.py").run()
     assert not at.exception and "grd-viz sweep" in at.info[0].value
+
+
+def test_a_checkpoint_opened_on_the_runs_page_is_the_sidebars_too(folder, monkeypatch):
+    """One checkpoint everywhere: the Runs page's picker moves the sidebar's choice with it, so no
+    page draws one checkpoint under another's label."""
+    at = app(folder, monkeypatch)
+    other = str(folder / "syn-grd-s1" / "checkpoint.pt")
+    assert at.session_state["chosen"] != other
+    at.selectbox(key="runs_choice").set_value(other).run()
+    assert not at.exception and at.session_state["chosen"] == other
+    assert at.sidebar.selectbox(key="chosen_widget").value == other
+    at.switch_page("views/graph.py").run()
+    assert not at.exception and at.sidebar.selectbox(key="chosen_widget").value == other
+
+
+def test_a_link_to_a_checkpoint_that_is_not_there_says_so(folder, monkeypatch):
+    from streamlit.testing.v1 import AppTest
+
+    monkeypatch.setenv("GRD_VIZ_FOLDER", str(folder))
+    at = AppTest.from_file(APP, default_timeout=120)
+    at.query_params["ckpt"] = "no-such-run/checkpoint.pt"
+    at.run()
+    assert not at.exception
+    said = " ".join(w.value for w in at.sidebar.warning)
+    assert "no-such-run/checkpoint.pt" in said and "instead" in said
+
+
+def test_whatif_typing_a_label_never_selects_every_match(folder, monkeypatch):
+    """Streamlit's multiselect offers 'Select all N matches' on Enter; the edge pickers do not."""
+    at = choose(app(folder, monkeypatch), "syn-grd-s0")
+    at.switch_page("views/whatif.py").run()
+    assert not at.exception
+    for key in ("wi_cut", "wi_add"):
+        assert at.multiselect(key=key).proto.select_all == 0  # no "Select all N matches" entry

@@ -43,6 +43,7 @@ if good:
 
     def _open():
         st.session_state["chosen"] = st.session_state["runs_choice"]
+        st.session_state.pop("link_missing", None)
 
     st.selectbox("Open checkpoint (it stays chosen on every page, like the sidebar's)", paths,
                  index=paths.index(current) if current in paths else 0, key="runs_choice", on_change=_open,

@@ -32,9 +32,10 @@ st.caption("The model's inputs are the state and action of each step; its graph 
            "is a mask entry set to 0 (for the reward model exactly the input zeroed through the mask), an added "
            "one set to 1. Nothing is retrained: this asks what the model as learned would say.")
 c1, c2 = st.columns(2)
-cut = c1.multiselect("Cut kept edges", edges(True), format_func=edge_label, key="wi_cut",
+cut = c1.multiselect("Cut kept edges", edges(True), format_func=edge_label, key="wi_cut", select_all=False,
                      help="the reward's parents first, then the dynamics edges")
-add = c2.multiselect("Add edges the model dropped", edges(False), format_func=edge_label, key="wi_add")
+add = c2.multiselect("Add edges the model dropped", edges(False), format_func=edge_label, key="wi_add",
+                     select_all=False)
 last = max(len(data.obs) - 1, 0)
 t = int(st.slider("Step t", 0, last, min(50, last), key="wi_t"))
 settings = []
