@@ -21,8 +21,34 @@ from grd_viz.view import sinks
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)  # a typo such as --step is refused, never taken for --steps
+        super().__init__(*args, **kwargs)
+
     def error(self, message):  # one line, exit 2, like every other user error
-        self.exit(2, f"grd-viz: error: {message}\n")
+        self.exit(2, f"grd-viz: error: {message}{_suggestion(self, message)}\n")
+
+
+def _suggestion(parser: argparse.ArgumentParser, message: str) -> str:
+    """'' or '; did you mean --steps?' for an unrecognized flag close to a known one."""
+    import difflib
+
+    if not message.startswith("unrecognized arguments:"):
+        return ""
+    def flags(p: argparse.ArgumentParser) -> list[str]:  # this parser's and its subcommands'
+        out = [o for a in p._actions for o in a.option_strings if o.startswith("--")]
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                out += [o for sp in a.choices.values() for o in flags(sp)]
+        return out
+
+    known = sorted(set(flags(parser)))
+    for word in message.split(":", 1)[1].split():
+        if word.startswith("--"):
+            close = difflib.get_close_matches(word.split("=")[0], known, n=1, cutoff=0.75)
+            if close:
+                return f"; did you mean {close[0]}?"
+    return ""
 
 
 def _json_object(text: str) -> dict:
@@ -418,7 +444,8 @@ def cmd_figure(args: argparse.Namespace) -> int:
     else:
         from grd_viz.view.figures import figure_a1, write_static
 
-        fig = figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others)
+        fig = figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others,
+                        interactive=ext == ".html")  # a static image shows every step, no slider
         if ext == ".html":
             fig.write_html(out, include_plotlyjs=True, full_html=True)
         else:
@@ -482,8 +509,13 @@ def _print_outcome(path) -> None:
 
     ckpt = load_checkpoint(path)
     ev = ckpt.data["eval"]
-    corr = ckpt.history["reward_corr"][-1].item() if len(ckpt.history["step"]) else float("nan")
-    print(f"final eval return {_fmt(ev['last_return'])} (best {_fmt(ev['best_return'])}), corr(r~, r) {_fmt(_num(corr), 3)}")
+    if not len(ckpt.history["step"]):
+        why = "--eval-episodes 0" if ckpt.config.eval_episodes == 0 else "it stopped before its first evaluation"
+        print(f"no evaluation ({why})")
+    else:
+        corr = ckpt.history["reward_corr"][-1].item()
+        print(f"final eval return {_fmt(ev['last_return'])} (best {_fmt(ev['best_return'])}), "
+              f"corr(r~, r) {_fmt(_num(corr), 3)}")
     if ckpt.masks is not None:
         s_par, a_par = ckpt.reward_parents()
         print(f"reward parents: {', '.join(s_par + a_par) or '-'}")

@@ -46,6 +46,8 @@ def test_train_halfcheetah_then_info(tmp_path):
     (["train", "--resume", "/nonexistent/ckpt.pt"], "no such file"),
     (["info", "/nonexistent/ckpt.pt"], "no such file"),
     (["frobnicate"], "invalid choice"),
+    (["train", "--step", "100"], "unrecognized arguments: --step 100; did you mean --steps?"),  # no abbreviations
+    (["replay", "--no-rend"], "did you mean --no-render?"),
 ])
 def test_user_errors_are_one_line_and_exit_2(args, words):
     r = run(*args)
@@ -120,3 +122,37 @@ def test_the_progress_bar_shows_this_steps_eval_one_speed_and_the_end_says_what_
     assert f"eval={float(final.split()[3]):.1f}" in last, (last, final)  # the eval of step 600, not of 300
     assert "sps=" not in last and last.count("step/s") == 1 and len(last) <= 120
     assert any(l.startswith("reward parents:") for l in r.stdout.splitlines())
+
+
+def test_a_run_shorter_than_its_eval_interval_still_evaluates_at_its_end(tmp_path):
+    """--steps below --eval-every: one evaluation, at the last step, and the run says so first."""
+    out = tmp_path / "short"
+    r = run("train", "--env", SYN, "--steps", "300", "--warmup-steps", "100", "--eval-every", "10000",
+            "--eval-episodes", "1", "--hidden", "32", "--no-compile", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "evaluates once, at its last step" in r.stderr
+    assert "final eval return - (" not in r.stdout and "final eval return " in r.stdout
+    evals = [json.loads(l) for l in (out / "metrics.jsonl").read_text().splitlines() if '"eval"' in l]
+    assert [e["step"] for e in evals] == [300]
+
+
+def test_a_static_figure_shows_every_step(tmp_path, tiny_checkpoint, monkeypatch):
+    """A .png of a 1000-step episode's Figure A1 has no range slider and its x axis spans every step;
+    the .html opens on the first steps with the slider."""
+    import numpy as np
+
+    from grd_viz import cli
+    from grd_viz.view import figures, rollout
+
+    g = np.sin(np.arange(1000) / 30.0)
+    long = rollout.EpisodeData(0, np.zeros((1000, 6)), np.zeros((1000, 3)), np.zeros((1000, 6)), g, g + 0.1,
+                               rollout.summarize(0, 0, g, g + 0.1))
+    monkeypatch.setattr(rollout, "episode", lambda *a, **k: long)
+    drawn = []
+    monkeypatch.setattr(figures, "write_static", lambda fig, path, **kw: drawn.append(fig))
+    assert cli.main(["figure", str(tiny_checkpoint), "-o", str(tmp_path / "f.png")]) == 0
+    fig = drawn[0]
+    assert not fig.layout.xaxis.rangeslider.visible and fig.layout.xaxis.range is None
+    assert "slider" not in fig.layout.title.text
+    interactive = figures.figure_a1(long)
+    assert interactive.layout.xaxis.rangeslider.visible and "slider below" in interactive.layout.title.text

@@ -248,8 +248,14 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
     if on_event is not None:  # not a metrics line: what a live viewer needs to lay itself out
         on_event("start", {"kind": "start", "step": step, "spec": spec, "config": cfg, "run_dir": str(run_dir),
                            "resumed": ckpt is not None, "agent": agent, "buffer": buffer})
-    last_eval = history.eval_return[-1] if history.eval_return else float("nan")
-    post = {"eval": f"{last_eval:.1f}"}  # the progress bar's postfix
+    last_eval = history.eval_return[-1] if history.eval_return else None
+    # the progress bar's postfix: the collected episodes' return (what SB3 and CleanRL show), the
+    # last evaluation's, and the model's two losses under their names
+    post = {"ep_return": "-", "eval": "-" if last_eval is None else f"{last_eval:.1f}"}
+    recent: list[float] = []  # the last 10 episodes' returns
+    if cfg.eval_episodes > 0 and cfg.steps < cfg.eval_every and step < cfg.steps:
+        print(f"grd-viz: --steps {cfg.steps} is below --eval-every {cfg.eval_every}: the run evaluates once, "
+              f"at its last step", file=sys.stderr)
     updates_here = 0  # updates in this process (the first one compiles)
     try:
         with _graceful_stop() as stop:
@@ -267,6 +273,8 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
                     buffer.end_episode(delayed)  # the learner sees R only here
                     episodes += 1
                     emit("episode", {"return": float(delayed), "length": int(info["episode_length"])})
+                    recent = [*recent[-9:], float(delayed)]
+                    post["ep_return"] = f"{np.mean(recent):.1f}"
                     obs = reset_env()
                 else:
                     obs = next_obs
@@ -298,9 +306,11 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
                     emit("train", rec)
                     sums, n_sum = {}, 0
                     # tqdm shows the speed itself; the postfix stays short enough for 80 columns
-                    post.update({k.split("/")[1]: f"{rec[k]:.2g}" for k in ("loss/rew", "loss/dyn") if k in rec})
+                    post.update({name: f"{rec[k]:.2g}" for k, name in (("loss/rew", "L_rew"), ("loss/dyn", "L_dyn"))
+                                 if k in rec})
                     bar.set_postfix(post, refresh=False)
-                if step % cfg.eval_every == 0 and cfg.eval_episodes > 0:
+                if (step % cfg.eval_every == 0 or step == cfg.steps) and cfg.eval_episodes > 0 and \
+                        (not history.step or history.step[-1] != step):  # and always at the last step
                     ev = evaluate(agent, eval_env, cfg.eval_episodes, cfg.seed + EVAL_SEED_OFFSET)
                     masks = agent.redistributor.masks()
                     if masks is not None:

@@ -258,10 +258,12 @@ def compared_stats(data, others: dict[str, list[float]] | None) -> dict[str, dic
     return out
 
 
-def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = None) -> go.Figure:
+def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = None,
+              interactive: bool = True) -> go.Figure:
     """The paper's Figure A1 for one episode (:class:`grd_viz.view.rollout.EpisodeData`): the
     redistributed reward r~_t beside the grounded r_t, with the episode's figures in the title and
-    each compared model's corr and MSE in its legend entry; a range slider over the whole episode."""
+    each compared model's corr and MSE in its legend entry. ``interactive``: a long episode opens
+    on its first steps with a range slider over all of them; else (a static image) every step shows."""
     t = np.arange(len(data.grounded))
     fig = go.Figure()
     fig.add_trace(go.Scatter(x=t, y=data.grounded, name="grounded r_t (env, dense)", line={"color": "#6e6e6e"}))
@@ -278,7 +280,7 @@ def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = Non
     else:
         sub += " · this method has no per-step reward model"
     xaxis = {"title": "step t"}
-    if len(t) > FIGURE_A1_WINDOW + 50:
+    if interactive and len(t) > FIGURE_A1_WINDOW + 50:
         xaxis.update(range=[0, FIGURE_A1_WINDOW], rangeslider={"visible": True, "thickness": 0.12})
         sub += f" · steps 0-{FIGURE_A1_WINDOW} of {len(t)} (the slider below holds them all)"
     fig.update_layout(title=f"{title}<br><sup>seed {data.seed} · {sub}</sup>", xaxis=xaxis,
