@@ -263,9 +263,13 @@ def test_compare_and_training_pages(folder, monkeypatch):
     assert not at.exception
     figs = {json.loads(c.proto.spec)["layout"]["title"]["text"]: json.loads(c.proto.spec) for c in at.get("plotly_chart")}
     # one chart per scalar or group: the actor loss (negative, large) never shares L_rew's axis
-    assert {"L_rew", "L_dyn", "SAC actor loss", "SAC temperature alpha", "Kept edges per mask", "Steps per second",
-            "MSE of r~ at each evaluation"} <= set(figs)
-    assert figs["L_rew"]["layout"]["yaxis"]["type"] == "log" and figs["SAC actor loss"]["layout"]["yaxis"]["type"] == "linear"
+    assert {"L_rew", "L_dyn", "SAC actor loss", "SAC temperature alpha", "Kept edges per mask",
+            "Steps per second (intervals that updated)", "MSE of r~ at each evaluation"} <= set(figs)
+    assert len(at.get("download_button")) == len(figs)  # each chart's data as CSV
+    y = [v for v in figs["L_rew"]["data"][0]["y"] if v]
+    spans = max(y) / min(y) >= 10  # a log axis where the values span a decade
+    assert figs["L_rew"]["layout"]["yaxis"]["type"] == ("log" if spans else "linear")
+    assert figs["SAC actor loss"]["layout"]["yaxis"]["type"] == "linear"
     assert len([t for t in figs["L_rew"]["data"] if t.get("showlegend") is not False]) == 1  # smoothed over the raw
     at.toggle(key="tr_log").set_value(False).run()
     figs = {json.loads(c.proto.spec)["layout"]["title"]["text"]: json.loads(c.proto.spec) for c in at.get("plotly_chart")}

@@ -220,7 +220,7 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
 
     def emit(kind: str, record: dict[str, Any], extra: dict[str, Any] | None = None) -> None:
         """A metrics.jsonl line; ``on_event`` also gets ``extra`` (live objects, not written)."""
-        record = {"kind": kind, "step": step, **record}
+        record = {"kind": kind, "step": step, "time": round(time.time(), 3), **record}
         metrics.write(record)
         if on_event is not None:
             on_event(kind, {**record, **(extra or {})})
