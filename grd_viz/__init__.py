@@ -11,4 +11,13 @@ The data's path, as the packages lie (a newcomer's map):
 - ``grd_viz.cli``     the ``grd-viz`` command; the Streamlit app is the repository's ``app/``.
 """
 
+import os as _os
+
+# Numbers that do not depend on the thread count: MKL's strict conditional numerical
+# reproducibility makes its GEMMs bit-identical at any number of threads (AUTO keeps this CPU's
+# fastest kernels). It is read when MKL starts, so it is set before anything here imports torch;
+# the compiled updates' reductions are kept off parallel splits for the same reason
+# (grd_viz.fast.compiling). A run then resumes exactly whatever share of the cores it gets.
+_os.environ.setdefault("MKL_CBWR", "AUTO,STRICT")
+
 __version__ = "0.1.0"

@@ -111,3 +111,17 @@ def test_a_signal_stops_the_run_at_the_end_of_its_step(tmp_path, capsys):
     assert load_checkpoint(e.value.path).step == 250
     assert "stopping after this step" in capsys.readouterr().err
     assert signal.getsignal(signal.SIGINT) is before  # restored
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_resume_is_exact_whatever_the_thread_count(tmp_path, compiled, capfd):
+    """The numbers do not depend on the share of cores a run gets (MKL's strict reproducibility,
+    the compiled updates' reductions kept serial): a run begun on 1 thread and resumed on 2 ends
+    bit-identical to one that ran on 2 throughout, as the default --threads 0 lets the count move."""
+    kw = dict(hidden=64, batch_size=1024, compile=compiled)  # 1024 rows: the fused oneDNN layers too
+    full = train(tiny_config(tmp_path / "full", steps=400, threads=2, **kw))
+    half = train(tiny_config(tmp_path / "half", steps=200, threads=1, **kw))
+    resumed = train(tiny_config(tmp_path / "half", steps=400, threads=2, **kw), resume=half)
+    f, r = _flat(_state(full)["models"]), _flat(_state(resumed)["models"])
+    assert all(torch.equal(f[k], r[k]) for k in f), [k for k in f if not torch.equal(f[k], r[k])][:3]
+    assert "torch.compile" not in capfd.readouterr().err  # compiled throughout (1024 rows included)

@@ -24,6 +24,60 @@ hand-written gradients (else both take their autograd reference)."""
 warnings.filterwarnings("ignore", message=r"`torch\._prims_common\.check` is deprecated", category=FutureWarning)
 
 
+def _serial_reductions() -> bool:
+    """Keep inductor's C++ kernels from splitting a reduction loop across threads: a split sums in
+    per-thread chunks whose bounds move with the thread count, so the same update would round
+    differently at 1 and 2 threads. The loops around reductions, and every elementwise loop, stay
+    parallel. False if this torch's inductor has no such loop nest (then the thread count shows in
+    the last bits, as it would without the patch)."""
+    try:
+        from torch._inductor.codegen import cpp
+    except ImportError:  # pragma: no cover - inductor is part of torch
+        return False
+    nest = getattr(cpp, "LoopNest", None)
+    if nest is None or not hasattr(nest, "max_parallel_depth") or not hasattr(cpp, "ParallelDepth"):
+        return False
+    if getattr(nest.max_parallel_depth, "_grd_viz_serial", False):
+        return True
+    original = nest.max_parallel_depth
+
+    def max_parallel_depth(self):
+        d = original(self)
+        loops = (self.loops or [])[d.start_depth:d.start_depth + d.parallel_depth]
+        if any(loop.is_reduction for loop in loops):
+            return cpp.ParallelDepth(parallel_depth=0, start_depth=d.start_depth)
+        return d
+
+    max_parallel_depth._grd_viz_serial = True  # type: ignore[attr-defined]
+    nest.max_parallel_depth = max_parallel_depth
+    return True
+
+
+SERIAL_REDUCTIONS = _serial_reductions()
+
+
+def _cache_key_pass():
+    """A graph pass that changes nothing and names the patch above: its uuid is part of inductor's
+    on-disk cache key, so a kernel compiled without the patch (another program, another version)
+    is never loaded for these updates."""
+    try:
+        from torch._inductor.custom_graph_pass import CustomGraphPass
+    except ImportError:  # pragma: no cover
+        return None
+
+    class SerialReductions(CustomGraphPass):
+        def __call__(self, graph) -> None:
+            return None
+
+        def uuid(self) -> str:
+            return f"grd-viz serial reductions {SERIAL_REDUCTIONS}"
+
+    return SerialReductions()
+
+
+_KEY_PASS = _cache_key_pass()
+
+
 class CompiledPart:
     def __init__(self, fn: Callable, what: str, dynamic: bool | None = False):
         self.fn, self.what, self.dynamic = fn, what, dynamic
@@ -34,7 +88,10 @@ class CompiledPart:
             # dynamic_threads: the C++ loops read the thread count at run time, not compile time
             # not fullgraph: under a dispatch mode (a FLOP counter, a profiler's) dynamo skips the
             # frame and the function runs eagerly instead of failing (tests check there is one graph)
-            self._compiled = torch.compile(self.fn, dynamic=self.dynamic, options={"cpp.dynamic_threads": True})
+            options: dict[str, Any] = {"cpp.dynamic_threads": True}
+            if _KEY_PASS is not None:
+                options["post_grad_custom_post_pass"] = _KEY_PASS
+            self._compiled = torch.compile(self.fn, dynamic=self.dynamic, options=options)
         return self._compiled
 
     def __call__(self, owner: Any, *args):
