@@ -30,9 +30,9 @@ SPARSITY_TABLE_A2: dict[str, tuple[float, float, float, float, float]] = {
     "Hopper": (1e-6, 1e-6, 1e-6, 1e-7, 1e-6),
     "HumanoidStandup": (1e-5, 1e-4, 1e-6, 1e-7, 1e-7),
 }
-#: What a task outside Table A2 had before relative weights (HalfCheetah's): read for older checkpoints.
+#: The absolute weights of a task outside Table A2 in a format-1 checkpoint without sparsity_scale
+#: (config_of_version1), and of the benchmarks' absolute forms: HalfCheetah's, and CausalChain's own.
 DEFAULT_SPARSITY = SPARSITY_TABLE_A2["HalfCheetah"]
-#: CausalChain's absolute weights before relative weights (ours): read for older checkpoints.
 SYNTHETIC_SPARSITY = (1e-2, 3e-3, 3e-3, 1e-3, 3e-3)
 #: A task outside Table A2: lambda_1, lambda_2 relative to the variance of L_rew's target over the
 #: buffer's episodes (--sparsity-scale target), lambda_3..5 absolute on L_dyn's per-dim NLL. See
@@ -309,13 +309,20 @@ class TrainConfig:
         unknown = set(d) - names
         if unknown:
             raise GrdVizError(f"config has unknown fields {sorted(unknown)} (written by a newer grd-viz?)")
-        if "sparsity_reduce" in d and "sparsity_scale" not in d:
-            # written before the relative weights: its L_sp stays as it was trained
-            d = {**d, "sparsity_scale": "none"}
-            if d.get("sparsity") is None and not in_table_a2(d.get("env", cls.env)):
-                old = SYNTHETIC_SPARSITY if task_name(d.get("env", cls.env)).startswith("CausalChain") else DEFAULT_SPARSITY
-                d["sparsity"] = list(old)
         return cls(**d)
+
+
+def config_of_version1(d: dict[str, Any]) -> dict[str, Any]:
+    """The config of a format-1 checkpoint as this grd-viz reads it: one written before
+    ``sparsity_scale`` existed keeps the L_sp it was trained with (absolute weights, and for a task
+    outside Table A2 the weights it then had by default)."""
+    if "sparsity_reduce" not in d or "sparsity_scale" in d:
+        return d
+    d = {**d, "sparsity_scale": "none"}
+    env = d.get("env", TrainConfig.env)
+    if d.get("sparsity") is None and not in_table_a2(env):
+        d["sparsity"] = list(SYNTHETIC_SPARSITY if task_name(env).startswith("CausalChain") else DEFAULT_SPARSITY)
+    return d
 
 
 def field_docs(cls: type = TrainConfig) -> dict[str, str]:

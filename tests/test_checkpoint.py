@@ -45,8 +45,14 @@ def test_contents_are_plain_and_complete(tiny_checkpoint):
 
 
 def _write_variant(tmp_path, tiny_checkpoint, change):
+    """A checkpoint changed by ``change`` and sealed again (as a faulty writer would leave it: the
+    digest is right, the content is not)."""
+    from grd_viz.store.checkpoint import seal
+
     d = _raw(tiny_checkpoint)
     change(d)
+    if d.get("format_version") == FORMAT_VERSION:
+        seal(d)
     p = tmp_path / "variant.pt"
     torch.save(d, p)
     return p
@@ -155,3 +161,78 @@ def test_the_history_keeps_each_evaluations_greedy_masks_and_policy_mask(tmp_pat
         else:
             assert ckpt.masks["compact"].tolist() == [1.0] * 6 and h["compact"].tolist() == [[1] * 6] * 2
             assert MaskSet.from_checkpoint(ckpt).compact.tolist() == [1.0] * 6
+
+
+def test_a_damaged_checkpoint_is_refused_by_its_digest(tmp_path, tiny_checkpoint):
+    """Flipped bits that torch still loads (a weight, a count) do not match the stored digest."""
+    d = _raw(tiny_checkpoint)
+    assert d["format_version"] == 2 and d["digest"].startswith("sha256:")
+    w = d["models"]["sac"]["actor.net.0.weight"] if "actor.net.0.weight" in d["models"]["sac"] else \
+        next(v for v in d["models"]["sac"].values() if torch.is_tensor(v) and v.is_floating_point())
+    w.view(-1)[3] = -w.view(-1)[3]  # one weight changed, as a flipped sign bit would
+    torch.save(d, tmp_path / "damaged.pt")
+    _refused(tmp_path / "damaged.pt", "is damaged: its content does not match its digest")
+    d = _raw(tiny_checkpoint)
+    d["counters"]["step"] += 1
+    torch.save(d, tmp_path / "count.pt")
+    _refused(tmp_path / "count.pt", "is damaged")
+    d = _raw(tiny_checkpoint)
+    d.pop("digest")
+    torch.save(d, tmp_path / "nodigest.pt")
+    _refused(tmp_path / "nodigest.pt", "missing its digest")
+
+
+def test_bytes_flipped_in_the_file_never_load_as_valid(tmp_path, tiny_checkpoint):
+    """The probe of the issue: copies with 50 random bytes XORed with 0xFF, each refused in one line."""
+    raw = tiny_checkpoint.read_bytes()
+    rng = np.random.default_rng(0)
+    for i in range(20):
+        b = bytearray(raw)
+        for j in rng.choice(len(b), 50, replace=False):
+            b[j] ^= 0xFF
+        p = tmp_path / f"flip{i}.pt"
+        p.write_bytes(bytes(b))
+        with pytest.raises(CheckpointError) as e:
+            load_checkpoint(p)
+        assert "\n" not in str(e.value)
+
+
+def test_a_format_1_checkpoint_loads_and_upgrades(tmp_path, tiny_checkpoint):
+    """Format 1 had no digest, and its configs may predate sparsity_scale: they load as they were
+    trained, and upgrade() rewrites one in the current format."""
+    from grd_viz.config import SYNTHETIC_SPARSITY
+    from grd_viz.store.checkpoint import upgrade
+
+    d = _raw(tiny_checkpoint)
+    d["format_version"] = 1
+    d.pop("digest")
+    d["config"].pop("sparsity_scale")
+    p = tmp_path / "v1" / "checkpoint.pt"
+    p.parent.mkdir()
+    torch.save(d, p)
+    old = load_checkpoint(p)
+    assert old.config.sparsity_scale == "none" and old.config.sparsity == SYNTHETIC_SPARSITY
+    upgrade(p)
+    new = _raw(p)
+    assert new["format_version"] == FORMAT_VERSION and new["config"]["sparsity_scale"] == "none"
+    assert load_checkpoint(p).config == old.config
+
+
+def test_the_shipped_checkpoints_carry_their_digest_and_a_damaged_file_is_listed_unreadable(tmp_path):
+    import shutil
+
+    from grd_viz.store import catalog
+    from grd_viz.store.checkpoint import content_digest
+    from grd_viz.store.shipped import MODELS_DIR
+
+    shipped = sorted(MODELS_DIR.glob("*/checkpoint.pt"))
+    assert len(shipped) >= 3
+    for p in shipped:
+        d = _raw(p)
+        assert d["format_version"] == FORMAT_VERSION and d["digest"] == content_digest(d), p
+    shutil.copy(shipped[0], tmp_path / "good.pt")
+    d = _raw(shipped[0])
+    d["counters"]["episodes"] += 1
+    torch.save(d, tmp_path / "bad.pt")
+    rows = {r.path.split("/")[-1]: r for r in catalog.scan(tmp_path)}
+    assert rows["good.pt"].error is None and "damaged" in rows["bad.pt"].error

@@ -4,7 +4,8 @@ A checkpoint is a dict of plain types only (str, int, float, bool, None, list, d
 so it loads with ``torch.load(weights_only=True)``: nothing in a file can run code. Keys
 (format version 1):
 
-``format``, ``format_version``  "grd-viz-checkpoint", 1
+``format``, ``format_version``  "grd-viz-checkpoint", 2 (1 is read too: no digest)
+``digest``              sha256 of everything else (:func:`content_digest`), checked on load
 ``versions``            grd_viz / torch / gymnasium / mujoco / numpy / python versions that wrote it
 ``created``             ISO time of writing
 ``config``              :class:`~grd_viz.config.TrainConfig` as a dict (everything to rebuild)
@@ -48,9 +49,56 @@ from grd_viz.learn.causal import MASK_NAMES, mask_shapes
 from grd_viz.store.atomic import open_atomic
 
 FORMAT = "grd-viz-checkpoint"
-FORMAT_VERSION = 1
+#: 2: a ``digest`` of the content, checked on load. 1: no digest (read as it is, its config
+#: completed by TrainConfig.from_dict's version-1 rule).
+FORMAT_VERSION = 2
 REQUIRED = ("format_version", "versions", "config", "method", "env", "counters", "models", "optimizers",
             "masks", "history", "eval", "rng")
+DIGEST = "digest"
+
+
+def content_digest(data: dict[str, Any]) -> str:
+    """``sha256:<hex>`` of a checkpoint's content: every key but ``digest`` itself, in sorted key
+    order, each value with its type (a tensor's dtype, shape and bytes). A flipped bit anywhere
+    in the models, masks, history or counters changes it."""
+    import hashlib
+
+    h = hashlib.sha256()
+
+    def feed(x: Any) -> None:
+        if isinstance(x, dict):
+            h.update(b"d%d" % len(x))
+            for k in sorted(x, key=str):
+                feed(str(k))
+                feed(x[k])
+        elif isinstance(x, (list, tuple)):
+            h.update(b"l%d" % len(x))
+            for v in x:
+                feed(v)
+        elif torch.is_tensor(x):
+            t = x.detach().cpu().contiguous()
+            h.update(f"t{t.dtype}{tuple(t.shape)}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        elif isinstance(x, str):
+            b = x.encode()
+            h.update(b"s%d:" % len(b) + b)
+        elif isinstance(x, bool) or x is None:
+            h.update(repr(x).encode())
+        elif isinstance(x, int):
+            h.update(b"i%d" % x)
+        elif isinstance(x, float):
+            h.update(b"f" + x.hex().encode())
+        else:
+            raise TypeError(f"a checkpoint holds plain data only, not {type(x).__name__}")
+
+    feed({k: v for k, v in data.items() if k != DIGEST})
+    return "sha256:" + h.hexdigest()
+
+
+def seal(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` with its ``digest`` set (what :func:`make_payload` does before a save)."""
+    data[DIGEST] = content_digest(data)
+    return data
 
 
 def library_versions() -> dict[str, str]:
@@ -144,9 +192,28 @@ def make_payload(cfg: TrainConfig, spec: EnvSpec, agent, counters: dict[str, Any
 
 
 def save_atomic(payload: dict[str, Any], path: str | os.PathLike) -> None:
-    """torch.save to ``path.tmp`` in the same folder, fsync, then rename over ``path``."""
+    """torch.save to ``path.tmp`` in the same folder, fsync, then rename over ``path``. A checkpoint
+    of the current format is sealed first: its digest is that of what is written."""
+    if isinstance(payload, dict) and payload.get("format") == FORMAT and payload.get("format_version") == FORMAT_VERSION:
+        seal(payload)
     with open_atomic(path) as f:
         torch.save(payload, f)
+
+
+def upgrade(path: str | os.PathLike) -> Path:
+    """Rewrite a format-1 checkpoint in the current format (its config as this grd-viz reads it,
+    and a digest); the models, optimizers, history and counters stay as they are."""
+    from grd_viz.config import config_of_version1
+
+    ckpt = load_checkpoint(path)
+    data = dict(ckpt.data)
+    if data["format_version"] == 1:
+        data["config"] = config_of_version1(data["config"])
+    data["format_version"] = FORMAT_VERSION
+    data.pop(DIGEST, None)
+    save_atomic(data, ckpt.path)
+    load_checkpoint(ckpt.path)  # it reads back
+    return ckpt.path
 
 
 @dataclass
@@ -273,11 +340,21 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     if version > FORMAT_VERSION:
         raise _refuse(path, f"was written by a newer grd-viz (format {version}; this one reads up to "
                             f"{FORMAT_VERSION}): upgrade grd-viz")
+    if version >= 2:  # before anything is read from it: a damaged file would mislead every check below
+        stored = data.get(DIGEST)
+        if not isinstance(stored, str):
+            raise _refuse(path, "is incomplete (missing its digest)")
+        try:
+            actual = content_digest(data)
+        except TypeError as e:
+            raise _refuse(path, str(e)) from None
+        if actual != stored:
+            raise _refuse(path, "is damaged: its content does not match its digest")
     missing = [k for k in REQUIRED if k not in data]
     if missing:
         raise _refuse(path, f"is incomplete (missing {', '.join(missing)})")
     try:
-        config, env = _validate(data)
+        config, env = _validate(data, version)
     except _Invalid as e:
         raise _refuse(path, str(e)) from None
     ckpt = Checkpoint(path=path, data=data, config=config, env=env)
@@ -356,15 +433,17 @@ def _optimizer_like(stored: Any, ref: torch.optim.Optimizer, what: str) -> None:
             _tensor(t, f"{what}.state[{i}].{k}", () if k == "step" else tuple(params[i].shape))
 
 
-def _validate(data: dict[str, Any]) -> tuple[TrainConfig, EnvSpec]:
+def _validate(data: dict[str, Any], version: int = FORMAT_VERSION) -> tuple[TrainConfig, EnvSpec]:
     """Every section's structure, types, shapes and finiteness; returns the config and env."""
+    from grd_viz.config import config_of_version1
     from grd_viz.learn.agent import Agent
 
     versions = _dict(data["versions"], "versions")
     _need(all(isinstance(k, str) and isinstance(v, str) for k, v in versions.items()), "versions must map names to strings")
     _need(data.get("created") is None or isinstance(data.get("created"), str), "created must be a time string")
     try:
-        config = TrainConfig.from_dict(_dict(data["config"], "config"))
+        raw = _dict(data["config"], "config")
+        config = TrainConfig.from_dict(config_of_version1(raw) if version == 1 else raw)
     except GrdVizError as e:
         raise _Invalid(f"has an invalid config: {e}") from None
     env = _env_spec(_dict(data["env"], "env"))
