@@ -209,6 +209,12 @@ class ReplayBuffer:
         return np.array([r for _, _, r in self.episodes.values()], np.float32)
 
     # ---------------------------------------------------------------- persistence
+    def saved_bytes(self) -> int:
+        """About the size of the file :meth:`save` writes now."""
+        row = 4 * (2 * self.obs_dim + self.act_dim) + 4 + 4 + 8
+        top = sum(len(e["done"]) for _, e in self.top) * (4 * (2 * self.obs_dim + self.act_dim) + 4)
+        return self.size * row + top + 32 * len(self.episodes) + 4096
+
     def save(self, path: str | os.PathLike, step: int) -> None:
         """Write the filled rows atomically (npz, no pickles) tagged with the trainer's step."""
         n = self.size

@@ -14,6 +14,7 @@ those of an uninterrupted run.
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -38,7 +39,8 @@ from grd_viz.learn.cores import CoreShare
 from grd_viz.learn.evaluation import evaluate, rounded
 from grd_viz.store import runfolder
 from grd_viz.store.atomic import write_atomic
-from grd_viz.store.checkpoint import History, load_checkpoint, make_payload, policy_mask_used, save_atomic
+from grd_viz.store.checkpoint import (History, load_checkpoint, make_payload, payload_bytes, policy_mask_used,
+                                      save_atomic)
 from grd_viz.store.metrics import read_metrics_file
 
 EVAL_SEED_OFFSET = 1_000_003  # eval episodes use their own seeds, the same at every evaluation
@@ -53,25 +55,39 @@ class Interrupted(Exception):
 
 
 class MetricsLog:
-    """metrics.jsonl: appended line by line. On resume the lines up to the checkpoint's step are
-    kept (from ``source``, the resumed run's file) and later ones, and unreadable ones, are cut."""
+    """metrics.jsonl: appended line by line, each line whole or not at all (a write the disk cuts
+    short is taken back). On resume the lines up to the checkpoint's step are kept (from
+    ``source``, the resumed run's file) and later ones, and unreadable ones, are cut."""
 
-    def __init__(self, path: Path, keep_until: int | None = None, source: Path | None = None):
-        self.path = path
+    def __init__(self, path: Path, keep_until: int | None = None, source: Path | None = None,
+                 last_step: int | None = None):
+        self.path, self.last_step = path, last_step
         source = source or path
         if keep_until is not None and source.exists():
             kept = [json.dumps(r) for r in read_metrics_file(source).records if r["step"] <= keep_until]
             write_atomic(path, "".join(l + "\n" for l in kept).encode())  # a kill here keeps the old lines
         else:
             path.write_text("")
-        self._f = open(path, "a", buffering=1)
+        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
 
     def write(self, record: dict[str, Any]) -> None:
         clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}
-        self._f.write(json.dumps(clean) + "\n")
+        line = (json.dumps(clean) + "\n").encode()
+        end = os.lseek(self._fd, 0, os.SEEK_END)
+        try:
+            if os.write(self._fd, line) != len(line):
+                raise OSError(errno.ENOSPC, "No space left on device")
+        except OSError as e:
+            try:
+                os.ftruncate(self._fd, end)  # no half line
+            except OSError:
+                pass
+            raise runfolder.write_failed(self.path.parent, e, self.path.name, len(line), self.last_step) from None
 
     def close(self) -> None:
-        self._f.close()
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 class _StopRequest:
@@ -215,7 +231,8 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
             print(f"grd-viz: no replay buffer of step {step} beside {ckpt.path}; refilling it with "
                   f"{cfg.warmup_steps} steps of random actions before updating again", file=sys.stderr)
     metrics = MetricsLog(run_dir / runfolder.METRICS, keep_until=step if ckpt is not None else None,
-                         source=ckpt.path.parent / runfolder.METRICS if ckpt is not None else None)
+                         source=ckpt.path.parent / runfolder.METRICS if ckpt is not None else None,
+                         last_step=ckpt.step if ckpt is not None and resumed_here else None)
     refill_until = step + cfg.warmup_steps if ckpt is not None and buffer.size == 0 else cfg.warmup_steps
 
     def emit(kind: str, record: dict[str, Any], extra: dict[str, Any] | None = None) -> None:
@@ -225,13 +242,28 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
         if on_event is not None:
             on_event(kind, {**record, **(extra or {})})
 
+    saved = {"step": ckpt.step if ckpt is not None and resumed_here else None}  # the last whole checkpoint here
+
     def write_checkpoint() -> None:
         """Buffer first, under its step's name; then the checkpoint; then the older buffers go
-        (a kill between any two leaves a checkpoint with its own buffer beside it)."""
-        if cfg.save_buffer:
-            buffer.save(runfolder.buffer_path(run_dir, step), step)
+        (a kill between any two leaves a checkpoint with its own buffer beside it). A disk that
+        cannot hold them is found before a byte is written; a write that fails midway leaves no
+        part of itself (a buffer without its checkpoint is removed) and one line saying so."""
         counters = {"step": step, "episodes": episodes, "updates": updates, "update_credit": update_credit}
-        save_atomic(make_payload(cfg, spec, agent, counters, history, best_return, rng), ckpt_path)
+        payload = make_payload(cfg, spec, agent, counters, history, best_return, rng)
+        need = payload_bytes(payload) + (buffer.saved_bytes() if cfg.save_buffer else 0)
+        what = f"the checkpoint of step {step}"
+        runfolder.check_space(run_dir, need, what, saved["step"])
+        bpath = runfolder.buffer_path(run_dir, step)
+        try:
+            if cfg.save_buffer:
+                buffer.save(bpath, step)
+            save_atomic(payload, ckpt_path)
+        except (OSError, RuntimeError) as e:  # torch.save reports a full disk as a RuntimeError
+            if saved["step"] != step:
+                bpath.unlink(missing_ok=True)
+            raise runfolder.write_failed(run_dir, e, what, need, saved["step"]) from None
+        saved["step"] = metrics.last_step = step
         runfolder.prune_buffers(run_dir, keep=step if cfg.save_buffer else None)
 
     def reset_env():
@@ -339,7 +371,7 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
         raise Interrupted(ckpt_path, step) from None
     finally:
         bar.close()
-    metrics.close()
+        metrics.close()
     if on_event is not None:
         on_event("end", {"kind": "end", "step": step, "interrupted": False})
     return ckpt_path

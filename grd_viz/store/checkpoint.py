@@ -191,6 +191,17 @@ def make_payload(cfg: TrainConfig, spec: EnvSpec, agent, counters: dict[str, Any
     }
 
 
+def payload_bytes(payload: Any) -> int:
+    """About the size of ``payload`` as torch.save writes it (its tensors' bytes and a margin)."""
+    if isinstance(payload, dict):
+        return sum(payload_bytes(v) for v in payload.values()) + 64
+    if isinstance(payload, (list, tuple)):
+        return sum(payload_bytes(v) for v in payload) + 16
+    if torch.is_tensor(payload):
+        return payload.numel() * payload.element_size() + 192
+    return 32
+
+
 def save_atomic(payload: dict[str, Any], path: str | os.PathLike) -> None:
     """torch.save to ``path.tmp`` in the same folder, fsync, then rename over ``path``. A checkpoint
     of the current format is sealed first: its digest is that of what is written."""

@@ -98,6 +98,54 @@ def prepare(run_dir: str | os.PathLike) -> Path:
     return d
 
 
+def free_bytes(folder: str | os.PathLike) -> int | None:
+    """Free space on the filesystem of ``folder`` for this user (None if it cannot be read)."""
+    import shutil
+
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return None
+
+
+def _mb(n: float) -> str:
+    return f"{n / 2**20:.2f} MB"
+
+
+def _with_margin(need: int) -> int:
+    """A write's size and what a filesystem takes beside it (blocks, the zip's directory)."""
+    return int(need * 1.02) + (64 << 10)
+
+
+def _resume_hint(run_dir: Path, last_step: int | None) -> str:
+    if last_step is None:
+        return "nothing of this run was lost but its steps so far: free space, then start it again"
+    return (f"its last checkpoint (step {last_step}) is whole: free space, then resume with "
+            f"grd-viz train --resume {run_dir / CHECKPOINT}")
+
+
+def check_space(run_dir: str | os.PathLike, need: int, what: str, last_step: int | None) -> None:
+    """Refuse, before a byte is written, a write of ``need`` bytes that the disk cannot hold."""
+    free, need = free_bytes(run_dir), _with_margin(need)
+    if free is not None and free < need:
+        raise GrdVizError(f"{run_dir}: no room for {what}: it needs about {_mb(need)}, {_mb(free)} are free; "
+                          f"{_resume_hint(Path(run_dir), last_step)}")
+
+
+def write_failed(run_dir: str | os.PathLike, err: BaseException, what: str, need: int | None,
+                 last_step: int | None) -> GrdVizError:
+    """The one-line error of a write that failed midway (the disk filled, the folder went away)."""
+    import errno
+
+    free = free_bytes(run_dir)
+    need = None if need is None else _with_margin(need)
+    full = getattr(err, "errno", None) in (errno.ENOSPC, errno.EDQUOT) or (free is not None and need is not None
+                                                                          and free < need)
+    why = (f"the disk is full ({_mb(free or 0)} free, about {_mb(need or 0)} needed)" if full else
+           (getattr(err, "strerror", None) or str(err).splitlines()[0] if str(err) else type(err).__name__))
+    return GrdVizError(f"{run_dir}: writing {what} failed: {why}; {_resume_hint(Path(run_dir), last_step)}")
+
+
 class RunLock:
     """An exclusive, non-blocking ``flock`` on ``run_dir/run.lock`` for as long as it is held."""
 

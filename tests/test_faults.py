@@ -1,0 +1,111 @@
+"""Faults a run and the commands meet beyond bad input: a full disk, a folder that may not be
+written, a killed parent, a Ray that already runs, a port in use, wrong types in a sweep file,
+env kwargs that would crash a run. Each test is the probe that found the fault."""
+
+import errno
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from grd_viz.errors import GrdVizError
+from grd_viz.learn.trainer import train
+from grd_viz.store import runfolder
+from grd_viz.store.checkpoint import load_checkpoint
+
+from .conftest import SYN, tiny_config
+
+CLI = [sys.executable, "-m", "grd_viz.cli"]
+
+
+def _files(folder: Path) -> set[str]:
+    return {p.name for p in folder.iterdir()}
+
+
+def _whole_lines(path: Path) -> list[dict]:
+    raw = path.read_bytes()
+    assert raw == b"" or raw.endswith(b"\n"), "a line is cut"
+    return [json.loads(l) for l in raw.splitlines()]
+
+
+# ------------------------------------------------------------------ 1. a full disk
+def test_a_disk_too_small_for_a_checkpoint_is_found_before_a_byte_is_written(tmp_path, monkeypatch):
+    monkeypatch.setattr(runfolder, "free_bytes", lambda folder: 200_000)
+    cfg = tiny_config(tmp_path)
+    with pytest.raises(GrdVizError) as e:
+        train(cfg)
+    msg = str(e.value)
+    assert "\n" not in msg and str(cfg.out) in msg and "no room for the checkpoint of step 200" in msg
+    assert "needs about" in msg and "0.19 MB are free" in msg
+    assert _files(Path(cfg.out)) <= {"metrics.jsonl", "run.lock"}  # no buffer without its checkpoint
+    _whole_lines(Path(cfg.out) / "metrics.jsonl")
+
+
+@pytest.mark.parametrize("where", ["buffer", "checkpoint"])
+def test_a_disk_that_fills_midway_leaves_the_last_checkpoint_and_no_part_of_the_new_one(tmp_path, monkeypatch, where):
+    """The second checkpoint's write fails with ENOSPC (as np.savez reports it) or torch's
+    'unexpected pos' RuntimeError: the first checkpoint stays whole with its own buffer, no
+    temporary or orphan file is left, the error is one line, and the run resumes from step 200."""
+    cfg = tiny_config(tmp_path)
+    calls = {"n": 0}
+    if where == "buffer":
+        real = np.savez
+
+        def savez(f, **arrays):
+            calls["n"] += 1
+            if calls["n"] == 2:
+                f.write(b"x" * 1000)
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return real(f, **arrays)
+        monkeypatch.setattr(np, "savez", savez)
+    else:
+        real = torch.save
+
+        def save(obj, f, *a, **k):
+            calls["n"] += 1
+            if calls["n"] == 2:
+                f.write(b"PK" + b"x" * 1000)
+                raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 1000 vs 900")
+            return real(obj, f, *a, **k)
+        monkeypatch.setattr(torch, "save", save)
+    with pytest.raises(GrdVizError) as e:
+        train(cfg)
+    msg = str(e.value)
+    assert "\n" not in msg and "writing the checkpoint of step 400 failed" in msg
+    assert "its last checkpoint (step 200) is whole" in msg and "--resume" in msg
+    out = Path(cfg.out)
+    assert _files(out) == {"checkpoint.pt", "buffer-200.npz", "metrics.jsonl", "run.lock"}
+    assert load_checkpoint(out / "checkpoint.pt").step == 200
+    _whole_lines(out / "metrics.jsonl")
+    monkeypatch.undo()
+    done = load_checkpoint(train(tiny_config(tmp_path), resume=out / "checkpoint.pt"))
+    assert done.step == 400 and _files(out) == {"checkpoint.pt", "buffer-400.npz", "metrics.jsonl", "run.lock"}
+
+
+def test_a_metrics_line_the_disk_cuts_short_is_taken_back(tmp_path, monkeypatch):
+    real = os.write
+    seen = {"n": 0}
+
+    def write(fd, data):
+        if data.startswith(b'{"kind": "train"'):
+            seen["n"] += 1
+            if seen["n"] == 3:  # half the line reaches the disk, then it is full
+                real(fd, data[: len(data) // 2])
+                raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fd, data)
+
+    monkeypatch.setattr(os, "write", write)
+    cfg = tiny_config(tmp_path)
+    with pytest.raises(GrdVizError) as e:
+        train(cfg)
+    monkeypatch.undo()
+    assert "writing metrics.jsonl failed: the disk is full" in str(e.value)
+    lines = _whole_lines(Path(cfg.out) / "metrics.jsonl")
+    assert [l["step"] for l in lines if l["kind"] == "train"] == [100, 200]
