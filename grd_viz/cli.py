@@ -17,6 +17,7 @@ from pathlib import Path
 
 from grd_viz.config import TrainConfig, field_docs
 from grd_viz.errors import GrdVizError, NoFramesError
+from grd_viz.store.atomic import check_output, written
 from grd_viz.view import sinks
 
 
@@ -425,8 +426,7 @@ def cmd_figure(args: argparse.Namespace) -> int:
     ext = out.suffix.lower()
     if ext not in (".html", ".png", ".svg", ".pdf", ".json"):
         raise GrdVizError(f"{out}: unknown output type {ext or '(none)'!r}; use .html, .png, .svg, .pdf or .json")
-    if not out.parent.exists():
-        raise GrdVizError(f"{out}: folder {out.parent} does not exist")
+    check_output(out)
     if args.max_steps < 0:
         raise GrdVizError(f"--max-steps must be >= 0 (got {args.max_steps})")
     ckpt = _checkpoint_arg(args.checkpoint)
@@ -438,16 +438,17 @@ def cmd_figure(args: argparse.Namespace) -> int:
     others = {name: r.tolist() for name, r in rewards_of(compare, data).items()}
     stats = compared_stats(data, others)
     if ext == ".json":
-        out.write_text(json.dumps({"checkpoint": str(ckpt.path), "env": ckpt.env.id, "method": ckpt.method,
-                                   "step": ckpt.step, **data.to_dict(), "compare": others,
-                                   "compare_summary": {k: {m: _num(v) for m, v in st.items()} for k, st in stats.items()}}))
+        text = json.dumps({"checkpoint": str(ckpt.path), "env": ckpt.env.id, "method": ckpt.method,
+                           "step": ckpt.step, **data.to_dict(), "compare": others,
+                           "compare_summary": {k: {m: _num(v) for m, v in st.items()} for k, st in stats.items()}})
+        written(out, lambda p: p.write_text(text))
     else:
         from grd_viz.view.figures import figure_a1, write_static
 
         fig = figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others,
                         interactive=ext == ".html")  # a static image shows every step, no slider
         if ext == ".html":
-            fig.write_html(out, include_plotlyjs=True, full_html=True)
+            written(out, lambda p: fig.write_html(p, include_plotlyjs=True, full_html=True))
         else:
             write_static(fig, out, width=1000, height=450)
     print(data.summary.line())
@@ -605,8 +606,7 @@ def cmd_graph(args: argparse.Namespace) -> int:
         raise GrdVizError(f"{out}: unknown output type {ext or '(none)'!r}; use one of {', '.join(GRAPH_FORMATS)}")
     if args.max_edges is not None and args.max_edges < 1:
         raise GrdVizError(f"--max-edges must be >= 1 (got {args.max_edges})")
-    if not out.parent.exists():
-        raise GrdVizError(f"{out}: folder {out.parent} does not exist")
+    check_output(out)
     ckpt = _checkpoint_arg(args.checkpoint)
     ms = MaskSet.from_checkpoint(ckpt)
     if args.summary and not args.full and set(args.masks) == set(MASK_NAMES):
@@ -623,15 +623,15 @@ def cmd_graph(args: argparse.Namespace) -> int:
         title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
         fig = summary_figure(g, title=title) if args.summary else dag_figure(g, title=title)
         if ext == ".html":
-            fig.write_html(out, include_plotlyjs=True, full_html=True)
+            written(out, lambda p: fig.write_html(p, include_plotlyjs=True, full_html=True))
         else:
             write_static(fig, out)
     elif ext == ".graphml":
-        write_graphml(g, out)
+        written(out, lambda p: write_graphml(g, p))
     elif ext == ".json":
-        out.write_text(to_json(g))
+        written(out, lambda p: p.write_text(to_json(g)))
     else:
-        out.write_text(to_dot(g))
+        written(out, lambda p: p.write_text(to_dot(g)))
     view = ""
     if g.graph.get("view") == "reward":
         view = " (the reward and its ancestors" + (f"; {g.graph['dropped']} weaker dynamics edges left out" if

@@ -109,3 +109,28 @@ def test_a_metrics_line_the_disk_cuts_short_is_taken_back(tmp_path, monkeypatch)
     assert "writing metrics.jsonl failed: the disk is full" in str(e.value)
     lines = _whole_lines(Path(cfg.out) / "metrics.jsonl")
     assert [l["step"] for l in lines if l["kind"] == "train"] == [100, 200]
+
+
+# ------------------------------------------------------------------ 2. a folder the user may not write
+@pytest.fixture
+def readonly(tmp_path):
+    """A folder this user cannot create files in: a mode-555 folder, or for root (whom modes do not
+    stop) sysfs, where no process may create a file."""
+    if os.geteuid() == 0:
+        return Path("/sys")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    os.chmod(ro, 0o555)
+    return ro
+
+
+@pytest.mark.parametrize("cmd", [["graph", "{ck}", "-o", "{ro}/g.html"], ["figure", "{ck}", "-o", "{ro}/f.json"],
+                                 ["replay", "{ck}", "--no-render", "--save", "{ro}/r.rrd"]])
+def test_an_output_in_a_folder_the_user_may_not_write_is_one_line(readonly, tiny_checkpoint, cmd):
+    before = set(readonly.iterdir())
+    r = subprocess.run([*CLI, *[a.format(ck=tiny_checkpoint, ro=readonly) for a in cmd]], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "cannot be written" in lines[0] and str(readonly) in lines[0], r.stderr
+    assert "Traceback" not in r.stderr and set(readonly.iterdir()) == before

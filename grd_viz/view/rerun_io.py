@@ -23,6 +23,7 @@ import networkx as nx  # noqa: E402
 import rerun as rr  # noqa: E402
 
 from grd_viz.errors import GrdVizError  # noqa: E402
+from grd_viz.store.atomic import check_output  # noqa: E402
 from grd_viz.view.graph import node_positions  # noqa: E402
 from grd_viz.view.sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, Sink, add_sink_args, has_display, sink_from_args  # noqa: E402,F401
 
@@ -112,9 +113,11 @@ def open_sink(rec: rr.RecordingStream, sink: Sink, blueprint=None) -> Opened:
         path = Path(sink.path)
         if path.suffix.lower() != ".rrd":
             raise GrdVizError(f"{path}: a Rerun recording is written as .rrd")
-        if not path.parent.exists():
-            raise GrdVizError(f"{path}: folder {path.parent} does not exist")
-        rec.save(path, default_blueprint=blueprint)
+        check_output(path, "--save")
+        try:
+            rec.save(path, default_blueprint=blueprint)
+        except (RuntimeError, OSError) as e:
+            raise GrdVizError(f"--save {path}: cannot be written ({str(e).splitlines()[0] if str(e) else e})") from None
         return Opened(rec, sink)
     if sink.kind == "connect":
         u = urlparse(sink.url.replace("rerun+", "", 1))
