@@ -40,6 +40,33 @@ SYNTHETIC_SPARSITY = (1e-2, 3e-3, 3e-3, 1e-3, 3e-3)
 RELATIVE_SPARSITY = (3e-4, 1e-4, 3e-3, 1e-3, 3e-3)
 
 
+#: Env kwargs that set up rendering: a run renders nothing (a window would stop it), and the viewers
+#: choose their own renderer.
+RENDER_KWARGS = ("render_mode", "width", "height", "camera_id", "camera_name", "default_camera_config",
+                 "visual_options", "max_geom")
+
+
+def check_env_kwargs(kwargs: dict[str, Any], flag: str = "--env-kwargs") -> None:
+    """Refuse kwargs no run should pass: rendering ones, and numbers that are not finite."""
+    for k in kwargs:
+        if k in RENDER_KWARGS:
+            raise GrdVizError(f"{flag}: {k!r} sets up rendering, which a run does not do; leave it out "
+                              f"(grd-viz replay renders an episode)")
+
+    def finite(v, where):
+        if isinstance(v, float) and not math.isfinite(v):
+            raise GrdVizError(f"{flag}: {where} is {v}, not a finite number")
+        if isinstance(v, dict):
+            for k2, v2 in v.items():
+                finite(v2, f"{where}.{k2}")
+        if isinstance(v, list):
+            for i, v2 in enumerate(v):
+                finite(v2, f"{where}[{i}]")
+
+    for k, v in kwargs.items():
+        finite(v, repr(k))
+
+
 def task_name(env_id: str) -> str:
     """``'HalfCheetah-v5'`` -> ``'HalfCheetah'``; ``'pkg.mod:Foo-v1'`` -> ``'Foo'``."""
     name = env_id.split(":")[-1].split("/")[-1]
@@ -246,6 +273,7 @@ class TrainConfig:
             need(len(self.sparsity) == 5 and all(math.isfinite(x) and x >= 0 for x in self.sparsity),
                  "--sparsity takes five non-negative numbers (s->r a->r s->s-offdiag s->s-diag a->s)")
         need(isinstance(self.env_kwargs, dict), "--env-kwargs must be a JSON object")
+        check_env_kwargs(self.env_kwargs)
 
     def _check_types(self) -> None:
         """Each field holds its annotated type (a checkpoint's config is data from a file)."""

@@ -134,3 +134,57 @@ def test_an_output_in_a_folder_the_user_may_not_write_is_one_line(readonly, tiny
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot be written" in lines[0] and str(readonly) in lines[0], r.stderr
     assert "Traceback" not in r.stderr and set(readonly.iterdir()) == before
+
+
+# ------------------------------------------------------------------ 5. a Ray that already runs
+def test_a_local_sweep_starts_its_own_ray_whatever_else_runs(tmp_path, capsys, monkeypatch):
+    """RAY_ADDRESS (what a `ray start --head` in the same shell leaves, or an admin's default) is
+    not joined by a sweep without --address: it starts its own Ray; --address joins on purpose."""
+    from grd_viz.cli import main
+
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")  # a cluster that is not there: joining it would fail
+    out = tmp_path / "sw"
+    rc = main(["sweep", "--envs", SYN, "--methods", "grd", "--seeds", "0", "--out", str(out), "--no-progress",
+               "--set", "steps=150", "--set", "warmup_steps=50", "--set", "hidden=32", "--set", "compile=false",
+               "--set", "eval_every=150", "--set", "eval_episodes=1"])
+    assert rc == 0, capsys.readouterr().err
+    assert load_checkpoint(next(out.glob("*/checkpoint.pt"))).step == 150
+
+
+# ------------------------------------------------------------------ 6. wrong types in a sweep file
+@pytest.mark.parametrize("text, words", [
+    ("config = [1, 2]", "config must be a table"),
+    ("method = 5", "method must be a table"),
+    ('cpus_per_trial = "two"', "cpus_per_trial must be a number"),
+    ("envs = [1]", "envs must be a list of env ids"),
+    ("seeds = [0, true]", "seeds must be a list of integers"),
+    ("out = 5", "out must be a folder's path as a string"),
+    ("[method.grd]\nsteps = 5\n[method]\nrrd = 3", ""),  # not TOML (a table defined twice)
+    ("methods = [\"grd\"]\n[method]\ngrd = 3", "[method.grd] must be a table"),
+])
+def test_wrong_types_in_a_sweep_file_are_one_line_and_nothing_is_written(tmp_path, capsys, text, words):
+    from grd_viz.cli import main
+
+    f = tmp_path / "s.toml"
+    f.write_text(text + "\n")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("grd-viz: error:") and words in err, err
+    assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------------ 7. env kwargs that would crash a run
+@pytest.mark.parametrize("env, kwargs, words", [
+    ("HalfCheetah-v5", '{"ctrl_cost_weight": "abc"}', "fails its first step (TypeError"),
+    ("HalfCheetah-v5", '{"render_mode": "human"}', "'render_mode' sets up rendering"),
+    (SYN, '{"noise": NaN}', "'noise' is nan, not a finite number"),
+    ("nosuchmod:Foo-v0", "{}", "module 'nosuchmod' is not installed"),
+])
+def test_env_kwargs_that_would_crash_a_run_are_one_line_and_nothing_is_written(tmp_path, env, kwargs, words):
+    out = tmp_path / "run"
+    r = subprocess.run([*CLI, "train", "--env", env, "--env-kwargs", kwargs, "--steps", "100", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "Traceback" not in r.stderr, r.stderr
+    assert not out.exists()

@@ -66,7 +66,9 @@ def test_a_sweep_file_and_its_refusals(tmp_path):
 
 
 @pytest.mark.parametrize("extra, message", [
-    (["--envs", "NoSuchEnv-v9"], "env 'NoSuchEnv-v9' of the sweep:"),
+    (["--envs", "NoSuchEnv-v9"], "trial NoSuchEnv-v9-grd-s0: environment 'NoSuchEnv-v9'"),
+    (["--set", 'env_kwargs={"nosuch": 1}'], "refused its arguments"),  # before any trial, not in each
+    (["--set", 'env_kwargs={"render_mode": "human"}'], "'render_mode' sets up rendering"),
     (["--methods", "grd", "magic"], "unknown method 'magic' in the sweep: choose from grd"),
     (["--set", "stepz=10"], "--set 'stepz=10': TrainConfig has no field 'stepz'"),
     (["--grid", "lr=0.1,fast"], "--lr must be of type float"),

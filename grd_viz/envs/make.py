@@ -40,6 +40,11 @@ class MujocoWarning(UserWarning):
     """A warning of MuJoCo's C library (e.g. a deprecated XML attribute in an env's model)."""
 
 
+# gymnasium's own HalfCheetah, Hopper and Walker2d XML set a compiler attribute MuJoCo 4 deprecates:
+# nothing a user of grd-viz can act on, so it is not printed by every command
+warnings.filterwarnings("ignore", message=r"compiler attribute 'settotalmass' is deprecated", category=MujocoWarning)
+
+
 def _route_mujoco_warnings() -> None:
     """Send MuJoCo's C-level warnings through Python's ``warnings`` (once per message, and
     filterable) instead of its default handler, which prints one on every env made (gymnasium's
@@ -92,6 +97,24 @@ def _ensure_registered(env_id: str) -> None:
                           f"do for an id it did not get from you: pass --env-module {module} if you trust it")
 
 
+def probe_env(env: gym.Env, env_id: str, kwargs: dict[str, Any]) -> None:
+    """Reset and step the env once with the middle of its action space, so that an env that
+    cannot run (a kwarg of the wrong type, a broken reward) fails here, in one line, before a
+    run writes anything; the caller resets it again before use."""
+    try:
+        env.reset(seed=0)
+        mid = ((env.action_space.low + env.action_space.high) / 2).astype(env.action_space.dtype)
+        _, reward, *_ = env.step(mid)
+        float(reward)
+    except GrdVizError:
+        raise
+    except Exception as e:  # noqa: BLE001 - whatever the env raises, one line naming it
+        what = f" with {kwargs}" if kwargs else ""
+        first = str(e).splitlines()[0] if str(e) else ""
+        raise GrdVizError(f"environment {env_id!r}{what} fails its first step ({type(e).__name__}: {first}): "
+                          f"check its kwargs") from None
+
+
 def make_env(env_id: str, kwargs: dict[str, Any] | None = None, max_episode_steps: int = 0,
              render_mode: str | None = None, episodic: bool = True, **render_kwargs) -> gym.Env:
     """``gymnasium.make`` with a clear one-line error, a time limit and the episodic wrapper.
@@ -113,7 +136,8 @@ def make_env(env_id: str, kwargs: dict[str, Any] | None = None, max_episode_step
     try:
         env = gym.make(env_id, **make_kwargs)
     except ModuleNotFoundError as e:
-        raise GrdVizError(f"environment {env_id!r}: module {e.name!r} is not installed "
+        missing = e.name or env_module(env_id) or "?"
+        raise GrdVizError(f"environment {env_id!r}: module {missing!r} is not installed "
                           f"(install it, or check the part before ':')") from None
     except gym.error.Error as e:
         raise GrdVizError(f"environment {env_id!r} is not available: {str(e).splitlines()[0]}") from None

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from grd_viz.config import TrainConfig
-from grd_viz.envs.make import check_spaces, describe, make_env
+from grd_viz.envs.make import check_spaces, describe, make_env, probe_env
 from grd_viz.errors import GrdVizError
 from grd_viz.fast.perf import keep_freed_memory
 from grd_viz.learn.agent import Agent
@@ -166,6 +166,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None,
     eval_env = make_env(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     spec = describe(env, cfg.env, cfg.env_kwargs)
     try:
+        probe_env(eval_env, cfg.env, cfg.env_kwargs)  # an env that cannot step fails here, nothing written
         if ckpt is not None:
             check_spaces(env, ckpt.env.obs_dim, ckpt.env.act_dim, ckpt.env.id, str(resume))
             if ckpt.step >= cfg.steps:

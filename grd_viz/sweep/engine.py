@@ -28,7 +28,8 @@ from grd_viz.sweep.spec import MANIFEST, SweepSpec, Trial
 
 STARTED = ".sweep-started"  # a trial folder's marker: the task of this sweep run has started
 LOG = "train.log"
-FREE_FIELDS = ("steps", "threads", "progress", "out")  # may differ from a trial's checkpoint on resume
+#: may differ from a trial's checkpoint on resume: they change when and where a run writes, not what it learns
+FREE_FIELDS = ("steps", "threads", "progress", "out", "checkpoint_every")
 
 
 def _import_ray():
@@ -259,7 +260,7 @@ def run_sweep(spec: SweepSpec, address: str | None = None, progress: bool = True
     """Check everything, write the manifest, run every unfinished trial as a Ray task, and return
     the trials' states. Raises GrdVizError (nothing started) for a bad grid, env or address."""
     trials = spec.trials()
-    spec.check_envs()
+    spec.check_envs(trials)
     if address:
         check_address(address)
     states = plan(trials)
@@ -277,9 +278,10 @@ def run_sweep(spec: SweepSpec, address: str | None = None, progress: bool = True
 
     kw = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR, configure_logging=False)
     if address:
+        echo(f"joining the Ray cluster at {address}")
         ray.init(address=address, **kw)
-    else:
-        ray.init(num_cpus=os.cpu_count() or 1, object_store_memory=80 * 2 ** 20, **kw)
+    else:  # "local": a Ray of its own, whatever else runs here (a `ray start` head, RAY_ADDRESS)
+        ray.init(address="local", num_cpus=os.cpu_count() or 1, object_store_memory=80 * 2 ** 20, **kw)
     task = ray.remote(num_cpus=spec.cpus_per_trial, max_retries=0)(_run_trial)
     run_id = uuid.uuid4().hex
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}

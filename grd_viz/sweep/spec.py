@@ -60,11 +60,18 @@ def _field(key: str, where: str) -> str:
 
 
 def _value(text: str):
-    """A flag's value as TOML reads it (numbers, booleans, strings, lists), else the plain string."""
+    """A flag's value as TOML reads it (numbers, booleans, strings, lists, {k = v} tables), a JSON
+    object or list as JSON reads it (what --env-kwargs takes), else the plain string."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
-        return text
+        pass
+    if text[:1] in "{[":
+        try:
+            return json.loads(text)
+        except ValueError:
+            pass
+    return text
 
 
 def parse_assignment(text: str, where: str = "--set") -> tuple[str, typing.Any]:
@@ -153,6 +160,11 @@ class SweepSpec:
                         name = run_name(env, method, seed, point)
                         kw = {**self.config, **self.per_method.get(method, {}), **point}
                         kw.setdefault("progress", False)
+                        # a trial checkpoints at least every tenth of its steps: a stopped or killed
+                        # sweep loses little of any trial, however short
+                        steps = kw.get("steps", TrainConfig.steps)
+                        if "checkpoint_every" not in kw and isinstance(steps, int) and steps >= 1:
+                            kw["checkpoint_every"] = max(1, min(TrainConfig.checkpoint_every, steps // 10))
                         try:
                             cfg = TrainConfig(env=env, method=method, seed=seed, out=str(self.out / name), **kw)
                         except TypeError as e:
@@ -165,17 +177,27 @@ class SweepSpec:
             raise GrdVizError("two trials of the sweep have the same folder name: give each env and grid value once")
         return out
 
-    def check_envs(self) -> None:
-        """Each env can be made here (an unknown id is refused before any trial starts)."""
-        from grd_viz.envs.make import make_env, trust_env_module
+    def check_envs(self, trials: list[Trial] | None = None) -> None:
+        """Each env, with each trial's env kwargs, can be made and stepped here: an unknown id or
+        a bad kwarg is refused before any trial starts."""
+        from grd_viz.envs.make import make_env, probe_env, trust_env_module
 
         for m in self.env_modules:
             trust_env_module(m)
-        for env in self.envs:
+        seen = set()
+        for t in trials if trials is not None else self.trials():
+            key = (t.env, json.dumps(t.config.env_kwargs, sort_keys=True), t.config.max_episode_steps)
+            if key in seen:
+                continue
+            seen.add(key)
             try:
-                make_env(env, {}).close()
+                env = make_env(t.env, t.config.env_kwargs, t.config.max_episode_steps)
+                try:
+                    probe_env(env, t.env, t.config.env_kwargs)
+                finally:
+                    env.close()
             except GrdVizError as e:
-                raise GrdVizError(f"env {env!r} of the sweep: {e}") from None
+                raise GrdVizError(f"trial {t.name}: {e}") from None
 
     def manifest(self, trials: list[Trial]) -> dict:
         return {"format": FORMAT, "version": 1, "envs": self.envs, "methods": self.methods, "seeds": self.seeds,
@@ -199,17 +221,32 @@ def load_file(path: str | Path) -> dict:
     for k in data:
         if k not in known:
             raise GrdVizError(f"{p}: unknown key {k!r} (the keys are {', '.join(sorted(known))})")
+    def kind(v) -> str:
+        return {str: "a string", int: "an integer", float: "a number", bool: "true or false", list: "a list",
+                dict: "a table"}.get(type(v), type(v).__name__)
+
     out: dict = {}
-    for k in ("envs", "methods", "seeds", "env_modules"):
+    for k, item, what in (("envs", str, "env ids"), ("methods", str, "method names"), ("seeds", int, "integers"),
+                          ("env_modules", str, "module names")):
         if k in data:
             v = data[k]
-            if not isinstance(v, list):
-                raise GrdVizError(f"{p}: {k} must be a list (got {v!r:.40})")
+            if not isinstance(v, list) or not all(isinstance(x, item) and not isinstance(x, bool) for x in v):
+                raise GrdVizError(f"{p}: {k} must be a list of {what}, like {k} = {_EXAMPLES[k]} "
+                                  f"(got {kind(v)}: {v!r:.40})")
             out[k] = v
     if "out" in data:
-        out["out"] = Path(str(data["out"]))
+        if not isinstance(data["out"], str) or not data["out"]:
+            raise GrdVizError(f"{p}: out must be a folder's path as a string, like out = \"sweeps/mine\" "
+                              f"(got {kind(data['out'])}: {data['out']!r:.40})")
+        out["out"] = Path(data["out"])
     if "cpus_per_trial" in data:
-        out["cpus_per_trial"] = float(data["cpus_per_trial"])
+        v = data["cpus_per_trial"]
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            raise GrdVizError(f"{p}: cpus_per_trial must be a number, like cpus_per_trial = 1 (got {kind(v)}: {v!r:.40})")
+        out["cpus_per_trial"] = float(v)
+    for k in ("config", "grid", "method"):
+        if k in data and not isinstance(data[k], dict):
+            raise GrdVizError(f"{p}: {k} must be a table ([{k}] with one field = value a line), got {kind(data[k])}")
     out["config"] = {_field(k, f"{p} [config] {k!r}"): v for k, v in data.get("config", {}).items()}
     grid = {}
     for k, v in data.get("grid", {}).items():
@@ -217,9 +254,17 @@ def load_file(path: str | Path) -> dict:
             raise GrdVizError(f"{p}: [grid] {k} must be a non-empty list of values")
         grid[_field(k, f"{p} [grid] {k!r}")] = v
     out["grid"] = grid
-    out["per_method"] = {m: {_field(k, f"{p} [method.{m}] {k!r}"): v for k, v in t.items()}
-                         for m, t in data.get("method", {}).items()}
+    per_method = {}
+    for m, t in data.get("method", {}).items():
+        if not isinstance(t, dict):
+            raise GrdVizError(f"{p}: [method.{m}] must be a table of config fields, got {kind(t)}")
+        per_method[m] = {_field(k, f"{p} [method.{m}] {k!r}"): v for k, v in t.items()}
+    out["per_method"] = per_method
     return out
+
+
+_EXAMPLES = {"envs": '["HalfCheetah-v5"]', "methods": '["grd", "rrd"]', "seeds": "[0, 1]",
+             "env_modules": '["my_envs"]'}
 
 
 def read_manifest(folder: str | Path) -> dict | None:
