@@ -255,6 +255,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         raise GrdVizError(f"{folder}: no such folder (pass the folder that holds your checkpoints)")
     if not 0 < args.port < 65536:
         raise GrdVizError(f"--port must be in 1..65535 (got {args.port})")
+    _check_port_free(args.host, args.port)
     env = {**os.environ, "GRD_VIZ_FOLDER": str(folder.resolve()), "GRD_VIZ_ENV_MODULES": ",".join(args.env_module),
            "GRD_VIZ_ANY_FOLDER": "1" if args.any_folder else ""}
     # -P: the working folder is not put on the import path (a run folder's .py files never shadow a module)
@@ -268,6 +269,26 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         return subprocess.call(cmd, env=env)
     except KeyboardInterrupt:
         return 0
+
+
+def _check_port_free(host: str, port: int) -> None:
+    """Refuse, before anything claims to serve, a port that is in use or that this user may not bind."""
+    import errno
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as e:
+        raise GrdVizError(f"--host {host}: not an address of this machine ({e.strerror})") from None
+    family, _, _, _, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(addr)
+        except OSError as e:
+            why = {errno.EADDRINUSE: "is in use", errno.EACCES: "may not be bound by this user (ports below 1024 "
+                   "need root)", errno.EADDRNOTAVAIL: "is not on an address of this machine"}.get(e.errno, e.strerror)
+            raise GrdVizError(f"--port {port} on {host} {why}: pick another with --port") from None
 
 
 def _checkpoint_arg(path):

@@ -188,3 +188,55 @@ def test_env_kwargs_that_would_crash_a_run_are_one_line_and_nothing_is_written(t
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and "Traceback" not in r.stderr, r.stderr
     assert not out.exists()
+
+
+# ------------------------------------------------------------------ 9. the dashboard on a port in use
+def test_the_dashboard_on_a_port_in_use_says_so_before_it_claims_to_serve(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        r = subprocess.run([*CLI, "dashboard", "--port", str(port)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert lines == [f"grd-viz: error: --port {port} on 127.0.0.1 is in use: pick another with --port"], r.stderr
+    assert "dashboard on" not in r.stdout + r.stderr
+
+
+# ------------------------------------------------------------------ 10. a sweep whose driver is killed
+def test_a_sweep_killed_with_its_driver_keeps_its_trials_progress(tmp_path):
+    """kill -9 of the sweep's driver: Ray's workers go, and each trainer, told by PR_SET_PDEATHSIG,
+    writes the checkpoint of the step it is at; the sweep run again resumes from there. The
+    trial's checkpoint interval (a tenth of its steps) bounds what a harder kill loses."""
+    out = tmp_path / "sw"
+    cmd = [*CLI, "sweep", "--envs", SYN, "--methods", "grd", "--seeds", "0", "--out", str(out), "--no-progress",
+           "--set", "steps=100000", "--set", "warmup_steps=100", "--set", "hidden=32", "--set", "compile=false",
+           "--set", "eval_every=100000", "--set", "log_every=100"]
+    driver = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run = out / "grd_viz_CausalChain-v0-grd-s0"
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline:  # until it trains past its warm-up
+            recs = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()] \
+                if (run / "metrics.jsonl").exists() else []
+            if any(r["kind"] == "train" and r["step"] >= 600 for r in recs):
+                break
+            time.sleep(0.5)
+        else:
+            pytest.fail("the trial never trained")
+        driver.kill()
+        driver.wait(30)
+        deadline = time.time() + 120
+        while time.time() < deadline and runfolder.RunLock(run).path.exists():
+            try:
+                with runfolder.RunLock(run):
+                    break  # the trainer let go of its folder
+            except GrdVizError:
+                time.sleep(0.5)
+        ck = load_checkpoint(run / "checkpoint.pt")
+        logged = max(json.loads(l)["step"] for l in (run / "metrics.jsonl").read_text().splitlines())
+        assert ck.step >= 600 and ck.step >= logged - 100, (ck.step, logged)  # the step it was at, not step 0
+        assert ck.config.checkpoint_every == 10000  # min(10000, steps // 10)
+    finally:
+        driver.kill()
+        subprocess.run(["pkill", "-f", str(out)], check=False)

@@ -480,8 +480,9 @@ def _free_port():
         return s.getsockname()[1]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGKILL])
 def test_a_serving_replay_stopped_by_a_signal_takes_its_server_with_it(tiny_checkpoint, sig):
+    """kill -9 included: the server is told by the kernel when its parent dies (PR_SET_PDEATHSIG)."""
     from grd_viz.view.rerun_io import _answers, _wait_listening
 
     port, web = _free_port(), _free_port()

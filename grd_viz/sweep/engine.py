@@ -127,18 +127,12 @@ def _run_trial(cmd: list[str], folder: str, run_id: str, env: dict) -> int:
     with open(os.path.join(folder, STARTED), "w") as f:
         f.write(f"{run_id} {socket.gethostname()} {os.getpid()}\n")
 
-    def _die_with_parent():  # the trainer goes when this worker goes (Linux)
-        try:
-            import ctypes
-
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
+    from grd_viz.process import die_with_parent  # the trainer goes when this worker goes (Linux)
 
     with open(os.path.join(folder, LOG), "a") as log:
         log.write(f"== {' '.join(cmd)}\n")
         log.flush()
-        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, preexec_fn=_die_with_parent)
+        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, preexec_fn=die_with_parent)
         try:
             return p.wait()
         except BaseException:  # ray.cancel or the worker stopping: let the trainer checkpoint
@@ -281,7 +275,11 @@ def run_sweep(spec: SweepSpec, address: str | None = None, progress: bool = True
         echo(f"joining the Ray cluster at {address}")
         ray.init(address=address, **kw)
     else:  # "local": a Ray of its own, whatever else runs here (a `ray start` head, RAY_ADDRESS)
-        ray.init(address="local", num_cpus=os.cpu_count() or 1, object_store_memory=80 * 2 ** 20, **kw)
+        # A worker that exits kills its child processes with SIGKILL by default; a trainer must get
+        # the SIGTERM of PR_SET_PDEATHSIG instead, so that it writes the checkpoint of its step.
+        ray.init(address="local", num_cpus=os.cpu_count() or 1, object_store_memory=80 * 2 ** 20,
+                 _system_config={"kill_child_processes_on_worker_exit": False,
+                                 "kill_child_processes_on_worker_exit_with_raylet_subreaper": False}, **kw)
     task = ray.remote(num_cpus=spec.cpus_per_trial, max_retries=0)(_run_trial)
     run_id = uuid.uuid4().hex
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}

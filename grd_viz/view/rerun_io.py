@@ -23,6 +23,7 @@ import networkx as nx  # noqa: E402
 import rerun as rr  # noqa: E402
 
 from grd_viz.errors import GrdVizError  # noqa: E402
+from grd_viz.process import die_with_parent  # noqa: E402
 from grd_viz.store.atomic import check_output  # noqa: E402
 from grd_viz.view.graph import node_positions  # noqa: E402
 from grd_viz.view.sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, Sink, add_sink_args, has_display, sink_from_args  # noqa: E402,F401
@@ -138,10 +139,13 @@ def open_sink(rec: rr.RecordingStream, sink: Sink, blueprint=None) -> Opened:
             if _answers(sink.bind if sink.bind not in ("0.0.0.0", "::") else "127.0.0.1", port, 0.5):
                 raise GrdVizError(f"port {port} on {sink.bind} is in use: pick others with --port / --web-port")
         # Rerun's own serve_grpc binds every interface; its CLI honours --bind, so run that.
+        # its own session: a Ctrl-C meant for grd-viz does not reach it; grd-viz's exit stops it, and
+        # its death by any signal (kill -9 included) too
         server = subprocess.Popen([_rerun_binary(), "--serve-web", "--bind", sink.bind, "--port", str(sink.port),
                                    "--web-viewer-port", str(sink.web_port)],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        _SERVERS.append(server)  # its own session: a Ctrl-C meant for grd-viz does not reach it; exit stops it
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                                  preexec_fn=die_with_parent)
+        _SERVERS.append(server)
         host = "127.0.0.1" if sink.bind in ("0.0.0.0", "::") else sink.bind
         if not _wait_listening(host, sink.port, 20.0):
             server.kill()
