@@ -185,7 +185,7 @@ def test_a_sweep_file_is_read_by_the_command_and_its_flags_override_it(tmp_path,
     f.write_text(f'out = "{tmp_path / "from-file"}"\nenvs = ["NoSuchEnv-v9"]\nmethods = ["grd"]\nseeds = [0]\n'
                  '[config]\nsteps = 300\n')
     assert main(["sweep", str(f)]) == 2  # the file's env is checked before anything starts
-    assert "env 'NoSuchEnv-v9' of the sweep:" in capsys.readouterr().err
+    assert "trial NoSuchEnv-v9-grd-s0: environment 'NoSuchEnv-v9'" in capsys.readouterr().err
     assert main(["sweep", str(f), "--envs", SYN, "--methods", "magic"]) == 2  # the flags win over the file
     assert "unknown method 'magic'" in capsys.readouterr().err
     assert not (tmp_path / "from-file").exists()
