@@ -26,9 +26,9 @@ import numpy as np  # noqa: E402
 
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.synthetic import CausalChainEnv  # noqa: E402
-from grd_viz.learn.causal import structure_scores  # noqa: E402
+from grd_viz.model.causal import structure_scores  # noqa: E402
 from grd_viz.learn.trainer import train  # noqa: E402
-from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
 from grd_viz.store.runfolder import buffer_path  # noqa: E402
 
 
@@ -79,8 +79,8 @@ def main() -> None:
     h = ckpt.history
     rows = []
     t_pcmci = 0.0
-    for idx, step in enumerate(h["step"].tolist()):
-        learned = {k: (h["probs"][k][idx].float().numpy() > 0.5).astype(int) for k in ("s2r", "a2r", "s2s", "a2s")}
+    for idx, step in enumerate(h.step.tolist()):
+        learned = {k: (h.probs[k][idx].float().numpy() > 0.5).astype(int) for k in ("s2r", "a2r", "s2s", "a2s")}
         grd = structure_scores(learned, truth)
         t = time.perf_counter()
         pc = structure_scores(pcmci_masks(obs[:step], act[:step], ep_id[:step], a.alpha), truth)

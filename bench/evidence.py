@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fidelity import SYNTHETIC, form_args  # noqa: E402
 
 from grd_viz.errors import GrdVizError  # noqa: E402
-from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "bench" / "out" / "evidence"

@@ -33,8 +33,8 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from grd_viz.errors import GrdVizError  # noqa: E402
-from grd_viz.learn.causal import structure_scores  # noqa: E402
-from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.model.causal import structure_scores  # noqa: E402
+from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 FORMS = ("default", "authors", "summed")
@@ -124,10 +124,10 @@ def scores(ck_path: Path) -> list[dict]:
     truth = ck.env.true_masks
     h = ck.history
     rows = []
-    for i, step in enumerate(h["step"].tolist()):
-        learned = {k: h["greedy"][k][i].numpy() for k in ("s2r", "a2r")}
+    for i, step in enumerate(h.step.tolist()):
+        learned = {k: h.greedy[k][i].numpy() for k in ("s2r", "a2r")}
         sc = structure_scores(learned, truth)
-        rows.append({"step": step, "eval_return": float(h["eval_return"][i]), "corr": float(h["reward_corr"][i]),
+        rows.append({"step": step, "eval_return": float(h.eval_return[i]), "corr": float(h.reward_corr[i]),
                      **{f"{k}_{m}": sc[k][m] for k in ("s2r", "a2r") for m in ("precision", "recall", "f1")},
                      "s2r_kept": [l for l, m in zip(ck.obs_labels, learned["s2r"]) if m],
                      "a2r_kept": [l for l, m in zip(ck.act_labels, learned["a2r"]) if m]})

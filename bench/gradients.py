@@ -30,7 +30,7 @@ import torch  # noqa: E402
 
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.errors import GrdVizError  # noqa: E402
-from grd_viz.learn.losses import reward_loss, sparsity_loss, sparsity_terms  # noqa: E402
+from grd_viz.model.losses import reward_loss, sparsity_loss, sparsity_terms  # noqa: E402
 from grd_viz.learn.trainer import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -87,7 +87,7 @@ def run(env: str, a, out: Path) -> dict:
             rows.append({"step": rec["step"], **{k: {m: v.tolist() for m, v in d.items()} for k, d in p.items()}})
 
     path = train(cfg, on_event=on_event, overwrite=True)
-    from grd_viz.store.checkpoint import load_checkpoint
+    from grd_viz.learn.runstate import load_checkpoint
 
     ck = load_checkpoint(path)
     truth = {k: np.asarray(v).astype(bool).tolist() for k, v in ck.env.true_masks.items() if k in ("s2r", "a2r")}

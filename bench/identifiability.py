@@ -37,7 +37,7 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from grd_viz.learn.buffer import ReplayBuffer  # noqa: E402
-from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "bench" / "out"

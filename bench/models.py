@@ -21,7 +21,7 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
 from grd_viz.view.rollout import episode  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -29,9 +29,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def greedy_history(ck) -> list[dict[str, np.ndarray]]:
     h = ck.history
-    if "greedy" in h:
-        return [{k: h["greedy"][k][i].numpy() > 0 for k in ("s2r", "a2r")} for i in range(len(h["step"]))]
-    return [{k: h["probs"][k][i].float().numpy() >= 0.5 for k in ("s2r", "a2r")} for i in range(len(h["step"]))]
+    if h.greedy:
+        return [{k: h.greedy[k][i].numpy() > 0 for k in ("s2r", "a2r")} for i in range(len(h.step))]
+    return [{k: h.probs[k][i].float().numpy() >= 0.5 for k in ("s2r", "a2r")} for i in range(len(h.step))]
 
 
 def measures(path: Path) -> dict:
@@ -46,7 +46,7 @@ def measures(path: Path) -> dict:
         raise SystemExit(f"{path}: its env records no true reward parents")
     s_true, a_true = np.asarray(truth["s2r"]) > 0, np.asarray(truth["a2r"]) > 0
     h = ck.history
-    steps = h["step"].tolist()
+    steps = h.step.tolist()
     g = greedy_history(ck)
     at = lambda step: steps.index(step) if step in steps else None  # noqa: E731
     i100, last = at(100_000), len(steps) - 1
@@ -55,10 +55,10 @@ def measures(path: Path) -> dict:
     r, rt = ep.grounded, ep.redistributed
     return {
         "step": steps[last],
-        "return_100k": float(h["eval_return"][i100]) if i100 is not None else None,
-        "return_last": float(h["eval_return"][last]),
-        "corr_100k": float(h["reward_corr"][i100]) if i100 is not None else None,
-        "corr_last": float(h["reward_corr"][last]),
+        "return_100k": float(h.eval_return[i100]) if i100 is not None else None,
+        "return_last": float(h.eval_return[last]),
+        "corr_100k": float(h.reward_corr[i100]) if i100 is not None else None,
+        "corr_last": float(h.reward_corr[last]),
         "state_recall_every_eval": all(bool((x["s2r"] & s_true).sum() == s_true.sum()) for x in g),
         "states_kept_last": int(g[last]["s2r"].sum()),
         "actions_kept_last": n_act[last],

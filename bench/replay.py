@@ -28,7 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import rerun as rr  # noqa: E402
 
-from grd_viz.store.checkpoint import load_checkpoint  # noqa: E402
+from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
 from grd_viz.store.shipped import default_checkpoint  # noqa: E402
 from grd_viz.view.replay import ReplayOptions, open_replay_env, replay  # noqa: E402
 from grd_viz.view.rollout import open_env, single_thread, steps  # noqa: E402

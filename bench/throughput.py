@@ -27,7 +27,7 @@ from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.make import describe, make_env  # noqa: E402
 from grd_viz.fast import compiling  # noqa: E402
 from grd_viz.fast.perf import keep_freed_memory  # noqa: E402
-from grd_viz.learn import networks  # noqa: E402
+from grd_viz.model import networks  # noqa: E402
 from grd_viz.learn.agent import Agent  # noqa: E402
 from grd_viz.learn.buffer import ReplayBuffer  # noqa: E402
 

@@ -292,7 +292,7 @@ def _check_port_free(host: str, port: int) -> None:
 
 
 def _checkpoint_arg(path):
-    from grd_viz.store.checkpoint import load_checkpoint
+    from grd_viz.learn.runstate import load_checkpoint
 
     if path is None:
         from grd_viz.store.shipped import default_checkpoint
@@ -493,7 +493,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if hasattr(args, f.name)}
     _trust_typed_env(given.get("env"))
     if args.resume:
-        from grd_viz.store.checkpoint import load_checkpoint
+        from grd_viz.learn.runstate import load_checkpoint
 
         ckpt = load_checkpoint(args.resume)
         base = ckpt.config.to_dict()
@@ -527,16 +527,15 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def _print_outcome(path) -> None:
     """The end of a run in two lines: its last evaluation and what it learned."""
-    from grd_viz.store.checkpoint import load_checkpoint
+    from grd_viz.learn.runstate import load_checkpoint
 
     ckpt = load_checkpoint(path)
-    ev = ckpt.data["eval"]
-    if not len(ckpt.history["step"]):
+    if not len(ckpt.history):
         why = "--eval-episodes 0" if ckpt.config.eval_episodes == 0 else "it stopped before its first evaluation"
         print(f"no evaluation ({why})")
     else:
-        corr = ckpt.history["reward_corr"][-1].item()
-        print(f"final eval return {_fmt(ev['last_return'])} (best {_fmt(ev['best_return'])}), "
+        corr = ckpt.history.reward_corr[-1].item()
+        print(f"final eval return {_fmt(ckpt.last_return)} (best {_fmt(ckpt.best_return)}), "
               f"corr(r~, r) {_fmt(_num(corr), 3)}")
     if ckpt.masks is not None:
         s_par, a_par = ckpt.reward_parents()
@@ -560,22 +559,20 @@ def cmd_info(args: argparse.Namespace) -> int:
         parents = compact = None  # a method without masks has no reward parents to list
     else:
         probs = {k: masks["probs"][k].tolist() for k in ("s2r", "a2r")}
-        s_idx = [i for i, m in enumerate(masks["greedy"]["s2r"].tolist()) if m > 0.5]
-        a_idx = [i for i, m in enumerate(masks["greedy"]["a2r"].tolist()) if m > 0.5]
+        s_idx, a_idx = ckpt.reward_parent_indices()
         parents = {"state": [{"label": ckpt.obs_labels[i], "p_edge": round(probs["s2r"][i], 4)} for i in s_idx],
                    "action": [{"label": ckpt.act_labels[i], "p_edge": round(probs["a2r"][i], 4)} for i in a_idx]}
-        c = masks.get("compact")
-        compact = None if c is None else [l for l, m in zip(ckpt.obs_labels, c.tolist()) if m > 0.5]
-    updates = int(ckpt.data["counters"]["updates"])
+        compact = ckpt.policy_state()
+    updates = ckpt.counters.updates
     info = {
         "checkpoint": str(ckpt.path), "env": ckpt.env.id, "env_kwargs": ckpt.env.kwargs, "method": ckpt.method,
-        "step": ckpt.step, "episodes": ckpt.data["counters"]["episodes"], "updates": updates, "seed": ckpt.config.seed,
+        "step": ckpt.step, "episodes": ckpt.counters.episodes, "updates": updates, "seed": ckpt.config.seed,
         "obs_dim": ckpt.env.obs_dim, "act_dim": ckpt.env.act_dim,
-        "last_eval_return": ckpt.data["eval"]["last_return"], "best_eval_return": ckpt.data["eval"]["best_return"],
+        "last_eval_return": ckpt.last_return, "best_eval_return": ckpt.best_return,
         "evaluations": [{"step": int(s), "return": float(r), "reward_corr": _num(c)}
-                        for s, r, c in zip(h["step"].tolist(), h["eval_return"].tolist(), h["reward_corr"].tolist())],
+                        for s, r, c in zip(h.step.tolist(), h.eval_return.tolist(), h.reward_corr.tolist())],
         "reward_parents": parents, "compact_policy_state": compact,
-        "versions": ckpt.data["versions"], "created": ckpt.data.get("created"),
+        "versions": ckpt.versions, "created": ckpt.created,
     }
     if args.json:
         print(json.dumps(info, indent=2))
@@ -607,7 +604,7 @@ GRAPH_FORMATS = (".html", ".png", ".svg", ".pdf", ".graphml", ".json", ".dot")
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
-    from grd_viz.learn.causal import MASK_NAMES
+    from grd_viz.model.causal import MASK_NAMES
     from grd_viz.view.graph import (
         MAX_DRAWN_EDGES,
         MAX_SUMMARY_EDGES,

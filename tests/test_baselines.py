@@ -9,10 +9,10 @@ import torch
 
 from grd_viz.config import METHODS, TrainConfig
 from grd_viz.learn.buffer import ReplayBuffer, TrajectoryBatch
-from grd_viz.learn.losses import randomized_return_loss
+from grd_viz.model.losses import randomized_return_loss
 from grd_viz.learn.redistribution import CLASSES, make_redistributor
 from grd_viz.learn.trainer import train
-from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.learn.runstate import load_checkpoint
 
 from .conftest import tiny_config
 
@@ -37,8 +37,8 @@ def test_each_method_trains_and_writes_a_loadable_checkpoint(tmp_path, method):
     obs, act = np.zeros((5, ckpt.env.obs_dim)), np.zeros((5, ckpt.env.act_dim))
     r = agent.predicted_reward(obs, act, obs)
     assert (r is not None) == method.startswith("rrd")
-    assert len(ckpt.history["step"]) == 1
-    corr = ckpt.history["reward_corr"][0].item()
+    assert len(ckpt.history.step) == 1
+    corr = ckpt.history.reward_corr[0].item()
     assert math.isfinite(corr) == method.startswith("rrd")
 
 

@@ -7,8 +7,8 @@ import torch
 
 from grd_viz.cli import main
 from grd_viz.errors import GrdVizError
-from grd_viz.learn.networks import MDNDynamics
-from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.model.networks import MDNDynamics
+from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.store.shipped import MODELS_DIR
 from grd_viz.view.beliefs import (
     Edge,

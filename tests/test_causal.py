@@ -1,6 +1,6 @@
 import torch
 
-from grd_viz.learn.causal import (
+from grd_viz.model.causal import (
     CausalStructure,
     compact_state,
     edge_probs,

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from grd_viz.errors import CheckpointError
-from grd_viz.store.checkpoint import FORMAT_VERSION, load_checkpoint, save_atomic
+from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.store.checkpoint import FORMAT_VERSION, save_atomic
 
 
 def _raw(path):
@@ -151,15 +152,15 @@ def test_the_history_keeps_each_evaluations_greedy_masks_and_policy_mask(tmp_pat
     for compact in (True, False):
         ckpt = load_checkpoint(train(tiny_config(tmp_path / str(compact), compact_policy_state=compact)))
         h = ckpt.history
-        assert h["step"].tolist() == [200, 400] and h["compact"].shape == (2, 6)
+        assert h.step.tolist() == [200, 400] and h.compact.shape == (2, 6)
         last = MaskSet.from_checkpoint(ckpt, history_index=1)  # the evaluation at the checkpoint's step
         for k in ("s2r", "a2r", "s2s", "a2s"):
-            assert h["greedy"][k].dtype == torch.uint8 and h["greedy"][k].shape[0] == 2
+            assert h.greedy[k].dtype == torch.uint8 and h.greedy[k].shape[0] == 2
             assert np.array_equal(last.greedy[k], ckpt.masks["greedy"][k].numpy())
         if compact:
             assert np.array_equal(last.compact, ckpt.masks["compact"].numpy())
         else:
-            assert ckpt.masks["compact"].tolist() == [1.0] * 6 and h["compact"].tolist() == [[1] * 6] * 2
+            assert ckpt.masks["compact"].tolist() == [1.0] * 6 and h.compact.tolist() == [[1] * 6] * 2
             assert MaskSet.from_checkpoint(ckpt).compact.tolist() == [1.0] * 6
 
 
@@ -221,7 +222,7 @@ def test_a_format_1_checkpoint_loads_and_upgrades(tmp_path, tiny_checkpoint):
 def test_the_shipped_checkpoints_carry_their_digest_and_a_damaged_file_is_listed_unreadable(tmp_path):
     import shutil
 
-    from grd_viz.store import catalog
+    from grd_viz.view import catalog
     from grd_viz.store.checkpoint import content_digest
     from grd_viz.store.shipped import MODELS_DIR
 

@@ -104,7 +104,7 @@ def test_info_says_what_a_checkpoint_does_not_hold(tmp_path):
     out = run("info", str(warm)).stdout
     assert "never updated" in out and "evaluations (all 2)" in out
     out = run("info").stdout  # the shipped model: 20 evaluations, and its P(edge) of each reward parent
-    from grd_viz.store.checkpoint import load_checkpoint
+    from grd_viz.learn.runstate import load_checkpoint
     from grd_viz.store.shipped import default_checkpoint
 
     p = load_checkpoint(default_checkpoint()).masks["probs"]["s2r"][8].item()

@@ -16,7 +16,8 @@ import pytest
 import torch
 
 from grd_viz.learn.trainer import train
-from grd_viz.store.checkpoint import load_checkpoint, save_atomic
+from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.store.checkpoint import save_atomic
 
 from .conftest import tiny_config
 
@@ -76,7 +77,7 @@ def test_runs_lists_every_file_and_the_reasons_of_unreadable_ones(folder, monkey
     assert by["syn-grd-s0/checkpoint.pt"]["reward parents (state + action)"] == \
         f"{len(s_par)} + {len(a_par)}: {', '.join(s_par + a_par)}"
     assert pd.isna(by["syn-rrd-s0/checkpoint.pt"]["reward parents (state + action)"])  # null: RRD has no masks
-    assert by["syn-grd-s0/checkpoint.pt"]["written (UTC)"] == ck.data["created"].replace("T", " ")[:16]
+    assert by["syn-grd-s0/checkpoint.pt"]["written (UTC)"] == ck.created.replace("T", " ")[:16]
     assert len(at.sidebar.selectbox(key="chosen_widget").options) == 4
     # a checkpoint opened here stays chosen on the other pages
     pick = str(folder / "syn-grd-s1" / "checkpoint.pt")
@@ -133,7 +134,7 @@ def test_rewards_page_figure_a1_and_a_missing_env(folder, monkeypatch):
 
 def test_rewards_page_draws_other_methods_on_the_same_episode(folder, monkeypatch):
     """GRD and RRD compared on one episode: RRD's reward model scores GRD's rollout."""
-    from grd_viz.store.checkpoint import load_checkpoint
+    from grd_viz.learn.runstate import load_checkpoint
     from grd_viz.view.rollout import episode
 
     at = choose(app(folder, monkeypatch), "syn-grd-s0")

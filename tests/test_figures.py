@@ -67,7 +67,7 @@ def test_heatmaps_have_the_right_shapes_and_labels():
 
 
 def test_evolution_and_diff_figures(tiny_checkpoint):
-    from grd_viz.store.checkpoint import load_checkpoint
+    from grd_viz.learn.runstate import load_checkpoint
 
     ck = load_checkpoint(tiny_checkpoint)
     fig = evolution_figure(ck.history, ck.obs_labels, ck.act_labels, "s2r")

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from grd_viz.errors import GrdVizError
-from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.view.graph import (
     MaskSet,
     from_json,

@@ -2,8 +2,8 @@ import math
 
 import torch
 
-from grd_viz.learn import losses
-from grd_viz.learn.networks import MDNDynamics
+from grd_viz.model import losses
+from grd_viz.model.networks import MDNDynamics
 
 
 def test_reward_loss_mean_and_sum_forms_with_padding():

@@ -1,9 +1,9 @@
-"""The fast paths of grd_viz.learn.networks compute the plain functions: values and gradients."""
+"""The fast paths of grd_viz.model.networks compute the plain functions: values and gradients."""
 
 import pytest
 import torch
 
-from grd_viz.learn import networks as N
+from grd_viz.model import networks as N
 
 
 @pytest.fixture

@@ -3,9 +3,9 @@
 import pytest
 
 from grd_viz.config import TrainConfig
-from grd_viz.learn.causal import structure_scores
+from grd_viz.model.causal import structure_scores
 from grd_viz.learn.trainer import train
-from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.learn.runstate import load_checkpoint
 
 from .conftest import SYN
 
@@ -21,7 +21,7 @@ def test_short_run_recovers_the_true_masks(tmp_path, seed):
     for name in ("s2r", "a2r", "s2s"):
         assert scores[name]["f1"] >= 0.9, (name, scores, ckpt.masks["probs"][name])
     # the learned reward tracks the grounded one on the evaluation episodes
-    assert ckpt.history["reward_corr"][-1] > 0.8
+    assert ckpt.history.reward_corr[-1] > 0.8
     # and the policy sees the compact state {x0, x1, x2, x3} (Eq. 7, K = 1), not x4 or x5
     compact = [l for l, m in zip(ckpt.obs_labels, ckpt.masks["compact"].tolist()) if m]
     assert set(compact) >= {"x1", "x3"} and not set(compact) & {"x4", "x5"}

@@ -14,7 +14,7 @@ import pytest
 from grd_viz.cli import main
 from grd_viz.envs.labels import by_quantity
 from grd_viz.learn.trainer import train
-from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.view.graph import MaskSet, reward_graph
 from grd_viz.view.replay import _slug
 from grd_viz.view.rollout import attributions, episode, open_env, steps

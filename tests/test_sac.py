@@ -10,7 +10,7 @@ import torch
 
 from grd_viz.config import TrainConfig
 from grd_viz.fast import compiling, sac_grads
-from grd_viz.learn.losses import actor_loss, alpha_loss, critic_loss
+from grd_viz.model.losses import actor_loss, alpha_loss, critic_loss
 from grd_viz.learn.sac import SAC
 
 

@@ -24,7 +24,8 @@ from grd_viz.errors import CheckpointError, GrdVizError
 from grd_viz.learn.buffer import ReplayBuffer
 from grd_viz.learn.trainer import train
 from grd_viz.store import runfolder
-from grd_viz.store.checkpoint import load_checkpoint, save_atomic
+from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.store.checkpoint import save_atomic
 
 from .conftest import SYN, tiny_config
 
@@ -352,7 +353,7 @@ def test_a_zip_bomb_and_a_huge_config_are_refused_before_they_cost_anything(tmp_
     assert bomb.stat().st_size < 2 << 20
     code = textwrap.dedent("""
         import sys
-        from grd_viz.store.checkpoint import load_checkpoint
+        from grd_viz.learn.runstate import load_checkpoint
         from grd_viz.errors import CheckpointError
         for p in sys.argv[1:]:
             try:
@@ -424,7 +425,7 @@ GARBAGE = [b"not json at all", b"\xff\xfe\x00 bytes that are not utf-8", b'["a",
 def test_garbage_metrics_lines_are_skipped_and_counted_and_resume_goes_on(tmp_path, monkeypatch):
     from streamlit.testing.v1 import AppTest
 
-    from grd_viz.store.catalog import metrics_file
+    from grd_viz.view.catalog import metrics_file
 
     cfg = tiny_config(tmp_path, steps=200, eval_every=100, checkpoint_every=200)
     train(cfg)
@@ -508,12 +509,12 @@ def test_a_mid_episode_checkpoint_resumes_as_documented(tmp_path):
     cfg = tiny_config(tmp_path, steps=225, checkpoint_every=225, eval_every=225)
     train(cfg)
     ck = load_checkpoint(Path(cfg.out) / "checkpoint.pt")
-    assert ck.data["counters"]["episodes"] == 4
+    assert ck.counters.episodes == 4
     train(tiny_config(tmp_path, steps=300, checkpoint_every=300, eval_every=300), resume=ck.path)
     recs = json.loads("[" + ",".join((Path(cfg.out) / "metrics.jsonl").read_text().split("\n")[:-1]) + "]")
     eps = [r for r in recs if r["kind"] == "episode"]
     assert [r["step"] for r in eps] == [50, 100, 150, 200, 275]  # the episode begun at 200 is not finished at 250
-    assert load_checkpoint(ck.path).data["counters"]["episodes"] == 5  # finished ones: 4 + the one ended at 275
+    assert load_checkpoint(ck.path).counters.episodes == 5  # finished ones: 4 + the one ended at 275
 
 
 # ------------------------------------------------------------------ 9. runs that share the machine

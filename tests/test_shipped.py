@@ -2,8 +2,8 @@ from pathlib import Path
 
 import pytest
 
-from grd_viz.learn.causal import structure_scores
-from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.model.causal import structure_scores
+from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.store.shipped import MODELS_DIR, default_checkpoint
 
 SHIPPED = sorted(MODELS_DIR.glob("**/checkpoint.pt"))
@@ -53,7 +53,7 @@ def _last_metrics_step(path: Path) -> int:
 def test_the_shipped_halfcheetah_models_are_the_ones_the_readme_describes():
     grd = load_checkpoint(CHEETAH)
     assert grd.method == "grd" and grd.env.id == "HalfCheetah-v5" and grd.step >= 200_000
-    assert int(grd.history["step"][-1]) == grd.step  # evaluated at its last step
+    assert int(grd.history.step[-1]) == grd.step  # evaluated at its last step
     rrd = load_checkpoint(MODELS_DIR / "HalfCheetah-rrd-unbiased-s1" / "checkpoint.pt")
     assert rrd.method == "rrd-unbiased" and rrd.masks is None and rrd.step >= 100_000
     for ckpt in (grd, rrd):  # the metrics beside each checkpoint are its own, up to its step

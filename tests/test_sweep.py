@@ -14,7 +14,7 @@ import pytest
 from grd_viz.cli import main
 from grd_viz.errors import GrdVizError
 from grd_viz.store import runfolder
-from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.sweep.engine import check_address, train_flags
 from grd_viz.sweep.spec import SweepSpec, load_file, parse_assignment, parse_axis, read_manifest
 

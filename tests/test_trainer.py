@@ -8,7 +8,7 @@ import torch
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.trainer import Interrupted, train
 from grd_viz.store import runfolder
-from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.learn.runstate import load_checkpoint
 
 from .conftest import tiny_config
 
@@ -71,7 +71,7 @@ def test_resume_without_buffer_refills_and_continues(tmp_path):
     runfolder.buffer_path(half.parent, 200).unlink()
     resumed = train(tiny_config(tmp_path, steps=300, eval_every=100), resume=half)
     ck = load_checkpoint(resumed)
-    assert ck.step == 300 and ck.history["step"].tolist() == [200, 300]
+    assert ck.step == 300 and ck.history.step.tolist() == [200, 300]
 
 
 def test_resume_past_the_end_is_refused(tmp_path):

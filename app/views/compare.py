@@ -34,7 +34,7 @@ a, b = common.checkpoint(a_path), common.checkpoint(b_path)
 fig = go.Figure()
 for name, ck in (("A", a), ("B", b)):
     h = ck.history
-    fig.add_trace(go.Scatter(x=h["step"].tolist(), y=h["eval_return"].tolist(), mode="lines+markers",
+    fig.add_trace(go.Scatter(x=h.step.tolist(), y=h.eval_return.tolist(), mode="lines+markers",
                              name=f"{name}: {ck.method} seed {ck.config.seed}"))
 fig.update_layout(title="Eval return over training", xaxis_title="environment step", yaxis_title="return", height=350)
 st.plotly_chart(fig, key="cmp_curves")

@@ -6,7 +6,7 @@ import common
 import pandas as pd
 import streamlit as st
 
-from grd_viz.learn.causal import MASK_NAMES
+from grd_viz.model.causal import MASK_NAMES
 from grd_viz.view.figures import dag_figure, summary_figure
 from grd_viz.view.graph import (
     MAX_DRAWN_EDGES,

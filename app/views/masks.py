@@ -19,9 +19,9 @@ st.plotly_chart(mask_heatmaps(ms, title=f"P(edge) of every mask at step {ckpt.st
                 key="heatmaps")
 
 h = ckpt.history
-steps = [int(s) for s in h["step"].tolist()]
+steps = [int(s) for s in h.step.tolist()]
 st.subheader("Over training")
-if not steps or not h["probs"]:
+if not steps or not h.probs:
     st.info("This checkpoint holds no evaluation history yet.")
     st.stop()
 c1, c2 = st.columns([1, 1])

@@ -6,7 +6,7 @@ from pathlib import Path
 import common
 import streamlit as st
 
-from grd_viz.store import catalog
+from grd_viz.view import catalog
 from grd_viz.view.curves import CHARTS, chart_csv, chart_figure, chart_series, has_wall_time
 
 st.title("Training curves")

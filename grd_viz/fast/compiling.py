@@ -53,9 +53,6 @@ def _serial_reductions() -> bool:
     return True
 
 
-SERIAL_REDUCTIONS = _serial_reductions()
-
-
 def _cache_key_pass():
     """A graph pass that changes nothing and names the patch above: its uuid is part of inductor's
     on-disk cache key, so a kernel compiled without the patch (another program, another version)
@@ -70,12 +67,13 @@ def _cache_key_pass():
             return None
 
         def uuid(self) -> str:
-            return f"grd-viz serial reductions {SERIAL_REDUCTIONS}"
+            return f"grd-viz serial reductions {serial}"
 
+    serial = _serial_reductions()
     return SerialReductions()
 
 
-_KEY_PASS = _cache_key_pass()
+_KEY_PASS: list = []  # made at the first compile: importing inductor costs a second a command
 
 
 class CompiledPart:
@@ -89,8 +87,10 @@ class CompiledPart:
             # not fullgraph: under a dispatch mode (a FLOP counter, a profiler's) dynamo skips the
             # frame and the function runs eagerly instead of failing (tests check there is one graph)
             options: dict[str, Any] = {"cpp.dynamic_threads": True}
-            if _KEY_PASS is not None:
-                options["post_grad_custom_post_pass"] = _KEY_PASS
+            if not _KEY_PASS:
+                _KEY_PASS.append(_cache_key_pass())
+            if _KEY_PASS[0] is not None:
+                options["post_grad_custom_post_pass"] = _KEY_PASS[0]
             self._compiled = torch.compile(self.fn, dynamic=self.dynamic, options=options)
         return self._compiled
 

@@ -27,9 +27,9 @@ import torch
 
 from grd_viz.fast.compiling import CompiledPart
 from grd_viz.fast.optim import adam_step
-from grd_viz.learn.causal import logistic_from_uniform, st_backward, st_forward
-from grd_viz.learn.losses import edge_weights, sparsity_loss, sparsity_terms
-from grd_viz.learn.networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
+from grd_viz.model.causal import logistic_from_uniform, st_backward, st_forward
+from grd_viz.model.losses import edge_weights, sparsity_loss, sparsity_terms
+from grd_viz.model.networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
 
 
 def _mask(logits: torch.Tensor, u: torch.Tensor, tau: float):

@@ -1,4 +1,4 @@
-"""SAC's update with hand-written gradients: the same losses as :mod:`grd_viz.learn.losses`, the same
+"""SAC's update with hand-written gradients: the same losses as :mod:`grd_viz.model.losses`, the same
 networks and optimizers, no autograd graph.
 
 Why: at SAC's sizes (batch 256, 256-256 networks) autograd's bookkeeping (about 60 graph nodes a
@@ -15,7 +15,7 @@ computes, for the batch
   the actor's and the temperature's Adam steps in one fused call, then the Polyak step.
 
 The order, the noise drawn and the optimizer states are those of ``SAC.update_autograd`` (the
-reference, through autograd and ``grd_viz.learn.losses``); ``tests/test_sac.py`` checks parameters,
+reference, through autograd and ``grd_viz.model.losses``); ``tests/test_sac.py`` checks parameters,
 optimizer states and metrics against it to float32 rounding.
 
 The gradients come from two pure functions, :func:`critic_part` (everything up to the critics'
@@ -32,7 +32,7 @@ import torch
 
 from grd_viz.fast.compiling import CompiledPart
 from grd_viz.fast.optim import adam_step
-from grd_viz.learn.networks import LOG_STD_SPAN, MLP, TwinCritic
+from grd_viz.model.networks import LOG_STD_SPAN, MLP, TwinCritic
 
 
 def _relu_grad_(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:

@@ -65,6 +65,10 @@ class Agent:
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {**self.redistributor.optimizers(), **self.sac.optimizers()}
 
+    def adams(self) -> dict:
+        """Every optimizer by name as a :class:`~grd_viz.learn.adam.LazyAdam` (none built)."""
+        return {**self.redistributor.adams, **self.sac.adams}
+
     def model_state(self) -> dict[str, dict]:
         return {"redistributor": self.redistributor.state_dict(), "sac": self.sac.state_dict()}
 

@@ -28,10 +28,11 @@ from torch import nn
 from grd_viz.config import TrainConfig
 from grd_viz.fast import compiling, grd_grads
 from grd_viz.fast.optim import adam_step, zero_grad
+from grd_viz.learn.adam import LazyAdam
 from grd_viz.learn.buffer import TrajectoryBatch, TransitionBatch
-from grd_viz.learn.causal import CausalStructure, compact_state
-from grd_viz.learn.losses import dynamics_loss, randomized_return_loss, reward_loss, sparsity_loss, sparsity_terms
-from grd_viz.learn.networks import MDNDynamics, RewardModel, mlp
+from grd_viz.model.causal import CausalStructure, compact_state
+from grd_viz.model.losses import dynamics_loss, randomized_return_loss, reward_loss, sparsity_loss, sparsity_terms
+from grd_viz.model.networks import MDNDynamics, RewardModel, mlp
 
 
 class Redistributor(nn.Module):
@@ -75,8 +76,14 @@ class Redistributor(nn.Module):
     def masks(self) -> dict[str, dict[str, torch.Tensor]] | None:
         return None
 
+    adams: dict = {}  # name -> LazyAdam: each optimizer, made at its first use
+
+    @property
+    def opt(self) -> torch.optim.Optimizer:
+        return self.adams["model"].get()
+
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        return {}
+        return {k: a.get() for k, a in self.adams.items()}
 
 
 class GRD(Redistributor):
@@ -93,10 +100,10 @@ class GRD(Redistributor):
         self.dynamics = MDNDynamics(obs_dim, act_dim, cfg.hidden, cfg.n_gaussians)
         # One Adam over the three parts: L_rew reaches phi_rew and phi_cau's reward masks, L_dyn
         # phi_dyn and the dynamics masks, L_sp phi_cau only; one backward of the sum is Alg. 1.
-        self.opt = torch.optim.Adam([
+        self.adams = {"model": LazyAdam([
             {"params": [*self.reward_model.parameters(), *self.dynamics.parameters()]},
             {"params": list(self.causal.parameters()), "lr": cfg.causal_lr or cfg.lr},
-        ], lr=cfg.lr, fused=True)
+        ], cfg.lr)}
         self.compiled = cfg.compile  # update through torch.compile (turned off if that fails)
 
     def update(self, traj, trans):
@@ -108,7 +115,7 @@ class GRD(Redistributor):
         return self.update_autograd(traj, trans)
 
     def update_autograd(self, traj, trans):
-        """The step through autograd and grd_viz.learn.losses (the reference of ``update``)."""
+        """The step through autograd and grd_viz.model.losses (the reference of ``update``)."""
         cfg = self.cfg
         # reward masks: one sample per trajectory step ('step') or one for the batch ('batch')
         per = {"s2r": traj.valid.shape, "a2r": traj.valid.shape} if cfg.reward_mask_sampling == "step" else {}
@@ -151,8 +158,6 @@ class GRD(Redistributor):
         return {"logits": {k: v.detach().clone() for k, v in self.causal.logits().items()},
                 "probs": self.causal.probs(), "greedy": self.causal.greedy()}
 
-    def optimizers(self):
-        return {"model": self.opt}
 
 
 class RRD(Redistributor):
@@ -169,7 +174,7 @@ class RRD(Redistributor):
     def __init__(self, obs_dim: int, act_dim: int, cfg: TrainConfig):
         super().__init__(obs_dim, act_dim, cfg)
         self.net = mlp(obs_dim + act_dim + obs_dim, cfg.hidden, 1)
-        self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, fused=True)
+        self.adams = {"model": LazyAdam([{"params": list(self.net.parameters())}], cfg.lr)}
 
     def _r(self, obs, act, next_obs):
         return self.net(torch.cat([obs, act, next_obs - obs], dim=-1)).squeeze(-1)
@@ -195,8 +200,6 @@ class RRD(Redistributor):
     def reward(self, obs, act, next_obs):
         return self._r(obs, act, next_obs)
 
-    def optimizers(self):
-        return {"model": self.opt}
 
 
 class RRDUnbiased(RRD):

@@ -1,6 +1,6 @@
 """Soft Actor-Critic on the redistributed reward and the compact state (Eq. 8).
 
-The losses are the pure functions of grd_viz.learn.losses; this module owns the networks, the three
+The losses are the pure functions of grd_viz.model.losses; this module owns the networks, the three
 optimizers and the Polyak-averaged target critics. ``SAC.update`` runs the update with the
 hand-written gradients of :mod:`grd_viz.fast.sac_grads` (a quarter faster at SAC's sizes);
 ``SAC.update_autograd`` is the same update through autograd and the loss functions, the reference
@@ -18,8 +18,9 @@ from torch import nn
 from grd_viz.config import TrainConfig
 from grd_viz.fast import compiling, sac_grads
 from grd_viz.fast.optim import adam_step, zero_grad
-from grd_viz.learn.losses import actor_loss, alpha_loss, critic_loss
-from grd_viz.learn.networks import Actor, TwinCritic
+from grd_viz.learn.adam import LazyAdam
+from grd_viz.model.losses import actor_loss, alpha_loss, critic_loss
+from grd_viz.model.networks import Actor, TwinCritic
 
 
 class SAC(nn.Module):
@@ -31,9 +32,9 @@ class SAC(nn.Module):
         self.critic = TwinCritic(obs_dim, act_dim, cfg.hidden)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(float(cfg.init_alpha)).log())
-        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=True)
-        self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=True)
-        self.opt_alpha = torch.optim.Adam([self.log_alpha], lr=cfg.lr, fused=True)
+        self.adams = {"actor": LazyAdam([{"params": list(self.actor.parameters())}], cfg.lr),
+                      "critic": LazyAdam([{"params": list(self.critic.parameters())}], cfg.lr),
+                      "alpha": LazyAdam([{"params": [self.log_alpha]}], cfg.lr)}
         self.compiled = cfg.compile  # update through torch.compile (sac_grads turns it off if that fails)
 
     def update(self, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
@@ -43,7 +44,7 @@ class SAC(nn.Module):
         return self.update_autograd(obs, act, reward, next_obs, done)
 
     def update_autograd(self, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
-        """The update through autograd and grd_viz.learn.losses (the reference of ``update``)."""
+        """The update through autograd and grd_viz.model.losses (the reference of ``update``)."""
         alpha = self.log_alpha.detach().exp()
         with torch.no_grad():
             next_act, next_logp = self.actor.sample(next_obs)
@@ -70,5 +71,17 @@ class SAC(nn.Module):
             torch._foreach_lerp_(tgt, src, self.tau)
         return {**m_q, **m_pi, **m_a}
 
+    @property
+    def opt_actor(self) -> torch.optim.Optimizer:
+        return self.adams["actor"].get()
+
+    @property
+    def opt_critic(self) -> torch.optim.Optimizer:
+        return self.adams["critic"].get()
+
+    @property
+    def opt_alpha(self) -> torch.optim.Optimizer:
+        return self.adams["alpha"].get()
+
     def optimizers(self):
-        return {"actor": self.opt_actor, "critic": self.opt_critic, "alpha": self.opt_alpha}
+        return {k: a.get() for k, a in self.adams.items()}

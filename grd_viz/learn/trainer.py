@@ -29,7 +29,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from grd_viz.config import TrainConfig
+from grd_viz.config import TrainConfig, task_name
 from grd_viz.envs.make import check_spaces, describe, make_env, probe_env
 from grd_viz.errors import GrdVizError
 from grd_viz.fast.perf import keep_freed_memory
@@ -39,8 +39,8 @@ from grd_viz.learn.cores import CoreShare
 from grd_viz.learn.evaluation import evaluate, rounded
 from grd_viz.store import runfolder
 from grd_viz.store.atomic import write_atomic
-from grd_viz.store.checkpoint import (History, load_checkpoint, make_payload, payload_bytes, policy_mask_used,
-                                      save_atomic)
+from grd_viz.learn.runstate import Counters, History, capture, load_checkpoint, masks_of
+from grd_viz.store.checkpoint import payload_bytes, save_atomic
 from grd_viz.store.metrics import read_metrics_file
 
 EVAL_SEED_OFFSET = 1_000_003  # eval episodes use their own seeds, the same at every evaluation
@@ -199,180 +199,205 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
         torch.set_num_threads(cfg.threads)
     share.join()  # --threads 0: this run's share of the cores, while other runs train beside it
     _seed_everything(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    agent = Agent(cfg, spec)
-    top_k = agent.redistributor.top_episodes  # IRCR keeps its best episodes
-    buffer = ReplayBuffer(cfg.buffer_size, spec.obs_dim, spec.act_dim, top_k)  # lazily mapped
-    history = History()
-    step = episodes = updates = 0
-    update_credit = 0.0
-    best_return = -math.inf
-    ckpt_path = run_dir / runfolder.CHECKPOINT
-
+    run = _Run(cfg, spec, env, eval_env, run_dir, on_event)
     if ckpt is not None:
-        agent.load_state(ckpt.data["models"], ckpt.data["optimizers"])
-        c = ckpt.data["counters"]
-        step, episodes, updates, update_credit = c["step"], c["episodes"], c["updates"], c["update_credit"]
-        history = History.from_payload(ckpt.history)
-        best_return = ckpt.data["eval"]["best_return"]
-        if best_return is None:
-            best_return = -math.inf
-        torch.set_rng_state(ckpt.data["rng"]["torch"])
-        rng.bit_generator.state = ckpt.data["rng"]["numpy"]
-        resumed_buffer = False
+        run.resume(ckpt, resumed_here)
+    run.open_metrics(ckpt, resumed_here)
+    return run.loop(share)
+
+
+class _Run:
+    """One training run's live state and its parts, called in order by :meth:`loop`."""
+
+    def __init__(self, cfg: TrainConfig, spec, env, eval_env, run_dir: Path, on_event):
+        self.cfg, self.spec, self.env, self.eval_env, self.run_dir, self.on_event = cfg, spec, env, eval_env, run_dir, on_event
+        self.rng = np.random.default_rng(cfg.seed)
+        self.agent = Agent(cfg, spec)
+        # IRCR keeps its best episodes; the arrays map lazily: untouched capacity costs no memory
+        self.buffer = ReplayBuffer(cfg.buffer_size, spec.obs_dim, spec.act_dim, self.agent.redistributor.top_episodes)
+        self.counters, self.history, self.best_return = Counters(), History(), -math.inf
+        self.saved_step: int | None = None  # the last whole checkpoint in this folder
+        self.refill_until = cfg.warmup_steps  # random actions, no updates, until this step
+        self.ckpt_path = run_dir / runfolder.CHECKPOINT
+        self.sums: dict[str, torch.Tensor] = {}  # the update metrics of the current log interval
+        self.n_sum = 0
+        self.updates_here = 0  # updates in this process (the first one compiles)
+        self.recent: list[float] = []  # the last 10 episodes' returns, for the progress bar
+
+    # ------------------------------------------------------------------ the loop
+    def loop(self, share: CoreShare) -> Path:
+        """Algorithm 1: collect a step, update the generative model and SAC on its reward, and
+        log, evaluate and checkpoint on their intervals, until ``cfg.steps`` or a stop signal."""
+        cfg, c = self.cfg, self.counters
+        self.start_bar()
+        obs = self.reset_env()
+        self.event("start", {"spec": self.spec, "config": cfg, "run_dir": str(self.run_dir),
+                             "resumed": c.step > 0, "agent": self.agent, "buffer": self.buffer}, write=False)
+        try:
+            with _graceful_stop() as stop:
+                while c.step < cfg.steps:
+                    obs = self.collect(obs)
+                    if c.step >= self.refill_until and self.buffer.n_complete > 0:
+                        self.update()
+                    if c.step % cfg.log_every == 0:
+                        self.log()
+                    if self.eval_due():
+                        self.evaluate()
+                    if c.step % cfg.checkpoint_every == 0 or c.step == cfg.steps:
+                        self.write_checkpoint()
+                    self.bar.update(1)
+                    share.poll()
+                    if stop.requested:
+                        raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            self.bar.close()
+            self.write_checkpoint()
+            self.event("end", {"interrupted": True}, write=False)
+            raise Interrupted(self.ckpt_path, c.step) from None
+        finally:
+            self.bar.close()
+            self.metrics.close()
+        self.event("end", {"interrupted": False}, write=False)
+        return self.ckpt_path
+
+    # ------------------------------------------------------------------ its parts
+    def resume(self, ckpt, resumed_here: bool) -> None:
+        """The checkpoint's models, optimizers, counters, history, generators and, if its step's
+        buffer is beside it, the buffer; else the buffer refills with random steps first."""
+        self.counters, self.history, self.best_return = ckpt.restore(self.agent, self.rng)
+        self.saved_step = ckpt.step if resumed_here else None
+        step = self.counters.step
         bpath = runfolder.buffer_for(ckpt.path.parent, step)
-        if bpath is not None:
-            try:
-                resumed_buffer = buffer.load(bpath) == step
-            except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile):
-                resumed_buffer = False
+        try:
+            resumed_buffer = bpath is not None and self.buffer.load(bpath) == step
+        except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile):
+            resumed_buffer = False
         if not resumed_buffer:  # documented choice: refill, with random actions, before updating again
-            buffer = ReplayBuffer(buffer.capacity, spec.obs_dim, spec.act_dim, top_k)
-            buffer.n_episodes = episodes
+            self.buffer = ReplayBuffer(self.buffer.capacity, self.spec.obs_dim, self.spec.act_dim, self.buffer.top_k)
+            self.buffer.n_episodes = self.counters.episodes
+            self.refill_until = step + self.cfg.warmup_steps
             print(f"grd-viz: no replay buffer of step {step} beside {ckpt.path}; refilling it with "
-                  f"{cfg.warmup_steps} steps of random actions before updating again", file=sys.stderr)
-    metrics = MetricsLog(run_dir / runfolder.METRICS, keep_until=step if ckpt is not None else None,
-                         source=ckpt.path.parent / runfolder.METRICS if ckpt is not None else None,
-                         last_step=ckpt.step if ckpt is not None and resumed_here else None)
-    refill_until = step + cfg.warmup_steps if ckpt is not None and buffer.size == 0 else cfg.warmup_steps
+                  f"{self.cfg.warmup_steps} steps of random actions before updating again", file=sys.stderr)
 
-    def emit(kind: str, record: dict[str, Any], extra: dict[str, Any] | None = None) -> None:
-        """A metrics.jsonl line; ``on_event`` also gets ``extra`` (live objects, not written)."""
-        record = {"kind": kind, "step": step, "time": round(time.time(), 3), **record}
-        metrics.write(record)
-        if on_event is not None:
-            on_event(kind, {**record, **(extra or {})})
+    def open_metrics(self, ckpt, resumed_here: bool) -> None:
+        """metrics.jsonl, with a resumed run's lines up to its checkpoint's step."""
+        self.metrics = MetricsLog(self.run_dir / runfolder.METRICS,
+                                  keep_until=self.counters.step if ckpt is not None else None,
+                                  source=ckpt.path.parent / runfolder.METRICS if ckpt is not None else None,
+                                  last_step=self.saved_step)
 
-    saved = {"step": ckpt.step if ckpt is not None and resumed_here else None}  # the last whole checkpoint here
+    def reset_env(self) -> np.ndarray:
+        return self.env.reset(seed=self.cfg.seed * 7919 + self.counters.episodes)[0]
 
-    def write_checkpoint() -> None:
+    def collect(self, obs: np.ndarray) -> np.ndarray:
+        """One env step (uniform random during warm-up or refill) into the buffer; at an episode's
+        end its delayed return R, the one reward the learner sees."""
+        c, spec = self.counters, self.spec
+        if c.step < self.refill_until:
+            action = self.rng.uniform(np.asarray(spec.action_low), np.asarray(spec.action_high)).astype(np.float32)
+        else:
+            action = self.agent.act(obs)
+        next_obs, delayed, term, trunc, info = self.env.step(action)
+        self.buffer.add(obs, action, next_obs, term, info["dense_reward"])
+        c.step += 1
+        if not (term or trunc):
+            return next_obs
+        self.buffer.end_episode(delayed)
+        c.episodes += 1
+        self.event("episode", {"return": float(delayed), "length": int(info["episode_length"])})
+        self.recent = [*self.recent[-9:], float(delayed)]
+        self.post["return"] = f"{np.mean(self.recent):.1f}"
+        return self.reset_env()
+
+    def update(self) -> None:
+        """The updates owed for this step (``updates_per_step``): the generative model, then SAC."""
+        c = self.counters
+        c.update_credit += self.cfg.updates_per_step
+        while c.update_credit >= 1.0:
+            c.update_credit -= 1.0
+            if self.updates_here == 0 and self.cfg.compile and self.cfg.progress:
+                self.bar.write("grd-viz: compiling the updates (torch.compile, once per process; --no-compile skips it)")
+            for k, v in self.agent.update(self.buffer, self.rng).items():
+                self.sums[k] = self.sums[k] + v if k in self.sums else v.clone()
+            self.n_sum += 1
+            self.updates_here += 1
+            c.updates += 1
+
+    def log(self) -> None:
+        """A 'train' line: the interval's mean update metrics, speed, counts and kept edges."""
+        now, c = time.perf_counter(), self.counters
+        rec = {k: float(v) / self.n_sum for k, v in self.sums.items()} if self.n_sum else {}
+        rec.update({"sps": (c.step - self.s_log) / max(now - self.t_log, 1e-9), "updates": c.updates,
+                    "episodes": c.episodes})
+        self.t_log, self.s_log = now, c.step
+        masks = self.agent.redistributor.masks()
+        if masks is not None:
+            rec.update({f"kept/{k}": int(v.sum()) for k, v in masks["greedy"].items()})
+        self.event("train", rec)
+        self.sums, self.n_sum = {}, 0
+        self.post.update({name: f"{rec[k]:.2g}" for k, name in (("loss/rew", "L_rew"), ("loss/dyn", "L_dyn")) if k in rec})
+        self.bar.set_postfix(self.post, refresh=False)
+
+    def eval_due(self) -> bool:
+        """Every ``eval_every`` steps, and at the last step (once)."""
+        cfg, step = self.cfg, self.counters.step
+        done = len(self.history) and int(self.history.step[-1]) == step
+        return cfg.eval_episodes > 0 and (step % cfg.eval_every == 0 or step == cfg.steps) and not done
+
+    def evaluate(self) -> None:
+        """Deterministic episodes on their own seeds; the history entry with this moment's masks."""
+        ev = evaluate(self.agent, self.eval_env, self.cfg.eval_episodes, self.cfg.seed + EVAL_SEED_OFFSET)
+        masks = masks_of(self.agent, self.spec.obs_dim)
+        self.history.append(self.counters.step, ev, masks)
+        self.best_return = max(self.best_return, ev["eval_return"])
+        if masks is not None:
+            ev["p_edge"] = {k: rounded(masks["probs"][k]) for k in ("s2r", "a2r")}
+            ev["kept"] = {k: int(v.sum()) for k, v in masks["greedy"].items()}
+        self.event("eval", ev, {"masks": masks, "agent": self.agent})
+        self.post["eval"] = f"{ev['eval_return']:.1f}"
+        self.bar.set_postfix(self.post, refresh=False)
+
+    def write_checkpoint(self) -> None:
         """Buffer first, under its step's name; then the checkpoint; then the older buffers go
         (a kill between any two leaves a checkpoint with its own buffer beside it). A disk that
         cannot hold them is found before a byte is written; a write that fails midway leaves no
         part of itself (a buffer without its checkpoint is removed) and one line saying so."""
-        counters = {"step": step, "episodes": episodes, "updates": updates, "update_credit": update_credit}
-        payload = make_payload(cfg, spec, agent, counters, history, best_return, rng)
-        need = payload_bytes(payload) + (buffer.saved_bytes() if cfg.save_buffer else 0)
+        cfg, step = self.cfg, self.counters.step
+        payload = capture(cfg, self.spec, self.agent, self.counters, self.history, self.best_return, self.rng)
+        need = payload_bytes(payload) + (self.buffer.saved_bytes() if cfg.save_buffer else 0)
         what = f"the checkpoint of step {step}"
-        runfolder.check_space(run_dir, need, what, saved["step"])
-        bpath = runfolder.buffer_path(run_dir, step)
+        runfolder.check_space(self.run_dir, need, what, self.saved_step)
+        bpath = runfolder.buffer_path(self.run_dir, step)
         try:
             if cfg.save_buffer:
-                buffer.save(bpath, step)
-            save_atomic(payload, ckpt_path)
+                self.buffer.save(bpath, step)
+            save_atomic(payload, self.ckpt_path)
         except (OSError, RuntimeError) as e:  # torch.save reports a full disk as a RuntimeError
-            if saved["step"] != step:
+            if self.saved_step != step:
                 bpath.unlink(missing_ok=True)
-            raise runfolder.write_failed(run_dir, e, what, need, saved["step"]) from None
-        saved["step"] = metrics.last_step = step
-        runfolder.prune_buffers(run_dir, keep=step if cfg.save_buffer else None)
+            raise runfolder.write_failed(self.run_dir, e, what, need, self.saved_step) from None
+        self.saved_step = self.metrics.last_step = step
+        runfolder.prune_buffers(self.run_dir, keep=step if cfg.save_buffer else None)
 
-    def reset_env():
-        return env.reset(seed=cfg.seed * 7919 + episodes)[0]
+    def event(self, kind: str, record: dict[str, Any], extra: dict[str, Any] | None = None, write: bool = True) -> None:
+        """A metrics.jsonl line (``write``); ``on_event`` also gets ``extra`` (live objects)."""
+        record = {"kind": kind, "step": self.counters.step, "time": round(time.time(), 3), **record}
+        if write:
+            self.metrics.write(record)
+        if self.on_event is not None:
+            self.on_event(kind, {**record, **(extra or {})})
 
-    from tqdm import tqdm
+    def start_bar(self) -> None:
+        """The progress bar; its postfix: the collected episodes' return (what SB3 and CleanRL
+        show), the last evaluation's, and L_rew and L_dyn under their names."""
+        from tqdm import tqdm
 
-    bar = tqdm(total=cfg.steps, initial=step, disable=not cfg.progress, unit="step", dynamic_ncols=True,
-               desc=f"{cfg.method} {cfg.env}")
-    sums: dict[str, torch.Tensor] = {}
-    n_sum = 0
-    t_log, s_log = time.perf_counter(), step
-    obs = reset_env()
-    if on_event is not None:  # not a metrics line: what a live viewer needs to lay itself out
-        on_event("start", {"kind": "start", "step": step, "spec": spec, "config": cfg, "run_dir": str(run_dir),
-                           "resumed": ckpt is not None, "agent": agent, "buffer": buffer})
-    last_eval = history.eval_return[-1] if history.eval_return else None
-    # the progress bar's postfix: the collected episodes' return (what SB3 and CleanRL show), the
-    # last evaluation's, and the model's two losses under their names
-    post = {"ep_return": "-", "eval": "-" if last_eval is None else f"{last_eval:.1f}"}
-    recent: list[float] = []  # the last 10 episodes' returns
-    if cfg.eval_episodes > 0 and cfg.steps < cfg.eval_every and step < cfg.steps:
-        print(f"grd-viz: --steps {cfg.steps} is below --eval-every {cfg.eval_every}: the run evaluates once, "
-              f"at its last step", file=sys.stderr)
-    updates_here = 0  # updates in this process (the first one compiles)
-    try:
-        with _graceful_stop() as stop:
-            while step < cfg.steps:
-                # ---- collect one step (uniform random during warm-up / refill)
-                if step < refill_until:
-                    low, high = np.asarray(spec.action_low), np.asarray(spec.action_high)
-                    action = rng.uniform(low, high).astype(np.float32)
-                else:
-                    action = agent.act(obs)
-                next_obs, delayed, term, trunc, info = env.step(action)
-                buffer.add(obs, action, next_obs, term, info["dense_reward"])
-                step += 1
-                if term or trunc:
-                    buffer.end_episode(delayed)  # the learner sees R only here
-                    episodes += 1
-                    emit("episode", {"return": float(delayed), "length": int(info["episode_length"])})
-                    recent = [*recent[-9:], float(delayed)]
-                    post["ep_return"] = f"{np.mean(recent):.1f}"
-                    obs = reset_env()
-                else:
-                    obs = next_obs
-
-                # ---- update the generative model, then SAC on its reward (Alg. 1 inner loop)
-                if step >= refill_until and buffer.n_complete > 0:
-                    update_credit += cfg.updates_per_step
-                    while update_credit >= 1.0:
-                        update_credit -= 1.0
-                        if updates_here == 0 and cfg.compile and cfg.progress:
-                            bar.write("grd-viz: compiling the updates (torch.compile, 10-30 s once; --no-compile skips it)")
-                        m = agent.update(buffer, rng)
-                        updates_here += 1
-                        updates += 1
-                        for k, v in m.items():
-                            sums[k] = sums[k] + v if k in sums else v.clone()
-                        n_sum += 1
-
-                # ---- log, evaluate, checkpoint
-                if step % cfg.log_every == 0:
-                    now = time.perf_counter()
-                    sps = (step - s_log) / max(now - t_log, 1e-9)
-                    t_log, s_log = now, step
-                    rec = {k: float(v) / n_sum for k, v in sums.items()} if n_sum else {}
-                    rec.update({"sps": sps, "updates": updates, "episodes": episodes})
-                    masks = agent.redistributor.masks()
-                    if masks is not None:
-                        rec.update({f"kept/{k}": int(v.sum()) for k, v in masks["greedy"].items()})
-                    emit("train", rec)
-                    sums, n_sum = {}, 0
-                    # tqdm shows the speed itself; the postfix stays short enough for 80 columns
-                    post.update({name: f"{rec[k]:.2g}" for k, name in (("loss/rew", "L_rew"), ("loss/dyn", "L_dyn"))
-                                 if k in rec})
-                    bar.set_postfix(post, refresh=False)
-                if (step % cfg.eval_every == 0 or step == cfg.steps) and cfg.eval_episodes > 0 and \
-                        (not history.step or history.step[-1] != step):  # and always at the last step
-                    ev = evaluate(agent, eval_env, cfg.eval_episodes, cfg.seed + EVAL_SEED_OFFSET)
-                    masks = agent.redistributor.masks()
-                    if masks is not None:
-                        masks["compact"] = policy_mask_used(agent, spec.obs_dim)
-                    history.append(step, ev, masks)
-                    last_eval = ev["eval_return"]
-                    best_return = max(best_return, last_eval)
-                    if masks is not None:
-                        ev["p_edge"] = {k: rounded(masks["probs"][k]) for k in ("s2r", "a2r")}
-                        ev["kept"] = {k: int(v.sum()) for k, v in masks["greedy"].items()}
-                    emit("eval", ev, {"masks": masks, "agent": agent})
-                    post["eval"] = f"{last_eval:.1f}"  # the eval of this step, not of the one before
-                    bar.set_postfix(post, refresh=False)
-                if step % cfg.checkpoint_every == 0 or step == cfg.steps:
-                    write_checkpoint()
-                bar.update(1)
-                share.poll()
-                if stop.requested:
-                    raise KeyboardInterrupt
-    except KeyboardInterrupt:
-        bar.close()
-        write_checkpoint()
-        metrics.close()
-        if on_event is not None:
-            on_event("end", {"kind": "end", "step": step, "interrupted": True})
-        raise Interrupted(ckpt_path, step) from None
-    finally:
-        bar.close()
-        metrics.close()
-    if on_event is not None:
-        on_event("end", {"kind": "end", "step": step, "interrupted": False})
-    return ckpt_path
+        cfg, step = self.cfg, self.counters.step
+        self.bar = tqdm(total=cfg.steps, initial=step, disable=not cfg.progress, unit="step", dynamic_ncols=True,
+                        desc=f"{cfg.method} {task_name(cfg.env)}")
+        last = float(self.history.eval_return[-1]) if len(self.history) else None
+        self.post = {"return": "-", "eval": "-" if last is None else f"{last:.1f}"}
+        self.t_log, self.s_log = time.perf_counter(), step
+        if cfg.eval_episodes > 0 and cfg.steps < cfg.eval_every and step < cfg.steps:
+            print(f"grd-viz: --steps {cfg.steps} is below --eval-every {cfg.eval_every}: the run evaluates once, "
+                  f"at its last step", file=sys.stderr)

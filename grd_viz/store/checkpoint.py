@@ -1,28 +1,16 @@
-"""The checkpoint format: one ``.pt`` file of plain data, written atomically, loaded safely.
+"""The checkpoint file: one ``.pt`` of plain data, written atomically, read safely.
 
-A checkpoint is a dict of plain types only (str, int, float, bool, None, list, dict, tensors),
-so it loads with ``torch.load(weights_only=True)``: nothing in a file can run code. Keys
-(format version 1):
+A checkpoint is a dict of plain types only (str, int, float, bool, None, list, dict, tensors), so
+it loads with ``torch.load(weights_only=True)``: nothing in a file can run code. This module owns
+the file: its format and version, the digest of its content, the guards a file passes before it is
+read (a zip that declares more than it holds, a pickle), and the checks of its content as data.
+What the sections mean, and how a run becomes one and comes back from one, is
+:mod:`grd_viz.learn.runstate`'s. The replay buffer is not in the checkpoint: it is saved beside it
+as ``buffer-<step>.npz`` (:mod:`grd_viz.store.runfolder`).
 
-``format``, ``format_version``  "grd-viz-checkpoint", 2 (1 is read too: no digest)
-``digest``              sha256 of everything else (:func:`content_digest`), checked on load
-``versions``            grd_viz / torch / gymnasium / mujoco / numpy / python versions that wrote it
-``created``             ISO time of writing
-``config``              :class:`~grd_viz.config.TrainConfig` as a dict (everything to rebuild)
-``method``              redistribution method ("grd", ...)
-``env``                 id, kwargs, episode limit, obs/act dims, action bounds, labels, true masks
-``counters``            step, episodes, updates
-``models``              state dicts: ``redistributor`` (phi_cau, phi_rew, phi_dyn), ``sac``
-``optimizers``          Adam state dicts, by name
-``masks``               ``logits`` / ``probs`` / ``greedy`` per mask (s2r, a2r, s2s, a2s), and
-                        ``compact`` (c^{s->pi}); None for a method without masks
-``history``             per evaluation: step, eval return (mean, std), reward correlation and
-                        error, edge probabilities of every mask (s2s / a2s as float16)
-``eval``                last and best eval return
-``rng``                 torch and numpy generator states (for --resume)
-
-The replay buffer is not in the checkpoint (it would dwarf the models): it is saved beside it as
-``buffer-<step>.npz`` (see :mod:`grd_viz.store.runfolder`), and ``--resume`` uses the one of its step.
+Format versions: 2 has a ``digest`` (sha256 of every other key, :func:`content_digest`), checked
+before anything is read from the file; 1 has none, and its config is read by
+:func:`grd_viz.config.config_of_version1`. :func:`upgrade` rewrites a version-1 file.
 """
 
 from __future__ import annotations
@@ -33,8 +21,7 @@ import pickle
 import platform
 import stat
 import zipfile
-from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +32,7 @@ from grd_viz import __version__
 from grd_viz.config import TrainConfig
 from grd_viz.envs.make import EnvSpec
 from grd_viz.errors import CheckpointError, GrdVizError
-from grd_viz.learn.causal import MASK_NAMES, mask_shapes
+from grd_viz.model.causal import MASK_NAMES, mask_shapes
 from grd_viz.store.atomic import open_atomic
 
 FORMAT = "grd-viz-checkpoint"
@@ -113,84 +100,6 @@ def library_versions() -> dict[str, str]:
             "mujoco": mj, "numpy": np.__version__, "python": platform.python_version()}
 
 
-@dataclass
-class History:
-    """The checkpoint's ``history``: one entry per evaluation (what the dashboard draws). Beside
-    P(edge) it keeps the greedy masks of that moment and the policy mask SAC was fed then, so the
-    graph "as it was" is exact (P(edge) is stored as float16 for the dynamics masks, which rounds
-    many edges to exactly 0.5)."""
-
-    step: list[int] = field(default_factory=list)
-    eval_return: list[float] = field(default_factory=list)
-    eval_return_std: list[float] = field(default_factory=list)
-    reward_corr: list[float] = field(default_factory=list)
-    reward_mse: list[float] = field(default_factory=list)
-    probs: dict[str, list[torch.Tensor]] = field(default_factory=dict)
-    greedy: dict[str, list[torch.Tensor]] = field(default_factory=dict)
-    compact: list[torch.Tensor] = field(default_factory=list)
-
-    def append(self, step: int, ev: dict[str, float], masks: dict[str, Any] | None = None) -> None:
-        """One evaluation; ``masks`` is ``Redistributor.masks()`` with ``compact`` set (None: no masks)."""
-        self.step.append(step)
-        self.eval_return.append(ev["eval_return"])
-        self.eval_return_std.append(ev["eval_return_std"])
-        self.reward_corr.append(ev["reward_corr"])
-        self.reward_mse.append(ev["reward_mse"])
-        if masks is None:
-            return
-        for k, v in masks["probs"].items():
-            self.probs.setdefault(k, []).append(v.detach().clone())
-        for k, v in masks["greedy"].items():
-            self.greedy.setdefault(k, []).append(v.detach().to(torch.uint8))
-        self.compact.append(masks["compact"].detach().to(torch.uint8))
-
-    def to_payload(self) -> dict[str, Any]:
-        def stack(xs, dtype):
-            return torch.stack(xs).to(dtype) if xs else torch.zeros(0, dtype=dtype)
-        return {"step": torch.tensor(self.step, dtype=torch.int64),
-                "eval_return": torch.tensor(self.eval_return, dtype=torch.float64),
-                "eval_return_std": torch.tensor(self.eval_return_std, dtype=torch.float64),
-                "reward_corr": torch.tensor(self.reward_corr, dtype=torch.float64),
-                "reward_mse": torch.tensor(self.reward_mse, dtype=torch.float64),
-                "probs": {k: stack(v, torch.float16 if k in ("s2s", "a2s") else torch.float32)
-                          for k, v in self.probs.items()},
-                "greedy": {k: stack(v, torch.uint8) for k, v in self.greedy.items()},
-                "compact": stack(self.compact, torch.uint8)}
-
-    @classmethod
-    def from_payload(cls, d: dict[str, Any]) -> "History":
-        h = cls(step=d["step"].tolist(), eval_return=d["eval_return"].tolist(),
-                eval_return_std=d["eval_return_std"].tolist(), reward_corr=d["reward_corr"].tolist(),
-                reward_mse=d["reward_mse"].tolist())
-        h.probs = {k: [row.float() for row in v] for k, v in d["probs"].items()}
-        h.greedy = {k: list(v) for k, v in d.get("greedy", {}).items()}  # absent in older checkpoints
-        h.compact = list(d["compact"]) if d.get("compact") is not None and len(d["compact"]) else []
-        return h
-
-
-def policy_mask_used(agent, obs_dim: int) -> torch.Tensor:
-    """c^{s->pi} as SAC is fed it: all ones when the policy sees the whole state."""
-    return agent.policy_mask.clone() if agent.policy_mask is not None else torch.ones(obs_dim)
-
-
-def make_payload(cfg: TrainConfig, spec: EnvSpec, agent, counters: dict[str, Any], history: History,
-                 best_return: float, rng: np.random.Generator) -> dict[str, Any]:
-    """The checkpoint of a run as plain data (what :func:`load_checkpoint` reads back)."""
-    masks = agent.redistributor.masks()
-    if masks is not None:
-        masks["compact"] = policy_mask_used(agent, spec.obs_dim)
-    return {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "versions": library_versions(),
-        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "config": cfg.to_dict(), "method": cfg.method, "env": spec.to_dict(), "counters": dict(counters),
-        "models": agent.model_state(), "optimizers": agent.optimizer_state(), "masks": masks,
-        "history": history.to_payload(),
-        "eval": {"last_return": history.eval_return[-1] if history.eval_return else None,
-                 "best_return": best_return if history.eval_return else None},
-        "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state},
-    }
-
-
 def payload_bytes(payload: Any) -> int:
     """About the size of ``payload`` as torch.save writes it (its tensors' bytes and a margin)."""
     if isinstance(payload, dict):
@@ -216,64 +125,15 @@ def upgrade(path: str | os.PathLike) -> Path:
     and a digest); the models, optimizers, history and counters stay as they are."""
     from grd_viz.config import config_of_version1
 
-    ckpt = load_checkpoint(path)
-    data = dict(ckpt.data)
-    if data["format_version"] == 1:
+    read = read_checkpoint(path)
+    data = dict(read.data)
+    if read.version == 1:
         data["config"] = config_of_version1(data["config"])
     data["format_version"] = FORMAT_VERSION
     data.pop(DIGEST, None)
-    save_atomic(data, ckpt.path)
-    load_checkpoint(ckpt.path)  # it reads back
-    return ckpt.path
-
-
-@dataclass
-class Checkpoint:
-    """A loaded, validated checkpoint. ``agent()`` rebuilds the models from the stored config."""
-
-    path: Path
-    data: dict[str, Any]
-    config: TrainConfig
-    env: EnvSpec
-
-    @property
-    def step(self) -> int:
-        return int(self.data["counters"]["step"])
-
-    @property
-    def method(self) -> str:
-        return str(self.data["method"])
-
-    @property
-    def masks(self) -> dict[str, Any] | None:
-        return self.data["masks"]
-
-    @property
-    def history(self) -> dict[str, Any]:
-        return self.data["history"]
-
-    @property
-    def obs_labels(self) -> list[str]:
-        return self.env.obs_labels
-
-    @property
-    def act_labels(self) -> list[str]:
-        return self.env.act_labels
-
-    def reward_parents(self) -> tuple[list[str], list[str]]:
-        """Labels of the state and action dims the greedy masks keep as parents of r_t."""
-        if self.masks is None:
-            return [], []
-        g = self.masks["greedy"]
-        return ([l for l, m in zip(self.obs_labels, g["s2r"].tolist()) if m > 0.5],
-                [l for l, m in zip(self.act_labels, g["a2r"].tolist()) if m > 0.5])
-
-    def agent(self, with_optimizers: bool = False):
-        from grd_viz.learn.agent import Agent
-
-        agent = Agent(self.config, self.env)
-        agent.load_state(self.data["models"], self.data["optimizers"] if with_optimizers else None)
-        return agent
+    save_atomic(data, read.path)
+    read_checkpoint(read.path)  # it reads back
+    return read.path
 
 
 def _refuse(path: Path, reason: str) -> CheckpointError:
@@ -318,13 +178,27 @@ def _read_guard(path: Path) -> None:
                                 f"(a compressed archive, not a torch checkpoint); refused")
 
 
-def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
-    """Load and validate a checkpoint; any problem is a one-line CheckpointError naming the file.
+@dataclass
+class Payload:
+    """A checkpoint file read and checked as plain data (what :func:`read_checkpoint` returns):
+    its format version, its config and env as typed objects, and the payload's sections."""
+
+    path: Path
+    version: int
+    config: TrainConfig
+    env: EnvSpec
+    data: dict[str, Any]
+
+
+def read_checkpoint(path: str | os.PathLike) -> Payload:
+    """Read a checkpoint file and check it as data; any problem is a one-line CheckpointError
+    naming the file.
 
     Always ``torch.load(weights_only=True)``: a file holding anything but plain data (a pickle that
-    would run code) is refused before anything in it runs. Then every section is checked for its
-    structure, types, shapes (against the env's dims and the config's networks, built on the meta
-    device so a huge config costs nothing) and finiteness, before any model is built.
+    would run code) is refused before anything in it runs. A format-2 file's digest is checked
+    before anything is read from it; then every section's structure, types, shapes (against the
+    env's dims) and finiteness. Whether the weights fit the config's networks is
+    :func:`grd_viz.learn.runstate.load_checkpoint`'s to check: it builds them.
     """
     path = Path(path)
     _read_guard(path)
@@ -366,24 +240,23 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         raise _refuse(path, f"is incomplete (missing {', '.join(missing)})")
     try:
         config, env = _validate(data, version)
-    except _Invalid as e:
+    except Invalid as e:
         raise _refuse(path, str(e)) from None
-    ckpt = Checkpoint(path=path, data=data, config=config, env=env)
-    try:  # the shapes matched on the meta device; this is the real, strict load
-        ckpt.agent(with_optimizers=True)
-    except (RuntimeError, KeyError, ValueError, TypeError, IndexError) as e:
-        first = str(e).strip().splitlines() or [type(e).__name__]
-        raise _refuse(path, f"its weights do not match its config ({first[1].strip() if len(first) > 1 else first[0]})") from None
-    return ckpt
+    return Payload(path, version, config, env, data)
 
 
-class _Invalid(Exception):
-    """What is wrong with a checkpoint's content (the loader prefixes the file's name)."""
+def refuse(path: Path, reason: str) -> CheckpointError:
+    """The one-line error of a checkpoint that cannot be used (for the checks above this layer)."""
+    return _refuse(path, reason)
+
+
+class Invalid(Exception):
+    """What is wrong with a checkpoint's content (the loaders prefix the file's name)."""
 
 
 def _need(ok: bool, msg: str) -> None:
     if not ok:
-        raise _Invalid(msg)
+        raise Invalid(msg)
 
 
 def _dict(d: Any, what: str, keys: tuple[str, ...] = ()) -> dict:
@@ -414,7 +287,7 @@ def _tensor(t: Any, what: str, shape: tuple[int, ...] | None = None, finite: boo
     return t
 
 
-def _state_like(stored: Any, ref: dict[str, torch.Tensor], what: str) -> None:
+def check_state_dict(stored: Any, ref: dict[str, torch.Tensor], what: str) -> None:
     """A state dict with exactly ``ref``'s keys, shapes and dtypes, all finite."""
     _dict(stored, what)
     extra, missing = set(stored) - set(ref), set(ref) - set(stored)
@@ -427,15 +300,19 @@ def _state_like(stored: Any, ref: dict[str, torch.Tensor], what: str) -> None:
               f"needs {r.dtype} {tuple(r.shape)})")
 
 
-def _optimizer_like(stored: Any, ref: torch.optim.Optimizer, what: str) -> None:
+def check_optimizer_state(stored: Any, groups: list[list[torch.Tensor]], what: str) -> None:
+    """An Adam state dict for exactly these parameter groups (numbered in order, as torch's
+    state dicts number them), its moments of each parameter's shape, all finite."""
     _dict(stored, what, ("state", "param_groups"))
-    groups, want = stored["param_groups"], ref.state_dict()["param_groups"]
-    _need(isinstance(groups, list) and len(groups) == len(want), f"{what} has other parameter groups than its config")
-    params = [p for g in ref.param_groups for p in g["params"]]
-    for g, w in zip(groups, want):
+    stored_groups = stored["param_groups"]
+    _need(isinstance(stored_groups, list) and len(stored_groups) == len(groups), f"{what} has other parameter groups than its config")
+    params, start = [], 0
+    for g, want in zip(stored_groups, groups):
         _dict(g, f"{what}.param_groups", ("params", "lr"))
-        _need(g["params"] == w["params"], f"{what} holds other parameters than its config")
+        _need(g["params"] == list(range(start, start + len(want))), f"{what} holds other parameters than its config")
         _number(g["lr"], f"{what} learning rate")
+        params += want
+        start += len(want)
     state = _dict(stored["state"], f"{what}.state")
     for i, st in state.items():
         _need(type(i) is int and 0 <= i < len(params), f"{what}.state has an unknown parameter {i!r:.20}")
@@ -447,7 +324,6 @@ def _optimizer_like(stored: Any, ref: torch.optim.Optimizer, what: str) -> None:
 def _validate(data: dict[str, Any], version: int = FORMAT_VERSION) -> tuple[TrainConfig, EnvSpec]:
     """Every section's structure, types, shapes and finiteness; returns the config and env."""
     from grd_viz.config import config_of_version1
-    from grd_viz.learn.agent import Agent
 
     versions = _dict(data["versions"], "versions")
     _need(all(isinstance(k, str) and isinstance(v, str) for k, v in versions.items()), "versions must map names to strings")
@@ -456,7 +332,7 @@ def _validate(data: dict[str, Any], version: int = FORMAT_VERSION) -> tuple[Trai
         raw = _dict(data["config"], "config")
         config = TrainConfig.from_dict(config_of_version1(raw) if version == 1 else raw)
     except GrdVizError as e:
-        raise _Invalid(f"has an invalid config: {e}") from None
+        raise Invalid(f"has an invalid config: {e}") from None
     env = _env_spec(_dict(data["env"], "env"))
     _need(data["method"] == config.method, f"method {data['method']!r:.30} differs from its config's {config.method!r}")
     _need(env.id == config.env, f"env {env.id!r:.60} differs from its config's {config.env!r}")
@@ -471,22 +347,12 @@ def _validate(data: dict[str, Any], version: int = FORMAT_VERSION) -> tuple[Trai
     _number(ev["last_return"], "eval.last_return", optional=True)
     _number(ev["best_return"], "eval.best_return", optional=True)
 
-    with torch.device("meta"):  # the config's networks, shapes only: no memory, whatever the config says
-        ref = Agent(config, env)
-    models = _dict(data["models"], "models", ("redistributor", "sac"))
-    for name, sd in ref.model_state().items():
-        _state_like(models[name], sd, f"models.{name}")
-    opts = _dict(data["optimizers"], "optimizers")
-    for name, opt in ref.optimizers().items():
-        _need(name in opts, f"optimizers is missing {name}")
-        _optimizer_like(opts[name], opt, f"optimizers.{name}")
-
+    _dict(data["models"], "models", ("redistributor", "sac"))
+    _dict(data["optimizers"], "optimizers")
     shapes = mask_shapes(env.obs_dim, env.act_dim)
-    has_masks = ref.redistributor.masks() is not None
+    has_masks = data["masks"] is not None
     masks = data["masks"]
-    if not has_masks:
-        _need(masks is None, f"masks must be null for method {config.method!r}")
-    else:
+    if has_masks:
         _dict(masks, "masks", ("logits", "probs", "greedy"))
         for kind in ("logits", "probs", "greedy"):
             _dict(masks[kind], f"masks.{kind}", MASK_NAMES)
@@ -521,7 +387,7 @@ def _validate(data: dict[str, Any], version: int = FORMAT_VERSION) -> tuple[Trai
         torch.Generator().set_state(rng["torch"])
         np.random.default_rng().bit_generator.state = rng["numpy"]
     except (TypeError, ValueError, RuntimeError, KeyError):
-        raise _Invalid("has random generator states that cannot be restored") from None
+        raise Invalid("has random generator states that cannot be restored") from None
     return config, env
 
 
@@ -529,7 +395,7 @@ def _env_spec(d: dict[str, Any]) -> EnvSpec:
     try:
         env = EnvSpec(**d)
     except TypeError as e:
-        raise _Invalid(f"has an invalid env section: {e}") from None
+        raise Invalid(f"has an invalid env section: {e}") from None
     _need(isinstance(env.id, str) and env.id != "", "env.id must be an env id")
     _need(isinstance(env.kwargs, dict), "env.kwargs must be a dict")
     _int(env.max_episode_steps, "env.max_episode_steps")
@@ -553,6 +419,6 @@ def _env_spec(d: dict[str, Any]) -> EnvSpec:
             try:
                 a = np.asarray(v, dtype=float)
             except (TypeError, ValueError):
-                raise _Invalid(f"env.true_masks.{k} must be a 0/1 array") from None
+                raise Invalid(f"env.true_masks.{k} must be a 0/1 array") from None
             _need(a.shape == tuple(shapes[k]), f"env.true_masks.{k} has shape {a.shape}, the env needs {shapes[k]}")
     return env

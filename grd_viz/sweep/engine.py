@@ -23,7 +23,7 @@ from grd_viz.config import TrainConfig
 from grd_viz.errors import GrdVizError
 from grd_viz.store import runfolder
 from grd_viz.store.atomic import write_atomic
-from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.sweep.spec import MANIFEST, SweepSpec, Trial
 
 STARTED = ".sweep-started"  # a trial folder's marker: the task of this sweep run has started

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from grd_viz.errors import GrdVizError
-from grd_viz.store.catalog import read_metrics
-from grd_viz.store.checkpoint import load_checkpoint
+from grd_viz.view.catalog import read_metrics
+from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.sweep.spec import MANIFEST, read_manifest
 
 

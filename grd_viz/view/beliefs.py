@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 
 from grd_viz.errors import GrdVizError
-from grd_viz.learn.causal import MASK_NAMES
+from grd_viz.model.causal import MASK_NAMES
 
 BAND = 2.0
 """The prediction band is the mixture mean +- BAND standard deviations."""

@@ -9,7 +9,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from grd_viz.learn.causal import MASK_NAMES
+from grd_viz.model.causal import MASK_NAMES
 from grd_viz.view.graph import MaskSet, node_positions  # noqa: F401  (node_positions: re-exported)
 
 KIND_STYLE = {
@@ -200,8 +200,8 @@ def evolution_figure(history: dict, obs_labels: list[str], act_labels: list[str]
     """P(edge) of every reward-parent candidate over training (a line per dimension)."""
     if mask not in ("s2r", "a2r"):
         raise ValueError("evolution_figure draws s2r or a2r")
-    steps = [int(s) for s in history["step"].tolist()]
-    probs = history["probs"][mask].float().numpy() if len(steps) else np.zeros((0, 0))
+    steps = [int(s) for s in history.step.tolist()]
+    probs = history.probs[mask].float().numpy() if len(steps) else np.zeros((0, 0))
     labels = obs_labels if mask == "s2r" else act_labels
     fig = go.Figure()
     for i, label in enumerate(labels):
@@ -216,9 +216,9 @@ def evolution_heatmap(history: dict, obs_labels: list[str], act_labels: list[str
     """P(edge) over training as a heatmap: evaluation step (x) by dimension (y). For s2r / a2r."""
     if mask not in ("s2r", "a2r"):
         raise ValueError("evolution_heatmap draws s2r or a2r")
-    steps = [int(s) for s in history["step"].tolist()]
+    steps = [int(s) for s in history.step.tolist()]
     labels = obs_labels if mask == "s2r" else act_labels
-    z = history["probs"][mask].float().numpy().T if len(steps) else np.zeros((len(labels), 0))
+    z = history.probs[mask].float().numpy().T if len(steps) else np.zeros((len(labels), 0))
     fig = go.Figure(go.Heatmap(z=z, x=steps, y=labels, zmin=0, zmax=1, colorscale="Blues",
                                hovertemplate="step %{x}<br>%{y}<br>P(edge) = %{z:.3f}<extra></extra>"))
     fig.update_layout(title=f"P(edge) over training: {'state' if mask == 's2r' else 'action'} → reward",

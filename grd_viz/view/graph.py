@@ -21,7 +21,7 @@ import networkx as nx
 import numpy as np
 
 from grd_viz.errors import GrdVizError
-from grd_viz.learn.causal import MASK_NAMES
+from grd_viz.model.causal import MASK_NAMES
 
 
 @dataclass
@@ -48,13 +48,12 @@ class MaskSet:
             compact = None if compact is None else compact.numpy()
         else:
             h = ckpt.history
-            probs = {k: h["probs"][k][history_index].float().numpy() for k in MASK_NAMES}
-            if all(k in h.get("greedy", {}) for k in MASK_NAMES):
-                greedy = {k: h["greedy"][k][history_index].float().numpy() for k in MASK_NAMES}
+            probs = {k: h.probs[k][history_index].float().numpy() for k in MASK_NAMES}
+            if all(k in h.greedy for k in MASK_NAMES):
+                greedy = {k: h.greedy[k][history_index].float().numpy() for k in MASK_NAMES}
             else:
                 greedy = {k: (v >= 0.5).astype(np.float32) for k, v in probs.items()}
-            compact = h.get("compact")
-            compact = compact[history_index].float().numpy() if compact is not None and len(compact) else None
+            compact = h.compact[history_index].float().numpy() if h.compact is not None else None
         return cls.from_arrays(probs, greedy, ckpt.obs_labels, ckpt.act_labels, compact,
                                horizon=ckpt.config.policy_horizon)
 
@@ -74,7 +73,7 @@ class MaskSet:
         if compact is None:
             import torch
 
-            from grd_viz.learn.causal import compact_state
+            from grd_viz.model.causal import compact_state
 
             compact = compact_state(torch.as_tensor(greedy["s2r"]), torch.as_tensor(greedy["s2s"]), horizon).numpy()
         return cls(probs, greedy, obs_labels, act_labels, np.asarray(compact, dtype=np.float32))

@@ -47,7 +47,7 @@ import rerun.blueprint as rrb  # noqa: E402
 
 from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
-from grd_viz.store.checkpoint import Checkpoint, load_checkpoint
+from grd_viz.learn.runstate import Checkpoint, load_checkpoint
 from grd_viz.view.beliefs import Edits, LearnedModel, dynamics_summary
 from grd_viz.view.rerun_io import log_graph
 from grd_viz.view.rollout import (

@@ -17,7 +17,7 @@ import torch
 from grd_viz.envs.make import make_env
 from grd_viz.errors import GrdVizError, NoFramesError
 from grd_viz.learn.evaluation import Step, pearson, steps  # noqa: F401 (the viewers' names too)
-from grd_viz.store.checkpoint import Checkpoint
+from grd_viz.learn.runstate import Checkpoint
 
 
 @contextmanager
@@ -198,9 +198,7 @@ def reward_parents(ckpt: Checkpoint) -> tuple[list[int], list[int]]:
     """Indices of the state and action reward parents (all dims for a method without masks)."""
     if ckpt.masks is None:
         return list(range(ckpt.env.obs_dim)), list(range(ckpt.env.act_dim))
-    g = ckpt.masks["greedy"]
-    return ([i for i, m in enumerate(g["s2r"].tolist()) if m > 0.5],
-            [j for j, m in enumerate(g["a2r"].tolist()) if m > 0.5])
+    return ckpt.reward_parent_indices()
 
 
 def attributions(agent, obs: np.ndarray, act: np.ndarray, next_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:

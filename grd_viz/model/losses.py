@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from grd_viz.learn.networks import MDNDynamics
+from grd_viz.model.networks import MDNDynamics
 
 
 def reward_loss(pred: torch.Tensor, valid: torch.Tensor, returns: torch.Tensor, form: str = "mean"):

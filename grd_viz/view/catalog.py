@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from grd_viz.errors import GrdVizError
-from grd_viz.store.checkpoint import Checkpoint, load_checkpoint
+from grd_viz.learn.runstate import Checkpoint, load_checkpoint
 from grd_viz.store.metrics import MetricsFile, read_metrics_file
 
 
@@ -62,12 +62,11 @@ def _modified(p: Path) -> str:
 
 def summarize(ckpt: Checkpoint) -> RunRow:
     s, a = ckpt.reward_parents()
-    ev = ckpt.data["eval"]
     masks = ckpt.masks is not None
-    created = ckpt.data.get("created") or ""
+    created = ckpt.created or ""
     written = created.replace("T", " ")[:16] if created else _modified(ckpt.path)
     return RunRow(path=str(ckpt.path), env=ckpt.env.id, method=ckpt.method, seed=ckpt.config.seed, steps=ckpt.step,
-                  final_return=_num(ev.get("last_return")), best_return=_num(ev.get("best_return")),
+                  final_return=_num(ckpt.last_return), best_return=_num(ckpt.best_return),
                   state_parents=len(s) if masks else None, action_parents=len(a) if masks else None,
                   reward_parents=", ".join(s + a) if masks else None, written=written, modified=_modified(ckpt.path))
 

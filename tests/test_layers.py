@@ -1,0 +1,49 @@
+"""The packages depend on each other in one direction only (every import, at any depth of a
+module, counted): base <- model <- fast <- learn <- view <- sweep, cli; store below learn. A
+change that makes a lower layer reach up fails here."""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent / "grd_viz"
+# what each package (or top-level module) may import from grd_viz
+BASE = {"errors", "config", "envs", "process", "__init__", "__version__"}
+ALLOWED = {
+    "errors": set(), "process": set(), "__init__": set(),
+    "config": {"errors"},
+    "envs": {"errors", "config"},
+    "model": BASE,
+    "fast": BASE | {"model"},
+    "store": BASE | {"model"},
+    "learn": BASE | {"model", "fast", "store"},
+    "view": BASE | {"model", "fast", "store", "learn", "view"},
+    "sweep": BASE | {"model", "store", "learn", "view"},
+    "cli": BASE | {"model", "fast", "store", "learn", "view", "sweep"},
+}
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("grd_viz"):
+            parts = node.module.split(".")
+            if len(parts) == 1:  # from grd_viz import x
+                out |= {a.name for a in node.names}
+            else:
+                out.add(parts[1])
+        elif isinstance(node, ast.Import):
+            out |= {a.name.split(".")[1] for a in node.names if a.name.startswith("grd_viz.")}
+    return out
+
+
+def test_every_import_goes_down_the_layers():
+    bad = []
+    for path in sorted(ROOT.rglob("*.py")):
+        rel = path.relative_to(ROOT)
+        layer = rel.parts[0].removesuffix(".py")
+        allowed = ALLOWED[layer] | {layer}
+        for target in _imports(path):
+            if target not in allowed:
+                bad.append(f"{rel} imports grd_viz.{target}")
+    assert not bad, "\n".join(bad)
