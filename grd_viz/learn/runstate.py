@@ -250,17 +250,22 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
 def _check_models(d: dict[str, Any], config: TrainConfig, env: EnvSpec) -> None:
     """The stored weights and optimizer states have exactly the keys, shapes and dtypes of the
     config's networks, all finite; a method without masks stores none."""
-    from grd_viz.learn.agent import Agent
+    from grd_viz.learn.redistribution import make_redistributor
+    from grd_viz.learn.sac import SAC
 
-    with torch.device("meta"):  # the config's networks, shapes only: no memory, whatever the config says
-        ref = Agent(config, env)
-    for name, sd in ref.model_state().items():
-        fmt.check_state_dict(d["models"].get(name), sd, f"models.{name}")
-    for name, adam in ref.adams().items():
-        if name not in d["optimizers"]:
-            raise fmt.Invalid(f"optimizers is missing {name}")
-        fmt.check_optimizer_state(d["optimizers"][name], adam.param_groups(), f"optimizers.{name}")
-    if ref.redistributor.masks() is None and d["masks"] is not None:
+    # the config's networks, shapes only (no memory, whatever the config says), and no arithmetic
+    # on them: an op on meta tensors runs torch's Python reference, which imports its compiler
+    with torch.device("meta"):
+        parts = {"redistributor": make_redistributor(config.method, env.obs_dim, env.act_dim, config),
+                 "sac": SAC(env.obs_dim, env.act_dim, env.action_low, env.action_high, config)}
+    for name, part in parts.items():
+        fmt.check_state_dict(d["models"].get(name), part.state_dict(), f"models.{name}")
+        for opt, adam in part.adams.items():
+            if opt not in d["optimizers"]:
+                raise fmt.Invalid(f"optimizers is missing {opt}")
+            fmt.check_optimizer_state(d["optimizers"][opt], adam.param_groups(), f"optimizers.{opt}")
+    learns_masks = hasattr(parts["redistributor"], "causal")
+    if not learns_masks and d["masks"] is not None:
         raise fmt.Invalid(f"masks must be null for method {config.method!r}")
-    if ref.redistributor.masks() is not None and d["masks"] is None:
+    if learns_masks and d["masks"] is None:
         raise fmt.Invalid(f"masks are missing for method {config.method!r}")

@@ -11,6 +11,7 @@ it is tested against. ``grd_viz.fast.compiling.HAND_GRADS = False`` makes ``upda
 from __future__ import annotations
 
 import copy
+import math
 
 import torch
 from torch import nn
@@ -31,7 +32,7 @@ class SAC(nn.Module):
         self.actor = Actor(obs_dim, act_dim, cfg.hidden, low, high)
         self.critic = TwinCritic(obs_dim, act_dim, cfg.hidden)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(float(cfg.init_alpha)).log())
+        self.log_alpha = nn.Parameter(torch.tensor(math.log(cfg.init_alpha)))  # no tensor arithmetic (a meta build)
         self.adams = {"actor": LazyAdam([{"params": list(self.actor.parameters())}], cfg.lr),
                       "critic": LazyAdam([{"params": list(self.critic.parameters())}], cfg.lr),
                       "alpha": LazyAdam([{"params": [self.log_alpha]}], cfg.lr)}

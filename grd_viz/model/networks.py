@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -137,7 +139,9 @@ class MDNDynamics(nn.Module):
         super().__init__()
         self.obs_dim, self.k = obs_dim, n_gaussians
         self.net = mlp(obs_dim + act_dim + obs_dim, hidden, 3 * n_gaussians)
-        self.register_buffer("eye", torch.eye(obs_dim), persistent=False)
+        # made on the CPU even under torch.device("meta") (a checkpoint's shape check): torch.eye on
+        # the meta device runs its Python reference, which imports torch's compiler stack
+        self.register_buffer("eye", torch.eye(obs_dim, device="cpu"), persistent=False)
 
     def forward(self, obs, act, s2s, a2s):
         """obs (N, d_s), act (N, d_a), s2s (d_s, d_s), a2s (d_a, d_s) -> 3 x (N, d_s, K).
@@ -185,9 +189,9 @@ class Actor(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: int, low, high):
         super().__init__()
         self.net = mlp(obs_dim, hidden, 2 * act_dim)
-        low, high = torch.as_tensor(low, dtype=torch.float32), torch.as_tensor(high, dtype=torch.float32)
-        self.register_buffer("scale", (high - low) / 2)
-        self.register_buffer("bias", (high + low) / 2)
+        low, high = np.asarray(low, np.float32), np.asarray(high, np.float32)  # no tensor arithmetic: see MDNDynamics
+        self.register_buffer("scale", torch.tensor((high - low) / 2))
+        self.register_buffer("bias", torch.tensor((high + low) / 2))
 
     def forward(self, obs):
         mean, raw = self.net(obs).chunk(2, dim=-1)
