@@ -10,8 +10,8 @@ from pathlib import Path
 import streamlit as st
 
 from grd_viz.errors import GrdVizError
-from grd_viz.view import catalog
 from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.view import catalog
 
 FOLDER_ENV = "GRD_VIZ_FOLDER"  # the folder given at start (grd-viz dashboard FOLDER)
 ANY_FOLDER_ENV = "GRD_VIZ_ANY_FOLDER"  # "1": the sidebar may open folders outside it (--any-folder)

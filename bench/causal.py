@@ -26,9 +26,9 @@ import numpy as np  # noqa: E402
 
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.synthetic import CausalChainEnv  # noqa: E402
-from grd_viz.model.causal import structure_scores  # noqa: E402
-from grd_viz.learn.trainer import train  # noqa: E402
 from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
+from grd_viz.learn.trainer import train  # noqa: E402
+from grd_viz.model.causal import structure_scores  # noqa: E402
 from grd_viz.store.runfolder import buffer_path  # noqa: E402
 
 

@@ -33,8 +33,8 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from grd_viz.errors import GrdVizError  # noqa: E402
-from grd_viz.model.causal import structure_scores  # noqa: E402
 from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
+from grd_viz.model.causal import structure_scores  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 FORMS = ("default", "authors", "summed")
@@ -57,7 +57,12 @@ def env_spec(name: str) -> tuple[str, dict, int]:
 def absolute_weights(env: str) -> list[float]:
     """The absolute lambdas of the 'authors' and 'summed' forms: Table A2's for its task; elsewhere
     HalfCheetah's (the paper's middle ground), CausalChain its own (grd_viz.config)."""
-    from grd_viz.config import DEFAULT_SPARSITY, SPARSITY_TABLE_A2, SYNTHETIC_SPARSITY, task_name
+    from grd_viz.config import (
+        DEFAULT_SPARSITY,
+        SPARSITY_TABLE_A2,
+        SYNTHETIC_SPARSITY,
+        task_name,
+    )
 
     name = task_name(env)
     return list(SPARSITY_TABLE_A2.get(name, SYNTHETIC_SPARSITY if name.startswith("CausalChain") else DEFAULT_SPARSITY))

@@ -30,8 +30,8 @@ import torch  # noqa: E402
 
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.errors import GrdVizError  # noqa: E402
-from grd_viz.model.losses import reward_loss, sparsity_loss, sparsity_terms  # noqa: E402
 from grd_viz.learn.trainer import train  # noqa: E402
+from grd_viz.model.losses import reward_loss, sparsity_loss, sparsity_terms  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -27,11 +27,11 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from grd_viz.errors import GrdVizError  # noqa: E402
-from grd_viz.store.atomic import write_atomic  # noqa: E402
-from grd_viz.view.catalog import read_metrics  # noqa: E402
 from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
+from grd_viz.store.atomic import write_atomic  # noqa: E402
 from grd_viz.sweep.engine import run_sweep  # noqa: E402
 from grd_viz.sweep.spec import SweepSpec, parse_assignment, run_name  # noqa: E402
+from grd_viz.view.catalog import read_metrics  # noqa: E402
 
 
 def run_dir(out: Path, env: str, method: str, seed: int) -> Path:

@@ -27,9 +27,9 @@ from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.make import describe, make_env  # noqa: E402
 from grd_viz.fast import compiling  # noqa: E402
 from grd_viz.fast.perf import keep_freed_memory  # noqa: E402
-from grd_viz.model import networks  # noqa: E402
 from grd_viz.learn.agent import Agent  # noqa: E402
 from grd_viz.learn.buffer import ReplayBuffer  # noqa: E402
+from grd_viz.model import networks  # noqa: E402
 
 keep_freed_memory()  # as grd_viz.learn.trainer.train does (the SB3 runs below get it too)
 

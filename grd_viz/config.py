@@ -367,3 +367,63 @@ def field_docs(cls: type = TrainConfig) -> dict[str, str]:
                     and isinstance(nxt.value.value, str):
                 docs[node.target.id] = " ".join(nxt.value.value.split())
     return docs
+
+
+@dataclass(frozen=True)
+class Flag:
+    """How one TrainConfig field is a ``grd-viz train`` flag: the one table the command line is
+    built from (grd_viz.cli) and a config is written back as flags from (the sweep's trials)."""
+
+    field: str
+    flag: str      # --field-name
+    kind: str      # "bool" (--x / --no-x), "json" (an object), "five" (five numbers), "choice", "value"
+    type: Any      # the parsed type of a "value"
+    choices: tuple[str, ...] = ()
+    help: str = ""
+
+    def render(self, value: Any) -> list[str]:
+        """The flags that give the field ``value``."""
+        import json
+
+        if self.kind == "bool":
+            return [self.flag if value else "--no-" + self.flag[2:]]
+        if self.kind == "five":
+            return [self.flag, *map(repr, value)]
+        if self.kind == "json":
+            return [self.flag, json.dumps(value)]
+        return [self.flag, repr(value) if isinstance(value, float) else str(value)]
+
+
+def flags() -> list[Flag]:
+    """Every TrainConfig field as a flag, help from its docstring."""
+    docs = field_docs()
+    hints = typing.get_type_hints(TrainConfig)
+    out = []
+    for f in dataclasses.fields(TrainConfig):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+        hint = hints[f.name]
+        if hint is bool or f.name == "sparsity_gate":  # (sparsity_gate: unset is the task's default)
+            kind = "bool"
+        elif f.name == "env_kwargs":
+            kind = "json"
+        elif f.name == "sparsity":
+            kind = "five"
+        elif typing.get_origin(hint) is Literal:
+            kind = "choice"
+        else:
+            kind = "value"
+        out.append(Flag(f.name, "--" + f.name.replace("_", "-"), kind, hint,
+                        typing.get_args(hint) if kind == "choice" else (),
+                        f"{docs.get(f.name, '')} (default: {default})"))
+    return out
+
+
+def as_flags(cfg: TrainConfig, skip: tuple[str, ...] = ("out",)) -> list[str]:
+    """``grd-viz train`` flags that rebuild ``cfg``: the fields that differ from the defaults."""
+    base = TrainConfig()
+    out: list[str] = []
+    for fl in flags():
+        value = getattr(cfg, fl.field)
+        if fl.field not in skip and value != getattr(base, fl.field):
+            out += fl.render(value)
+    return out

@@ -9,10 +9,10 @@ import torch
 
 from grd_viz.config import METHODS, TrainConfig
 from grd_viz.learn.buffer import ReplayBuffer, TrajectoryBatch
-from grd_viz.model.losses import randomized_return_loss
 from grd_viz.learn.redistribution import CLASSES, make_redistributor
-from grd_viz.learn.trainer import train
 from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.learn.trainer import train
+from grd_viz.model.losses import randomized_return_loss
 
 from .conftest import tiny_config
 

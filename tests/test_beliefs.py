@@ -7,8 +7,8 @@ import torch
 
 from grd_viz.cli import main
 from grd_viz.errors import GrdVizError
-from grd_viz.model.networks import MDNDynamics
 from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.model.networks import MDNDynamics
 from grd_viz.store.shipped import MODELS_DIR
 from grd_viz.view.beliefs import (
     Edge,
@@ -20,7 +20,7 @@ from grd_viz.view.beliefs import (
     parse_edge,
     parse_setting,
 )
-from grd_viz.view.replay import _slug
+from grd_viz.view.entities import slug as _slug
 from grd_viz.view.rollout import episode
 
 from .rrd_util import read_rrd, scalar_series, vector_series

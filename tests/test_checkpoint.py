@@ -222,9 +222,9 @@ def test_a_format_1_checkpoint_loads_and_upgrades(tmp_path, tiny_checkpoint):
 def test_the_shipped_checkpoints_carry_their_digest_and_a_damaged_file_is_listed_unreadable(tmp_path):
     import shutil
 
-    from grd_viz.view import catalog
     from grd_viz.store.checkpoint import content_digest
     from grd_viz.store.shipped import MODELS_DIR
+    from grd_viz.view import catalog
 
     shipped = sorted(MODELS_DIR.glob("*/checkpoint.pt"))
     assert len(shipped) >= 3

@@ -4,7 +4,14 @@ steps/s from the intervals that trained, CSV of what is drawn."""
 import csv
 import io
 
-from grd_viz.view.curves import CHARTS, chart_csv, chart_figure, chart_series, log_ticks, series
+from grd_viz.view.curves import (
+    CHARTS,
+    chart_csv,
+    chart_figure,
+    chart_series,
+    log_ticks,
+    series,
+)
 
 
 def _records():

@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 import torch
 
-from grd_viz.learn.trainer import train
 from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.learn.trainer import train
 from grd_viz.store.checkpoint import save_atomic
 
 from .conftest import tiny_config

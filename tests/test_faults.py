@@ -16,9 +16,9 @@ import pytest
 import torch
 
 from grd_viz.errors import GrdVizError
+from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.learn.trainer import train
 from grd_viz.store import runfolder
-from grd_viz.learn.runstate import load_checkpoint
 
 from .conftest import SYN, tiny_config
 

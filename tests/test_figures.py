@@ -4,7 +4,14 @@ import sys
 import numpy as np
 import pytest
 
-from grd_viz.view.figures import dag_figure, diff_figure, edge_width, evolution_figure, mask_heatmaps, node_positions
+from grd_viz.view.figures import (
+    dag_figure,
+    diff_figure,
+    edge_width,
+    evolution_figure,
+    mask_heatmaps,
+    node_positions,
+)
 from grd_viz.view.graph import graph_diff, unrolled_graph
 
 from .test_graph import fixed_masks

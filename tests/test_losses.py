@@ -81,7 +81,12 @@ def test_relative_weights_scale_the_reward_terms_only_by_hand():
 
 
 def test_the_default_plan_is_the_authors_form_on_table_a2_tasks_and_relative_elsewhere():
-    from grd_viz.config import RELATIVE_SPARSITY, SPARSITY_TABLE_A2, Sparsity, TrainConfig
+    from grd_viz.config import (
+        RELATIVE_SPARSITY,
+        SPARSITY_TABLE_A2,
+        Sparsity,
+        TrainConfig,
+    )
 
     assert TrainConfig(env="HalfCheetah-v5").sparsity_plan == Sparsity(SPARSITY_TABLE_A2["HalfCheetah"], "ce", "mean",
                                                                        True, False)

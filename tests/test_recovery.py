@@ -3,9 +3,9 @@
 import pytest
 
 from grd_viz.config import TrainConfig
-from grd_viz.model.causal import structure_scores
-from grd_viz.learn.trainer import train
 from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.learn.trainer import train
+from grd_viz.model.causal import structure_scores
 
 from .conftest import SYN
 

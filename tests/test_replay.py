@@ -13,10 +13,10 @@ import pytest
 
 from grd_viz.cli import main
 from grd_viz.envs.labels import by_quantity
-from grd_viz.learn.trainer import train
 from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.learn.trainer import train
+from grd_viz.view.entities import slug as _slug
 from grd_viz.view.graph import MaskSet, reward_graph
-from grd_viz.view.replay import _slug
 from grd_viz.view.rollout import attributions, episode, open_env, steps
 
 from .conftest import tiny_config

@@ -10,8 +10,8 @@ import torch
 
 from grd_viz.config import TrainConfig
 from grd_viz.fast import compiling, sac_grads
-from grd_viz.model.losses import actor_loss, alpha_loss, critic_loss
 from grd_viz.learn.sac import SAC
+from grd_viz.model.losses import actor_loss, alpha_loss, critic_loss
 
 
 def textbook_update(s: SAC, obs, act, reward, next_obs, done):

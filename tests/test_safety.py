@@ -22,9 +22,9 @@ import torch
 
 from grd_viz.errors import CheckpointError, GrdVizError
 from grd_viz.learn.buffer import ReplayBuffer
+from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.learn.trainer import train
 from grd_viz.store import runfolder
-from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.store.checkpoint import save_atomic
 
 from .conftest import SYN, tiny_config

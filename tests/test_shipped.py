@@ -2,8 +2,8 @@ from pathlib import Path
 
 import pytest
 
-from grd_viz.model.causal import structure_scores
 from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.model.causal import structure_scores
 from grd_viz.store.shipped import MODELS_DIR, default_checkpoint
 
 SHIPPED = sorted(MODELS_DIR.glob("**/checkpoint.pt"))

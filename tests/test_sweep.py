@@ -13,10 +13,16 @@ import pytest
 
 from grd_viz.cli import main
 from grd_viz.errors import GrdVizError
-from grd_viz.store import runfolder
 from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.store import runfolder
 from grd_viz.sweep.engine import check_address, train_flags
-from grd_viz.sweep.spec import SweepSpec, load_file, parse_assignment, parse_axis, read_manifest
+from grd_viz.sweep.spec import (
+    SweepSpec,
+    load_file,
+    parse_assignment,
+    parse_axis,
+    read_manifest,
+)
 
 SYN = "grd_viz/CausalChain-v0"
 TINY = {"steps": 1200, "warmup_steps": 200, "eval_every": 300, "checkpoint_every": 300, "log_every": 100,

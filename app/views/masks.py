@@ -3,7 +3,12 @@
 import common
 import streamlit as st
 
-from grd_viz.view.figures import dag_figure, evolution_figure, evolution_heatmap, mask_heatmaps
+from grd_viz.view.figures import (
+    dag_figure,
+    evolution_figure,
+    evolution_heatmap,
+    mask_heatmaps,
+)
 from grd_viz.view.graph import MaskSet, unrolled_graph
 
 st.title("Masks")

@@ -12,7 +12,13 @@ from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.redistribution import has_reward_model
 from grd_viz.view.figures import FIGURE_A1_WINDOW, figure_a1
-from grd_viz.view.rollout import comparable, frame_at, pearson, reward_parents, rewards_of
+from grd_viz.view.rollout import (
+    comparable,
+    frame_at,
+    pearson,
+    reward_parents,
+    rewards_of,
+)
 
 st.title("Rewards: redistributed vs grounded (Figure A1)")
 ckpt = common.require_checkpoint()

@@ -7,7 +7,13 @@ import common
 import streamlit as st
 
 from grd_viz.view import catalog
-from grd_viz.view.curves import CHARTS, chart_csv, chart_figure, chart_series, has_wall_time
+from grd_viz.view.curves import (
+    CHARTS,
+    chart_csv,
+    chart_figure,
+    chart_series,
+    has_wall_time,
+)
 
 st.title("Training curves")
 root = common.folder()

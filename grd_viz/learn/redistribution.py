@@ -31,7 +31,13 @@ from grd_viz.fast.optim import adam_step, zero_grad
 from grd_viz.learn.adam import LazyAdam
 from grd_viz.learn.buffer import TrajectoryBatch, TransitionBatch
 from grd_viz.model.causal import CausalStructure, compact_state
-from grd_viz.model.losses import dynamics_loss, randomized_return_loss, reward_loss, sparsity_loss, sparsity_terms
+from grd_viz.model.losses import (
+    dynamics_loss,
+    randomized_return_loss,
+    reward_loss,
+    sparsity_loss,
+    sparsity_terms,
+)
 from grd_viz.model.networks import MDNDynamics, RewardModel, mlp
 
 

@@ -37,9 +37,9 @@ from grd_viz.learn.agent import Agent
 from grd_viz.learn.buffer import ReplayBuffer
 from grd_viz.learn.cores import CoreShare
 from grd_viz.learn.evaluation import evaluate, rounded
+from grd_viz.learn.runstate import Counters, History, capture, load_checkpoint, masks_of
 from grd_viz.store import runfolder
 from grd_viz.store.atomic import write_atomic
-from grd_viz.learn.runstate import Counters, History, capture, load_checkpoint, masks_of
 from grd_viz.store.checkpoint import payload_bytes, save_atomic
 from grd_viz.store.metrics import read_metrics_file
 

@@ -19,11 +19,11 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from grd_viz.config import TrainConfig
+from grd_viz.config import TrainConfig, as_flags
 from grd_viz.errors import GrdVizError
+from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.store import runfolder
 from grd_viz.store.atomic import write_atomic
-from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.sweep.spec import MANIFEST, SweepSpec, Trial
 
 STARTED = ".sweep-started"  # a trial folder's marker: the task of this sweep run has started
@@ -41,23 +41,8 @@ def _import_ray():
 
 
 def train_flags(cfg: TrainConfig) -> list[str]:
-    """``grd-viz train`` flags that rebuild ``cfg`` (the fields that differ from the defaults)."""
-    base = TrainConfig()
-    out = []
-    for f in dataclasses.fields(TrainConfig):
-        v = getattr(cfg, f.name)
-        if f.name == "out" or v == getattr(base, f.name):
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(v, bool):
-            out.append(flag if v else "--no-" + f.name.replace("_", "-"))
-        elif f.name == "sparsity":
-            out += [flag, *map(repr, v)]
-        elif f.name == "env_kwargs":
-            out += [flag, json.dumps(v)]
-        else:
-            out += [flag, repr(v) if isinstance(v, float) else str(v)]
-    return out
+    """``grd-viz train`` flags that rebuild ``cfg`` (from the command line's own table)."""
+    return as_flags(cfg)
 
 
 def threads_for(cpus_per_trial: float) -> int:
@@ -87,7 +72,7 @@ def plan(trials: list[Trial]) -> list[TrialState]:
     refused: the sweep would lose it."""
     out = []
     for t in trials:
-        ck = Path(t.config.out) / "checkpoint.pt"
+        ck = Path(t.config.out) / runfolder.CHECKPOINT
         if not ck.exists():
             out.append(TrialState(t, "new"))
             continue
@@ -112,7 +97,7 @@ def command(state: TrialState, threads: int, env_modules: list[str] = ()) -> lis
     trusted = [x for m in env_modules for x in ("--env-module", m)]
     base = [sys.executable, "-m", "grd_viz.cli", "train", "--no-progress", "--threads", str(threads), *trusted]
     if state.how == "resume":
-        return [*base, "--resume", str(state.folder / "checkpoint.pt"), "--steps", str(t.config.steps)]
+        return [*base, "--resume", str(state.folder / runfolder.CHECKPOINT), "--steps", str(t.config.steps)]
     flags = train_flags(dataclasses.replace(t.config, threads=threads, progress=False))
     again = ["--overwrite"] if runfolder.holds_run(state.folder) else []
     return [sys.executable, "-m", "grd_viz.cli", "train", "--out", str(state.folder), *flags, *trusted, *again]
@@ -127,7 +112,9 @@ def _run_trial(cmd: list[str], folder: str, run_id: str, env: dict) -> int:
     with open(os.path.join(folder, STARTED), "w") as f:
         f.write(f"{run_id} {socket.gethostname()} {os.getpid()}\n")
 
-    from grd_viz.process import die_with_parent  # the trainer goes when this worker goes (Linux)
+    from grd_viz.process import (
+        die_with_parent,  # the trainer goes when this worker goes (Linux)
+    )
 
     with open(os.path.join(folder, LOG), "a") as log:
         log.write(f"== {' '.join(cmd)}\n")
@@ -147,7 +134,7 @@ def _run_trial(cmd: list[str], folder: str, run_id: str, env: dict) -> int:
 def local_trainer(folder: Path) -> int | None:
     """The pid of the grd-viz train process holding ``folder``'s lock on this machine, or None."""
     try:
-        pid = int((folder / "run.lock").read_text().split()[0])
+        pid = int((folder / runfolder.LOCK).read_text().split()[0])
         cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
     except (OSError, ValueError, IndexError):
         return None
@@ -173,7 +160,7 @@ def check_address(address: str) -> None:
 
 def _read_new(state: TrialState) -> None:
     """Fold the trial's new metrics lines into its step, steps/s and best eval."""
-    p = state.folder / "metrics.jsonl"
+    p = state.folder / runfolder.METRICS
     try:
         with open(p, "rb") as f:
             f.seek(state._offset)

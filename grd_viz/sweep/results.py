@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from grd_viz.errors import GrdVizError
-from grd_viz.view.catalog import read_metrics
 from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.store import runfolder
 from grd_viz.sweep.spec import MANIFEST, read_manifest
+from grd_viz.view.catalog import read_metrics
 
 
 @dataclass
@@ -94,7 +95,7 @@ def load(folder: str | Path, load_ckpt=load_checkpoint) -> SweepResults:
         d = folder / r.name
         r.evals = [e for e in read_metrics(d) if e.get("kind") == "eval" and isinstance(e.get("step"), int)
                    and isinstance(e.get("eval_return"), (int, float))]
-        ck = d / "checkpoint.pt"
+        ck = d / runfolder.CHECKPOINT
         if ck.exists():
             try:
                 r.checkpoint = load_ckpt(ck)

@@ -14,6 +14,7 @@ from typing import Any
 
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.runstate import Checkpoint, load_checkpoint
+from grd_viz.store import runfolder
 from grd_viz.store.metrics import MetricsFile, read_metrics_file
 
 
@@ -94,17 +95,17 @@ def find_runs(folder: str | Path) -> list[Path]:
     root = Path(folder)
     if not root.is_dir():
         return []
-    return sorted({p.parent for p in root.rglob("metrics.jsonl")}, key=lambda d: -(d / "metrics.jsonl").stat().st_mtime)
+    return sorted({p.parent for p in root.rglob(runfolder.METRICS)}, key=lambda d: -(d / runfolder.METRICS).stat().st_mtime)
 
 
 def read_metrics(run_dir: str | Path) -> list[dict[str, Any]]:
     """The readable records of a run's metrics.jsonl (see :mod:`grd_viz.store.metrics`)."""
-    return read_metrics_file(Path(run_dir) / "metrics.jsonl").records
+    return read_metrics_file(Path(run_dir) / runfolder.METRICS).records
 
 
 def metrics_file(run_dir: str | Path) -> MetricsFile:
     """The records and the number of lines skipped as unreadable."""
-    return read_metrics_file(Path(run_dir) / "metrics.jsonl")
+    return read_metrics_file(Path(run_dir) / runfolder.METRICS)
 
 
 def within(root: str | Path, folder: str | Path) -> bool:

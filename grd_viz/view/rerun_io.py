@@ -26,7 +26,14 @@ from grd_viz.errors import GrdVizError  # noqa: E402
 from grd_viz.process import die_with_parent  # noqa: E402
 from grd_viz.store.atomic import check_output  # noqa: E402
 from grd_viz.view.graph import node_positions  # noqa: E402
-from grd_viz.view.sinks import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT, Sink, add_sink_args, has_display, sink_from_args  # noqa: E402,F401
+from grd_viz.view.sinks import (  # noqa: E402,F401
+    DEFAULT_GRPC_PORT,
+    DEFAULT_WEB_PORT,
+    Sink,
+    add_sink_args,
+    has_display,
+    sink_from_args,
+)
 
 GRAPH_SCALE = 120.0  # graph-view units per time slice / row
 
