@@ -224,9 +224,9 @@ class TrainConfig:
     train on the machine (rechecked every few seconds; see grd_viz.learn.cores)."""
     compile: bool = True
     """Run SAC's update and GRD's model step (their hand-written gradients) through torch.compile:
-    the elementwise work fused into C++ loops around the same GEMMs; 10-30 s of compiling at the
-    first update (cached on disk after). If it fails (no C++ compiler) the run
-    says so and goes on eagerly. The same arithmetic up to float rounding."""
+    the elementwise work fused into C++ loops around the same GEMMs, compiled at the first update
+    (and cached on disk). If it fails (no C++ compiler) the run says so and goes on eagerly. The
+    same arithmetic up to float rounding."""
 
     def __post_init__(self) -> None:
         if isinstance(self.sparsity, (list, tuple)):

@@ -63,7 +63,7 @@ def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str)
     ma, za = _mask(causal.a2r, u_a, tau)
     # the first layer's bias as a last input column of ones, [x, 1] [w1, b1]^T: nothing adds it
     # forward (inductor's addmm first copies a bias over the whole output) and the weight
-    # gradient's GEMM gives its gradient (no sum over the rows); 4% of the model step
+    # gradient's GEMM gives its gradient (no sum over the rows)
     ones = torch.ones_like(valid)[..., None]
     x = torch.cat([obs * ms, act * ma, ones], dim=-1).reshape(m * t_len, -1)
     h1 = torch.relu(torch.mm(x, torch.cat([w1, b1[:, None]], dim=1).t()))

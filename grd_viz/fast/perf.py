@@ -13,8 +13,8 @@ _done = False
 
 def keep_freed_memory() -> bool:
     """Make glibc's malloc reuse the few-MB activation buffers of every update instead of
-    returning them to the OS and taking page faults on each fresh ``mmap`` (about a fifth of a
-    GRD update on HalfCheetah: ``bench/throughput.py``). Allocations up to 32 MB come from the
+    returning them to the OS and taking page faults on each fresh ``mmap`` (``bench/throughput.py``
+    measures what that costs an update). Allocations up to 32 MB come from the
     heap, and freed heap memory is kept. Linux with glibc only; elsewhere a no-op.
     Returns whether the settings were applied."""
     global _done

@@ -2,7 +2,7 @@
 
 The losses are the pure functions of grd_viz.model.losses; this module owns the networks, the three
 optimizers and the Polyak-averaged target critics. ``SAC.update`` runs the update with the
-hand-written gradients of :mod:`grd_viz.fast.sac_grads` (a quarter faster at SAC's sizes);
+hand-written gradients of :mod:`grd_viz.fast.sac_grads` (faster at SAC's sizes: ``bench/throughput.py``);
 ``SAC.update_autograd`` is the same update through autograd and the loss functions, the reference
 it is tested against. ``grd_viz.fast.compiling.HAND_GRADS = False`` makes ``update`` take the reference. With
 ``TrainConfig.compile`` (the default) the hand-written update runs through ``torch.compile``.

@@ -254,5 +254,5 @@ class TwinCritic(nn.Module):
         """-> (2, B): Q1 and Q2."""
         x = torch.cat([obs, act], dim=-1).expand(2, -1, -1)
         x = torch.relu_(self.l1(x))  # in place (baddbmm's backward needs its inputs, not its output):
-        x = torch.relu_(self.l2(x))  # one activation buffer a layer instead of two, 7% of a SAC update
+        x = torch.relu_(self.l2(x))  # one activation buffer a layer instead of two
         return self.l3(x).squeeze(-1)

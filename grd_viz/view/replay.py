@@ -30,8 +30,8 @@ Timelines: ``step`` (global over the replay, so episodes never overwrite each ot
 
 Scalars are sent in columns every ``CHUNK`` steps (cheap); frames are logged as they render.
 A group of series (parents, actions, contributions) is one entity with a scalar batch per row:
-with one entity per series, every flush wrote one Rerun chunk per series, and those chunks'
-overhead was 1.9 MB of a 1000-step replay.
+with one entity per series, every flush would write one Rerun chunk per series, each with its own
+overhead (``bench/replay.py`` measures the file).
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ __all__ = ["CHUNK", "ReplayOptions", "blueprint", "encode_jpeg", "open_replay_en
 
 
 def encode_jpeg(frame: np.ndarray, quality: int) -> bytes:
-    """Baseline JPEG with optimised Huffman tables (about 15% smaller than without, same pixels)."""
+    """Baseline JPEG with optimised Huffman tables (smaller than without, the same pixels)."""
     from PIL import Image
 
     buf = io.BytesIO()
