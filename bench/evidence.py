@@ -1,7 +1,7 @@
 """Does the evidence of a reward edge mean what it says? Held-out draws, placebos, intervals.
 
     python bench/evidence.py train [--runs DIR] [--jobs 1] [--only 12k|50k]   # the GRD runs (long)
-    python bench/evidence.py score [--runs DIR]                                # evidence on their buffers
+    python bench/evidence.py score [--runs DIR] [--mujoco RUN ...]             # evidence on their buffers
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
 made on them: 6-12 state dims, 2-4 actions, episodes of 50-400 steps, rewards x0.1 to x10, 2-4
@@ -11,12 +11,29 @@ action terms. Nothing was chosen on them. Each draw is trained with the README's
 weights; ``authors``: their code's gated mean) for 2 seeds, to 12k steps (the folder is kept as
 ``<run>@12k``) and then resumed to 50k. Runs live under ``--runs`` (default ``runs/evidence``:
 buffers are large and not committed); a finished run is not run again.
+
+``score`` takes the evidence (grd_viz.learn.evidence) on every run's saved buffer of the default
+form and reports, pooled over the draws and seeds, at each step count:
+
+- the placebos' and the true non-parents' rate of p < 0.05;
+- the false discoveries among the confirmed edges;
+- recall of the true parents by their true unique share relative to the run's floor (the target:
+  edges at least twice the floor);
+- the coverage of the 90% intervals of the true unique share: R^2(truth) - R^2(truth without the
+  edge), least squares of the buffer's returns on the episode sums of x, tanh(2x), u, u^2 of the
+  true parents (bench/identifiability.py's fit; 0 for a non-parent);
+- the agreement of the states on one buffer with its rewards scaled x0.1 and x10;
+- the s->r F1 of the confirmed set beside that of each L_sp form's learned mask, per draw.
+
+``--mujoco RUN`` adds a MuJoCo run folder with its buffer (its label truth, grd_viz.envs.truth).
+Writes ``bench/out/evidence/evidence.md`` and ``evidence.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -119,18 +136,182 @@ def train_all(a) -> None:
             print(f"{d}-{f}-s{s} to {n}: {fut.result()} ({time.time() - t0:.0f} s)", flush=True)
 
 
+# ---------------------------------------------------------------------------- scoring
+def _unique_shares(eps, s_true, a_true) -> dict[tuple[str, int], float]:
+    """Each true parent's R^2(truth) - R^2(truth without it), in-sample least squares."""
+    from identifiability import r2
+
+    full = r2(eps, s_true, a_true)[0]
+    out = {("state", i): full - r2(eps, [j for j in s_true if j != i], a_true)[0] for i in s_true}
+    out.update({("action", i): full - r2(eps, s_true, [j for j in a_true if j != i])[0] for i in a_true})
+    return out
+
+
+def _buffer_episodes(buf):
+    out = []
+    for start, length, ret in buf.episodes.values():
+        rows = (start + np.arange(length)) % buf.capacity
+        out.append((buf.obs[rows].astype(np.float64), buf.act[rows].astype(np.float64),
+                    buf.dense[rows].astype(np.float64), float(ret)))
+    return out
+
+
+def _f1(pred: np.ndarray, true: np.ndarray) -> float:
+    tp = float(np.sum(pred * true))
+    fp, fn = float(np.sum(pred * (1 - true))), float(np.sum((1 - pred) * true))
+    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 1.0
+
+
+def score_run(run: Path, scale_check: bool = False) -> dict:
+    """The evidence on a run's buffer against its env's truth."""
+    from grd_viz.learn import evidence
+    from grd_viz.learn.buffer import ReplayBuffer
+    from grd_viz.store import runfolder
+
+    ck = load_checkpoint(run / "checkpoint.pt")
+    bpath = runfolder.buffer_for(run, ck.step)
+    if bpath is None:
+        raise SystemExit(f"{run}: no buffer of step {ck.step}")
+    buf = ReplayBuffer(ck.config.buffer_size, ck.env.obs_dim, ck.env.act_dim)
+    buf.load(bpath)
+    t0 = time.perf_counter()
+    ev = evidence.take(buf, (ck.obs_labels, ck.act_labels), ck.step, ck.config.seed)
+    seconds = time.perf_counter() - t0
+    truth = ck.env.true_masks
+    s_true, a_true = np.asarray(truth["s2r"], float), np.asarray(truth["a2r"], float)
+    shares = _unique_shares(_buffer_episodes(buf), list(np.flatnonzero(s_true)), list(np.flatnonzero(a_true)))
+    edges = []
+    for e in ev.edges:
+        true = bool((s_true if e.kind == "state" else a_true)[e.index])
+        share = shares.get((e.kind, e.index), 0.0) if true else 0.0
+        edges.append({"kind": e.kind, "label": e.label, "true": true, "state": e.state, "group": e.group, "p": e.p,
+                      "effect": e.effect, "low": e.low, "high": e.high, "true_share": share})
+    g = ck.masks["greedy"]
+    out = {"run": run.name, "step": ck.step, "episodes": ev.episodes, "floor": ev.floor, "seconds": seconds,
+           "placebo_p": ev.placebo_p, "group_p": ev.group_p, "edges": edges,
+           "f1_evidence": _f1(ev.decided("state"), s_true), "f1_evidence_a": _f1(ev.decided("action"), a_true),
+           "f1_learned": _f1(g["s2r"].numpy(), s_true), "f1_learned_a": _f1(g["a2r"].numpy(), a_true)}
+    if scale_check:  # the same buffer, its rewards scaled
+        agree = []
+        for c in (0.1, 10.0):
+            scaled = ReplayBuffer(ck.config.buffer_size, ck.env.obs_dim, ck.env.act_dim)
+            scaled.load(bpath)
+            scaled.episodes = {k: (s0, n, r * c) for k, (s0, n, r) in scaled.episodes.items()}
+            other = evidence.take(scaled, (ck.obs_labels, ck.act_labels), ck.step, ck.config.seed)
+            agree.append(float(np.mean([a.state == b.state for a, b in zip(ev.edges, other.edges)])))
+        out["scale_agreement"] = agree
+    return out
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Pooled over runs: the rates, recall by share / floor, coverage, agreement."""
+    pl = np.array([p for r in rows for p in r["placebo_p"]])
+    edges = [(e, r["floor"]) for r in rows for e in r["edges"]]
+    null = np.array([e["p"] for e, _ in edges if not e["true"]])
+    confirmed = [e for e, _ in edges if e["state"] == "confirmed"]
+    strong = [e for e, f in edges if e["true"] and e["true_share"] >= 2 * f]
+    covered = [e["low"] <= e["true_share"] <= e["high"] for e, _ in edges]
+    agree = [a for r in rows for a in r.get("scale_agreement", [])]
+    bins = {}
+    for e, f in edges:
+        if e["true"]:
+            ratio = e["true_share"] / f if f > 0 else math.inf
+            key = "< 0.5" if ratio < 0.5 else "0.5-1" if ratio < 1 else "1-2" if ratio < 2 else "2-10" if ratio < 10 \
+                else ">= 10"
+            bins.setdefault(key, []).append(e["state"] == "confirmed")
+    return {"runs": len(rows), "placebo_rate": float(np.mean(pl < 0.05)) if len(pl) else math.nan, "placebos": len(pl),
+            "null_rate": float(np.mean(null < 0.05)) if len(null) else math.nan, "nulls": len(null),
+            "false_discoveries": float(np.mean([not e["true"] for e in confirmed])) if confirmed else math.nan,
+            "confirmed": len(confirmed),
+            "recall_2x_floor": float(np.mean([e["state"] == "confirmed" for e in strong])) if strong else math.nan,
+            "strong": len(strong), "coverage": float(np.mean(covered)) if covered else math.nan, "edges": len(covered),
+            "scale_agreement": float(np.mean(agree)) if agree else math.nan,
+            "recall_by_share": {k: (float(np.mean(v)), len(v)) for k, v in sorted(bins.items())},
+            "f1_evidence": float(np.mean([r["f1_evidence"] for r in rows])),
+            "f1_learned": float(np.mean([r["f1_learned"] for r in rows])),
+            "seconds": float(np.mean([r["seconds"] for r in rows]))}
+
+
+def score_all(a) -> None:
+    runs = Path(a.runs)
+    OUT.mkdir(parents=True, exist_ok=True)
+    results: dict = {"synthetic": {}, "mujoco": {}}
+    for n in STEPS:
+        rows = []
+        for d in DRAWS:
+            for seed in SEEDS:
+                run = run_dir(runs, d, "default", seed, n)
+                authors = run_dir(runs, d, "authors", seed, n)
+                if _step_of(run / "checkpoint.pt") < n:
+                    continue
+                row = score_run(run, scale_check=(seed == 0))
+                if _step_of(authors / "checkpoint.pt") >= n:
+                    g = load_checkpoint(authors / "checkpoint.pt").masks["greedy"]
+                    truth = load_checkpoint(run / "checkpoint.pt").env.true_masks
+                    row["f1_authors"] = _f1(g["s2r"].numpy(), np.asarray(truth["s2r"], float))
+                row["draw"], row["seed"] = d, seed
+                rows.append(row)
+                print(f"{run.name}: {row['episodes']} episodes, F1 evidence {row['f1_evidence']:.2f} learned "
+                      f"{row['f1_learned']:.2f} authors {row.get('f1_authors', float('nan')):.2f}, floor "
+                      f"{row['floor']:.1e}, {row['seconds']:.1f} s", flush=True)
+        if rows:
+            results["synthetic"][str(n)] = {"rows": rows, "summary": summarize(rows)}
+    for run in a.mujoco:
+        results["mujoco"][Path(run).name] = score_run(Path(run))
+    (OUT / "evidence.json").write_text(json.dumps(results, indent=1))
+    (OUT / "evidence.md").write_text(report(results))
+    print(report(results))
+
+
+def report(results: dict) -> str:
+    lines = ["# Evidence of the reward edges on held-out draws", "",
+             "`python bench/evidence.py score`: the evidence on the saved buffers of the default form's runs "
+             "(10 RandomMDP draws, 2 seeds; each row pools them).", "",
+             "| steps | runs | placebos p < 0.05 | non-parents p < 0.05 | false discoveries among confirmed | "
+             "recall, share >= 2x floor | 90% interval coverage | same state at x0.1, x10 | s->r F1: evidence / "
+             "learned (default form) | seconds per taking |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for n, r in results["synthetic"].items():
+        s = r["summary"]
+        lines.append(f"| {n} | {s['runs']} | {s['placebo_rate']:.3f} ({s['placebos']}) | {s['null_rate']:.3f} "
+                     f"({s['nulls']}) | {s['false_discoveries']:.3f} ({s['confirmed']}) | {s['recall_2x_floor']:.2f} "
+                     f"({s['strong']}) | {s['coverage']:.2f} ({s['edges']}) | {s['scale_agreement']:.3f} | "
+                     f"{s['f1_evidence']:.2f} / {s['f1_learned']:.2f} | {s['seconds']:.1f} |")
+    for n, r in results["synthetic"].items():
+        lines += ["", f"Recall of the true parents by their true unique share over the run's floor, at {n} steps: "
+                  + ", ".join(f"{k}: {v[0]:.2f} ({v[1]})" for k, v in r["summary"]["recall_by_share"].items()), "",
+                  "| draw | seed | episodes | floor | s->r F1 evidence | learned (default) | learned (authors) | "
+                  "confirmed s->r | a->r group p |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for row in r["rows"]:
+            conf = ", ".join(e["label"] for e in row["edges"] if e["kind"] == "state" and e["state"] == "confirmed")
+            lines.append(f"| {row['draw']} | {row['seed']} | {row['episodes']} | {row['floor']:.1e} | "
+                         f"{row['f1_evidence']:.2f} | {row['f1_learned']:.2f} | {row.get('f1_authors', math.nan):.2f} | "
+                         f"{conf or '-'} | {row['group_p']:.2g} |")
+    for name, row in results["mujoco"].items():
+        lines += ["", f"## {name} (step {row['step']}, {row['episodes']} episodes, floor {row['floor']:.1e}, "
+                  f"a->r group p {row['group_p']:.2g})", "", "| edge | label truth | state | effect [90%] | p |",
+                  "| --- | --- | --- | --- | --- |"]
+        for e in row["edges"]:
+            lines.append(f"| {e['label']} | {'parent' if e['true'] else '-'} | {e['state']}"
+                         f"{' (group)' if e['group'] else ''} | {e['effect']:.2e} [{e['low']:.2e}, {e['high']:.2e}] | "
+                         f"{e['p']:.2g} |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("what", choices=["train", "score", "draws"])
     ap.add_argument("--runs", default="runs/evidence", help="where the run folders live (default runs/evidence)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--only", choices=["12k", "50k"], default=None)
+    ap.add_argument("--mujoco", nargs="*", default=[], metavar="RUN", help="MuJoCo run folders with their buffers")
     a = ap.parse_args()
     if a.what == "draws":
         for name, (kw, T) in DRAWS.items():
             print(name, T, json.dumps(kw))
     elif a.what == "train":
         train_all(a)
+    else:
+        score_all(a)
 
 
 if __name__ == "__main__":

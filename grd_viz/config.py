@@ -101,7 +101,7 @@ class Sparsity:
 #: Upper bounds of the size fields: far above any sensible run, low enough that a typo (or a file)
 #: cannot make a run allocate the machine away before it fails.
 LIMITS = {"hidden": 4096, "n_gaussians": 64, "batch_size": 65_536, "num_trajectories": 1024, "rrd_samples": 65_536,
-          "policy_horizon": 64, "threads": 1024, "updates_per_step": 1000, "eval_episodes": 10_000,
+          "policy_horizon": 64, "threads": 1024, "evidence_splits": 100, "updates_per_step": 1000, "eval_episodes": 10_000,
           "buffer_size": 1_000_000_000, "steps": 10_000_000_000, "max_episode_steps": 10_000_000}
 
 Method = Literal["grd", "rrd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense"]
@@ -110,6 +110,7 @@ SparsityReduce = Literal["auto", "sum", "mean"]
 SparsityScale = Literal["auto", "none", "target"]
 MaskSampling = Literal["step", "batch"]
 RewardLossForm = Literal["mean", "sum"]
+RewardEdges = Literal["learned", "evidence"]
 METHODS: tuple[str, ...] = typing.get_args(Method)
 
 
@@ -211,6 +212,19 @@ class TrainConfig:
     reward_loss_form: RewardLossForm = "mean"
     """L_rew as (R/T - mean r~)^2 ('mean', the authors' code) or (R - sum r~)^2 ('sum', Eq. 4)."""
 
+    # --- the evidence of the reward edges (grd_viz.learn.evidence) --------------------------------
+    evidence: bool = True
+    """At each evaluation, test every reward edge on held-out episodes of the buffer (cross-fitted
+    return models, a test and an effect with its interval per edge; stored in the history)."""
+    evidence_min_episodes: int = 20
+    """Finished episodes the buffer needs before the evidence is taken."""
+    evidence_splits: int = 10
+    """Random halvings of the episodes for the evidence: a return model fitted on one half is
+    tested on the other, and the p-values are aggregated over the halvings."""
+    reward_edges: RewardEdges = "learned"
+    """The s->r and a->r edges phi_rew and the compact policy state use: 'learned' (the greedy
+    masks, Eq. A14) or 'evidence' (the edges the evidence confirms, from its first taking on)."""
+
     # --- output ---------------------------------------------------------------------------------
     out: str = ""
     """Run folder (checkpoint.pt, metrics.jsonl, the replay buffer); default runs/<env>-<method>-s<seed>
@@ -248,7 +262,7 @@ class TrainConfig:
         for name in ("steps", "eval_every", "checkpoint_every", "log_every", "buffer_size",
                      "batch_size", "num_trajectories", "rrd_samples", "hidden", "n_gaussians", "policy_horizon"):
             need(getattr(self, name) >= 1, f"--{name.replace('_', '-')} must be >= 1 (got {getattr(self, name)})")
-        for name in ("warmup_steps", "eval_episodes", "max_episode_steps", "threads"):
+        for name in ("warmup_steps", "eval_episodes", "max_episode_steps", "threads", "evidence_min_episodes"):
             need(getattr(self, name) >= 0, f"--{name.replace('_', '-')} must be >= 0 (got {getattr(self, name)})")
         for name in ("updates_per_step", "lr", "causal_lr", "gamma", "tau", "init_alpha", "gumbel_tau", "mask_init",
                      "reward_gate", "dynamics_gate"):
@@ -265,7 +279,9 @@ class TrainConfig:
         need(self.gumbel_tau > 0, f"--gumbel-tau must be > 0 (got {self.gumbel_tau})")
         need(self.init_alpha > 0, f"--init-alpha must be > 0 (got {self.init_alpha})")
         hints = typing.get_type_hints(type(self))
-        for name in ("sparsity_form", "sparsity_reduce", "sparsity_scale", "reward_mask_sampling", "reward_loss_form"):
+        need(self.evidence_splits >= 1, f"--evidence-splits must be >= 1 (got {self.evidence_splits})")
+        for name in ("sparsity_form", "sparsity_reduce", "sparsity_scale", "reward_mask_sampling", "reward_loss_form",
+                     "reward_edges"):
             allowed = typing.get_args(hints[name])
             need(getattr(self, name) in allowed, f"--{name.replace('_', '-')} must be one of "
                                                  f"{', '.join(map(repr, allowed))} (got {getattr(self, name)!r})")

@@ -23,8 +23,18 @@ def run(args: argparse.Namespace) -> int:
     else:
         probs = {k: masks["probs"][k].tolist() for k in ("s2r", "a2r")}
         s_idx, a_idx = ckpt.reward_parent_indices()
-        parents = {"state": [{"label": ckpt.obs_labels[i], "p_edge": round(probs["s2r"][i], 4)} for i in s_idx],
-                   "action": [{"label": ckpt.act_labels[i], "p_edge": round(probs["a2r"][i], 4)} for i in a_idx]}
+        ev = {(e.kind, e.index): e for e in ckpt.evidence.edges} if ckpt.evidence is not None else {}
+
+        def parent(kind, i, label, p):
+            out = {"label": label, "p_edge": round(p, 4)}
+            if (kind, i) in ev:
+                e = ev[(kind, i)]
+                out["evidence"] = {"state": e.state, "effect": num(e.effect), "effect_low": num(e.low),
+                                   "effect_high": num(e.high), "p": num(e.p)}
+            return out
+
+        parents = {"state": [parent("state", i, ckpt.obs_labels[i], probs["s2r"][i]) for i in s_idx],
+                   "action": [parent("action", i, ckpt.act_labels[i], probs["a2r"][i]) for i in a_idx]}
         compact = ckpt.policy_state()
     updates = ckpt.counters.updates
     info = {
@@ -35,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
         "evaluations": [{"step": int(s), "return": float(r), "reward_corr": num(c)}
                         for s, r, c in zip(h.step.tolist(), h.eval_return.tolist(), h.reward_corr.tolist())],
         "reward_parents": parents, "compact_policy_state": compact,
+        "evidence": None if ckpt.evidence is None else {"step": ckpt.evidence.step, "episodes": ckpt.evidence.episodes,
+                                                        "floor": num(ckpt.evidence.floor)},
         "versions": ckpt.versions, "created": ckpt.created,
     }
     if args.json:
@@ -58,6 +70,18 @@ def run(args: argparse.Namespace) -> int:
     else:
         for kind, dim in (("state", ckpt.env.obs_dim), ("action", ckpt.env.act_dim)):
             items = ", ".join(f"{p['label']} ({p['p_edge']:.2f})" for p in parents[kind]) or "-"
-            print(f"reward parents ({kind}, {len(parents[kind])}/{dim}, P(edge)): {items}")
+            print(f"reward parents ({kind}, {len(parents[kind])}/{dim}, P(edge), a training quantity): {items}")
+        if ckpt.evidence is not None:
+            e = info["evidence"]
+            print(f"evidence of the reward parents (step {e['step']}, {e['episodes']} held-out episodes, detection "
+                  f"floor {e['floor']:.2e} of the returns' variance; grd-viz evidence for every edge):")
+            for kind in ("state", "action"):
+                for p in parents[kind]:
+                    x = p.get("evidence")
+                    if x is not None:
+                        print(f"  {p['label']:<26} {x['state']:<13} effect {x['effect']:.2e} "
+                              f"[{x['effect_low']:.2e}, {x['effect_high']:.2e}]  p {x['p']:.2g}")
+        else:
+            print("evidence    none stored: grd-viz evidence RUN takes it on the run's buffer")
         print(f"policy state c^(s->pi) ({len(compact or [])}/{ckpt.env.obs_dim}): {', '.join(compact or []) or '-'}")
     return 0

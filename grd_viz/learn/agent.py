@@ -24,6 +24,11 @@ class Agent:
         """c^{s->pi} from the current greedy masks (recomputed after every model update)."""
         self.policy_mask = self.redistributor.policy_mask()
 
+    def use_evidence(self, evidence) -> None:
+        """``--reward-edges evidence``: r~ and c^{s->pi} from the edges the evidence confirms."""
+        self.redistributor.decide_reward_edges(evidence.decided("state"), evidence.decided("action"))
+        self.refresh_policy_mask()
+
     def policy_obs(self, obs: torch.Tensor) -> torch.Tensor:
         return obs if self.policy_mask is None else obs * self.policy_mask
 

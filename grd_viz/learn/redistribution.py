@@ -104,6 +104,11 @@ class GRD(Redistributor):
         self.causal = CausalStructure(obs_dim, act_dim, init_gap=cfg.mask_init)
         self.reward_model = RewardModel(obs_dim, act_dim, cfg.hidden)
         self.dynamics = MDNDynamics(obs_dim, act_dim, cfg.hidden, cfg.n_gaussians)
+        # --reward-edges evidence: the s->r, a->r edges the evidence confirms, once it has been taken
+        # (not in the state dict: a checkpoint stores them with its evidence)
+        self.register_buffer("decided_s2r", torch.ones(obs_dim, device="cpu"), persistent=False)
+        self.register_buffer("decided_a2r", torch.ones(act_dim, device="cpu"), persistent=False)
+        self.use_decided = False
         # One Adam over the three parts: L_rew reaches phi_rew and phi_cau's reward masks, L_dyn
         # phi_dyn and the dynamics masks, L_sp phi_cau only; one backward of the sum is Alg. 1.
         self.adams = {"model": LazyAdam([
@@ -137,10 +142,24 @@ class GRD(Redistributor):
         adam_step(self.opt)
         return {**m_rew, **m_dyn, **m_sp}
 
-    def score(self, obs, act, next_obs):
-        """r~ under the greedy masks, differentiable in its inputs (for attributions)."""
+    def reward_edges(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The s->r and a->r masks r~ and c^{s->pi} use: the greedy ones, or with ``--reward-edges
+        evidence`` the evidence's once it has been taken."""
+        if self.use_decided:
+            return self.decided_s2r, self.decided_a2r
         g = self.causal.greedy()
-        return self.reward_model(obs, act, g["s2r"], g["a2r"])
+        return g["s2r"], g["a2r"]
+
+    def decide_reward_edges(self, s2r, a2r) -> None:
+        """Use these s->r, a->r edges from now on (``--reward-edges evidence``)."""
+        self.decided_s2r.copy_(torch.as_tensor(s2r, dtype=torch.float32))
+        self.decided_a2r.copy_(torch.as_tensor(a2r, dtype=torch.float32))
+        self.use_decided = True
+
+    def score(self, obs, act, next_obs):
+        """r~ under the reward edges in use, differentiable in its inputs (for attributions)."""
+        s2r, a2r = self.reward_edges()
+        return self.reward_model(obs, act, s2r, a2r)
 
     @torch.no_grad()
     def reward(self, obs, act, next_obs):
@@ -150,8 +169,7 @@ class GRD(Redistributor):
     def policy_mask(self):
         if not self.cfg.compact_policy_state:
             return None
-        g = self.causal.greedy()
-        return compact_state(g["s2r"], g["s2s"], self.cfg.policy_horizon)
+        return compact_state(self.reward_edges()[0], self.causal.greedy()["s2s"], self.cfg.policy_horizon)
 
     def step(self, traj, trans):
         """Compiled: the mask, the reward and the model step in one graph (``grd_grads.step``)."""

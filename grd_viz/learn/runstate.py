@@ -77,9 +77,35 @@ class History:
     probs: dict[str, torch.Tensor] = field(default_factory=dict)
     greedy: dict[str, torch.Tensor] = field(default_factory=dict)
     compact: torch.Tensor | None = None
+    # the evidence of each reward edge (state dims, then actions) at each evaluation
+    # (grd_viz.learn.evidence); a row of an evaluation without it: state -1, the numbers NaN
+    evidence: dict[str, torch.Tensor] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.step)
+
+    def add_evidence(self, ev, n_edges: int) -> None:
+        """The evidence of the evaluation just appended (``ev`` None: none was taken)."""
+        from grd_viz.learn.evidence import NO_EVIDENCE, STATES
+
+        nan = float("nan")
+        row = {"state": [NO_EVIDENCE] * n_edges if ev is None else [STATES.index(e.state) for e in ev.edges],
+               "effect": [nan] * n_edges if ev is None else [e.effect for e in ev.edges],
+               "low": [nan] * n_edges if ev is None else [e.low for e in ev.edges],
+               "high": [nan] * n_edges if ev is None else [e.high for e in ev.edges],
+               "p": [nan] * n_edges if ev is None else [e.p for e in ev.edges],
+               "floor": nan if ev is None else ev.floor, "placebo": nan if ev is None else ev.placebo_rate(),
+               "episodes": 0 if ev is None else ev.episodes}
+        missing = len(self) - 1 - (len(self.evidence["floor"]) if self.evidence else 0)
+        for k, v in row.items():
+            dtype = torch.int8 if k == "state" else torch.int64 if k == "episodes" else torch.float32
+            t = torch.tensor([v], dtype=dtype)
+            old = self.evidence.get(k)
+            if old is None:  # evaluations before the first entry: none taken
+                fill = torch.full((missing, *t.shape[1:]), NO_EVIDENCE if k == "state" else 0 if k == "episodes"
+                                  else nan, dtype=dtype)
+                old = fill
+            self.evidence[k] = torch.cat([old, t])
 
     def append(self, step: int, ev: dict[str, float], masks: dict[str, Any] | None = None) -> None:
         """One evaluation; ``masks`` is ``Redistributor.masks()`` with ``compact`` set (None: no masks)."""
@@ -106,7 +132,8 @@ class History:
         return {"step": self.step, "eval_return": self.eval_return, "eval_return_std": self.eval_return_std,
                 "reward_corr": self.reward_corr, "reward_mse": self.reward_mse, "probs": dict(self.probs),
                 "greedy": dict(self.greedy),
-                "compact": self.compact if self.compact is not None else torch.zeros(0, dtype=torch.uint8)}
+                "compact": self.compact if self.compact is not None else torch.zeros(0, dtype=torch.uint8),
+                "evidence": dict(self.evidence)}
 
     @classmethod
     def from_payload(cls, d: dict[str, Any]) -> "History":
@@ -114,7 +141,8 @@ class History:
         return cls(step=d["step"].to(torch.int64), eval_return=d["eval_return"].double(),
                    eval_return_std=d["eval_return_std"].double(), reward_corr=d["reward_corr"].double(),
                    reward_mse=d["reward_mse"].double(), probs=dict(d["probs"]), greedy=dict(d.get("greedy", {})),
-                   compact=compact if compact is not None and len(compact) else None)
+                   compact=compact if compact is not None and len(compact) else None,
+                   evidence=dict(d.get("evidence", {})))
 
 
 def policy_mask_used(agent, obs_dim: int) -> torch.Tensor:
@@ -131,7 +159,7 @@ def masks_of(agent, obs_dim: int) -> dict[str, Any] | None:
 
 
 def capture(cfg: TrainConfig, spec: EnvSpec, agent, counters: Counters, history: History, best_return: float | None,
-            rng: np.random.Generator) -> dict[str, Any]:
+            rng: np.random.Generator, evidence=None) -> dict[str, Any]:
     """A run as a checkpoint payload (plain data; :func:`grd_viz.store.checkpoint.save_atomic`
     seals and writes it, :func:`load_checkpoint` reads it back)."""
     evaluated = len(history) > 0
@@ -145,6 +173,7 @@ def capture(cfg: TrainConfig, spec: EnvSpec, agent, counters: Counters, history:
                  "best_return": best_return if evaluated and best_return is not None and math.isfinite(best_return)
                  else None},
         "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state},
+        "evidence": None if evidence is None else evidence.to_payload(),
     }
 
 
@@ -166,6 +195,7 @@ class Checkpoint:
     rng: dict[str, Any]
     versions: dict[str, str]
     created: str | None
+    evidence: Any = None  # grd_viz.learn.evidence.Evidence of the last taking, or None
 
     @property
     def step(self) -> int:
@@ -208,6 +238,8 @@ class Checkpoint:
 
         agent = Agent(self.config, self.env)
         agent.load_state(self.models, self.optimizers if with_optimizers else None)
+        if self.config.reward_edges == "evidence" and self.evidence is not None:
+            agent.use_evidence(self.evidence)
         return agent
 
     def restore(self, agent, rng: np.random.Generator) -> tuple[Counters, History, float]:
@@ -237,7 +269,8 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
                       counters=Counters(c["step"], c["episodes"], c["updates"], float(c["update_credit"])),
                       history=History.from_payload(d["history"]), last_return=d["eval"]["last_return"],
                       best_return=d["eval"]["best_return"], masks=d["masks"], models=d["models"],
-                      optimizers=d["optimizers"], rng=d["rng"], versions=d["versions"], created=d.get("created"))
+                      optimizers=d["optimizers"], rng=d["rng"], versions=d["versions"], created=d.get("created"),
+                      evidence=_evidence(read.path, d.get("evidence")))
     try:  # the shapes matched on the meta device; this is the real, strict load of the models
         ckpt.agent()
     except (RuntimeError, KeyError, ValueError, TypeError, IndexError) as e:
@@ -245,6 +278,18 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         raise fmt.refuse(read.path, f"its weights do not match its config "
                                     f"({first[1].strip() if len(first) > 1 else first[0]})") from None
     return ckpt
+
+
+def _evidence(path: Path, d: Any):
+    """The stored evidence as its dataclass (its shape checked), or None."""
+    if d is None:
+        return None
+    from grd_viz.learn.evidence import Evidence
+
+    try:
+        return Evidence.from_payload(d)
+    except (TypeError, KeyError, ValueError) as e:
+        raise fmt.refuse(path, f"has an evidence section that cannot be read ({type(e).__name__})") from None
 
 
 def _check_models(d: dict[str, Any], config: TrainConfig, env: EnvSpec) -> None:

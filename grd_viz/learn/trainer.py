@@ -33,6 +33,7 @@ from grd_viz.config import TrainConfig, task_name
 from grd_viz.envs.make import check_spaces, describe, make_env, probe_env
 from grd_viz.errors import GrdVizError
 from grd_viz.fast.perf import keep_freed_memory
+from grd_viz.learn import evidence
 from grd_viz.learn.agent import Agent
 from grd_viz.learn.buffer import ReplayBuffer
 from grd_viz.learn.cores import CoreShare
@@ -216,6 +217,7 @@ class _Run:
         # IRCR keeps its best episodes; the arrays map lazily: untouched capacity costs no memory
         self.buffer = ReplayBuffer(cfg.buffer_size, spec.obs_dim, spec.act_dim, self.agent.redistributor.top_episodes)
         self.counters, self.history, self.best_return = Counters(), History(), -math.inf
+        self.evidence = None  # the last evidence of the reward edges (grd_viz.learn.evidence)
         self.saved_step: int | None = None  # the last whole checkpoint in this folder
         self.refill_until = cfg.warmup_steps  # random actions, no updates, until this step
         self.ckpt_path = run_dir / runfolder.CHECKPOINT
@@ -265,6 +267,9 @@ class _Run:
         """The checkpoint's models, optimizers, counters, history, generators and, if its step's
         buffer is beside it, the buffer; else the buffer refills with random steps first."""
         self.counters, self.history, self.best_return = ckpt.restore(self.agent, self.rng)
+        self.evidence = ckpt.evidence
+        if self.cfg.reward_edges == "evidence" and ckpt.evidence is not None:
+            self.agent.use_evidence(ckpt.evidence)
         self.saved_step = ckpt.step if resumed_here else None
         step = self.counters.step
         bpath = runfolder.buffer_for(ckpt.path.parent, step)
@@ -345,7 +350,8 @@ class _Run:
         return cfg.eval_episodes > 0 and (step % cfg.eval_every == 0 or step == cfg.steps) and not done
 
     def evaluate(self) -> None:
-        """Deterministic episodes on their own seeds; the history entry with this moment's masks."""
+        """Deterministic episodes on their own seeds; the history entry with this moment's masks
+        and, for a method with masks, the evidence of its reward edges on the buffer."""
         ev = evaluate(self.agent, self.eval_env, self.cfg.eval_episodes, self.cfg.seed + EVAL_SEED_OFFSET)
         masks = masks_of(self.agent, self.spec.obs_dim)
         self.history.append(self.counters.step, ev, masks)
@@ -353,9 +359,29 @@ class _Run:
         if masks is not None:
             ev["p_edge"] = {k: rounded(masks["probs"][k]) for k in ("s2r", "a2r")}
             ev["kept"] = {k: int(v.sum()) for k, v in masks["greedy"].items()}
+            if self.cfg.evidence:
+                self.take_evidence(ev)
         self.event("eval", ev, {"masks": masks, "agent": self.agent})
         self.post["eval"] = f"{ev['eval_return']:.1f}"
         self.bar.set_postfix(self.post, refresh=False)
+
+    def take_evidence(self, ev: dict[str, Any]) -> None:
+        """The evidence of every reward edge on the buffer's episodes (grd_viz.learn.evidence),
+        into the history and, summed up, the eval record; with ``--reward-edges evidence`` the
+        agent uses the edges it confirms from now on."""
+        t0 = time.perf_counter()
+        found = evidence.take(self.buffer, (self.spec.obs_labels, self.spec.act_labels), self.counters.step,
+                              self.cfg.seed, evidence.EvidenceSettings(splits=self.cfg.evidence_splits,
+                                                                       min_episodes=self.cfg.evidence_min_episodes))
+        self.history.add_evidence(found, self.spec.obs_dim + self.spec.act_dim)
+        if found is None:
+            return
+        self.evidence = found
+        ev["evidence"] = {"states": {k: found.states(k) for k in ("state", "action")}, "floor": found.floor,
+                          "placebo_rate": found.placebo_rate(), "episodes": found.episodes,
+                          "seconds": round(time.perf_counter() - t0, 3)}
+        if self.cfg.reward_edges == "evidence":
+            self.agent.use_evidence(found)
 
     def write_checkpoint(self) -> None:
         """Buffer first, under its step's name; then the checkpoint; then the older buffers go
@@ -363,7 +389,8 @@ class _Run:
         cannot hold them is found before a byte is written; a write that fails midway leaves no
         part of itself (a buffer without its checkpoint is removed) and one line saying so."""
         cfg, step = self.cfg, self.counters.step
-        payload = capture(cfg, self.spec, self.agent, self.counters, self.history, self.best_return, self.rng)
+        payload = capture(cfg, self.spec, self.agent, self.counters, self.history, self.best_return, self.rng,
+                          self.evidence)
         need = payload_bytes(payload) + (self.buffer.saved_bytes() if cfg.save_buffer else 0)
         what = f"the checkpoint of step {step}"
         runfolder.check_space(self.run_dir, need, what, self.saved_step)

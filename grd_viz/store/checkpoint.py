@@ -381,6 +381,17 @@ def _validate(data: dict[str, Any], version: int = FORMAT_VERSION) -> tuple[Trai
         _tensor(t, f"history.greedy.{k}", (n, *shapes[k]))
     if h.get("compact") is not None and len(h["compact"]):
         _tensor(h["compact"], "history.compact", (n, env.obs_dim))
+    edges = env.obs_dim + env.act_dim
+    for k, t in _dict(h.get("evidence", {}), "history.evidence").items():
+        _need(k in ("state", "effect", "low", "high", "p", "floor", "placebo", "episodes"),
+              f"history.evidence has an unknown entry {k!r:.20}")
+        _tensor(t, f"history.evidence.{k}", (n, edges) if k in ("state", "effect", "low", "high", "p") else (n,),
+                finite=False)
+    if data.get("evidence") is not None:
+        e = _dict(data["evidence"], "evidence", ("step", "episodes", "floor", "edges", "placebo_p"))
+        _need(isinstance(e["edges"], list) and len(e["edges"]) == edges, f"evidence must list {edges} reward edges")
+        for x in e["edges"]:
+            _dict(x, "evidence.edges", ("kind", "index", "label", "state", "effect", "low", "high", "p"))
 
     rng = _dict(data["rng"], "rng", ("torch", "numpy"))
     try:
