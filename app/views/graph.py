@@ -7,7 +7,7 @@ import pandas as pd
 import streamlit as st
 
 from grd_viz.model.causal import MASK_NAMES
-from grd_viz.view.figures import dag_figure, summary_figure
+from grd_viz.view.figures import dag_figure, evidence_history_figure, summary_figure
 from grd_viz.view.graph import (
     MAX_DRAWN_EDGES,
     MaskSet,
@@ -51,8 +51,8 @@ st.caption(f"{g.number_of_nodes()} nodes, {g.number_of_edges()} edges drawn"
            + (f"; {g.graph['dropped']} weaker dynamics edges left out" if g.graph.get("dropped") else ""))
 
 edges = [{"from": g.nodes[u]["label"], "t": g.nodes[u]["slice"], "to": g.nodes[v]["label"], "t'": g.nodes[v]["slice"],
-          "mask": d["mask"], "P(edge)": round(d["prob"], 4), "greedy mask": "kept" if d["kept"] else "dropped"}
-         for u, v, d in g.edges(data=True)]
+          "mask": d["mask"], "evidence": d.get("evidence", ""), "P(edge)": round(d["prob"], 4),
+          "greedy mask": "kept" if d["kept"] else "dropped"} for u, v, d in g.edges(data=True)]
 sg = (summary_graph(ms, threshold, hide, masks or []) if view == "the full graph" or set(masks or []) != set(MASK_NAMES)
       else reward_summary(ms, threshold))
 summary = [{"from": sg.nodes[u]["label"], "to": sg.nodes[v]["label"], "mask": d["mask"],
@@ -62,6 +62,38 @@ t1.dataframe(pd.DataFrame(edges), hide_index=True, width="stretch", key="edge_ta
 if sg.number_of_edges():
     t2.plotly_chart(summary_figure(sg, title=title), key="summary_graph", config={"displaylogo": False})
 t2.dataframe(pd.DataFrame(summary), hide_index=True, width="stretch", key="summary_table")
+
+
+st.subheader("The evidence of the reward edges")
+ev = ckpt.evidence
+if ev is None:
+    st.info("This checkpoint stores no evidence of its reward edges: `grd-viz evidence RUN` takes it on the run's "
+            "buffer (`--save` stores it), and a run takes it at every evaluation. P(edge) above is a training "
+            "quantity, not a confidence.")
+else:
+    below = sum(p < 0.05 for p in ev.placebo_p)
+    st.markdown(f"Tested on **{ev.episodes} episodes** of the buffer at step {ev.step}, each edge against the others, "
+                f"on halves of the episodes the return model was not fitted on. **Detection floor**: "
+                f"{ev.floor:.2e} of the returns' variance (the smallest share this run detects 4 times in 5). "
+                f"**Placebos** (inputs taken from other episodes) below p 0.05: {below} of {len(ev.placebo_p)}.")
+    probs = {"state": ckpt.masks["probs"]["s2r"].tolist(), "action": ckpt.masks["probs"]["a2r"].tolist()}
+    kept = {"state": ckpt.masks["greedy"]["s2r"].tolist(), "action": ckpt.masks["greedy"]["a2r"].tolist()}
+    rows = [{"edge": f"{e.label} → r", "evidence": e.state + (" (as a group)" if e.group else ""),
+             "effect": e.effect, "90% low": e.low, "90% high": e.high, "p": e.p,
+             "learned mask": "kept" if kept[e.kind][e.index] > 0.5 else "dropped",
+             "P(edge)": round(probs[e.kind][e.index], 3)} for e in ev.edges]
+    st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch", key="evidence_table", column_config={
+        "effect": st.column_config.NumberColumn(format="%.2e", help="the share of the held-out returns' variance the "
+                                                "edge alone explains"),
+        "90% low": st.column_config.NumberColumn(format="%.2e"), "90% high": st.column_config.NumberColumn(format="%.2e"),
+        "p": st.column_config.NumberColumn(format="%.2g", help="one-sided, against the other edges the evidence keeps")})
+    if ev.group_p == ev.group_p:
+        st.caption(f"The actions not confirmed alone, tested together: p {ev.group_p:.2g}, effect "
+                   f"{ev.group_effect[0]:.2e} [{ev.group_effect[1]:.2e}, {ev.group_effect[2]:.2e}]"
+                   + (": confirmed as a group." if ev.group_p < 0.05 else "."))
+if ckpt.history.evidence:
+    st.plotly_chart(evidence_history_figure(ckpt.history, ckpt.obs_labels, ckpt.act_labels), key="evidence_history",
+                    config={"displaylogo": False})
 
 
 def graphml_bytes() -> bytes:

@@ -30,9 +30,30 @@ def edge_opacity(p: float) -> float:
     return 0.25 + 0.75 * p
 
 
+#: How a reward edge with evidence is drawn: (width, opacity) by its state. A reward edge without
+#: evidence, and every dynamics edge, is drawn by P(edge).
+EVIDENCE_STYLE = {"confirmed": (3.6, 1.0), "supported": (1.8, 0.85), "undetermined": (1.2, 0.28),
+                  "absent": (0.9, 0.18)}
+EVIDENCE_WORDS = {"confirmed": "confirmed by held-out episodes", "supported": "supported (p < 0.05, uncorrected)",
+                  "undetermined": "undetermined: below what the data can resolve",
+                  "absent": "absent: no effect where one could be seen"}
+
+
+def edge_look(d: dict) -> tuple[float, float]:
+    """(width, opacity) of a drawn edge: by its evidence where it has one, else by P(edge)."""
+    if "evidence" in d:
+        return EVIDENCE_STYLE[d["evidence"]]
+    return edge_width(d["prob"]), edge_opacity(d["prob"])
+
+
 def _edge_hover(g, u, v, d) -> str:
-    return (f"{g.nodes[u]['label']} (t={g.nodes[u]['slice']}) → {g.nodes[v]['label']} (t={g.nodes[v]['slice']})"
-            f"<br>mask {d['mask']}  P(edge) = {d['prob']:.3f}  greedy mask: {'kept' if d['kept'] else 'dropped'}")
+    text = (f"{g.nodes[u]['label']} (t={g.nodes[u]['slice']}) → {g.nodes[v]['label']} (t={g.nodes[v]['slice']})"
+            f"<br>mask {d['mask']}  P(edge) = {d['prob']:.3f} (a training quantity)  greedy mask: "
+            f"{'kept' if d['kept'] else 'dropped'}")
+    if "evidence" in d:
+        text += (f"<br>evidence: {EVIDENCE_WORDS[d['evidence']]}<br>effect {d['effect']:.2e} of the returns' variance "
+                 f"[{d['effect_low']:.2e}, {d['effect_high']:.2e}] (90%), p {d['p']:.2g}")
+    return text
 
 
 def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
@@ -45,11 +66,12 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
     if len(edges) <= MAX_ANNOTATED_EDGES:
         for u, v, d in edges:  # plain dicts, set once below: add_annotation one by one is quadratic
             (x0, y0), (x1, y1) = pos[u], pos[v]
+            width, alpha = edge_look(d)
             # dynamics edges lighter than the edges into the reward, which are what the view is about
-            alpha = edge_opacity(d["prob"]) * (0.35 if d["lag"] else 1.0)
+            alpha *= 0.35 if d["lag"] else 1.0
             color = (LAGGED_COLOR if d["lag"] else WITHIN_COLOR).format(a=round(alpha, 3))
             annotations.append(dict(x=x1, y=y1, ax=x0, ay=y0, xref="x", yref="y", axref="x", ayref="y",
-                                    showarrow=True, arrowhead=2, arrowsize=0.7, arrowwidth=edge_width(d["prob"]),
+                                    showarrow=True, arrowhead=2, arrowsize=0.7, arrowwidth=width,
                                     arrowcolor=color, standoff=7, startstandoff=7, text="", name=f"{u}->{v}",
                                     hovertext=_edge_hover(g, u, v, d)))
     else:  # large graphs: few traces, no per-edge objects
@@ -82,10 +104,7 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
             text=text, textposition="middle left" if kind in ("state", "action") else "bottom center",
             hovertext=hover, hoverinfo="text", customdata=[n for n, _ in nodes],
             marker=dict(size=14, symbol=style["symbol"], color=style["color"], line=dict(width=line_w, color=line_c))))
-    for p_edge in (0.25, 0.5, 1.0):  # what width and opacity mean
-        fig.add_trace(go.Scatter(x=[None], y=[None], mode="lines", name=f"P(edge) = {p_edge:g}", legendgroup="p",
-                                 legendgrouptitle_text="edge width, opacity" if p_edge == 0.25 else None,
-                                 line=dict(width=edge_width(p_edge), color=WITHIN_COLOR.format(a=edge_opacity(p_edge)))))
+    _legend_edges(fig, g)
     slices = g.graph.get("slices", 1)
     n_rows = max(1, len({p[1] for p in pos.values()}))
     drawn = "the greedy mask" if g.graph.get("threshold", -1.0) < 0 else f"P(edge) >= {g.graph['threshold']:g}"
@@ -104,6 +123,23 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
                    showgrid=False, zeroline=False, range=[-0.6, slices - 0.3 + (0.3 if "R" in g else 0)]),
         yaxis=dict(showticklabels=False, showgrid=False, zeroline=False), annotations=annotations)
     return fig
+
+
+def _legend_edges(fig: go.Figure, g: nx.DiGraph) -> None:
+    """What an edge's width and opacity mean: the evidence's states for the reward's edges where
+    the checkpoint has evidence; P(edge), a training quantity, for the rest."""
+    has_evidence = any("evidence" in d for _, _, d in g.edges(data=True))
+    if has_evidence:
+        for i, (state, (w, a)) in enumerate(EVIDENCE_STYLE.items()):
+            fig.add_trace(go.Scatter(x=[None], y=[None], mode="lines", name=EVIDENCE_WORDS[state], legendgroup="ev",
+                                     legendgrouptitle_text="edges into r: the evidence" if i == 0 else None,
+                                     line=dict(width=w, color=WITHIN_COLOR.format(a=a))))
+    for i, p_edge in enumerate((0.25, 0.5, 1.0)):
+        fig.add_trace(go.Scatter(x=[None], y=[None], mode="lines", name=f"P(edge) = {p_edge:g}", legendgroup="p",
+                                 legendgrouptitle_text=("dynamics edges: P(edge), a training quantity" if has_evidence
+                                                        else "P(edge), a training quantity") if i == 0 else None,
+                                 line=dict(width=edge_width(p_edge), color=(LAGGED_COLOR if has_evidence else
+                                                                           WITHIN_COLOR).format(a=edge_opacity(p_edge)))))
 
 
 def _curve(p0, p1, bend: float = 0.18, n: int = 24) -> tuple[np.ndarray, np.ndarray]:
@@ -132,15 +168,22 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
         if u == v:
             continue
         xs, ys = _curve(pos[u], pos[v])
-        # into r: the Reds scale; the dynamics: the Greys one, lighter, so the reward's arcs stand out
-        color = (pc.sample_colorscale(scale, [0.25 + 0.75 * d["prob"]])[0] if d["lag"] == 0 else
-                 pc.sample_colorscale("Greys", [0.15 + 0.5 * d["prob"]])[0])
-        fig.add_trace(go.Scatter(x=xs[:-2], y=ys[:-2], mode="lines", line=dict(width=edge_width(d["prob"]), color=color),
-                                 hoverinfo="text", showlegend=False,
-                                 text=f"{g.nodes[u]['label']} → {g.nodes[v]['label']}<br>lag {d['lag']}, "
-                                      f"P(edge) = {d['prob']:.3f}"))
+        width, alpha = edge_look(d)
+        # into r: by its evidence (or the Reds scale of P(edge)); the dynamics: the Greys one, lighter
+        if "evidence" in d:
+            color = WITHIN_COLOR.format(a=alpha)
+        elif d["lag"] == 0:
+            color = pc.sample_colorscale(scale, [0.25 + 0.75 * d["prob"]])[0]
+        else:
+            color = pc.sample_colorscale("Greys", [0.15 + 0.5 * d["prob"]])[0]
+        text = f"{g.nodes[u]['label']} → {g.nodes[v]['label']}<br>lag {d['lag']}, P(edge) = {d['prob']:.3f}"
+        if "evidence" in d:
+            text += (f"<br>{EVIDENCE_WORDS[d['evidence']]}<br>effect {d['effect']:.2e} "
+                     f"[{d['effect_low']:.2e}, {d['effect_high']:.2e}], p {d['p']:.2g}")
+        fig.add_trace(go.Scatter(x=xs[:-2], y=ys[:-2], mode="lines", line=dict(width=width, color=color),
+                                 hoverinfo="text", showlegend=False, text=text))
         annotations.append(dict(x=xs[-3], y=ys[-3], ax=xs[-6], ay=ys[-6], xref="x", yref="y", axref="x", ayref="y",
-                                showarrow=True, arrowhead=2, arrowsize=1.0, arrowwidth=edge_width(d["prob"]),
+                                showarrow=True, arrowhead=2, arrowsize=1.0, arrowwidth=width,
                                 arrowcolor=color, text=""))
         annotations.append(dict(x=xs[len(xs) // 2], y=ys[len(ys) // 2], text=str(d["lag"]), showarrow=False,
                                 font=dict(size=9, color="#555"), bgcolor="rgba(255,255,255,0.6)"))
@@ -457,3 +500,32 @@ def write_static(fig: go.Figure, path, width: int | None = None, height: int | N
         fig.write_image(str(path), width=width, height=height, scale=scale if str(path).endswith(".png") else 1)
     except Exception as e:  # kaleido / the browser failing: one line, not its traceback
         raise GrdVizError(f"{path}: static export failed ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
+
+
+EVIDENCE_COLORS = ["#d9d9d9", "#f2c6b8", "#e8836c", "#b2182b"]  # absent, undetermined, supported, confirmed
+
+
+def evidence_history_figure(history, obs_labels: list[str], act_labels: list[str]) -> go.Figure:
+    """The evidence of each reward edge at each evaluation: one row per edge (state dims, then
+    actions), its state as the cell's colour, its effect and p on hover; grey where none was taken."""
+    from grd_viz.learn.evidence import STATES
+
+    h = history.evidence
+    steps = [int(x) for x in history.step.tolist()]
+    labels = [f"{l} → r" for l in [*obs_labels, *act_labels]]
+    z = h["state"].float().numpy().T if h else np.zeros((len(labels), 0))
+    eff = h["effect"].numpy().T if h else z
+    pv = h["p"].numpy().T if h else z
+    text = [[("no evidence taken" if z[i, j] < 0 else f"{STATES[int(z[i, j])]}<br>effect {eff[i, j]:.2e}, p {pv[i, j]:.2g}")
+             for j in range(z.shape[1])] for i in range(z.shape[0])]
+    scale = [[0.0, "#ffffff"], [0.2, "#ffffff"]]
+    for k, c in enumerate(EVIDENCE_COLORS):
+        scale += [[0.2 + 0.2 * k, c], [0.2 + 0.2 * (k + 1), c]]
+    fig = go.Figure(go.Heatmap(z=z, x=steps, y=labels, zmin=-1, zmax=4, colorscale=scale, text=text,
+                               hovertemplate="%{y}, step %{x}<br>%{text}<extra></extra>", xgap=1, ygap=1,
+                               colorbar=dict(title="evidence", tickvals=[-0.5, 0.5, 1.5, 2.5, 3.5],
+                                             ticktext=["none", *STATES], len=0.8)))
+    fig.update_layout(title="The evidence of each reward edge over training", template="plotly_white",
+                      height=max(260, 22 * len(labels) + 120), xaxis_title="environment step",
+                      yaxis={"autorange": "reversed", "automargin": True}, margin={"t": 50, "l": 10})
+    return fig

@@ -3,11 +3,15 @@
 Node ids: ``s{i}@{t}``, ``a{k}@{t}``, ``r@{t}`` for each time slice t, and ``R`` (the return).
 Node attributes: ``label`` ("rootx velocity"), ``kind`` (state / action / reward / return),
 ``index``, ``slice``, ``compact`` (in c^{s->pi}), ``reward_parent``.
-Edge attributes: ``prob`` (P(edge)), ``kept`` (the greedy mask keeps it), ``mask`` (s2r, a2r, s2s,
-a2s, or "sum" for r@t -> R), ``lag`` (1 across slices, 0 within one).
+Edge attributes: ``prob`` (P(edge), a training quantity), ``kept`` (the greedy mask keeps it),
+``mask`` (s2r, a2r, s2s, a2s, or "sum" for r@t -> R), ``lag`` (1 across slices, 0 within one); and
+on a reward edge (s2r, a2r) of a checkpoint with evidence (grd_viz.learn.evidence), ``evidence``
+(confirmed, supported, undetermined, absent) with ``effect``, ``effect_low``, ``effect_high``
+(the share of the held-out returns' variance it alone explains, and its 90% interval) and ``p``.
 
 An edge is drawn when the greedy mask keeps it (``threshold=None``, the default) or when
-P(edge) >= ``threshold``. No plotting here: figures live in :mod:`grd_viz.view.figures`.
+P(edge) >= ``threshold``; a reward edge the evidence confirms or supports is drawn too, even where
+the mask dropped it. No plotting here: figures live in :mod:`grd_viz.view.figures`.
 """
 
 from __future__ import annotations
@@ -33,6 +37,8 @@ class MaskSet:
     obs_labels: list[str]
     act_labels: list[str]
     compact: np.ndarray | None = None
+    # per reward edge ("s2r"/"a2r" -> a list over its dims), its evidence: state, effect, low, high, p
+    evidence: dict[str, list[dict]] | None = None
 
     @classmethod
     def from_checkpoint(cls, ckpt, history_index: int | None = None) -> "MaskSet":
@@ -41,6 +47,7 @@ class MaskSet:
         written before the history kept greedy masks gives P >= 0.5 and c^{s->pi} from it)."""
         if ckpt.masks is None:
             raise GrdVizError(f"{ckpt.path}: method {ckpt.method!r} learns no causal masks; there is no graph to draw")
+        evidence = _evidence_of(ckpt, history_index)
         if history_index is None:
             probs = {k: ckpt.masks["probs"][k].numpy() for k in MASK_NAMES}
             greedy = {k: ckpt.masks["greedy"][k].numpy() for k in MASK_NAMES}
@@ -54,8 +61,10 @@ class MaskSet:
             else:
                 greedy = {k: (v >= 0.5).astype(np.float32) for k, v in probs.items()}
             compact = h.compact[history_index].float().numpy() if h.compact is not None else None
-        return cls.from_arrays(probs, greedy, ckpt.obs_labels, ckpt.act_labels, compact,
-                               horizon=ckpt.config.policy_horizon)
+        ms = cls.from_arrays(probs, greedy, ckpt.obs_labels, ckpt.act_labels, compact,
+                             horizon=ckpt.config.policy_horizon)
+        ms.evidence = evidence
+        return ms
 
     @classmethod
     def from_arrays(cls, probs, greedy=None, obs_labels=None, act_labels=None, compact=None,
@@ -87,10 +96,39 @@ class MaskSet:
         return len(self.act_labels)
 
     def included(self, name: str, threshold: float | None) -> np.ndarray:
-        """Boolean array: which edges of mask ``name`` are drawn."""
-        if threshold is None:
-            return self.greedy[name] > 0.5
-        return self.probs[name] >= threshold
+        """Boolean array: which edges of mask ``name`` are drawn (a reward edge the evidence
+        confirms or supports always is)."""
+        out = self.greedy[name] > 0.5 if threshold is None else self.probs[name] >= threshold
+        if self.evidence is not None and name in self.evidence:
+            out = out | np.array([e["state"] in ("confirmed", "supported") for e in self.evidence[name]])
+        return out
+
+    def edge_evidence(self, name: str, idx: tuple[int, ...]) -> dict | None:
+        if self.evidence is None or name not in self.evidence:
+            return None
+        return self.evidence[name][idx[0]]
+
+
+def _evidence_of(ckpt, history_index: int | None) -> dict[str, list[dict]] | None:
+    """The evidence of a checkpoint's reward edges, as the latest taking left it or as the history
+    has it at one evaluation (None where none was taken)."""
+    from grd_viz.learn.evidence import STATES
+
+    d_s = ckpt.env.obs_dim
+    if history_index is None:
+        ev = ckpt.evidence
+        if ev is None:
+            return None
+        rows = [{"state": e.state, "effect": e.effect, "low": e.low, "high": e.high, "p": e.p, "group": e.group}
+                for e in ev.edges]
+    else:
+        h = ckpt.history.evidence
+        if not h or int(h["state"][history_index][0]) < 0:
+            return None
+        rows = [{"state": STATES[int(h["state"][history_index][j])], "effect": float(h["effect"][history_index][j]),
+                 "low": float(h["low"][history_index][j]), "high": float(h["high"][history_index][j]),
+                 "p": float(h["p"][history_index][j]), "group": False} for j in range(h["state"].shape[1])]
+    return {"s2r": rows[:d_s], "a2r": rows[d_s:]}
 
 
 #: More time slices than anyone reads (a lag of 32 steps); past it the drawing only grows.
@@ -119,6 +157,10 @@ def _edge_adder(g: nx.DiGraph, ms: MaskSet):
     """add(u, v, mask name, index, lag): an edge carrying its P(edge) and greedy-mask value."""
     def add(u, v, name, idx, lag):
         g.add_edge(u, v, prob=float(ms.probs[name][idx]), kept=bool(ms.greedy[name][idx] > 0.5), mask=name, lag=lag)
+        ev = ms.edge_evidence(name, idx)
+        if ev is not None:
+            g.edges[u, v].update(evidence=ev["state"], effect=ev["effect"], effect_low=ev["low"],
+                                 effect_high=ev["high"], p=ev["p"])
     return add
 
 

@@ -204,8 +204,9 @@ def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = 
     """The causal graph twice: ``path`` as GraphNodes / GraphEdges (the structure, for queries)
     and ``path_view`` as a drawing (Points2D and Arrows2D) in the plotly DAG's layout, since
     Rerun's graph view gives every edge the same grey: arrows coloured (red into r, grey for the
-    dynamics) and sized by P(edge), reward parents orange, labels in the first slice's column."""
-    from grd_viz.view.figures import edge_opacity, edge_width
+    dynamics) and sized by the evidence of a reward edge (else by P(edge)), reward parents orange,
+    labels in the first slice's column."""
+    from grd_viz.view.figures import edge_look
 
     nodes, edges = graph_archetypes(g)
     rec.log(path, nodes, edges, static=static)
@@ -231,8 +232,9 @@ def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = 
         dx, dy = x1 - x0, y1 - y0
         shrink = max(1.0 - 9.0 / max((dx * dx + dy * dy) ** 0.5, 1e-6), 0.0)  # stop short of the node
         origins.append((x0, y0)), vectors.append((dx * shrink, dy * shrink))
-        alpha = int(255 * edge_opacity(d["prob"]) * (0.45 if d["lag"] else 1.0))
+        width, opacity = edge_look(d)  # a reward edge by its evidence, where it has one
+        alpha = int(255 * opacity * (0.45 if d["lag"] else 1.0))
         colors.append((165, 165, 165, alpha) if d["lag"] else (228, 87, 86, alpha))  # dynamics light grey
-        radii.append(0.5 * edge_width(d["prob"]))
+        radii.append(0.5 * width)
     rec.log(f"{path}_view/edges", rr.Arrows2D(origins=origins, vectors=vectors, colors=colors, radii=radii),
             static=static)
