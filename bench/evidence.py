@@ -9,7 +9,8 @@ reward parents with parents of their own, 1-2 echo distractors, and weak quadrat
 action terms. Nothing was chosen on them. Each draw is trained with the README's small-env flags
 (``--warmup-steps 2000 --causal-lr 5e-3``) under both forms of L_sp (``default``: relative
 weights; ``authors``: their code's gated mean) for 2 seeds, to 12k steps (the folder is kept as
-``<run>@12k``) and then resumed to 50k. Runs live under ``--runs`` (default ``runs/evidence``:
+``<run>@12k``) and then resumed to 50k; and to 12k with ``--reward-edges evidence`` (seed 0), to
+compare what the model uses. Runs live under ``--runs`` (default ``runs/evidence``:
 buffers are large and not committed); a finished run is not run again.
 
 ``score`` takes the evidence (grd_viz.learn.evidence) on every run's saved buffer of the default
@@ -56,6 +57,8 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "bench" / "out" / "evidence"
 ENV = "grd_viz/RandomMDP-v0"
 FORMS = ("default", "authors")
+#: the default form with --reward-edges evidence: phi_rew's r~ and the policy state from the confirmed edges
+VARIANTS = {"evidence": ["--reward-edges", "evidence"]}
 SEEDS = (0, 1)
 STEPS = (12_000, 50_000)
 MASTER_SEED = 20261217  # the draws' one seed; fixed before any run
@@ -104,9 +107,10 @@ def train_one(runs: Path, draw: str, form: str, seed: int, steps: int) -> str:
             shutil.copytree(first, out, ignore=shutil.ignore_patterns("run.lock"))
             cmd = ["--resume", str(out / "checkpoint.pt"), "--steps", str(steps)]
         else:
+            extra = VARIANTS[form] if form in VARIANTS else form_args(form, ENV)
             cmd = ["--env", ENV, "--env-kwargs", json.dumps(kw), "--max-episode-steps", str(T), "--seed", str(seed),
                    "--steps", str(steps), "--eval-every", "2000", "--checkpoint-every", "2000", "--eval-episodes", "2",
-                   "--out", str(out), *SYNTHETIC, *form_args(form, ENV), *(["--overwrite"] if out.exists() else [])]
+                   "--out", str(out), *SYNTHETIC, *extra, *(["--overwrite"] if out.exists() else [])]
     else:
         cmd = ["--resume", str(out / "checkpoint.pt"), "--steps", str(steps)]
     out.mkdir(parents=True, exist_ok=True)
@@ -121,6 +125,7 @@ def queue(only: str | None) -> list[tuple[str, str, int, int]]:
     jobs = []
     if only in (None, "12k"):
         jobs += [(d, f, s, STEPS[0]) for f in FORMS for s in SEEDS for d in DRAWS]
+        jobs += [(d, "evidence", 0, STEPS[0]) for d in DRAWS]  # what the model uses: the evidence's edges
     if only in (None, "50k"):
         jobs += [(d, f, s, STEPS[1]) for s in SEEDS for f in FORMS for d in DRAWS]
     return jobs
