@@ -135,3 +135,21 @@ def test_a_resumed_run_continues_the_same_recording_and_step_axis(tmp_path):
     assert first == [200, 400] and second == [600]
     losses = [s for s, _ in scalar_series(read_rrd(b)["/train/loss/rew"])]
     assert losses and min(losses) > 400
+
+
+def test_tensorboard_event_files_hold_the_runs_scalars(tmp_path):
+    """--tensorboard DIR: event files under DIR/<run name>, read back with the tensorboard package's reader."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run = tmp_path / "run"
+    assert main([*TRAIN, "--steps", "400", "--out", str(run), "--tensorboard", str(tmp_path / "tb")]) == 0
+    acc = EventAccumulator(str(tmp_path / "tb" / "run"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"train/loss/rew", "train/loss/dyn", "train/sps", "episode/return", "eval/eval_return",
+            "eval/reward_corr"} <= tags
+    evals = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines() if '"eval"' in l]
+    got = acc.Scalars("eval/eval_return")
+    assert [e.step for e in got] == [e["step"] for e in evals] == [200, 400]
+    assert [round(e.value, 4) for e in got] == [round(e["eval_return"], 4) for e in evals]
+    assert abs(got[0].wall_time - evals[0]["time"]) < 1e-3

@@ -50,6 +50,9 @@ def add_parser(sub) -> None:
     sinks.add_sink_args(live, prefix="rerun-")
     live.add_argument("--rerun-frames-every", type=int, default=0, metavar="E",
                       help="also render an eval episode every E evaluations (every 10th frame; 0: never)")
+    p.add_argument("--tensorboard", metavar="DIR", default=None,
+                   help="also write TensorBoard event files, into DIR/<the run folder's name> (so runs sit side "
+                        "by side: tensorboard --logdir DIR); needs pip install -e \".[tensorboard]\"")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,19 +73,29 @@ def run(args: argparse.Namespace) -> int:
     sink = sinks.sink_from_args(args, prefix="rerun-")
     if args.rerun_frames_every < 0:
         raise GrdVizError(f"--rerun-frames-every must be >= 0 (got {args.rerun_frames_every})")
-    logger = None
+    logger = board = None
+    if args.tensorboard:
+        from grd_viz.view.tensorboard import TensorBoardLogger
+
+        board = TensorBoardLogger(Path(args.tensorboard) / Path(cfg.run_dir()).name)
     if sink.kind != "none":
         from grd_viz.view.live import LiveLogger
 
         logger = LiveLogger(sink, frames_every=args.rerun_frames_every)
+    listeners = [x for x in (logger, board) if x is not None]
+
+    def on_event(kind, record):
+        for listener in listeners:
+            listener(kind, record)
+
     try:
-        path = train(cfg, resume=args.resume, on_event=logger, overwrite=args.overwrite)
+        path = train(cfg, resume=args.resume, on_event=on_event if listeners else None, overwrite=args.overwrite)
     except Interrupted as e:
         print(f"grd-viz: {e}", file=sys.stderr)
         return 130
     finally:
-        if logger is not None:
-            logger.close()
+        for listener in listeners:
+            listener.close()
     print(f"checkpoint: {path}")
     _print_outcome(path)
     if logger is not None and logger.opened is not None:

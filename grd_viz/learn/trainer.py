@@ -361,7 +361,8 @@ class _Run:
             ev["kept"] = {k: int(v.sum()) for k, v in masks["greedy"].items()}
             if self.cfg.evidence:
                 self.take_evidence(ev)
-        self.event("eval", ev, {"masks": masks, "agent": self.agent})
+        self.event("eval", ev, {"masks": masks, "agent": self.agent,
+                                "evidence_labels": {"state": self.spec.obs_labels, "action": self.spec.act_labels}})
         self.post["eval"] = f"{ev['eval_return']:.1f}"
         self.bar.set_postfix(self.post, refresh=False)
 
