@@ -322,3 +322,22 @@ def test_replay_shows_a_progress_bar_unless_told_not_to(tiny_checkpoint, tmp_pat
     r = subprocess.run([*base, "--save", str(tmp_path / "b.rrd"), "--no-progress"], capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0 and "replay:" not in r.stderr
+
+
+def test_a_video_of_the_episode_with_its_rewards_under_each_frame(tmp_path):
+    """--video: one frame per rendered step, each the MuJoCo frame above the rewards' strip."""
+    import imageio.v2 as iio
+
+    from grd_viz.cli import main
+
+    video = tmp_path / "ep.mp4"
+    assert main(["replay", "--max-steps", "30", "--no-progress", "--save", str(tmp_path / "r.rrd"),
+                 "--video", str(video)]) == 0
+    r = iio.get_reader(str(video))
+    assert r.count_frames() == 30
+    frame = r.get_data(0)
+    assert frame.shape[1] == 320 and frame.shape[0] > 240  # the strip under the frame
+    strip = frame[260:, :, :].astype(int)
+    assert ((strip[..., 0] > 180) & (strip[..., 1] < 130)).any()  # the red r~ line is drawn
+    assert main(["replay", "--max-steps", "5", "--no-render", "--video", str(tmp_path / "x.mp4")]) == 2
+    assert main(["replay", "--max-steps", "5", "--video", str(tmp_path / "x.avi")]) == 2

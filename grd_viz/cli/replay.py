@@ -43,6 +43,8 @@ def add_parser(sub) -> None:
     p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",
                    help="also log the redistributed reward of these checkpoints (same env) on the same episodes")
     p.add_argument("--env", default=None, help="replay on this env id instead of the checkpoint's (spaces checked)")
+    p.add_argument("--video", metavar="FILE.mp4", default=None,
+                   help="also write the episodes as a video, r_t and r~_t drawn under each frame")
     model = p.add_argument_group("what the learned model believes (GRD checkpoints)")
     model.add_argument("--dynamics", action="store_true",
                        help="also log the dynamics model's prediction of every state dim, in a second tab")
@@ -75,8 +77,12 @@ def run(args: argparse.Namespace) -> int:
                          scene3d=args.scene3d, max_steps=args.max_steps, contributions=not args.no_contributions,
                          jpeg_quality=args.jpeg_quality, env_id=args.env,
                          dynamics=args.dynamics or args.open_tab == "dynamics", imagine=args.imagine,
-                         active_tab=1 if args.open_tab == "dynamics" else None)
+                         active_tab=1 if args.open_tab == "dynamics" else None, video=args.video)
     opts.check()
+    if args.video:
+        from grd_viz.store.atomic import check_output
+
+        check_output(args.video, "--video")
     ckpt = checkpoint_arg(args.checkpoint)
     opts.edits = _edits(args, ckpt)
     compare = [checkpoint_arg(c) for c in args.compare]

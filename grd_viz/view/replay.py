@@ -461,6 +461,7 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
     models = _Models(ckpt, opts, compare)
     render = opts.render and not opts.scene3d
     env = env or open_replay_env(ckpt, opts)
+    video = None
     summaries: list[EpisodeSummary] = []
     bar = _progress(ckpt, opts)
     threads = single_thread()
@@ -469,15 +470,18 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
         _log_about(rec, ckpt, models)
         scene = _Scene(rec, env) if opts.scene3d else None
         cols = _Columns(rec)
+        video = _video(env, opts)
         g = 0  # the global step
         for k in range(opts.episodes):
-            episode, buf = _Episode(rec, cols, models, k), []
+            episode, buf, frames = _Episode(rec, cols, models, k), [], []
             for st in steps(models.agent, env, opts.seed + k, opts.render_every if render else 0, opts.max_steps):
                 if st.frame is not None:
                     rec.set_time("step", sequence=g)
                     rec.set_time("episode_step", sequence=st.t)
                     rec.log(E.CAMERA, rr.EncodedImage(contents=encode_jpeg(st.frame, opts.jpeg_quality),
                                                       media_type="image/jpeg"))
+                    if video is not None:
+                        frames.append((st.t, st.frame))
                 if scene is not None:
                     scene.add(g)
                 buf.append((g, st))
@@ -490,6 +494,9 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
                     buf = []
             summary, more = episode.end(opts.seed + k, g)
             summaries.append(summary)
+            if video is not None:
+                video.episode(frames, np.array(episode.grounded),
+                              np.array(episode.redistributed) if models.agent.has_reward_model else None)
             bar.total = bar.n + (opts.episodes - k - 1) * bar.per_episode if bar.per_episode else None  # an early end
             bar.clear()
             for line in [summary.line(), *more]:
@@ -498,7 +505,21 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
         bar.close()
         threads.__exit__(None, None, None)
         close_env(env)
+        if video is not None:
+            video.close()
+    if video is not None:
+        echo(f"{video.path}: {video.frames} frames written")
     return summaries
+
+
+def _video(env, opts: ReplayOptions):
+    """The .mp4 writer of ``--video`` (None without), at the env's real time."""
+    if opts.video is None:
+        return None
+    from grd_viz.view.video import VideoWriter
+
+    dt = float(getattr(env.unwrapped, "dt", 0.05) or 0.05)
+    return VideoWriter(opts.video, fps=1.0 / (dt * opts.render_every))
 
 
 def _progress(ckpt: Checkpoint, opts: ReplayOptions):

@@ -27,6 +27,7 @@ class ReplayOptions:
     imagine: int = 25         # H of the imagined rollouts with dynamics (0: none)
     edits: object | None = None  # grd_viz.view.beliefs.Edits: interventions on the learned model
     active_tab: int | None = None  # the blueprint's tab shown first (None: Rerun's default, the first)
+    video: str | None = None  # also write the episodes as an .mp4, the rewards drawn under each frame
 
     def check(self) -> None:
         for name, top in (("episodes", 10_000), ("width", 4096), ("height", 4096), ("render_every", 10**9)):
@@ -38,6 +39,11 @@ class ReplayOptions:
             raise GrdVizError(f"--imagine must be in 0..10000 (got {self.imagine})")
         if not 1 <= self.jpeg_quality <= 100:
             raise GrdVizError(f"--jpeg-quality must be in 1..100 (got {self.jpeg_quality})")
+        if self.video is not None:
+            if not self.video.lower().endswith(".mp4"):
+                raise GrdVizError(f"--video {self.video}: write a .mp4 file")
+            if not self.render or self.scene3d:
+                raise GrdVizError("--video needs rendered frames: leave out --no-render and --scene3d")
 
     def frames_asked(self) -> bool:
         """Whether frames were asked for by changing how they render (then an env without frames
