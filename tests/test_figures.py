@@ -182,3 +182,34 @@ def test_the_summary_graph_is_drawn_with_arcs_by_strength_and_lag():
     assert fill["vel"] == pytest.approx(0.95) and fill["pos"] == 0.0  # vel's persistence P(vel -> vel')
     r = reward_summary(fixed_masks(), max_edges=3)
     assert {v for _, v in r.edges} <= {"r", "s1"} and r.number_of_edges() == 3  # into r, then into r's parents
+
+
+def test_a_report_is_one_offline_file_with_every_figure(tmp_path, tiny_checkpoint):
+    """grd-viz report: plotly.js inlined once and no CDN, the graph, summary graph, Figure A1, masks
+    and curves as figures whose data reads back from the page, the reward-edge and config tables."""
+    import json
+    import re
+
+    import numpy as np
+
+    from grd_viz.cli import main
+
+    out = tmp_path / "run.html"
+    assert main(["report", str(tiny_checkpoint), "-o", str(out)]) == 0
+    page = out.read_text()
+    assert page.count("Plotly.newPlot(") >= 6 and not re.search(r"<script[^>]+src=", page)  # nothing fetched
+    assert page.count("<script type='text/javascript'>") == 1
+    ids = re.findall(r'Plotly\.newPlot\(\s*"([\w-]+)"', page)
+    assert {"graph", "summary", "figure_a1", "masks"} <= set(ids)
+    a1 = re.search(r'Plotly\.newPlot\(\s*"figure_a1",\s*(\[.*?\])\s*,\s*\{', page, re.S)
+    traces = json.loads(a1.group(1))
+    def values(v):  # plotly writes arrays as base64 ("bdata") with their dtype
+        import base64
+
+        import numpy as np
+        return np.frombuffer(base64.b64decode(v["bdata"]), dtype=v["dtype"]) if isinstance(v, dict) else np.array(v)
+
+    assert [t["name"].split(" ")[0] for t in traces] == ["grounded", "redistributed"]
+    assert len(values(traces[0]["y"])) == 50 and np.isfinite(values(traces[1]["y"])).all()
+    assert "The reward edges and their evidence" in page and "x0 → r" in page and "<td>causal_lr</td>" in page
+    assert main(["report", str(tiny_checkpoint), "-o", str(tmp_path / "run.txt")]) == 2

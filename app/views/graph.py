@@ -102,9 +102,25 @@ def graphml_bytes() -> bytes:
     return buf.getvalue()
 
 
-d1, d2, d3 = st.columns(3)
-d1.download_button("Download HTML", fig.to_html(include_plotlyjs="cdn"), file_name="graph.html", mime="text/html",
+d1, d2, d3, d4 = st.columns(4)
+# plotly.js inlined: the file opens offline, as grd-viz graph -o graph.html writes it
+d1.download_button("Download HTML", fig.to_html(include_plotlyjs=True), file_name="graph.html", mime="text/html",
                    key="dl_html")
 d2.download_button("Download GraphML", graphml_bytes(), file_name="graph.graphml", mime="application/xml",
                    key="dl_graphml")
 d3.download_button("Download JSON", to_json(g), file_name="graph.json", mime="application/json", key="dl_json")
+
+
+@st.cache_data(show_spinner="Writing the report (one episode rolled out)...", max_entries=8)
+def _report(path: str, modified: float) -> str:
+    from grd_viz.view.report import build_report
+
+    return build_report(common.checkpoint(path))
+
+
+if d4.button("Build the report", key="build_report", help="one offline HTML file: the graph, Figure A1, the masks, "
+             "the training curves, the evidence and the config (what grd-viz report writes)"):
+    st.session_state["report_of"] = str(ckpt.path)
+if st.session_state.get("report_of") == str(ckpt.path):
+    d4.download_button("Download the report", _report(str(ckpt.path), common.mtime(ckpt.path)),
+                       file_name=f"{ckpt.path.parent.name}-report.html", mime="text/html", key="dl_report")

@@ -9,12 +9,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from grd_viz.cli import dashboard, evidence, figure, graph, info, replay, sweep, train
+from grd_viz.cli import dashboard, evidence, figure, graph, info, replay, report, sweep, train
 from grd_viz.cli.common import Parser, termination_as_interrupt, trust_env_modules
 from grd_viz.errors import GrdVizError
 
 COMMANDS = {"train": train, "info": info, "evidence": evidence, "graph": graph, "replay": replay, "sweep": sweep,
-            "figure": figure, "dashboard": dashboard}
+            "figure": figure, "report": report, "dashboard": dashboard}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -115,8 +115,10 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
         if g.graph.get("dropped"):
             note += (f", the strongest first: {g.graph['dropped']} weaker ones left out (at most "
                      f"{g.graph['max_edges']} edges; the full graph is one flag away)")
+    legend_rows = len([t for t in fig.data if t.showlegend is not False and t.name]) + 3
     fig.update_layout(
-        title=dict(text=f"{title}<br><sup>{note}</sup>" if title else f"<sup>{note}</sup>"), plot_bgcolor="white", hovermode="closest", height=max(400, 28 * n_rows + 120),
+        title=dict(text=f"{title}<br><sup>{note}</sup>" if title else f"<sup>{note}</sup>"), plot_bgcolor="white",
+        hovermode="closest", height=max(400, 28 * n_rows + 120, 24 * legend_rows + 140),
         width=max(900, 330 * slices + 250), margin=dict(l=180, r=40, t=90, b=40),
         legend=dict(orientation="v", x=1.0, y=1.0),
         xaxis=dict(tickvals=list(range(slices)), ticktext=[f"t{'' if t == 0 else f'+{t}'}" for t in range(slices)],
@@ -197,11 +199,18 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
                     color=[loops.get(n, 0.0) for n in nodes], colorscale="Blues", cmin=0, cmax=1,
                     colorbar=dict(title="persistence<br>P(self-edge)", x=1.02, len=0.45, y=0.75),
                     line=dict(width=2, color=[KIND_STYLE[g.nodes[n]["kind"]]["color"] for n in nodes]))))
-    fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", showlegend=False, hoverinfo="skip",
-                             marker=dict(colorscale=scale, cmin=0, cmax=1, color=[0.5], showscale=True,
-                                         colorbar=dict(title="P(edge) into r<br>(grey: dynamics)", x=1.02, len=0.45,
-                                                       y=0.25))))
-    note = "arcs: P(edge) by colour and width, labelled by lag (0: into r_t, 1: into the next state)"
+    if any("evidence" in d for _, _, d in g.edges(data=True)):  # the arcs into r drawn by their evidence
+        for state, (w, a) in EVIDENCE_STYLE.items():
+            fig.add_trace(go.Scatter(x=[None], y=[None], mode="lines", name=EVIDENCE_WORDS[state],
+                                     line=dict(width=w, color=WITHIN_COLOR.format(a=a))))
+        fig.update_layout(legend=dict(title="arcs into r: the evidence", x=1.0, y=0.3, yanchor="top"))
+        note = "arcs into r: by their evidence; the dynamics' by P(edge) (a training quantity); labelled by lag"
+    else:
+        fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", showlegend=False, hoverinfo="skip",
+                                 marker=dict(colorscale=scale, cmin=0, cmax=1, color=[0.5], showscale=True,
+                                             colorbar=dict(title="P(edge) into r<br>(grey: dynamics)", x=1.02,
+                                                           len=0.45, y=0.25))))
+        note = "arcs: P(edge) (a training quantity) by colour and width, labelled by lag (0: into r_t, 1: into the next state)"
     if g.graph.get("dropped"):
         note += f" · {g.graph['dropped']} weaker arcs left out"
     fig.update_layout(title=dict(text=f"{title}<br><sup>{note}</sup>"), plot_bgcolor="white", width=900, height=820,
