@@ -5,7 +5,7 @@ the figures; Rerun's web viewer for the replay).
     python docs/screenshots.py [--checkpoint models/HalfCheetah-grd-s0/checkpoint.pt] [--out docs/images]
                                [--only figures pages replay sweep] [--pages dynamics whatif] [--sweep FOLDER]
 
-The Sweep page's picture needs a sweep folder: SWEEP_DEMO below makes ``sweeps/demo``.
+Each dashboard page is taken at 1400 and 900 px wide. The Sweep page's picture needs a sweep folder: SWEEP_DEMO below makes ``sweeps/demo``.
 
 Each PNG is reduced to a palette when it is over 300 KB. It prints every file with its size.
 """
@@ -93,7 +93,8 @@ def settle(page) -> None:
     page.wait_for_timeout(1000)
 
 
-def pages(folder: Path, out: Path, names: list[str] = PAGES) -> list[Path]:
+def pages(folder: Path, out: Path, names: list[str] = PAGES, widths: tuple[int, ...] = (1400, 900)) -> list[Path]:
+    """Every page at each window width (``dashboard-<page>.png`` at the first, ``-<width>`` after)."""
     from playwright.sync_api import sync_playwright
 
     with socket.socket() as s:
@@ -111,21 +112,22 @@ def pages(folder: Path, out: Path, names: list[str] = PAGES) -> list[Path]:
                 time.sleep(0.5)
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox", "--disable-gpu"])
-            page = browser.new_page(viewport={"width": 1500, "height": 1700})
-            for name in names:  # Streamlit scrolls inside the page: a tall window shows a long one whole
-                page.set_viewport_size({"width": 1500, "height": TALL.get(name, 1700)})
-                page.goto(f"http://127.0.0.1:{port}/{'' if name == 'runs' else name}")
-                settle(page)
-                if name == "whatif":  # an edit chosen, as a visitor would: type into the cut box
-                    box = page.locator('[data-testid="stMultiSelect"]').first
-                    box.click()
-                    page.keyboard.type(WHATIF_EDGE)
-                    page.keyboard.press("Enter")
-                    page.keyboard.press("Escape")
+            page = browser.new_page(viewport={"width": widths[0], "height": 1700})
+            for width in widths:
+                for name in names:  # Streamlit scrolls inside the page: a tall window shows a long one whole
+                    page.set_viewport_size({"width": width, "height": TALL.get(name, 1700)})
+                    page.goto(f"http://127.0.0.1:{port}/{'' if name == 'runs' else name}")
                     settle(page)
-                path = out / f"dashboard-{name}.png"
-                page.screenshot(path=str(path), full_page=True)
-                made.append(path)
+                    if name == "whatif":  # an edit chosen, as a visitor would: type into the cut box
+                        box = page.locator('[data-testid="stMultiSelect"]').first
+                        box.click()
+                        page.keyboard.type(WHATIF_EDGE)
+                        page.keyboard.press("Enter")
+                        page.keyboard.press("Escape")
+                        settle(page)
+                    path = out / (f"dashboard-{name}.png" if width == widths[0] else f"dashboard-{name}-{width}.png")
+                    page.screenshot(path=str(path), full_page=True)
+                    made.append(path)
             browser.close()
     finally:
         server.terminate()
@@ -185,12 +187,13 @@ def main() -> None:
     ap.add_argument("--sweep", default=str(ROOT / "sweeps" / "demo"),
                     help="the grd-viz sweep folder of the Sweep page's picture (skipped when it is missing)")
     ap.add_argument("--pages", nargs="+", choices=PAGES, default=PAGES, help="the dashboard pages to take")
+    ap.add_argument("--widths", nargs="+", type=int, default=[1400, 900], help="window widths of the pages' pictures")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     only = set(a.only or ["figures", "pages", "replay"])
     made = (figures(Path(a.checkpoint), out) if "figures" in only else []) + \
-        (pages(Path(a.folder), out, a.pages) if "pages" in only else []) + \
+        (pages(Path(a.folder), out, a.pages, tuple(a.widths)) if "pages" in only else []) + \
         (replay_views(out, Path(a.checkpoint)) if "replay" in only else []) + \
         (pages(Path(a.sweep), out, ["sweep"]) if ("sweep" in only or not a.only) and Path(a.sweep).is_dir() else [])
     for path in made:

@@ -10,7 +10,7 @@ import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
 from grd_viz.model.causal import MASK_NAMES
-from grd_viz.view.graph import MaskSet, node_positions  # noqa: F401  (node_positions: re-exported)
+from grd_viz.view.graph import REWARD_X_OFFSET, MaskSet, node_positions  # noqa: F401  (node_positions: re-exported)
 
 KIND_STYLE = {
     "state": dict(symbol="circle", color="#4C78A8"),
@@ -98,31 +98,44 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
         hover = [f"{d['label']}<br>{kind} {d['index']}, t={d['slice']}"
                  + ("<br>reward parent" if d.get("reward_parent") else "")
                  + ("<br>in the policy state c^(s→π)" if d.get("compact") else "") for _, d in nodes]
+        last = g.graph.get("slices", 1) - 1
         text = [d["label"] if (d["slice"] == 0 or kind in ("reward", "return")) else "" for _, d in nodes]
         fig.add_trace(go.Scatter(
             x=[pos[n][0] for n, _ in nodes], y=[pos[n][1] for n, _ in nodes], mode="markers+text", name=kind,
             text=text, textposition="middle left" if kind in ("state", "action") else "bottom center",
-            hovertext=hover, hoverinfo="text", customdata=[n for n, _ in nodes],
+            textfont=dict(size=12), cliponaxis=False, hovertext=hover, hoverinfo="text",
+            customdata=[n for n, _ in nodes],
             marker=dict(size=14, symbol=style["symbol"], color=style["color"], line=dict(width=line_w, color=line_c))))
+        if last > 0 and kind in ("state", "action"):  # the last column's labels, right of its reward's fan
+            ends = [(n, d) for n, d in nodes if d["slice"] == last]
+            fig.add_trace(go.Scatter(x=[last + REWARD_X_OFFSET + 0.04] * len(ends), y=[pos[n][1] for n, _ in ends],
+                                     mode="text", text=[d["label"] for _, d in ends], textposition="middle right",
+                                     textfont=dict(size=12, color="#555"), cliponaxis=False, hoverinfo="skip",
+                                     showlegend=False))
+    for name, color, width in (("reward parent (orange outline)", "#F58518", 3),
+                               ("in the policy state c^(s→π) (black outline)", "#000000", 3)):
+        fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", name=name, legendgroup="nodes",
+                                 marker=dict(size=12, color="#4C78A8", line=dict(width=width, color=color))))
     _legend_edges(fig, g)
     slices = g.graph.get("slices", 1)
     n_rows = max(1, len({p[1] for p in pos.values()}))
     drawn = "the greedy mask" if g.graph.get("threshold", -1.0) < 0 else f"P(edge) >= {g.graph['threshold']:g}"
-    note = (f"edges: {drawn} · red: into r · grey: dynamics · orange outline: reward parent (the same edges) · "
-            f"black outline: in the policy state c^(s→π)")
+    note = f"edges drawn: {drawn}; red into the reward r, grey the dynamics"
     if g.graph.get("view") == "reward":
-        note += "<br>dynamics drawn: only those leading to a reward parent"
+        note += "<br>the dynamics: only edges into a reward parent"
         if g.graph.get("dropped"):
-            note += (f", the strongest first: {g.graph['dropped']} weaker ones left out (at most "
-                     f"{g.graph['max_edges']} edges; the full graph is one flag away)")
-    legend_rows = len([t for t in fig.data if t.showlegend is not False and t.name]) + 3
+            note += f", the {g.graph['max_edges']} strongest ({g.graph['dropped']} weaker not drawn)"
+    # the labels' room beside the first and last columns, from the longest label (about 7 px a character)
+    room = 20 + 7 * max((len(d["label"]) for _, d in g.nodes(data=True) if d["kind"] in ("state", "action")), default=4)
+    width = max(700, 320 * slices + 2 * room)
     fig.update_layout(
-        title=dict(text=f"{title}<br><sup>{note}</sup>" if title else f"<sup>{note}</sup>"), plot_bgcolor="white",
-        hovermode="closest", height=max(400, 28 * n_rows + 120, 24 * legend_rows + 140),
-        width=max(900, 330 * slices + 250), margin=dict(l=180, r=40, t=90, b=40),
-        legend=dict(orientation="v", x=1.0, y=1.0),
+        title=dict(text=f"{title}<br><sup>{note}</sup>" if title else f"<sup>{note}</sup>", font=dict(size=15)),
+        plot_bgcolor="white", hovermode="closest", height=max(420, 26 * n_rows + 260), width=width,
+        margin=dict(l=room, r=room if slices > 1 else 40, t=110, b=20),
+        legend=dict(orientation="h", x=0, y=-0.02, yanchor="top", font=dict(size=11), tracegroupgap=4),
         xaxis=dict(tickvals=list(range(slices)), ticktext=[f"t{'' if t == 0 else f'+{t}'}" for t in range(slices)],
-                   showgrid=False, zeroline=False, range=[-0.6, slices - 0.3 + (0.3 if "R" in g else 0)]),
+                   side="top", showgrid=False, zeroline=False,
+                   range=[-0.06, slices - 1 + REWARD_X_OFFSET + 0.06 + (0.3 if "R" in g else 0)]),
         yaxis=dict(showticklabels=False, showgrid=False, zeroline=False), annotations=annotations)
     return fig
 
@@ -170,6 +183,9 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
         if u == v:
             continue
         xs, ys = _curve(pos[u], pos[v])
+        if g.nodes[v]["kind"] == "reward":  # stop short of the reward, whose label sits on top
+            keep = np.hypot(xs, ys) > 0.16
+            xs, ys = xs[keep], ys[keep]
         width, alpha = edge_look(d)
         # into r: by its evidence (or the Reds scale of P(edge)); the dynamics: the Greys one, lighter
         if "evidence" in d:
@@ -191,9 +207,17 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
                                 font=dict(size=9, color="#555"), bgcolor="rgba(255,255,255,0.6)"))
     loops = {u: d["prob"] for u, v, d in g.edges(data=True) if u == v}
     nodes = list(g.nodes)
+    for i, n in enumerate(others):  # labels outside the circle, away from it; staggered where it runs flat
+        a = angle[n]
+        flat = abs(np.sin(a)) > 0.75
+        r = 1.1 + (0.09 if flat and i % 2 else 0.0)
+        annotations.append(dict(x=r * np.cos(a), y=r * np.sin(a), text=g.nodes[n]["label"], showarrow=False,
+                                font=dict(size=12), xanchor="left" if np.cos(a) > 0.35 else "right" if np.cos(a) < -0.35
+                                else "center", yanchor="middle" if not flat else "bottom" if np.sin(a) > 0 else "top"))
+    annotations.append(dict(x=0, y=0, text="<b>r_t</b>", showarrow=False, font=dict(size=14, color="#E45756"),
+                            bgcolor="rgba(255,255,255,0.9)"))
     fig.add_trace(go.Scatter(
-        x=[pos[n][0] for n in nodes], y=[pos[n][1] for n in nodes], mode="markers+text", showlegend=False,
-        text=[g.nodes[n]["label"] for n in nodes], textposition="top center", hoverinfo="text",
+        x=[pos[n][0] for n in nodes], y=[pos[n][1] for n in nodes], mode="markers", showlegend=False, hoverinfo="text",
         hovertext=[f"{g.nodes[n]['label']}<br>persistence P(self-edge) = {loops.get(n, 0.0):.2f}" for n in nodes],
         marker=dict(size=22, symbol=[KIND_STYLE[g.nodes[n]["kind"]]["symbol"] for n in nodes],
                     color=[loops.get(n, 0.0) for n in nodes], colorscale="Blues", cmin=0, cmax=1,
@@ -214,8 +238,8 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
     if g.graph.get("dropped"):
         note += f" · {g.graph['dropped']} weaker arcs left out"
     fig.update_layout(title=dict(text=f"{title}<br><sup>{note}</sup>"), plot_bgcolor="white", width=900, height=820,
-                      xaxis=dict(visible=False, range=[-1.35, 1.35]), annotations=annotations,
-                      yaxis=dict(visible=False, range=[-1.25, 1.3], scaleanchor="x"), margin=dict(l=20, r=120, t=80, b=20))
+                      xaxis=dict(visible=False, range=[-1.75, 1.75]), annotations=annotations,
+                      yaxis=dict(visible=False, range=[-1.4, 1.4], scaleanchor="x"), margin=dict(l=20, r=120, t=80, b=20))
     return fig
 
 

@@ -314,7 +314,8 @@ def _target_label(ms: MaskSet, name: str, idx) -> str:
 
 
 # ------------------------------------------------------------------------------------- exports
-REWARD_X_OFFSET = 0.35  # r@t sits right of its slice, so within-slice arrows are not vertical
+REWARD_X_OFFSET = 0.45  # the reward node's offset right of its slice's column
+REWARD_DROP = 1.5  # and below the last row
 
 
 def node_positions(g: nx.DiGraph) -> dict[str, tuple[float, float]]:
@@ -330,8 +331,8 @@ def node_positions(g: nx.DiGraph) -> dict[str, tuple[float, float]]:
             pos[n] = (float(t), -float(rows["state"][d["index"]]))
         elif d["kind"] == "action":
             pos[n] = (float(t), -float(n_states + 0.5 + rows["action"][d["index"]]))
-        elif d["kind"] == "reward":
-            pos[n] = (t + REWARD_X_OFFSET, -float(n_states + n_actions + 1.0))
+        elif d["kind"] == "reward":  # below and right of its column: the edges into it fan out, not merge
+            pos[n] = (t + REWARD_X_OFFSET, -float(n_states + n_actions + 0.5 + REWARD_DROP))
         else:  # the return, below the reward row so r@t -> R do not run through other r@t
             pos[n] = (t + 0.5, -float(n_states + n_actions + 2.5))
     return pos
