@@ -177,8 +177,10 @@ def test_the_summary_graph_is_drawn_with_arcs_by_strength_and_lag():
     assert len(arcs) == g.number_of_edges() - 1  # the self-loop is the node's fill, not an arc
     lags = sorted(a.text for a in fig.layout.annotations if a.text in ("0", "1"))
     assert lags == ["0", "0", "1", "1"]
-    nodes = next(tr for tr in fig.data if tr.mode == "markers+text")
-    fill = dict(zip(nodes.text, nodes.marker.color))
+    nodes = next(tr for tr in fig.data if tr.mode == "markers" and tr.hovertext)
+    fill = dict(zip([h.split("<br>")[0] for h in nodes.hovertext], nodes.marker.color))
+    labels = {a.text for a in fig.layout.annotations}
+    assert {"pos", "vel", "<b>r_t</b>"} <= labels  # the labels as annotations, drawn over the arcs
     assert fill["vel"] == pytest.approx(0.95) and fill["pos"] == 0.0  # vel's persistence P(vel -> vel')
     r = reward_summary(fixed_masks(), max_edges=3)
     assert {v for _, v in r.edges} <= {"r", "s1"} and r.number_of_edges() == 3  # into r, then into r's parents
