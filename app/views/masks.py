@@ -9,7 +9,7 @@ from grd_viz.view.figures import (
     evolution_heatmap,
     mask_heatmaps,
 )
-from grd_viz.view.graph import MaskSet, unrolled_graph
+from grd_viz.view.graph import MaskSet, reward_graph, unrolled_graph
 
 st.title("Masks")
 ckpt = common.require_checkpoint()
@@ -42,7 +42,9 @@ if len(steps) > 1:
 else:
     at = steps[0]
     st.caption(f"One evaluation so far (step {at}).")
+whole = st.toggle("Every edge (else the reward and its ancestors)", value=False, key="history_full")
 then = MaskSet.from_checkpoint(ckpt, history_index=steps.index(at))
-g = unrolled_graph(then, 2, None, ckpt.env.obs_dim > 12)
+g = unrolled_graph(then, 2, None, ckpt.env.obs_dim > 12) if whole else reward_graph(then, 2)
 st.plotly_chart(dag_figure(g, title=f"greedy graph at step {at}"), key="dag_then")
-st.caption(f"{g.number_of_edges()} edges kept at step {at}")
+st.caption(f"{g.number_of_edges()} edges drawn at step {at}"
+           + (f"; {g.graph['dropped']} weaker dynamics edges left out" if g.graph.get("dropped") else ""))

@@ -243,6 +243,10 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
     return fig
 
 
+#: P(edge)'s colours: from transparent (the page's own background shows, light or dark) to deep blue
+PROB_SCALE = [[0.0, "rgba(76,120,168,0.04)"], [0.5, "rgba(66,146,198,0.6)"], [1.0, "rgb(8,48,107)"]]
+
+
 def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
     """The four masks coloured by P(edge); kept (greedy) edges marked with ●."""
     names = {"s2r": "state → reward", "a2r": "action → reward", "s2s": "state → next state",
@@ -259,16 +263,18 @@ def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
         else:
             x = [f"next {l}" for l in ms.obs_labels]
         y = ms.obs_labels if name.startswith("s") else ms.act_labels
-        fig.add_trace(go.Heatmap(z=p, x=x, y=y, zmin=0, zmax=1, colorscale="Blues", name=name,
+        fig.add_trace(go.Heatmap(z=p, x=x, y=y, zmin=0, zmax=1, colorscale=PROB_SCALE, name=name, xgap=1, ygap=1,
                                  text=np.where(kept, "●", ""), texttemplate="%{text}", showscale=name == "s2s",
+                                 colorbar=dict(title=dict(text="P(edge)", side="right"), x=1.0, xpad=30, len=0.9),
                                  hovertemplate="%{y} → %{x}<br>P(edge) = %{z:.3f}<extra>" + name + "</extra>"),
                       *layout[name])
     small = ms.obs_dim + ms.act_dim <= 60  # every label while they fit (plotly skips every other one)
     for r, c in layout.values():
-        fig.update_yaxes(autorange="reversed", row=r, col=c, **({"dtick": 1, "tickfont_size": 10} if small else {}))
-        fig.update_xaxes(row=r, col=c, **({"dtick": 1, "tickfont_size": 10} if small else {}))
-    fig.update_layout(title=title, height=max(500, 26 * (ms.obs_dim + ms.act_dim) + 320),
-                      width=max(800, 22 * ms.obs_dim + 600))
+        fig.update_yaxes(autorange="reversed", row=r, col=c, **({"dtick": 1, "tickfont_size": 12} if small else {}))
+        fig.update_xaxes(row=r, col=c, tickangle=-55, **({"dtick": 1, "tickfont_size": 12} if small else {}))
+    longest = max((len(l) for l in [*ms.obs_labels, *ms.act_labels]), default=4) + 5  # "next " + label
+    fig.update_layout(title=dict(text=title, font=dict(size=15)), height=max(520, 28 * (ms.obs_dim + ms.act_dim) + 300 + 6 * longest),
+                      width=max(820, 26 * ms.obs_dim + 620), margin=dict(r=110, b=20 + 6 * longest))
     return fig
 
 
@@ -295,7 +301,8 @@ def evolution_heatmap(history: dict, obs_labels: list[str], act_labels: list[str
     steps = [int(s) for s in history.step.tolist()]
     labels = obs_labels if mask == "s2r" else act_labels
     z = history.probs[mask].float().numpy().T if len(steps) else np.zeros((len(labels), 0))
-    fig = go.Figure(go.Heatmap(z=z, x=steps, y=labels, zmin=0, zmax=1, colorscale="Blues",
+    fig = go.Figure(go.Heatmap(z=z, x=steps, y=labels, zmin=0, zmax=1, colorscale=PROB_SCALE,
+                               colorbar=dict(title=dict(text="P(edge)", side="right")),
                                hovertemplate="step %{x}<br>%{y}<br>P(edge) = %{z:.3f}<extra></extra>"))
     fig.update_layout(title=f"P(edge) over training: {'state' if mask == 's2r' else 'action'} → reward",
                       xaxis_title="environment step", yaxis={"autorange": "reversed"},
@@ -497,7 +504,7 @@ def agreement_figure(groups: list[str], labels: list[str], frac: np.ndarray, cou
     """How often each reward edge is kept across seeds: one row per group, one column per state
     dim and action (the greedy s->r and a->r masks at each trial's checkpoint)."""
     rows = [f"{g} ({n} seeds)" for g, n in zip(groups, counts)]
-    fig = go.Figure(go.Heatmap(z=frac, x=labels, y=rows, zmin=0, zmax=1, colorscale="Blues",
+    fig = go.Figure(go.Heatmap(z=frac, x=labels, y=rows, zmin=0, zmax=1, colorscale=PROB_SCALE,
                                text=[[f"{v:.0%}" for v in r] for r in frac], texttemplate="%{text}",
                                colorbar={"title": "kept in"},
                                hovertemplate="%{y}<br>%{x} -> r: kept in %{z:.0%} of seeds<extra></extra>"))
