@@ -189,3 +189,48 @@ def require_model():
     if model is None:
         st.stop()
     return ckpt, model
+
+
+# What the learned model believes about an episode, cached per (file, episode, horizon): a rollout
+# of imagined states steps the model and the policy once per step, seconds on a long episode.
+@st.cache_data(show_spinner="Predicting the next states...", max_entries=16)
+def _beliefs(path: str, modified: float, seed: int, length: int):
+    from grd_viz.view.beliefs import dynamics_summary
+
+    ckpt = checkpoint(path)
+    model, data = _model(path, modified), _episode(path, modified, seed, length)
+    return model.predict(data.obs, data.action), dynamics_summary(model, data.obs, data.action, data.next_obs,
+                                                                  ckpt.obs_labels)
+
+
+def beliefs(ckpt, seed: int, length: int):
+    """(the prediction of every next state, the fit per state dim) on the cached episode."""
+    return _beliefs(str(ckpt.path), mtime(ckpt.path), seed, length)
+
+
+@st.cache_data(show_spinner="Imagining the episode in segments...", max_entries=16)
+def _segments(path: str, modified: float, seed: int, length: int, horizon: int):
+    from grd_viz.view.beliefs import imagined_segments
+
+    data = _episode(path, modified, seed, length)
+    return imagined_segments(_model(path, modified), data.obs, horizon)[0]
+
+
+def imagined(ckpt, seed: int, length: int, horizon: int):
+    """The episode's states re-imagined every ``horizon`` steps (cached)."""
+    return _segments(str(ckpt.path), mtime(ckpt.path), seed, length, horizon)
+
+
+@st.cache_data(show_spinner="Imagining a rollout...", max_entries=32)
+def _rollout(path: str, modified: float, seed: int, length: int, start: int, horizon: int):
+    from grd_viz.view.beliefs import imagine
+
+    data = _episode(path, modified, seed, length)
+    model = _model(path, modified)
+    return imagine(model, data.obs[start], horizon, start), model.reward(data.obs, data.action)
+
+
+def imagined_rollout(ckpt, seed: int, length: int, start: int, horizon: int):
+    """(an imagined rollout of ``horizon`` steps from the real state at ``start``, r~ on the real
+    states), cached."""
+    return _rollout(str(ckpt.path), mtime(ckpt.path), seed, length, start, horizon)

@@ -259,7 +259,8 @@ def test_compare_and_training_pages(folder, monkeypatch):
     at.switch_page("views/compare.py").run()
     assert not at.exception
     assert at.selectbox(key="cmp_b").value.endswith("checkpoint.pt")
-    assert len(at.get("plotly_chart")) == 2 and "Graph diff" in at.subheader[0].value
+    assert len(at.get("plotly_chart")) == 3 and any("Graph diff" in s.value for s in at.subheader)  # return, corr, diff
+    assert len(at.get("download_button")) == 1 and "kept" in " ".join(map(str, at.dataframe[0].value.values.ravel()))
     at.switch_page("views/training.py").run()
     assert not at.exception
     figs = {json.loads(c.proto.spec)["layout"]["title"]["text"]: json.loads(c.proto.spec) for c in at.get("plotly_chart")}

@@ -31,22 +31,44 @@ if not same_env:
 b_path = c2.selectbox("B (same env)", same_env, key="cmp_b", format_func=lambda p: common.label(by_path[p]))
 a, b = common.checkpoint(a_path), common.checkpoint(b_path)
 
-fig = go.Figure()
-for name, ck in (("A", a), ("B", b)):
-    h = ck.history
-    fig.add_trace(go.Scatter(x=h.step.tolist(), y=h.eval_return.tolist(), mode="lines+markers",
-                             name=f"{name}: {ck.method} seed {ck.config.seed}"))
-fig.update_layout(title="Eval return over training", xaxis_title="environment step", yaxis_title="return", height=350)
-st.plotly_chart(fig, key="cmp_curves")
+COLORS = {"A": "#E45756", "B": "#4C78A8"}  # two runs that never look alike
+DASH = {"A": "solid", "B": "dash"}
+rows = []
+c1, c2 = st.columns(2)
+for col, key, title, axis in ((c1, "eval_return", "Eval return", "return"),
+                              (c2, "reward_corr", "corr(r~, r) at each evaluation", "corr(r~, r)")):
+    fig = go.Figure()
+    for name, ck in (("A", a), ("B", b)):
+        h = ck.history
+        y = getattr(h, key).tolist()
+        fig.add_trace(go.Scatter(x=h.step.tolist(), y=y, mode="lines+markers", name=f"{name}: {ck.method} s{ck.config.seed}",
+                                 line={"color": COLORS[name], "dash": DASH[name]}, marker={"size": 6}))
+        rows += [{"run": name, "checkpoint": str(ck.path), "series": key, "step": int(st_), "value": v}
+                 for st_, v in zip(h.step.tolist(), y)]
+    fig.update_layout(title=dict(text=title, font=dict(size=15)), xaxis_title="environment step", yaxis_title=axis,
+                      height=340, legend={"orientation": "h", "y": -0.28, "x": 0}, margin={"t": 44})
+    col.plotly_chart(fig, key=f"cmp_{key}")
+st.download_button("CSV", pd.DataFrame(rows).to_csv(index=False), file_name="compare.csv", mime="text/csv",
+                   key="cmp_csv", icon=":material/download:")
 
-cols = st.columns(2)
-for col, name, ck in ((cols[0], "A", a), (cols[1], "B", b)):
-    s, act = ck.reward_parents()
-    col.markdown(f"**{name} reward parents** ({ck.method})")
+st.subheader("Reward parents")
+parents = []
+labels = [*a.obs_labels, *a.act_labels]
+for name, ck in (("A", a), ("B", b)):
     if ck.masks is None:
-        col.caption("no masks (this method learns no causal structure)")
-    else:
-        col.write(", ".join(s + act) or "none")
+        continue
+    g = ck.masks["greedy"]
+    kept = [*g["s2r"].tolist(), *g["a2r"].tolist()]
+    ev = {(e.kind, e.index): e.state for e in ck.evidence.edges} if ck.evidence is not None else {}
+    kinds = [("state", i) for i in range(len(a.obs_labels))] + [("action", i) for i in range(len(a.act_labels))]
+    parents.append({"run": f"{name}: {ck.method} s{ck.config.seed}",
+                    **{f"{l} → r": ("kept" if m > 0.5 else "·") + (f" ({ev[k]})" if k in ev else "")
+                       for l, m, k in zip(labels, kept, kinds)}})
+if parents:
+    st.dataframe(pd.DataFrame(parents).set_index("run").T, width="stretch", key="cmp_parents")
+    st.caption("kept: the learned mask keeps the edge; in brackets its evidence, where the checkpoint has one.")
+else:
+    st.caption("Neither method learns a causal structure.")
 
 if a.masks is None or b.masks is None:
     st.info("The graph diff needs two checkpoints with causal masks.")

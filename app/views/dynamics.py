@@ -5,26 +5,25 @@ import common
 import numpy as np
 import streamlit as st
 
-from grd_viz.view.beliefs import BAND, dynamics_summary, imagine, imagined_segments
+from grd_viz.view.beliefs import BAND
 from grd_viz.view.figures import dynamics_figure, imagined_figure
 from grd_viz.view.rollout import reward_parents
 
 st.title("Dynamics: predicted vs actual next state")
 ckpt, model = common.require_model()
 st.caption("phi_dyn, the mixture-density network GRD learns beside the reward model, predicts each state dim "
-           "$s_{j,t+1}$ from its parents in the learned graph. The state->state mask, and with it the compact "
+           "j at the next step from its parents in the learned graph. The state->state mask, and with it the compact "
            "state the policy sees, rests on these predictions.")
 seed, length = common.episode_inputs(ckpt, "dyn")
 data = common.episode(ckpt, seed, length)
 labels = ckpt.obs_labels
-pred = model.predict(data.obs, data.action)
-rows = dynamics_summary(model, data.obs, data.action, data.next_obs, labels)
+pred, rows = common.beliefs(ckpt, seed, length)
 
-m1, m2, m3 = st.columns(3)
+m1, m2 = st.columns(2)
 m1.metric(f"actual next states inside mean ± {BAND:g} std", f"{100 * np.mean([r['inside_band'] for r in rows]):.1f}%")
 m2.metric("mean NLL per dim", f"{np.mean([r['nll'] for r in rows]):.3f}")
 worst = max(rows, key=lambda r: r["nll"])
-m3.metric(f"worst-fitted dim (NLL {worst['nll']:.3f})", worst["dim"])
+st.markdown(f"Worst-fitted dim: **{worst['dim']}** (NLL {worst['nll']:.3f})")
 
 s_par, _ = reward_parents(ckpt)
 default = s_par[:4] or list(range(min(4, len(labels))))
@@ -33,7 +32,7 @@ dims = st.multiselect("State dims to draw", list(range(len(labels))), default=de
 c1, c2 = st.columns(2)
 horizon = int(c1.slider("Imagine H steps ahead from every H-th real state (0: off)", 0, 100, 25, key="dyn_h"))
 if dims:
-    imagined = imagined_segments(model, data.obs, horizon)[0] if horizon else None
+    imagined = common.imagined(ckpt, seed, length, horizon) if horizon else None
     st.plotly_chart(dynamics_figure(data, pred, labels, dims, imagined, horizon,
                                     title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step} · seed {seed}"),
                     key="dyn_fig")
@@ -50,8 +49,7 @@ c1, c2 = st.columns(2)
 last = max(len(data.obs) - 1, 0)
 start = int(c1.slider("Start step", 0, last, min(50, last), key="dyn_start"))
 h = int(c2.slider("Horizon H", 1, 200, 30, key="dyn_ih"))
-im = imagine(model, data.obs[start], h, start)
-real_r = model.reward(data.obs, data.action)
+im, real_r = common.imagined_rollout(ckpt, seed, length, start, h)
 shown = dims or default
 st.plotly_chart(imagined_figure(data, im, real_r, labels, shown,
                                 title=f"{h} imagined steps from the real state at step {start}"), key="dyn_imagined")

@@ -11,7 +11,7 @@ from plotly.subplots import make_subplots
 from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.redistribution import has_reward_model
-from grd_viz.view.figures import FIGURE_A1_WINDOW, figure_a1
+from grd_viz.view.figures import FIGURE_A1_WINDOW, figure_a1, figure_a1_csv
 from grd_viz.view.rollout import (
     comparable,
     frame_at,
@@ -66,16 +66,28 @@ for p in picked:
     for name, r in scored(p, common.mtime(p), (str(ckpt.path), common.mtime(ckpt.path), seed, length), data).items():
         others[f"{name}: {options[p][1]}"] = r
 s = data.summary
-m1, m2, m3, m4 = st.columns(4)
+m1, m2 = st.columns(2)  # two a row: the values stay whole in a narrow window
 m1.metric("Return (grounded)", f"{s.grounded_return:.1f}")
 if data.redistributed is None:
     st.info(f"Method '{ckpt.method}' has no per-step reward model: only the grounded reward is drawn.")
 else:
+    m3, m4 = st.columns(2)
     m2.metric("Sum of r~", f"{s.redistributed_return:.1f}")
     m3.metric("corr(r~, r)", f"{s.corr:.3f}")
     m4.metric("MSE", f"{s.mse:.4g}")
-st.plotly_chart(figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others),
+mark = None
+if st.toggle("Show the rendered frame at a step (marked on the plot)", key="rw_frame"):
+    c1, c2 = st.columns([1, 2])
+    mark = int(c2.slider("Step", 0, len(data.grounded) - 1, 0, key="rw_frame_t"))
+    try:
+        c1.image(frame_at(ckpt, seed, mark), caption=f"step {mark}: r {data.grounded[mark]:.3f}"
+                 + ("" if data.redistributed is None else f", r~ {data.redistributed[mark]:.3f}"))
+    except Exception as e:  # no renderer here: say so, keep the page
+        c1.warning(f"No frame: {e}")
+st.plotly_chart(figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others, mark=mark),
                 key="figure_a1")
+st.download_button("CSV", figure_a1_csv(data, others), file_name="figure_a1.csv", mime="text/csv", key="rw_csv",
+                   icon=":material/download:")
 if others:
     st.dataframe([{"reward model": name, "sum of r~": float(np.sum(r)), "corr(r~, r)": pearson(np.array(r), data.grounded)}
                   for name, r in others.items()], hide_index=True, key="rw_compare_table")
@@ -98,13 +110,6 @@ if groups:
     st.plotly_chart(fig, key="parents")
 else:
     st.caption("No state dim is a reward parent.")
-
-if st.checkbox("Show the rendered frame at a step", key="rw_frame"):
-    t = st.slider("Step", 0, len(data.grounded) - 1, 0, key="rw_frame_t")
-    try:
-        st.image(frame_at(ckpt, seed, t), caption=f"step {t}")
-    except Exception as e:  # no renderer here: say so, keep the page
-        st.warning(f"No frame: {e}")
 
 st.subheader("Replay in Rerun")
 st.code(f"grd-viz replay {ckpt.path} --seed {seed} --max-steps {length} --save replay.rrd && rerun replay.rrd",

@@ -51,11 +51,12 @@ if st.checkbox("Hold an input at another value", key="wi_hold"):
     every = c3.radio("Apply at", ["step t", "every step"], key="wi_every") == "every step"
     settings = [Setting(kind, idx, value)]
 edits = Edits(cut=list(cut), add=list(add), settings=settings, at=None if (not settings or every) else t)
-if not edits:
-    st.info("Choose an edge to cut or add, or hold an input at a value, to see what the model would say.")
-    st.stop()
-edited = model.edited(edits)
-what = edits.describe(o, a)
+if edits:
+    edited, what = model.edited(edits), edits.describe(o, a)
+else:  # the model as learned, until an edit is chosen: the page shows what it would compare against
+    st.info("No edit yet: below is the model as learned. Choose an edge to cut or add, or hold an input at a value, "
+            "to see what it would say instead.")
+    edited, what = model, "no edit"
 
 r0, r1 = model.reward(data.obs, data.action), edited.reward(data.obs, data.action)
 p0 = model.predict(data.obs[t:t + 1], data.action[t:t + 1], t0=t)

@@ -342,11 +342,12 @@ def compared_stats(data, others: dict[str, list[float]] | None) -> dict[str, dic
 
 
 def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = None,
-              interactive: bool = True) -> go.Figure:
+              interactive: bool = True, mark: int | None = None) -> go.Figure:
     """The paper's Figure A1 for one episode (:class:`grd_viz.view.rollout.EpisodeData`): the
     redistributed reward r~_t beside the grounded r_t, with the episode's figures in the title and
-    each compared model's corr and MSE in its legend entry. ``interactive``: a long episode opens
-    on its first steps with a range slider over all of them; else (a static image) every step shows."""
+    each compared model's corr and MSE in its legend entry, the legend under the plot. ``interactive``:
+    a long episode opens on its first steps with a range slider over all of them; else (a static
+    image) every step shows. ``mark``: a step marked by a vertical line (the frame shown beside it)."""
     t = np.arange(len(data.grounded))
     fig = go.Figure()
     fig.add_trace(go.Scatter(x=t, y=data.grounded, name="grounded r_t (env, dense)", line={"color": "#6e6e6e"}))
@@ -364,15 +365,35 @@ def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = Non
         sub += " · this method has no per-step reward model"
     xaxis = {"title": "step t"}
     if interactive and len(t) > FIGURE_A1_WINDOW + 50:
-        xaxis.update(range=[0, FIGURE_A1_WINDOW], rangeslider={"visible": True, "thickness": 0.12})
-        sub += f" · steps 0-{FIGURE_A1_WINDOW} of {len(t)} (the slider below holds them all)"
-    fig.update_layout(title=f"{title}<br><sup>seed {data.seed} · {sub}</sup>", xaxis=xaxis,
-                      yaxis_title="reward", template="plotly_white", margin={"t": 130},
-                      legend={"orientation": "h", "x": 0, "y": 1.02, "yanchor": "bottom"})
+        start = 0 if mark is None else max(0, min(mark - FIGURE_A1_WINDOW // 2, len(t) - FIGURE_A1_WINDOW))
+        xaxis.update(range=[start, start + FIGURE_A1_WINDOW], rangeslider={"visible": True, "thickness": 0.1})
+        sub += f" · steps {start}-{start + FIGURE_A1_WINDOW} of {len(t)} (the slider below holds them all)"
+    if mark is not None:
+        fig.add_vline(x=mark, line={"color": "#333", "width": 1, "dash": "dot"})
+    fig.update_layout(title=dict(text=f"{title}<br><sup>seed {data.seed} · {sub}</sup>", font=dict(size=15)),
+                      xaxis=xaxis, yaxis_title="reward", template="plotly_white", margin={"t": 80},
+                      legend={"orientation": "h", "x": 0, "y": -0.32 if xaxis.get("rangeslider") else -0.18,
+                              "yanchor": "top"}, height=480)
     return fig
 
 
-DYN_COLORS = {"actual": "#333333", "predicted": "#4C78A8", "band": "rgba(76,120,168,0.18)", "imagined": "#F58518",
+def figure_a1_csv(data, others: dict[str, list[float]] | None = None) -> str:
+    """Figure A1's data, a row per step: t, r_t, r~_t and each compared model's r~_t."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    names = list(others or {})
+    w.writerow(["t", "grounded", "redistributed", *names])
+    for t in range(len(data.grounded)):
+        red = "" if data.redistributed is None else repr(float(data.redistributed[t]))
+        w.writerow([t, repr(float(data.grounded[t])), red, *[repr(float(others[n][t])) for n in names]])
+    return buf.getvalue()
+
+
+# actual: black dots; predicted: a mid blue line in its light band (they never look alike)
+DYN_COLORS = {"actual": "#111111", "predicted": "#1f77b4", "band": "rgba(31,119,180,0.15)", "imagined": "#F58518",
               "edited": "#E45756"}
 
 
@@ -393,14 +414,15 @@ def dynamics_figure(data, pred, labels: list[str], dims: list[int], imagined: np
                                  fillcolor=DYN_COLORS["band"], name="predicted mean ± 2 std", legendgroup="band",
                                  showlegend=first, hoverinfo="skip"), row=row, col=1)
         fig.add_trace(go.Scatter(x=x, y=pred.mean[:, j], line={"color": DYN_COLORS["predicted"], "width": 1.5},
-                                 name="predicted s_{t+1} (one step, mixture mean)", legendgroup="pred",
+                                 name="predicted next state (one step, mixture mean)", legendgroup="pred",
                                  showlegend=first), row=row, col=1)
-        fig.add_trace(go.Scatter(x=x, y=data.next_obs[:, j], line={"color": DYN_COLORS["actual"], "width": 1.2},
-                                 name="actual s_{t+1}", legendgroup="actual", showlegend=first), row=row, col=1)
+        fig.add_trace(go.Scatter(x=x, y=data.next_obs[:, j], mode="markers", marker={"color": DYN_COLORS["actual"],
+                                                                                     "size": 3},
+                                 name="actual next state", legendgroup="actual", showlegend=first), row=row, col=1)
         if imagined is not None:
             fig.add_trace(go.Scatter(x=x, y=imagined[:, j], line={"color": DYN_COLORS["imagined"], "width": 1.2,
                                                                   "dash": "dot"},
-                                     name=f"imagined, {horizon} steps from each real s_{{kH}}", legendgroup="im",
+                                     name=f"imagined: {horizon} steps on from every {horizon}-th real state", legendgroup="im",
                                      showlegend=first), row=row, col=1)
         if edited is not None:
             fig.add_trace(go.Scatter(x=x, y=edited.mean[:, j], line={"color": DYN_COLORS["edited"], "width": 1.2},
@@ -463,10 +485,11 @@ def intervention_figure(data, original: np.ndarray, edited: np.ndarray, what: st
     xaxis = {"title": "step t"}
     if len(t) > FIGURE_A1_WINDOW + 50:
         xaxis.update(range=[0, FIGURE_A1_WINDOW], rangeslider={"visible": True, "thickness": 0.12})
-    fig.update_layout(template="plotly_white", xaxis=xaxis, yaxis_title="reward", margin={"t": 120},
-                      title=f"r~ with {what}<br><sup>sum r~ {np.sum(edited):.1f} vs {np.sum(original):.1f} as "
-                            f"learned ({np.sum(edited) - np.sum(original):+.1f})</sup>",
-                      legend={"orientation": "h", "x": 0, "y": 1.02, "yanchor": "bottom"})
+    fig.update_layout(template="plotly_white", xaxis=xaxis, yaxis_title="reward", margin={"t": 80},
+                      title=dict(text=f"r~ with {what}<br><sup>sum r~ {np.sum(edited):.1f} vs {np.sum(original):.1f} "
+                                      f"as learned ({np.sum(edited) - np.sum(original):+.1f})</sup>", font=dict(size=15)),
+                      legend={"orientation": "h", "x": 0, "y": -0.32 if xaxis.get("rangeslider") else -0.18,
+                              "yanchor": "top"}, height=480)
     return fig
 
 
