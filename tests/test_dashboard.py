@@ -67,16 +67,17 @@ def test_runs_lists_every_file_and_the_reasons_of_unreadable_ones(folder, monkey
     tables = at.dataframe
     good, bad = tables[0].value, tables[1].value
     assert len(good) == 4 and len(bad) == 1  # syn-grd-s0, syn-grd-s1, syn-rrd-s0, elsewhere; broken
-    assert set(good["method"]) == {"grd", "rrd"} and "final eval return" in good.columns
+    assert set(good["method"]) == {"grd", "rrd"} and list(good.columns[:5]) == ["run", "method", "steps", "return",
+                                                                                 "parents"]
     assert "not a torch file" in bad["reason"][0] or "truncated" in bad["reason"][0]
     # paths relative to the folder, the parents by name (null for RRD), the checkpoint's own time
     assert set(good["checkpoint"]) == {f"{d}/checkpoint.pt" for d in ("syn-grd-s0", "syn-grd-s1", "syn-rrd-s0", "elsewhere")}
     by = {c: r for c, r in zip(good["checkpoint"], good.to_dict("records"))}
     ck = load_checkpoint(folder / "syn-grd-s0" / "checkpoint.pt")
     s_par, a_par = ck.reward_parents()
-    assert by["syn-grd-s0/checkpoint.pt"]["reward parents (state + action)"] == \
-        f"{len(s_par)} + {len(a_par)}: {', '.join(s_par + a_par)}"
-    assert pd.isna(by["syn-rrd-s0/checkpoint.pt"]["reward parents (state + action)"])  # null: RRD has no masks
+    assert by["syn-grd-s0/checkpoint.pt"]["parents"] == f"{len(s_par)} + {len(a_par)}"
+    assert by["syn-grd-s0/checkpoint.pt"]["run"] == "syn-grd-s0"
+    assert pd.isna(by["syn-rrd-s0/checkpoint.pt"]["parents"])  # null: RRD has no masks
     assert by["syn-grd-s0/checkpoint.pt"]["written (UTC)"] == ck.created.replace("T", " ")[:16]
     assert len(at.sidebar.selectbox(key="chosen_widget").options) == 4
     # a checkpoint opened here stays chosen on the other pages

@@ -22,21 +22,25 @@ bad = [r for r in rows if r["error"] is not None]
 st.caption(f"{len(good)} checkpoint(s) in `{root}`" + (f", {len(bad)} unreadable" if bad else ""))
 if good:
     df = pd.DataFrame(good)
-    df["path"] = [common.relative(p, root) for p in df["path"]]
-    # the parents' count and names in one column, so that the table fits a 1500 px window
-    df["reward_parents"] = [None if r["reward_parents"] is None else
-                            f"{r['state_parents']} + {r['action_parents']}: {r['reward_parents']}" for r in good]
-    df = df.drop(columns=["error", "modified", "state_parents", "action_parents"]).rename(columns={
-        "path": "checkpoint", "final_return": "final eval return", "best_return": "best eval return",
-        "reward_parents": "reward parents (state + action)", "written": "written (UTC)"})
+    rel = [common.relative(p, root) for p in df["path"]]
+    # the run (its folder) first and pinned, then what a reader compares; every header short enough to
+    # read whole in a narrow window, which scrolls sideways for the rest
+    df.insert(0, "run", [r.removesuffix("/checkpoint.pt") for r in rel])
+    df["checkpoint"] = rel
+    df["parents"] = [None if r["reward_parents"] is None else f"{r['state_parents']} + {r['action_parents']}"
+                     for r in good]
+    df = df.drop(columns=["path", "error", "modified", "state_parents", "action_parents", "reward_parents"]).rename(
+        columns={"final_return": "return", "best_return": "best", "written": "written (UTC)"})
+    df = df[["run", "method", "steps", "return", "parents", "env", "seed", "best", "written (UTC)", "checkpoint"]]
     st.dataframe(df, hide_index=True, width="stretch", key="runs_table", column_config={
-        "checkpoint": st.column_config.TextColumn(width="medium"),
-        "seed": st.column_config.NumberColumn(width="small"),
+        "run": st.column_config.TextColumn(pinned=True, help="the checkpoint's folder"),
         "steps": st.column_config.NumberColumn(width="small"),
-        "final eval return": st.column_config.NumberColumn(format="%.1f", width="small"),
-        "best eval return": st.column_config.NumberColumn(format="%.1f", width="small"),
-        "reward parents (state + action)": st.column_config.TextColumn(width="large")})
-    st.caption("Click a column header to sort.")
+        "return": st.column_config.NumberColumn(format="%.1f", width="small", help="the last evaluation's return"),
+        "best": st.column_config.NumberColumn(format="%.1f", width="small", help="the best evaluation's return"),
+        "parents": st.column_config.TextColumn(width="small", help="reward parents kept by the learned masks: "
+                                               "state dims + actions (their names below)"),
+        "seed": st.column_config.NumberColumn(width="small")})
+    st.caption("Click a column header to sort; in a narrow window the table scrolls sideways.")
     paths = [r["path"] for r in good]
     by_path = {r["path"]: r for r in good}
     current = st.session_state.get("chosen")
