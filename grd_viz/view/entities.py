@@ -18,6 +18,7 @@ ABOUT = "about"
 REWARD, RETURN, PARENTS, ACTION, CONTRIBUTION = "reward", "return", "parents", "action", "contribution"
 DYNAMICS, IMAGINATION, SUMMARY = "dynamics", "imagination/reward", "summary"
 DYNAMICS_SUMMARY = f"{DYNAMICS}/summary"
+CONTRIBUTION_RANKED = f"{CONTRIBUTION}/ranked"  # the contributions at the current step, ranked (a text)
 
 
 def reward(k: int, series: str) -> str:

@@ -78,39 +78,53 @@ def encode_jpeg(frame: np.ndarray, quality: int) -> bytes:
     return buf.getvalue()
 
 
+DYNAMICS_PER_TAB = 6  # state dims per dynamics tab: six plots of an episode stay readable
+
+
 def blueprint(ckpt: Checkpoint, opts: ReplayOptions) -> rrb.Blueprint:
-    """Tab 1: the camera (or the 3D scene), both rewards on one plot, the reward parents, and the
-    graph. Tab 2 (GRD): the dynamics model's fit and one plot per state dim."""
+    """Tab 1: Figure A1 large (both rewards on one plot), the frame (or the 3D scene) and the
+    graph beside it, the reward parents below, and the contributions ranked at the current step.
+    With --dynamics, the dynamics model's fit and six state dims a tab (the reward parents first).
+    Legends hidden but for the reward's, small in a corner (names show on hover)."""
     view = (rrb.Spatial3DView(name="Scene", origin=f"/{E.SCENE}") if opts.scene3d or not opts.render
             else rrb.Spatial2DView(name="Camera", origin=f"/{E.CAMERA}"))
+    hidden = rrb.PlotLegend(visible=False)
     s_par, _ = reward_parents(ckpt)
     quantities = by_quantity(ckpt.obs_labels, s_par)  # one plot each: angles and velocities on one axis read flat
-    right = [rrb.TimeSeriesView(name="Reward: grounded r_t vs redistributed r~_t", origin=f"/{E.REWARD}"),
-             *[rrb.TimeSeriesView(name=f"Reward parents: {q}", origin=f"/{E.parents_root(q)}") for q in quantities]]
-    tabs = [
-        rrb.TimeSeriesView(name="Running sums and the delayed return", origin=f"/{E.RETURN}"),
-        rrb.TimeSeriesView(name="Contribution to r~ (gradient x input)", origin=f"/{E.CONTRIBUTION}"),
-        rrb.TimeSeriesView(name="Actions", origin=f"/{E.ACTION}"),
-        rrb.TimeSeriesView(name="Episode summaries", origin=f"/{E.SUMMARY}"),
-    ]
-    tabs = rrb.Tabs(*tabs)
+    reward = rrb.TimeSeriesView(name="Figure A1: grounded r_t vs redistributed r~_t", origin=f"/{E.REWARD}",
+                                plot_legend=rrb.PlotLegend(corner="RightBottom"))
+    parents = [rrb.TimeSeriesView(name=f"Reward parents: {q}", origin=f"/{E.parents_root(q)}", plot_legend=hidden)
+               for q in quantities]
+    tabs = rrb.Tabs(
+        rrb.TextDocumentView(name="Contributions to r~ at this step, ranked", origin=f"/{E.CONTRIBUTION_RANKED}"),
+        rrb.TimeSeriesView(name="Running sums and the delayed return", origin=f"/{E.RETURN}",
+                           plot_legend=rrb.PlotLegend(corner="LeftTop")),
+        rrb.TimeSeriesView(name="Contributions to r~ over the episode (gradient x input)",
+                           origin=f"/{E.CONTRIBUTION}", contents=[f"/{E.CONTRIBUTION}/ep*"], plot_legend=hidden),
+        rrb.TimeSeriesView(name="Actions", origin=f"/{E.ACTION}", plot_legend=hidden),
+        rrb.TimeSeriesView(name="Episode summaries", origin=f"/{E.SUMMARY}"))
     left = [view]
     if ckpt.masks is not None:
         left.append(rrb.Spatial2DView(name="Learned causal graph (the reward and its ancestors)",
                                       origin=f"/{E.GRAPH_VIEW}"))
-    main = rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right, tabs), name="Rewards and frames")
+    right = rrb.Vertical(reward, *parents, row_shares=[3.0] + [1.0] * len(parents)) if parents else reward
+    main = rrb.Vertical(rrb.Horizontal(rrb.Vertical(*left, row_shares=[1.0, 1.1][:len(left)]), right,
+                                       column_shares=[1.0, 1.6]), tabs, row_shares=[3.0, 1.3], name="Rewards and frames")
     if ckpt.masks is None or not opts.dynamics:
         return rrb.Blueprint(main, collapse_panels=True)
-    hidden = rrb.PlotLegend(visible=False)  # one legend, in the first plot: in every small plot they hide the lines
-    cells = [rrb.TimeSeriesView(name=label, origin=f"/{E.dynamics_root(label)}",
-                                plot_legend=rrb.PlotLegend(corner="LeftTop") if j == 0 else hidden)
-             for j, label in enumerate(ckpt.obs_labels)]
+    order = list(s_par) + [j for j in range(len(ckpt.obs_labels)) if j not in s_par]  # the reward parents first
+    cells = [rrb.TimeSeriesView(name=ckpt.obs_labels[j], origin=f"/{E.dynamics_root(ckpt.obs_labels[j])}",
+                                plot_legend=hidden) for j in order]
     if opts.imagine:
-        cells.append(rrb.TimeSeriesView(name="r~ on the real and the imagined states", origin=f"/{E.IMAGINATION}",
-                                        plot_legend=rrb.PlotLegend(corner="LeftTop")))
-    dyn = rrb.Horizontal(rrb.TextDocumentView(name="Dynamics model: fit per state dim", origin=f"/{E.DYNAMICS_SUMMARY}"),
-                         rrb.Grid(*cells, grid_columns=3 if len(cells) <= 12 else 4), column_shares=[1.2, 3],
-                         name="Dynamics model: predicted vs actual s_{t+1}")
+        cells.insert(0, rrb.TimeSeriesView(name="r~ on the real and the imagined states", origin=f"/{E.IMAGINATION}",
+                                           plot_legend=rrb.PlotLegend(corner="LeftTop")))
+    pages = [cells[k:k + DYNAMICS_PER_TAB] for k in range(0, len(cells), DYNAMICS_PER_TAB)]
+    dyn_tabs = [rrb.Grid(*page, grid_columns=2, name=f"Dynamics {k * DYNAMICS_PER_TAB + 1}-"
+                         f"{k * DYNAMICS_PER_TAB + len(page)}") for k, page in enumerate(pages)]
+    dyn = rrb.Horizontal(rrb.TextDocumentView(name="Dynamics model: fit per state dim (black: actual, blue: "
+                                              "predicted, faint: the ± 2 std band)", origin=f"/{E.DYNAMICS_SUMMARY}"),
+                         rrb.Tabs(*dyn_tabs), column_shares=[1.0, 3.0],
+                         name="Dynamics model: predicted vs actual next state")
     return rrb.Blueprint(rrb.Tabs(main, dyn, active_tab=opts.active_tab), collapse_panels=True)
 
 
@@ -222,8 +236,8 @@ class _Beliefs:
     per state dim, and, with edits, the edited model's r~ and prediction. One entity per state
     dim, a scalar batch per row."""
 
-    SERIES = (("actual s_{t+1}", (51, 51, 51)), ("predicted (mixture mean)", (76, 120, 168)),
-              ("mean - 2 std", (160, 185, 215)), ("mean + 2 std", (160, 185, 215)))
+    SERIES = (("actual next state", (17, 17, 17)), ("predicted (mixture mean)", (31, 119, 180)),
+              ("mean - 2 std", (31, 119, 180, 70)), ("mean + 2 std", (31, 119, 180, 70)))
 
     def __init__(self, agent, ckpt: Checkpoint, opts: ReplayOptions):
         self.model = LearnedModel(agent, ckpt.method)
@@ -258,7 +272,9 @@ class _Beliefs:
             names.append("predicted by the edited model")
             colors.append((228, 87, 86))
         for label in self.labels:
-            rec.log(E.dynamics(label, k), rr.SeriesLines(names=names, colors=colors), static=True)
+            rec.log(E.dynamics(label, k), rr.SeriesLines(names=names, colors=colors,
+                                                          widths=[1.5, 1.5, 0.8, 0.8] + [1.2] * (len(names) - 4)),
+                    static=True)
 
     def chunk(self, k: int, ts: list[int], rows: dict[str, np.ndarray], learned_r) -> list[dict]:
         """Per row of the chunk (``rows``: its obs, act, next_obs), the values to log (entity ->
@@ -409,9 +425,30 @@ class _Episode:
                 v[E.contribution(k)] = contrib[row]
             self.cols.add(g, st.t, v)
         self.cols.flush()
+        if contrib is not None:
+            self._log_ranked(buf, contrib)
         self.grounded += [s.grounded for _, s in buf]
         if pred is not None:
             self.redistributed += pred.tolist()
+
+    RANKED = 8  # the inputs a step's ranked contributions list
+
+    def _log_ranked(self, buf: list, contrib: np.ndarray) -> None:
+        """Each step's contributions to r~, largest first, as a short text with bars (one column send)."""
+        m, ckpt = self.m, self.m.ckpt
+        names = [ckpt.obs_labels[i] for i in m.s_par] + [ckpt.act_labels[j] for j in m.a_par]
+        texts = []
+        for row, (_, st) in enumerate(buf):
+            c = contrib[row]
+            order = np.argsort(-np.abs(c))[:self.RANKED]
+            top = float(np.abs(c[order[0]])) or 1.0
+            lines = [f"**Step {st.t}** of episode {self.k}: what r~ rests on (gradient x input)", "",
+                     "| input | contribution | |", "| --- | ---: | --- |"]
+            lines += [f"| {names[i]} | {c[i]:+.3f} | {'█' * max(1, round(12 * abs(c[i]) / top))} |" for i in order]
+            texts.append("\n".join(lines))
+        self.rec.send_columns(E.CONTRIBUTION_RANKED, indexes=[rr.TimeColumn("step", sequence=[g for g, _ in buf]),
+                                                              rr.TimeColumn("episode_step", sequence=[s.t for _, s in buf])],
+                              columns=rr.TextDocument.columns(text=texts, media_type=["text/markdown"] * len(texts)))
 
     def _add(self, v: dict, series: str, x: float) -> None:
         self.sums[series] += x

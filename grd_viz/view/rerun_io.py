@@ -197,7 +197,7 @@ def graph_archetypes(g: nx.DiGraph) -> tuple[rr.GraphNodes, rr.GraphEdges]:
     return nodes, edges
 
 
-GRAPH_X, GRAPH_Y = 420.0, 34.0  # drawing units per time slice / row: labels in screen pixels stay legible
+GRAPH_X, GRAPH_Y = 520.0, 64.0  # drawing units per time slice / row: a label (screen pixels) fits its row
 
 
 def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = False) -> None:
@@ -219,9 +219,19 @@ def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = 
         colors=[(245, 133, 24) if g.nodes[n].get("reward_parent") else kind_color[g.nodes[n]["kind"]] for n in ns],
         radii=[7.0 if g.nodes[n].get("reward_parent") else 5.0 for n in ns]), static=static)
     # labels beside the first slice's column (left of their nodes, as in the plotly DAG) and under r
-    labelled = [n for n, d in g.nodes(data=True) if d["slice"] == 0 or d["kind"] in ("reward", "return")]
-    at = [(xy[n][0] - 0.3 * GRAPH_X, xy[n][1]) if g.nodes[n]["kind"] in ("state", "action") else
-          (xy[n][0], xy[n][1] + 1.2 * GRAPH_Y) for n in labelled]
+    # labels left of the first column and right of the last one (past its reward's fan), r's under it
+    last = g.graph.get("slices", 1) - 1
+    labelled = [n for n, d in g.nodes(data=True) if d["slice"] in (0, last) or d["kind"] in ("reward", "return")]
+
+    def label_at(n):
+        d = g.nodes[n]
+        if d["kind"] not in ("state", "action"):
+            return xy[n][0], xy[n][1] + 1.6 * GRAPH_Y
+        if d["slice"] == 0:
+            return xy[n][0] - 0.3 * GRAPH_X, xy[n][1]
+        return xy[n][0] + 0.75 * GRAPH_X, xy[n][1]
+
+    at = [label_at(n) for n in labelled]
     rec.log(f"{path}_view/labelled", rr.Points2D(
         at, labels=[g.nodes[n]["label"] for n in labelled], show_labels=True, radii=0.1,
         colors=[(245, 133, 24) if g.nodes[n].get("reward_parent") else kind_color[g.nodes[n]["kind"]]
@@ -231,10 +241,10 @@ def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = 
         (x0, y0), (x1, y1) = xy[u], xy[v]
         dx, dy = x1 - x0, y1 - y0
         shrink = max(1.0 - 9.0 / max((dx * dx + dy * dy) ** 0.5, 1e-6), 0.0)  # stop short of the node
-        origins.append((x0, y0)), vectors.append((dx * shrink, dy * shrink))
+        origins.append((x0, y0)), vectors.append((dx * shrink, dy * shrink))  # Arrows2D: a head at the end
         width, opacity = edge_look(d)  # a reward edge by its evidence, where it has one
         alpha = int(255 * opacity * (0.45 if d["lag"] else 1.0))
         colors.append((165, 165, 165, alpha) if d["lag"] else (228, 87, 86, alpha))  # dynamics light grey
-        radii.append(0.5 * width)
+        radii.append(0.6 * width)  # wide enough that the arrowhead shows
     rec.log(f"{path}_view/edges", rr.Arrows2D(origins=origins, vectors=vectors, colors=colors, radii=radii),
             static=static)
