@@ -9,7 +9,8 @@ ROOT = Path(__file__).resolve().parent.parent / "grd_viz"
 # what each package (or top-level module) may import from grd_viz
 BASE = {"errors", "config", "envs", "process", "__init__", "__version__"}
 ALLOWED = {
-    "errors": set(), "process": set(), "__init__": set(),
+    "errors": set(), "process": set(),
+    "__init__": {"learn"},  # the package's one facade, grd_viz.load_checkpoint, imported on use
     "config": {"errors"},
     "envs": {"errors", "config"},
     "model": BASE,
