@@ -24,6 +24,7 @@ form and reports, pooled over the draws and seeds, at each step count:
   edge), least squares of the buffer's returns on the episode sums of x, tanh(2x), u, u^2 of the
   true parents (bench/identifiability.py's fit; 0 for a non-parent);
 - the agreement of the states on one buffer with its rewards scaled x0.1 and x10;
+- per state, the share of its edges that are true parents;
 - the s->r F1 of the confirmed set beside that of each L_sp form's learned mask, per draw.
 
 ``--mujoco RUN`` adds a MuJoCo run folder with its buffer (its label truth, grd_viz.envs.truth).
@@ -51,6 +52,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fidelity import SYNTHETIC, form_args  # noqa: E402
 
 from grd_viz.errors import GrdVizError  # noqa: E402
+from grd_viz.learn.evidence import STATES  # noqa: E402
 from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -232,6 +234,10 @@ def summarize(rows: list[dict]) -> dict:
             "strong": len(strong), "coverage": float(np.mean(covered)) if covered else math.nan, "edges": len(covered),
             "scale_agreement": float(np.mean(agree)) if agree else math.nan,
             "recall_by_share": {k: (float(np.mean(v)), len(v)) for k, v in sorted(bins.items())},
+            # per state: how many edges, and the share of them that are true parents (not significant
+            # is not absent: what the names of the states rest on)
+            "by_state": {st: (len(v), float(np.mean(v)) if v else math.nan) for st in STATES
+                         for v in [[e["true"] for e, _ in edges if e["state"] == st]]},
             "f1_evidence": float(np.mean([r["f1_evidence"] for r in rows])),
             "f1_learned": float(np.mean([r["f1_learned"] for r in rows])),
             "seconds": float(np.mean([r["seconds"] for r in rows]))}
@@ -284,6 +290,8 @@ def report(results: dict) -> str:
     for n, r in results["synthetic"].items():
         lines += ["", f"Recall of the true parents by their true unique share over the run's floor, at {n} steps: "
                   + ", ".join(f"{k}: {v[0]:.2f} ({v[1]})" for k, v in r["summary"]["recall_by_share"].items()), "",
+                  "Share of true parents among the edges of each state: "
+                  + ", ".join(f"{k} {v[1]:.2f} ({v[0]})" for k, v in r["summary"]["by_state"].items()), "",
                   "| draw | seed | episodes | floor | s->r F1 evidence | learned (default) | learned (authors) | "
                   "confirmed s->r | a->r group p |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for row in r["rows"]:

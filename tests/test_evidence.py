@@ -130,7 +130,7 @@ def test_the_command_info_and_the_exports_carry_the_evidence(evidence_run, tmp_p
 
     assert main(["evidence", str(evidence_run.parent), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["source"].startswith("taken on 100 episodes") and len(out["edges"]) == 9
+    assert out["taken"].startswith("taken on 100 episodes") and out["source"] == "buffer" and len(out["edges"]) == 9
     assert main(["info", str(evidence_run), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     x1 = next(p for p in info["reward_parents"]["state"] if p["label"] == "x1")
@@ -173,6 +173,30 @@ def test_the_evidence_is_stored_in_a_checkpoint_without_its_buffer(evidence_run,
     save_atomic(data, empty / "checkpoint.pt")
     assert main(["evidence", str(empty)]) == 2
     assert "no buffer of step 5000" in capsys.readouterr().err and ck.step == 5000
+
+
+def test_a_checkpoint_without_its_buffer_takes_evidence_on_episodes_of_its_own_policy(evidence_run, tmp_path, capsys):
+    """--collect N rolls the stochastic policy out N episodes and tests the edges on them; the
+    stored evidence says where its episodes came from; too few episodes is a one-line error."""
+    import shutil
+
+    from grd_viz.cli import main
+    from grd_viz.learn.runstate import load_checkpoint
+
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    shutil.copy(evidence_run, alone / "checkpoint.pt")
+    assert main(["evidence", str(alone), "--collect", "5"]) == 2
+    assert "at least 20 episodes" in capsys.readouterr().err
+    assert main(["evidence", str(alone), "--collect", "60", "--save"]) == 0
+    capsys.readouterr()
+    ck = load_checkpoint(alone / "checkpoint.pt")
+    e = ck.evidence
+    assert e.source == "collected" and e.episodes == 60 and e.step == 5000
+    state = {x.label: x.state for x in e.edges}
+    assert state["x1"] == "confirmed" and all(state[k] != "confirmed" for k in ("x4", "x5", "u2")), state
+    assert main(["evidence", str(alone)]) == 0
+    assert "60 episodes collected by its policy" in capsys.readouterr().out
 
 
 def test_the_graph_page_shows_the_evidence_table_and_its_history(evidence_run, monkeypatch):

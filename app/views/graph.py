@@ -7,6 +7,7 @@ import pandas as pd
 import streamlit as st
 
 from grd_viz.model.causal import MASK_NAMES
+from grd_viz.learn.evidence import SOURCES
 from grd_viz.view.figures import dag_figure, evidence_history_figure, summary_figure
 from grd_viz.view.graph import (
     MAX_DRAWN_EDGES,
@@ -72,10 +73,13 @@ if ev is None:
             "quantity, not a confidence.")
 else:
     below = sum(p < 0.05 for p in ev.placebo_p)
-    st.markdown(f"Tested on **{ev.episodes} episodes** of the buffer at step {ev.step}, each edge against the others, "
+    st.markdown(f"Tested on **{ev.episodes} episodes** {SOURCES[ev.source]} at step {ev.step}, each edge against the "
+                f"others, "
                 f"on halves of the episodes the return model was not fitted on. **Detection floor**: "
                 f"{ev.floor:.2e} of the returns' variance (the smallest share this run detects 4 times in 5). "
-                f"**Placebos** (inputs taken from other episodes) below p 0.05: {below} of {len(ev.placebo_p)}.")
+                f"**Placebos** (inputs taken from other episodes) below p 0.05: {below} of {len(ev.placebo_p)}. "
+                f"**Undecided**: not significant, though an effect this run could see is possible: not significant is "
+                f"not absent. **Negligible**: whether there or not, it explains less than the floor.")
     probs = {"state": ckpt.masks["probs"]["s2r"].tolist(), "action": ckpt.masks["probs"]["a2r"].tolist()}
     kept = {"state": ckpt.masks["greedy"]["s2r"].tolist(), "action": ckpt.masks["greedy"]["a2r"].tolist()}
     rows = [{"edge": f"{e.label} → r", "evidence": e.state + (" (as a group)" if e.group else ""),

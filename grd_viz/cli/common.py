@@ -7,6 +7,7 @@ import argparse
 import json
 import signal
 from contextlib import contextmanager
+from pathlib import Path
 
 from grd_viz.errors import GrdVizError  # noqa: F401  (the commands raise it)
 
@@ -76,12 +77,18 @@ def non_negative(text: str) -> int:
 
 
 def checkpoint_arg(path):
+    """The checkpoint a command is given: a checkpoint file, a run folder (its checkpoint.pt), or
+    None for the shipped model."""
     from grd_viz.learn.runstate import load_checkpoint
 
     if path is None:
         from grd_viz.store.shipped import default_checkpoint
 
         path = default_checkpoint()
+    elif Path(path).is_dir():
+        if not (Path(path) / "checkpoint.pt").is_file():
+            raise GrdVizError(f"{path}: a folder without a checkpoint.pt: give a run folder or a checkpoint file")
+        path = Path(path) / "checkpoint.pt"
     return load_checkpoint(path)
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from grd_viz.cli.common import checkpoint_arg, num
 from grd_viz.errors import GrdVizError
@@ -14,21 +13,20 @@ from grd_viz.errors import GrdVizError
 def add_parser(sub) -> None:
     p = sub.add_parser("evidence", help="test every reward edge of a run on held-out episodes of its buffer",
                        description="Test every reward edge (s->r, a->r) of a GRD run on held-out episodes of its "
-                                   "replay buffer: per edge its state (confirmed, supported, undetermined, absent), "
+                                   "replay buffer: per edge its state (confirmed, supported, undecided, negligible), "
                                    "the share of the returns' variance it alone explains with a 90%% interval, a "
                                    "one-sided p, and the run's detection floor. Without a buffer, the evidence the "
-                                   "checkpoint stores.")
+                                   "checkpoint stores, or (--collect N) evidence on N episodes of the checkpoint's "
+                                   "own stochastic policy.")
     p.add_argument("run", nargs="?", help="a run folder or its checkpoint.pt (default: the shipped model)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--collect", type=int, metavar="N", default=0,
+                   help="take the evidence on N new episodes of the checkpoint's stochastic policy instead of the "
+                        "buffer (for a checkpoint whose buffer is gone; it tests the edges on what this policy "
+                        "visits, not on what the run trained on)")
+    p.add_argument("--seed", type=int, default=0, help="first env seed of the --collect episodes (default 0)")
     p.add_argument("--save", action="store_true", help="store the evidence in the checkpoint (what a shipped model "
                    "carries, since its buffer does not ship)")
-
-
-def _checkpoint_path(run: str | None) -> str | None:
-    if run is None:
-        return None
-    p = Path(run)
-    return str(p / "checkpoint.pt") if p.is_dir() else run
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,35 +34,43 @@ def run(args: argparse.Namespace) -> int:
     from grd_viz.learn.buffer import ReplayBuffer
     from grd_viz.store import runfolder
 
-    ckpt = checkpoint_arg(_checkpoint_path(args.run))
+    ckpt = checkpoint_arg(args.run)
     if ckpt.masks is None:
         raise GrdVizError(f"{ckpt.path}: method {ckpt.method!r} learns no reward edges: the evidence is of a GRD run")
-    bpath = runfolder.buffer_for(ckpt.path.parent, ckpt.step)
-    if bpath is not None:
+    settings = evidence.EvidenceSettings(splits=ckpt.config.evidence_splits,
+                                         min_episodes=ckpt.config.evidence_min_episodes)
+    need = max(settings.min_episodes, 12)
+    bpath = None if args.collect else runfolder.buffer_for(ckpt.path.parent, ckpt.step)
+    if args.collect:
+        if args.collect < need:
+            raise GrdVizError(f"--collect {args.collect}: the evidence needs at least {need} episodes")
+        ev = _collected(ckpt, args.collect, args.seed, settings)
+        source = f"taken on {ev.episodes} episodes collected by the step-{ckpt.step} policy (seeds {args.seed}..)"
+    elif bpath is not None:
         buf = ReplayBuffer(ckpt.config.buffer_size, ckpt.env.obs_dim, ckpt.env.act_dim)  # maps lazily
         try:
             buf.load(bpath)
         except (ValueError, KeyError, OSError, EOFError) as e:
             raise GrdVizError(f"{bpath}: the buffer cannot be read ({type(e).__name__}): the evidence needs it") from None
-        settings = evidence.EvidenceSettings(splits=ckpt.config.evidence_splits,
-                                             min_episodes=ckpt.config.evidence_min_episodes)
         ev = evidence.take(buf, (ckpt.obs_labels, ckpt.act_labels), ckpt.step, ckpt.config.seed, settings)
         if ev is None:
             raise GrdVizError(f"{bpath}: {buf.n_complete} finished episodes, fewer than the "
-                              f"{max(settings.min_episodes, 12)} the evidence needs: train further")
+                              f"{need} the evidence needs: train further, or use --collect N")
         source = f"taken on {ev.episodes} episodes of {bpath.name}"
     elif ckpt.evidence is not None:
         if args.save:
             raise GrdVizError(f"{ckpt.path}: no buffer of step {ckpt.step} beside it to take new evidence on; "
                               f"it stores the evidence of step {ckpt.evidence.step}")
-        ev, source = ckpt.evidence, f"stored in the checkpoint (step {ckpt.evidence.step}, {ckpt.evidence.episodes} episodes)"
+        kind = "collected by its policy" if ckpt.evidence.source == "collected" else "of its buffer"
+        ev, source = ckpt.evidence, (f"stored in the checkpoint (step {ckpt.evidence.step}, "
+                                     f"{ckpt.evidence.episodes} episodes {kind})")
     else:
         raise GrdVizError(f"{ckpt.path}: no buffer of step {ckpt.step} beside it (buffer-{ckpt.step}.npz) and no "
-                          f"evidence stored: the evidence is taken on a run's buffer")
+                          f"evidence stored: the evidence is taken on a run's buffer, or on new episodes with --collect N")
     if args.save:
         _save(ckpt, ev)
     if args.json:
-        print(json.dumps({"checkpoint": str(ckpt.path), "source": source, **_jsonable(ev.to_payload())}, indent=2))
+        print(json.dumps({"checkpoint": str(ckpt.path), "taken": source, **_jsonable(ev.to_payload())}, indent=2))
         return 0
     print(f"{ckpt.path} ({ckpt.env.id}, step {ckpt.step}): evidence {source}")
     print(f"detection floor {ev.floor:.2e} of the returns' variance (the share this run detects 4 times in 5); "
@@ -85,6 +91,25 @@ def run(args: argparse.Namespace) -> int:
     if args.save:
         print(f"{ckpt.path}: evidence stored")
     return 0
+
+
+def _collected(ckpt, episodes: int, seed: int, settings):
+    """Evidence on ``episodes`` new episodes of the checkpoint's stochastic policy."""
+    import dataclasses
+
+    from grd_viz.learn import evidence
+    from grd_viz.learn.evaluation import collect
+    from grd_viz.view.rollout import close_env, open_env, single_thread
+
+    env = open_env(ckpt)
+    try:
+        with single_thread():
+            limit = ckpt.env.max_episode_steps or 1000
+            buf = collect(ckpt.agent(), env, episodes, seed, max(ckpt.config.buffer_size, episodes * limit))
+    finally:
+        close_env(env)
+    ev = evidence.take(buf, (ckpt.obs_labels, ckpt.act_labels), ckpt.step, seed, settings)
+    return dataclasses.replace(ev, source="collected")
 
 
 def _rate(ps: list[float]) -> str:

@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
                         for s, r, c in zip(h.step.tolist(), h.eval_return.tolist(), h.reward_corr.tolist())],
         "reward_parents": parents, "compact_policy_state": compact,
         "evidence": None if ckpt.evidence is None else {"step": ckpt.evidence.step, "episodes": ckpt.evidence.episodes,
-                                                        "floor": num(ckpt.evidence.floor)},
+                                                        "source": ckpt.evidence.source, "floor": num(ckpt.evidence.floor)},
         "versions": ckpt.versions, "created": ckpt.created,
     }
     if args.json:
@@ -73,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"reward parents ({kind}, {len(parents[kind])}/{dim}, P(edge), a training quantity): {items}")
         if ckpt.evidence is not None:
             e = info["evidence"]
-            print(f"evidence of the reward parents (step {e['step']}, {e['episodes']} held-out episodes, detection "
+            print(f"evidence of the reward parents (step {e['step']}, {e['episodes']} episodes"
+                  f"{' collected by its policy' if e['source'] == 'collected' else ''}, detection "
                   f"floor {e['floor']:.2e} of the returns' variance; grd-viz evidence for every edge):")
             for kind in ("state", "action"):
                 for p in parents[kind]:

@@ -39,6 +39,25 @@ def steps(agent, env, seed: int, render_every: int = 0, max_steps: int = 0) -> I
         obs = nxt
 
 
+def collect(agent, env, episodes: int, seed: int, capacity: int):
+    """``episodes`` episodes of the stochastic policy (as training acts; seeds seed, seed+1, ...)
+    in a fresh ReplayBuffer of ``capacity`` rows, each closed with its return."""
+    from grd_viz.learn.buffer import ReplayBuffer
+
+    buf = ReplayBuffer(capacity, env.observation_space.shape[0], env.action_space.shape[0])
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed + ep)
+        total, done = 0.0, False
+        while not done:
+            act = agent.act(obs)
+            nxt, _, term, trunc, info = env.step(act)
+            buf.add(obs, act, nxt, bool(term), float(info["dense_reward"]))
+            total += float(info["dense_reward"])
+            done, obs = bool(term or trunc), nxt
+        buf.end_episode(total)
+    return buf
+
+
 def pearson(x: np.ndarray, y: np.ndarray) -> float:
     """Pearson's correlation; NaN where it is undefined (fewer than 2 points, a constant series)."""
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)

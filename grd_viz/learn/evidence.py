@@ -41,12 +41,13 @@ Each edge gets one state:
 - ``confirmed``: significant after Benjamini-Hochberg at q (0.1) over every reward edge, or an
   action of a group confirmed as one;
 - ``supported``: p < alpha (0.05) uncorrected;
-- ``undetermined``: not significant, and its interval lies below the floor: an effect that small
-  is one this run cannot see, so the data cannot tell whether the edge is there;
-- ``absent``: not significant, and its interval reaches the floor: an effect this run would see
-  was possible, and the test found none.
+- ``undecided``: not significant, and its interval reaches the floor: an effect this run could see
+  is still possible, and the test shows none: the data cannot decide the edge (bench/evidence.py
+  measures how many of these are true parents: not significant is not absent);
+- ``negligible``: not significant, and its interval lies below the floor: whether or not the edge
+  is there, it explains less of the returns than this run can see.
 
-The set the evidence decides is the confirmed edges.
+The set the evidence decides is the confirmed edges; no state says an edge is absent.
 """
 
 from __future__ import annotations
@@ -57,7 +58,9 @@ from typing import Any
 
 import numpy as np
 
-STATES = ("absent", "undetermined", "supported", "confirmed")
+STATES = ("negligible", "undecided", "supported", "confirmed")
+#: Where an evidence's episodes came from, in words.
+SOURCES = {"buffer": "of the run's buffer", "collected": "collected by the checkpoint's own stochastic policy"}
 Z_ALPHA, Z_POWER = 1.6448536269514722, 0.8416212335729143  # one-sided 5%, 80% power
 NO_EVIDENCE = -1  # the state code of an evaluation without evidence (too few episodes)
 
@@ -423,6 +426,9 @@ class Evidence:
     group_p: float               # the actions not confirmed alone, tested together (NaN: none)
     group_effect: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     settings: dict[str, Any] = field(default_factory=dict)
+    # what the episodes are: "buffer" (the run's replay buffer, what it trained on) or "collected"
+    # (episodes of the checkpoint's stochastic policy, for a checkpoint whose buffer is gone)
+    source: str = "buffer"
 
     def states(self, kind: str) -> list[str]:
         return [e.state for e in self.edges if e.kind == kind]
@@ -437,12 +443,14 @@ class Evidence:
     def to_payload(self) -> dict[str, Any]:
         return {"step": self.step, "episodes": self.episodes, "floor": self.floor, "unexplained": self.unexplained,
                 "edges": [vars(e).copy() for e in self.edges], "placebo_p": list(self.placebo_p),
-                "group_p": self.group_p, "group_effect": list(self.group_effect), "settings": dict(self.settings)}
+                "group_p": self.group_p, "group_effect": list(self.group_effect), "settings": dict(self.settings),
+                "source": self.source}
 
     @classmethod
     def from_payload(cls, d: dict[str, Any]) -> "Evidence":
         return cls(d["step"], d["episodes"], d["floor"], d["unexplained"], [EdgeEvidence(**e) for e in d["edges"]],
-                   list(d["placebo_p"]), d["group_p"], tuple(d["group_effect"]), dict(d.get("settings", {})))
+                   list(d["placebo_p"]), d["group_p"], tuple(d["group_effect"]), dict(d.get("settings", {})),
+                   d.get("source", "buffer"))
 
 
 def take(buffer, labels: tuple[list[str], list[str]], step: int, seed: int,
@@ -484,7 +492,7 @@ def decide(splits: Splits, labels: tuple[list[str], list[str]], step: int, rng: 
     for i in range(D):
         p, (eff, lo, hi) = results[i]
         state = "confirmed" if confirmed[i] else "supported" if p < s.alpha else \
-            "undetermined" if hi < floor else "absent"
+            "negligible" if hi < floor else "undecided"
         kind, idx = ("state", i) if i < d_s else ("action", i - d_s)
         label = obs_labels[idx] if kind == "state" else act_labels[idx]
         edges.append(EdgeEvidence(kind, idx, label, state, eff, lo, hi, p, i in kept))

@@ -32,11 +32,11 @@ def edge_opacity(p: float) -> float:
 
 #: How a reward edge with evidence is drawn: (width, opacity) by its state. A reward edge without
 #: evidence, and every dynamics edge, is drawn by P(edge).
-EVIDENCE_STYLE = {"confirmed": (3.6, 1.0), "supported": (1.8, 0.85), "undetermined": (1.2, 0.28),
-                  "absent": (0.9, 0.18)}
+EVIDENCE_STYLE = {"confirmed": (3.6, 1.0), "supported": (1.8, 0.85), "undecided": (1.2, 0.35),
+                  "negligible": (0.9, 0.15)}
 EVIDENCE_WORDS = {"confirmed": "confirmed by held-out episodes", "supported": "supported (p < 0.05, uncorrected)",
-                  "undetermined": "undetermined: below what the data can resolve",
-                  "absent": "absent: no effect where one could be seen"}
+                  "undecided": "undecided: the data cannot tell",
+                  "negligible": "negligible: below what the run can see"}
 
 
 def edge_look(d: dict) -> tuple[float, float]:
@@ -565,7 +565,7 @@ def write_static(fig: go.Figure, path, width: int | None = None, height: int | N
         raise GrdVizError(f"{path}: static export failed ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
 
 
-EVIDENCE_COLORS = ["#d9d9d9", "#f2c6b8", "#e8836c", "#b2182b"]  # absent, undetermined, supported, confirmed
+EVIDENCE_COLORS = ["#e6e6e6", "#a9a9a9", "#e8836c", "#b2182b"]  # negligible, undecided, supported, confirmed
 
 
 def evidence_history_figure(history, obs_labels: list[str], act_labels: list[str]) -> go.Figure:

@@ -6,7 +6,7 @@ Node attributes: ``label`` ("rootx velocity"), ``kind`` (state / action / reward
 Edge attributes: ``prob`` (P(edge), a training quantity), ``kept`` (the greedy mask keeps it),
 ``mask`` (s2r, a2r, s2s, a2s, or "sum" for r@t -> R), ``lag`` (1 across slices, 0 within one); and
 on a reward edge (s2r, a2r) of a checkpoint with evidence (grd_viz.learn.evidence), ``evidence``
-(confirmed, supported, undetermined, absent) with ``effect``, ``effect_low``, ``effect_high``
+(confirmed, supported, undecided, negligible) with ``effect``, ``effect_low``, ``effect_high``
 (the share of the held-out returns' variance it alone explains, and its 90% interval) and ``p``.
 
 An edge is drawn when the greedy mask keeps it (``threshold=None``, the default) or when

@@ -22,7 +22,7 @@ p.sub { color: #555; margin-top: 0; } table { border-collapse: collapse; font-si
 td, th { border-bottom: 1px solid #eee; padding: 4px 10px; text-align: left; } th { background: #fafafa; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; } .figure { margin: 10px 0 18px; }
 .confirmed { color: #b2182b; font-weight: bold; } .supported { color: #d6604d; }
-.undetermined, .absent { color: #888; } .note { color: #666; font-size: 13px; }
+.undecided { color: #555; } .negligible { color: #999; } .note { color: #666; font-size: 13px; }
 """
 
 
@@ -86,6 +86,8 @@ def _evidence_table(ckpt) -> str:
         note = ("<p class='note'>No evidence is stored in this checkpoint (grd-viz evidence RUN --save takes it on the "
                 "run's buffer). P(edge) is a training quantity, not a confidence.</p>")
         return note + "<table>" + head + "".join(rows) + "</table>"
+    from grd_viz.learn.evidence import SOURCES
+
     rows = []
     for e in ev.edges:
         state = e.state + (" (as a group)" if e.group else "")
@@ -94,7 +96,7 @@ def _evidence_table(ckpt) -> str:
                     f"<td class='num'>{e.p:.2g}</td><td>{'kept' if kept[e.kind][e.index] > 0.5 else 'dropped'}</td>"
                     f"<td class='num'>{probs[e.kind][e.index]:.2f}</td></tr>")
     below = sum(p < 0.05 for p in ev.placebo_p)
-    note = (f"<p class='note'>Tested on {ev.episodes} episodes of the run's buffer at step {ev.step}, on halves the "
+    note = (f"<p class='note'>Tested on {ev.episodes} episodes {SOURCES[ev.source]} at step {ev.step}, on halves the "
             f"return model was not fitted on. Effect: the share of the held-out returns' variance the edge alone "
             f"explains. Detection floor {ev.floor:.2e} (the smallest share this run detects 4 times in 5). Placebos "
             f"below p 0.05: {below} of {len(ev.placebo_p)}.</p>")
