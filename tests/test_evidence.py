@@ -197,6 +197,12 @@ def test_a_checkpoint_without_its_buffer_takes_evidence_on_episodes_of_its_own_p
     assert state["x1"] == "confirmed" and all(state[k] != "confirmed" for k in ("x4", "x5", "u2")), state
     assert main(["evidence", str(alone)]) == 0
     assert "60 episodes collected by its policy" in capsys.readouterr().out
+    from grd_viz.learn.evaluation import collect
+    from grd_viz.view.rollout import open_env
+
+    env = open_env(ck)
+    a, b = (collect(ck.agent(), env, 3, 5, 1000) for _ in range(2))  # the same seed, the same episodes
+    assert a.size == b.size > 0 and np.array_equal(a.act[:a.size], b.act[:b.size])
 
 
 def test_the_graph_page_shows_the_evidence_table_and_its_history(evidence_run, monkeypatch):

@@ -41,10 +41,21 @@ def steps(agent, env, seed: int, render_every: int = 0, max_steps: int = 0) -> I
 
 def collect(agent, env, episodes: int, seed: int, capacity: int):
     """``episodes`` episodes of the stochastic policy (as training acts; seeds seed, seed+1, ...)
-    in a fresh ReplayBuffer of ``capacity`` rows, each closed with its return."""
+    in a fresh ReplayBuffer of ``capacity`` rows, each closed with its return. The policy's noise
+    is drawn from ``seed`` too (the caller's torch RNG is left as it was): the same call gives the
+    same episodes."""
+    import torch
+
     from grd_viz.learn.buffer import ReplayBuffer
 
     buf = ReplayBuffer(capacity, env.observation_space.shape[0], env.action_space.shape[0])
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        _collect_into(buf, agent, env, episodes, seed)
+    return buf
+
+
+def _collect_into(buf, agent, env, episodes: int, seed: int) -> None:
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
         total, done = 0.0, False
@@ -55,7 +66,6 @@ def collect(agent, env, episodes: int, seed: int, capacity: int):
             total += float(info["dense_reward"])
             done, obs = bool(term or trunc), nxt
         buf.end_episode(total)
-    return buf
 
 
 def pearson(x: np.ndarray, y: np.ndarray) -> float:
