@@ -2,6 +2,7 @@
 
     python bench/evidence.py train [--runs DIR] [--jobs 1] [--only 12k|50k]   # the GRD runs (long)
     python bench/evidence.py score [--runs DIR] [--mujoco RUN ...]             # evidence on their buffers
+    python bench/evidence.py cost                                              # one taking on 200k steps
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
 made on them: 6-12 state dims, 2-4 actions, episodes of 50-400 steps, rewards x0.1 to x10, 2-4
@@ -29,6 +30,11 @@ form and reports, pooled over the draws and seeds, at each step count:
 
 ``--mujoco RUN`` adds a MuJoCo run folder with its buffer (its label truth, grd_viz.envs.truth).
 Writes ``bench/out/evidence/evidence.md`` and ``evidence.json``.
+
+``cost`` measures what one taking costs against the training it interrupts: 200 episodes (200k
+steps) of the shipped HalfCheetah model's policy in one buffer, the evidence taken on it three
+times, the median beside the time between two evaluations of that model's run (its eval_every
+over the median env steps/s of its training records). Writes ``bench/out/evidence/cost.txt``.
 """
 
 from __future__ import annotations
@@ -310,9 +316,44 @@ def report(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def cost(a) -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from grd_viz.learn import evidence
+    from grd_viz.learn.evaluation import collect
+    from grd_viz.view.rollout import close_env, open_env, single_thread
+
+    ck = load_checkpoint(ROOT / "models" / "HalfCheetah-grd-s0" / "checkpoint.pt")
+    env = open_env(ck)
+    t0 = time.perf_counter()
+    with single_thread():
+        buf = collect(ck.agent(), env, 200, 0, 200_000)
+    close_env(env)
+    collected = time.perf_counter() - t0
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        ev = evidence.take(buf, (ck.obs_labels, ck.act_labels), ck.step, 0)
+        times.append(time.perf_counter() - t0)
+    records = [json.loads(line) for line in (ck.path.parent / "metrics.jsonl").read_text().splitlines()]
+    sps = float(np.median([r["sps"] for r in records if r.get("kind") == "train" and r.get("sps")]))
+    between = ck.config.eval_every / sps
+    take = float(np.median(times))
+    lines = [f"HalfCheetah-v5, the shipped model's policy: {buf.n_complete} episodes, {buf.size} steps in the buffer "
+             f"(collected in {collected:.0f} s)",
+             f"one taking of the evidence: median {take:.2f} s of 3 ({', '.join(f'{t:.2f}' for t in times)}); "
+             f"{len(ev.edges)} edges, floor {ev.floor:.2e}",
+             f"training between two evaluations: eval_every {ck.config.eval_every} / {sps:.1f} env steps/s "
+             f"(median of its run's records) = {between:.0f} s",
+             f"ratio: {take / between:.4f} of the training time between evaluations (target <= 0.10)",
+             f"torch threads {__import__('torch').get_num_threads()}, machine load {os.getloadavg()[0]:.1f}"]
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "cost.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["train", "score", "draws"])
+    ap.add_argument("what", choices=["train", "score", "draws", "cost"])
     ap.add_argument("--runs", default="runs/evidence", help="where the run folders live (default runs/evidence)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--only", choices=["12k", "50k"], default=None)
@@ -323,6 +364,8 @@ def main() -> None:
             print(name, T, json.dumps(kw))
     elif a.what == "train":
         train_all(a)
+    elif a.what == "cost":
+        cost(a)
     else:
         score_all(a)
 

@@ -3,9 +3,12 @@ shipped model, as a new user sees them (headless Debian chromium through Playwri
 the figures; Rerun's web viewer for the replay).
 
     python docs/screenshots.py [--checkpoint models/HalfCheetah-grd-s0/checkpoint.pt] [--out docs/images]
-                               [--only figures pages replay sweep] [--pages dynamics whatif] [--sweep FOLDER]
+                               [--only figures pages replay sweep report video] [--pages dynamics whatif]
+                               [--sweep FOLDER]
 
-Each dashboard page is taken at 1400 and 900 px wide. The Sweep page's picture needs a sweep folder: SWEEP_DEMO below makes ``sweeps/demo``.
+Each dashboard page is taken at 1400 and 900 px wide. The Sweep page's picture is of the shipped
+sweep ``models/sweep-demo`` (SWEEP_DEMO below makes it again). The report is ``grd-viz report``'s
+HTML file opened in chromium; the video frame is one frame of ``grd-viz replay --video``.
 
 Each PNG is reduced to a palette when it is over 300 KB. It prints every file with its size.
 """
@@ -25,9 +28,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = ["runs", "graph", "masks", "rewards", "dynamics", "whatif", "compare", "training"]  # on the shipped models
-SWEEP_DEMO = ("grd-viz sweep --envs grd_viz/RandomMDP-v0 --methods grd --grid sparsity_reduce=sum,mean --seeds 0 1 2 "
-              "--set steps=6000 --set warmup_steps=1000 --set causal_lr=5e-3 --set eval_every=500 "
-              "--set checkpoint_every=1000 --set eval_episodes=1 --out sweeps/demo")  # the Sweep page's picture
+SWEEP_DEMO = ("grd-viz sweep --envs grd_viz/CausalChain-v0 --methods grd --grid sparsity_reduce=sum,mean --seeds 0 1 2 "
+              "--set steps=4000 --set warmup_steps=1000 --set causal_lr=5e-3 --set eval_every=500 "
+              "--set checkpoint_every=1000 --set eval_episodes=2 --set hidden=64 --set save_buffer=false "
+              "--out models/sweep-demo")  # the shipped sweep of the Sweep page's picture
 TALL = {"dynamics": 3500, "whatif": 2300, "sweep": 1500}
 WHATIF_EDGE = "s2r: rootx velocity"  # the edit the What if picture shows: the forward velocity's edge cut
 LIMIT = 300_000
@@ -177,24 +181,69 @@ def replay_view(path: Path, ckpt: Path, extra: list[str]) -> Path:
     return path
 
 
+def report_view(out: Path, ckpt: Path) -> list[Path]:
+    """``grd-viz report`` of the checkpoint, its top opened in chromium at 1400 px."""
+    from playwright.sync_api import sync_playwright
+
+    html = out / "report.html.tmp"
+    subprocess.run([sys.executable, "-m", "grd_viz.cli", "report", str(ckpt), "-o", str(html.with_suffix(".html")),
+                    "--max-steps", "300"], check=True, capture_output=True)
+    html = html.with_suffix(".html")
+    path = out / "report.png"
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox"])
+            page = browser.new_page(viewport={"width": 1400, "height": 1500})
+            page.goto(html.resolve().as_uri())
+            page.wait_for_timeout(4000)
+            page.screenshot(path=str(path))
+            browser.close()
+    finally:
+        html.unlink(missing_ok=True)
+    return [path]
+
+
+def video_frame(out: Path, ckpt: Path) -> list[Path]:
+    """Frame 120 of ``grd-viz replay --video``: the MuJoCo frame with r_t and r~_t drawn under it."""
+    import imageio.v3 as iio
+
+    mp4 = out / "video.tmp.mp4"
+    subprocess.run([sys.executable, "-m", "grd_viz.cli", "replay", str(ckpt), "--max-steps", "150", "--video",
+                    str(mp4), "--save", str(out / "video.tmp.rrd"), "--no-progress", "--no-contributions"],
+                   check=True, capture_output=True)
+    path = out / "video-frame.png"
+    try:
+        import imageio
+
+        with imageio.get_reader(str(mp4)) as reader:
+            frame = reader.get_data(120)
+        iio.imwrite(path, frame)
+    finally:
+        mp4.unlink(missing_ok=True)
+        (out / "video.tmp.rrd").unlink(missing_ok=True)
+    return [path]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", default=str(ROOT / "models" / "HalfCheetah-grd-s0" / "checkpoint.pt"))
     ap.add_argument("--folder", default=str(ROOT / "models"))
     ap.add_argument("--out", default=str(ROOT / "docs" / "images"))
-    ap.add_argument("--only", nargs="+", choices=["figures", "pages", "replay", "sweep"],
+    ap.add_argument("--only", nargs="+", choices=["figures", "pages", "replay", "sweep", "report", "video"],
                     help="make only these pictures")
-    ap.add_argument("--sweep", default=str(ROOT / "sweeps" / "demo"),
+    ap.add_argument("--sweep", default=str(ROOT / "models" / "sweep-demo"),
                     help="the grd-viz sweep folder of the Sweep page's picture (skipped when it is missing)")
     ap.add_argument("--pages", nargs="+", choices=PAGES, default=PAGES, help="the dashboard pages to take")
     ap.add_argument("--widths", nargs="+", type=int, default=[1400, 900], help="window widths of the pages' pictures")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    only = set(a.only or ["figures", "pages", "replay"])
+    only = set(a.only or ["figures", "pages", "replay", "report", "video"])
     made = (figures(Path(a.checkpoint), out) if "figures" in only else []) + \
         (pages(Path(a.folder), out, a.pages, tuple(a.widths)) if "pages" in only else []) + \
         (replay_views(out, Path(a.checkpoint)) if "replay" in only else []) + \
+        (report_view(out, Path(a.checkpoint)) if "report" in only else []) + \
+        (video_frame(out, Path(a.checkpoint)) if "video" in only else []) + \
         (pages(Path(a.sweep), out, ["sweep"]) if ("sweep" in only or not a.only) and Path(a.sweep).is_dir() else [])
     for path in made:
         shrink(path)
