@@ -96,13 +96,21 @@ def test_diff_of_a_graph_with_itself_is_empty_and_names_changes():
     assert {round(abs(r["delta"]), 6) for r in d["changed"]} == {0.4}
 
 
-def test_graph_of_a_trained_synthetic_checkpoint_shows_the_true_reward_parents():
+def test_graph_of_a_trained_synthetic_checkpoint_draws_its_mask_and_the_evidence_picks_the_true_parents():
+    """The shipped CausalChain model: the graph's reward parents are the ones its greedy mask
+    keeps (x0, a parent of the parent x1, among them), and its evidence confirms exactly the
+    env's true parents x1, x3, u0, drawn as confirmed."""
     from grd_viz.store.shipped import MODELS_DIR
 
     ckpt = load_checkpoint(MODELS_DIR / "CausalChain-grd-s0" / "checkpoint.pt")
     g = unrolled_graph(MaskSet.from_checkpoint(ckpt), slices=2)
     parents = {g.nodes[u]["label"] for u in g.predecessors("r@0")}
-    assert parents == {"x1", "x3", "u0"}
+    s_kept, a_kept = ckpt.reward_parents()
+    assert parents == set(s_kept) | set(a_kept) and {"x1", "x3", "u0"} <= parents
+    truth = ckpt.env.true_masks
+    true = {l for l, m in zip(ckpt.obs_labels, truth["s2r"]) if m} | {l for l, m in zip(ckpt.act_labels, truth["a2r"]) if m}
+    confirmed = {e.label for e in ckpt.evidence.edges if e.state == "confirmed"}
+    assert true == {"x1", "x3", "u0"} and confirmed == true
     first = MaskSet.from_checkpoint(ckpt, history_index=0)
     assert first.probs["s2s"].shape == (6, 6)
 
