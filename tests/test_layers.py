@@ -48,3 +48,25 @@ def test_every_import_goes_down_the_layers():
             if target not in allowed:
                 bad.append(f"{rel} imports grd_viz.{target}")
     assert not bad, "\n".join(bad)
+
+
+def _third_party(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module.split(".")[0])
+        elif isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+    return out
+
+
+def test_only_the_modules_that_log_to_rerun_import_it_and_the_library_never_imports_streamlit():
+    loggers = {"view/replay.py", "view/live.py", "view/rerun_io.py"}
+    rerun, streamlit = [], []
+    for path in sorted(ROOT.rglob("*.py")):
+        rel, mods = path.relative_to(ROOT).as_posix(), _third_party(path)
+        if "rerun" in mods and rel not in loggers:
+            rerun.append(rel)
+        if "streamlit" in mods:
+            streamlit.append(rel)
+    assert not rerun and not streamlit, (rerun, streamlit)

@@ -99,9 +99,7 @@ def run(args: argparse.Namespace) -> int:
               f"and states only", file=sys.stderr)
         opts.render = False
         env = open_replay_env(ckpt, opts)
-    import rerun as rr
-
-    rec = rr.RecordingStream("grd-viz-replay")
+    rec = rio.recording("grd-viz-replay")
     try:
         opened = rio.open_sink(rec, sink, blueprint(ckpt, opts))
     except GrdVizError:

@@ -115,6 +115,11 @@ class Opened:
                 self.server.kill()
 
 
+def recording(application_id: str) -> rr.RecordingStream:
+    """A new recording stream (the commands that log never import rerun themselves)."""
+    return rr.RecordingStream(application_id)
+
+
 def open_sink(rec: rr.RecordingStream, sink: Sink, blueprint=None) -> Opened:
     """Attach ``rec`` to ``sink``; every failure a one-line GrdVizError (never a hang)."""
     if sink.kind == "save":
