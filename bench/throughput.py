@@ -5,10 +5,13 @@
 Measures, in one run on this machine:
   1. grd-viz GRD: environment steps/s with one full update per step after warm-up
      (SAC + phi_rew on M trajectories + phi_dyn + phi_cau), and the SAC part alone;
-  2. Stable-Baselines3 SAC, same env, 256-256 networks, batch 256, one update per step;
+  2. Stable-Baselines3 SAC and SBX's (SB3 in JAX, jitted), same env, 256-256 networks, batch
+     256, one update per step, against ``--method sac-dense`` in alternating rounds at 1 and 2
+     threads;
   3. the FLOPs of one GRD update (counted by torch's FlopCounterMode, forward + backward) and
      the machine's measured float32 matmul rate, i.e. the compute floor of an update.
-Prints the ratios. Needs the [bench] extra (stable-baselines3).
+  4. where a step of the GRD loop goes: acting, the env step and store, the update.
+Prints the ratios. Needs the [bench] extra (stable-baselines3, sbx-rl).
 """
 
 from __future__ import annotations
@@ -178,6 +181,7 @@ def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
         return n / (time.perf_counter() - t)
 
     sps = loop(steps, lambda: agent.update(buf, rng))
+    parts, obs = loop_parts(env, buf, obs, agent, rng, steps)
 
     # the SAC part alone, on the same batches (redistributed reward, compact state)
     def sac_only():
@@ -200,7 +204,25 @@ def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
     paired = paired_ratios(lambda: agent.update(buf, rng), flops, 15 * rounds)
     forms = forms_side_by_side(agent, lambda: agent.update(buf, rng), rounds)
     return {"sps": sps, "sac_sps": sac_sps, "flops": flops, "model_flops": model_flops, "full": full,
-            "model": model, "forms": forms, "paired": paired}
+            "model": model, "forms": forms, "paired": paired, "parts": parts}
+
+
+def loop_parts(env, buf, obs, agent, rng, steps: int):
+    """Where a step of the trainer's loop goes: the policy's action, the env step with the
+    buffer's store, the update (its batches' sampling inside), each timed in place over ``steps``
+    steps; medians in seconds."""
+    act, envstore, update = [], [], []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        a = agent.act(obs)
+        t1 = time.perf_counter()
+        obs = step_into(env, buf, obs, a)
+        t2 = time.perf_counter()
+        agent.update(buf, rng)
+        t3 = time.perf_counter()
+        act.append(t1 - t0), envstore.append(t2 - t1), update.append(t3 - t2)
+    return {"act": float(np.median(act)), "env_store": float(np.median(envstore)),
+            "update": float(np.median(update))}, obs
 
 
 def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int) -> float:
@@ -245,19 +267,67 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
 
 
 def dense_vs_sb3(env_id: str, steps: int, warm: int, threads: int, rounds: int) -> dict:
-    """``--method sac-dense`` and Stable-Baselines3's SAC in alternating rounds at ``threads``
-    threads: each round runs both, so a slow patch of the machine slows both; the per-round
-    ratios and their median."""
+    """``--method sac-dense``, Stable-Baselines3's SAC and SBX's (SB3 in JAX, its update jitted
+    whole) in alternating rounds at ``threads`` threads: each round runs all three, so a slow
+    patch of the machine slows each; the per-round ratios and their medians."""
     torch.set_num_threads(threads)
-    ours, theirs = [], []
+    ours, theirs, jax_sps = [], [], []
     for _ in range(rounds):
         ours.append(bench_sac_dense(env_id, steps, warm, threads))
         theirs.append(bench_sb3(env_id, steps, warm))
+        jax_sps.append(bench_sbx(env_id, steps, warm, threads))
         if theirs[-1] is None:
-            return {"ours": float(np.median(ours)), "sb3": None}
-    ratios = [a / b for a, b in zip(ours, theirs)]
-    return {"ours": float(np.median(ours)), "sb3": float(np.median(theirs)), "ratio": float(np.median(ratios)),
-            "ratio_min": min(ratios), "ratio_max": max(ratios)}
+            return {"ours": float(np.median(ours)), "sb3": None, "sbx": None}
+    out = {"ours": float(np.median(ours)), "sb3": float(np.median(theirs)), "sbx": None}
+    for key, other in (("", theirs), ("_sbx", jax_sps)):
+        if any(x is None for x in other):
+            continue
+        ratios = [a / b for a, b in zip(ours, other)]
+        out.update({"ratio" + key: float(np.median(ratios)), "ratio_min" + key: min(ratios),
+                    "ratio_max" + key: max(ratios)})
+    if "ratio_sbx" in out:
+        out["sbx"] = float(np.median(jax_sps))
+    return out
+
+
+SBX_RUN = """
+import sys, time
+import gymnasium as gym
+from sbx import SAC
+from stable_baselines3.common.callbacks import BaseCallback
+env_id, steps, warm = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+class Clock(BaseCallback):
+    t0 = None
+    def _on_step(self):
+        if self.num_timesteps == warm + 5:
+            self.t0 = time.perf_counter()
+        return True
+model = SAC("MlpPolicy", gym.make(env_id), batch_size=256, learning_starts=warm, train_freq=1, gradient_steps=1,
+            policy_kwargs={"net_arch": [256, 256]}, buffer_size=100_000, seed=0, verbose=0)
+clock = Clock()
+model.learn(total_timesteps=warm + 5 + steps, callback=clock)
+print(steps / (time.perf_counter() - clock.t0))
+"""
+
+
+def bench_sbx(env_id: str, steps: int, warm: int, threads: int) -> float | None:
+    """SBX's SAC with the SB3 run's settings, in a child process: XLA sizes its thread pool when
+    JAX starts, so each thread count needs its own process (its start and the jit compile happen
+    before the clock starts). None when sbx-rl is not installed."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("sbx") is None:
+        return None
+    flags = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" if threads == 1 else ""
+    env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu", "OMP_NUM_THREADS": str(threads)}
+    r = subprocess.run([sys.executable, "-c", SBX_RUN, env_id, str(steps), str(warm)], capture_output=True,
+                       text=True, env=env)
+    if r.returncode != 0:
+        print(f"SBX failed: {r.stderr.strip().splitlines()[-1] if r.stderr.strip() else r.returncode}")
+        return None
+    return float(r.stdout.strip().splitlines()[-1])
 
 
 def bench_sb3(env_id: str, steps: int, warm: int) -> float | None:
@@ -295,11 +365,18 @@ def report_floor(g: dict) -> None:
         m = g[key]
         print(f"{name + ':':25s} {fl / 1e9:6.3f} GFLOP (fwd + bwd), {m['update_s'] * 1e3:6.2f} ms, "
               f"GEMM rate {m['rate'] / 1e9:5.1f} GFLOP/s -> floor {fl / m['rate'] * 1e3:5.2f} ms, "
-              f"ratio to floor {m['ratio']:.2f}x (rounds {m['ratio_min']:.2f}-{m['ratio_max']:.2f}; target <= 2x)")
+              f"ratio to floor {m['ratio']:.2f}x (rounds {m['ratio_min']:.2f}-{m['ratio_max']:.2f}; target <= 1.3x)")
+    q = g["parts"]
+    step = q["act"] + q["env_store"] + q["update"]
+    floor_s = g["flops"] / g["full"]["rate"]
+    print(f"GRD loop, per step (medians): act {q['act'] * 1e3:.2f} ms, env step + store {q['env_store'] * 1e3:.2f} ms, "
+          f"update {q['update'] * 1e3:.2f} ms (sampling inside); the loop at {g['sps']:.1f} steps/s is "
+          f"{g['sps'] * floor_s:.2f}x its update floor's rate (target >= 0.8x); the update is "
+          f"{q['update'] / step:.0%} of a step")
     p = g["paired"]
     print(f"GRD full update, paired:   median {p['update_s'] * 1e3:6.2f} ms, ratio to floor {p['ratio']:.2f}x "
           f"(quartiles {p['q1']:.2f}-{p['q3']:.2f}) over {p['pairs']} updates, each right after its own "
-          f"GEMM-rate sample (target <= 2x)")
+          f"GEMM-rate sample (target <= 1.3x)")
 
 
 def main() -> None:
@@ -333,10 +410,16 @@ def main() -> None:
         for t, d in dense.items():
             print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, SB3 SAC {d['sb3']:7.1f} steps/s "
                   f"(medians of {args.sb3_rounds} alternating rounds): {d['ratio']:.2f}x, rounds "
-                  f"{d['ratio_min']:.2f}-{d['ratio_max']:.2f} (target >= 2x)")
+                  f"{d['ratio_min']:.2f}-{d['ratio_max']:.2f} (target >= 3x)")
+            if d["sbx"] is not None:
+                print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, SBX SAC {d['sbx']:7.1f} "
+                      f"steps/s (medians of {args.sb3_rounds} alternating rounds): {d['ratio_sbx']:.2f}x, rounds "
+                      f"{d['ratio_min_sbx']:.2f}-{d['ratio_max_sbx']:.2f} (target >= 1.5x)")
+            else:
+                print(f"{t} thread(s): SBX not installed (pip install -e '.[bench]'): no JAX peer")
         print(f"ratio grd-viz GRD (full) / SB3 SAC:   {g['sps'] / sb3:8.2f}x")
         print(f"SAC update alone ({n_threads} threads): {sac['flops'] / 1e9:.3f} GFLOP, {sac['update_s'] * 1e3:.2f} ms; "
-              f"floor {sac['flops'] / sac['rate'] * 1e3:.2f} ms at the 1024^3 GEMM rate ({sac['ratio']:.2f}x), "
+              f"floor {sac['flops'] / sac['rate'] * 1e3:.2f} ms at the 1024^3 GEMM rate ({sac['ratio']:.2f}x; target <= 1.3x), "
               f"{sac['flops'] / sac['rate_small'] * 1e3:.2f} ms at the rate of a 256^3 GEMM "
               f"({sac['rate_small'] / 1e9:.0f} GFLOP/s); 2x SB3 means a whole step (act, env, store, "
               f"sample, update) in {1e3 / (2 * sb3):.2f} ms")
