@@ -175,6 +175,28 @@ def test_the_evidence_is_stored_in_a_checkpoint_without_its_buffer(evidence_run,
     assert "no buffer of step 5000" in capsys.readouterr().err and ck.step == 5000
 
 
+def test_evidence_in_a_state_this_version_does_not_name_is_set_aside_with_a_one_line_warning(
+        evidence_run, tmp_path, capsys):
+    """The weights still load (nothing is lost), the evidence and its history are dropped, not
+    guessed, and the warning says how to take them again."""
+    import torch
+
+    from grd_viz.cli import main
+    from grd_viz.learn.runstate import load_checkpoint
+    from grd_viz.store.checkpoint import save_atomic
+
+    data = torch.load(evidence_run, weights_only=True)
+    data["evidence"]["edges"][0]["state"] = "absent"
+    save_atomic(data, tmp_path / "checkpoint.pt")
+    with pytest.warns(UserWarning, match="'absent'.*grd-viz evidence .* --save"):
+        ck = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert ck.evidence is None and ck.history.evidence == {} and ck.step == 5000
+    capsys.readouterr()
+    assert main(["info", str(tmp_path)]) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if "set aside" in line]
+    assert len(warned) == 1 and warned[0].startswith("grd-viz: warning: ")
+
+
 def test_a_checkpoint_without_its_buffer_takes_evidence_on_episodes_of_its_own_policy(evidence_run, tmp_path, capsys):
     """--collect N rolls the stochastic policy out N episodes and tests the edges on them; the
     stored evidence says where its episodes came from; too few episodes is a one-line error."""

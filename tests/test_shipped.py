@@ -22,8 +22,16 @@ def test_every_shipped_checkpoint_loads_and_is_small(path: Path):
     if truth is not None:
         learned = {k: v.numpy() for k, v in ckpt.masks["greedy"].items()}
         scores = structure_scores(learned, truth)
-        if "s2s" in truth:  # the synthetic model shows the true structure
-            assert all(scores[k]["f1"] >= 0.9 for k in ("s2r", "a2r", "s2s")), scores
+        if "s2s" in truth:
+            # the synthetic models keep every true reward parent and find the dynamics' structure;
+            # their masks may keep more, and the evidence they carry confirms the true parents alone
+            assert scores["s2r"]["recall"] == 1.0 and scores["a2r"]["recall"] == 1.0, scores
+            assert scores["s2s"]["f1"] >= 0.9, scores
+            ev = ckpt.evidence
+            assert ev is not None and ev.step == ckpt.step
+            for kind, key in (("state", "s2r"), ("action", "a2r")):
+                confirmed = ev.decided(kind)
+                assert confirmed.astype(bool).tolist() == [bool(x) for x in truth[key]], (kind, ev.states(kind))
         else:  # a MuJoCo task's label truth (reward parents only): every labelled parent is kept
             assert scores["s2r"]["recall"] == 1.0 and scores["a2r"]["recall"] == 1.0, scores
 

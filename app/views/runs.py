@@ -29,11 +29,15 @@ if good:
     df["checkpoint"] = rel
     df["parents"] = [None if r["reward_parents"] is None else f"{r['state_parents']} + {r['action_parents']}"
                      for r in good]
-    df = df.drop(columns=["path", "error", "modified", "state_parents", "action_parents", "reward_parents"]).rename(
+    df = df.drop(columns=["path", "error", "modified", "state_parents", "action_parents", "reward_parents",
+                          "evidence"]).rename(
         columns={"final_return": "return", "best_return": "best", "written": "written (UTC)"})
-    df = df[["run", "method", "steps", "return", "parents", "env", "seed", "best", "written (UTC)", "checkpoint"]]
+    df = df[["run", "method", "steps", "return", "parents", "confirmed", "env", "seed", "best", "written (UTC)",
+             "checkpoint"]]
     st.dataframe(df, hide_index=True, width="stretch", key="runs_table", column_config={
-        "run": st.column_config.TextColumn(pinned=True, help="the checkpoint's folder"),
+        "run": st.column_config.TextColumn(pinned=True, width="medium", help="the checkpoint's folder"),
+        "confirmed": st.column_config.NumberColumn(width="small", help="reward edges its stored evidence confirms "
+                                                   "on held-out episodes (empty: no evidence stored)"),
         "steps": st.column_config.NumberColumn(width="small"),
         "return": st.column_config.NumberColumn(format="%.1f", width="small", help="the last evaluation's return"),
         "best": st.column_config.NumberColumn(format="%.1f", width="small", help="the best evaluation's return"),
@@ -55,7 +59,12 @@ if good:
     row = by_path.get(st.session_state.get("chosen")) or by_path[paths[0]]
     if row["reward_parents"] is not None:  # in full: a table cell cuts a long list
         st.markdown(f"**Reward parents** of `{common.relative(row['path'], root)}` ({row['state_parents']} state, "
-                    f"{row['action_parents']} action): {row['reward_parents'] or '-'}")
+                    f"{row['action_parents']} action), kept by the learned masks: {row['reward_parents'] or '-'}")
+        if row["evidence"] is not None:
+            st.markdown("**Their evidence** on held-out episodes (the Graph page has each edge's effect): " + "; ".join(
+                f"*{state}*: {', '.join(labels)}" for state, labels in row["evidence"].items() if labels))
+        else:
+            st.caption("No evidence stored: `grd-viz evidence RUN --save` takes it on the run's buffer.")
 if bad:
     st.subheader("Unreadable files")
     st.dataframe(pd.DataFrame([{"file": common.relative(r["path"], root), "reason": r["error"]} for r in bad]),

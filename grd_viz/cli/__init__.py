@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 
 from grd_viz.cli import dashboard, evidence, figure, graph, info, replay, report, sweep, train
 from grd_viz.cli.common import Parser, termination_as_interrupt, trust_env_modules
@@ -27,6 +28,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """The library's warnings as the command's one line (not Python's two, with a source line)."""
+    print(f"grd-viz: warning: {message}", file=file or sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -35,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         trust_env_modules(args)
-        with termination_as_interrupt():
+        with termination_as_interrupt(), warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
             return COMMANDS[args.command].run(args)
     except GrdVizError as e:
         print(f"grd-viz: error: {e}", file=sys.stderr)

@@ -65,6 +65,10 @@ Z_ALPHA, Z_POWER = 1.6448536269514722, 0.8416212335729143  # one-sided 5%, 80% p
 NO_EVIDENCE = -1  # the state code of an evaluation without evidence (too few episodes)
 
 
+class UnknownState(ValueError):
+    """Stored evidence in a state (or from a source) this version does not name."""
+
+
 # ---------------------------------------------------------------------------- statistics
 def t_sf(t: np.ndarray, df: int) -> np.ndarray:
     """P(T > t) for Student's t with ``df`` degrees of freedom (the regularized incomplete beta,
@@ -448,6 +452,12 @@ class Evidence:
 
     @classmethod
     def from_payload(cls, d: dict[str, Any]) -> "Evidence":
+        """The stored evidence; UnknownState names a state or source this version does not know."""
+        for e in d["edges"]:
+            if e["state"] not in STATES:
+                raise UnknownState(f"edge {e.get('label')!r} has the state {e['state']!r}, not one of {', '.join(STATES)}")
+        if d.get("source", "buffer") not in SOURCES:
+            raise UnknownState(f"the source {d['source']!r} is not one of {', '.join(SOURCES)}")
         return cls(d["step"], d["episodes"], d["floor"], d["unexplained"], [EdgeEvidence(**e) for e in d["edges"]],
                    list(d["placebo_p"]), d["group_p"], tuple(d["group_effect"]), dict(d.get("settings", {})),
                    d.get("source", "buffer"))

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -265,12 +266,15 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     except fmt.Invalid as e:
         raise fmt.refuse(read.path, str(e)) from None
     c = d["counters"]
+    evidence, history = _evidence(read.path, d.get("evidence")), History.from_payload(d["history"])
+    if evidence is _UNKNOWN_STATES:  # its evidence is re-taken, not guessed: the weights still load
+        evidence, history.evidence = None, {}
     ckpt = Checkpoint(path=read.path, format_version=read.version, config=read.config, env=read.env,
                       counters=Counters(c["step"], c["episodes"], c["updates"], float(c["update_credit"])),
-                      history=History.from_payload(d["history"]), last_return=d["eval"]["last_return"],
+                      history=history, last_return=d["eval"]["last_return"],
                       best_return=d["eval"]["best_return"], masks=d["masks"], models=d["models"],
                       optimizers=d["optimizers"], rng=d["rng"], versions=d["versions"], created=d.get("created"),
-                      evidence=_evidence(read.path, d.get("evidence")))
+                      evidence=evidence)
     try:  # the shapes matched on the meta device; this is the real, strict load of the models
         ckpt.agent()
     except (RuntimeError, KeyError, ValueError, TypeError, IndexError) as e:
@@ -280,14 +284,23 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     return ckpt
 
 
+_UNKNOWN_STATES = object()
+
+
 def _evidence(path: Path, d: Any):
-    """The stored evidence as its dataclass (its shape checked), or None."""
+    """The stored evidence as its dataclass (its shape checked), or None; evidence in states this
+    version does not name (a checkpoint of an earlier grd-viz) is set aside with a warning that
+    says how to take it again (``_UNKNOWN_STATES``), since the run's weights are still good."""
     if d is None:
         return None
-    from grd_viz.learn.evidence import Evidence
+    from grd_viz.learn.evidence import Evidence, UnknownState
 
     try:
         return Evidence.from_payload(d)
+    except UnknownState as e:
+        warnings.warn(f"{path}: its stored evidence is set aside ({e}): take it again with "
+                      f"grd-viz evidence {path.parent} --save", stacklevel=3)
+        return _UNKNOWN_STATES
     except (TypeError, KeyError, ValueError) as e:
         raise fmt.refuse(path, f"has an evidence section that cannot be read ({type(e).__name__})") from None
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from grd_viz.errors import GrdVizError
+from grd_viz.learn.evidence import STATES
 from grd_viz.learn.runstate import Checkpoint, load_checkpoint
 from grd_viz.store import runfolder
 from grd_viz.store.metrics import MetricsFile, read_metrics_file
@@ -32,6 +33,8 @@ class RunRow:
     state_parents: int | None = None
     action_parents: int | None = None
     reward_parents: str | None = None  # their labels, for a method with masks
+    confirmed: int | None = None  # reward edges the stored evidence confirms (None: no evidence)
+    evidence: dict[str, list[str]] | None = None  # each evidence state's reward parents' labels
     written: str = ""  # when the checkpoint was written (its own record), else the file's date
     modified: str = ""
     error: str | None = None  # why the file could not be read (the other fields then stay empty)
@@ -69,7 +72,20 @@ def summarize(ckpt: Checkpoint) -> RunRow:
     return RunRow(path=str(ckpt.path), env=ckpt.env.id, method=ckpt.method, seed=ckpt.config.seed, steps=ckpt.step,
                   final_return=_num(ckpt.last_return), best_return=_num(ckpt.best_return),
                   state_parents=len(s) if masks else None, action_parents=len(a) if masks else None,
-                  reward_parents=", ".join(s + a) if masks else None, written=written, modified=_modified(ckpt.path))
+                  reward_parents=", ".join(s + a) if masks else None, written=written, modified=_modified(ckpt.path),
+                  **_evidence_of(ckpt, set(s + a)))
+
+
+def _evidence_of(ckpt: Checkpoint, kept: set[str]) -> dict[str, Any]:
+    """The stored evidence in short: how many reward edges it confirms, and by state (strongest
+    first) the reward parents the masks keep, with any it confirms that they do not."""
+    ev = ckpt.evidence
+    if ev is None:
+        return {}
+    by_state = {state: [e.label if e.label in kept else f"{e.label} (not kept by the mask)" for e in ev.edges
+                        if e.state == state and (e.label in kept or state == "confirmed")]
+                for state in reversed(STATES)}
+    return {"confirmed": sum(e.state == "confirmed" for e in ev.edges), "evidence": by_state}
 
 
 def row_for(path: str | Path) -> RunRow:
