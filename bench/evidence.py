@@ -51,6 +51,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -249,6 +250,45 @@ def summarize(rows: list[dict]) -> dict:
             "seconds": float(np.mean([r["seconds"] for r in rows]))}
 
 
+def _late(ck, key: str, last: int = 3) -> float:
+    """The mean of a history series over the run's last ``last`` evaluations (2 episodes each: one
+    evaluation alone is noisy)."""
+    v = getattr(ck.history, key).numpy()
+    v = v[np.isfinite(v)][-last:]
+    return float(np.mean(v)) if len(v) else math.nan
+
+
+def compare_uses(runs: Path) -> dict:
+    """What the model uses (``--reward-edges``): per draw, seed 0 at 12k, the masks as learned
+    against the edges the evidence confirms: late eval return, late corr(r~, r), and the s->r F1
+    of the reward inputs each one's phi_rew reads."""
+    rows = []
+    for d in DRAWS:
+        learned, decided = run_dir(runs, d, "default", 0, STEPS[0]), run_dir(runs, d, "evidence", 0, STEPS[0])
+        if _step_of(learned / "checkpoint.pt") < STEPS[0] or _step_of(decided / "checkpoint.pt") < STEPS[0]:
+            continue
+        a, b = load_checkpoint(learned / "checkpoint.pt"), load_checkpoint(decided / "checkpoint.pt")
+        s_true = np.asarray(a.env.true_masks["s2r"], float)
+        # the confirmed set it trained with last, read raw: "confirmed" is named so in every version
+        stored = torch.load(decided / "checkpoint.pt", weights_only=True)["evidence"]["edges"]
+        used = [e["state"] == "confirmed" for e in stored if e["kind"] == "state"]
+        rows.append({"draw": d, "return_learned": _late(a, "eval_return"), "return_evidence": _late(b, "eval_return"),
+                     "corr_learned": _late(a, "reward_corr"), "corr_evidence": _late(b, "reward_corr"),
+                     "f1_learned": _f1(a.masks["greedy"]["s2r"].numpy(), s_true),
+                     "f1_evidence": _f1((np.asarray(used) > 0.5).astype(float), s_true)})
+    if not rows:
+        return {"rows": []}
+    rel = np.array([(r["return_evidence"] - r["return_learned"]) / max(abs(r["return_learned"]), 1e-9) for r in rows])
+    rng = np.random.default_rng(0)
+    boot = [float(np.mean(rng.choice(rel, len(rel)))) for _ in range(4000)]
+    dc = np.array([r["corr_evidence"] - r["corr_learned"] for r in rows])
+    return {"rows": rows, "relative_return": float(np.mean(rel)),
+            "relative_return_90": [float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))],
+            "evidence_not_worse": int(np.sum(rel >= 0)), "corr_difference": float(np.mean(dc)),
+            "f1_learned": float(np.mean([r["f1_learned"] for r in rows])),
+            "f1_evidence": float(np.mean([r["f1_evidence"] for r in rows]))}
+
+
 def score_all(a) -> None:
     runs = Path(a.runs)
     OUT.mkdir(parents=True, exist_ok=True)
@@ -275,6 +315,7 @@ def score_all(a) -> None:
             results["synthetic"][str(n)] = {"rows": rows, "summary": summarize(rows)}
     for run in a.mujoco:
         results["mujoco"][Path(run).name] = score_run(Path(run))
+    results["uses"] = compare_uses(runs)
     (OUT / "evidence.json").write_text(json.dumps(results, indent=1))
     (OUT / "evidence.md").write_text(report(results))
     print(report(results))
@@ -305,6 +346,22 @@ def report(results: dict) -> str:
             lines.append(f"| {row['draw']} | {row['seed']} | {row['episodes']} | {row['floor']:.1e} | "
                          f"{row['f1_evidence']:.2f} | {row['f1_learned']:.2f} | {row.get('f1_authors', math.nan):.2f} | "
                          f"{conf or '-'} | {row['group_p']:.2g} |")
+    u = results.get("uses", {"rows": []})
+    if u["rows"]:
+        lines += ["", "## What the model uses: the masks as learned or the edges the evidence confirms",
+                  "", f"Seed 0, 12k steps, the default L_sp, `--reward-edges learned` against `--reward-edges evidence`; "
+                  f"return and corr(r~, r) are the means of the last 3 evaluations (2 episodes each). Over "
+                  f"{len(u['rows'])} draws: the return with the evidence's edges is {u['relative_return']:+.1%} of "
+                  f"the learned masks' (90% bootstrap interval over draws {u['relative_return_90'][0]:+.1%} to "
+                  f"{u['relative_return_90'][1]:+.1%}), not worse on {u['evidence_not_worse']} of {len(u['rows'])}; "
+                  f"corr(r~, r) differs by {u['corr_difference']:+.3f}; the s->r F1 of what phi_rew reads is "
+                  f"{u['f1_evidence']:.2f} against {u['f1_learned']:.2f}.", "",
+                  "| draw | return: learned | evidence | corr(r~, r): learned | evidence | s->r F1: learned | evidence |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        for r in u["rows"]:
+            lines.append(f"| {r['draw']} | {r['return_learned']:.1f} | {r['return_evidence']:.1f} | "
+                         f"{r['corr_learned']:.3f} | {r['corr_evidence']:.3f} | {r['f1_learned']:.2f} | "
+                         f"{r['f1_evidence']:.2f} |")
     for name, row in results["mujoco"].items():
         lines += ["", f"## {name} (step {row['step']}, {row['episodes']} episodes, floor {row['floor']:.1e}, "
                   f"a->r group p {row['group_p']:.2g})", "", "| edge | label truth | state | effect [90%] | p |",
