@@ -126,14 +126,7 @@ def _jsonable(d):
 
 
 def _save(ckpt, ev) -> None:
-    """The checkpoint rewritten with this evidence (nothing else changes), under the run's lock."""
-    import torch
+    from grd_viz.learn.runstate import store_evidence
 
-    from grd_viz.store import runfolder
-    from grd_viz.store.checkpoint import save_atomic
-
-    with runfolder.RunLock(ckpt.path.parent):
-        data = torch.load(ckpt.path, map_location="cpu", weights_only=True)
-        data["evidence"] = ev.to_payload()
-        save_atomic(data, ckpt.path)
+    store_evidence(ckpt.path, ev)
     print(f"grd-viz: stored the evidence in {ckpt.path}", file=sys.stderr)

@@ -284,6 +284,19 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     return ckpt
 
 
+def store_evidence(path: str | os.PathLike, evidence) -> None:
+    """Rewrite the checkpoint at ``path`` with this evidence as its last one (its weights, history
+    and counters as they are), under its run's lock: what ``grd-viz evidence --save`` does, so
+    a checkpoint without its buffer still shows the evidence."""
+    from grd_viz.store import runfolder
+
+    path = Path(path)
+    with runfolder.RunLock(path.parent):
+        data = dict(fmt.read_checkpoint(path).data)
+        data["evidence"] = evidence.to_payload()
+        fmt.save_atomic(data, path)
+
+
 _UNKNOWN_STATES = object()
 
 
