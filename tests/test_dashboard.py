@@ -399,6 +399,31 @@ def test_sweep_page_curves_over_seeds_final_table_and_edge_agreement(sweep_folde
     assert np.ravel(z).tolist() == pytest.approx(want.tolist())
 
 
+def test_sweep_page_draws_how_often_the_evidence_confirms_each_edge(monkeypatch):
+    """The shipped sweep's trials carry evidence: a second agreement heatmap holds, per group, the
+    share of seeds whose evidence confirms each edge."""
+    import numpy as np
+
+    from grd_viz.store.shipped import MODELS_DIR
+    from grd_viz.sweep import results
+
+    demo = MODELS_DIR / "sweep-demo"
+    at = app(demo, monkeypatch)
+    at.switch_page("views/sweep.py").run()
+    assert not at.exception
+    charts = [json.loads(c.proto.spec) for c in at.get("plotly_chart")]
+    assert len(charts) == 3 and "confirmed by the evidence" in charts[2]["layout"]["title"]["text"]
+    res = results.load(demo)
+    env = res.trials[0].env
+    names, labels, frac, counts = results.edge_agreement(res, env, by="evidence")
+    want = [np.mean([np.concatenate([t.checkpoint.evidence.decided("state"), t.checkpoint.evidence.decided("action")])
+                     for t in trials], axis=0) for trials in res.groups(env).values()]
+    assert frac.ravel().tolist() == pytest.approx(np.ravel(want).tolist()) and counts == [3, 3]
+    z = charts[2]["data"][0]["z"]
+    z = np.frombuffer(__import__("base64").b64decode(z["bdata"]), dtype=z["dtype"]) if isinstance(z, dict) else z
+    assert np.ravel(z).tolist() == pytest.approx(frac.ravel().tolist())
+
+
 def test_sweep_page_without_a_sweep_says_how_to_make_one(folder, monkeypatch):
     at = app(folder, monkeypatch)
     at.switch_page("views/sweep.py").run()

@@ -6,6 +6,18 @@ import streamlit as st
 
 from grd_viz.errors import GrdVizError
 
+
+
+def _short(run: str, width: int = 34) -> str:
+    """A long run path cut in the middle, so the column keeps what tells runs apart: the folder it
+    lies in and the end of its name (a sweep's grid point and seed); the checkpoint column has it whole."""
+    if len(run) <= width:
+        return run
+    head = run.split("/")[0] + "/" if "/" in run else ""
+    tail = width - len(head) - 1
+    return head + "\u2026" + run[-tail:] if tail > 8 else run[: width - 1 - 12] + "\u2026" + run[-12:]
+
+
 st.title("Runs")
 root = common.folder()
 try:
@@ -25,7 +37,7 @@ if good:
     rel = [common.relative(p, root) for p in df["path"]]
     # the run (its folder) first and pinned, then what a reader compares; every header short enough to
     # read whole in a narrow window, which scrolls sideways for the rest
-    df.insert(0, "run", [r.removesuffix("/checkpoint.pt") for r in rel])
+    df.insert(0, "run", [_short(r.removesuffix("/checkpoint.pt")) for r in rel])
     df["checkpoint"] = rel
     df["parents"] = [None if r["reward_parents"] is None else f"{r['state_parents']} + {r['action_parents']}"
                      for r in good]

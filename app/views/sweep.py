@@ -45,6 +45,14 @@ if len(names):
                "that state dim or action as a parent of the reward. 0% or 100% everywhere is a stable graph.")
     st.plotly_chart(agreement_figure(names, labels, frac, counts, title=f"{env}: reward-parent agreement"),
                     key="sw_agree")
+    names, labels, frac, counts = results.edge_agreement(res, env, by="evidence")
+    if len(names):
+        st.caption("The same for the evidence: the share of a group's seeds whose evidence (taken on held-out "
+                   "episodes of its buffer, stored in its checkpoint) confirms the edge. Where the masks disagree "
+                   "across seeds and the evidence does not, the data decided what L_sp left open.")
+        st.plotly_chart(agreement_figure(names, labels, frac, counts, title=f"{env}: confirmed by the evidence",
+                                         what="confirmed"),
+                        key="sw_agree_evidence")
 else:
     st.caption("No trial of this env has learned masks yet (GRD writes them with its first checkpoint).")
 problems = [t for t in res.trials if t.problem and t.problem != "no checkpoint yet"]

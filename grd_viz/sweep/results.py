@@ -138,19 +138,25 @@ def final_table(res: SweepResults) -> list[dict]:
     return rows
 
 
-def edge_agreement(res: SweepResults, env: str) -> tuple[list[str], list[str], np.ndarray, list[int]]:
+def edge_agreement(res: SweepResults, env: str, by: str = "mask") -> tuple[list[str], list[str], np.ndarray, list[int]]:
     """How often each reward edge is kept across seeds, for the groups of ``env`` whose trials have
     learned masks: (group labels (method and grid point), edge labels (state dims, then actions), fraction kept (groups x
-    edges), seeds counted per group). The greedy s->r and a->r masks of each trial's checkpoint."""
+    edges), seeds counted per group). ``by="mask"``: the greedy s->r and a->r masks of each trial's
+    checkpoint; ``by="evidence"``: the edges its stored evidence confirms (trials with evidence only)."""
     groups, rows, counts, labels = [], [], [], None
     for group, trials in res.groups(env).items():
-        masks = [t.checkpoint for t in trials if t.checkpoint is not None and t.checkpoint.masks is not None]
+        masks = [t.checkpoint for t in trials if t.checkpoint is not None and t.checkpoint.masks is not None
+                 and (by == "mask" or t.checkpoint.evidence is not None)]
         if not masks:
             continue
         if labels is None:
             labels = [*masks[0].obs_labels, *masks[0].act_labels]
-        kept = np.array([np.concatenate([c.masks["greedy"]["s2r"].numpy(), c.masks["greedy"]["a2r"].numpy()])
-                         for c in masks]) > 0.5
+        if by == "mask":
+            kept = np.array([np.concatenate([c.masks["greedy"]["s2r"].numpy(), c.masks["greedy"]["a2r"].numpy()])
+                             for c in masks]) > 0.5
+        else:
+            kept = np.array([np.concatenate([c.evidence.decided("state"), c.evidence.decided("action")])
+                             for c in masks]) > 0.5
         groups.append(trials[0].label)
         rows.append(kept.mean(axis=0))
         counts.append(len(masks))

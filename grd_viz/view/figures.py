@@ -523,14 +523,14 @@ def sweep_curves_figure(curves: dict[str, dict], title: str = "") -> go.Figure:
 
 
 def agreement_figure(groups: list[str], labels: list[str], frac: np.ndarray, counts: list[int],
-                     title: str = "") -> go.Figure:
-    """How often each reward edge is kept across seeds: one row per group, one column per state
-    dim and action (the greedy s->r and a->r masks at each trial's checkpoint)."""
+                     title: str = "", what: str = "kept") -> go.Figure:
+    """How often each reward edge is kept (or ``what``: confirmed) across seeds: one row per group,
+    one column per state dim and action (grd_viz.sweep.results.edge_agreement)."""
     rows = [f"{g} ({n} seeds)" for g, n in zip(groups, counts)]
     fig = go.Figure(go.Heatmap(z=frac, x=labels, y=rows, zmin=0, zmax=1, colorscale=PROB_SCALE,
                                text=[[f"{v:.0%}" for v in r] for r in frac], texttemplate="%{text}",
-                               colorbar={"title": "kept in"},
-                               hovertemplate="%{y}<br>%{x} -> r: kept in %{z:.0%} of seeds<extra></extra>"))
+                               colorbar={"title": f"{what} in"},
+                               hovertemplate="%{y}<br>%{x} -> r: " + what + " in %{z:.0%} of seeds<extra></extra>"))
     fig.update_layout(title=title, template="plotly_white", height=220 + 56 * len(rows),
                       xaxis={"tickangle": -40, "automargin": True}, yaxis={"automargin": True, "autorange": "reversed"},
                       margin={"l": 20, "b": 40, "t": 60})

@@ -82,8 +82,8 @@ DYNAMICS_PER_TAB = 6  # state dims per dynamics tab: six plots of an episode sta
 
 
 def blueprint(ckpt: Checkpoint, opts: ReplayOptions) -> rrb.Blueprint:
-    """Tab 1: Figure A1 large (both rewards on one plot), the frame (or the 3D scene) and the
-    graph beside it, the reward parents below, and the contributions ranked at the current step.
+    """Tab 1: the frame (or the 3D scene) over the graph on the left; Figure A1 large (both rewards
+    on one plot), the reward parents below it and the contributions ranked at the current step.
     With --dynamics, the dynamics model's fit and six state dims a tab (the reward parents first).
     Legends hidden but for the reward's, small in a corner (names show on hover)."""
     view = (rrb.Spatial3DView(name="Scene", origin=f"/{E.SCENE}") if opts.scene3d or not opts.render
@@ -108,8 +108,11 @@ def blueprint(ckpt: Checkpoint, opts: ReplayOptions) -> rrb.Blueprint:
         left.append(rrb.Spatial2DView(name="Learned causal graph (the reward and its ancestors)",
                                       origin=f"/{E.GRAPH_VIEW}"))
     right = rrb.Vertical(reward, *parents, row_shares=[3.0] + [1.0] * len(parents)) if parents else reward
-    main = rrb.Vertical(rrb.Horizontal(rrb.Vertical(*left, row_shares=[1.0, 1.1][:len(left)]), right,
-                                       column_shares=[1.0, 1.6]), tabs, row_shares=[3.0, 1.3], name="Rewards and frames")
+    # the frame and the graph down the whole left side (the graph's rows need the height for their
+    # labels), Figure A1, the parents and the tabs on the right
+    main = rrb.Horizontal(rrb.Vertical(*left, row_shares=[1.0, 1.9][:len(left)]),
+                          rrb.Vertical(right, tabs, row_shares=[3.0, 1.3]), column_shares=[1.0, 1.6],
+                          name="Rewards and frames")
     if ckpt.masks is None or not opts.dynamics:
         return rrb.Blueprint(main, collapse_panels=True)
     order = list(s_par) + [j for j in range(len(ckpt.obs_labels)) if j not in s_par]  # the reward parents first
