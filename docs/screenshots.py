@@ -172,7 +172,7 @@ def replay_view(path: Path, ckpt: Path, extra: list[str]) -> Path:
                 "--ignore-gpu-blocklist"])
             page = browser.new_page(viewport={"width": 1600, "height": 1000})
             page.goto(f"http://127.0.0.1:{ports[0]}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{ports[1]}%2Fproxy")
-            page.wait_for_timeout(25000)
+            page.wait_for_timeout(40000)  # the software rasteriser streams and draws 150 steps slowly
             page.screenshot(path=str(path))
             browser.close()
     finally:

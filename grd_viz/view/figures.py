@@ -511,9 +511,12 @@ def sweep_curves_figure(curves: dict[str, dict], title: str = "") -> go.Figure:
         if len(x) == 0:
             continue
         fig.add_trace(go.Scatter(x=np.concatenate([x, x[::-1]]), y=np.concatenate([m + sd, (m - sd)[::-1]]),
-                                 fill="toself", fillcolor=_rgba(color, 0.15), line={"width": 0}, hoverinfo="skip",
-                                 legendgroup=group, showlegend=False))
-        fig.add_trace(go.Scatter(x=x, y=m, name=f"{group} (seeds: {int(c['n'].max())})", line={"color": color},
+                                 mode="lines", fill="toself", fillcolor=_rgba(color, 0.15), line={"width": 0},
+                                 hoverinfo="skip", legendgroup=group, showlegend=False))
+        # a dash of its own too: groups that learn alike draw one over the other
+        fig.add_trace(go.Scatter(x=x, y=m, name=f"{group} (seeds: {int(c['n'].max())})", mode="lines+markers",
+                                 line={"color": color, "dash": ("solid", "dash", "dot", "dashdot")[i % 4]},
+                                 marker={"color": color, "size": 6},
                                  legendgroup=group, customdata=np.stack([sd, c["n"]], axis=1),
                                  hovertemplate="step %{x}<br>mean %{y:.1f} ± %{customdata[0]:.1f}"
                                                "<br>%{customdata[1]} seeds<extra>" + group + "</extra>"))
@@ -526,7 +529,7 @@ def agreement_figure(groups: list[str], labels: list[str], frac: np.ndarray, cou
                      title: str = "", what: str = "kept") -> go.Figure:
     """How often each reward edge is kept (or ``what``: confirmed) across seeds: one row per group,
     one column per state dim and action (grd_viz.sweep.results.edge_agreement)."""
-    rows = [f"{g} ({n} seeds)" for g, n in zip(groups, counts)]
+    rows = [f"{g} ({n} seeds)".replace(" · ", "<br>", 1) for g, n in zip(groups, counts)]  # narrow: method over point
     fig = go.Figure(go.Heatmap(z=frac, x=labels, y=rows, zmin=0, zmax=1, colorscale=PROB_SCALE,
                                text=[[f"{v:.0%}" for v in r] for r in frac], texttemplate="%{text}",
                                colorbar={"title": f"{what} in"},

@@ -1,0 +1,138 @@
+"""Where the time of an update above its FLOP floor goes, from profiler traces.
+
+    python bench/profile_update.py [--env HalfCheetah-v5] [--updates 30]
+
+For GRD's full update and SAC's update (``--method sac-dense``, batch 256) on HalfCheetah-v5, it
+runs ``--updates`` updates under ``torch.profiler`` and splits each update's wall time into:
+
+- **GEMM**: the matrix products (aten mm / addmm / bmm / baddbmm / linear's mkldnn kernels),
+  their own time, with the FLOPs they did (``FlopCounterMode``) over it: the rate GEMMs of these
+  shapes reach, against the 1024^3 GEMM rate measured in the same run;
+- **fused kernels**: inductor's generated C++ loops (the elementwise work of the compiled
+  updates) and any other aten op's own time;
+- **outside the ops**: the wall time no op accounts for: Python, the dispatcher, the optimizer's
+  bookkeeping, the profiler's own cost (so this share is an upper bound).
+
+The floor assumes every FLOP runs at the 1024^3 rate; the GEMMs' own rate at the update's
+shapes, and the time outside GEMMs, say how far the update can come to it. Writes
+``bench/out/profile.txt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import torch  # noqa: E402
+from torch.profiler import ProfilerActivity, profile  # noqa: E402
+
+import throughput as T  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "out" / "profile.txt"
+GEMM = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::_addmm_activation", "mkldnn::",
+        "aten::mkldnn_", "aten::_mkl_linear", "extern_kernels.mm", "extern_kernels.addmm", "extern_kernels.bmm")
+
+
+def _is_gemm(name: str) -> bool:
+    return any(name.startswith(g) for g in GEMM)
+
+
+def gemm_flops(update) -> float:
+    """FLOPs of the update's matrix products (FlopCounterMode counts those, forward and backward)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as fc:
+        update()
+    return float(fc.get_total_flops())
+
+
+def split(update, n: int) -> dict:
+    """One update's wall time split into GEMM, other ops and the time outside any op (medians
+    would need one trace per update; the trace's totals over ``n`` updates, per update)."""
+    for _ in range(3):
+        update()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        t = time.perf_counter()
+        for _ in range(n):
+            update()
+        wall = (time.perf_counter() - t) / n
+    gemm = other = 0.0
+    top: dict[str, float] = {}
+    for e in prof.key_averages():
+        self_s = e.self_cpu_time_total / 1e6 / n
+        if _is_gemm(e.key):
+            gemm += self_s
+        else:
+            other += self_s
+        top[e.key] = top.get(e.key, 0.0) + self_s
+    return {"wall": wall, "gemm": gemm, "other": other, "outside": max(wall - gemm - other, 0.0),
+            "top": sorted(top.items(), key=lambda kv: -kv[1])[:8]}
+
+
+def untraced(update, n: int) -> float:
+    for _ in range(3):
+        update()
+    t = time.perf_counter()
+    for _ in range(n):
+        update()
+    return (time.perf_counter() - t) / n
+
+
+def report(name: str, update, n: int, flops: float, rate: float) -> list[str]:
+    plain = untraced(update, n)
+    s = split(update, n)
+    g_flops = gemm_flops(update)
+    floor = flops / rate
+    lines = [f"{name}: {flops / 1e9:.3f} GFLOP, {plain * 1e3:.2f} ms untraced ({plain / floor:.2f}x its floor of "
+             f"{floor * 1e3:.2f} ms at {rate / 1e9:.0f} GFLOP/s); traced {s['wall'] * 1e3:.2f} ms:",
+             f"  GEMM          {s['gemm'] * 1e3:7.2f} ms ({s['gemm'] / s['wall']:.0%}): {g_flops / 1e9:.3f} GFLOP at "
+             f"{g_flops / max(s['gemm'], 1e-12) / 1e9:.0f} GFLOP/s, {g_flops / max(s['gemm'], 1e-12) / rate:.2f}x "
+             f"the 1024^3 rate",
+             f"  other ops     {s['other'] * 1e3:7.2f} ms ({s['other'] / s['wall']:.0%}): fused loops, "
+             f"elementwise, copies",
+             f"  outside ops   {s['outside'] * 1e3:7.2f} ms ({s['outside'] / s['wall']:.0%}): Python, dispatch, "
+             f"the profiler itself",
+             f"  if every GEMM ran at the 1024^3 rate and nothing else took time: "
+             f"{g_flops / rate * 1e3:.2f} ms; with the other ops as they are: "
+             f"{(g_flops / rate + s['other']) * 1e3:.2f} ms ({(g_flops / rate + s['other']) / floor:.2f}x the floor)",
+             "  largest own times: " + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in s["top"])]
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="HalfCheetah-v5")
+    ap.add_argument("--updates", type=int, default=30)
+    ap.add_argument("--warmup", type=int, default=5000, help="random steps in the buffer")
+    a = ap.parse_args()
+    lines = [f"torch {torch.__version__}, {torch.get_num_threads()} threads, env {a.env}, {a.updates} updates each"]
+    rate = T.matmul_rate()
+    cfg, env, agent, buf, obs, rng = T.setup(a.env, "grd", a.warmup, 5)
+
+    def grd():
+        agent.update(buf, rng)
+
+    lines += report("GRD full update", grd, a.updates, T.count_flops(grd, agent), rate)
+    cfg, env, agent, buf, obs, rng = T.setup(a.env, "sac-dense", a.warmup, 20)
+    tb = buf.sample_transitions(cfg.batch_size, rng)
+
+    def sac():
+        agent.sac.update(tb.obs, tb.act, tb.dense, tb.next_obs, tb.done)
+
+    lines += report("SAC update", sac, a.updates * 4, T.count_flops(sac, agent), rate)
+    small = T.matmul_rate(n=256, reps=200)
+    lines.append(f"GEMM rates measured here: 1024^3 {rate / 1e9:.0f} GFLOP/s, 256^3 {small / 1e9:.0f} GFLOP/s "
+                 f"({small / rate:.2f}x)")
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
