@@ -390,7 +390,7 @@ def test_sweep_page_curves_over_seeds_final_table_and_edge_agreement(sweep_folde
     finals = [t.evals[-1]["eval_return"] for t in res.groups()["grd_viz_CausalChain-v0-grd"]]
     assert table["final return (mean ± std)"][0] == f"{np.mean(finals):.1f} ± {np.std(finals):.1f}"
     heat = charts[1]["data"][0]
-    assert heat["y"] == ["grd (2 seeds)"]  # RRD learns no masks
+    assert heat["y"] == ["grd<br>2 seeds"]  # RRD learns no masks
     want = np.mean([np.concatenate([t.checkpoint.masks["greedy"]["s2r"].numpy(),
                                     t.checkpoint.masks["greedy"]["a2r"].numpy()]) > 0.5
                     for t in res.groups()["grd_viz_CausalChain-v0-grd"]], axis=0)

@@ -11,7 +11,7 @@ from grd_viz.errors import GrdVizError
 def _short(run: str, width: int = 26) -> str:
     """A long run path cut in the middle, so the column keeps what tells runs apart: the folder it
     lies in and the end of its name (a sweep's grid point and seed); the checkpoint column has it whole."""
-    if len(run) <= width:
+    if len(run) <= width or ("/" not in run and len(run) <= width + 4):
         return run
     head = run.split("/")[0] + "/" if "/" in run else ""
     tail = width - len(head) - 1

@@ -529,7 +529,7 @@ def agreement_figure(groups: list[str], labels: list[str], frac: np.ndarray, cou
                      title: str = "", what: str = "kept") -> go.Figure:
     """How often each reward edge is kept (or ``what``: confirmed) across seeds: one row per group,
     one column per state dim and action (grd_viz.sweep.results.edge_agreement)."""
-    rows = [f"{g} ({n} seeds)".replace(" · ", "<br>", 1) for g, n in zip(groups, counts)]  # narrow: method over point
+    rows = [f"{g}<br>{n} seeds".replace(" · ", "<br>", 1) for g, n in zip(groups, counts)]  # narrow: one fact a line
     fig = go.Figure(go.Heatmap(z=frac, x=labels, y=rows, zmin=0, zmax=1, colorscale=PROB_SCALE,
                                text=[[f"{v:.0%}" for v in r] for r in frac], texttemplate="%{text}",
                                colorbar={"title": f"{what} in"},
