@@ -211,7 +211,7 @@ def test_whatif_page_a_cut_edge_and_a_held_input_change_r(folder, monkeypatch):
     edge = parse_edge(first.replace(": ", ":", 1).replace(" → ", "->"), ckpt.obs_labels, ckpt.act_labels)
     assert edge.label(ckpt.obs_labels, ckpt.act_labels) == first.replace(": ", ":", 1)
     want = model.edited(Edits(cut=[edge])).reward(data.obs, data.action).sum()
-    sums = [m for m in at.metric if m.label == "sum of r~ over the episode"]
+    sums = [m for m in at.metric if m.label == "sum of r~"]
     assert float(sums[0].value) == pytest.approx(want, abs=0.01)
     cut.unselect(first).run()
     at.checkbox(key="wi_hold").check().run()
@@ -222,7 +222,7 @@ def test_whatif_page_a_cut_edge_and_a_held_input_change_r(folder, monkeypatch):
     assert not at.exception and at.slider(key="wi_value").value == pytest.approx(value)
     kind, idx = at.selectbox(key="wi_input").value
     want = model.edited(Edits(settings=[Setting(kind, idx, value)])).reward(data.obs, data.action).sum()
-    sums = [m for m in at.metric if m.label == "sum of r~ over the episode"]
+    sums = [m for m in at.metric if m.label == "sum of r~"]
     assert float(sums[0].value) == pytest.approx(want, abs=0.01)
     assert "--set" in at.code[0].value
 
@@ -264,7 +264,8 @@ def test_compare_and_training_pages(folder, monkeypatch):
     assert len(at.get("download_button")) == 1 and "kept" in " ".join(map(str, at.dataframe[0].value.values.ravel()))
     at.switch_page("views/training.py").run()
     assert not at.exception
-    figs = {json.loads(c.proto.spec)["layout"]["title"]["text"]: json.loads(c.proto.spec) for c in at.get("plotly_chart")}
+    figs = {json.loads(c.proto.spec)["layout"]["title"]["text"].replace("<br>", " "): json.loads(c.proto.spec)
+            for c in at.get("plotly_chart")}
     # one chart per scalar or group: the actor loss (negative, large) never shares L_rew's axis
     assert {"L_rew", "L_dyn", "SAC actor loss", "SAC temperature alpha", "Kept edges per mask",
             "Steps per second (intervals that updated)", "MSE of r~ at each evaluation"} <= set(figs)

@@ -20,7 +20,8 @@ labels = ckpt.obs_labels
 pred, rows = common.beliefs(ckpt, seed, length)
 
 m1, m2 = st.columns(2)
-m1.metric(f"actual next states inside mean ± {BAND:g} std", f"{100 * np.mean([r['inside_band'] for r in rows]):.1f}%")
+m1.metric("inside the band", f"{100 * np.mean([r['inside_band'] for r in rows]):.1f}%",
+          help=f"the share of actual next states inside phi_dyn's mean ± {BAND:g} std")
 m2.metric("mean NLL per dim", f"{np.mean([r['nll'] for r in rows]):.3f}")
 worst = max(rows, key=lambda r: r["nll"])
 st.markdown(f"Worst-fitted dim: **{worst['dim']}** (NLL {worst['nll']:.3f})")

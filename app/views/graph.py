@@ -29,7 +29,8 @@ if ckpt.masks is None:
             "Its rewards are on the Rewards page.")
     st.stop()
 
-c1, c2, c3, c4 = st.columns([1, 2, 1, 2])
+c1, c2 = st.columns(2)  # two a row: four cut their labels on a narrow page
+c3, c4 = st.columns(2)
 k = c1.slider("Time slices K", 1, 5, 2, key="graph_k")
 greedy = c2.checkbox("Draw the greedy mask", value=True, key="graph_greedy",
                      help="off: draw every edge with P(edge) at or above the threshold")

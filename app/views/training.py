@@ -26,10 +26,10 @@ default = Path(chosen).parent if chosen else runs[0]
 options = [str(r) for r in runs]
 picked = st.multiselect("Runs (overlaid)", options, default=[str(default)] if str(default) in options else options[:1],
                         format_func=lambda r: common.relative(r, root), key="tr_runs")
-c1, c2, c3, c4 = st.columns([2, 1, 1, 1])
-weight = c1.slider("Smoothing", 0.0, 0.99, 0.6, 0.01, key="tr_smooth",
+weight = st.slider("Smoothing", 0.0, 0.99, 0.6, 0.01, key="tr_smooth",
                    help="exponential moving average of the per-interval training series, as TensorBoard; "
                         "evaluations and episodes are drawn as measured")
+c2, c3, c4 = st.columns(3)  # the toggles a row of their own, so their labels show whole
 log_ok = c2.toggle("Log scale where it helps", value=True, key="tr_log")
 wall = c3.toggle("Wall-clock time", value=False, key="tr_wall", help="x axis: hours since each run's first record")
 live = c4.toggle("Refresh every 5 s", value=True, key="tr_live")

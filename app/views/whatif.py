@@ -61,10 +61,13 @@ else:  # the model as learned, until an edit is chosen: the page shows what it w
 r0, r1 = model.reward(data.obs, data.action), edited.reward(data.obs, data.action)
 p0 = model.predict(data.obs[t:t + 1], data.action[t:t + 1], t0=t)
 p1 = edited.predict(data.obs[t:t + 1], data.action[t:t + 1], t0=t)
-m1, m2, m3 = st.columns(3)
-m1.metric(f"r~ at step {t}", f"{r1[t]:.4f}", f"{r1[t] - r0[t]:+.4f} vs {r0[t]:.4f} as learned")
-m2.metric("sum of r~ over the episode", f"{r1.sum():.2f}", f"{r1.sum() - r0.sum():+.2f} vs {r0.sum():.2f}")
-m3.metric("grounded return", f"{data.grounded.sum():.2f}")
+m1, m2 = st.columns(2)  # two a row: three cut their labels and deltas on a narrow page
+m1.metric(f"r~ at step {t}", f"{r1[t]:.4f}", f"{r1[t] - r0[t]:+.4f}",
+          help=f"as learned: {r0[t]:.4f}; the change is the edit's")
+m2.metric("sum of r~", f"{r1.sum():.2f}", f"{r1.sum() - r0.sum():+.2f}",
+          help=f"over the episode; as learned: {r0.sum():.2f}; the grounded return is {data.grounded.sum():.2f}")
+st.caption(f"As learned: r~ {r0[t]:.4f} at step {t}, sum {r0.sum():.2f}; the grounded return is "
+           f"{data.grounded.sum():.2f}.")
 st.plotly_chart(intervention_figure(data, r0, r1, what, at=t), key="wi_fig")
 st.subheader(f"Predicted next state $s_{{t+1}}$ at step {t}")
 changed = np.flatnonzero(~np.isclose(p0.mean[0], p1.mean[0], rtol=0, atol=1e-7))

@@ -46,6 +46,14 @@ CHARTS = (
     Chart("Mean r~ of the SAC batch", ("train:reward/pred_mean",)),
     Chart("Steps per second (intervals that updated)", ("train:sps",)),
 )
+def _wrapped(text: str, width: int = 34) -> str:
+    """A title broken into lines of about ``width`` characters (plotly does not wrap, and two charts
+    a row on a narrow page cut a long one)."""
+    import textwrap
+
+    return "<br>".join(textwrap.wrap(text, width)) or text
+
+
 PALETTE = ("#4C78A8", "#E45756", "#54A24B", "#B279A2", "#F58518", "#72B7B2", "#9D755D", "#FF9DA6")
 LOG_SPAN = 10.0  # a log axis when the positive values' max / min is at least this
 
@@ -156,11 +164,13 @@ def chart_figure(chart: Chart, drawn: list[Series], smoothing: float = 0.6, log_
             ys = smooth(ys, smoothing)
         mode = "lines+markers" if s.kind == "eval" else "lines"
         fig.add_trace(go.Scatter(x=xs, y=ys, mode=mode, name=label, line={"color": color}, marker={"size": 5}))
-    title = chart.title + (f"<br><sup>{hidden} point(s) at or below zero are not drawn on the log axis</sup>"
-                           if hidden else "")
+    head = _wrapped(chart.title)
+    title = head + (f"<br><sup>{hidden} point(s) at or below zero are not drawn on the log axis</sup>"
+                    if hidden else "")
     yaxis: dict[str, Any] = {"type": "log", **log_ticks(min(positive), max(positive))} if log else {"type": "linear"}
     fig.update_layout(title={"text": title, "font": {"size": 14}}, height=320, template="plotly_white",
-                      margin={"t": 60 if hidden else 44, "b": 40, "l": 50, "r": 10}, yaxis=yaxis,
+                      margin={"t": (60 if hidden else 44) + 18 * head.count("<br>"), "b": 40, "l": 50, "r": 10},
+                      yaxis=yaxis,
                       xaxis_title="environment step" if x == "step" else "wall-clock hours since the run began",
                       legend={"orientation": "h", "y": -0.28, "x": 0, "font": {"size": 11}})
     return fig

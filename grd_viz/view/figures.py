@@ -254,7 +254,7 @@ def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
     layout = {"s2r": (1, 1), "a2r": (2, 1), "s2s": (1, 2), "a2s": (2, 2)}
     # make_subplots fills the titles row by row: order them by the cell each mask is placed in
     fig = make_subplots(rows=2, cols=2, subplot_titles=[names[k] for k in sorted(MASK_NAMES, key=layout.get)],
-                        column_widths=[0.25, 0.75], horizontal_spacing=0.25, vertical_spacing=0.2)
+                        column_widths=[0.25, 0.75], horizontal_spacing=0.06, vertical_spacing=0.2)
     for name in MASK_NAMES:
         p, kept = ms.probs[name], ms.greedy[name] > 0.5
         if p.ndim == 1:
@@ -270,7 +270,10 @@ def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
                       *layout[name])
     small = ms.obs_dim + ms.act_dim <= 60  # every label while they fit (plotly skips every other one)
     for r, c in layout.values():
-        fig.update_yaxes(autorange="reversed", row=r, col=c, **({"dtick": 1, "tickfont_size": 12} if small else {}))
+        # the right column's rows are the left one's (states, actions): labelled once, at the left, so
+        # a narrow page does not print them over the reward's column (hover still names them)
+        fig.update_yaxes(autorange="reversed", row=r, col=c, showticklabels=c == 1,
+                         **({"dtick": 1, "tickfont_size": 12} if small else {}))
         fig.update_xaxes(row=r, col=c, tickangle=-55, **({"dtick": 1, "tickfont_size": 12} if small else {}))
     longest = max((len(l) for l in [*ms.obs_labels, *ms.act_labels]), default=4) + 5  # "next " + label
     fig.update_layout(title=dict(text=title, font=dict(size=15)), height=max(520, 28 * (ms.obs_dim + ms.act_dim) + 300 + 6 * longest),
@@ -367,11 +370,12 @@ def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = Non
     if interactive and len(t) > FIGURE_A1_WINDOW + 50:
         start = 0 if mark is None else max(0, min(mark - FIGURE_A1_WINDOW // 2, len(t) - FIGURE_A1_WINDOW))
         xaxis.update(range=[start, start + FIGURE_A1_WINDOW], rangeslider={"visible": True, "thickness": 0.1})
-        sub += f" · steps {start}-{start + FIGURE_A1_WINDOW} of {len(t)} (the slider below holds them all)"
+        sub += f"<br>steps {start}-{start + FIGURE_A1_WINDOW} of {len(t)} (the slider below holds them all)"
     if mark is not None:
         fig.add_vline(x=mark, line={"color": "#333", "width": 1, "dash": "dot"})
+    sub = sub.replace("<br>", "</sup><br><sup>")  # a line of its own: one long line runs off a narrow page
     fig.update_layout(title=dict(text=f"{title}<br><sup>seed {data.seed} · {sub}</sup>", font=dict(size=15)),
-                      xaxis=xaxis, yaxis_title="reward", template="plotly_white", margin={"t": 80},
+                      xaxis=xaxis, yaxis_title="reward", template="plotly_white", margin={"t": 100},
                       legend={"orientation": "h", "x": 0, "y": -0.32 if xaxis.get("rangeslider") else -0.18,
                               "yanchor": "top"}, height=480)
     return fig
@@ -432,9 +436,10 @@ def dynamics_figure(data, pred, labels: list[str], dims: list[int], imagined: np
     if len(x) > FIGURE_A1_WINDOW + 50:
         fig.update_xaxes(range=[0, FIGURE_A1_WINDOW])
         title += f"<br><sup>steps 0-{FIGURE_A1_WINDOW} of {len(x)}: zoom out or pan to see the rest</sup>"
-    height = 170 + 190 * len(dims)
-    fig.update_layout(height=height, template="plotly_white", title=title, margin={"t": 130},
-                      legend={"orientation": "h", "x": 0, "y": 1 + 34 / height, "yanchor": "bottom"})
+    height = 230 + 190 * len(dims)
+    # the legend under the plot: above it, it wraps into the title on a narrow page
+    fig.update_layout(height=height, template="plotly_white", title=title, margin={"t": 90, "b": 150},
+                      legend={"orientation": "h", "x": 0, "y": -56 / height, "yanchor": "top"})
     return fig
 
 
@@ -463,9 +468,9 @@ def imagined_figure(data, im, real_reward: np.ndarray, labels: list[str], dims: 
     fig.add_trace(go.Scatter(x=tr, y=im.reward, name="r~ on the imagined states",
                              line={"color": DYN_COLORS["imagined"], "dash": "dot"}), row=r, col=1)
     fig.update_xaxes(title_text="step t", row=r, col=1)
-    height = 200 + 180 * (len(dims) + 1)
-    fig.update_layout(height=height, template="plotly_white", title=title, margin={"t": 130},
-                      legend={"orientation": "h", "x": 0, "y": 1 + 34 / height, "yanchor": "bottom"})
+    height = 260 + 180 * (len(dims) + 1)
+    fig.update_layout(height=height, template="plotly_white", title=title, margin={"t": 90, "b": 150},
+                      legend={"orientation": "h", "x": 0, "y": -56 / height, "yanchor": "top"})
     return fig
 
 
