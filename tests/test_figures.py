@@ -137,6 +137,8 @@ def test_each_mask_heatmap_title_sits_over_the_matrix_of_its_shape():
     fig = mask_heatmaps(ms)
     want = {"state → reward": (5, 1), "action → reward": (3, 1), "state → next state": (5, 5),
             "action → next state": (3, 5)}
+    for a in fig.layout.annotations:  # a title may break its line where its column is narrow
+        a.text = a.text.replace("<br>", " ")
     titles = [a for a in fig.layout.annotations if a.text in want]
     assert len(titles) == 4
     for tr in fig.data:

@@ -30,9 +30,9 @@ weight = st.slider("Smoothing", 0.0, 0.99, 0.6, 0.01, key="tr_smooth",
                    help="exponential moving average of the per-interval training series, as TensorBoard; "
                         "evaluations and episodes are drawn as measured")
 c2, c3, c4 = st.columns(3)  # the toggles a row of their own, so their labels show whole
-log_ok = c2.toggle("Log scale where it helps", value=True, key="tr_log")
-wall = c3.toggle("Wall-clock time", value=False, key="tr_wall", help="x axis: hours since each run's first record")
-live = c4.toggle("Refresh every 5 s", value=True, key="tr_live")
+log_ok = c2.toggle("Log scale", value=True, key="tr_log", help="a log y axis where a series spans a decade or more")
+wall = c3.toggle("Hours", value=False, key="tr_wall", help="x axis: wall-clock hours since each run's first record")
+live = c4.toggle("Live", value=True, key="tr_live", help="read the runs' metrics again every 5 s")
 
 
 def charts() -> None:

@@ -249,7 +249,8 @@ PROB_SCALE = [[0.0, "rgba(76,120,168,0.04)"], [0.5, "rgba(66,146,198,0.6)"], [1.
 
 def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
     """The four masks coloured by P(edge); kept (greedy) edges marked with ●."""
-    names = {"s2r": "state → reward", "a2r": "action → reward", "s2s": "state → next state",
+    # the reward's column is one cell wide: its titles on two lines, clear of the next column's
+    names = {"s2r": "state →<br>reward", "a2r": "action →<br>reward", "s2s": "state → next state",
              "a2s": "action → next state"}
     layout = {"s2r": (1, 1), "a2r": (2, 1), "s2s": (1, 2), "a2s": (2, 2)}
     # make_subplots fills the titles row by row: order them by the cell each mask is placed in
@@ -375,9 +376,10 @@ def figure_a1(data, title: str = "", others: dict[str, list[float]] | None = Non
         fig.add_vline(x=mark, line={"color": "#333", "width": 1, "dash": "dot"})
     sub = sub.replace("<br>", "</sup><br><sup>")  # a line of its own: one long line runs off a narrow page
     fig.update_layout(title=dict(text=f"{title}<br><sup>seed {data.seed} · {sub}</sup>", font=dict(size=15)),
-                      xaxis=xaxis, yaxis_title="reward", template="plotly_white", margin={"t": 100},
-                      legend={"orientation": "h", "x": 0, "y": -0.32 if xaxis.get("rangeslider") else -0.18,
-                              "yanchor": "top"}, height=480)
+                      xaxis=xaxis, yaxis_title="reward", template="plotly_white",
+                      margin={"t": 100, "b": 150 if xaxis.get("rangeslider") else 80},
+                      legend={"orientation": "h", "x": 0, "y": -0.45 if xaxis.get("rangeslider") else -0.18,
+                              "yanchor": "top"}, height=520 if xaxis.get("rangeslider") else 480)
     return fig
 
 
