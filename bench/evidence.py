@@ -278,13 +278,16 @@ def compare_uses(runs: Path) -> dict:
                      "f1_evidence": _f1((np.asarray(used) > 0.5).astype(float), s_true)})
     if not rows:
         return {"rows": []}
+    # the return's difference relative to the learned masks' (a draw's return scale is its own); its
+    # median, since one draw where one policy fails and the other does not dominates a mean
     rel = np.array([(r["return_evidence"] - r["return_learned"]) / max(abs(r["return_learned"]), 1e-9) for r in rows])
     rng = np.random.default_rng(0)
-    boot = [float(np.mean(rng.choice(rel, len(rel)))) for _ in range(4000)]
+    boot = [float(np.median(rng.choice(rel, len(rel)))) for _ in range(4000)]
     dc = np.array([r["corr_evidence"] - r["corr_learned"] for r in rows])
-    return {"rows": rows, "relative_return": float(np.mean(rel)),
+    return {"rows": rows, "relative_return": float(np.median(rel)),
             "relative_return_90": [float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))],
-            "evidence_not_worse": int(np.sum(rel >= 0)), "corr_difference": float(np.mean(dc)),
+            "wins": int(np.sum(rel > 0.02)), "ties": int(np.sum(np.abs(rel) <= 0.02)), "losses": int(np.sum(rel < -0.02)),
+            "corr_difference": float(np.median(dc)),
             "f1_learned": float(np.mean([r["f1_learned"] for r in rows])),
             "f1_evidence": float(np.mean([r["f1_evidence"] for r in rows]))}
 
@@ -351,11 +354,12 @@ def report(results: dict) -> str:
         lines += ["", "## What the model uses: the masks as learned or the edges the evidence confirms",
                   "", f"Seed 0, 12k steps, the default L_sp, `--reward-edges learned` against `--reward-edges evidence`; "
                   f"return and corr(r~, r) are the means of the last 3 evaluations (2 episodes each). Over "
-                  f"{len(u['rows'])} draws: the return with the evidence's edges is {u['relative_return']:+.1%} of "
-                  f"the learned masks' (90% bootstrap interval over draws {u['relative_return_90'][0]:+.1%} to "
-                  f"{u['relative_return_90'][1]:+.1%}), not worse on {u['evidence_not_worse']} of {len(u['rows'])}; "
-                  f"corr(r~, r) differs by {u['corr_difference']:+.3f}; the s->r F1 of what phi_rew reads is "
-                  f"{u['f1_evidence']:.2f} against {u['f1_learned']:.2f}.", "",
+                  f"{len(u['rows'])} draws, the return with the evidence's edges differs from the learned masks' by "
+                  f"a median {u['relative_return']:+.1%} (90% bootstrap interval over draws "
+                  f"{u['relative_return_90'][0]:+.1%} to {u['relative_return_90'][1]:+.1%}): higher by more than 2% "
+                  f"on {u['wins']}, within 2% on {u['ties']}, lower on {u['losses']}; corr(r~, r) by a median "
+                  f"{u['corr_difference']:+.3f}; the s->r F1 of what phi_rew reads is {u['f1_evidence']:.2f} "
+                  f"against {u['f1_learned']:.2f} (means).", "",
                   "| draw | return: learned | evidence | corr(r~, r): learned | evidence | s->r F1: learned | evidence |",
                   "| --- | --- | --- | --- | --- | --- | --- |"]
         for r in u["rows"]:

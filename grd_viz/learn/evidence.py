@@ -38,8 +38,8 @@ do the returns need it, beside the others, and how much of them does it explain?
 
 Each edge gets one state:
 
-- ``confirmed``: significant after Benjamini-Hochberg at q (0.1) over every reward edge, or an
-  action of a group confirmed as one;
+- ``confirmed``: significant after Benjamini-Hochberg at q (0.1) over every reward edge, and at
+  alpha on its own, or an action of a group confirmed as one;
 - ``supported``: p < alpha (0.05) uncorrected;
 - ``undecided``: not significant, and its interval reaches the floor: an effect this run could see
   is still possible, and the test shows none: the data cannot decide the edge (bench/evidence.py
@@ -497,7 +497,9 @@ def decide(splits: Splits, labels: tuple[list[str], list[str]], step: int, rng: 
     # the share a test at alpha / 2 (twice the median p) on the test halves detects 4 times in 5
     floor = (_norm_ppf(1 - s.alpha / 2) + Z_POWER) ** 2 * unexplained / max(splits.n_test, 1.0)
     real_p = np.array([results[j][0] for j in range(D)])
-    confirmed = benjamini_hochberg(real_p, s.q)
+    # BH at q = 0.1 can pass a p above alpha when many edges are significant: a confirmed edge is
+    # also significant on its own, so confirmed is always a subset of p < alpha
+    confirmed = benjamini_hochberg(real_p, s.q) & (real_p < s.alpha)
     edges = []
     for i in range(D):
         p, (eff, lo, hi) = results[i]
