@@ -113,6 +113,32 @@ def test_a_signal_stops_the_run_at_the_end_of_its_step(tmp_path, capsys):
     assert signal.getsignal(signal.SIGINT) is before  # restored
 
 
+def test_sigterm_repeated_while_stopping_still_writes_the_checkpoint_of_the_step(tmp_path, monkeypatch):
+    """A process manager or a parent's death can send SIGTERM twice: the second one, in the step
+    or during the last write, neither raises nor cuts the write short."""
+    from grd_viz.learn import trainer as T
+
+    sent = []
+
+    def signal_at_250(kind, record):
+        if record["step"] == 250 and kind == "episode" and not sent:
+            sent.append(kind)
+            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), signal.SIGTERM)  # the second: the stop is already on its way
+
+    write = T._Run.write_checkpoint
+
+    def write_under_fire(self):
+        if sent:
+            os.kill(os.getpid(), signal.SIGTERM)  # one more, in the middle of the last write
+        return write(self)
+
+    monkeypatch.setattr(T._Run, "write_checkpoint", write_under_fire)
+    with pytest.raises(Interrupted) as e:
+        train(tiny_config(tmp_path, steps=400, log_every=50), on_event=signal_at_250)
+    assert load_checkpoint(e.value.path).step == 250
+
+
 @pytest.mark.parametrize("compiled", [False, True])
 def test_a_resume_is_exact_whatever_the_thread_count(tmp_path, compiled, capfd):
     """The numbers do not depend on the share of cores a run gets (MKL's strict reproducibility,

@@ -96,16 +96,36 @@ class _StopRequest:
     which then writes the checkpoint of a whole step. The handler raises nothing the first time:
     a KeyboardInterrupt raised wherever the main thread happens to be can land in code that
     swallows it (a finaliser, a library's broad except), and the run would go on as if the signal
-    never came. A second signal raises at once."""
+    never came. A second Ctrl-C raises at once; a second SIGTERM or SIGHUP does not (a process
+    manager, or a parent's death told twice, repeats them: the stop is already on its way)."""
 
     def __init__(self) -> None:
         self.requested = False
 
     def __call__(self, signum, frame) -> None:
         if self.requested:
-            raise KeyboardInterrupt
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            return
         self.requested = True
         print("grd-viz: stopping after this step (Ctrl-C again to stop at once)", file=sys.stderr, flush=True)
+
+
+@contextmanager
+def _termination_deferred():
+    """While the last checkpoint is written: SIGTERM and SIGHUP are ignored (a second one would cut
+    the write short and lose the steps since the previous checkpoint); Ctrl-C still stops at once."""
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        try:
+            old[sig] = signal.signal(sig, signal.SIG_IGN)
+        except ValueError:  # not the main thread
+            break
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 @contextmanager
@@ -253,7 +273,8 @@ class _Run:
                         raise KeyboardInterrupt
         except KeyboardInterrupt:
             self.bar.close()
-            self.write_checkpoint()
+            with _termination_deferred():
+                self.write_checkpoint()
             self.event("end", {"interrupted": True}, write=False)
             raise Interrupted(self.ckpt_path, c.step) from None
         finally:
