@@ -34,5 +34,6 @@ def test_keep_freed_memory_stops_page_faults_on_every_allocation():
         return float(out.stdout.strip().splitlines()[-1])
 
     off, on = run("off"), run("on")   # page faults per step
-    assert off > 300                  # glibc hands the freed blocks back and faults them in again
+    if off <= 300:  # glibc's dynamic mmap threshold already kept the blocks: nothing to show here
+        pytest.skip(f"malloc's defaults took {off:.0f} page faults per step here: no faulting to stop")
     assert on < off / 10              # kept: the next step reuses them
