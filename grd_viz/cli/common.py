@@ -6,10 +6,10 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-from contextlib import contextmanager
 from pathlib import Path
 
 from grd_viz.errors import GrdVizError  # noqa: F401  (the commands raise it)
+from grd_viz.process import signal_handlers
 
 
 class Parser(argparse.ArgumentParser):
@@ -92,23 +92,12 @@ def checkpoint_arg(path):
     return load_checkpoint(path)
 
 
-@contextmanager
 def termination_as_interrupt():
     """SIGTERM and SIGHUP (a closed terminal) end the command as Ctrl-C does: through its cleanup
     (a Rerun server it started is stopped), not by the default action, which skips it."""
     def handler(signum, frame):
         raise KeyboardInterrupt
-    old = {}
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        try:
-            old[sig] = signal.signal(sig, handler)
-        except (ValueError, OSError):  # not the main thread, or no such signal here
-            pass
-    try:
-        yield
-    finally:
-        for sig, h in old.items():
-            signal.signal(sig, h)
+    return signal_handlers((signal.SIGTERM, signal.SIGHUP), handler)
 
 
 def trust_typed_env(env_id: str | None) -> None:

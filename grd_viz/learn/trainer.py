@@ -39,6 +39,7 @@ from grd_viz.learn.buffer import ReplayBuffer
 from grd_viz.learn.cores import CoreShare
 from grd_viz.learn.evaluation import evaluate, rounded
 from grd_viz.learn.runstate import Counters, History, capture, load_checkpoint, masks_of
+from grd_viz.process import signal_handlers
 from grd_viz.store import runfolder
 from grd_viz.store.atomic import write_atomic
 from grd_viz.store.checkpoint import payload_bytes, save_atomic
@@ -111,21 +112,10 @@ class _StopRequest:
         print("grd-viz: stopping after this step (Ctrl-C again to stop at once)", file=sys.stderr, flush=True)
 
 
-@contextmanager
 def _termination_deferred():
     """While the last checkpoint is written: SIGTERM and SIGHUP are ignored (a second one would cut
     the write short and lose the steps since the previous checkpoint); Ctrl-C still stops at once."""
-    old = {}
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        try:
-            old[sig] = signal.signal(sig, signal.SIG_IGN)
-        except ValueError:  # not the main thread
-            break
-    try:
-        yield
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
+    return signal_handlers((signal.SIGTERM, signal.SIGHUP), signal.SIG_IGN)
 
 
 @contextmanager
@@ -133,17 +123,8 @@ def _graceful_stop():
     """Install a :class:`_StopRequest` for SIGINT, SIGTERM and SIGHUP while training (main thread only:
     elsewhere the signals keep their handlers and ``stop.requested`` stays False)."""
     stop = _StopRequest()
-    old = {}
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        try:
-            old[sig] = signal.signal(sig, stop)
-        except ValueError:  # not the main thread
-            break
-    try:
+    with signal_handlers((signal.SIGINT, signal.SIGTERM, signal.SIGHUP), stop):
         yield stop
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
 
 
 def _seed_everything(seed: int) -> None:
