@@ -1,10 +1,12 @@
-"""Child processes that never outlive grd-viz: a server or trainer it starts is told to stop when
-the process that started it dies, by any means (kill -9 included), through Linux's
-``PR_SET_PDEATHSIG``."""
+"""Processes and signals: a server or trainer grd-viz starts is told to stop when the process that
+started it dies, by any means (kill -9 included), through Linux's ``PR_SET_PDEATHSIG``; and the
+signals that end a command, as Ctrl-C does, without one being lost on the way."""
 
 from __future__ import annotations
 
 import signal
+import sys
+import threading
 from contextlib import contextmanager
 
 PR_SET_PDEATHSIG = 1
@@ -36,3 +38,44 @@ def signal_handlers(signals, handler):
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
+
+
+_INTERRUPTED = threading.Event()
+
+
+def _raise_interrupt(signum, frame):
+    _INTERRUPTED.set()
+    raise KeyboardInterrupt
+
+
+@contextmanager
+def interrupt_on(signals):
+    """Each of ``signals`` raises KeyboardInterrupt inside the block, as Ctrl-C does, and is
+    remembered: one that lands where Python swallows exceptions (a ``__del__``, as Rerun's streams
+    run while they send a blueprint) still ends the command at its next :func:`check_interrupt`."""
+    _INTERRUPTED.clear()
+    hook = sys.unraisablehook
+
+    def quiet(unraisable):  # the swallowed interrupt is not the user's business: no traceback for it
+        if not (isinstance(unraisable.exc_value, KeyboardInterrupt) and _INTERRUPTED.is_set()):
+            hook(unraisable)
+
+    sys.unraisablehook = quiet
+    try:
+        with signal_handlers(signals, _raise_interrupt) as done:
+            yield done
+    finally:
+        sys.unraisablehook = hook
+        _INTERRUPTED.clear()
+
+
+def interrupted() -> bool:
+    """Whether a signal of :func:`interrupt_on` arrived (raised or swallowed)."""
+    return _INTERRUPTED.is_set()
+
+
+def check_interrupt() -> None:
+    """Raise KeyboardInterrupt if a signal of :func:`interrupt_on` arrived: the place a long loop
+    looks, so that one swallowed on the way is not lost."""
+    if _INTERRUPTED.is_set():
+        raise KeyboardInterrupt

@@ -9,7 +9,7 @@ import signal
 from pathlib import Path
 
 from grd_viz.errors import GrdVizError  # noqa: F401  (the commands raise it)
-from grd_viz.process import signal_handlers
+from grd_viz.process import interrupt_on
 
 
 class Parser(argparse.ArgumentParser):
@@ -94,10 +94,9 @@ def checkpoint_arg(path):
 
 def termination_as_interrupt():
     """SIGTERM and SIGHUP (a closed terminal) end the command as Ctrl-C does: through its cleanup
-    (a Rerun server it started is stopped), not by the default action, which skips it."""
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-    return signal_handlers((signal.SIGTERM, signal.SIGHUP), handler)
+    (a Rerun server it started is stopped), not by the default action, which skips it. Ctrl-C
+    itself is remembered the same way, so that none is lost where Python swallows it."""
+    return interrupt_on((signal.SIGINT, signal.SIGTERM, signal.SIGHUP))
 
 
 def trust_typed_env(env_id: str | None) -> None:

@@ -47,6 +47,7 @@ import rerun.blueprint as rrb
 from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.runstate import Checkpoint, load_checkpoint
+from grd_viz.process import check_interrupt
 from grd_viz.view import entities as E
 from grd_viz.view import (
     rerun_io,  # sets Rerun's log level before rerun itself is imported  # noqa: I001
@@ -515,6 +516,7 @@ def replay(ckpt: Checkpoint | str | Path, rec: rr.RecordingStream, opts: ReplayO
         for k in range(opts.episodes):
             episode, buf, frames = _Episode(rec, cols, models, k), [], []
             for st in steps(models.agent, env, opts.seed + k, opts.render_every if render else 0, opts.max_steps):
+                check_interrupt()
                 if st.frame is not None:
                     rec.set_time("step", sequence=g)
                     rec.set_time("episode_step", sequence=st.t)

@@ -23,7 +23,7 @@ import networkx as nx  # noqa: E402
 import rerun as rr  # noqa: E402
 
 from grd_viz.errors import GrdVizError  # noqa: E402
-from grd_viz.process import die_with_parent  # noqa: E402
+from grd_viz.process import die_with_parent, interrupted  # noqa: E402
 from grd_viz.store.atomic import check_output  # noqa: E402
 from grd_viz.view.graph import node_positions  # noqa: E402
 from grd_viz.view.sinks import (  # noqa: E402,F401
@@ -175,8 +175,8 @@ def wait_while_serving(opened: Opened) -> None:
         return
     print(f"serving the recording at {opened.viewer_url}  (Ctrl-C to stop)", file=sys.stderr)
     try:
-        while opened.server.poll() is None:
-            time.sleep(0.5)
+        while opened.server.poll() is None and not interrupted():
+            time.sleep(0.2)
     except KeyboardInterrupt:
         pass
     finally:
