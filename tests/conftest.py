@@ -27,6 +27,21 @@ def tiny_config(tmp_path, **kw) -> TrainConfig:
     return TrainConfig(**base)
 
 
+def chain_config(tmp_path, seed: int = 0) -> TrainConfig:
+    """CausalChain, 5000 steps (100 episodes), evaluated (and its evidence taken) at 2500 and 5000."""
+    return tiny_config(tmp_path, steps=5000, warmup_steps=1000, eval_every=2500, checkpoint_every=2500, hidden=64,
+                       batch_size=128, causal_lr=5e-3, seed=seed)
+
+
+@pytest.fixture(scope="session")
+def chain_run(tmp_path_factory):
+    """The checkpoint of :func:`chain_config`'s run (seed 0), shared by the tests of what a short run
+    recovers and of its evidence; none of them writes into its folder."""
+    from grd_viz.learn.trainer import train
+
+    return train(chain_config(tmp_path_factory.mktemp("chain")))
+
+
 @pytest.fixture(scope="session")
 def tiny_checkpoint(tmp_path_factory):
     """A checkpoint written by a short real training run (shared by read-only tests)."""

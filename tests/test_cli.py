@@ -8,6 +8,7 @@ import time
 import pytest
 
 from .conftest import SYN
+from .forked_cli import run_many
 
 CLI = [sys.executable, "-m", "grd_viz.cli"]
 
@@ -23,10 +24,11 @@ def test_train_halfcheetah_then_info(tmp_path):
             "--out", str(out), "--no-progress")
     assert r.returncode == 0, r.stderr
     assert (out / "checkpoint.pt").exists() and (out / "metrics.jsonl").exists()
-    info = run("info", str(out / "checkpoint.pt"))
+    info, as_json = run_many([["info", out / "checkpoint.pt"], ["info", out / "checkpoint.pt", "--json"]],
+                             tmp_path / "io")
     assert info.returncode == 0, info.stderr
     assert "HalfCheetah-v5" in info.stdout and "step 300" in info.stdout and "reward parents (state" in info.stdout
-    j = json.loads(run("info", str(out / "checkpoint.pt"), "--json").stdout)
+    j = json.loads(as_json.stdout)
     assert j["env"] == "HalfCheetah-v5" and j["obs_dim"] == 17 and j["step"] == 300
     assert all(0 <= p["p_edge"] <= 1 for p in j["reward_parents"]["state"] + j["reward_parents"]["action"])
     assert {p["label"] for p in j["reward_parents"]["state"]} <= {
@@ -36,7 +38,7 @@ def test_train_halfcheetah_then_info(tmp_path):
         "ffoot angular velocity"}
 
 
-@pytest.mark.parametrize("args, words", [
+USER_ERRORS = [
     (["train", "--env", "NoSuchEnv-v0", "--steps", "10"], "not available"),
     (["train", "--steps", "0"], "--steps must be >= 1"),
     (["train", "--steps", "ten"], "invalid int value"),
@@ -48,12 +50,21 @@ def test_train_halfcheetah_then_info(tmp_path):
     (["frobnicate"], "invalid choice"),
     (["train", "--step", "100"], "unrecognized arguments: --step 100; did you mean --steps?"),  # no abbreviations
     (["replay", "--no-rend"], "did you mean --no-render?"),
-])
-def test_user_errors_are_one_line_and_exit_2(args, words):
-    r = run(*args)
-    assert r.returncode == 2
+]
+
+
+@pytest.fixture(scope="module")
+def user_errors(tmp_path_factory):
+    """Each of USER_ERRORS run once (one forked process each)."""
+    return run_many([args for args, _ in USER_ERRORS], tmp_path_factory.mktemp("user-errors"))
+
+
+@pytest.mark.parametrize("case", range(len(USER_ERRORS)), ids=[" ".join(a) for a, _ in USER_ERRORS])
+def test_user_errors_are_one_line_and_exit_2(user_errors, case):
+    r = user_errors[case]
+    assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("grd-viz: error:") and words in lines[0], r.stderr
+    assert len(lines) == 1 and lines[0].startswith("grd-viz: error:") and USER_ERRORS[case][1] in lines[0], r.stderr
     assert "Traceback" not in r.stderr
 
 
@@ -68,7 +79,7 @@ def test_ctrl_c_writes_checkpoint_and_exits_cleanly(tmp_path):
     out = tmp_path / "int"
     proc = subprocess.Popen([*CLI, "train", "--env", SYN, "--steps", "100000", "--warmup-steps", "100",
                              "--hidden", "32", "--eval-every", "100000", "--checkpoint-every", "100000",
-                             "--out", str(out), "--no-progress", "--threads", "1"],
+                             "--log-every", "200", "--out", str(out), "--no-progress", "--threads", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     metrics = out / "metrics.jsonl"
     deadline = time.time() + 500  # generous: a busy machine is slow, the test is about behaviour
@@ -98,12 +109,13 @@ def test_info_says_what_a_checkpoint_does_not_hold(tmp_path):
     from .conftest import tiny_config
 
     rrd = train(tiny_config(tmp_path / "rrd", method="rrd", steps=200, eval_every=100, checkpoint_every=200))
-    j = json.loads(run("info", str(rrd), "--json").stdout)
-    assert j["reward_parents"] is None and j["compact_policy_state"] is None
     warm = train(tiny_config(tmp_path / "warm", steps=90, warmup_steps=100, eval_every=45, checkpoint_every=90))
-    out = run("info", str(warm)).stdout
+    of_rrd, of_warm, shipped = run_many([["info", rrd, "--json"], ["info", warm], ["info"]], tmp_path / "io")
+    j = json.loads(of_rrd.stdout)
+    assert j["reward_parents"] is None and j["compact_policy_state"] is None
+    out = of_warm.stdout
     assert "never updated" in out and "evaluations (all 2)" in out
-    out = run("info").stdout  # the shipped model: 20 evaluations, and its P(edge) of each reward parent
+    out = shipped.stdout  # the shipped model: 20 evaluations, and its P(edge) of each reward parent
     from grd_viz.learn.runstate import load_checkpoint
     from grd_viz.store.shipped import default_checkpoint
 

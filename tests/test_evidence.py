@@ -9,7 +9,6 @@ import pytest
 from grd_viz.learn import evidence as ev
 from grd_viz.learn.buffer import ReplayBuffer
 
-from .conftest import SYN, tiny_config
 
 
 def known_buffer(seed: int, episodes: int = 120, T: int = 40, weights=(1.0, 0.5, 0.2, 0.0, 0.0, 0.0)):
@@ -97,13 +96,9 @@ def test_the_payload_round_trips():
 
 
 @pytest.fixture(scope="module")
-def evidence_run(tmp_path_factory):
+def evidence_run(chain_run):
     """CausalChain, 5000 steps (100 episodes), the evidence taken at 2500 and 5000."""
-    from grd_viz.learn.trainer import train
-
-    cfg = tiny_config(tmp_path_factory.mktemp("ev"), steps=5000, warmup_steps=1000, eval_every=2500,
-                      checkpoint_every=2500, hidden=64, batch_size=128, causal_lr=5e-3, seed=0)
-    return train(cfg)
+    return chain_run
 
 
 def test_a_short_run_confirms_the_true_reward_parents_and_not_the_distractors(evidence_run):

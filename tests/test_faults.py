@@ -21,6 +21,7 @@ from grd_viz.learn.trainer import train
 from grd_viz.store import runfolder
 
 from .conftest import SYN, tiny_config
+from .forked_cli import run_many
 
 CLI = [sys.executable, "-m", "grd_viz.cli"]
 
@@ -112,24 +113,31 @@ def test_a_metrics_line_the_disk_cuts_short_is_taken_back(tmp_path, monkeypatch)
 
 
 # ------------------------------------------------------------------ 2. a folder the user may not write
-@pytest.fixture
-def readonly(tmp_path):
-    """A folder this user cannot create files in: a mode-555 folder, or for root (whom modes do not
-    stop) sysfs, where no process may create a file."""
+NOT_WRITABLE = [["graph", "{ck}", "-o", "{ro}/g.html"], ["figure", "{ck}", "-o", "{ro}/f.json"],
+                ["replay", "{ck}", "--no-render", "--save", "{ro}/r.rrd"]]
+
+
+@pytest.fixture(scope="module")
+def not_writable(tmp_path_factory, tiny_checkpoint):
+    """Each of NOT_WRITABLE aimed at a folder this user cannot create files in: a mode-555 folder,
+    or for root (whom modes do not stop) sysfs, where no process may create a file. Returns the
+    folder, what it held before, and the runs."""
+    root = tmp_path_factory.mktemp("not-writable")
     if os.geteuid() == 0:
-        return Path("/sys")
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    os.chmod(ro, 0o555)
-    return ro
+        ro = Path("/sys")
+    else:
+        ro = root / "ro"
+        ro.mkdir()
+        os.chmod(ro, 0o555)
+    before = set(ro.iterdir())
+    runs = run_many([[a.format(ck=tiny_checkpoint, ro=ro) for a in cmd] for cmd in NOT_WRITABLE], root / "io")
+    return ro, before, runs
 
 
-@pytest.mark.parametrize("cmd", [["graph", "{ck}", "-o", "{ro}/g.html"], ["figure", "{ck}", "-o", "{ro}/f.json"],
-                                 ["replay", "{ck}", "--no-render", "--save", "{ro}/r.rrd"]])
-def test_an_output_in_a_folder_the_user_may_not_write_is_one_line(readonly, tiny_checkpoint, cmd):
-    before = set(readonly.iterdir())
-    r = subprocess.run([*CLI, *[a.format(ck=tiny_checkpoint, ro=readonly) for a in cmd]], capture_output=True,
-                       text=True, timeout=300)
+@pytest.mark.parametrize("cmd", range(len(NOT_WRITABLE)), ids=[c[0] for c in NOT_WRITABLE])
+def test_an_output_in_a_folder_the_user_may_not_write_is_one_line(not_writable, cmd):
+    readonly, before, runs = not_writable
+    r = runs[cmd]
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot be written" in lines[0] and str(readonly) in lines[0], r.stderr
@@ -174,19 +182,29 @@ def test_wrong_types_in_a_sweep_file_are_one_line_and_nothing_is_written(tmp_pat
 
 
 # ------------------------------------------------------------------ 7. env kwargs that would crash a run
-@pytest.mark.parametrize("env, kwargs, words", [
+CRASHING_KWARGS = [
     ("HalfCheetah-v5", '{"ctrl_cost_weight": "abc"}', "fails its first step (TypeError"),
     ("HalfCheetah-v5", '{"render_mode": "human"}', "'render_mode' sets up rendering"),
     (SYN, '{"noise": NaN}', "'noise' is nan, not a finite number"),
     ("nosuchmod:Foo-v0", "{}", "module 'nosuchmod' is not installed"),
-])
-def test_env_kwargs_that_would_crash_a_run_are_one_line_and_nothing_is_written(tmp_path, env, kwargs, words):
-    out = tmp_path / "run"
-    r = subprocess.run([*CLI, "train", "--env", env, "--env-kwargs", kwargs, "--steps", "100", "--out", str(out)],
-                       capture_output=True, text=True, timeout=300)
+]
+
+
+@pytest.fixture(scope="module")
+def crashing_kwargs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("kwargs")
+    outs = [root / f"run{i}" for i in range(len(CRASHING_KWARGS))]
+    cmds = [["train", "--env", env, "--env-kwargs", kwargs, "--steps", "100", "--out", out]
+            for (env, kwargs, _), out in zip(CRASHING_KWARGS, outs)]
+    return list(zip(run_many(cmds, root / "io"), outs))
+
+
+@pytest.mark.parametrize("case", range(len(CRASHING_KWARGS)), ids=[f"{e} {k}" for e, k, _ in CRASHING_KWARGS])
+def test_env_kwargs_that_would_crash_a_run_are_one_line_and_nothing_is_written(crashing_kwargs, case):
+    r, out = crashing_kwargs[case]
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and words in lines[0] and "Traceback" not in r.stderr, r.stderr
+    assert len(lines) == 1 and CRASHING_KWARGS[case][2] in lines[0] and "Traceback" not in r.stderr, r.stderr
     assert not out.exists()
 
 

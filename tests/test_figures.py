@@ -1,5 +1,3 @@
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -14,6 +12,7 @@ from grd_viz.view.figures import (
 )
 from grd_viz.view.graph import graph_diff, unrolled_graph
 
+from .forked_cli import run_many
 from .test_graph import fixed_masks
 
 
@@ -84,19 +83,19 @@ def test_evolution_and_diff_figures(tiny_checkpoint):
 
 
 def test_graph_cli_writes_every_format(tmp_path):
-    for ext in ("html", "graphml", "json", "dot"):
-        out = tmp_path / f"g.{ext}"
-        r = subprocess.run([sys.executable, "-m", "grd_viz.cli", "graph", "-o", str(out), "-k", "3"],
-                           capture_output=True, text=True)
+    formats = ("html", "graphml", "json", "dot")
+    refusals = ((["-o", str(tmp_path / "g.txt")], "unknown output type"),
+                (["--threshold", "-0.1", "-o", str(tmp_path / "x.html")], "threshold must be in [0, 1]"),
+                (["-k", "0", "-o", str(tmp_path / "x.html")], "K must be in 1..32"),
+                (["/nonexistent.pt"], "no such file"))
+    runs = run_many([["graph", "-o", tmp_path / f"g.{ext}", "-k", "3"] for ext in formats]
+                    + [["graph", *args] for args, _ in refusals], tmp_path / "io")
+    for ext, r in zip(formats, runs):
         assert r.returncode == 0, r.stderr
-        assert out.stat().st_size > 0
+        assert (tmp_path / f"g.{ext}").stat().st_size > 0
     assert "plotly" in (tmp_path / "g.html").read_text()[:100000].lower()
-    for args, words in ((["-o", str(tmp_path / "g.txt")], "unknown output type"),
-                        (["--threshold", "-0.1", "-o", str(tmp_path / "x.html")], "threshold must be in [0, 1]"),
-                        (["-k", "0", "-o", str(tmp_path / "x.html")], "K must be in 1..32"),
-                        (["/nonexistent.pt"], "no such file")):
-        r = subprocess.run([sys.executable, "-m", "grd_viz.cli", "graph", *args], capture_output=True, text=True)
-        assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr
+    for (args, words), r in zip(refusals, runs[len(formats):]):
+        assert r.returncode == 2 and words in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
 
 
 def test_static_png_and_svg_through_kaleido_and_chromium(tmp_path, tiny_checkpoint, capsys, chromium):

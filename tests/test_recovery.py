@@ -2,20 +2,23 @@
 
 import pytest
 
-from grd_viz.config import TrainConfig
 from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.learn.trainer import train
 from grd_viz.model.causal import structure_scores
 
-from .conftest import SYN
+from .conftest import chain_config
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_short_run_recovers_the_true_masks(tmp_path, seed):
-    cfg = TrainConfig(env=SYN, steps=5000, warmup_steps=1000, causal_lr=5e-3, hidden=64, seed=seed,
-                      eval_every=5000, eval_episodes=2, checkpoint_every=5000, log_every=1000,
-                      out=str(tmp_path / "run"), progress=False, threads=1)
-    ckpt = load_checkpoint(train(cfg))
+@pytest.fixture(params=[0, pytest.param(1, marks=pytest.mark.slow)], ids=["seed0", "seed1"])
+def chain(request, tmp_path):
+    """The shared run of seed 0, or (slow: bench/slow_tests.py) a run of seed 1 with the same config."""
+    if request.param == 0:
+        return request.getfixturevalue("chain_run")
+    return train(chain_config(tmp_path, seed=request.param))
+
+
+def test_short_run_recovers_the_true_masks(chain):
+    ckpt = load_checkpoint(chain)
     learned = {k: v.numpy() for k, v in ckpt.masks["greedy"].items()}
     scores = structure_scores(learned, ckpt.env.true_masks)
     for name in ("s2r", "a2r", "s2s"):

@@ -28,6 +28,7 @@ from grd_viz.store import runfolder
 from grd_viz.store.checkpoint import save_atomic
 
 from .conftest import SYN, tiny_config
+from .forked_cli import run_many
 
 CLI = [sys.executable, "-m", "grd_viz.cli"]
 APP = str(Path(__file__).resolve().parent.parent / "app" / "dashboard.py")
@@ -199,23 +200,30 @@ def test_two_cli_runs_on_one_out_one_is_refused(tmp_path):
 
 
 # ------------------------------------------------------------------ 4. kill -9 inside every write
-KILLER = textwrap.dedent('''
-    import os, signal, sys
+KILLER = textwrap.dedent("""
+    # killer.py CONF spread|boundaries: a counting run of CONF in CONF.out/count, then, for each
+    # kill point k, a forked child that trains CONF into CONF.out/k<k> and kills itself with SIGKILL
+    # at its k-th write point (torch is imported once for all of them), then a resume of the middle
+    # one. Prints "count BOUNDARIES TOTAL", "k STATUS WHAT" per child, and "resumed 0 REFILLED".
+    import io, json, os, signal, sys
     from contextlib import contextmanager
     import grd_viz.store.atomic, grd_viz.learn.buffer, grd_viz.store.checkpoint, grd_viz.store.runfolder, grd_viz.learn.trainer
     from grd_viz.config import TrainConfig
 
-    target, count = int(sys.argv[1]), [0]
+    state = {"target": 0, "count": 0, "boundaries": []}
 
-    def point():
-        count[0] += 1
-        if count[0] == target:
+    def point(boundary=False):  # boundary: where the folder's state changes in kind, not one more chunk
+        state["count"] += 1
+        if boundary:
+            state["boundaries"].append(state["count"])
+        if state["count"] == state["target"]:
             os.kill(os.getpid(), signal.SIGKILL)
 
     class Killing:  # a file whose every write may be the last thing the process does, half written
-        def __init__(self, f): self.f = f
+        def __init__(self, f): self.f, self.first = f, True
         def write(self, b):
-            point(); n = self.f.write(b[: len(b) // 2]); point(); return n + self.f.write(b[len(b) // 2:])
+            point(self.first); self.first = False
+            n = self.f.write(b[: len(b) // 2]); point(); return n + self.f.write(b[len(b) // 2:])
         def __getattr__(self, k): return getattr(self.f, k)
 
     real = grd_viz.store.atomic.open_atomic
@@ -223,36 +231,78 @@ KILLER = textwrap.dedent('''
     def open_atomic(path):
         with real(path) as f:
             yield Killing(f)
-            point()   # written, not yet renamed
-        point()       # renamed
+            point(True)   # written, not yet renamed
+        point(True)       # renamed
     grd_viz.learn.buffer.open_atomic = grd_viz.store.checkpoint.open_atomic = open_atomic
     prune = grd_viz.store.runfolder.prune_buffers
     def pruning(*a, **k):
-        point(); prune(*a, **k); point()
+        point(True); prune(*a, **k); point(True)
     grd_viz.store.runfolder.prune_buffers = pruning
-    cfg = TrainConfig(**{**__import__("json").loads(sys.argv[2])})
-    grd_viz.learn.trainer.train(cfg, resume=sys.argv[3] if len(sys.argv) > 3 else None)
-    print("points", count[0])
-''')
+
+    def kill_points(total, boundaries):  # points spread over the whole run, first and last included,
+        spread = {1, 2, 3, total - 1, total, *range(5, total, max(1, total // 8))}
+        if boundaries:  # and each boundary with the points either side of it
+            spread |= {k + d for k in boundaries for d in (-1, 0, 1) if 1 <= k + d <= total}
+        return sorted(spread)
+
+    conf, every = json.loads(sys.argv[1]), sys.argv[2] == "boundaries"
+    out = conf["out"]
+    # the counting run, in this process: its first-time costs (lazy imports, first allocations) are paid once
+    grd_viz.learn.trainer.train(TrainConfig(**{**conf, "out": os.path.join(out, "count")}))
+    print("count", len(state["boundaries"]), state["count"], flush=True)
+    targets = kill_points(state["count"], state["boundaries"] if every else None)
+    for k in targets:
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:
+            os.close(r)
+            state.update(target=k, count=0)
+            try:
+                grd_viz.learn.trainer.train(TrainConfig(**{**conf, "out": os.path.join(out, f"k{k}")}))
+                os.write(w, b"not-killed")
+            except BaseException as e:
+                os.write(w, repr(e).encode())
+            os._exit(1)
+        os.close(w)
+        _, status = os.waitpid(pid, 0)
+        said = b""
+        while chunk := os.read(r, 65536):
+            said += chunk
+        os.close(r)
+        print(k, -os.WTERMSIG(status) if os.WIFSIGNALED(status) else os.WEXITSTATUS(status), said.decode() or "-",
+              flush=True)
+    # a resume of the middle one to 400 steps, in this process (never killed)
+    mid = os.path.join(out, f"k{targets[len(targets) // 2]}")
+    err, sys.stderr = sys.stderr, io.StringIO()
+    try:
+        grd_viz.learn.trainer.train(TrainConfig(**{**conf, "out": mid, "steps": 400}),
+                                    resume=os.path.join(mid, "checkpoint.pt"))
+    finally:
+        said, sys.stderr = sys.stderr.getvalue(), err
+    print("resumed", 0, "refilling" in said, flush=True)
+""")
 
 
-def test_a_kill_at_any_write_resumes_with_the_buffer_of_the_checkpoints_step(tmp_path):
+def _check_kills(tmp_path, every: bool):
     script = tmp_path / "killer.py"
     script.write_text(KILLER)
     cfg = tiny_config(tmp_path, steps=300, warmup_steps=100, checkpoint_every=100, eval_every=300, log_every=100)
-    conf = json.dumps({**cfg.to_dict(), "out": str(tmp_path / "count")})
-    counted = subprocess.run([sys.executable, str(script), "0", conf], capture_output=True, text=True, timeout=300)
-    assert counted.returncode == 0, counted.stderr
-    total = int(counted.stdout.split()[-1])
+    r = subprocess.run([sys.executable, str(script), json.dumps({**cfg.to_dict(), "out": str(tmp_path)}),
+                        "boundaries" if every else "spread"], capture_output=True, text=True, timeout=3000 if every else 500)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = [line.split(" ", 2) for line in r.stdout.splitlines()]
+    assert rows[0][0] == "count", rows[0]
+    total = int(rows[0][2])
     assert total > 50  # every write of three buffers and three checkpoints, each in halves
-    # kill points spread over the whole run, including the first ones of each write and each rename
-    targets = sorted({1, 2, 3, total - 1, total, *range(5, total, max(1, total // 14))})
+    killed = {int(k): (int(rc), said) for k, rc, said in rows[1:-1]}
+    targets = sorted(killed)
+    boundaries = int(rows[0][1])  # three per file written (its first write, written, renamed), two per pruning
+    assert boundaries >= 18 and {1, 2, 3, total - 1, total} <= set(targets), (boundaries, targets)
+    assert len(targets) >= (boundaries + 10 if every else 10), targets
     checked = 0
     for k in targets:
+        assert killed[k][0] == -signal.SIGKILL, (k, killed[k])
         out = tmp_path / f"k{k}"
-        r = subprocess.run([sys.executable, str(script), str(k), json.dumps({**cfg.to_dict(), "out": str(out)})],
-                           capture_output=True, text=True, timeout=300)
-        assert r.returncode == -signal.SIGKILL, (k, r.stderr[-2000:])
         if not (out / "checkpoint.pt").exists():  # killed before the first checkpoint was whole
             continue
         checked += 1
@@ -261,15 +311,23 @@ def test_a_kill_at_any_write_resumes_with_the_buffer_of_the_checkpoints_step(tmp
         assert b is not None, (k, step, sorted(os.listdir(out)))
         assert ReplayBuffer(cfg.buffer_size, 6, 3).load(b) == step, (k, step)
     assert checked >= len(targets) // 2
-    # and a resume of such a run goes on from the checkpoint's buffer, with no refill
+    # the resume of the middle one went on from the checkpoint's buffer, with no refill
+    assert rows[-1] == ["resumed", "0", "False"], rows[-1]
     out = tmp_path / f"k{targets[len(targets) // 2]}"
-    ckpt = out / "checkpoint.pt"
-    if ckpt.exists():
-        step = load_checkpoint(ckpt).step
-        r = subprocess.run([sys.executable, str(script), "0", json.dumps({**cfg.to_dict(), "out": str(out), "steps": 400}),
-                            str(ckpt)], capture_output=True, text=True, timeout=300)
-        assert r.returncode == 0 and "refilling" not in r.stderr, r.stderr
-        assert load_checkpoint(ckpt).step == 400 and runfolder.buffers(out).keys() == {400}, step
+    assert load_checkpoint(out / "checkpoint.pt").step == 400 and runfolder.buffers(out).keys() == {400}
+
+
+def test_a_kill_at_any_write_resumes_with_the_buffer_of_the_checkpoints_step(tmp_path):
+    """Kill points spread over the run: the first ones of each write and each rename included."""
+    _check_kills(tmp_path, every=False)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_a_kill_at_each_boundary_of_a_run_resumes_with_the_buffer_of_the_checkpoints_step(tmp_path):
+    """Each point where the folder's state changes in kind (a file's first write, its last, its
+    rename, a pruning), and the points either side of it (bench/slow_tests.py runs it)."""
+    _check_kills(tmp_path, every=True)
 
 
 # ------------------------------------------------------------------ 5. well-formed but wrong checkpoints
@@ -331,14 +389,23 @@ def test_a_wrong_checkpoint_is_refused_in_one_line(wrong, name):
     assert "\n" not in msg and str(p) in msg and words in msg, msg
 
 
-@pytest.mark.parametrize("cmd", [["info", "{p}"], ["graph", "{p}", "-o", "{d}/g.json"],
-                                 ["replay", "{p}", "--save", "{d}/r.rrd", "--no-render", "--max-steps", "3"],
-                                 ["figure", "{p}", "-o", "{d}/f.json"], ["train", "--resume", "{p}", "--steps", "10000"]])
-def test_every_command_refuses_a_wrong_checkpoint_in_one_line(wrong, cmd):
+WRONG_CHECKPOINT_COMMANDS = [["info", "{p}"], ["graph", "{p}", "-o", "{d}/g.json"],
+                             ["replay", "{p}", "--save", "{d}/r.rrd", "--no-render", "--max-steps", "3"],
+                             ["figure", "{p}", "-o", "{d}/f.json"], ["train", "--resume", "{p}", "--steps", "10000"]]
+
+
+@pytest.fixture(scope="module")
+def wrong_checkpoint_runs(wrong, tmp_path_factory):
+    cases = [(i, name) for i in range(len(WRONG_CHECKPOINT_COMMANDS)) for name in ("missing counters.step", "NaN weights")]
+    cmds = [[a.format(p=wrong[name][0], d=wrong[name][0].parent) for a in WRONG_CHECKPOINT_COMMANDS[i]]
+            for i, name in cases]
+    return dict(zip(cases, run_many(cmds, tmp_path_factory.mktemp("wrong-io"))))
+
+
+@pytest.mark.parametrize("cmd", range(len(WRONG_CHECKPOINT_COMMANDS)), ids=[c[0] for c in WRONG_CHECKPOINT_COMMANDS])
+def test_every_command_refuses_a_wrong_checkpoint_in_one_line(wrong, wrong_checkpoint_runs, cmd):
     for name in ("missing counters.step", "NaN weights"):
-        p, words = wrong[name]
-        r = cli(*[a.format(p=p, d=p.parent) for a in cmd])
-        one_line_error(r, str(p))
+        one_line_error(wrong_checkpoint_runs[cmd, name], str(wrong[name][0]))
 
 
 def test_a_zip_bomb_and_a_huge_config_are_refused_before_they_cost_anything(tmp_path, tiny_checkpoint):
@@ -447,7 +514,7 @@ def test_garbage_metrics_lines_are_skipped_and_counted_and_resume_goes_on(tmp_pa
 
 
 # ------------------------------------------------------------------ 7. bad numbers, bad folders
-@pytest.mark.parametrize("args, words", [
+REFUSALS = [
     (["train", "--env", SYN, "--threads", "100000"], "--threads must be at most"),
     (["train", "--env", SYN, "--threads", "1000"], "cores"),
     (["train", "--env", SYN, "--buffer-size", "1e12"], "invalid int value"),
@@ -465,11 +532,24 @@ def test_garbage_metrics_lines_are_skipped_and_counted_and_resume_goes_on(tmp_pa
     (["train", "--env", SYN, "--out", "/etc/hostname/run"], "lies under /etc/hostname"),
     (["train", "--env", SYN, "--out", "/proc/no/run"], "cannot be created"),
     (["train", "--env", "evilmod:Foo-v0", "--env-module", "not a module"], "not a Python module name"),
-])
-def test_bad_numbers_and_folders_are_one_line_refusals(args, words, tmp_path):
-    r = cli(*args, cwd=tmp_path, timeout=120)
-    one_line_error(r, words)
-    assert not (tmp_path / "runs").exists()  # refused before any work
+]
+
+
+@pytest.fixture(scope="module")
+def refusals(tmp_path_factory):
+    """Each of REFUSALS run once, in a folder of its own (one forked process each)."""
+    root = tmp_path_factory.mktemp("refusals")
+    folders = [root / f"case{i}" for i in range(len(REFUSALS))]
+    for f in folders:
+        f.mkdir()
+    return list(zip(run_many([args for args, _ in REFUSALS], root / "io", cwd=folders, timeout=120), folders))
+
+
+@pytest.mark.parametrize("case", range(len(REFUSALS)), ids=[" ".join(a) for a, _ in REFUSALS])
+def test_bad_numbers_and_folders_are_one_line_refusals(refusals, case):
+    r, folder = refusals[case]
+    one_line_error(r, REFUSALS[case][1])
+    assert not (folder / "runs").exists()  # refused before any work
 
 
 # ------------------------------------------------------------------ 8. a serving replay stopped by a signal
@@ -499,6 +579,36 @@ def test_a_serving_replay_stopped_by_a_signal_takes_its_server_with_it(tiny_chec
         assert not _answers("127.0.0.1", port, 0.5) and not _answers("127.0.0.1", web, 0.5), "the server outlived it"
     finally:
         proc.kill()
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_signal_that_lands_in_a_del_still_ends_the_serving_wait():
+    """Python swallows an exception raised in ``__del__`` (Rerun's blueprint stream is deleted while
+    the sink opens): the SIGTERM that lands there must still end the wait for the viewer."""
+    from grd_viz.cli.common import termination_as_interrupt
+    from grd_viz.process import check_interrupt, interrupted
+    from grd_viz.view.rerun_io import Opened, wait_while_serving
+
+    class SwallowsTheSignal:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            deadline = time.time() + 5
+            while time.time() < deadline:  # the handler runs here; Python drops its KeyboardInterrupt
+                pass
+
+    server = subprocess.Popen(["sleep", "60"])
+    try:
+        with termination_as_interrupt():
+            SwallowsTheSignal()
+            assert interrupted()
+            start = time.time()
+            wait_while_serving(Opened(rec=None, sink=None, server=server, viewer_url="http://x"))
+            assert time.time() - start < 3 and server.poll() is not None, "the wait outlived the signal"
+            with pytest.raises(KeyboardInterrupt):
+                check_interrupt()
+        assert not interrupted()  # the next command starts clean
+    finally:
+        server.kill()
 
 
 # ------------------------------------------------------------------ 10. what resume promises

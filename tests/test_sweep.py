@@ -25,7 +25,7 @@ from grd_viz.sweep.spec import (
 )
 
 SYN = "grd_viz/CausalChain-v0"
-TINY = {"steps": 1200, "warmup_steps": 200, "eval_every": 300, "checkpoint_every": 300, "log_every": 100,
+TINY = {"steps": 600, "warmup_steps": 100, "eval_every": 300, "checkpoint_every": 150, "log_every": 100,
         "hidden": 32, "batch_size": 64, "eval_episodes": 1, "compile": False}
 
 
@@ -37,7 +37,7 @@ def test_the_grid_names_every_trial_and_rebuilds_its_config_as_flags(tmp_path):
     names = [t.name for t in trials]
     assert "grd_viz_CausalChain-v0-grd-causal_lr=0.001-s0" in names and len(set(names)) == 8
     rrd = next(t for t in trials if t.method == "rrd")
-    assert rrd.config.rrd_samples == 32 and rrd.config.steps == 1200
+    assert rrd.config.rrd_samples == 32 and rrd.config.steps == TINY["steps"]
     assert rrd.group == "grd_viz_CausalChain-v0-rrd-causal_lr=0.001"
     from grd_viz.cli import build_parser
 
@@ -104,7 +104,7 @@ def test_an_address_is_checked_for_a_listener():
 def _sweep_cmd(out: Path) -> list[str]:
     sets = [x for k, v in TINY.items() for x in ("--set", f"{k}={str(v).lower()}")]
     return [sys.executable, "-m", "grd_viz.cli", "sweep", "--envs", SYN, "--methods", "grd", "rrd", "--seeds", "0",
-            "1", "--out", str(out), "--cpus-per-trial", "1", "--no-progress", *sets]
+            "--out", str(out), "--cpus-per-trial", "1", "--no-progress", *sets]
 
 
 def _lock_pid(folder: Path) -> int | None:
@@ -146,8 +146,8 @@ def test_a_killed_trial_resumes_when_the_sweep_runs_again(tmp_path):
     assert again.returncode == 0, again.stdout + again.stderr
     text = again.stdout + again.stderr
     assert "grd_viz_CausalChain-v0-grd-s0: resume from step" in text, text
-    assert text.count("finished, skipped") == 3
-    for name in ("grd-s0", "grd-s1", "rrd-s0", "rrd-s1"):
+    assert text.count("finished, skipped") == 1
+    for name in ("grd-s0", "rrd-s0"):
         ck = load_checkpoint(out / f"grd_viz_CausalChain-v0-{name}" / "checkpoint.pt")
         assert ck.step == TINY["steps"]
     commands = [line for line in (victim / "train.log").read_text().splitlines() if line.startswith("== ")]
@@ -155,7 +155,7 @@ def test_a_killed_trial_resumes_when_the_sweep_runs_again(tmp_path):
     step = int(text.split("grd_viz_CausalChain-v0-grd-s0: resume from step ")[1].split()[0])
     assert step >= killed_at > 0  # from its last checkpoint, not from 0
     manifest = read_manifest(out)
-    assert manifest is not None and len(manifest["trials"]) == 4
+    assert manifest is not None and len(manifest["trials"]) == 2
     assert json.loads((out / "sweep.json").read_text())["methods"] == ["grd", "rrd"]
 
 
