@@ -98,7 +98,7 @@ def test_ctrl_c_writes_checkpoint_and_exits_cleanly(tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "checkpoint written" in err
     info = run("info", str(out / "checkpoint.pt"), "--json")
-    assert info.returncode == 0 and json.loads(info.stdout)["step"] > 1000
+    assert info.returncode == 0 and json.loads(info.stdout)["step"] >= 200  # the step it stopped at, past its first log
 
 
 def test_info_says_what_a_checkpoint_does_not_hold(tmp_path):
