@@ -21,7 +21,7 @@ def test_train_halfcheetah_then_info(tmp_path):
     out = tmp_path / "hc"
     r = run("train", "--env", "HalfCheetah-v5", "--steps", "300", "--warmup-steps", "150", "--max-episode-steps", "100",
             "--eval-every", "300", "--eval-episodes", "1", "--log-every", "100", "--hidden", "64",
-            "--out", str(out), "--no-progress")
+            "--no-compile", "--out", str(out), "--no-progress")
     assert r.returncode == 0, r.stderr
     assert (out / "checkpoint.pt").exists() and (out / "metrics.jsonl").exists()
     info, as_json = run_many([["info", out / "checkpoint.pt"], ["info", out / "checkpoint.pt", "--json"]],
@@ -79,7 +79,7 @@ def test_ctrl_c_writes_checkpoint_and_exits_cleanly(tmp_path):
     out = tmp_path / "int"
     proc = subprocess.Popen([*CLI, "train", "--env", SYN, "--steps", "100000", "--warmup-steps", "100",
                              "--hidden", "32", "--eval-every", "100000", "--checkpoint-every", "100000",
-                             "--log-every", "200", "--out", str(out), "--no-progress", "--threads", "1"],
+                             "--log-every", "200", "--no-compile", "--out", str(out), "--no-progress", "--threads", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     metrics = out / "metrics.jsonl"
     deadline = time.time() + 500  # generous: a busy machine is slow, the test is about behaviour

@@ -17,7 +17,8 @@ from .conftest import SYN, tiny_config
 from .rrd_util import read_rrd, recording_ids, scalar_series
 
 TRAIN = ["train", "--env", SYN, "--warmup-steps", "100", "--eval-every", "200", "--eval-episodes", "2",
-         "--log-every", "100", "--hidden", "32", "--batch-size", "64", "--threads", "1", "--no-progress"]
+         "--log-every", "100", "--hidden", "32", "--batch-size", "64", "--threads", "1", "--no-progress",
+         "--no-compile"]
 
 
 def _free_port() -> int:
