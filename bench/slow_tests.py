@@ -2,10 +2,10 @@
 
     python bench/slow_tests.py [PYTEST ARGS ...]
 
-They check the same promises as their quick siblings, harder: a kill at each point where a run's
-folder changes in kind (a file's first write, its rename, a pruning) and at the points either
-side of it, where the suite kills at points spread over the run; and the mask recovery of the
-synthetic env on a second seed. Runs ``pytest -m slow`` and writes its report, with each test's time, to
+They check the same promises as their quick siblings, harder: where the suite kills a run at each
+point where its folder changes in kind (a file's first write, its end, its rename, a pruning),
+the slow test kills at the points either side of each too, and at points spread over the chunks
+written in between; and the mask recovery of the synthetic env on a second seed. Runs ``pytest -m slow`` and writes its report, with each test's time, to
 ``bench/out/slow_tests.txt``.
 """
 

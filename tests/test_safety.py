@@ -201,7 +201,7 @@ def test_two_cli_runs_on_one_out_one_is_refused(tmp_path):
 
 # ------------------------------------------------------------------ 4. kill -9 inside every write
 KILLER = textwrap.dedent("""
-    # killer.py CONF spread|boundaries: a counting run of CONF in CONF.out/count, then, for each
+    # killer.py CONF boundaries|around: a counting run of CONF in CONF.out/count, then, for each
     # kill point k, a forked child that trains CONF into CONF.out/k<k> and kills itself with SIGKILL
     # at its k-th write point (torch is imported once for all of them), then a resume of the middle
     # one. Prints "count BOUNDARIES TOTAL", "k STATUS WHAT" per child, and "resumed 0 REFILLED".
@@ -239,18 +239,20 @@ KILLER = textwrap.dedent("""
         point(True); prune(*a, **k); point(True)
     grd_viz.store.runfolder.prune_buffers = pruning
 
-    def kill_points(total, boundaries):  # points spread over the whole run, first and last included,
-        spread = {1, 2, 3, total - 1, total, *range(5, total, max(1, total // 8))}
-        if boundaries:  # and each boundary with the points either side of it
-            spread |= {k + d for k in boundaries for d in (-1, 0, 1) if 1 <= k + d <= total}
-        return sorted(spread)
+    def kill_points(total, boundaries, around):  # the first, the last and each boundary; around: the
+        # points either side of each boundary too, and points spread over the whole run
+        points = {1, 2, 3, total - 1, total, *boundaries}
+        if around:
+            points |= {k + d for k in boundaries for d in (-1, 1) if 1 <= k + d <= total}
+            points |= set(range(5, total, max(1, total // 8)))
+        return sorted(points)
 
-    conf, every = json.loads(sys.argv[1]), sys.argv[2] == "boundaries"
+    conf, around = json.loads(sys.argv[1]), sys.argv[2] == "around"
     out = conf["out"]
     # the counting run, in this process: its first-time costs (lazy imports, first allocations) are paid once
     grd_viz.learn.trainer.train(TrainConfig(**{**conf, "out": os.path.join(out, "count")}))
     print("count", len(state["boundaries"]), state["count"], flush=True)
-    targets = kill_points(state["count"], state["boundaries"] if every else None)
+    targets = kill_points(state["count"], state["boundaries"], around)
     for k in targets:
         r, w = os.pipe()
         pid = os.fork()
@@ -283,12 +285,12 @@ KILLER = textwrap.dedent("""
 """)
 
 
-def _check_kills(tmp_path, every: bool):
+def _check_kills(tmp_path, around: bool):
     script = tmp_path / "killer.py"
     script.write_text(KILLER)
     cfg = tiny_config(tmp_path, steps=300, warmup_steps=100, checkpoint_every=100, eval_every=300, log_every=100)
     r = subprocess.run([sys.executable, str(script), json.dumps({**cfg.to_dict(), "out": str(tmp_path)}),
-                        "boundaries" if every else "spread"], capture_output=True, text=True, timeout=3000 if every else 500)
+                        "around" if around else "boundaries"], capture_output=True, text=True, timeout=3000 if around else 500)
     assert r.returncode == 0, r.stderr[-2000:]
     rows = [line.split(" ", 2) for line in r.stdout.splitlines()]
     assert rows[0][0] == "count", rows[0]
@@ -298,7 +300,7 @@ def _check_kills(tmp_path, every: bool):
     targets = sorted(killed)
     boundaries = int(rows[0][1])  # three per file written (its first write, written, renamed), two per pruning
     assert boundaries >= 18 and {1, 2, 3, total - 1, total} <= set(targets), (boundaries, targets)
-    assert len(targets) >= (boundaries + 10 if every else 10), targets
+    assert len(targets) >= (boundaries + 10 if around else boundaries), targets
     checked = 0
     for k in targets:
         assert killed[k][0] == -signal.SIGKILL, (k, killed[k])
@@ -318,16 +320,17 @@ def _check_kills(tmp_path, every: bool):
 
 
 def test_a_kill_at_any_write_resumes_with_the_buffer_of_the_checkpoints_step(tmp_path):
-    """Kill points spread over the run: the first ones of each write and each rename included."""
-    _check_kills(tmp_path, every=False)
+    """A kill at each point where the folder's state changes in kind: each file's first write, its
+    end (written, not yet renamed), its rename, and each side of a pruning."""
+    _check_kills(tmp_path, around=False)
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
 def test_a_kill_at_each_boundary_of_a_run_resumes_with_the_buffer_of_the_checkpoints_step(tmp_path):
-    """Each point where the folder's state changes in kind (a file's first write, its last, its
-    rename, a pruning), and the points either side of it (bench/slow_tests.py runs it)."""
-    _check_kills(tmp_path, every=True)
+    """The same boundaries, the points either side of each, and points spread over the chunks
+    written in between (bench/slow_tests.py runs it)."""
+    _check_kills(tmp_path, around=True)
 
 
 # ------------------------------------------------------------------ 5. well-formed but wrong checkpoints
