@@ -11,17 +11,14 @@ import streamlit as st
 
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.runstate import load_checkpoint
+from grd_viz.store.shipped import DASHBOARD_ANY_FOLDER, DASHBOARD_ENV_MODULES, DASHBOARD_FOLDER
 from grd_viz.view import catalog
-
-FOLDER_ENV = "GRD_VIZ_FOLDER"  # the folder given at start (grd-viz dashboard FOLDER)
-ANY_FOLDER_ENV = "GRD_VIZ_ANY_FOLDER"  # "1": the sidebar may open folders outside it (--any-folder)
-ENV_MODULES_ENV = "GRD_VIZ_ENV_MODULES"  # modules named with --env-module, comma-separated
 
 
 def _trust_env_modules() -> None:
     from grd_viz.envs.make import trust_env_module
 
-    for name in filter(None, os.environ.get(ENV_MODULES_ENV, "").split(",")):
+    for name in filter(None, os.environ.get(DASHBOARD_ENV_MODULES, "").split(",")):
         trust_env_module(name.strip())
 
 
@@ -30,13 +27,13 @@ _trust_env_modules()
 
 def root() -> Path:
     """The folder the dashboard was started on."""
-    return Path(os.environ.get(FOLDER_ENV) or "models")
+    return Path(os.environ.get(DASHBOARD_FOLDER) or "models")
 
 
 def folder_problem(path: str | Path) -> str | None:
     """Why the sidebar may not open ``path``, or None: outside the start folder (unless the
     dashboard was started with --any-folder), or not a folder."""
-    if os.environ.get(ANY_FOLDER_ENV) != "1" and not catalog.within(root(), path):
+    if os.environ.get(DASHBOARD_ANY_FOLDER) != "1" and not catalog.within(root(), path):
         return (f"{path} lies outside {root()}, the folder this dashboard was started on "
                 f"(start it with --any-folder to browse others)")
     return None
@@ -94,7 +91,7 @@ def readable(root: Path) -> list[dict]:
     return [r for r in rows(root) if r["error"] is None]
 
 
-def chosen(root: Path | None = None) -> str | None:
+def chosen() -> str | None:
     """The checkpoint chosen in the sidebar (it stays chosen across pages)."""
     return st.session_state.get("chosen")
 

@@ -240,7 +240,7 @@ def _plot(results: dict, out: Path) -> None:
                       "by form and seed (a form equal to the default is drawn over it)")
     fig.write_html(out / "fidelity.html", include_plotlyjs=True)
     try:
-        from grd_viz.view.figures import write_static
+        from grd_viz.view.figures.static import write_static
 
         write_static(fig, out / "fidelity.png", width=1000, height=300 * len(envs), scale=1.0)
     except GrdVizError as e:

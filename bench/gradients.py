@@ -137,7 +137,7 @@ def plot(results: list[dict], out: Path) -> None:
                             "solid: kept at the end; above the dashed 1, the data outweighs the sparsity</sup>")
     fig.write_html(out / "gradients.html", include_plotlyjs="cdn")
     try:
-        from grd_viz.view.figures import write_static
+        from grd_viz.view.figures.static import write_static
 
         write_static(fig, out / "gradients.png", width=1100, height=330 * len(results), scale=1.0)
     except GrdVizError as e:

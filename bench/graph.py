@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grd_viz.view.figures import dag_figure
+from grd_viz.view.figures.dag import dag_figure
 from grd_viz.view.graph import MaskSet, unrolled_graph
 
 

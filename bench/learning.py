@@ -149,7 +149,7 @@ def report(a) -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     fig.write_html(a.out / "curves.html", include_plotlyjs="cdn")
     try:
-        from grd_viz.view.figures import write_static
+        from grd_viz.view.figures.static import write_static
 
         write_static(fig, a.out / "curves.png", width=900, height=500)
     except GrdVizError as e:

@@ -22,7 +22,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.learn.trainer import train  # noqa: E402
 from grd_viz.view.live import LiveLogger  # noqa: E402
-from grd_viz.view.rerun_io import Sink  # noqa: E402
+from grd_viz.view.sinks import Sink  # noqa: E402
 
 
 def run(cfg: TrainConfig, rrd: Path | None) -> tuple[float, float]:

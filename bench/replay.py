@@ -28,10 +28,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import rerun as rr  # noqa: E402
 
+from grd_viz.learn.evaluation import steps  # noqa: E402
 from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
 from grd_viz.store.shipped import default_checkpoint  # noqa: E402
-from grd_viz.view.replay import ReplayOptions, open_replay_env, replay  # noqa: E402
-from grd_viz.view.rollout import open_env, single_thread, steps  # noqa: E402
+from grd_viz.view.replay.options import ReplayOptions  # noqa: E402
+from grd_viz.view.replay.run import open_replay_env, replay  # noqa: E402
+from grd_viz.view.rollout import open_env, single_thread  # noqa: E402
 
 
 def rss_mb() -> float:

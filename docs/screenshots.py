@@ -54,13 +54,11 @@ def shrink(path: Path) -> None:
 
 def figures(ckpt_path: Path, out: Path) -> list[Path]:
     from grd_viz.learn.runstate import load_checkpoint
-    from grd_viz.view.figures import (
-        dag_figure,
-        figure_a1,
-        mask_heatmaps,
-        summary_figure,
-        write_static,
-    )
+    from grd_viz.view.figures.dag import dag_figure
+    from grd_viz.view.figures.masks import mask_heatmaps
+    from grd_viz.view.figures.rewards import figure_a1
+    from grd_viz.view.figures.static import write_static
+    from grd_viz.view.figures.summary import summary_figure
     from grd_viz.view.graph import MaskSet, reward_graph, reward_summary
     from grd_viz.view.rollout import episode
 

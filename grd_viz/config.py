@@ -31,7 +31,7 @@ SPARSITY_TABLE_A2: dict[str, tuple[float, float, float, float, float]] = {
     "HumanoidStandup": (1e-5, 1e-4, 1e-6, 1e-7, 1e-7),
 }
 #: The absolute weights of a task outside Table A2 in a format-1 checkpoint without sparsity_scale
-#: (config_of_version1), and of the benchmarks' absolute forms: HalfCheetah's, and CausalChain's own.
+#: (grd_viz.store.checkpoint.migrate), and of the benchmarks' absolute forms: HalfCheetah's, and CausalChain's own.
 DEFAULT_SPARSITY = SPARSITY_TABLE_A2["HalfCheetah"]
 SYNTHETIC_SPARSITY = (1e-2, 3e-3, 3e-3, 1e-3, 3e-3)
 #: A task outside Table A2: lambda_1, lambda_2 relative to the variance of L_rew's target over the
@@ -65,6 +65,11 @@ def check_env_kwargs(kwargs: dict[str, Any], flag: str = "--env-kwargs") -> None
 
     for k, v in kwargs.items():
         finite(v, repr(k))
+
+
+def flag_of(field_name: str) -> str:
+    """The ``grd-viz train`` flag of a config field: ``warmup_steps`` -> ``--warmup-steps``."""
+    return "--" + field_name.replace("_", "-")
 
 
 def task_name(env_id: str) -> str:
@@ -261,15 +266,15 @@ class TrainConfig:
         need(self.method in METHODS, f"--method {self.method!r} is unknown; choose one of {', '.join(METHODS)}")
         for name in ("steps", "eval_every", "checkpoint_every", "log_every", "buffer_size",
                      "batch_size", "num_trajectories", "rrd_samples", "hidden", "n_gaussians", "policy_horizon"):
-            need(getattr(self, name) >= 1, f"--{name.replace('_', '-')} must be >= 1 (got {getattr(self, name)})")
+            need(getattr(self, name) >= 1, f"{flag_of(name)} must be >= 1 (got {getattr(self, name)})")
         for name in ("warmup_steps", "eval_episodes", "max_episode_steps", "threads", "evidence_min_episodes"):
-            need(getattr(self, name) >= 0, f"--{name.replace('_', '-')} must be >= 0 (got {getattr(self, name)})")
+            need(getattr(self, name) >= 0, f"{flag_of(name)} must be >= 0 (got {getattr(self, name)})")
         for name in ("updates_per_step", "lr", "causal_lr", "gamma", "tau", "init_alpha", "gumbel_tau", "mask_init",
                      "reward_gate", "dynamics_gate"):
-            need(math.isfinite(getattr(self, name)), f"--{name.replace('_', '-')} must be a finite number "
+            need(math.isfinite(getattr(self, name)), f"{flag_of(name)} must be a finite number "
                                                      f"(got {getattr(self, name)})")
         for name, top in LIMITS.items():  # sizes that would take the machine down before any error
-            need(getattr(self, name) <= top, f"--{name.replace('_', '-')} must be at most {top} (got {getattr(self, name)})")
+            need(getattr(self, name) <= top, f"{flag_of(name)} must be at most {top} (got {getattr(self, name)})")
         need(0 <= self.seed < 2 ** 32, f"--seed must be in 0..2**32-1 (got {self.seed})")
         need(self.updates_per_step >= 0, f"--updates-per-step must be >= 0 (got {self.updates_per_step})")
         need(self.lr > 0, f"--lr must be > 0 (got {self.lr})")
@@ -283,7 +288,7 @@ class TrainConfig:
         for name in ("sparsity_form", "sparsity_reduce", "sparsity_scale", "reward_mask_sampling", "reward_loss_form",
                      "reward_edges"):
             allowed = typing.get_args(hints[name])
-            need(getattr(self, name) in allowed, f"--{name.replace('_', '-')} must be one of "
+            need(getattr(self, name) in allowed, f"{flag_of(name)} must be one of "
                                                  f"{', '.join(map(repr, allowed))} (got {getattr(self, name)!r})")
         if self.sparsity is not None:
             need(len(self.sparsity) == 5 and all(math.isfinite(x) and x >= 0 for x in self.sparsity),
@@ -296,7 +301,7 @@ class TrainConfig:
         hints = typing.get_type_hints(type(self))
         for f in dataclasses.fields(self):
             v, hint = getattr(self, f.name), hints[f.name]
-            flag = f"--{f.name.replace('_', '-')}"
+            flag = flag_of(f.name)
             if hint is bool:
                 ok = isinstance(v, bool)
             elif hint is int:
@@ -347,26 +352,13 @@ class TrainConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
         """Rebuild from a checkpoint's dict; unknown keys are refused, missing ones take defaults."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names
         if unknown:
             raise GrdVizError(f"config has unknown fields {sorted(unknown)} (written by a newer grd-viz?)")
         return cls(**d)
-
-
-def config_of_version1(d: dict[str, Any]) -> dict[str, Any]:
-    """The config of a format-1 checkpoint as this grd-viz reads it: one written before
-    ``sparsity_scale`` existed keeps the L_sp it was trained with (absolute weights, and for a task
-    outside Table A2 the weights it then had by default)."""
-    if "sparsity_reduce" not in d or "sparsity_scale" in d:
-        return d
-    d = {**d, "sparsity_scale": "none"}
-    env = d.get("env", TrainConfig.env)
-    if d.get("sparsity") is None and not in_table_a2(env):
-        d["sparsity"] = list(SYNTHETIC_SPARSITY if task_name(env).startswith("CausalChain") else DEFAULT_SPARSITY)
-    return d
 
 
 def field_docs(cls: type = TrainConfig) -> dict[str, str]:
@@ -428,7 +420,7 @@ def flags() -> list[Flag]:
             kind = "choice"
         else:
             kind = "value"
-        out.append(Flag(f.name, "--" + f.name.replace("_", "-"), kind, hint,
+        out.append(Flag(f.name, flag_of(f.name), kind, hint,
                         typing.get_args(hint) if kind == "choice" else (),
                         f"{docs.get(f.name, '')} (default: {default})"))
     return out

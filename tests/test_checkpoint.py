@@ -198,25 +198,32 @@ def test_bytes_flipped_in_the_file_never_load_as_valid(tmp_path, tiny_checkpoint
         assert "\n" not in str(e.value)
 
 
-def test_a_format_1_checkpoint_loads_and_upgrades(tmp_path, tiny_checkpoint):
-    """Format 1 had no digest, and its configs may predate sparsity_scale: they load as they were
-    trained, and upgrade() rewrites one in the current format."""
+def test_a_format_1_checkpoint_loads_in_this_versions_shape(tmp_path, tiny_checkpoint):
+    """Format 1 had no digest, its configs may predate sparsity_scale, and its history may predate
+    the greedy masks, c^{s->pi} and the evidence: one migration at read time gives every reader
+    the shape this version writes, and the config it was trained with."""
     from grd_viz.config import SYNTHETIC_SPARSITY
-    from grd_viz.store.checkpoint import upgrade
+    from grd_viz.store.checkpoint import migrate, read_checkpoint
 
     d = _raw(tiny_checkpoint)
     d["format_version"] = 1
-    d.pop("digest")
+    for k in ("digest", "created", "evidence"):
+        d.pop(k)
+    for k in ("greedy", "compact", "evidence"):
+        d["history"].pop(k)
+    d["masks"].pop("compact")
     d["config"].pop("sparsity_scale")
     p = tmp_path / "v1" / "checkpoint.pt"
     p.parent.mkdir()
     torch.save(d, p)
     old = load_checkpoint(p)
+    assert old.format_version == 1
     assert old.config.sparsity_scale == "none" and old.config.sparsity == SYNTHETIC_SPARSITY
-    upgrade(p)
-    new = _raw(p)
-    assert new["format_version"] == FORMAT_VERSION and new["config"]["sparsity_scale"] == "none"
-    assert load_checkpoint(p).config == old.config
+    assert old.created is None and old.evidence is None and old.history.greedy == {} and old.history.compact is None
+    shape = read_checkpoint(p).data
+    current = migrate(_raw(tiny_checkpoint), FORMAT_VERSION)
+    assert set(shape) | {"digest"} == set(current) and set(shape["history"]) == set(current["history"])
+    assert old.reward_edges() and old.reward_parents() == load_checkpoint(tiny_checkpoint).reward_parents()
 
 
 def test_the_shipped_checkpoints_carry_their_digest_and_a_damaged_file_is_listed_unreadable(tmp_path):

@@ -154,17 +154,18 @@ def test_a_static_figure_shows_every_step(tmp_path, tiny_checkpoint, monkeypatch
     import numpy as np
 
     from grd_viz import cli
-    from grd_viz.view import figures, rollout
+    from grd_viz.view import rollout
+    from grd_viz.view.figures import rewards, static
 
     g = np.sin(np.arange(1000) / 30.0)
     long = rollout.EpisodeData(0, np.zeros((1000, 6)), np.zeros((1000, 3)), np.zeros((1000, 6)), g, g + 0.1,
                                rollout.summarize(0, 0, g, g + 0.1))
     monkeypatch.setattr(rollout, "episode", lambda *a, **k: long)
     drawn = []
-    monkeypatch.setattr(figures, "write_static", lambda fig, path, **kw: drawn.append(fig))
+    monkeypatch.setattr(static, "write_static", lambda fig, path, **kw: drawn.append(fig))
     assert cli.main(["figure", str(tiny_checkpoint), "-o", str(tmp_path / "f.png")]) == 0
     fig = drawn[0]
     assert not fig.layout.xaxis.rangeslider.visible and fig.layout.xaxis.range is None
     assert "slider" not in fig.layout.title.text
-    interactive = figures.figure_a1(long)
+    interactive = rewards.figure_a1(long)
     assert interactive.layout.xaxis.rangeslider.visible and "slider below" in interactive.layout.title.text

@@ -10,7 +10,6 @@ from grd_viz.learn import evidence as ev
 from grd_viz.learn.buffer import ReplayBuffer
 
 
-
 def known_buffer(seed: int, episodes: int = 120, T: int = 40, weights=(1.0, 0.5, 0.2, 0.0, 0.0, 0.0)):
     """Episodes of independent inputs whose per-step reward is sum_i w_i x_i + noise: input i's
     unique share of the per-step returns' variance is w_i^2 Var(mean_t x_i) / Var(y)."""
@@ -129,12 +128,12 @@ def test_the_command_info_and_the_exports_carry_the_evidence(evidence_run, tmp_p
     assert main(["info", str(evidence_run), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     x1 = next(p for p in info["reward_parents"]["state"] if p["label"] == "x1")
-    assert x1["evidence"]["state"] == "confirmed" and x1["evidence"]["effect_low"] <= x1["evidence"]["effect"]
+    assert x1["evidence"] == "confirmed" and x1["effect_low"] <= x1["effect"]
     assert main(["graph", str(evidence_run), "-o", str(tmp_path / "g.json")]) == 0
     g = nx.node_link_graph(json.loads((tmp_path / "g.json").read_text()), edges="edges")
     into_r = [d for u, v, d in g.edges(data=True) if d["mask"] in ("s2r", "a2r")]
-    assert into_r and all(d["evidence"] in ev.STATES and {"effect", "effect_low", "effect_high", "p"} <= set(d)
-                          for d in into_r)
+    assert into_r and all(d["evidence"] in ev.STATES and {"effect", "effect_low", "effect_high", "p", "group",
+                                                          "group_evidence"} <= set(d) for d in into_r)
     assert main(["graph", str(evidence_run), "-o", str(tmp_path / "g.graphml")]) == 0
     gm = nx.read_graphml(tmp_path / "g.graphml")
     assert any(d.get("evidence") == "confirmed" for _, _, d in gm.edges(data=True))
@@ -160,8 +159,9 @@ def test_the_evidence_is_stored_in_a_checkpoint_without_its_buffer(evidence_run,
     empty = tmp_path / "empty"
     empty.mkdir()
     ck = load_checkpoint(evidence_run)
-    from grd_viz.store.checkpoint import save_atomic
     import torch
+
+    from grd_viz.store.checkpoint import save_atomic
 
     data = torch.load(evidence_run, weights_only=True)
     data["evidence"] = None

@@ -2,15 +2,10 @@
 import numpy as np
 import pytest
 
-from grd_viz.view.figures import (
-    dag_figure,
-    diff_figure,
-    edge_width,
-    evolution_figure,
-    mask_heatmaps,
-    node_positions,
-)
-from grd_viz.view.graph import graph_diff, unrolled_graph
+from grd_viz.view.figures.dag import dag_figure
+from grd_viz.view.figures.masks import diff_figure, evolution_figure, mask_heatmaps
+from grd_viz.view.graph import graph_diff, node_positions, unrolled_graph
+from grd_viz.view.style import edge_width
 
 from .forked_cli import run_many
 from .test_graph import fixed_masks
@@ -125,7 +120,7 @@ def test_each_mask_heatmap_title_sits_over_the_matrix_of_its_shape():
     matrix drawn under it."""
     import numpy as np
 
-    from grd_viz.view.figures import mask_heatmaps
+    from grd_viz.view.figures.masks import mask_heatmaps
     from grd_viz.view.graph import MaskSet
 
     shapes = {"s2r": (5,), "a2r": (3,), "s2s": (5, 5), "a2s": (3, 5)}
@@ -151,7 +146,7 @@ def test_figure_a1_says_each_compared_models_corr_and_mse_and_opens_on_a_readabl
     import json
 
     from grd_viz.cli import main
-    from grd_viz.view.figures import FIGURE_A1_WINDOW, compared_stats, figure_a1
+    from grd_viz.view.figures.rewards import FIGURE_A1_WINDOW, compared_stats, figure_a1
     from grd_viz.view.rollout import EpisodeData, summarize
 
     t = np.arange(1000)
@@ -169,7 +164,7 @@ def test_figure_a1_says_each_compared_models_corr_and_mse_and_opens_on_a_readabl
 
 
 def test_the_summary_graph_is_drawn_with_arcs_by_strength_and_lag():
-    from grd_viz.view.figures import summary_figure
+    from grd_viz.view.figures.summary import summary_figure
     from grd_viz.view.graph import reward_summary, summary_graph
 
     g = summary_graph(fixed_masks())  # s1 -> r, a0 -> r (lag 0); s0 -> s1, a1 -> s2 (lag 1); s1 -> s1 (a loop)

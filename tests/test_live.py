@@ -11,7 +11,8 @@ import pytest
 from grd_viz.cli import main
 from grd_viz.learn.trainer import train
 from grd_viz.view.live import LiveLogger
-from grd_viz.view.rerun_io import Sink, _rerun_binary, _wait_listening
+from grd_viz.view.rerun_io import _rerun_binary, _wait_listening
+from grd_viz.view.sinks import Sink
 
 from .conftest import SYN, tiny_config
 from .rrd_util import read_rrd, recording_ids, scalar_series

@@ -97,13 +97,14 @@ def test_the_default_plan_is_the_authors_form_on_table_a2_tasks_and_relative_els
     assert (plan.reduce, plan.gate, plan.relative) == ("sum", False, True)
     assert not TrainConfig(env="grd_viz/RandomMDP-v0", sparsity_scale="none").sparsity_plan.relative
     # a format-1 checkpoint written before relative weights trains on as it was trained
-    from grd_viz.config import config_of_version1
+    from grd_viz.store.checkpoint import migrate
 
-    old = TrainConfig.from_dict(config_of_version1({"env": "grd_viz/CausalChain-v0", "sparsity_reduce": "sum",
-                                                    "sparsity_gate": False}))
+    def version1(config):
+        return TrainConfig.from_dict(migrate({"config": config}, 1)["config"])
+
+    old = version1({"env": "grd_viz/CausalChain-v0", "sparsity_reduce": "sum", "sparsity_gate": False})
     assert old.sparsity_plan == Sparsity((1e-2, 3e-3, 3e-3, 1e-3, 3e-3), "ce", "sum", False, False)
-    old = TrainConfig.from_dict(config_of_version1({"env": "grd_viz/RandomMDP-v0", "sparsity_reduce": "sum",
-                                                    "sparsity_gate": False}))
+    old = version1({"env": "grd_viz/RandomMDP-v0", "sparsity_reduce": "sum", "sparsity_gate": False})
     assert old.sparsity_plan.lambdas == SPARSITY_TABLE_A2["HalfCheetah"] and not old.sparsity_plan.relative
     # and one written with it keeps what it says
     again = TrainConfig.from_dict(TrainConfig(env="grd_viz/RandomMDP-v0").to_dict())

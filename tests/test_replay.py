@@ -13,11 +13,12 @@ import pytest
 
 from grd_viz.cli import main
 from grd_viz.envs.labels import by_quantity
+from grd_viz.learn.evaluation import steps
 from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.learn.trainer import train
 from grd_viz.view.entities import slug as _slug
 from grd_viz.view.graph import MaskSet, reward_graph
-from grd_viz.view.rollout import attributions, episode, open_env, steps
+from grd_viz.view.rollout import attributions, episode, open_env
 
 from .conftest import tiny_config
 from .rrd_util import read_rrd, scalar_series, vector_series

@@ -12,10 +12,11 @@ from pathlib import Path
 import pytest
 
 from grd_viz.cli import main
+from grd_viz.config import as_flags
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.store import runfolder
-from grd_viz.sweep.engine import check_address, train_flags
+from grd_viz.sweep.engine import check_address
 from grd_viz.sweep.spec import (
     SweepSpec,
     load_file,
@@ -42,7 +43,7 @@ def test_the_grid_names_every_trial_and_rebuilds_its_config_as_flags(tmp_path):
     from grd_viz.cli import build_parser
 
     for t in trials[:3]:  # the flags parse back to the same config
-        args = build_parser().parse_args(["train", "--out", t.config.out, *train_flags(t.config)])
+        args = build_parser().parse_args(["train", "--out", t.config.out, *as_flags(t.config)])
         from grd_viz.config import TrainConfig
 
         fields = {k: v for k, v in vars(args).items() if k in TrainConfig.__dataclass_fields__}

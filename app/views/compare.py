@@ -6,7 +6,7 @@ import plotly.graph_objects as go
 import streamlit as st
 
 from grd_viz.errors import GrdVizError
-from grd_viz.view.figures import diff_figure
+from grd_viz.view.figures.masks import diff_figure
 from grd_viz.view.graph import MaskSet, graph_diff
 
 st.title("Compare two checkpoints")
@@ -53,17 +53,12 @@ st.download_button("CSV", pd.DataFrame(rows).to_csv(index=False), file_name="com
 
 st.subheader("Reward parents")
 parents = []
-labels = [*a.obs_labels, *a.act_labels]
 for name, ck in (("A", a), ("B", b)):
     if ck.masks is None:
         continue
-    g = ck.masks["greedy"]
-    kept = [*g["s2r"].tolist(), *g["a2r"].tolist()]
-    ev = {(e.kind, e.index): e.state for e in ck.evidence.edges} if ck.evidence is not None else {}
-    kinds = [("state", i) for i in range(len(a.obs_labels))] + [("action", i) for i in range(len(a.act_labels))]
     parents.append({"run": f"{name}: {ck.method} s{ck.config.seed}",
-                    **{f"{l} → r": ("kept" if m > 0.5 else "·") + (f" ({ev[k]})" if k in ev else "")
-                       for l, m, k in zip(labels, kept, kinds)}})
+                    **{f"{e.label} → r": ("kept" if e.kept else "·") + (f" ({e.state})" if e.state else "")
+                       for e in ck.reward_edges()}})
 if parents:
     st.dataframe(pd.DataFrame(parents).set_index("run").T, width="stretch", key="cmp_parents")
     st.caption("kept: the learned mask keeps the edge; in brackets its evidence, where the checkpoint has one.")

@@ -6,7 +6,7 @@ import numpy as np
 import streamlit as st
 
 from grd_viz.view.beliefs import BAND
-from grd_viz.view.figures import dynamics_figure, imagined_figure
+from grd_viz.view.figures.dynamics import dynamics_figure, imagined_figure
 from grd_viz.view.rollout import reward_parents
 
 st.title("Dynamics: predicted vs actual next state")

@@ -6,9 +6,11 @@ import common
 import pandas as pd
 import streamlit as st
 
+from grd_viz.learn.edges import evidence_note
 from grd_viz.model.causal import MASK_NAMES
-from grd_viz.learn.evidence import SOURCES
-from grd_viz.view.figures import dag_figure, evidence_history_figure, summary_figure
+from grd_viz.view.figures.dag import dag_figure
+from grd_viz.view.figures.masks import evidence_history_figure
+from grd_viz.view.figures.summary import summary_figure
 from grd_viz.view.graph import (
     MAX_DRAWN_EDGES,
     MaskSet,
@@ -73,29 +75,19 @@ if ev is None:
             "buffer (`--save` stores it), and a run takes it at every evaluation. P(edge) above is a training "
             "quantity, not a confidence.")
 else:
-    below = sum(p < 0.05 for p in ev.placebo_p)
-    st.markdown(f"Tested on **{ev.episodes} episodes** {SOURCES[ev.source]} at step {ev.step}, each edge against the "
-                f"others, "
-                f"on halves of the episodes the return model was not fitted on. **Detection floor**: "
-                f"{ev.floor:.2e} of the returns' variance (the smallest share this run detects 4 times in 5). "
-                f"**Placebos** (inputs taken from other episodes) below p 0.05: {below} of {len(ev.placebo_p)}. "
-                f"**Undecided**: not significant, though an effect this run could see is possible: not significant is "
-                f"not absent. **Negligible**: whether there or not, it explains less than the floor.")
-    probs = {"state": ckpt.masks["probs"]["s2r"].tolist(), "action": ckpt.masks["probs"]["a2r"].tolist()}
-    kept = {"state": ckpt.masks["greedy"]["s2r"].tolist(), "action": ckpt.masks["greedy"]["a2r"].tolist()}
-    rows = [{"edge": f"{e.label} → r", "evidence": e.state + (" (as a group)" if e.group else ""),
-             "effect": e.effect, "90% low": e.low, "90% high": e.high, "p": e.p,
-             "learned mask": "kept" if kept[e.kind][e.index] > 0.5 else "dropped",
-             "P(edge)": round(probs[e.kind][e.index], 3)} for e in ev.edges]
+    st.markdown(evidence_note(ev, legend=True))
+    rows = [{"edge": f"{e.label} → r", "evidence": e.state, "effect": e.evidence.effect, "90% low": e.evidence.low,
+             "90% high": e.evidence.high, "p": e.evidence.p,
+             "group": f"{e.evidence.group} ({e.evidence.group_state})" if e.evidence.group else "",
+             "learned mask": "kept" if e.kept else "dropped", "P(edge)": round(e.p_edge, 3)}
+            for e in ckpt.reward_edges()]
     st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch", key="evidence_table", column_config={
-        "effect": st.column_config.NumberColumn(format="%.2e", help="the share of the held-out returns' variance the "
-                                                "edge alone explains"),
+        "effect": st.column_config.NumberColumn(format="%.2e", help="the share of the returns' variance the edge's own "
+                                                "variation explains"),
         "90% low": st.column_config.NumberColumn(format="%.2e"), "90% high": st.column_config.NumberColumn(format="%.2e"),
-        "p": st.column_config.NumberColumn(format="%.2g", help="one-sided, against the other edges the evidence keeps")})
-    if ev.group_p == ev.group_p:
-        st.caption(f"The actions not confirmed alone, tested together: p {ev.group_p:.2g}, effect "
-                   f"{ev.group_effect[0]:.2e} [{ev.group_effect[1]:.2e}, {ev.group_effect[2]:.2e}]"
-                   + (": confirmed as a group." if ev.group_p < 0.05 else "."))
+        "p": st.column_config.NumberColumn(format="%.2g", help="of the edge's test against all the other inputs")})
+    for line in ev.group_lines():
+        st.caption(line)
 if ckpt.history.evidence:
     st.plotly_chart(evidence_history_figure(ckpt.history, ckpt.obs_labels, ckpt.act_labels), key="evidence_history",
                     config={"displaylogo": False})

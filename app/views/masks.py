@@ -3,12 +3,8 @@
 import common
 import streamlit as st
 
-from grd_viz.view.figures import (
-    dag_figure,
-    evolution_figure,
-    evolution_heatmap,
-    mask_heatmaps,
-)
+from grd_viz.view.figures.dag import dag_figure
+from grd_viz.view.figures.masks import evolution_figure, evolution_heatmap, mask_heatmaps
 from grd_viz.view.graph import MaskSet, reward_graph, unrolled_graph
 
 st.title("Masks")

@@ -11,7 +11,7 @@ from plotly.subplots import make_subplots
 from grd_viz.envs.labels import by_quantity
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.redistribution import has_reward_model
-from grd_viz.view.figures import FIGURE_A1_WINDOW, figure_a1, figure_a1_csv
+from grd_viz.view.figures.rewards import FIGURE_A1_WINDOW, figure_a1, figure_a1_csv
 from grd_viz.view.rollout import (
     comparable,
     frame_at,

@@ -7,7 +7,6 @@ import streamlit as st
 from grd_viz.errors import GrdVizError
 
 
-
 def _short(run: str, width: int = 26) -> str:
     """A long run path cut in the middle, so the column keeps what tells runs apart: the folder it
     lies in and the end of its name (a sweep's grid point and seed); the checkpoint column has it whole."""

@@ -8,7 +8,7 @@ import streamlit as st
 
 from grd_viz.errors import GrdVizError
 from grd_viz.sweep import results
-from grd_viz.view.figures import agreement_figure, sweep_curves_figure
+from grd_viz.view.figures.sweeps import agreement_figure, sweep_curves_figure
 
 st.title("Sweep: methods across seeds")
 root = common.folder()

@@ -5,21 +5,21 @@ import common
 import numpy as np
 import streamlit as st
 
+from grd_viz.model.causal import MASK_NAMES, kept
 from grd_viz.view.beliefs import Edge, Edits, Setting
-from grd_viz.view.figures import intervention_figure
+from grd_viz.view.figures.rewards import intervention_figure
 
 st.title("What if: interventions on the learned model")
 ckpt, model = common.require_model()
 seed, length = common.episode_inputs(ckpt, "wi")
 data = common.episode(ckpt, seed, length)
 o, a = ckpt.obs_labels, ckpt.act_labels
-greedy = {k: v.numpy() for k, v in ckpt.masks["greedy"].items()}
 
 
-def edges(kept: bool) -> list[Edge]:
+def edges(keep: bool) -> list[Edge]:
     out = []
-    for name in ("s2r", "a2r", "s2s", "a2s"):
-        for idx in zip(*np.nonzero((greedy[name] > 0.5) == kept)):
+    for name in MASK_NAMES:
+        for idx in zip(*np.nonzero(kept(ckpt.masks["greedy"][name]) == keep)):
             out.append(Edge(name, int(idx[0]), int(idx[1]) if len(idx) > 1 else None))
     return out
 

@@ -8,7 +8,7 @@ import json
 import signal
 from pathlib import Path
 
-from grd_viz.errors import GrdVizError  # noqa: F401  (the commands raise it)
+from grd_viz.errors import GrdVizError
 from grd_viz.process import interrupt_on
 
 
@@ -80,15 +80,16 @@ def checkpoint_arg(path):
     """The checkpoint a command is given: a checkpoint file, a run folder (its checkpoint.pt), or
     None for the shipped model."""
     from grd_viz.learn.runstate import load_checkpoint
+    from grd_viz.store.runfolder import CHECKPOINT
 
     if path is None:
         from grd_viz.store.shipped import default_checkpoint
 
         path = default_checkpoint()
     elif Path(path).is_dir():
-        if not (Path(path) / "checkpoint.pt").is_file():
-            raise GrdVizError(f"{path}: a folder without a checkpoint.pt: give a run folder or a checkpoint file")
-        path = Path(path) / "checkpoint.pt"
+        if not (Path(path) / CHECKPOINT).is_file():
+            raise GrdVizError(f"{path}: a folder without a {CHECKPOINT}: give a run folder or a checkpoint file")
+        path = Path(path) / CHECKPOINT
     return load_checkpoint(path)
 
 
@@ -111,9 +112,24 @@ def fmt(x, digits: int = 2) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
 
-def num(x: float) -> float | None:
-    """JSON has no NaN: an undefined figure (e.g. a correlation of a constant) is null."""
-    return None if x != x else float(x)
+def jsonable(d):
+    """Plain data for JSON, which has no NaN: an undefined figure (a correlation of a constant, an
+    effect not measured) is null."""
+    if isinstance(d, dict):
+        return {k: jsonable(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [jsonable(v) for v in d]
+    if isinstance(d, float):
+        return None if d != d else d
+    return d
+
+
+def edge_line(e) -> str:
+    """A reward edge's evidence on one line (state, effect, interval, p, group), as ``info`` and
+    ``evidence`` print it."""
+    x = e.evidence
+    group = f"  group {x.group} ({x.group_state})" if x.group else ""
+    return f"{x.state:<21} {x.effect:>9.2e}  [{x.low:>9.2e}, {x.high:>9.2e}]  p {x.p:<8.2g}{group}".rstrip()
 
 
 def rerun_io():

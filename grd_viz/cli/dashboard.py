@@ -26,7 +26,13 @@ def run(args: argparse.Namespace) -> int:
     import os
     import subprocess
 
-    from grd_viz.store.shipped import APP_DIR, MODELS_DIR
+    from grd_viz.store.shipped import (
+        APP_DIR,
+        DASHBOARD_ANY_FOLDER,
+        DASHBOARD_ENV_MODULES,
+        DASHBOARD_FOLDER,
+        MODELS_DIR,
+    )
 
     app = APP_DIR / "dashboard.py"
     if not app.exists():
@@ -37,8 +43,8 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.port < 65536:
         raise GrdVizError(f"--port must be in 1..65535 (got {args.port})")
     _check_port_free(args.host, args.port)
-    env = {**os.environ, "GRD_VIZ_FOLDER": str(folder.resolve()), "GRD_VIZ_ENV_MODULES": ",".join(args.env_module),
-           "GRD_VIZ_ANY_FOLDER": "1" if args.any_folder else ""}
+    env = {**os.environ, DASHBOARD_FOLDER: str(folder.resolve()), DASHBOARD_ENV_MODULES: ",".join(args.env_module),
+           DASHBOARD_ANY_FOLDER: "1" if args.any_folder else ""}
     # -P: the working folder is not put on the import path (a run folder's .py files never shadow a module)
     cmd = [sys.executable, "-P", "-m", "streamlit", "run", str(app), "--server.address", args.host,
            "--server.port", str(args.port), "--server.headless", "true", "--browser.gatherUsageStats", "false", "--client.toolbarMode", "minimal"]

@@ -6,8 +6,9 @@ import argparse
 import json
 import sys
 
-from grd_viz.cli.common import checkpoint_arg, num
+from grd_viz.cli.common import checkpoint_arg, edge_line, jsonable
 from grd_viz.errors import GrdVizError
+from grd_viz.learn.edges import evidence_note, states_legend
 
 
 def add_parser(sub) -> None:
@@ -17,7 +18,8 @@ def add_parser(sub) -> None:
                                    "the share of the returns' variance it alone explains with a 90%% interval, a "
                                    "one-sided p, and the run's detection floor. Without a buffer, the evidence the "
                                    "checkpoint stores, or (--collect N) evidence on N episodes of the checkpoint's "
-                                   "own stochastic policy.")
+                                   "own stochastic policy.",
+                       epilog=states_legend(markdown=False).replace("%", "%%"))
     p.add_argument("run", nargs="?", help="a run folder or its checkpoint.pt (default: the shipped model)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--collect", type=int, metavar="N", default=0,
@@ -69,25 +71,21 @@ def run(args: argparse.Namespace) -> int:
                           f"evidence stored: the evidence is taken on a run's buffer, or on new episodes with --collect N")
     if args.save:
         _save(ckpt, ev)
+    edges = ckpt.reward_edges(evidence=ev)
     if args.json:
-        print(json.dumps({"checkpoint": str(ckpt.path), "taken": source, **_jsonable(ev.to_payload())}, indent=2))
+        payload = {k: v for k, v in ev.to_payload().items() if k != "edges"}
+        print(json.dumps(jsonable({"checkpoint": str(ckpt.path), "taken": source, **payload,
+                                   "edges": [e.as_dict() for e in edges]}), indent=2))
         return 0
     print(f"{ckpt.path} ({ckpt.env.id}, step {ckpt.step}): evidence {source}")
-    print(f"detection floor {ev.floor:.2e} of the returns' variance (the share this run detects 4 times in 5); "
-          f"held-out unexplained {ev.unexplained:.2e}; placebos below p 0.05: {_rate(ev.placebo_p)}")
-    width = max(len(e.label) for e in ev.edges) + 5
-    print(f"{'edge':<{width}} {'state':<13} {'effect':>10}  {'90% interval':<23} {'p':>9}  learned mask")
-    greedy = {"state": ckpt.masks["greedy"]["s2r"].tolist(), "action": ckpt.masks["greedy"]["a2r"].tolist()}
-    probs = {"state": ckpt.masks["probs"]["s2r"].tolist(), "action": ckpt.masks["probs"]["a2r"].tolist()}
-    for e in ev.edges:
-        state = e.state + (" (group)" if e.group else "")
-        kept = "kept" if greedy[e.kind][e.index] > 0.5 else "dropped"
-        print(f"{e.label + ' -> r':<{width}} {state:<13} {e.effect:>10.2e}  [{e.low:>9.2e}, {e.high:>9.2e}]  "
-              f"{e.p:>9.2g}  {kept} (P(edge) {probs[e.kind][e.index]:.2f})")
-    if ev.group_p == ev.group_p:
-        lo, hi = ev.group_effect[1], ev.group_effect[2]
-        print(f"the actions not confirmed alone, together: p {ev.group_p:.2g}, effect {ev.group_effect[0]:.2e} "
-              f"[{lo:.2e}, {hi:.2e}]" + (": confirmed as a group" if ev.group_p < 0.05 else ""))
+    print(evidence_note(ev) + " States: grd-viz evidence --help.")
+    width = max(len(e.label) for e in edges) + 5
+    print(f"{'edge':<{width}} {'state':<21} {'effect':>9}  {'90% interval':<22}  {'p':<10}learned mask")
+    for e in edges:
+        print(f"{e.label + ' -> r':<{width}} {edge_line(e)}  {'kept' if e.kept else 'dropped'} "
+              f"(P(edge) {e.p_edge:.2f})")
+    for line in ev.group_lines():
+        print(line)
     if args.save:
         print(f"{ckpt.path}: evidence stored")
     return 0
@@ -110,19 +108,6 @@ def _collected(ckpt, episodes: int, seed: int, settings):
         close_env(env)
     ev = evidence.take(buf, (ckpt.obs_labels, ckpt.act_labels), ckpt.step, seed, settings)
     return dataclasses.replace(ev, source="collected")
-
-
-def _rate(ps: list[float]) -> str:
-    k = sum(p < 0.05 for p in ps)
-    return f"{k} of {len(ps)}"
-
-
-def _jsonable(d):
-    if isinstance(d, dict):
-        return {k: _jsonable(v) for k, v in d.items()}
-    if isinstance(d, (list, tuple)):
-        return [_jsonable(v) for v in d]
-    return num(d) if isinstance(d, float) else d
 
 
 def _save(ckpt, ev) -> None:

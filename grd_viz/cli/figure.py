@@ -10,8 +10,8 @@ from grd_viz.cli.common import (
     add_env_module_flag,
     checkpoint_arg,
     fmt,
+    jsonable,
     non_negative,
-    num,
 )
 from grd_viz.errors import GrdVizError
 from grd_viz.store.atomic import check_output, written
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     ckpt = checkpoint_arg(args.checkpoint)
     compare = [checkpoint_arg(c) for c in args.compare]
     check_comparable(ckpt, compare)
-    from grd_viz.view.figures import compared_stats
+    from grd_viz.view.figures.rewards import compared_stats
 
     data = episode(ckpt, args.seed, args.max_steps)
     others = {name: r.tolist() for name, r in rewards_of(compare, data).items()}
@@ -51,10 +51,11 @@ def run(args: argparse.Namespace) -> int:
     if ext == ".json":
         text = json.dumps({"checkpoint": str(ckpt.path), "env": ckpt.env.id, "method": ckpt.method,
                            "step": ckpt.step, **data.to_dict(), "compare": others,
-                           "compare_summary": {k: {m: num(v) for m, v in st.items()} for k, st in stats.items()}})
+                           "compare_summary": {k: {m: jsonable(v) for m, v in st.items()} for k, st in stats.items()}})
         written(out, lambda p: p.write_text(text))
     else:
-        from grd_viz.view.figures import figure_a1, write_static
+        from grd_viz.view.figures.rewards import figure_a1
+        from grd_viz.view.figures.static import write_static
 
         fig = figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}", others=others,
                         interactive=ext == ".html")  # a static image shows every step, no slider
@@ -64,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
             write_static(fig, out, width=1000, height=450)
     print(data.summary.line())
     for name, st in stats.items():
-        print(f"  {name} on the same episode: sum r~ {st['sum']:.3f}, corr(r~, r) {fmt(num(st['corr']), 3)}, "
-              f"mse {fmt(num(st['mse']), 4)}")
+        print(f"  {name} on the same episode: sum r~ {st['sum']:.3f}, corr(r~, r) {fmt(jsonable(st['corr']), 3)}, "
+              f"mse {fmt(jsonable(st['mse']), 4)}")
     print(f"{out}: written")
     return 0

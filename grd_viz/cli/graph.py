@@ -69,7 +69,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         g = reward_graph(ms, args.slices, args.threshold, args.return_node, args.max_edges or MAX_DRAWN_EDGES)
     if ext in (".html", ".png", ".svg", ".pdf"):
-        from grd_viz.view.figures import dag_figure, summary_figure, write_static
+        from grd_viz.view.figures.dag import dag_figure
+        from grd_viz.view.figures.static import write_static
+        from grd_viz.view.figures.summary import summary_figure
 
         title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
         fig = summary_figure(g, title=title) if args.summary else dag_figure(g, title=title)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from grd_viz.cli.common import checkpoint_arg, fmt, num
+from grd_viz.cli.common import checkpoint_arg, edge_line, fmt, jsonable
+from grd_viz.learn.edges import evidence_note
+from grd_viz.learn.edges import parents as reward_parents
 
 
 def add_parser(sub) -> None:
@@ -17,24 +19,11 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     ckpt = checkpoint_arg(args.checkpoint)
     h = ckpt.history
-    masks = ckpt.masks
-    if masks is None:
+    edges = ckpt.reward_edges()
+    if ckpt.masks is None:
         parents = compact = None  # a method without masks has no reward parents to list
     else:
-        probs = {k: masks["probs"][k].tolist() for k in ("s2r", "a2r")}
-        s_idx, a_idx = ckpt.reward_parent_indices()
-        ev = {(e.kind, e.index): e for e in ckpt.evidence.edges} if ckpt.evidence is not None else {}
-
-        def parent(kind, i, label, p):
-            out = {"label": label, "p_edge": round(p, 4)}
-            if (kind, i) in ev:
-                e = ev[(kind, i)]
-                out["evidence"] = {"state": e.state, "effect": num(e.effect), "effect_low": num(e.low),
-                                   "effect_high": num(e.high), "p": num(e.p)}
-            return out
-
-        parents = {"state": [parent("state", i, ckpt.obs_labels[i], probs["s2r"][i]) for i in s_idx],
-                   "action": [parent("action", i, ckpt.act_labels[i], probs["a2r"][i]) for i in a_idx]}
+        parents = {kind: [jsonable(e.as_dict()) for e in reward_parents(edges, kind)] for kind in ("state", "action")}
         compact = ckpt.policy_state()
     updates = ckpt.counters.updates
     info = {
@@ -42,11 +31,12 @@ def run(args: argparse.Namespace) -> int:
         "step": ckpt.step, "episodes": ckpt.counters.episodes, "updates": updates, "seed": ckpt.config.seed,
         "obs_dim": ckpt.env.obs_dim, "act_dim": ckpt.env.act_dim,
         "last_eval_return": ckpt.last_return, "best_eval_return": ckpt.best_return,
-        "evaluations": [{"step": int(s), "return": float(r), "reward_corr": num(c)}
+        "evaluations": [{"step": int(s), "return": float(r), "reward_corr": jsonable(c)}
                         for s, r, c in zip(h.step.tolist(), h.eval_return.tolist(), h.reward_corr.tolist())],
         "reward_parents": parents, "compact_policy_state": compact,
         "evidence": None if ckpt.evidence is None else {"step": ckpt.evidence.step, "episodes": ckpt.evidence.episodes,
-                                                        "source": ckpt.evidence.source, "floor": num(ckpt.evidence.floor)},
+                                                        "source": ckpt.evidence.source,
+                                                        "floor": jsonable(ckpt.evidence.floor)},
         "versions": ckpt.versions, "created": ckpt.created,
     }
     if args.json:
@@ -72,16 +62,10 @@ def run(args: argparse.Namespace) -> int:
             items = ", ".join(f"{p['label']} ({p['p_edge']:.2f})" for p in parents[kind]) or "-"
             print(f"reward parents ({kind}, {len(parents[kind])}/{dim}, P(edge), a training quantity): {items}")
         if ckpt.evidence is not None:
-            e = info["evidence"]
-            print(f"evidence of the reward parents (step {e['step']}, {e['episodes']} episodes"
-                  f"{' collected by its policy' if e['source'] == 'collected' else ''}, detection "
-                  f"floor {e['floor']:.2e} of the returns' variance; grd-viz evidence for every edge):")
-            for kind in ("state", "action"):
-                for p in parents[kind]:
-                    x = p.get("evidence")
-                    if x is not None:
-                        print(f"  {p['label']:<26} {x['state']:<13} effect {x['effect']:.2e} "
-                              f"[{x['effect_low']:.2e}, {x['effect_high']:.2e}]  p {x['p']:.2g}")
+            print(f"evidence of the reward parents (grd-viz evidence for every edge): {evidence_note(ckpt.evidence)}")
+            for e in edges:
+                if e.kept and e.evidence is not None:
+                    print(f"  {e.label:<26} {edge_line(e)}")
         else:
             print("evidence    none stored: grd-viz evidence RUN takes it on the run's buffer")
         print(f"policy state c^(s->pi) ({len(compact or [])}/{ckpt.env.obs_dim}): {', '.join(compact or []) or '-'}")

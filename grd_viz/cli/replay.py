@@ -12,9 +12,9 @@ from grd_viz.cli.common import (
     rerun_io,
     trust_typed_env,
 )
-from grd_viz.errors import GrdVizError, NoFramesError
+from grd_viz.errors import GrdVizError
 from grd_viz.view import sinks
-from grd_viz.view.replay_options import ReplayOptions
+from grd_viz.view.replay.options import ReplayOptions
 
 D = ReplayOptions()  # the replay's defaults, read by its flags
 
@@ -70,7 +70,7 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     trust_typed_env(args.env)
     rio = rerun_io()
-    from grd_viz.view.replay import blueprint, open_replay_env, replay
+    from grd_viz.view.replay.run import Replay
 
     opts = ReplayOptions(episodes=args.episodes, seed=args.seed, width=args.width, height=args.height,
                          progress=not args.no_progress, render_every=args.render_every, render=not args.no_render,
@@ -86,31 +86,17 @@ def run(args: argparse.Namespace) -> int:
     ckpt = checkpoint_arg(args.checkpoint)
     opts.edits = _edits(args, ckpt)
     compare = [checkpoint_arg(c) for c in args.compare]
-    from grd_viz.view.rollout import check_comparable
-
-    check_comparable(ckpt, compare)
     sink = sinks.sink_from_args(args, default_save="replay.rrd")
-    try:  # every env / renderer problem before anything is written
-        env = open_replay_env(ckpt, opts)
-    except NoFramesError:
-        if opts.frames_asked():
-            raise  # frames were asked for explicitly
-        print(f"grd-viz: {ckpt.env.id if args.env is None else args.env} renders no frames; replaying rewards "
-              f"and states only", file=sys.stderr)
-        opts.render = False
-        env = open_replay_env(ckpt, opts)
+    replay = Replay(ckpt, ckpt.agent(), opts, compare, notice=lambda line: print(f"grd-viz: {line}", file=sys.stderr))
     rec = rio.recording("grd-viz-replay")
-    try:
-        opened = rio.open_sink(rec, sink, blueprint(ckpt, opts))
-    except GrdVizError:
-        env.close()
-        raise
-    print(f"grd-viz: replaying {ckpt.path} ({ckpt.env.id}, {ckpt.method}, step {ckpt.step}); {sink.describe()}",
-          file=sys.stderr)
-    try:
-        replay(ckpt, rec, opts, compare, env=env)
-    finally:
-        err = opened.close()
+    with replay:  # the env, its renderer and the video open before anything is written
+        opened = rio.open_sink(rec, sink, replay.blueprint())
+        print(f"grd-viz: replaying {ckpt.path} ({ckpt.env.id}, {ckpt.method}, step {ckpt.step}); {sink.describe()}",
+              file=sys.stderr)
+        try:
+            replay.run(rec)
+        finally:
+            err = opened.close()
     if err:
         raise GrdVizError(f"the recording did not reach its sink: {err}")
     if sink.kind == "save":
@@ -122,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
 def _edits(args: argparse.Namespace, ckpt):
     """--cut / --add / --set / --at as Edits (None without any), each checked against the
     checkpoint's labels and masks."""
+    from grd_viz.model.causal import kept as is_kept
     from grd_viz.view.beliefs import Edits, parse_edge, parse_setting
 
     if not (args.cut or args.add or args.set):
@@ -132,12 +119,11 @@ def _edits(args: argparse.Namespace, ckpt):
         raise GrdVizError(f"{ckpt.path}: method {ckpt.method!r} learns no causal graph: --cut, --add and --set need "
                           f"a GRD checkpoint")
     o, a = ckpt.obs_labels, ckpt.act_labels
-    greedy = ckpt.masks["greedy"]
     edits = Edits([parse_edge(t, o, a, "--cut") for t in args.cut], [parse_edge(t, o, a, "--add") for t in args.add],
                   [parse_setting(t, o, a) for t in args.set], args.at)
     for flag, edges, kept in (("--cut", edits.cut, False), ("--add", edits.add, True)):
         for e in edges:
-            if bool(greedy[e.mask][e.index()] > 0.5) == kept:
+            if bool(is_kept(ckpt.masks["greedy"][e.mask])[e.index()]) == kept:
                 state = "already kept" if kept else "not kept"
                 print(f"grd-viz: {flag} {e.label(o, a)}: the edge is {state} by the model, so this changes nothing",
                       file=sys.stderr)

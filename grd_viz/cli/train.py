@@ -11,7 +11,7 @@ from grd_viz.cli.common import (
     add_env_module_flag,
     fmt,
     json_object,
-    num,
+    jsonable,
     rerun_io,
     trust_typed_env,
 )
@@ -60,14 +60,12 @@ def run(args: argparse.Namespace) -> int:
 
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if hasattr(args, f.name)}
     trust_typed_env(given.get("env"))
+    ckpt = None
     if args.resume:
         from grd_viz.learn.runstate import load_checkpoint
 
-        ckpt = load_checkpoint(args.resume)
-        base = ckpt.config.to_dict()
-        base.setdefault("out", "")
-        base["out"] = str(Path(args.resume).parent)
-        cfg = TrainConfig.from_dict({**base, **given})
+        ckpt = load_checkpoint(args.resume)  # the one load: the trainer goes on from it
+        cfg = TrainConfig.from_dict({**ckpt.config.to_dict(), "out": str(Path(args.resume).parent), **given})
     else:
         cfg = TrainConfig(**given)
     sink = sinks.sink_from_args(args, prefix="rerun-")
@@ -83,13 +81,16 @@ def run(args: argparse.Namespace) -> int:
 
         logger = LiveLogger(sink, frames_every=args.rerun_frames_every)
     listeners = [x for x in (logger, board) if x is not None]
+    ended: dict = {}
 
     def on_event(kind, record):
+        if kind == "end":
+            ended.update(record)
         for listener in listeners:
             listener(kind, record)
 
     try:
-        path = train(cfg, resume=args.resume, on_event=on_event if listeners else None, overwrite=args.overwrite)
+        path = train(cfg, resume=ckpt, on_event=on_event, overwrite=args.overwrite)
     except Interrupted as e:
         print(f"grd-viz: {e}", file=sys.stderr)
         return 130
@@ -97,24 +98,20 @@ def run(args: argparse.Namespace) -> int:
         for listener in listeners:
             listener.close()
     print(f"checkpoint: {path}")
-    _print_outcome(path)
+    _print_outcome(ended, cfg)
     if logger is not None and logger.opened is not None:
         rerun_io().wait_while_serving(logger.opened)
     return 0
 
 
-def _print_outcome(path) -> None:
-    """The end of a run in two lines: its last evaluation and what it learned."""
-    from grd_viz.learn.runstate import load_checkpoint
-
-    ckpt = load_checkpoint(path)
-    if not len(ckpt.history):
-        why = "--eval-episodes 0" if ckpt.config.eval_episodes == 0 else "it stopped before its first evaluation"
+def _print_outcome(end: dict, cfg: TrainConfig) -> None:
+    """The end of a run in two lines: its last evaluation and what it learned (the trainer's
+    ``end`` record)."""
+    if not end.get("evaluations"):
+        why = "--eval-episodes 0" if cfg.eval_episodes == 0 else "it stopped before its first evaluation"
         print(f"no evaluation ({why})")
     else:
-        corr = ckpt.history.reward_corr[-1].item()
-        print(f"final eval return {fmt(ckpt.last_return)} (best {fmt(ckpt.best_return)}), "
-              f"corr(r~, r) {fmt(num(corr), 3)}")
-    if ckpt.masks is not None:
-        s_par, a_par = ckpt.reward_parents()
-        print(f"reward parents: {', '.join(s_par + a_par) or '-'}")
+        print(f"final eval return {fmt(end['last_return'])} (best {fmt(end['best_return'])}), "
+              f"corr(r~, r) {fmt(jsonable(end['corr']), 3)}")
+    if end.get("parents") is not None:
+        print(f"reward parents: {', '.join(end['parents']) or '-'}")

@@ -2,7 +2,8 @@
 
 import os
 
-# MuJoCo picks its GL backend at import; offscreen on a machine with no display needs EGL.
+# MuJoCo picks its GL backend at import; offscreen on a machine with no display needs EGL. The one
+# place grd-viz chooses it (when the user has not): every env, renderer and sweep trial reads it.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from grd_viz.envs.make import EnvSpec, check_spaces, make_env  # noqa: E402

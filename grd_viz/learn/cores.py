@@ -38,7 +38,7 @@ class CoreShare:
         self._next = 0.0
         self.threads = threads or torch.get_num_threads()
 
-    def join(self) -> "CoreShare":
+    def join(self) -> CoreShare:
         try:
             self.folder.mkdir(mode=0o700, exist_ok=True)
             tmp = self.folder / f".{os.getpid()}.{time.monotonic_ns()}"

@@ -4,8 +4,9 @@ that both the trainer's evaluations and the viewers' rollouts run."""
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 

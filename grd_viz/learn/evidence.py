@@ -58,7 +58,19 @@ from typing import Any
 
 import numpy as np
 
-STATES = ("negligible", "undecided", "supported", "confirmed")
+#: The states of an edge, in the order of their codes in a run's history (a state is added at the end).
+STATES = ("negligible", "undecided", "supported", "confirmed", "in a confirmed group")
+#: What each state means, in words (every view explains the states with these).
+STATE_WORDS = {
+    "confirmed": "significant after Benjamini-Hochberg over every reward edge, and at p < 0.05 on its own",
+    "in a confirmed group": "not significant alone, but the group it was tested in is confirmed: the data cannot "
+                            "tell its members apart",
+    "supported": "p < 0.05 uncorrected",
+    "undecided": "not significant, and its interval reaches the floor: an effect this run could see is still "
+                 "possible (not significant is not absent)",
+    "negligible": "not significant, and its interval lies below the floor: whether there or not, it explains less "
+                  "than this run can see",
+}
 #: Where an evidence's episodes came from, in words.
 SOURCES = {"buffer": "of the run's buffer", "collected": "collected by the checkpoint's own stochastic policy"}
 Z_ALPHA, Z_POWER = 1.6448536269514722, 0.8416212335729143  # one-sided 5%, 80% power
@@ -415,8 +427,25 @@ class EdgeEvidence:
     low: float       # its 90% interval
     high: float
     p: float         # one-sided p of the encompassing test against the final set
-    kept: bool       # in the final set of the backward elimination
-    group: bool = False  # confirmed as one of a group (the actions), not alone
+    group: str = ""        # the id of the group it was tested in ("" where none), shared by its members
+    group_state: str = ""  # that group's state ("" where none)
+
+
+@dataclass
+class GroupEvidence:
+    """Inputs tested together: members the data cannot tell apart, tested as one."""
+
+    id: str              # shared by its members' EdgeEvidence.group
+    members: list[str]   # their labels
+    state: str           # "confirmed", or the state it would have as an edge
+    effect: float        # the share of the returns' variance the group's own variation explains
+    low: float
+    high: float
+    p: float
+
+    def line(self) -> str:
+        return (f"group {self.id} ({', '.join(self.members)}), tested together: {self.state}, effect "
+                f"{self.effect:.2e} [{self.low:.2e}, {self.high:.2e}], p {self.p:.2g}")
 
 
 @dataclass
@@ -427,8 +456,7 @@ class Evidence:
     unexplained: float           # the final set's held-out MSE / Var(y)
     edges: list[EdgeEvidence]    # every state dim, then every action
     placebo_p: list[float]       # the placebos' p-values (calibration)
-    group_p: float               # the actions not confirmed alone, tested together (NaN: none)
-    group_effect: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    groups: list[GroupEvidence] = field(default_factory=list)
     settings: dict[str, Any] = field(default_factory=dict)
     # what the episodes are: "buffer" (the run's replay buffer, what it trained on) or "collected"
     # (episodes of the checkpoint's stochastic policy, for a checkpoint whose buffer is gone)
@@ -439,28 +467,56 @@ class Evidence:
 
     def decided(self, kind: str) -> np.ndarray:
         """The set the evidence decides, as a 0/1 mask over the state dims or the actions."""
-        return np.array([e.state == "confirmed" for e in self.edges if e.kind == kind], np.float32)
+        return np.array([e.state in ("confirmed", "in a confirmed group") for e in self.edges if e.kind == kind],
+                        np.float32)
 
     def placebo_rate(self, alpha: float = 0.05) -> float:
         return float(np.mean(np.array(self.placebo_p) < alpha)) if self.placebo_p else math.nan
 
+    def group_lines(self) -> list[str]:
+        """One line per group tested."""
+        return [g.line() for g in self.groups]
+
+    def calibration_note(self) -> str:
+        """What the placebos say of the test on this run, in one sentence."""
+        below = sum(p < 0.05 for p in self.placebo_p)
+        return f"Placebos (inputs taken from other episodes) below p 0.05: {below} of {len(self.placebo_p)}."
+
     def to_payload(self) -> dict[str, Any]:
         return {"step": self.step, "episodes": self.episodes, "floor": self.floor, "unexplained": self.unexplained,
                 "edges": [vars(e).copy() for e in self.edges], "placebo_p": list(self.placebo_p),
-                "group_p": self.group_p, "group_effect": list(self.group_effect), "settings": dict(self.settings),
+                "groups": [vars(g).copy() for g in self.groups], "settings": dict(self.settings),
                 "source": self.source}
 
     @classmethod
-    def from_payload(cls, d: dict[str, Any]) -> "Evidence":
+    def from_payload(cls, d: dict[str, Any]) -> Evidence:
         """The stored evidence; UnknownState names a state or source this version does not know."""
         for e in d["edges"]:
             if e["state"] not in STATES:
                 raise UnknownState(f"edge {e.get('label')!r} has the state {e['state']!r}, not one of {', '.join(STATES)}")
         if d.get("source", "buffer") not in SOURCES:
             raise UnknownState(f"the source {d['source']!r} is not one of {', '.join(SOURCES)}")
-        return cls(d["step"], d["episodes"], d["floor"], d["unexplained"], [EdgeEvidence(**e) for e in d["edges"]],
-                   list(d["placebo_p"]), d["group_p"], tuple(d["group_effect"]), dict(d.get("settings", {})),
-                   d.get("source", "buffer"))
+        edges = [_edge(e) for e in d["edges"]]
+        if "groups" in d:
+            groups = [GroupEvidence(**g) for g in d["groups"]]
+        else:  # stored with one group, the actions not confirmed alone
+            members = [e.label for e in edges if e.group == "actions"]
+            eff = d.get("group_effect", (math.nan,) * 3)
+            p = d.get("group_p", math.nan)
+            groups = [GroupEvidence("actions", members, "confirmed" if p < 0.05 else "undecided", *eff, p)] \
+                if p == p else []
+        return cls(d["step"], d["episodes"], d["floor"], d["unexplained"], edges, list(d["placebo_p"]), groups,
+                   dict(d.get("settings", {})), d.get("source", "buffer"))
+
+
+def _edge(d: dict[str, Any]) -> EdgeEvidence:
+    """A stored edge; one stored with a group flag (the actions, confirmed together) gets its group."""
+    d = {k: v for k, v in d.items() if k != "kept"}
+    if isinstance(d.get("group"), bool):
+        grouped = d.pop("group")
+        if grouped:
+            d.update(state="in a confirmed group", group="actions", group_state="confirmed")
+    return EdgeEvidence(**d)
 
 
 def take(buffer, labels: tuple[list[str], list[str]], step: int, seed: int,
@@ -507,16 +563,18 @@ def decide(splits: Splits, labels: tuple[list[str], list[str]], step: int, rng: 
             "negligible" if hi < floor else "undecided"
         kind, idx = ("state", i) if i < d_s else ("action", i - d_s)
         label = obs_labels[idx] if kind == "state" else act_labels[idx]
-        edges.append(EdgeEvidence(kind, idx, label, state, eff, lo, hi, p, i in kept))
+        edges.append(EdgeEvidence(kind, idx, label, state, eff, lo, hi, p))
     # the actions not confirmed alone, together: a group of weak costs
     rest = [i for i in range(d_s, D) if edges[i].state != "confirmed"]
     group_p, group_effect = math.nan, (math.nan, math.nan, math.nan)
-    if rest:
+    if len(rest) > 1:
         group_p, group_effect = test(kept | set(rest), kept - set(rest))
-        if group_p < s.alpha:
-            for i in rest:
-                edges[i].state, edges[i].group = "confirmed", True
+        for i in rest:
+            edges[i].group, edges[i].group_state = "actions", "confirmed" if group_p < s.alpha else "undecided"
+            if group_p < s.alpha:
+                edges[i].state = "in a confirmed group"
     placebo_p = [results[D + j][0] for j in range(D)]
-    return Evidence(step, ep.n_episodes, float(floor), unexplained, edges, placebo_p, float(group_p),
-                    tuple(float(v) for v in group_effect),
+    groups = [GroupEvidence("actions", [edges[i].label for i in rest], "confirmed" if group_p < s.alpha else "undecided",
+                            *(float(v) for v in group_effect), float(group_p))] if rest else []
+    return Evidence(step, ep.n_episodes, float(floor), unexplained, edges, placebo_p, groups,
                     {k: getattr(s, k) for k in ("splits", "alpha", "q")})

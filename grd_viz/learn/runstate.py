@@ -35,7 +35,7 @@ import math
 import os
 import warnings
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +44,8 @@ import torch
 
 from grd_viz.config import TrainConfig
 from grd_viz.envs.make import EnvSpec
+from grd_viz.learn.edges import RewardEdge, parents, reward_edges
+from grd_viz.model.causal import greedy_of_probs, kept
 from grd_viz.store import checkpoint as fmt
 
 
@@ -108,6 +110,19 @@ class History:
                 old = fill
             self.evidence[k] = torch.cat([old, t])
 
+    def evidence_at(self, i: int, obs_labels: list[str], act_labels: list[str]):
+        """The evidence of every reward edge at evaluation ``i`` (None where none was taken)."""
+        from grd_viz.learn.evidence import STATES, EdgeEvidence
+
+        h = self.evidence
+        if not h or int(h["state"][i][0]) < 0:
+            return None
+        labels = [("state", j, label) for j, label in enumerate(obs_labels)] + \
+                 [("action", j, label) for j, label in enumerate(act_labels)]
+        return [EdgeEvidence(kind, j, label, STATES[int(h["state"][i][n])], float(h["effect"][i][n]),
+                             float(h["low"][i][n]), float(h["high"][i][n]), float(h["p"][i][n]))
+                for n, (kind, j, label) in enumerate(labels)]
+
     def append(self, step: int, ev: dict[str, float], masks: dict[str, Any] | None = None) -> None:
         """One evaluation; ``masks`` is ``Redistributor.masks()`` with ``compact`` set (None: no masks)."""
         def cat(t: torch.Tensor, x) -> torch.Tensor:
@@ -137,13 +152,12 @@ class History:
                 "evidence": dict(self.evidence)}
 
     @classmethod
-    def from_payload(cls, d: dict[str, Any]) -> "History":
-        compact = d.get("compact")
+    def from_payload(cls, d: dict[str, Any]) -> History:
+        compact = d["compact"]
         return cls(step=d["step"].to(torch.int64), eval_return=d["eval_return"].double(),
                    eval_return_std=d["eval_return_std"].double(), reward_corr=d["reward_corr"].double(),
-                   reward_mse=d["reward_mse"].double(), probs=dict(d["probs"]), greedy=dict(d.get("greedy", {})),
-                   compact=compact if compact is not None and len(compact) else None,
-                   evidence=dict(d.get("evidence", {})))
+                   reward_mse=d["reward_mse"].double(), probs=dict(d["probs"]), greedy=dict(d["greedy"]),
+                   compact=compact if len(compact) else None, evidence=dict(d["evidence"]))
 
 
 def policy_mask_used(agent, obs_dim: int) -> torch.Tensor:
@@ -166,7 +180,7 @@ def capture(cfg: TrainConfig, spec: EnvSpec, agent, counters: Counters, history:
     evaluated = len(history) > 0
     return {
         "format": fmt.FORMAT, "format_version": fmt.FORMAT_VERSION, "versions": fmt.library_versions(),
-        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "config": cfg.to_dict(), "method": cfg.method, "env": spec.to_dict(), "counters": counters.to_payload(),
         "models": agent.model_state(), "optimizers": agent.optimizer_state(), "masks": masks_of(agent, spec.obs_dim),
         "history": history.to_payload(),
@@ -197,6 +211,7 @@ class Checkpoint:
     versions: dict[str, str]
     created: str | None
     evidence: Any = None  # grd_viz.learn.evidence.Evidence of the last taking, or None
+    _agent: Any = field(default=None, repr=False, compare=False)  # built on load: the weights' strict check
 
     @property
     def step(self) -> int:
@@ -214,33 +229,51 @@ class Checkpoint:
     def act_labels(self) -> list[str]:
         return self.env.act_labels
 
-    def reward_parent_indices(self) -> tuple[list[int], list[int]]:
-        """The state and action dims the greedy masks keep as parents of r_t (the one place
-        that decides it)."""
+    def reward_edges(self, history_index: int | None = None, evidence=None) -> list[RewardEdge]:
+        """Every reward edge as one row (:mod:`grd_viz.learn.edges`): P(edge), kept, and its
+        evidence, as the checkpoint left them (or with ``evidence`` just taken) or, with
+        ``history_index``, as they were at that evaluation. Empty for a method without masks."""
         if self.masks is None:
-            return [], []
-        g = self.masks["greedy"]
-        return ([i for i, m in enumerate(g["s2r"].tolist()) if m > 0.5],
-                [i for i, m in enumerate(g["a2r"].tolist()) if m > 0.5])
+            return []
+        if history_index is None:
+            probs, greedy = self.masks["probs"], self.masks["greedy"]
+            ev = evidence if evidence is not None else self.evidence
+        else:
+            h = self.history
+            probs = {k: h.probs[k][history_index].float() for k in ("s2r", "a2r")}
+            greedy = ({k: h.greedy[k][history_index] for k in ("s2r", "a2r")} if "s2r" in h.greedy
+                      else {k: greedy_of_probs(v) for k, v in probs.items()})
+            ev = h.evidence_at(history_index, self.obs_labels, self.act_labels)
+        return reward_edges(self.obs_labels, self.act_labels, probs, greedy, ev)
+
+    def reward_parent_indices(self) -> tuple[list[int], list[int]]:
+        """The state and action dims the greedy masks keep as parents of r_t."""
+        rows = self.reward_edges()
+        return [e.index for e in parents(rows, "state")], [e.index for e in parents(rows, "action")]
 
     def reward_parents(self) -> tuple[list[str], list[str]]:
         """Their labels."""
-        s, a = self.reward_parent_indices()
-        return [self.obs_labels[i] for i in s], [self.act_labels[i] for i in a]
+        rows = self.reward_edges()
+        return [e.label for e in parents(rows, "state")], [e.label for e in parents(rows, "action")]
 
     def policy_state(self) -> list[str] | None:
         """The labels of c^{s->pi}, the state dims SAC is fed (None: no masks)."""
-        c = None if self.masks is None else self.masks.get("compact")
-        return None if c is None else [l for l, m in zip(self.obs_labels, c.tolist()) if m > 0.5]
+        c = None if self.masks is None else self.masks["compact"]
+        return None if c is None else [label for label, m in zip(self.obs_labels, kept(c)) if m]
 
     def agent(self, with_optimizers: bool = False):
-        """The agent, rebuilt from the stored config alone and loaded with the stored weights."""
+        """The agent, rebuilt from the stored config alone and loaded with the stored weights: the
+        one :func:`load_checkpoint` built, or with ``with_optimizers`` a new one that has them too."""
         from grd_viz.learn.agent import Agent
 
+        if self._agent is not None and not with_optimizers:
+            return self._agent
         agent = Agent(self.config, self.env)
         agent.load_state(self.models, self.optimizers if with_optimizers else None)
         if self.config.reward_edges == "evidence" and self.evidence is not None:
             agent.use_evidence(self.evidence)
+        if not with_optimizers:
+            self._agent = agent
         return agent
 
     def restore(self, agent, rng: np.random.Generator) -> tuple[Counters, History, float]:
@@ -266,14 +299,14 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     except fmt.Invalid as e:
         raise fmt.refuse(read.path, str(e)) from None
     c = d["counters"]
-    evidence, history = _evidence(read.path, d.get("evidence")), History.from_payload(d["history"])
+    evidence, history = _evidence(read.path, d["evidence"]), History.from_payload(d["history"])
     if evidence is _UNKNOWN_STATES:  # its evidence is re-taken, not guessed: the weights still load
         evidence, history.evidence = None, {}
     ckpt = Checkpoint(path=read.path, format_version=read.version, config=read.config, env=read.env,
                       counters=Counters(c["step"], c["episodes"], c["updates"], float(c["update_credit"])),
                       history=history, last_return=d["eval"]["last_return"],
                       best_return=d["eval"]["best_return"], masks=d["masks"], models=d["models"],
-                      optimizers=d["optimizers"], rng=d["rng"], versions=d["versions"], created=d.get("created"),
+                      optimizers=d["optimizers"], rng=d["rng"], versions=d["versions"], created=d["created"],
                       evidence=evidence)
     try:  # the shapes matched on the meta device; this is the real, strict load of the models
         ckpt.agent()

@@ -2,7 +2,7 @@
 checkpoint. ``train(cfg)`` is the whole of ``grd-viz train``; :mod:`grd_viz.store.runfolder` says what
 its folder holds and how no run is lost.
 
-Resume: ``train(cfg, resume="run/checkpoint.pt")`` restores the models, optimizers, counters,
+Resume: ``train(cfg, resume=ckpt)`` (a loaded checkpoint, or its path) restores the models, optimizers, counters,
 RNG states, the evaluation history and the replay buffer of the checkpoint's step, and then
 continues from there. What it does not restore is the env itself: it starts a fresh episode
 (seeded by the episode count). So a checkpoint written at an episode boundary resumes exactly as
@@ -14,17 +14,16 @@ those of an uninterrupted run.
 
 from __future__ import annotations
 
-import errno
-import json
 import math
 import os
 import signal
 import sys
 import time
 import zipfile
+from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -37,13 +36,13 @@ from grd_viz.learn import evidence
 from grd_viz.learn.agent import Agent
 from grd_viz.learn.buffer import ReplayBuffer
 from grd_viz.learn.cores import CoreShare
+from grd_viz.learn.edges import reward_edges
 from grd_viz.learn.evaluation import evaluate, rounded
-from grd_viz.learn.runstate import Counters, History, capture, load_checkpoint, masks_of
+from grd_viz.learn.runstate import Checkpoint, Counters, History, capture, load_checkpoint, masks_of
 from grd_viz.process import signal_handlers
 from grd_viz.store import runfolder
-from grd_viz.store.atomic import write_atomic
 from grd_viz.store.checkpoint import payload_bytes, save_atomic
-from grd_viz.store.metrics import read_metrics_file
+from grd_viz.store.metrics import MetricsLog
 
 EVAL_SEED_OFFSET = 1_000_003  # eval episodes use their own seeds, the same at every evaluation
 
@@ -54,42 +53,6 @@ class Interrupted(Exception):
     def __init__(self, path: Path, step: int):
         super().__init__(f"interrupted at step {step}; checkpoint written to {path}")
         self.path, self.step = path, step
-
-
-class MetricsLog:
-    """metrics.jsonl: appended line by line, each line whole or not at all (a write the disk cuts
-    short is taken back). On resume the lines up to the checkpoint's step are kept (from
-    ``source``, the resumed run's file) and later ones, and unreadable ones, are cut."""
-
-    def __init__(self, path: Path, keep_until: int | None = None, source: Path | None = None,
-                 last_step: int | None = None):
-        self.path, self.last_step = path, last_step
-        source = source or path
-        if keep_until is not None and source.exists():
-            kept = [json.dumps(r) for r in read_metrics_file(source).records if r["step"] <= keep_until]
-            write_atomic(path, "".join(l + "\n" for l in kept).encode())  # a kill here keeps the old lines
-        else:
-            path.write_text("")
-        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
-
-    def write(self, record: dict[str, Any]) -> None:
-        clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}
-        line = (json.dumps(clean) + "\n").encode()
-        end = os.lseek(self._fd, 0, os.SEEK_END)
-        try:
-            if os.write(self._fd, line) != len(line):
-                raise OSError(errno.ENOSPC, "No space left on device")
-        except OSError as e:
-            try:
-                os.ftruncate(self._fd, end)  # no half line
-            except OSError:
-                pass
-            raise runfolder.write_failed(self.path.parent, e, self.path.name, len(line), self.last_step) from None
-
-    def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
 
 
 class _StopRequest:
@@ -154,25 +117,26 @@ def _memory_bytes() -> int:
         return 0
 
 
-def train(cfg: TrainConfig, resume: str | Path | None = None,
+def train(cfg: TrainConfig, resume: Checkpoint | str | Path | None = None,
           on_event: Callable[[str, dict[str, Any]], None] | None = None, overwrite: bool = False) -> Path:
     """Run Algorithm 1 for ``cfg.steps`` environment steps; returns the checkpoint's path.
+    ``resume``: the checkpoint to go on from (as its caller loaded it, or its path).
 
     ``on_event(kind, record)`` is called with every metrics record ("train", "eval", "episode").
     A run folder that holds a run is refused unless this is its ``resume`` or ``overwrite`` is
     given; a folder another run trains in is refused (see :mod:`grd_viz.store.runfolder`).
     """
     keep_freed_memory()
-    ckpt = load_checkpoint(resume) if resume is not None else None
+    ckpt = load_checkpoint(resume) if isinstance(resume, (str, Path)) else resume
     env = make_env(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     eval_env = make_env(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     spec = describe(env, cfg.env, cfg.env_kwargs)
     try:
         probe_env(eval_env, cfg.env, cfg.env_kwargs)  # an env that cannot step fails here, nothing written
         if ckpt is not None:
-            check_spaces(env, ckpt.env.obs_dim, ckpt.env.act_dim, ckpt.env.id, str(resume))
+            check_spaces(env, ckpt.env.obs_dim, ckpt.env.act_dim, ckpt.env.id, str(ckpt.path))
             if ckpt.step >= cfg.steps:
-                raise GrdVizError(f"{resume} is already at step {ckpt.step} of --steps {cfg.steps}: "
+                raise GrdVizError(f"{ckpt.path} is already at step {ckpt.step} of --steps {cfg.steps}: "
                                   f"pass a larger --steps to train further")
         check_resources(cfg, spec.obs_dim, spec.act_dim)
         run_dir = runfolder.prepare(cfg.run_dir())
@@ -261,8 +225,20 @@ class _Run:
         finally:
             self.bar.close()
             self.metrics.close()
-        self.event("end", {"interrupted": False}, write=False)
+        self.event("end", {"interrupted": False, **self.outcome()}, write=False)
         return self.ckpt_path
+
+    def outcome(self) -> dict[str, Any]:
+        """The run as it ended: its evaluations, last and best return, corr(r~, r) of the last one,
+        and the reward parents its masks keep (None for a method without masks)."""
+        h, masks = self.history, self.agent.redistributor.masks()
+        parents = None
+        if masks is not None:
+            edges = reward_edges(self.spec.obs_labels, self.spec.act_labels, masks["probs"], masks["greedy"], None)
+            parents = [e.label for e in edges if e.kept]
+        return {"evaluations": len(h), "last_return": float(h.eval_return[-1]) if len(h) else None,
+                "best_return": self.best_return if len(h) else None,
+                "corr": float(h.reward_corr[-1]) if len(h) else None, "parents": parents}
 
     # ------------------------------------------------------------------ its parts
     def resume(self, ckpt, resumed_here: bool) -> None:

@@ -100,6 +100,26 @@ def greedy_mask(logits: torch.Tensor) -> torch.Tensor:
     return (logits[..., 0] >= logits[..., 1]).to(logits.dtype)
 
 
+def kept(greedy):
+    """Which edges a greedy mask keeps, as a boolean numpy array: its 0/1 values (a tensor or an
+    array, a mask as stored or as drawn) read as kept where 1. Every view asks this, and only this."""
+    import numpy as np
+
+    if torch.is_tensor(greedy):
+        greedy = greedy.detach().float().cpu().numpy()
+    return np.asarray(greedy, dtype=np.float64) > 0.5
+
+
+def greedy_of_probs(probs):
+    """The greedy mask from P(edge) alone (logit_exists >= logit_absent is P >= 1/2), for masks
+    stored without their greedy values."""
+    import numpy as np
+
+    if torch.is_tensor(probs):
+        return (probs >= 0.5).float()
+    return (np.asarray(probs) >= 0.5).astype(np.float32)
+
+
 def edge_probs(logits: torch.Tensor) -> torch.Tensor:
     return torch.softmax(logits, dim=-1)[..., 0]
 
@@ -111,7 +131,7 @@ def compact_state(s2r: torch.Tensor, s2s: torch.Tensor, horizon: int = 1) -> tor
     c_i = c^{s->r}_i OR any_j (C^{s->s}[i, j] AND c^{s->r}_j). Each further step adds the parents
     (through C^{s->s}) of the set so far. Returns a {0, 1} tensor of s2r's dtype.
     """
-    reach = s2r > 0.5
+    reach = s2r > 0.5  # (tensors: kept() is the same test for arrays)
     edges = s2s > 0.5
     for _ in range(horizon):
         reach = reach | (edges & reach[None, :]).any(dim=1)

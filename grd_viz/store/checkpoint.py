@@ -9,8 +9,8 @@ What the sections mean, and how a run becomes one and comes back from one, is
 as ``buffer-<step>.npz`` (:mod:`grd_viz.store.runfolder`).
 
 Format versions: 2 has a ``digest`` (sha256 of every other key, :func:`content_digest`), checked
-before anything is read from the file; 1 has none, and its config is read by
-:func:`grd_viz.config.config_of_version1`. :func:`upgrade` rewrites a version-1 file.
+before anything is read from the file; 1 has none. Every file is brought to the one shape this
+version writes by :func:`migrate`, right after it is read, so no reader sees another.
 """
 
 from __future__ import annotations
@@ -36,8 +36,7 @@ from grd_viz.model.causal import MASK_NAMES, mask_shapes
 from grd_viz.store.atomic import open_atomic
 
 FORMAT = "grd-viz-checkpoint"
-#: 2: a ``digest`` of the content, checked on load. 1: no digest (read as it is, its config
-#: completed by TrainConfig.from_dict's version-1 rule).
+#: 2: a ``digest`` of the content, checked on load. 1: no digest (read through :func:`migrate`).
 FORMAT_VERSION = 2
 REQUIRED = ("format_version", "versions", "config", "method", "env", "counters", "models", "optimizers",
             "masks", "history", "eval", "rng")
@@ -83,7 +82,7 @@ def content_digest(data: dict[str, Any]) -> str:
 
 
 def seal(data: dict[str, Any]) -> dict[str, Any]:
-    """``data`` with its ``digest`` set (what :func:`make_payload` does before a save)."""
+    """``data`` with its ``digest`` set (what :func:`save_atomic` does before a save)."""
     data[DIGEST] = content_digest(data)
     return data
 
@@ -120,20 +119,34 @@ def save_atomic(payload: dict[str, Any], path: str | os.PathLike) -> None:
         torch.save(payload, f)
 
 
-def upgrade(path: str | os.PathLike) -> Path:
-    """Rewrite a format-1 checkpoint in the current format (its config as this grd-viz reads it,
-    and a digest); the models, optimizers, history and counters stay as they are."""
-    from grd_viz.config import config_of_version1
+def migrate(data: dict[str, Any], version: int) -> dict[str, Any]:
+    """A checkpoint as this version writes it, whatever wrote it: the one place older shapes are
+    read. Format 1 (before ``sparsity_scale``) keeps the L_sp it was trained with: absolute
+    weights, and for a task outside Table A2 the weights it then had by default. Sections added
+    since the format began are filled as a run without them would have written them: no
+    ``created`` time, no evidence, an evaluation history without greedy masks, c^{s->pi} or
+    evidence. The file itself is not rewritten."""
+    from grd_viz.config import DEFAULT_SPARSITY, SYNTHETIC_SPARSITY, in_table_a2, task_name
 
-    read = read_checkpoint(path)
-    data = dict(read.data)
-    if read.version == 1:
-        data["config"] = config_of_version1(data["config"])
-    data["format_version"] = FORMAT_VERSION
-    data.pop(DIGEST, None)
-    save_atomic(data, read.path)
-    read_checkpoint(read.path)  # it reads back
-    return read.path
+    data = dict(data)
+    config = data.get("config")
+    if version == 1 and isinstance(config, dict) and "sparsity_reduce" in config and "sparsity_scale" not in config:
+        config = {**config, "sparsity_scale": "none"}
+        env = config.get("env", TrainConfig.env)
+        if config.get("sparsity") is None and not in_table_a2(env):
+            config["sparsity"] = list(SYNTHETIC_SPARSITY if task_name(env).startswith("CausalChain") else DEFAULT_SPARSITY)
+        data["config"] = config
+    data.setdefault("created", None)
+    data.setdefault("evidence", None)
+    if isinstance(data.get("history"), dict):
+        history = dict(data["history"])
+        history.setdefault("greedy", {})
+        history.setdefault("compact", torch.zeros(0, dtype=torch.uint8))
+        history.setdefault("evidence", {})
+        data["history"] = history
+    if isinstance(data.get("masks"), dict):
+        data["masks"] = {"compact": None, **data["masks"]}
+    return data
 
 
 def _refuse(path: Path, reason: str) -> CheckpointError:
@@ -238,8 +251,9 @@ def read_checkpoint(path: str | os.PathLike) -> Payload:
     missing = [k for k in REQUIRED if k not in data]
     if missing:
         raise _refuse(path, f"is incomplete (missing {', '.join(missing)})")
+    data = migrate(data, version)
     try:
-        config, env = _validate(data, version)
+        config, env = _validate(data)
     except Invalid as e:
         raise _refuse(path, str(e)) from None
     return Payload(path, version, config, env, data)
@@ -321,16 +335,14 @@ def check_optimizer_state(stored: Any, groups: list[list[torch.Tensor]], what: s
             _tensor(t, f"{what}.state[{i}].{k}", () if k == "step" else tuple(params[i].shape))
 
 
-def _validate(data: dict[str, Any], version: int = FORMAT_VERSION) -> tuple[TrainConfig, EnvSpec]:
-    """Every section's structure, types, shapes and finiteness; returns the config and env."""
-    from grd_viz.config import config_of_version1
-
+def _validate(data: dict[str, Any]) -> tuple[TrainConfig, EnvSpec]:
+    """Every section's structure, types, shapes and finiteness (of a file :func:`migrate` has
+    brought to this version's shape); returns the config and env."""
     versions = _dict(data["versions"], "versions")
     _need(all(isinstance(k, str) and isinstance(v, str) for k, v in versions.items()), "versions must map names to strings")
-    _need(data.get("created") is None or isinstance(data.get("created"), str), "created must be a time string")
+    _need(data["created"] is None or isinstance(data["created"], str), "created must be a time string")
     try:
-        raw = _dict(data["config"], "config")
-        config = TrainConfig.from_dict(config_of_version1(raw) if version == 1 else raw)
+        config = TrainConfig.from_dict(_dict(data["config"], "config"))
     except GrdVizError as e:
         raise Invalid(f"has an invalid config: {e}") from None
     env = _env_spec(_dict(data["env"], "env"))
@@ -360,7 +372,7 @@ def _validate(data: dict[str, Any], version: int = FORMAT_VERSION) -> tuple[Trai
                 t = _tensor(masks[kind][name], f"mask {kind}/{name}", shapes[name] + ((2,) if kind == "logits" else ()))
                 if kind != "logits":
                     _need(bool(((t >= 0) & (t <= 1)).all()), f"mask {kind}/{name} must lie in [0, 1]")
-        if masks.get("compact") is not None:
+        if masks["compact"] is not None:
             _tensor(masks["compact"], "mask compact", (env.obs_dim,))
 
     h = _dict(data["history"], "history", ("step", "eval_return", "eval_return_std", "reward_corr", "reward_mse", "probs"))
@@ -376,18 +388,18 @@ def _validate(data: dict[str, Any], version: int = FORMAT_VERSION) -> tuple[Trai
         _need(has_masks and k in shapes, f"history.probs has an unknown mask {k!r:.20}")
         _tensor(t, f"history.probs.{k}", (n, *shapes[k]) if n else None)
 
-    for k, t in _dict(h.get("greedy", {}), "history.greedy").items():
+    for k, t in _dict(h["greedy"], "history.greedy").items():
         _need(has_masks and k in shapes, f"history.greedy has an unknown mask {k!r:.20}")
         _tensor(t, f"history.greedy.{k}", (n, *shapes[k]))
-    if h.get("compact") is not None and len(h["compact"]):
+    if len(_tensor(h["compact"], "history.compact")):
         _tensor(h["compact"], "history.compact", (n, env.obs_dim))
     edges = env.obs_dim + env.act_dim
-    for k, t in _dict(h.get("evidence", {}), "history.evidence").items():
+    for k, t in _dict(h["evidence"], "history.evidence").items():
         _need(k in ("state", "effect", "low", "high", "p", "floor", "placebo", "episodes"),
               f"history.evidence has an unknown entry {k!r:.20}")
         _tensor(t, f"history.evidence.{k}", (n, edges) if k in ("state", "effect", "low", "high", "p") else (n,),
                 finite=False)
-    if data.get("evidence") is not None:
+    if data["evidence"] is not None:
         e = _dict(data["evidence"], "evidence", ("step", "episodes", "floor", "edges", "placebo_p"))
         _need(isinstance(e["edges"], list) and len(e["edges"]) == edges, f"evidence must list {edges} reward edges")
         for x in e["edges"]:

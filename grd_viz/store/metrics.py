@@ -1,14 +1,57 @@
-"""Reading a run's metrics.jsonl, a file anything may have touched: a line that is not a JSON
-record of the trainer's shape (garbage, bytes that are not UTF-8, a half-written last line of a
-live run, a record without its ``kind`` or ``step``) is skipped and counted, never raised."""
+"""A run's metrics.jsonl, written and read side by side. The trainer appends one JSON record a
+line (:class:`MetricsLog`), each whole or not at all. The viewers read a file anything may have
+touched (:func:`read_metrics_file`): a line that is not a JSON record of the trainer's shape
+(garbage, bytes that are not UTF-8, a half-written last line of a live run, a record without its
+``kind`` or ``step``) is skipped and counted, never raised."""
 
 from __future__ import annotations
 
+import errno
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from grd_viz.store import runfolder
+from grd_viz.store.atomic import write_atomic
+
+
+class MetricsLog:
+    """metrics.jsonl: appended line by line, each line whole or not at all (a write the disk cuts
+    short is taken back). On resume the lines up to the checkpoint's step are kept (from
+    ``source``, the resumed run's file) and later ones, and unreadable ones, are cut."""
+
+    def __init__(self, path: Path, keep_until: int | None = None, source: Path | None = None,
+                 last_step: int | None = None):
+        self.path, self.last_step = path, last_step
+        source = source or path
+        if keep_until is not None and source.exists():
+            kept = [json.dumps(r) for r in read_metrics_file(source).records if r["step"] <= keep_until]
+            write_atomic(path, "".join(l + "\n" for l in kept).encode())  # a kill here keeps the old lines
+        else:
+            path.write_text("")
+        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+
+    def write(self, record: dict[str, Any]) -> None:
+        clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}
+        line = (json.dumps(clean) + "\n").encode()
+        end = os.lseek(self._fd, 0, os.SEEK_END)
+        try:
+            if os.write(self._fd, line) != len(line):
+                raise OSError(errno.ENOSPC, "No space left on device")
+        except OSError as e:
+            try:
+                os.ftruncate(self._fd, end)  # no half line
+            except OSError:
+                pass
+            raise runfolder.write_failed(self.path.parent, e, self.path.name, len(line), self.last_step) from None
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 @dataclass

@@ -19,7 +19,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from grd_viz.config import TrainConfig, as_flags
+from grd_viz.config import as_flags
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.runstate import load_checkpoint
 from grd_viz.store import runfolder
@@ -38,11 +38,6 @@ def _import_ray():
     except ImportError:
         raise GrdVizError('grd-viz sweep runs on Ray: pip install -e ".[sweep]" (or pip install ray)') from None
     return ray
-
-
-def train_flags(cfg: TrainConfig) -> list[str]:
-    """``grd-viz train`` flags that rebuild ``cfg`` (from the command line's own table)."""
-    return as_flags(cfg)
 
 
 def threads_for(cpus_per_trial: float) -> int:
@@ -98,7 +93,7 @@ def command(state: TrialState, threads: int, env_modules: list[str] = ()) -> lis
     base = [sys.executable, "-m", "grd_viz.cli", "train", "--no-progress", "--threads", str(threads), *trusted]
     if state.how == "resume":
         return [*base, "--resume", str(state.folder / runfolder.CHECKPOINT), "--steps", str(t.config.steps)]
-    flags = train_flags(dataclasses.replace(t.config, threads=threads, progress=False))
+    flags = as_flags(dataclasses.replace(t.config, threads=threads, progress=False))
     again = ["--overwrite"] if runfolder.holds_run(state.folder) else []
     return [sys.executable, "-m", "grd_viz.cli", "train", "--out", str(state.folder), *flags, *trusted, *again]
 
@@ -269,7 +264,7 @@ def run_sweep(spec: SweepSpec, address: str | None = None, progress: bool = True
                                  "kill_child_processes_on_worker_exit_with_raylet_subreaper": False}, **kw)
     task = ray.remote(num_cpus=spec.cpus_per_trial, max_retries=0)(_run_trial)
     run_id = uuid.uuid4().hex
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    env = dict(os.environ)  # MuJoCo's GL backend as grd_viz.envs chose it
     refs = {task.remote(command(s, threads, spec.env_modules), str(s.folder), run_id, env): s for s in todo}
     bar = Progress(states, run_id, enabled=progress)
     pending = list(refs)

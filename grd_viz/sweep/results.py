@@ -142,7 +142,8 @@ def edge_agreement(res: SweepResults, env: str, by: str = "mask") -> tuple[list[
     """How often each reward edge is kept across seeds, for the groups of ``env`` whose trials have
     learned masks: (group labels (method and grid point), edge labels (state dims, then actions), fraction kept (groups x
     edges), seeds counted per group). ``by="mask"``: the greedy s->r and a->r masks of each trial's
-    checkpoint; ``by="evidence"``: the edges its stored evidence confirms (trials with evidence only)."""
+    checkpoint; ``by="evidence"``: the edges its stored evidence confirms, alone or in a group (trials with
+    evidence only)."""
     groups, rows, counts, labels = [], [], [], None
     for group, trials in res.groups(env).items():
         masks = [t.checkpoint for t in trials if t.checkpoint is not None and t.checkpoint.masks is not None
@@ -151,12 +152,11 @@ def edge_agreement(res: SweepResults, env: str, by: str = "mask") -> tuple[list[
             continue
         if labels is None:
             labels = [*masks[0].obs_labels, *masks[0].act_labels]
+        rows_of = [c.reward_edges() for c in masks]
         if by == "mask":
-            kept = np.array([np.concatenate([c.masks["greedy"]["s2r"].numpy(), c.masks["greedy"]["a2r"].numpy()])
-                             for c in masks]) > 0.5
+            kept = np.array([[e.kept for e in r] for r in rows_of])
         else:
-            kept = np.array([np.concatenate([c.evidence.decided("state"), c.evidence.decided("action")])
-                             for c in masks]) > 0.5
+            kept = np.array([[e.state in ("confirmed", "in a confirmed group") for e in r] for r in rows_of])
         groups.append(trials[0].label)
         rows.append(kept.mean(axis=0))
         counts.append(len(masks))

@@ -8,12 +8,12 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import asdict, dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from grd_viz.errors import GrdVizError
-from grd_viz.learn.evidence import STATES
+from grd_viz.learn.edges import LEGEND_ORDER, RewardEdge, parents
 from grd_viz.learn.runstate import Checkpoint, load_checkpoint
 from grd_viz.store import runfolder
 from grd_viz.store.metrics import MetricsFile, read_metrics_file
@@ -59,33 +59,33 @@ def find_checkpoints(folder: str | Path) -> list[Path]:
 
 def _modified(p: Path) -> str:
     try:
-        return datetime.fromtimestamp(p.stat().st_mtime, timezone.utc).strftime("%Y-%m-%d %H:%M")
+        return datetime.fromtimestamp(p.stat().st_mtime, UTC).strftime("%Y-%m-%d %H:%M")
     except OSError:
         return ""
 
 
 def summarize(ckpt: Checkpoint) -> RunRow:
-    s, a = ckpt.reward_parents()
+    edges = ckpt.reward_edges()
+    s, a = parents(edges, "state"), parents(edges, "action")
     masks = ckpt.masks is not None
     created = ckpt.created or ""
     written = created.replace("T", " ")[:16] if created else _modified(ckpt.path)
     return RunRow(path=str(ckpt.path), env=ckpt.env.id, method=ckpt.method, seed=ckpt.config.seed, steps=ckpt.step,
                   final_return=_num(ckpt.last_return), best_return=_num(ckpt.best_return),
                   state_parents=len(s) if masks else None, action_parents=len(a) if masks else None,
-                  reward_parents=", ".join(s + a) if masks else None, written=written, modified=_modified(ckpt.path),
-                  **_evidence_of(ckpt, set(s + a)))
+                  reward_parents=", ".join(e.label for e in s + a) if masks else None, written=written,
+                  modified=_modified(ckpt.path), **_evidence_of(ckpt, edges))
 
 
-def _evidence_of(ckpt: Checkpoint, kept: set[str]) -> dict[str, Any]:
-    """The stored evidence in short: how many reward edges it confirms, and by state (strongest
-    first) the reward parents the masks keep, with any it confirms that they do not."""
-    ev = ckpt.evidence
-    if ev is None:
+def _evidence_of(ckpt: Checkpoint, edges: list[RewardEdge]) -> dict[str, Any]:
+    """The stored evidence in short: how many reward edges it confirms (alone or in a group), and
+    by state (strongest first) the reward parents the masks keep, with any it finds that they do not."""
+    if ckpt.evidence is None:
         return {}
-    by_state = {state: [e.label if e.label in kept else f"{e.label} (not kept by the mask)" for e in ev.edges
-                        if e.state == state and (e.label in kept or state == "confirmed")]
-                for state in reversed(STATES)}
-    return {"confirmed": sum(e.state == "confirmed" for e in ev.edges), "evidence": by_state}
+    by_state = {state: [e.label if e.kept else f"{e.label} (not kept by the mask)" for e in edges
+                        if e.state == state and (e.kept or e.found)]
+                for state in LEGEND_ORDER}
+    return {"confirmed": sum(e.state in ("confirmed", "in a confirmed group") for e in edges), "evidence": by_state}
 
 
 def row_for(path: str | Path) -> RunRow:

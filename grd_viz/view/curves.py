@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 import plotly.graph_objects as go
 
+from grd_viz.view.style import PALETTE
+
 
 @dataclass(frozen=True)
 class Chart:
@@ -54,7 +56,6 @@ def _wrapped(text: str, width: int = 34) -> str:
     return "<br>".join(textwrap.wrap(text, width)) or text
 
 
-PALETTE = ("#4C78A8", "#E45756", "#54A24B", "#B279A2", "#F58518", "#72B7B2", "#9D755D", "#FF9DA6")
 LOG_SPAN = 10.0  # a log axis when the positive values' max / min is at least this
 
 

@@ -5,53 +5,54 @@ Node attributes: ``label`` ("rootx velocity"), ``kind`` (state / action / reward
 ``index``, ``slice``, ``compact`` (in c^{s->pi}), ``reward_parent``.
 Edge attributes: ``prob`` (P(edge), a training quantity), ``kept`` (the greedy mask keeps it),
 ``mask`` (s2r, a2r, s2s, a2s, or "sum" for r@t -> R), ``lag`` (1 across slices, 0 within one); and
-on a reward edge (s2r, a2r) of a checkpoint with evidence (grd_viz.learn.evidence), ``evidence``
-(confirmed, supported, undecided, negligible) with ``effect``, ``effect_low``, ``effect_high``
-(the share of the held-out returns' variance it alone explains, and its 90% interval) and ``p``.
+on a reward edge (s2r, a2r) of a checkpoint with evidence, its row's attributes
+(:meth:`grd_viz.learn.edges.RewardEdge.attributes`): ``evidence`` (its state), ``effect``,
+``effect_low``, ``effect_high`` (the share of the returns' variance it explains and its 90%
+interval), ``p``, ``group`` (the id of the group it was tested in, empty where none) and
+``group_evidence`` (that group's state).
 
 An edge is drawn when the greedy mask keeps it (``threshold=None``, the default) or when
-P(edge) >= ``threshold``; a reward edge the evidence confirms or supports is drawn too, even where
-the mask dropped it. No plotting here: figures live in :mod:`grd_viz.view.figures`.
+P(edge) >= ``threshold``; a reward edge the evidence finds (``RewardEdge.found``) is drawn too,
+even where the mask dropped it. No plotting here: figures live in :mod:`grd_viz.view.figures`.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 import networkx as nx
 import numpy as np
 
 from grd_viz.errors import GrdVizError
-from grd_viz.model.causal import MASK_NAMES
+from grd_viz.model.causal import MASK_NAMES, greedy_of_probs, kept
 
 
 @dataclass
 class MaskSet:
-    """Edge probabilities and greedy masks of the four masks, with the labels of their dims."""
+    """Edge probabilities and greedy masks of the four masks, with the labels of their dims, and
+    the reward edges as their one owner gives them (:mod:`grd_viz.learn.edges`), where known."""
 
     probs: dict[str, np.ndarray]
     greedy: dict[str, np.ndarray]
     obs_labels: list[str]
     act_labels: list[str]
     compact: np.ndarray | None = None
-    # per reward edge ("s2r"/"a2r" -> a list over its dims), its evidence: state, effect, low, high, p
-    evidence: dict[str, list[dict]] | None = None
+    rewards: list | None = None  # RewardEdge rows, state dims then actions (None: masks given as arrays)
 
     @classmethod
-    def from_checkpoint(cls, ckpt, history_index: int | None = None) -> "MaskSet":
+    def from_checkpoint(cls, ckpt, history_index: int | None = None) -> MaskSet:
         """The masks of a loaded checkpoint; ``history_index`` picks an evaluation from its history
         instead: its P(edge), its greedy masks and the policy mask of that moment (a checkpoint
-        written before the history kept greedy masks gives P >= 0.5 and c^{s->pi} from it)."""
+        written before the history kept greedy masks gives the greedy masks of P(edge))."""
         if ckpt.masks is None:
             raise GrdVizError(f"{ckpt.path}: method {ckpt.method!r} learns no causal masks; there is no graph to draw")
-        evidence = _evidence_of(ckpt, history_index)
         if history_index is None:
             probs = {k: ckpt.masks["probs"][k].numpy() for k in MASK_NAMES}
             greedy = {k: ckpt.masks["greedy"][k].numpy() for k in MASK_NAMES}
-            compact = ckpt.masks.get("compact")
+            compact = ckpt.masks["compact"]
             compact = None if compact is None else compact.numpy()
         else:
             h = ckpt.history
@@ -59,18 +60,18 @@ class MaskSet:
             if all(k in h.greedy for k in MASK_NAMES):
                 greedy = {k: h.greedy[k][history_index].float().numpy() for k in MASK_NAMES}
             else:
-                greedy = {k: (v >= 0.5).astype(np.float32) for k, v in probs.items()}
+                greedy = {k: greedy_of_probs(v) for k, v in probs.items()}
             compact = h.compact[history_index].float().numpy() if h.compact is not None else None
         ms = cls.from_arrays(probs, greedy, ckpt.obs_labels, ckpt.act_labels, compact,
                              horizon=ckpt.config.policy_horizon)
-        ms.evidence = evidence
+        ms.rewards = ckpt.reward_edges(history_index)
         return ms
 
     @classmethod
     def from_arrays(cls, probs, greedy=None, obs_labels=None, act_labels=None, compact=None,
-                    horizon: int = 1) -> "MaskSet":
+                    horizon: int = 1) -> MaskSet:
         probs = {k: np.asarray(probs[k], dtype=np.float64) for k in MASK_NAMES}
-        greedy = ({k: (v >= 0.5).astype(np.float32) for k, v in probs.items()} if greedy is None
+        greedy = ({k: greedy_of_probs(v) for k, v in probs.items()} if greedy is None
                   else {k: np.asarray(greedy[k], dtype=np.float32) for k in MASK_NAMES})
         ds, da = probs["s2r"].shape[0], probs["a2r"].shape[0]
         want = {"s2r": (ds,), "a2r": (da,), "s2s": (ds, ds), "a2s": (da, ds)}
@@ -95,40 +96,29 @@ class MaskSet:
     def act_dim(self) -> int:
         return len(self.act_labels)
 
+    def kept(self, name: str) -> np.ndarray:
+        """Which edges of mask ``name`` the greedy mask keeps."""
+        return kept(self.greedy[name])
+
+    def reward_rows(self, name: str) -> list | None:
+        """The reward edges of mask ``name`` (s2r or a2r), or None."""
+        if self.rewards is None or name not in ("s2r", "a2r"):
+            return None
+        return [e for e in self.rewards if e.mask == name]
+
     def included(self, name: str, threshold: float | None) -> np.ndarray:
-        """Boolean array: which edges of mask ``name`` are drawn (a reward edge the evidence
-        confirms or supports always is)."""
-        out = self.greedy[name] > 0.5 if threshold is None else self.probs[name] >= threshold
-        if self.evidence is not None and name in self.evidence:
-            out = out | np.array([e["state"] in ("confirmed", "supported") for e in self.evidence[name]])
+        """Boolean array: which edges of mask ``name`` are drawn (a reward edge the evidence finds
+        always is: RewardEdge.found)."""
+        out = self.kept(name) if threshold is None else self.probs[name] >= threshold
+        rows = self.reward_rows(name)
+        if rows is not None:
+            out = out | np.array([e.found for e in rows], bool)
         return out
 
-    def edge_evidence(self, name: str, idx: tuple[int, ...]) -> dict | None:
-        if self.evidence is None or name not in self.evidence:
-            return None
-        return self.evidence[name][idx[0]]
-
-
-def _evidence_of(ckpt, history_index: int | None) -> dict[str, list[dict]] | None:
-    """The evidence of a checkpoint's reward edges, as the latest taking left it or as the history
-    has it at one evaluation (None where none was taken)."""
-    from grd_viz.learn.evidence import STATES
-
-    d_s = ckpt.env.obs_dim
-    if history_index is None:
-        ev = ckpt.evidence
-        if ev is None:
-            return None
-        rows = [{"state": e.state, "effect": e.effect, "low": e.low, "high": e.high, "p": e.p, "group": e.group}
-                for e in ev.edges]
-    else:
-        h = ckpt.history.evidence
-        if not h or int(h["state"][history_index][0]) < 0:
-            return None
-        rows = [{"state": STATES[int(h["state"][history_index][j])], "effect": float(h["effect"][history_index][j]),
-                 "low": float(h["low"][history_index][j]), "high": float(h["high"][history_index][j]),
-                 "p": float(h["p"][history_index][j]), "group": False} for j in range(h["state"].shape[1])]
-    return {"s2r": rows[:d_s], "a2r": rows[d_s:]}
+    def edge_evidence(self, name: str, idx: tuple[int, ...]) -> dict:
+        """The evidence attributes of a reward edge (empty for a dynamics edge or without evidence)."""
+        rows = self.reward_rows(name)
+        return {} if rows is None else rows[idx[0]].attributes()
 
 
 #: More time slices than anyone reads (a lag of 32 steps); past it the drawing only grows.
@@ -156,11 +146,8 @@ def _included(inc: dict[str, np.ndarray], masks) -> list[tuple[str, tuple[int, .
 def _edge_adder(g: nx.DiGraph, ms: MaskSet):
     """add(u, v, mask name, index, lag): an edge carrying its P(edge) and greedy-mask value."""
     def add(u, v, name, idx, lag):
-        g.add_edge(u, v, prob=float(ms.probs[name][idx]), kept=bool(ms.greedy[name][idx] > 0.5), mask=name, lag=lag)
-        ev = ms.edge_evidence(name, idx)
-        if ev is not None:
-            g.edges[u, v].update(evidence=ev["state"], effect=ev["effect"], effect_low=ev["low"],
-                                 effect_high=ev["high"], p=ev["p"])
+        g.add_edge(u, v, prob=float(ms.probs[name][idx]), kept=bool(ms.kept(name)[idx]), mask=name, lag=lag,
+                   **ms.edge_evidence(name, idx))
     return add
 
 
@@ -173,7 +160,7 @@ def unrolled_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None,
     for t in range(slices):
         for i, label in enumerate(ms.obs_labels):
             g.add_node(f"s{i}@{t}", label=label, kind="state", index=i, slice=t,
-                       compact=bool(ms.compact[i] > 0.5), reward_parent=bool(s_par[i]))
+                       compact=bool(kept(ms.compact)[i]), reward_parent=bool(s_par[i]))
         for k, label in enumerate(ms.act_labels):
             g.add_node(f"a{k}@{t}", label=label, kind="action", index=k, slice=t, compact=False,
                        reward_parent=bool(a_par[k]))
@@ -245,9 +232,9 @@ def summary_graph(ms: MaskSet, threshold: float | None = None, hide_unused: bool
     (self-loops are a dimension's own persistence), ``lag`` 0 the edges into r_t."""
     masks = _check(threshold, 1, masks)
     g = nx.DiGraph(threshold=-1.0 if threshold is None else float(threshold))
-    s_par, a_par = ms.greedy["s2r"] > 0.5, ms.greedy["a2r"] > 0.5
+    s_par, a_par = ms.kept("s2r"), ms.kept("a2r")
     for i, label in enumerate(ms.obs_labels):
-        g.add_node(f"s{i}", label=label, kind="state", index=i, slice=0, compact=bool(ms.compact[i] > 0.5),
+        g.add_node(f"s{i}", label=label, kind="state", index=i, slice=0, compact=bool(kept(ms.compact)[i]),
                    reward_parent=bool(s_par[i]))
     for k, label in enumerate(ms.act_labels):
         g.add_node(f"a{k}", label=label, kind="action", index=k, slice=0, compact=False, reward_parent=bool(a_par[k]))
@@ -289,7 +276,7 @@ def graph_diff(a: MaskSet, b: MaskSet, min_change: float = 0.0) -> dict[str, lis
         raise GrdVizError(f"cannot compare graphs of different sizes ({a.obs_dim}/{a.act_dim} vs {b.obs_dim}/{b.act_dim})")
     out: dict[str, list[dict]] = {"gained": [], "lost": [], "changed": []}
     for name in MASK_NAMES:
-        ka, kb = a.greedy[name] > 0.5, b.greedy[name] > 0.5
+        ka, kb = a.kept(name), b.kept(name)
         delta = b.probs[name] - a.probs[name]
         for idx in np.ndindex(ka.shape):
             rec = {"mask": name, "index": [int(i) for i in idx], "source": _source_label(a, name, idx),

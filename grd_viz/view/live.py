@@ -29,14 +29,16 @@ import time
 from typing import Any
 
 import numpy as np
-import rerun as rr  # noqa: E402, I001  (after rerun_io set the log level)
-import rerun.blueprint as rrb  # noqa: E402
+import rerun as rr
+import rerun.blueprint as rrb
 
 from grd_viz.errors import GrdVizError
-from grd_viz.view.rerun_io import Opened, Sink, log_graph, open_sink
+from grd_viz.view.rerun_io import Opened, log_graph, open_sink
+from grd_viz.view.sinks import Sink
+from grd_viz.view.style import GROUNDED, REDISTRIBUTED, rgb
 
 FIGURE_A1 = "eval/figure_a1"
-CURVE_COLORS = {"grounded": (110, 110, 110), "redistributed": (228, 87, 86)}
+CURVE_COLORS = {"grounded": rgb(GROUNDED), "redistributed": rgb(REDISTRIBUTED)}
 
 
 def blueprint() -> rrb.Blueprint:

@@ -12,6 +12,7 @@ from dataclasses import fields
 
 from grd_viz.view import catalog
 from grd_viz.view.curves import CHARTS, chart_figure, chart_series
+from grd_viz.view.style import EVIDENCE_TEXT_COLORS
 
 #: the training charts a report draws (by their titles' start)
 REPORT_CHARTS = ("Return", "corr(r~, r)", "L_rew", "L_dyn", "L_sp", "Kept edges")
@@ -21,9 +22,8 @@ h1 { font-size: 24px; margin-bottom: 4px; } h2 { font-size: 19px; margin-top: 36
 p.sub { color: #555; margin-top: 0; } table { border-collapse: collapse; font-size: 13px; }
 td, th { border-bottom: 1px solid #eee; padding: 4px 10px; text-align: left; } th { background: #fafafa; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; } .figure { margin: 10px 0 18px; }
-.confirmed { color: #b2182b; font-weight: bold; } .supported { color: #d6604d; }
-.undecided { color: #555; } .negligible { color: #999; } .note { color: #666; font-size: 13px; }
-"""
+.note { color: #666; font-size: 13px; } .confirmed { font-weight: bold; } .in-a-confirmed-group { font-style: italic; }
+""" + "".join(f".{state.replace(' ', '-')} {{ color: {color}; }} " for state, color in EVIDENCE_TEXT_COLORS.items())
 
 
 def _figure(fig, div_id: str) -> str:
@@ -40,7 +40,10 @@ def build_report(ckpt, seed: int = 0, max_steps: int = 0, episode=None) -> str:
     one deterministic episode is rolled out here)."""
     import plotly.offline
 
-    from grd_viz.view.figures import dag_figure, figure_a1, mask_heatmaps, summary_figure
+    from grd_viz.view.figures.dag import dag_figure
+    from grd_viz.view.figures.masks import mask_heatmaps
+    from grd_viz.view.figures.rewards import figure_a1
+    from grd_viz.view.figures.summary import summary_figure
     from grd_viz.view.graph import MaskSet, reward_graph, reward_summary
 
     title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
@@ -74,33 +77,31 @@ def build_report(ckpt, seed: int = 0, max_steps: int = 0, episode=None) -> str:
 
 
 def _evidence_table(ckpt) -> str:
-    ev = ckpt.evidence
-    probs = {"state": ckpt.masks["probs"]["s2r"].tolist(), "action": ckpt.masks["probs"]["a2r"].tolist()}
-    kept = {"state": ckpt.masks["greedy"]["s2r"].tolist(), "action": ckpt.masks["greedy"]["a2r"].tolist()}
-    head = "<tr><th>edge</th><th>evidence</th><th>effect</th><th>90% interval</th><th>p</th><th>learned mask</th>" \
-           "<th>P(edge)</th></tr>"
-    if ev is None:
-        rows = [f"<tr><td>{html.escape(l)} → r</td><td>-</td><td></td><td></td><td></td>"
-                f"<td>{'kept' if kept[k][i] > 0.5 else 'dropped'}</td><td class='num'>{probs[k][i]:.2f}</td></tr>"
-                for k, labels in (("state", ckpt.obs_labels), ("action", ckpt.act_labels)) for i, l in enumerate(labels)]
-        note = ("<p class='note'>No evidence is stored in this checkpoint (grd-viz evidence RUN --save takes it on the "
-                "run's buffer). P(edge) is a training quantity, not a confidence.</p>")
-        return note + "<table>" + head + "".join(rows) + "</table>"
-    from grd_viz.learn.evidence import SOURCES
+    from grd_viz.learn.edges import evidence_note, states_legend
 
+    head = "<tr><th>edge</th><th>evidence</th><th>effect</th><th>90% interval</th><th>p</th><th>group</th>" \
+           "<th>learned mask</th><th>P(edge)</th></tr>"
     rows = []
-    for e in ev.edges:
-        state = e.state + (" (as a group)" if e.group else "")
-        rows.append(f"<tr><td>{html.escape(e.label)} → r</td><td class='{e.state}'>{state}</td>"
-                    f"<td class='num'>{e.effect:.2e}</td><td class='num'>[{e.low:.2e}, {e.high:.2e}]</td>"
-                    f"<td class='num'>{e.p:.2g}</td><td>{'kept' if kept[e.kind][e.index] > 0.5 else 'dropped'}</td>"
-                    f"<td class='num'>{probs[e.kind][e.index]:.2f}</td></tr>")
-    below = sum(p < 0.05 for p in ev.placebo_p)
-    note = (f"<p class='note'>Tested on {ev.episodes} episodes {SOURCES[ev.source]} at step {ev.step}, on halves the "
-            f"return model was not fitted on. Effect: the share of the held-out returns' variance the edge alone "
-            f"explains. Detection floor {ev.floor:.2e} (the smallest share this run detects 4 times in 5). Placebos "
-            f"below p 0.05: {below} of {len(ev.placebo_p)}.</p>")
-    return note + "<table>" + head + "".join(rows) + "</table>"
+    for e in ckpt.reward_edges():
+        x = e.evidence
+        cells = ("<td>-</td><td></td><td></td><td></td><td></td>" if x is None else
+                 f"<td class='{css_class(x.state)}'>{x.state}</td><td class='num'>{x.effect:.2e}</td>"
+                 f"<td class='num'>[{x.low:.2e}, {x.high:.2e}]</td><td class='num'>{x.p:.2g}</td>"
+                 f"<td>{html.escape(f'{x.group} ({x.group_state})' if x.group else '')}</td>")
+        rows.append(f"<tr><td>{html.escape(e.label)} → r</td>{cells}<td>{'kept' if e.kept else 'dropped'}</td>"
+                    f"<td class='num'>{e.p_edge:.2f}</td></tr>")
+    ev = ckpt.evidence
+    if ev is None:
+        note = ("No evidence is stored in this checkpoint (grd-viz evidence RUN --save takes it on the run's buffer). "
+                "P(edge) is a training quantity, not a confidence.")
+    else:
+        note = evidence_note(ev) + " " + states_legend(markdown=False) + " " + " ".join(ev.group_lines())
+    return f"<p class='note'>{html.escape(note)}</p><table>{head}{''.join(rows)}</table>"
+
+
+def css_class(state: str) -> str:
+    """An evidence state as a CSS class name (STYLE's)."""
+    return state.replace(" ", "-")
 
 
 def _curves(ckpt) -> str:

@@ -7,7 +7,6 @@ causal graph as GraphNodes / GraphEdges and as a drawing. Only this module, :mod
 from __future__ import annotations
 
 import atexit
-import os
 import shutil
 import socket
 import subprocess
@@ -16,24 +15,15 @@ import time
 from pathlib import Path
 from urllib.parse import urlparse
 
-# Rerun's Rust side logs gRPC retries to stderr; grd-viz reports a lost viewer once, itself.
-os.environ.setdefault("RUST_LOG", "error,re_grpc_client=off,re_sdk=off")
+import networkx as nx
+import rerun as rr
 
-import networkx as nx  # noqa: E402
-import rerun as rr  # noqa: E402
-
-from grd_viz.errors import GrdVizError  # noqa: E402
-from grd_viz.process import die_with_parent, interrupted  # noqa: E402
-from grd_viz.store.atomic import check_output  # noqa: E402
-from grd_viz.view.graph import node_positions  # noqa: E402
-from grd_viz.view.sinks import (  # noqa: E402,F401
-    DEFAULT_GRPC_PORT,
-    DEFAULT_WEB_PORT,
-    Sink,
-    add_sink_args,
-    has_display,
-    sink_from_args,
-)
+from grd_viz.errors import GrdVizError
+from grd_viz.process import die_with_parent, interrupted
+from grd_viz.store.atomic import check_output
+from grd_viz.view.graph import node_positions
+from grd_viz.view.sinks import Sink, has_display
+from grd_viz.view.style import DYNAMICS_EDGE, KIND_STYLE, REDISTRIBUTED, REWARD_PARENT_COLOR, edge_look, rgb
 
 GRAPH_SCALE = 120.0  # graph-view units per time slice / row
 
@@ -189,17 +179,23 @@ def graph_archetypes(g: nx.DiGraph) -> tuple[rr.GraphNodes, rr.GraphEdges]:
     time-slice columns (state rows, then actions, then the reward), as in the plotly DAG."""
     pos = node_positions(g)
     ids = list(g.nodes)
-    colors = {"state": (76, 120, 168), "action": (84, 162, 75), "reward": (228, 87, 86), "return": (178, 121, 162)}
     nodes = rr.GraphNodes(
         node_ids=ids,
         labels=[f"{g.nodes[n]['label']} @t{g.nodes[n]['slice']}" if g.nodes[n]["kind"] != "return" else "R" for n in ids],
         positions=[(pos[n][0] * GRAPH_SCALE * 3, -pos[n][1] * GRAPH_SCALE / 3) for n in ids],
-        colors=[colors[g.nodes[n]["kind"]] for n in ids],
+        colors=[_node_color(g.nodes[n], outline=False) for n in ids],
         radii=[6.0 if g.nodes[n].get("reward_parent") or g.nodes[n].get("compact") else 4.0 for n in ids],
         show_labels=True,
     )
     edges = rr.GraphEdges(edges=[(u, v) for u, v in g.edges], graph_type="directed")
     return nodes, edges
+
+
+def _node_color(d: dict, outline: bool = True) -> tuple[int, int, int]:
+    """A node's colour: its kind's, or a reward parent's orange where the drawing has no outlines."""
+    if outline and d.get("reward_parent"):
+        return rgb(REWARD_PARENT_COLOR)
+    return rgb(KIND_STYLE[d["kind"]]["color"])
 
 
 GRAPH_X, GRAPH_Y = 520.0, 64.0  # drawing units per time slice / row: a label (screen pixels) fits its row
@@ -211,17 +207,14 @@ def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = 
     Rerun's graph view gives every edge the same grey: arrows coloured (red into r, grey for the
     dynamics) and sized by the evidence of a reward edge (else by P(edge)), reward parents orange,
     labels in the first slice's column."""
-    from grd_viz.view.figures import edge_look
-
     nodes, edges = graph_archetypes(g)
     rec.log(path, nodes, edges, static=static)
     pos = node_positions(g)
     xy = {n: (pos[n][0] * GRAPH_X, -pos[n][1] * GRAPH_Y) for n in g.nodes}
-    kind_color = {"state": (76, 120, 168), "action": (84, 162, 75), "reward": (228, 87, 86), "return": (178, 121, 162)}
     ns = list(g.nodes)
     rec.log(f"{path}_view/nodes", rr.Points2D(
         [xy[n] for n in ns], labels=[g.nodes[n]["label"] for n in ns], show_labels=False,
-        colors=[(245, 133, 24) if g.nodes[n].get("reward_parent") else kind_color[g.nodes[n]["kind"]] for n in ns],
+        colors=[_node_color(g.nodes[n]) for n in ns],
         radii=[7.0 if g.nodes[n].get("reward_parent") else 5.0 for n in ns]), static=static)
     # labels beside the first slice's column (left of their nodes, as in the plotly DAG) and under r
     # labels left of the first column and right of the last one (past its reward's fan), r's under it
@@ -239,8 +232,7 @@ def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = 
     at = [label_at(n) for n in labelled]
     rec.log(f"{path}_view/labelled", rr.Points2D(
         at, labels=[g.nodes[n]["label"] for n in labelled], show_labels=True, radii=0.1,
-        colors=[(245, 133, 24) if g.nodes[n].get("reward_parent") else kind_color[g.nodes[n]["kind"]]
-                for n in labelled]), static=static)
+        colors=[_node_color(g.nodes[n]) for n in labelled]), static=static)
     origins, vectors, colors, radii = [], [], [], []
     for u, v, d in g.edges(data=True):
         (x0, y0), (x1, y1) = xy[u], xy[v]
@@ -249,7 +241,7 @@ def log_graph(rec: rr.RecordingStream, path: str, g: nx.DiGraph, static: bool = 
         origins.append((x0, y0)), vectors.append((dx * shrink, dy * shrink))  # Arrows2D: a head at the end
         width, opacity = edge_look(d)  # a reward edge by its evidence, where it has one
         alpha = int(255 * opacity * (0.45 if d["lag"] else 1.0))
-        colors.append((165, 165, 165, alpha) if d["lag"] else (228, 87, 86, alpha))  # dynamics light grey
+        colors.append((*rgb(DYNAMICS_EDGE if d["lag"] else REDISTRIBUTED), alpha))
         radii.append(0.6 * width)  # wide enough that the arrowhead shows
     rec.log(f"{path}_view/edges", rr.Arrows2D(origins=origins, vectors=vectors, colors=colors, radii=radii),
             static=static)

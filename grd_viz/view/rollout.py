@@ -6,8 +6,6 @@ streamlit: ``grd_viz.view.replay`` streams what this produces, the dashboard dra
 from __future__ import annotations
 
 import math
-import os
-import sys
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -16,7 +14,7 @@ import torch
 
 from grd_viz.envs.make import make_env
 from grd_viz.errors import GrdVizError, NoFramesError
-from grd_viz.learn.evaluation import Step, pearson, steps  # noqa: F401 (the viewers' names too)
+from grd_viz.learn.evaluation import pearson, steps
 from grd_viz.learn.runstate import Checkpoint
 
 
@@ -30,12 +28,6 @@ def single_thread():
         yield
     finally:
         torch.set_num_threads(n)
-
-
-def ensure_gl_backend() -> None:
-    """MUJOCO_GL=egl on a Linux machine without a display, when the user has not chosen."""
-    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 @dataclass
@@ -61,7 +53,6 @@ def open_env(ckpt: Checkpoint, env_id: str | None = None, render: bool = False, 
     ``render``, an rgb_array renderer of the given size, checked to really produce a frame.
     Each failure is a GrdVizError saying what to do (install the env, use its own env, set
     MUJOCO_GL or use --no-render)."""
-    ensure_gl_backend()
     env_id = env_id or ckpt.env.id
     kwargs = ckpt.env.kwargs if env_id == ckpt.env.id else {}
     limit = max_steps or ckpt.env.max_episode_steps or 0

@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from grd_viz.errors import GrdVizError
+from grd_viz.view import style
+from grd_viz.view.style import rgb
 
-GROUNDED, REDISTRIBUTED, CURSOR = (110, 110, 110), (228, 87, 86), (40, 40, 40)
+GROUNDED, REDISTRIBUTED, CURSOR = rgb(style.GROUNDED), rgb(style.REDISTRIBUTED), rgb(style.CURSOR)
 VIDEO_FORMATS = (".mp4",)
 
 

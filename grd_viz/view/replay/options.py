@@ -1,6 +1,6 @@
 """What a replay does, as one dataclass: the source of ``grd-viz replay``'s defaults (its flags
-read them from here) and of :func:`grd_viz.view.replay.replay`'s. No rerun import, so the command
-line can build its parser without it."""
+read them from here) and of :class:`grd_viz.view.replay.run.Replay`'s. No rerun import, so the
+command line can build its parser without it."""
 
 from __future__ import annotations
 
