@@ -71,22 +71,30 @@ VARIANTS = {"evidence": ["--reward-edges", "evidence"]}
 SEEDS = (0, 1)
 STEPS = (12_000, 50_000)
 MASTER_SEED = 20261217  # the draws' one seed; fixed before any run
+#: the interaction draws' seed, fixed before any run on them: the same ranges, and a product of two
+#: reward parents in the reward (RandomMDP's ``interaction``), which an additive return model misses
+INTERACTION_SEED = 20261219
 
 
-def draws(n: int = 10) -> dict[str, tuple[dict, int]]:
-    """name -> (RandomMDP kwargs, episode length) of ``n`` structures from MASTER_SEED."""
-    g = np.random.default_rng(MASTER_SEED)
+def draws(n: int = 10, seed: int = MASTER_SEED, prefix: str = "E", first: int = 1000,
+          interaction: bool = False) -> dict[str, tuple[dict, int]]:
+    """name -> (RandomMDP kwargs, episode length) of ``n`` structures from ``seed``."""
+    g = np.random.default_rng(seed)
     out = {}
     for k in range(n):
-        kw = {"structure_seed": 1000 + k, "state_dims": int(g.integers(6, 13)), "action_dims": int(g.integers(2, 5)),
+        kw = {"structure_seed": first + k, "state_dims": int(g.integers(6, 13)), "action_dims": int(g.integers(2, 5)),
               "reward_parents": int(g.integers(2, 5)), "distractors": int(g.integers(1, 3)),
               "reward_scale": float(f"{10 ** g.uniform(-1, 1):.3g}"), "action_terms": "mixed"}
+        if interaction:
+            kw["interaction"] = True
         T = int(g.choice([50, 100, 200, 300, 400]))
-        out[f"E{k:02d}-d{kw['state_dims']}a{kw['action_dims']}-T{T}-x{kw['reward_scale']:g}"] = (kw, T)
+        out[f"{prefix}{k:02d}-d{kw['state_dims']}a{kw['action_dims']}-T{T}-x{kw['reward_scale']:g}"] = (kw, T)
     return out
 
 
 DRAWS = draws()
+INTERACTION_DRAWS = draws(4, INTERACTION_SEED, "I", 2000, interaction=True)
+ALL_DRAWS = {**DRAWS, **INTERACTION_DRAWS}
 
 
 def run_dir(runs: Path, draw: str, form: str, seed: int, steps: int) -> Path:
@@ -106,7 +114,7 @@ def train_one(runs: Path, draw: str, form: str, seed: int, steps: int) -> str:
     out = run_dir(runs, draw, form, seed, steps)
     if _step_of(out / "checkpoint.pt") >= steps:
         return "done"
-    kw, T = DRAWS[draw]
+    kw, T = ALL_DRAWS[draw]
     if steps == STEPS[0] or not (out / "checkpoint.pt").exists():
         if steps != STEPS[0]:  # start the long run from the 12k one
             first = run_dir(runs, draw, form, seed, STEPS[0])
@@ -119,7 +127,8 @@ def train_one(runs: Path, draw: str, form: str, seed: int, steps: int) -> str:
             extra = VARIANTS[form] if form in VARIANTS else form_args(form, ENV)
             cmd = ["--env", ENV, "--env-kwargs", json.dumps(kw), "--max-episode-steps", str(T), "--seed", str(seed),
                    "--steps", str(steps), "--eval-every", "2000", "--checkpoint-every", "2000", "--eval-episodes", "2",
-                   "--out", str(out), *SYNTHETIC, *extra, *(["--overwrite"] if out.exists() else [])]
+                   "--out", str(out), *SYNTHETIC, *extra, *(["--overwrite"] if out.exists() else []),
+                   *([] if form in VARIANTS else ["--no-evidence"])]  # the evidence is taken by score, on the buffer
     else:
         cmd = ["--resume", str(out / "checkpoint.pt"), "--steps", str(steps)]
     out.mkdir(parents=True, exist_ok=True)
@@ -130,10 +139,13 @@ def train_one(runs: Path, draw: str, form: str, seed: int, steps: int) -> str:
 
 
 def queue(only: str | None) -> list[tuple[str, str, int, int]]:
-    """Every run, the cheap ones first: 12k default, 12k authors, then 50k by seed."""
+    """Every run, the cheap ones first: 12k default (the evidence's data), 12k authors, the evidence
+    variant, then 50k by seed."""
     jobs = []
+    if only in (None, "12k", "12k-default"):
+        jobs += [(d, "default", s, STEPS[0]) for s in SEEDS for d in ALL_DRAWS]
     if only in (None, "12k"):
-        jobs += [(d, f, s, STEPS[0]) for f in FORMS for s in SEEDS for d in DRAWS]
+        jobs += [(d, "authors", s, STEPS[0]) for s in SEEDS for d in ALL_DRAWS]
         jobs += [(d, "evidence", 0, STEPS[0]) for d in DRAWS]  # what the model uses: the evidence's edges
     if only in (None, "50k"):
         jobs += [(d, f, s, STEPS[1]) for s in SEEDS for f in FORMS for d in DRAWS]
@@ -417,11 +429,11 @@ def main() -> None:
     ap.add_argument("what", choices=["train", "score", "draws", "cost"])
     ap.add_argument("--runs", default="runs/evidence", help="where the run folders live (default runs/evidence)")
     ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--only", choices=["12k", "50k"], default=None)
+    ap.add_argument("--only", choices=["12k-default", "12k", "50k"], default=None)
     ap.add_argument("--mujoco", nargs="*", default=[], metavar="RUN", help="MuJoCo run folders with their buffers")
     a = ap.parse_args()
     if a.what == "draws":
-        for name, (kw, T) in DRAWS.items():
+        for name, (kw, T) in ALL_DRAWS.items():
             print(name, T, json.dumps(kw))
     elif a.what == "train":
         train_all(a)

@@ -97,14 +97,16 @@ class RandomMDPEnv(gym.Env):
     (instead of 1, each of a reward parent, never of another echo), and ``action_terms``:
     ``"quadratic"`` (the 0.1 |u|^2 cost above) or ``"mixed"``, where each action adds either a
     weak quadratic cost ``-w u^2`` or a weak linear term ``+-w u``, with w in 0.02..0.2. Every action
-    stays a reward parent.
+    stays a reward parent. ``interaction``: the reward also has a product ``v x_i x_j`` of two of its
+    state parents (v in +-0.5..1.0, from a third generator of the seed), which a reward additive in
+    its inputs cannot carry; the parents stay the same.
     """
 
     metadata = {"render_modes": []}
 
     def __init__(self, structure_seed: int = 1, state_dims: int = 8, action_dims: int = 3, noise: float = 0.1,
                  reward_scale: float = 1.0, reward_parents: int = 3, distractors: int = 1,
-                 action_terms: str = "quadratic"):
+                 action_terms: str = "quadratic", interaction: bool = False):
         if action_terms not in ("quadratic", "mixed"):
             raise ValueError(f"action_terms must be 'quadratic' or 'mixed', got {action_terms!r}")
         if int(reward_parents) < 1 or int(distractors) < 0:
@@ -155,6 +157,13 @@ class RandomMDPEnv(gym.Env):
             linear = g2.random(k) < 0.5
             self._quad = np.where(linear, 0.0, w)
             self._lin = np.where(linear, g2.choice([-1, 1], size=k) * w, 0.0)
+        # the product term: two distinct state parents and its weight (none: an empty pair)
+        self.interaction: tuple[int, ...] = ()
+        self._v = 0.0
+        if interaction and len(parents) >= 2:
+            g3 = np.random.default_rng([int(structure_seed), 3])
+            self.interaction = tuple(int(i) for i in g3.choice(parents, size=2, replace=False))
+            self._v = float(g3.choice([-1, 1]) * g3.uniform(0.5, 1.0))
         self.observation_labels = [f"x{i}" for i in range(d)]
         self.action_labels = [f"u{i}" for i in range(k)]
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(d,), dtype=np.float32)
@@ -170,9 +179,10 @@ class RandomMDPEnv(gym.Env):
     def reward(self, s: np.ndarray, a: np.ndarray) -> float:
         x = s[self._parents]
         terms = np.where(self._tanh, np.tanh(2.0 * x), x)
+        product = self._v * s[self.interaction[0]] * s[self.interaction[1]] if self.interaction else 0.0
         if self._mixed:
-            return self.reward_scale * float(self._w @ terms - self._quad @ a ** 2 + self._lin @ a)
-        return self.reward_scale * float(self._w @ terms - 0.1 * np.sum(a ** 2))
+            return self.reward_scale * float(self._w @ terms + product - self._quad @ a ** 2 + self._lin @ a)
+        return self.reward_scale * float(self._w @ terms + product - 0.1 * np.sum(a ** 2))
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)

@@ -1,4 +1,4 @@
-"""The optional speed layer: the same updates as :mod:`grd_viz.learn`'s autograd forms, faster.
+"""The optional speed layer: the same updates as :mod:`grd_viz.model`'s autograd forms, faster.
 
 - ``sac_grads``   SAC's update with hand-written gradients.
 - ``grd_grads``   GRD's generative model step with hand-written gradients.

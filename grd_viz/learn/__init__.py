@@ -1,13 +1,16 @@
-"""Learning: GRD's generative model and the policy it trains, and Algorithm 1 that joins them.
+"""Learning: the methods, the policy they train, a run's state and Algorithm 1 that joins them.
 
-- ``causal``          phi_cau: mask logits, straight-through samples, greedy masks, c^{s->pi}.
-- ``networks``        phi_rew, phi_dyn (MDN), SAC's actor and twin critics.
-- ``losses``          every loss as a small pure function returning (loss, metrics).
 - ``redistribution``  the reward-redistribution methods (GRD, RRD, IRCR, SAC on delayed or dense reward).
 - ``sac``             SAC on the redistributed reward and the compact state.
 - ``agent``           a redistributor and SAC, and the one update that joins them.
+- ``adam``            optimizers built at their first step.
 - ``buffer``          the trajectory replay buffer.
 - ``evaluation``      deterministic episodes and how well r~ tracks r (shared with the viewers).
+- ``evidence``        the test of every reward edge on the buffer's episodes.
+- ``edges``           the reward edges as rows, one owner for "kept" and for their evidence.
+- ``runstate``        a run's state and its checkpoint, saved and loaded side by side.
 - ``trainer``         Algorithm 1, top to bottom: ``train(cfg)``.
 - ``cores``           runs on one machine share its cores.
+
+GRD's parts in their reference forms (the masks, the networks, the losses) are :mod:`grd_viz.model`.
 """

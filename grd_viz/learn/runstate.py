@@ -47,6 +47,7 @@ from grd_viz.envs.make import EnvSpec
 from grd_viz.learn.edges import RewardEdge, parents, reward_edges
 from grd_viz.model.causal import greedy_of_probs, kept
 from grd_viz.store import checkpoint as fmt
+from grd_viz.store.contents import Invalid, check_optimizer_state, check_state_dict
 
 
 @dataclass
@@ -296,7 +297,7 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     d = read.data
     try:
         _check_models(d, read.config, read.env)
-    except fmt.Invalid as e:
+    except Invalid as e:
         raise fmt.refuse(read.path, str(e)) from None
     c = d["counters"]
     evidence, history = _evidence(read.path, d["evidence"]), History.from_payload(d["history"])
@@ -363,13 +364,13 @@ def _check_models(d: dict[str, Any], config: TrainConfig, env: EnvSpec) -> None:
         parts = {"redistributor": make_redistributor(config.method, env.obs_dim, env.act_dim, config),
                  "sac": SAC(env.obs_dim, env.act_dim, env.action_low, env.action_high, config)}
     for name, part in parts.items():
-        fmt.check_state_dict(d["models"].get(name), part.state_dict(), f"models.{name}")
+        check_state_dict(d["models"].get(name), part.state_dict(), f"models.{name}")
         for opt, adam in part.adams.items():
             if opt not in d["optimizers"]:
-                raise fmt.Invalid(f"optimizers is missing {opt}")
-            fmt.check_optimizer_state(d["optimizers"][opt], adam.param_groups(), f"optimizers.{opt}")
+                raise Invalid(f"optimizers is missing {opt}")
+            check_optimizer_state(d["optimizers"][opt], adam.param_groups(), f"optimizers.{opt}")
     learns_masks = hasattr(parts["redistributor"], "causal")
     if not learns_masks and d["masks"] is not None:
-        raise fmt.Invalid(f"masks must be null for method {config.method!r}")
+        raise Invalid(f"masks must be null for method {config.method!r}")
     if learns_masks and d["masks"] is None:
-        raise fmt.Invalid(f"masks are missing for method {config.method!r}")
+        raise Invalid(f"masks are missing for method {config.method!r}")

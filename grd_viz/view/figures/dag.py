@@ -47,32 +47,51 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
     pos = node_positions(g)
     fig = go.Figure()
     edges = list(g.edges(data=True))
-    annotations = []
-    if len(edges) <= MAX_ANNOTATED_EDGES:
-        for u, v, d in edges:  # plain dicts, set once below: add_annotation one by one is quadratic
-            (x0, y0), (x1, y1) = pos[u], pos[v]
-            width, alpha = edge_look(d)
-            # dynamics edges lighter than the edges into the reward, which are what the view is about
-            alpha *= 0.35 if d["lag"] else 1.0
-            color = (LAGGED_COLOR if d["lag"] else WITHIN_COLOR).format(a=round(alpha, 3))
-            annotations.append(dict(x=x1, y=y1, ax=x0, ay=y0, xref="x", yref="y", axref="x", ayref="y",
-                                    showarrow=True, arrowhead=2, arrowsize=0.7, arrowwidth=width,
-                                    arrowcolor=color, standoff=7, startstandoff=7, text="", name=f"{u}->{v}",
-                                    hovertext=_edge_hover(g, u, v, d)))
-    else:  # large graphs: few traces, no per-edge objects
-        for lo, hi in ((0.0, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 1.01)):
-            for lag in (1, 0):
-                xs, ys = [], []
-                for u, v, d in edges:
-                    if lo <= d["prob"] < hi and d["lag"] == lag:
-                        xs += [pos[u][0], pos[v][0], None]
-                        ys += [pos[u][1], pos[v][1], None]
-                if xs:
-                    mid = (lo + min(hi, 1.0)) / 2
-                    color = (LAGGED_COLOR if lag else WITHIN_COLOR).format(a=round(edge_opacity(mid), 3))
-                    fig.add_trace(go.Scatter(x=xs, y=ys, mode="lines", hoverinfo="skip", showlegend=False,
-                                               line=dict(width=edge_width(mid), color=color),
-                                               name=f"edges P in [{lo:.2f}, {min(hi, 1):.2f})"))
+    annotations = _edge_arrows(g, pos, edges) if len(edges) <= MAX_ANNOTATED_EDGES else []
+    if len(edges) > MAX_ANNOTATED_EDGES:
+        _edge_lines(fig, pos, edges)
+    _node_traces(fig, g, pos)
+    _legend_edges(fig, g)
+    _layout(fig, g, pos, title, annotations)
+    return fig
+
+
+def _edge_arrows(g: nx.DiGraph, pos: dict, edges: list) -> list[dict]:
+    """One arrow annotation per edge, as plain dicts set at once (add_annotation one by one is
+    quadratic); the dynamics lighter than the edges into the reward, which the view is about."""
+    out = []
+    for u, v, d in edges:
+        (x0, y0), (x1, y1) = pos[u], pos[v]
+        width, alpha = edge_look(d)
+        alpha *= 0.35 if d["lag"] else 1.0
+        color = (LAGGED_COLOR if d["lag"] else WITHIN_COLOR).format(a=round(alpha, 3))
+        out.append(dict(x=x1, y=y1, ax=x0, ay=y0, xref="x", yref="y", axref="x", ayref="y", showarrow=True,
+                        arrowhead=2, arrowsize=0.7, arrowwidth=width, arrowcolor=color, standoff=7, startstandoff=7,
+                        text="", name=f"{u}->{v}", hovertext=_edge_hover(g, u, v, d)))
+    return out
+
+
+def _edge_lines(fig: go.Figure, pos: dict, edges: list) -> None:
+    """A large graph's edges as a few line traces, bucketed by P(edge) and lag: no per-edge objects."""
+    for lo, hi in ((0.0, 0.25), (0.25, 0.5), (0.5, 0.75), (0.75, 1.01)):
+        for lag in (1, 0):
+            xs, ys = [], []
+            for u, v, d in edges:
+                if lo <= d["prob"] < hi and d["lag"] == lag:
+                    xs += [pos[u][0], pos[v][0], None]
+                    ys += [pos[u][1], pos[v][1], None]
+            if xs:
+                mid = (lo + min(hi, 1.0)) / 2
+                color = (LAGGED_COLOR if lag else WITHIN_COLOR).format(a=round(edge_opacity(mid), 3))
+                fig.add_trace(go.Scatter(x=xs, y=ys, mode="lines", hoverinfo="skip", showlegend=False,
+                                         line=dict(width=edge_width(mid), color=color),
+                                         name=f"edges P in [{lo:.2f}, {min(hi, 1):.2f})"))
+
+
+def _node_traces(fig: go.Figure, g: nx.DiGraph, pos: dict) -> None:
+    """A trace per kind of node, outlined as a reward parent or a dim of c^{s->pi}; labels left of
+    the first column and right of the last one's reward fan; the outlines' legend."""
+    last = g.graph.get("slices", 1) - 1
     for kind, style in KIND_STYLE.items():
         nodes = [(n, d) for n, d in g.nodes(data=True) if d["kind"] == kind]
         if not nodes:
@@ -83,7 +102,6 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
         hover = [f"{d['label']}<br>{kind} {d['index']}, t={d['slice']}"
                  + ("<br>reward parent" if d.get("reward_parent") else "")
                  + ("<br>in the policy state c^(s→π)" if d.get("compact") else "") for _, d in nodes]
-        last = g.graph.get("slices", 1) - 1
         text = [d["label"] if (d["slice"] == 0 or kind in ("reward", "return")) else "" for _, d in nodes]
         fig.add_trace(go.Scatter(
             x=[pos[n][0] for n, _ in nodes], y=[pos[n][1] for n, _ in nodes], mode="markers+text", name=kind,
@@ -97,12 +115,14 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
                                      mode="text", text=[d["label"] for _, d in ends], textposition="middle right",
                                      textfont=dict(size=12, color="#555"), cliponaxis=False, hoverinfo="skip",
                                      showlegend=False))
-    for name, color, width in (("reward parent (orange outline)", REWARD_PARENT_COLOR, 3),
-                               ("in the policy state c^(s→π) (black outline)", COMPACT_COLOR, 3)):
+    for name, color in (("reward parent (orange outline)", REWARD_PARENT_COLOR),
+                        ("in the policy state c^(s→π) (black outline)", COMPACT_COLOR)):
         fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", name=name, legendgroup="nodes",
-                                 marker=dict(size=12, color=KIND_STYLE["state"]["color"],
-                                             line=dict(width=width, color=color))))
-    _legend_edges(fig, g)
+                                 marker=dict(size=12, color=KIND_STYLE["state"]["color"], line=dict(width=3, color=color))))
+
+
+def _layout(fig: go.Figure, g: nx.DiGraph, pos: dict, title: str, annotations: list[dict]) -> None:
+    """The title with what is drawn, a column per slice, room for the labels (about 7 px a character)."""
     slices = g.graph.get("slices", 1)
     n_rows = max(1, len({p[1] for p in pos.values()}))
     drawn = "the greedy mask" if g.graph.get("threshold", -1.0) < 0 else f"P(edge) >= {g.graph['threshold']:g}"
@@ -111,7 +131,6 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
         note += "<br>the dynamics: only edges into a reward parent"
         if g.graph.get("dropped"):
             note += f", the {g.graph['max_edges']} strongest ({g.graph['dropped']} weaker not drawn)"
-    # the labels' room beside the first and last columns, from the longest label (about 7 px a character)
     room = 20 + 7 * max((len(d["label"]) for _, d in g.nodes(data=True) if d["kind"] in ("state", "action")), default=4)
     width = max(700, 320 * slices + 2 * room)
     fig.update_layout(
@@ -123,7 +142,6 @@ def dag_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
                    side="top", showgrid=False, zeroline=False,
                    range=[-0.06, slices - 1 + REWARD_X_OFFSET + 0.06 + (0.3 if "R" in g else 0)]),
         yaxis=dict(showticklabels=False, showgrid=False, zeroline=False), annotations=annotations)
-    return fig
 
 
 def _legend_edges(fig: go.Figure, g: nx.DiGraph) -> None:

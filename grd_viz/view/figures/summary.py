@@ -25,14 +25,31 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
     """The summary graph drawn as tigramite's ``plot_graph`` draws one: a node per variable on a
     circle around the reward, curved arcs coloured and sized by P(edge) and labelled by lag (0:
     into r_t, 1: into the next state), a node's persistence (its self-loop's P) as its fill."""
-    import plotly.colors as pc
-
     others = [n for n in g.nodes if g.nodes[n]["kind"] != "reward"]
     angle = {n: np.pi / 2 - 2 * np.pi * i / max(len(others), 1) for i, n in enumerate(others)}
     pos = {n: (np.cos(a), np.sin(a)) for n, a in angle.items()}
     pos.update({n: (0.0, 0.0) for n in g.nodes if g.nodes[n]["kind"] == "reward"})
-    scale = "Reds"
     fig = go.Figure()
+    annotations = _arcs(fig, g, pos) + _labels(g, others, angle)
+    _nodes(fig, g, pos)
+    note = _legend(fig, g)
+    if g.graph.get("dropped"):
+        note += f" · {g.graph['dropped']} weaker arcs left out"
+    fig.update_layout(title=dict(text=f"{title}<br><sup>{note}</sup>"), plot_bgcolor="white", width=900, height=820,
+                      xaxis=dict(visible=False, range=[-1.75, 1.75]), annotations=annotations,
+                      yaxis=dict(visible=False, range=[-1.4, 1.4], scaleanchor="x"), margin=dict(l=20, r=120, t=80, b=20))
+    return fig
+
+
+#: The colour scale of P(edge) on an arc into r without evidence.
+ARC_SCALE = "Reds"
+
+
+def _arcs(fig: go.Figure, g: nx.DiGraph, pos: dict) -> list[dict]:
+    """Every arc but the self-loops as a curve with an arrowhead and its lag: into r by its evidence
+    (or the Reds scale of P(edge)), the dynamics by the Greys one, lighter. Returns the annotations."""
+    import plotly.colors as pc
+
     annotations = []
     for u, v, d in g.edges(data=True):
         if u == v:
@@ -42,11 +59,10 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
             keep = np.hypot(xs, ys) > 0.16
             xs, ys = xs[keep], ys[keep]
         width, alpha = edge_look(d)
-        # into r: by its evidence (or the Reds scale of P(edge)); the dynamics: the Greys one, lighter
         if "evidence" in d:
             color = WITHIN_COLOR.format(a=alpha)
         elif d["lag"] == 0:
-            color = pc.sample_colorscale(scale, [0.25 + 0.75 * d["prob"]])[0]
+            color = pc.sample_colorscale(ARC_SCALE, [0.25 + 0.75 * d["prob"]])[0]
         else:
             color = pc.sample_colorscale("Greys", [0.15 + 0.5 * d["prob"]])[0]
         text = (f"{g.nodes[u]['label']} → {g.nodes[v]['label']}<br>lag {d['lag']}, P(edge) = {d['prob']:.3f}"
@@ -58,17 +74,28 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
                                 arrowcolor=color, text=""))
         annotations.append(dict(x=xs[len(xs) // 2], y=ys[len(ys) // 2], text=str(d["lag"]), showarrow=False,
                                 font=dict(size=9, color="#555"), bgcolor="rgba(255,255,255,0.6)"))
-    loops = {u: d["prob"] for u, v, d in g.edges(data=True) if u == v}
-    nodes = list(g.nodes)
-    for i, n in enumerate(others):  # labels outside the circle, away from it; staggered where it runs flat
+    return annotations
+
+
+def _labels(g: nx.DiGraph, others: list, angle: dict) -> list[dict]:
+    """Labels outside the circle, away from it, staggered where it runs flat; r_t in the middle."""
+    out = []
+    for i, n in enumerate(others):
         a = angle[n]
         flat = abs(np.sin(a)) > 0.75
         r = 1.1 + (0.09 if flat and i % 2 else 0.0)
-        annotations.append(dict(x=r * np.cos(a), y=r * np.sin(a), text=g.nodes[n]["label"], showarrow=False,
-                                font=dict(size=12), xanchor="left" if np.cos(a) > 0.35 else "right" if np.cos(a) < -0.35
-                                else "center", yanchor="middle" if not flat else "bottom" if np.sin(a) > 0 else "top"))
-    annotations.append(dict(x=0, y=0, text="<b>r_t</b>", showarrow=False, font=dict(size=14, color=REDISTRIBUTED),
-                            bgcolor="rgba(255,255,255,0.9)"))
+        out.append(dict(x=r * np.cos(a), y=r * np.sin(a), text=g.nodes[n]["label"], showarrow=False,
+                        font=dict(size=12), xanchor="left" if np.cos(a) > 0.35 else "right" if np.cos(a) < -0.35
+                        else "center", yanchor="middle" if not flat else "bottom" if np.sin(a) > 0 else "top"))
+    out.append(dict(x=0, y=0, text="<b>r_t</b>", showarrow=False, font=dict(size=14, color=REDISTRIBUTED),
+                    bgcolor="rgba(255,255,255,0.9)"))
+    return out
+
+
+def _nodes(fig: go.Figure, g: nx.DiGraph, pos: dict) -> None:
+    """The nodes, filled by their persistence (the self-loop's P(edge)), outlined by their kind."""
+    loops = {u: d["prob"] for u, v, d in g.edges(data=True) if u == v}
+    nodes = list(g.nodes)
     fig.add_trace(go.Scatter(
         x=[pos[n][0] for n in nodes], y=[pos[n][1] for n in nodes], mode="markers", showlegend=False, hoverinfo="text",
         hovertext=[f"{g.nodes[n]['label']}<br>persistence P(self-edge) = {loops.get(n, 0.0):.2f}" for n in nodes],
@@ -76,21 +103,19 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
                     color=[loops.get(n, 0.0) for n in nodes], colorscale="Blues", cmin=0, cmax=1,
                     colorbar=dict(title="persistence<br>P(self-edge)", x=1.02, len=0.45, y=0.75),
                     line=dict(width=2, color=[KIND_STYLE[g.nodes[n]["kind"]]["color"] for n in nodes]))))
-    if any("evidence" in d for _, _, d in g.edges(data=True)):  # the arcs into r drawn by their evidence
+
+
+def _legend(fig: go.Figure, g: nx.DiGraph) -> str:
+    """The arcs' legend (their evidence's states, or P(edge)'s colour bar); returns the note under
+    the title."""
+    if any("evidence" in d for _, _, d in g.edges(data=True)):
         for state, (w, a) in EVIDENCE_STYLE.items():
             fig.add_trace(go.Scatter(x=[None], y=[None], mode="lines", name=EVIDENCE_WORDS[state],
                                      line=dict(width=w, color=WITHIN_COLOR.format(a=a))))
         fig.update_layout(legend=dict(title="arcs into r: the evidence", x=1.0, y=0.3, yanchor="top"))
-        note = "arcs into r: by their evidence; the dynamics' by P(edge) (a training quantity); labelled by lag"
-    else:
-        fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", showlegend=False, hoverinfo="skip",
-                                 marker=dict(colorscale=scale, cmin=0, cmax=1, color=[0.5], showscale=True,
-                                             colorbar=dict(title="P(edge) into r<br>(grey: dynamics)", x=1.02,
-                                                           len=0.45, y=0.25))))
-        note = "arcs: P(edge) (a training quantity) by colour and width, labelled by lag (0: into r_t, 1: into the next state)"
-    if g.graph.get("dropped"):
-        note += f" · {g.graph['dropped']} weaker arcs left out"
-    fig.update_layout(title=dict(text=f"{title}<br><sup>{note}</sup>"), plot_bgcolor="white", width=900, height=820,
-                      xaxis=dict(visible=False, range=[-1.75, 1.75]), annotations=annotations,
-                      yaxis=dict(visible=False, range=[-1.4, 1.4], scaleanchor="x"), margin=dict(l=20, r=120, t=80, b=20))
-    return fig
+        return "arcs into r: by their evidence; the dynamics' by P(edge) (a training quantity); labelled by lag"
+    fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", showlegend=False, hoverinfo="skip",
+                             marker=dict(colorscale=ARC_SCALE, cmin=0, cmax=1, color=[0.5], showscale=True,
+                                         colorbar=dict(title="P(edge) into r<br>(grey: dynamics)", x=1.02,
+                                                       len=0.45, y=0.25))))
+    return "arcs: P(edge) (a training quantity) by colour and width, labelled by lag (0: into r_t, 1: into the next state)"
