@@ -120,7 +120,8 @@ def relative(path: str | Path, root: Path) -> str:
 
 
 def label(row: dict) -> str:
-    return f"{Path(row['path']).parent.name}/{Path(row['path']).name} · {row['env']} · {row['method']} · step {row['steps']}"
+    path = Path(row["path"])
+    return f"{path.parent.name}/{path.name} · {row['env']} · {row['method']} · step {row['steps']}"
 
 
 def preferred(paths: list[str]) -> str:

@@ -45,7 +45,8 @@ def pcmci_masks(obs: np.ndarray, act: np.ndarray, ep_id: np.ndarray, alpha: floa
         rows = ep_id == e
         if rows.sum() >= 3:
             data[k] = np.concatenate([obs[rows], act[rows]], axis=1)  # action at t acts on state at t+1
-    frame = pp.DataFrame(data, analysis_mode="multiple", var_names=[f"s{i}" for i in range(d_s)] + [f"a{k}" for k in range(d_a)])
+    frame = pp.DataFrame(data, analysis_mode="multiple",
+                         var_names=[f"s{i}" for i in range(d_s)] + [f"a{k}" for k in range(d_a)])
     n = d_s + d_a
     # links only into states (actions are chosen, not caused), at lag 1
     links = {j: ({(i, -1): "-?>" for i in range(n)} if j < d_s else {}) for j in range(n)}
@@ -68,7 +69,8 @@ def main() -> None:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = TrainConfig(env="grd_viz/CausalChain-v0", steps=a.steps, seed=a.seed, warmup_steps=1000, eval_every=a.every,
+        cfg = TrainConfig(env="grd_viz/CausalChain-v0", steps=a.steps, seed=a.seed, warmup_steps=1000,
+                          eval_every=a.every,
                           eval_episodes=2, checkpoint_every=a.steps, causal_lr=5e-3, hidden=64, out=f"{tmp}/run",
                           progress=False)
         t = time.perf_counter()
@@ -92,12 +94,14 @@ def main() -> None:
     lines = [head, "|" + " --- |" * 10]
     for r in rows:
         lines.append(f"| {r['step']} | {r['grd_s2s_f1']:.2f} | {r['pcmci_s2s_f1']:.2f} | {r['grd_s2s_shd']} | "
-                     f"{r['pcmci_s2s_shd']} | {r['grd_a2s_f1']:.2f} | {r['pcmci_a2s_f1']:.2f} | {r['grd_s2r_f1']:.2f} | "
+                     f"{r['pcmci_s2s_shd']} | {r['grd_a2s_f1']:.2f} | {r['pcmci_a2s_f1']:.2f} | {r['grd_s2r_f1']:.2f} "
+                     f"| "
                      f"{r['grd_s2r_shd']} | {r['grd_a2r_f1']:.2f} |")
     table = "\n".join(lines)
     print(table)
     last = rows[-1]
-    print(f"\nGRD trained {a.steps} steps in {t_grd:.0f} s; PCMCI ran {len(rows)} times in {t_pcmci:.1f} s (alpha {a.alpha}).")
+    print(f"\nGRD trained {a.steps} steps in {t_grd:.0f} s; PCMCI ran {len(rows)} times in {t_pcmci:.1f} s (alpha "
+          f"{a.alpha}).")
     print(f"final: dynamics F1 GRD {last['grd_s2s_f1']:.2f} vs PCMCI {last['pcmci_s2s_f1']:.2f} "
           f"(target GRD >= PCMCI: {'met' if last['grd_s2s_f1'] >= last['pcmci_s2s_f1'] else 'NOT met'}); "
           f"reward F1 s→r {last['grd_s2r_f1']:.2f}, a→r {last['grd_a2r_f1']:.2f} (target >= 0.95: "

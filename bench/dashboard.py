@@ -64,11 +64,12 @@ def main() -> None:
     worst = ("", 0.0)
     for name, (kind, key, value) in PAGES.items():
         page = f"views/{name}.py"
-        first = timed(at, lambda: at.switch_page(page).run())
+        first = timed(at, lambda page=page: at.switch_page(page).run())
         at.switch_page("views/runs.py").run()
-        warm = timed(at, lambda: at.switch_page(page).run())
+        warm = timed(at, lambda page=page: at.switch_page(page).run())
         try:
-            changed = timed(at, lambda: _change(at, kind, key, value)) if kind is not None else float("nan")
+            changed = (timed(at, lambda k=kind, w=key, v=value: _change(at, k, w, v)) if kind is not None
+                       else float("nan"))
         except KeyError:  # the page has no such widget here (Compare with one checkpoint of the env)
             changed = float("nan")
         worst = max(worst, (name, warm), key=lambda x: x[1])

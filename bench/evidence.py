@@ -298,7 +298,8 @@ def compare_uses(runs: Path) -> dict:
     dc = np.array([r["corr_evidence"] - r["corr_learned"] for r in rows])
     return {"rows": rows, "relative_return": float(np.median(rel)),
             "relative_return_90": [float(np.quantile(boot, 0.05)), float(np.quantile(boot, 0.95))],
-            "wins": int(np.sum(rel > 0.02)), "ties": int(np.sum(np.abs(rel) <= 0.02)), "losses": int(np.sum(rel < -0.02)),
+            "wins": int(np.sum(rel > 0.02)), "ties": int(np.sum(np.abs(rel) <= 0.02)),
+            "losses": int(np.sum(rel < -0.02)),
             "corr_difference": float(np.median(dc)),
             "f1_learned": float(np.mean([r["f1_learned"] for r in rows])),
             "f1_evidence": float(np.mean([r["f1_evidence"] for r in rows]))}
@@ -342,7 +343,7 @@ def report(results: dict) -> str:
              "(10 RandomMDP draws, 2 seeds; each row pools them).", "",
              "| steps | runs | placebos p < 0.05 | non-parents p < 0.05 | false discoveries among confirmed | "
              "recall, share >= 2x floor | 90% interval coverage | same state at x0.1, x10 | s->r F1: evidence / "
-             "learned (default form) | seconds per taking |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "learned (default form) | seconds per taking |", "|" + " --- |" * 10]
     for n, r in results["synthetic"].items():
         s = r["summary"]
         lines.append(f"| {n} | {s['runs']} | {s['placebo_rate']:.3f} ({s['placebos']}) | {s['null_rate']:.3f} "
@@ -359,12 +360,14 @@ def report(results: dict) -> str:
         for row in r["rows"]:
             conf = ", ".join(e["label"] for e in row["edges"] if e["kind"] == "state" and e["state"] == "confirmed")
             lines.append(f"| {row['draw']} | {row['seed']} | {row['episodes']} | {row['floor']:.1e} | "
-                         f"{row['f1_evidence']:.2f} | {row['f1_learned']:.2f} | {row.get('f1_authors', math.nan):.2f} | "
+                         f"{row['f1_evidence']:.2f} | {row['f1_learned']:.2f} | {row.get('f1_authors', math.nan):.2f} "
+                         f"| "
                          f"{conf or '-'} | {row['group_p']:.2g} |")
     u = results.get("uses", {"rows": []})
     if u["rows"]:
         lines += ["", "## What the model uses: the masks as learned or the edges the evidence confirms",
-                  "", f"Seed 0, 12k steps, the default L_sp, `--reward-edges learned` against `--reward-edges evidence`; "
+                  "", f"Seed 0, 12k steps, the default L_sp, `--reward-edges learned` against `--reward-edges "
+                      f"evidence`; "
                   f"return and corr(r~, r) are the means of the last 3 evaluations (2 episodes each). Over "
                   f"{len(u['rows'])} draws, the return with the evidence's edges differs from the learned masks' by "
                   f"a median {u['relative_return']:+.1%} (90% bootstrap interval over draws "
@@ -372,7 +375,8 @@ def report(results: dict) -> str:
                   f"on {u['wins']}, within 2% on {u['ties']}, lower on {u['losses']}; corr(r~, r) by a median "
                   f"{u['corr_difference']:+.3f}; the s->r F1 of what phi_rew reads is {u['f1_evidence']:.2f} "
                   f"against {u['f1_learned']:.2f} (means).", "",
-                  "| draw | return: learned | evidence | corr(r~, r): learned | evidence | s->r F1: learned | evidence |",
+                  "| draw | return: learned | evidence | corr(r~, r): learned | evidence | s->r F1: learned | evidence "
+                  "|",
                   "| --- | --- | --- | --- | --- | --- | --- |"]
         for r in u["rows"]:
             lines.append(f"| {r['draw']} | {r['return_learned']:.1f} | {r['return_evidence']:.1f} | "

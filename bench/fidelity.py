@@ -189,7 +189,8 @@ def main() -> None:
     results = dict(sorted(results.items(), key=lambda kv: (kv[0].split("|")[0], order.get(kv[0].split("|")[1], 9),
                                                             int(kv[0].split("|")[2]))))
     (out / "fidelity.json").write_text(json.dumps(results, indent=1))
-    lines = ["| env | form | seed | step | s->r P / R / F1 | a->r P / R / F1 | corr(r~, r) | eval return | kept s->r | kept a->r |",
+    lines = ["| env | form | seed | step | s->r P / R / F1 | a->r P / R / F1 | corr(r~, r) | eval return | kept s->r "
+             "| kept a->r |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for key, r in results.items():
         env, form, seed = key.split("|")
@@ -209,7 +210,8 @@ def score_folder(folder: Path) -> None:
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for ck in sorted(folder.glob("*/checkpoint.pt")):
         e = scores(ck)[-1]
-        print(f"| {ck.parent.name} | {e['step']} | {e['s2r_precision']:.2f} / {e['s2r_recall']:.2f} / {e['s2r_f1']:.2f} | "
+        print(f"| {ck.parent.name} | {e['step']} | "
+              f"{e['s2r_precision']:.2f} / {e['s2r_recall']:.2f} / {e['s2r_f1']:.2f} | "
               f"{e['a2r_precision']:.2f} / {e['a2r_recall']:.2f} / {e['a2r_f1']:.2f} | {e['corr']:.3f} | "
               f"{', '.join(e['s2r_kept']) or '-'} | {', '.join(e['a2r_kept']) or '-'} |")
 

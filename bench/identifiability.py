@@ -93,7 +93,8 @@ def analyse(run: Path) -> list[str]:
     rows += [(f"truth - {ck.act_labels[i]}", s_true, [j for j in a_true if j != i]) for i in a_true]
     rows += [("truth - every action", s_true, [])]
     lines = [f"### {run.name} ({len(eps)} episodes in its buffer)", "",
-             "| set | dims | share of Var(R) unexplained | share of Var(r_t) unexplained |", "| --- | --- | --- | --- |"]
+             "| set | dims | share of Var(R) unexplained | share of Var(r_t) unexplained |",
+             "| --- | --- | --- | --- |"]
     for name, d, a in rows:
         ret, step = r2(eps, d, a)
         lines.append(f"| {name} | {names(d, a)} | {max(0.0, 1 - ret):.2e} | {max(0.0, 1 - step):.2e} |")
@@ -126,7 +127,8 @@ def cheetah(run: Path) -> list[str]:
 def default_runs(folder: Path) -> list[Path]:
     """The fidelity bench's runs of the default L_sp: the synthetic ``*-default-*`` runs, and each
     MuJoCo run with a saved buffer (there the default is the authors' form, one run under either name)."""
-    synthetic = sorted(p for p in folder.glob("*-default-s*") if p.is_dir() and p.name.startswith(("grd_viz_", "RandomMDP-")))
+    synthetic = sorted(p for p in folder.glob("*-default-s*")
+                       if p.is_dir() and p.name.startswith(("grd_viz_", "RandomMDP-")))
     mujoco = sorted(p for p in folder.glob("*-v5-*-s*") if p.is_dir() and any(p.glob("buffer-*.npz")))
     return synthetic + mujoco
 

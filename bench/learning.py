@@ -74,7 +74,8 @@ def run_all(a) -> None:
 
 # What the paper reports (read off its main results figure: 5 seeds, MuJoCo v2 tasks).
 PAPER = {
-    "HalfCheetah": {"budget": "3M steps, v2", "grd": "~15.2k", "rrd": "~12.6k", "rrd-unbiased": "~10.8k", "ircr": "~7.6k"},
+    "HalfCheetah": {"budget": "3M steps, v2", "grd": "~15.2k", "rrd": "~12.6k", "rrd-unbiased": "~10.8k",
+                    "ircr": "~7.6k"},
     "Ant": {"budget": "3M steps, v2", "grd": "~6.2k", "rrd": "~3.8k", "rrd-unbiased": "~5.8k", "ircr": "~0.4k"},
     "Walker2d": {"budget": "~2.3M steps, v2", "grd": "~5.7k", "rrd": "~5.5k", "rrd-unbiased": "~5.1k", "ircr": "~4.7k"},
     "Hopper": {"budget": "1.5M steps, v2", "grd": "~3.3k", "rrd": "~3.3k", "rrd-unbiased": "~2.9k", "ircr": "~3.2k"},
@@ -142,7 +143,8 @@ def report(a) -> None:
                            "min": float(rets.min()), "max": float(rets.max())}
         for i, (x, y) in enumerate(curves):
             fig.add_trace(go.Scatter(x=x, y=y, mode="lines", name=f"{method} s{finals[i]['seed']}",
-                                     line={"color": colors.get(method), "dash": ("solid", "dot", "dash", "dashdot")[i % 4]},
+                                     line={"color": colors.get(method),
+                                           "dash": ("solid", "dot", "dash", "dashdot")[i % 4]},
                                      legendgroup=method, opacity=0.85))
     fig.update_layout(title=f"{a.env}: eval return (deterministic policy, dense reward) over training",
                       xaxis_title="environment steps", yaxis_title="return", template="plotly_white")
@@ -221,7 +223,8 @@ def main() -> None:
     ap.add_argument("--address", default=None, help="a Ray cluster to run on (default: a local Ray)")
     ap.add_argument("--out", type=Path, default=Path("bench/out/learning"))
     ap.add_argument("--report", action="store_true", help="only write the table and figure from what exists")
-    ap.add_argument("--readme", type=Path, help="also put the table between the learning:start/end markers of this file")
+    ap.add_argument("--readme", type=Path,
+                    help="also put the table between the learning:start/end markers of this file")
     ap.add_argument("--ship", nargs="+", metavar="METHOD", default=[],
                     help="copy these methods' best finished runs into --models (and do nothing else)")
     ap.add_argument("--models", type=Path, default=Path("models"))

@@ -62,7 +62,8 @@ def main() -> None:
                 sps, teardown = run(cfg, rrd)
                 (on if with_sink else off).append(sps)
                 size = f"  .rrd {rrd.stat().st_size / 1e6:.2f} MB" if rrd else ""
-                print(f"round {r}  sink {'on ' if with_sink else 'off'}  {sps:7.2f} steps/s  teardown {teardown:.2f} s{size}",
+                print(f"round {r}  sink {'on ' if with_sink else 'off'}  {sps:7.2f} steps/s  "
+                      f"teardown {teardown:.2f} s{size}",
                       flush=True)
     m_off, m_on = sum(off) / len(off), sum(on) / len(on)
     print(json.dumps({"env": a.env, "steps": a.steps, "sps_off": round(m_off, 2), "sps_on": round(m_on, 2),

@@ -85,7 +85,8 @@ def main() -> None:
             ("eval return at the last evaluation", lambda d: fmt(d["return_last"])),
             ("corr(r~, r) at 100k", lambda d: fmt(d["corr_100k"], "{:.3f}")),
             ("corr(r~, r) at the last evaluation", lambda d: fmt(d["corr_last"], "{:.3f}")),
-            ("the labelled state parents kept at every evaluation", lambda d: "yes" if d["state_recall_every_eval"] else "no"),
+            ("the labelled state parents kept at every evaluation",
+             lambda d: "yes" if d["state_recall_every_eval"] else "no"),
             ("state dims kept at the last evaluation", lambda d: f"{d['states_kept_last']} of {d['n_states']}"),
             ("actions kept at the last evaluation", lambda d: f"{d['actions_kept_last']} of {d['n_actions']}"),
             ("evaluations keeping every action", lambda d: f"{d['evals_all_actions']} of {d['evals']}"

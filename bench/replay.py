@@ -64,7 +64,7 @@ def pure_render(ckpt, n: int, width: int, height: int, seed: int) -> float:
     agent = ckpt.agent()
     states = []
     with single_thread():
-        for st in steps(agent, env, seed, 0, n):
+        for _st in steps(agent, env, seed, 0, n):
             u = env.unwrapped
             states.append((u.data.qpos.copy(), u.data.qvel.copy()))
     u = env.unwrapped

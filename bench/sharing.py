@@ -46,7 +46,8 @@ def launch(a, n: int, mode: str, tmp: Path) -> list[float]:
     if mode == "PASSIVE":
         env["OMP_WAIT_POLICY"] = "PASSIVE"
     runs = [tmp / f"{mode}-{n}-{i}-{time.monotonic_ns()}" for i in range(n)]
-    procs = [subprocess.Popen(command(a, d, i, mode), env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    procs = [subprocess.Popen(command(a, d, i, mode), env=env, cwd=ROOT, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE,
                               text=True) for i, d in enumerate(runs)]
     for p in procs:
         _, err = p.communicate()
@@ -76,7 +77,8 @@ def main() -> None:
             lone = launch(a, 1, mode, tmp)[0]
             together = launch(a, a.runs, mode, tmp)
             lone_default = lone if mode == "default" else lone_default
-            vs = f"; lone vs the default's lone {lone / lone_default:.2f}x" if lone_default and mode != "default" else ""
+            vs = (f"; lone vs the default's lone {lone / lone_default:.2f}x" if lone_default and mode != "default"
+                  else "")
             line = (f"{mode:>9}: alone {lone:6.1f} steps/s; together "
                     f"{' + '.join(f'{x:.1f}' for x in together)} = {sum(together):6.1f}: "
                     f"{sum(together) / lone:.2f}x a lone run (target >= 0.85x){vs}")

@@ -361,7 +361,8 @@ def report_floor(g: dict) -> None:
           f"layers (--no-compile) / autograd with the plain layers (alternating rounds): {f['compiled'] * 1e3:.2f} / "
           f"{f['autograd'] * 1e3:.2f} / {f['reference'] * 1e3:.2f} ms: compiled {f['autograd'] / f['compiled']:.2f}x "
           f"and {f['reference'] / f['compiled']:.2f}x faster")
-    for name, key, fl in (("GRD full update", "full", g["flops"]), ("generative model step", "model", g["model_flops"])):
+    for name, key, fl in (("GRD full update", "full", g["flops"]),
+                          ("generative model step", "model", g["model_flops"])):
         m = g[key]
         print(f"{name + ':':25s} {fl / 1e9:6.3f} GFLOP (fwd + bwd), {m['update_s'] * 1e3:6.2f} ms, "
               f"GEMM rate {m['rate'] / 1e9:5.1f} GFLOP/s -> floor {fl / m['rate'] * 1e3:5.2f} ms, "
@@ -408,7 +409,8 @@ def main() -> None:
         print(f"Stable-Baselines3 SAC, 1 update/step: {sb3:8.1f} steps/s")
         print(f"ratio grd-viz SAC / SB3 SAC:          {g['sac_sps'] / sb3:8.2f}x")
         for t, d in dense.items():
-            print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, SB3 SAC {d['sb3']:7.1f} steps/s "
+            print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, "
+                  f"SB3 SAC {d['sb3']:7.1f} steps/s "
                   f"(medians of {args.sb3_rounds} alternating rounds): {d['ratio']:.2f}x, rounds "
                   f"{d['ratio_min']:.2f}-{d['ratio_max']:.2f} (target >= 3x)")
             if d["sbx"] is not None:
@@ -418,14 +420,17 @@ def main() -> None:
             else:
                 print(f"{t} thread(s): SBX not installed (pip install -e '.[bench]'): no JAX peer")
         print(f"ratio grd-viz GRD (full) / SB3 SAC:   {g['sps'] / sb3:8.2f}x")
-        print(f"SAC update alone ({n_threads} threads): {sac['flops'] / 1e9:.3f} GFLOP, {sac['update_s'] * 1e3:.2f} ms; "
-              f"floor {sac['flops'] / sac['rate'] * 1e3:.2f} ms at the 1024^3 GEMM rate ({sac['ratio']:.2f}x; target <= 1.3x), "
+        print(f"SAC update alone ({n_threads} threads): {sac['flops'] / 1e9:.3f} GFLOP, "
+              f"{sac['update_s'] * 1e3:.2f} ms; "
+              f"floor {sac['flops'] / sac['rate'] * 1e3:.2f} ms at the 1024^3 GEMM rate ({sac['ratio']:.2f}x; target "
+              f"<= 1.3x), "
               f"{sac['flops'] / sac['rate_small'] * 1e3:.2f} ms at the rate of a 256^3 GEMM "
               f"({sac['rate_small'] / 1e9:.0f} GFLOP/s); 2x SB3 means a whole step (act, env, store, "
               f"sample, update) in {1e3 / (2 * sb3):.2f} ms")
         print(f"SAC update (alternating rounds): hand-written gradients compiled {sac['compiled_s'] * 1e3:.2f} ms, "
               f"eager {sac['hand_s'] * 1e3:.2f} ms, autograd {sac['autograd_s'] * 1e3:.2f} ms: compiled "
-              f"{sac['hand_s'] / sac['compiled_s']:.2f}x the eager hand-written, {sac['autograd_s'] / sac['compiled_s']:.2f}x autograd")
+              f"{sac['hand_s'] / sac['compiled_s']:.2f}x the eager hand-written, "
+              f"{sac['autograd_s'] / sac['compiled_s']:.2f}x autograd")
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ SWEEP_DEMO = ("grd-viz sweep --envs grd_viz/CausalChain-v0 --methods grd --grid 
               "--set steps=4000 --set warmup_steps=1000 --set causal_lr=5e-3 --set eval_every=500 "
               "--set checkpoint_every=1000 --set eval_episodes=2 --set hidden=64 --set save_buffer=false "
               "--out models/sweep-demo")  # the shipped sweep of the Sweep page's picture
-TALL = {"dynamics": 3500, "whatif": 2300, "sweep": 2300}
+TALL = {"dynamics": 3500, "whatif": 2300, "sweep": 2300, "training": 2600}
 WHATIF_EDGE = "s2r: rootx velocity"  # the edit the What if picture shows: the forward velocity's edge cut
 LIMIT = 300_000
 

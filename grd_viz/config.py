@@ -106,7 +106,8 @@ class Sparsity:
 #: Upper bounds of the size fields: far above any sensible run, low enough that a typo (or a file)
 #: cannot make a run allocate the machine away before it fails.
 LIMITS = {"hidden": 4096, "n_gaussians": 64, "batch_size": 65_536, "num_trajectories": 1024, "rrd_samples": 65_536,
-          "policy_horizon": 64, "threads": 1024, "evidence_splits": 100, "updates_per_step": 1000, "eval_episodes": 10_000,
+          "policy_horizon": 64, "threads": 1024, "evidence_splits": 100, "updates_per_step": 1000,
+          "eval_episodes": 10_000,
           "buffer_size": 1_000_000_000, "steps": 10_000_000_000, "max_episode_steps": 10_000_000}
 
 Method = Literal["grd", "rrd", "rrd-unbiased", "ircr", "sac-delayed", "sac-dense"]

@@ -5,7 +5,8 @@ per command line: the child changes to its folder, points its file descriptors 1
 its own, runs what ``python -m grd_viz.cli`` runs (``main()``, then the exit handlers) and exits
 with its status, so that its exit status, its output, an uncaught exception's traceback and a
 signal's death are those of a command started on its own (the interpreter's teardown of every
-module, which nothing observes, is skipped). The tests of a command's refusals run their many command lines through it; the tests of
+module, which nothing observes, is skipped). The tests of a command's refusals run their many
+command lines through it; the tests of
 what a fresh interpreter imports (env modules, the import path) start real processes.
 """
 

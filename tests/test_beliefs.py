@@ -119,7 +119,8 @@ def test_cutting_a_kept_edge_is_zeroing_that_input_through_the_mask(ckpt, data):
     zeroed[:, 1] = 0
     np.testing.assert_allclose(cut, base.reward(zeroed, data.action), rtol=0, atol=1e-6)
     assert not np.allclose(cut, base.reward(data.obs, data.action))  # the edge mattered
-    np.testing.assert_allclose(cut, base.edited(Edits(settings=[Setting("state", 1, 0.0)])).reward(data.obs, data.action),
+    np.testing.assert_allclose(cut,
+                               base.edited(Edits(settings=[Setting("state", 1, 0.0)])).reward(data.obs, data.action),
                                atol=1e-6)
     # a2r: u0 cut == the action zeroed
     cut_a = base.edited(Edits(cut=[Edge("a2r", 0)])).reward(data.obs, data.action)
@@ -189,7 +190,8 @@ def test_replay_logs_predictions_imagination_and_the_edited_reward(tmp_path, cap
     assert main(["replay", str(CHEETAH), "--no-render", "--no-progress", "--max-steps", str(steps), "--save", str(rrd),
                  "--dynamics", "--imagine", str(horizon), "--cut", "s2r:rootx velocity", "--cut", "s2s:0->0"]) == 0
     out = capsys.readouterr().out
-    assert "inside mean ± 2 std" in out and "edited (cut s2r:rootx velocity; cut s2s:rootz position->rootz position)" in out
+    assert "inside mean ± 2 std" in out
+    assert "edited (cut s2r:rootx velocity; cut s2s:rootz position->rootz position)" in out
     logged = read_rrd(rrd)
     ck = load_checkpoint(CHEETAH)
     data = episode(ck, seed=0, max_steps=steps)

@@ -93,7 +93,7 @@ def test_ircr_keeps_the_top_episodes_past_the_ring_and_draws_half_its_batch_from
     rng = np.random.default_rng(0)
     b = ReplayBuffer(100, 2, 1, top_k=3)
     for ep, ret in enumerate([5.0, 1.0, 9.0, 2.0, 7.0, 3.0, 0.5, 0.2, 0.1, 0.3]):  # 10 episodes of 20 steps
-        for t in range(20):
+        for _t in range(20):
             b.add(np.full(2, ep, np.float32), np.zeros(1, np.float32), np.full(2, ep, np.float32), False, 0.0)
         b.end_episode(ret)
     assert sorted(r for r, _ in b.top) == [5.0, 7.0, 9.0]  # episodes 0, 2, 4: long gone from the ring of 100 rows

@@ -79,7 +79,8 @@ def test_ctrl_c_writes_checkpoint_and_exits_cleanly(tmp_path):
     out = tmp_path / "int"
     proc = subprocess.Popen([*CLI, "train", "--env", SYN, "--steps", "100000", "--warmup-steps", "100",
                              "--hidden", "32", "--eval-every", "100000", "--checkpoint-every", "100000",
-                             "--log-every", "200", "--no-compile", "--out", str(out), "--no-progress", "--threads", "1"],
+                             "--log-every", "200", "--no-compile", "--out", str(out), "--no-progress",
+                             "--threads", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     metrics = out / "metrics.jsonl"
     deadline = time.time() + 500  # generous: a busy machine is slow, the test is about behaviour
@@ -91,7 +92,8 @@ def test_ctrl_c_writes_checkpoint_and_exits_cleanly(tmp_path):
         _, err = proc.communicate(timeout=120)
     except subprocess.TimeoutExpired:  # say where it was, then fail
         spy = shutil.which("py-spy")
-        where = subprocess.run([spy, "dump", "--pid", str(proc.pid)], capture_output=True, text=True).stdout if spy else ""
+        where = subprocess.run([spy, "dump", "--pid", str(proc.pid)], capture_output=True,
+                               text=True).stdout if spy else ""
         proc.kill()
         _, err = proc.communicate()
         pytest.fail(f"still running 120 s after SIGINT\nstderr: {err[-3000:]}\n{where}")

@@ -29,7 +29,8 @@ def folder(tmp_path_factory, tiny_checkpoint):
     root = tmp_path_factory.mktemp("models")
     shutil.copytree(Path(tiny_checkpoint).parent, root / "syn-grd-s0")
     train(tiny_config(root, seed=1, out=str(root / "syn-grd-s1")))
-    train(tiny_config(root, method="rrd", steps=300, eval_every=300, checkpoint_every=300, out=str(root / "syn-rrd-s0")))
+    train(tiny_config(root, method="rrd", steps=300, eval_every=300, checkpoint_every=300,
+                      out=str(root / "syn-rrd-s0")))
     (root / "broken").mkdir()
     (root / "broken" / "checkpoint.pt").write_bytes(b"definitely not a checkpoint")
     data = torch.load(tiny_checkpoint, weights_only=True)
@@ -71,7 +72,8 @@ def test_runs_lists_every_file_and_the_reasons_of_unreadable_ones(folder, monkey
                                                                                  "parents"]
     assert "not a torch file" in bad["reason"][0] or "truncated" in bad["reason"][0]
     # paths relative to the folder, the parents by name (null for RRD), the checkpoint's own time
-    assert set(good["checkpoint"]) == {f"{d}/checkpoint.pt" for d in ("syn-grd-s0", "syn-grd-s1", "syn-rrd-s0", "elsewhere")}
+    assert set(good["checkpoint"]) == {f"{d}/checkpoint.pt" for d in ("syn-grd-s0", "syn-grd-s1", "syn-rrd-s0",
+                                                                      "elsewhere")}
     by = {c: r for c, r in zip(good["checkpoint"], good.to_dict("records"))}
     ck = load_checkpoint(folder / "syn-grd-s0" / "checkpoint.pt")
     s_par, a_par = ck.reward_parents()
@@ -276,11 +278,11 @@ def test_compare_and_training_pages(folder, monkeypatch):
     assert figs["SAC actor loss"]["layout"]["yaxis"]["type"] == "linear"
     assert len([t for t in figs["L_rew"]["data"] if t.get("showlegend") is not False]) == 1  # smoothed over the raw
     at.toggle(key="tr_log").set_value(False).run()
-    figs = {json.loads(c.proto.spec)["layout"]["title"]["text"]: json.loads(c.proto.spec) for c in at.get("plotly_chart")}
+    figs = {(spec := json.loads(c.proto.spec))["layout"]["title"]["text"]: spec for c in at.get("plotly_chart")}
     assert figs["L_rew"]["layout"]["yaxis"]["type"] == "linear"
     runs = at.multiselect(key="tr_runs")  # overlaid runs: one line per run and scalar
     runs.set_value([str(folder / "syn-grd-s0"), str(folder / "syn-grd-s1")]).run()
-    figs = {json.loads(c.proto.spec)["layout"]["title"]["text"]: json.loads(c.proto.spec) for c in at.get("plotly_chart")}
+    figs = {(spec := json.loads(c.proto.spec))["layout"]["title"]["text"]: spec for c in at.get("plotly_chart")}
     assert len([t for t in figs["L_dyn"]["data"] if t.get("showlegend") is not False]) == 2
 
 

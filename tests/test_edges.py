@@ -25,8 +25,10 @@ def test_kept_is_the_greedy_mask_and_evidence_rides_along():
           EdgeEvidence("action", 0, "u0", "supported", 0.01, 0.0, 0.02, 0.04)]
     rows = reward_edges(["x0", "x1"], ["u0"], probs, greedy, ev)
     assert [(e.label, e.mask, e.kept, e.state) for e in rows] == [
-        ("x0", "s2r", True, "confirmed"), ("x1", "s2r", False, "in a confirmed group"), ("u0", "a2r", False, "supported")]
-    assert rows[1].found and rows[1].attributes()["group"] == "g1" and rows[1].attributes()["group_evidence"] == "confirmed"
+        ("x0", "s2r", True, "confirmed"), ("x1", "s2r", False,
+                                           "in a confirmed group"), ("u0", "a2r", False, "supported")]
+    assert rows[1].found and rows[1].attributes()["group"] == "g1"
+    assert rows[1].attributes()["group_evidence"] == "confirmed"
     assert reward_edges(["x0"], ["u0"], None, None, None) == []  # a method without masks has no reward edges
     assert all(e.attributes() == {} for e in reward_edges(["x0", "x1"], ["u0"], probs, greedy, None))
 

@@ -2,10 +2,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from grd_viz.envs.make import make_env
-from grd_viz.envs.wrappers import EpisodicReturn
 from grd_viz.envs.labels import action_labels, observation_labels
-from grd_viz.envs.make import check_spaces, describe
+from grd_viz.envs.make import check_spaces, describe, make_env
+from grd_viz.envs.wrappers import EpisodicReturn
 from grd_viz.errors import GrdVizError
 
 from .conftest import SYN

@@ -108,7 +108,8 @@ def test_graph_of_a_trained_synthetic_checkpoint_draws_its_mask_and_the_evidence
     s_kept, a_kept = ckpt.reward_parents()
     assert parents == set(s_kept) | set(a_kept) and {"x1", "x3", "u0"} <= parents
     truth = ckpt.env.true_masks
-    true = {l for l, m in zip(ckpt.obs_labels, truth["s2r"]) if m} | {l for l, m in zip(ckpt.act_labels, truth["a2r"]) if m}
+    true = {l for l, m in zip(ckpt.obs_labels, truth["s2r"]) if m} | {l for l,
+                                                                      m in zip(ckpt.act_labels, truth["a2r"]) if m}
     confirmed = {e.label for e in ckpt.evidence.edges if e.state == "confirmed"}
     assert true == {"x1", "x3", "u0"} and confirmed == true
     first = MaskSet.from_checkpoint(ckpt, history_index=0)

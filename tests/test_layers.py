@@ -61,7 +61,8 @@ def _third_party(path: Path) -> set[str]:
 
 
 def test_only_the_modules_that_log_to_rerun_import_it_and_the_library_never_imports_streamlit():
-    loggers = {"view/live.py", "view/rerun_io.py"} | {f"view/replay/{m}.py" for m in ("run", "layout", "streams", "dynamics")}
+    loggers = {"view/live.py",
+               "view/rerun_io.py"} | {f"view/replay/{m}.py" for m in ("run", "layout", "streams", "dynamics")}
     rerun, streamlit = [], []
     for path in sorted(ROOT.rglob("*.py")):
         rel, mods = path.relative_to(ROOT).as_posix(), _third_party(path)

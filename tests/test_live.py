@@ -92,7 +92,8 @@ def test_eval_frames_every_e_evaluations(tmp_path):
 def test_a_run_pointed_where_nothing_listens_finishes_and_checkpoints(tmp_path, capsys):
     run = tmp_path / "run"
     port = _free_port()
-    assert main([*TRAIN, "--steps", "300", "--out", str(run), "--rerun-connect", f"rerun+http://127.0.0.1:{port}/proxy"]) == 0
+    assert main([*TRAIN, "--steps", "300", "--out", str(run), "--rerun-connect",
+                 f"rerun+http://127.0.0.1:{port}/proxy"]) == 0
     assert (run / "checkpoint.pt").exists() and [e["step"] for e in _evals(run)] == [200, 300]  # and at the end
     err = capsys.readouterr().err
     assert err.count("live logging is off") == 1 and "nothing answers" in err

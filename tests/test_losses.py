@@ -26,7 +26,8 @@ def test_dynamics_loss_is_mixture_nll():
     loss, _ = losses.dynamics_loss(logit_pi, mean, log_std, target)
     # by hand: -log sum_k pi_k N(x; mu_k, sigma_k)
     pi = torch.softmax(logit_pi, -1)
-    dens = torch.exp(-0.5 * ((target[..., None] - mean) / log_std.exp()) ** 2) / (log_std.exp() * math.sqrt(2 * math.pi))
+    dens = torch.exp(-0.5 * ((target[...,
+                                     None] - mean) / log_std.exp()) ** 2) / (log_std.exp() * math.sqrt(2 * math.pi))
     expected = -torch.log((pi * dens).sum(-1)).mean()
     assert torch.allclose(loss, expected, atol=1e-5)
     # a single-component mixture is a Gaussian
@@ -93,7 +94,8 @@ def test_the_default_plan_is_the_authors_form_on_table_a2_tasks_and_relative_els
     for env in ("grd_viz/CausalChain-v0", "grd_viz/RandomMDP-v0", "mypkg:Thing-v1"):
         assert TrainConfig(env=env).sparsity_plan == Sparsity(RELATIVE_SPARSITY, "ce", "sum", False, True)
     # a flag given wins over the task's default
-    plan = TrainConfig(env="Hopper-v5", sparsity_reduce="sum", sparsity_gate=False, sparsity_scale="target").sparsity_plan
+    plan = TrainConfig(env="Hopper-v5", sparsity_reduce="sum", sparsity_gate=False,
+                       sparsity_scale="target").sparsity_plan
     assert (plan.reduce, plan.gate, plan.relative) == ("sum", False, True)
     assert not TrainConfig(env="grd_viz/RandomMDP-v0", sparsity_scale="none").sparsity_plan.relative
     # a format-1 checkpoint written before relative weights trains on as it was trained

@@ -63,7 +63,8 @@ def test_fused_mlp_equals_the_plain_layers(plain, out):
 
 def test_small_batches_take_the_plain_path(monkeypatch):
     calls = []
-    monkeypatch.setattr(N._LinearReLU, "apply", lambda *a: calls.append(a) or torch.relu(torch.nn.functional.linear(*a)))
+    monkeypatch.setattr(N._LinearReLU, "apply",
+                        lambda *a: calls.append(a) or torch.relu(torch.nn.functional.linear(*a)))
     net = N.mlp(5, 8, 3)
     net(torch.randn(N.FUSED_MIN_ROWS - 1, 5))
     assert not calls

@@ -84,7 +84,7 @@ def test_a_gradient_in_another_layout_than_its_parameter_is_read_by_index():
     with torch.no_grad():
         q.copy_(p)
     o_p, o_q = torch.optim.Adam([p], fused=True), torch.optim.Adam([q], fused=True)
-    for step in range(3):
+    for _step in range(3):
         g = torch.randn(4, 6)
         p.grad, q.grad = g.t(), g.t().contiguous()  # the same values, two layouts
         adam_step(o_p)

@@ -132,7 +132,8 @@ def test_several_episodes_do_not_overwrite_each_other_and_scene3d_skips_images(c
     assert [t for t, _ in scalar_series(ents["/reward/ep0/grounded"])] == list(range(10))
     assert [t for t, _ in scalar_series(ents["/reward/ep1/grounded"])] == list(range(10, 20))
     assert "/camera" not in ents
-    bodies = [k for k, rows in ents.items() if k.startswith("/scene/") and any("Transform3D:translation" in r and not r["_static"] for r in rows)]
+    bodies = [k for k, rows in ents.items() if k.startswith("/scene/")
+              and any("Transform3D:translation" in r and not r["_static"] for r in rows)]
     assert bodies and all(sum(1 for r in ents[b] if not r["_static"]) == 20 for b in bodies)
     assert any(any("Capsules3D:lengths" in r for r in rows) for k, rows in ents.items() if k.startswith("/scene/"))
 
@@ -160,7 +161,8 @@ def _free_port():
 
 
 @pytest.mark.parametrize("extra, message", [
-    (["--env", "Hopper-v5"], "was trained on 'HalfCheetah-v5' (17 observation / 6 action dims) but 'Hopper-v5' has 11 / 3"),
+    (["--env", "Hopper-v5"],
+     "was trained on 'HalfCheetah-v5' (17 observation / 6 action dims) but 'Hopper-v5' has 11 / 3"),
     (["--env", "nosuchmodule:Nope-v0"], "not installed"),
     (["--episodes", "0"], "--episodes must be in 1..10000"),
     (["--jpeg-quality", "0"], "--jpeg-quality"),

@@ -175,7 +175,8 @@ def test_a_second_run_on_one_folder_is_refused_and_a_stale_lock_is_not(tmp_path)
         with pytest.raises(GrdVizError, match=rf"in use by another grd-viz train \(pid {os.getpid()}\)"):
             train(tiny_config(tmp_path, steps=100))
     # a run killed with the lock held: the kernel drops the flock, its lock file stays
-    code = f"from grd_viz.store.runfolder import RunLock; import os, signal; RunLock({str(run)!r}).acquire(); os.kill(os.getpid(), signal.SIGKILL)"
+    code = (f"from grd_viz.store.runfolder import RunLock; import os, signal; RunLock({str(run)!r}).acquire(); "
+            f"os.kill(os.getpid(), signal.SIGKILL)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == -signal.SIGKILL
     assert (run / "run.lock").exists()
     train(tiny_config(tmp_path, steps=100, eval_every=100, checkpoint_every=100))
@@ -207,7 +208,8 @@ KILLER = textwrap.dedent("""
     # one. Prints "count BOUNDARIES TOTAL", "k STATUS WHAT" per child, and "resumed 0 REFILLED".
     import io, json, os, signal, sys
     from contextlib import contextmanager
-    import grd_viz.store.atomic, grd_viz.learn.buffer, grd_viz.store.checkpoint, grd_viz.store.runfolder, grd_viz.learn.trainer
+    import grd_viz.store.atomic, grd_viz.learn.buffer, grd_viz.store.checkpoint, grd_viz.store.runfolder
+    import grd_viz.learn.trainer
     from grd_viz.config import TrainConfig
 
     state = {"target": 0, "count": 0, "boundaries": []}
@@ -290,7 +292,8 @@ def _check_kills(tmp_path, around: bool):
     script.write_text(KILLER)
     cfg = tiny_config(tmp_path, steps=300, warmup_steps=100, checkpoint_every=100, eval_every=300, log_every=100)
     r = subprocess.run([sys.executable, str(script), json.dumps({**cfg.to_dict(), "out": str(tmp_path)}),
-                        "around" if around else "boundaries"], capture_output=True, text=True, timeout=3000 if around else 500)
+                        "around" if around else "boundaries"], capture_output=True, text=True,
+                       timeout=3000 if around else 500)
     assert r.returncode == 0, r.stderr[-2000:]
     rows = [line.split(" ", 2) for line in r.stdout.splitlines()]
     assert rows[0][0] == "count", rows[0]
@@ -350,7 +353,8 @@ WRONG = {
     "eval None": (lambda d: d.update(eval=None), "eval must be a dict"),
     "eval a string": (lambda d: d.update(eval="good"), "eval must be a dict"),
     "models a string": (lambda d: d["models"].update(sac="weights"), "models.sac must be a dict"),
-    "a weight a string": (lambda d: d["models"]["sac"].update({next(iter(d["models"]["sac"])): "w"}), "must be a tensor"),
+    "a weight a string": (lambda d: d["models"]["sac"].update({next(iter(d["models"]["sac"])): "w"}),
+                          "must be a tensor"),
     "masks of another env": (lambda d: d["masks"]["greedy"].update(s2r=torch.ones(17)), "mask greedy/s2r has shape"),
     "history of another env": (_wrong_history, "history.probs.s2r has shape"),
     "history step a string": (lambda d: d["history"].update(step="0"), "history.step must be a tensor"),
@@ -399,7 +403,8 @@ WRONG_CHECKPOINT_COMMANDS = [["info", "{p}"], ["graph", "{p}", "-o", "{d}/g.json
 
 @pytest.fixture(scope="module")
 def wrong_checkpoint_runs(wrong, tmp_path_factory):
-    cases = [(i, name) for i in range(len(WRONG_CHECKPOINT_COMMANDS)) for name in ("missing counters.step", "NaN weights")]
+    cases = [(i,
+              name) for i in range(len(WRONG_CHECKPOINT_COMMANDS)) for name in ("missing counters.step", "NaN weights")]
     cmds = [[a.format(p=wrong[name][0], d=wrong[name][0].parent) for a in WRONG_CHECKPOINT_COMMANDS[i]]
             for i, name in cases]
     return dict(zip(cases, run_many(cmds, tmp_path_factory.mktemp("wrong-io"))))
@@ -440,7 +445,8 @@ def test_a_zip_bomb_and_a_huge_config_are_refused_before_they_cost_anything(tmp_
                        text=True, timeout=120)
     lines = r.stdout.strip().splitlines()
     assert "declares 400 MiB of data" in lines[0] and "weights do not match its config" in lines[1], r.stdout + r.stderr
-    assert int(lines[2]) < 1_000_000, f"peak memory {int(lines[2]) // 1024} MiB"  # KiB: the import of torch alone ~400 MiB
+    # KiB: the import of torch alone is about 400 MiB
+    assert int(lines[2]) < 1_000_000, f"peak memory {int(lines[2]) // 1024} MiB"
 
 
 # ------------------------------------------------------------------ 6. the dashboard and metrics lines
@@ -504,7 +510,8 @@ def test_garbage_metrics_lines_are_skipped_and_counted_and_resume_goes_on(tmp_pa
     with open(run / "metrics.jsonl", "ab") as f:
         f.write(b"\n".join(GARBAGE) + b"\n")
     mf = metrics_file(run)
-    assert mf.skipped == len(GARBAGE) - 1 and len(mf.records) == good + 1  # the eval of step 150 stays, its return dropped
+    # the eval of step 150 stays, its return dropped
+    assert mf.skipped == len(GARBAGE) - 1 and len(mf.records) == good + 1
     assert mf.records[-1]["step"] == 150 and "eval_return" not in mf.records[-1]
     monkeypatch.setenv("GRD_VIZ_FOLDER", str(tmp_path))
     at = AppTest.from_file(APP, default_timeout=120)
@@ -570,7 +577,8 @@ def test_a_serving_replay_stopped_by_a_signal_takes_its_server_with_it(tiny_chec
     from grd_viz.view.rerun_io import _answers, _wait_listening
 
     port, web = _free_port(), _free_port()
-    proc = subprocess.Popen([*CLI, "replay", str(tiny_checkpoint), "--serve", "--port", str(port), "--web-port", str(web),
+    proc = subprocess.Popen([*CLI, "replay", str(tiny_checkpoint), "--serve", "--port", str(port), "--web-port",
+                             str(web),
                              "--no-render"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert _wait_listening("127.0.0.1", port, 60), "the server never listened"
@@ -650,8 +658,9 @@ def test_runs_share_the_cores_and_a_killed_run_stops_counting(tmp_path):
         fixed.leave()
         b.leave()
         assert a.poll(force=True) == 4
-        code = (f"from grd_viz.learn.cores import CoreShare; import os, signal; CoreShare(0, folder=__import__('pathlib')"
-                f".Path({str(tmp_path)!r}), cores=4).join(); os.kill(os.getpid(), signal.SIGKILL)")
+        code = (f"from grd_viz.learn.cores import CoreShare; import os, signal; "
+                f"CoreShare(0, folder=__import__('pathlib').Path({str(tmp_path)!r}), cores=4).join(); "
+                f"os.kill(os.getpid(), signal.SIGKILL)")
         assert subprocess.run([sys.executable, "-c", code]).returncode == -signal.SIGKILL
         assert len(list(tmp_path.glob("*.run"))) == 2  # the killed run's file is still there
         assert a.poll(force=True) == 4 and len(list(tmp_path.glob("*.run"))) == 1  # and is recognised as stale

@@ -46,7 +46,8 @@ def test_the_shipped_halfcheetah_model_replays(tmp_path):
     from .rrd_util import read_rrd, scalar_series
 
     rrd = tmp_path / "r.rrd"
-    assert main(["replay", str(CHEETAH), "--save", str(rrd), "--max-steps", "5", "--width", "64", "--height", "48"]) == 0
+    assert main(["replay", str(CHEETAH), "--save", str(rrd), "--max-steps", "5", "--width", "64", "--height",
+                 "48"]) == 0
     ents = read_rrd(rrd)
     assert len(scalar_series(ents["/reward/ep0/redistributed"])) == 5
     assert sum(1 for r in ents["/camera"] if not r["_static"]) == 5
@@ -54,7 +55,8 @@ def test_the_shipped_halfcheetah_model_replays(tmp_path):
 
 def _last_metrics_step(path: Path) -> int:
     import json
-    return max(json.loads(line).get("step", 0) for line in (path.parent / "metrics.jsonl").read_text().splitlines() if line.strip())
+    lines = (path.parent / "metrics.jsonl").read_text().splitlines()
+    return max(json.loads(line).get("step", 0) for line in lines if line.strip())
 
 
 @pytest.mark.skipif(not CHEETAH.exists(), reason="no shipped HalfCheetah model in this checkout")

@@ -41,7 +41,8 @@ for col, key, title, axis in ((c1, "eval_return", "Eval return", "return"),
     for name, ck in (("A", a), ("B", b)):
         h = ck.history
         y = getattr(h, key).tolist()
-        fig.add_trace(go.Scatter(x=h.step.tolist(), y=y, mode="lines+markers", name=f"{name}: {ck.method} s{ck.config.seed}",
+        fig.add_trace(go.Scatter(x=h.step.tolist(), y=y, mode="lines+markers",
+                                 name=f"{name}: {ck.method} s{ck.config.seed}",
                                  line={"color": COLORS[name], "dash": DASH[name]}, marker={"size": 6}))
         rows += [{"run": name, "checkpoint": str(ck.path), "series": key, "step": int(st_), "value": v}
                  for st_, v in zip(h.step.tolist(), y)]

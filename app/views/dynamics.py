@@ -40,7 +40,8 @@ if dims:
 st.subheader("Fit per state dim over the episode")
 st.dataframe([{"state dim": r["dim"], "reward parent": "yes" if j in s_par else "",
                "NLL": round(r["nll"], 3), "RMSE": float(f"{r['rmse']:.4g}"), "MAE": float(f"{r['mae']:.4g}"),
-               "actual std": float(f"{r['actual_std']:.4g}"), f"inside ± {BAND:g} std": f"{100 * r['inside_band']:.1f}%"}
+               "actual std": float(f"{r['actual_std']:.4g}"),
+               f"inside ± {BAND:g} std": f"{100 * r['inside_band']:.1f}%"}
               for j, r in enumerate(rows)], hide_index=True, key="dyn_table", height=35 * (len(rows) + 1) + 3)
 
 st.subheader("An imagined rollout against the real one")
@@ -56,4 +57,5 @@ st.plotly_chart(imagined_figure(data, im, real_r, labels, shown,
                                 title=f"{h} imagined steps from the real state at step {start}"), key="dyn_imagined")
 n = min(h, len(data.obs) - start)
 st.caption(f"Over the {n} steps both cover: sum r~ on the imagined states {im.reward[:n].sum():.2f}, "
-           f"on the real ones {real_r[start:start + n].sum():.2f}, grounded {data.grounded[start:start + n].sum():.2f}.")
+           f"on the real ones {real_r[start:start + n].sum():.2f}, "
+           f"grounded {data.grounded[start:start + n].sum():.2f}.")

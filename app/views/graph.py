@@ -84,7 +84,8 @@ else:
     st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch", key="evidence_table", column_config={
         "effect": st.column_config.NumberColumn(format="%.2e", help="the share of the returns' variance the edge's own "
                                                 "variation explains"),
-        "90% low": st.column_config.NumberColumn(format="%.2e"), "90% high": st.column_config.NumberColumn(format="%.2e"),
+        "90% low": st.column_config.NumberColumn(format="%.2e"),
+        "90% high": st.column_config.NumberColumn(format="%.2e"),
         "p": st.column_config.NumberColumn(format="%.2g", help="of the edge's test against all the other inputs")})
     for line in ev.group_lines():
         st.caption(line)

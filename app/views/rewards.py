@@ -60,7 +60,8 @@ def scored(path: str, modified: float, episode_key: tuple, _data) -> dict[str, l
 
 options = scorers()
 picked = st.multiselect("Also draw the redistributed reward of (the same episode, scored by another "
-                        "checkpoint's reward model)", list(options), format_func=lambda p: options[p][0], key="rw_compare")
+                        "checkpoint's reward model)", list(options), format_func=lambda p: options[p][0],
+                        key="rw_compare")
 others = {}
 for p in picked:
     for name, r in scored(p, common.mtime(p), (str(ckpt.path), common.mtime(ckpt.path), seed, length), data).items():
@@ -89,7 +90,8 @@ st.plotly_chart(figure_a1(data, title=f"{ckpt.env.id} · {ckpt.method} · step {
 st.download_button("CSV", figure_a1_csv(data, others), file_name="figure_a1.csv", mime="text/csv", key="rw_csv",
                    icon=":material/download:")
 if others:
-    st.dataframe([{"reward model": name, "sum of r~": float(np.sum(r)), "corr(r~, r)": pearson(np.array(r), data.grounded)}
+    st.dataframe([{"reward model": name, "sum of r~": float(np.sum(r)),
+                   "corr(r~, r)": pearson(np.array(r), data.grounded)}
                   for name, r in others.items()], hide_index=True, key="rw_compare_table")
 
 s_par, _ = reward_parents(ckpt)

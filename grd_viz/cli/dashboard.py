@@ -47,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
            DASHBOARD_ANY_FOLDER: "1" if args.any_folder else ""}
     # -P: the working folder is not put on the import path (a run folder's .py files never shadow a module)
     cmd = [sys.executable, "-P", "-m", "streamlit", "run", str(app), "--server.address", args.host,
-           "--server.port", str(args.port), "--server.headless", "true", "--browser.gatherUsageStats", "false", "--client.toolbarMode", "minimal"]
+           "--server.port", str(args.port), "--server.headless", "true", "--browser.gatherUsageStats", "false",
+           "--client.toolbarMode", "minimal"]
     print(f"grd-viz: dashboard on http://{args.host}:{args.port} for {folder} (Ctrl-C to stop)", file=sys.stderr)
     sys.stderr.flush()
     if os.name == "posix":  # become the server: a signal to this process reaches Streamlit itself

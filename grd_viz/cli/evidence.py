@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             buf.load(bpath)
         except (ValueError, KeyError, OSError, EOFError) as e:
-            raise GrdVizError(f"{bpath}: the buffer cannot be read ({type(e).__name__}): the evidence needs it") from None
+            raise GrdVizError(f"{bpath}: the buffer cannot be read ({type(e).__name__}): the evidence needs "
+                              f"it") from None
         ev = evidence.take(buf, (ckpt.obs_labels, ckpt.act_labels), ckpt.step, ckpt.config.seed, settings)
         if ev is None:
             raise GrdVizError(f"{bpath}: {buf.n_complete} finished episodes, fewer than the "
@@ -68,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
                                      f"{ckpt.evidence.episodes} episodes {kind})")
     else:
         raise GrdVizError(f"{ckpt.path}: no buffer of step {ckpt.step} beside it (buffer-{ckpt.step}.npz) and no "
-                          f"evidence stored: the evidence is taken on a run's buffer, or on new episodes with --collect N")
+                          f"evidence stored: the evidence is taken on a run's buffer, or on new episodes with "
+                          f"--collect N")
     if args.save:
         _save(ckpt, ev)
     edges = ckpt.reward_edges(evidence=ev)

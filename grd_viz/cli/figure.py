@@ -22,7 +22,8 @@ def add_parser(sub) -> None:
                        description="Write Figure A1 of the paper for one deterministic episode: the redistributed "
                                    "reward beside the grounded one (.html, or .json for the data).")
     p.add_argument("checkpoint", nargs="?", help="path to a checkpoint.pt (default: the shipped model)")
-    p.add_argument("-o", "--output", default="figure_a1.html", help="output file: .html, .png/.svg/.pdf (via kaleido + Chromium) or .json (the data)")
+    p.add_argument("-o", "--output", default="figure_a1.html",
+                   help="output file: .html, .png/.svg/.pdf (via kaleido + Chromium) or .json (the data)")
     p.add_argument("--seed", type=non_negative, default=0, help="seed of the episode's reset (default 0)")
     p.add_argument("--max-steps", type=int, default=0, help="cut the episode after this many steps (0: the env's)")
     p.add_argument("--compare", nargs="+", default=[], metavar="CKPT",

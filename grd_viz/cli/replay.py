@@ -35,7 +35,8 @@ def add_parser(sub) -> None:
     p.add_argument("--no-render", action="store_true", help="log no frames (rewards and states only)")
     p.add_argument("--scene3d", action="store_true", help="log the MuJoCo scene in 3D (geoms once, body poses "
                    "per step) instead of rendering images")
-    p.add_argument("--max-steps", type=int, default=D.max_steps, help="cut each episode after this many steps (0: the env's)")
+    p.add_argument("--max-steps", type=int, default=D.max_steps,
+                   help="cut each episode after this many steps (0: the env's)")
     p.add_argument("--no-contributions", action="store_true", help="skip the gradient x input attribution")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--jpeg-quality", type=int, default=D.jpeg_quality, help="JPEG quality of the frames, 1-100 "

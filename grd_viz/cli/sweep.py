@@ -19,7 +19,8 @@ def add_parser(sub) -> None:
                                            "[method.NAME]); the flags below override it")
     p.add_argument("--envs", nargs="+", metavar="ENV", help="env ids (default: the file's, else HalfCheetah-v5)")
     p.add_argument("--methods", nargs="+", metavar="METHOD", help="methods (default: the file's, else grd)")
-    p.add_argument("--seeds", nargs="+", type=non_negative, metavar="SEED", help="seeds (default: the file's, else 0 1)")
+    p.add_argument("--seeds", nargs="+", type=non_negative, metavar="SEED",
+                   help="seeds (default: the file's, else 0 1)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a config field for every trial (a grd-viz train flag's name: --set steps=50000); repeatable")
     p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",

@@ -133,7 +133,8 @@ def action_labels(env: gym.Env) -> list[str]:
 
 #: Physical quantities in the labels above, most specific first, with their units.
 _UNITS = (("angular velocity", "angular velocity (rad/s)"), ("velocity", "velocity (m/s)"), ("angle", "angle (rad)"),
-          ("position", "position (m)"), ("quat", "orientation (quaternion)"), ("contact torque", "contact torque (N m)"),
+          ("position", "position (m)"), ("quat", "orientation (quaternion)"), ("contact torque",
+                                                                               "contact torque (N m)"),
           ("contact force", "contact force (N)"), ("torque", "torque (control)"), ("control", "control"))
 
 

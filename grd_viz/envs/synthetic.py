@@ -9,7 +9,8 @@ dynamics and a mildly nonlinear reward of two state dims and one action dim::
     r   = x1 + tanh(2 x3) - 2 (u0 - 0.5)^2
 
 each x' with Gaussian noise of std 0.1, except the reward parents x1 and x3 (std 0.2: they vary
-on their own too, so they are not mere echoes of their parents x0 and x2). True reward parents: x1, x3 and u0; the compact policy state
+on their own too, so they are not mere echoes of their parents x0 and x2). True reward parents:
+x1, x3 and u0; the compact policy state
 (K = 1) is {x0, x1, x2, x3}; x4, x5, u1 (only through x2), u2 are irrelevant to the reward
 within one step. Wrap it with the episodic wrapper (grd_viz.envs.make_env does) for the delayed
 setting. ``true_masks()`` returns the four masks in GRD's orientation ([source, target]).

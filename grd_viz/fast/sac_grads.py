@@ -23,7 +23,8 @@ Adam step) and :func:`actor_part` (J_pi and J_alpha on the updated critics), whi
 rather than set them. So they can run eagerly or through ``torch.compile`` (``compiled=True``,
 the trainer's default, ``--compile``): inductor fuses the ~90 small elementwise ops of an update
 (the squashed Gaussian and its backward, the targets, biases, ReLUs) into a few C++ loops around
-the same GEMMs, for some seconds of compiling once per process. Where compiling fails (no C++ compiler, ...) the update says so once and runs eagerly.
+the same GEMMs, for some seconds of compiling once per process. Where compiling fails (no C++
+compiler, ...) the update says so once and runs eagerly.
 """
 
 from __future__ import annotations

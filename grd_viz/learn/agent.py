@@ -54,7 +54,8 @@ class Agent:
         """One iteration of Algorithm 1's inner loop: the SAC batch's compact state and r~ from the
         generative model as sampled (lines 149-151), its update (152-154), then SAC (155)."""
         cfg = self.cfg
-        traj = buffer.sample_trajectories(cfg.num_trajectories, rng, cfg.reward_loss_form) if self.redistributor.uses_trajectories else None
+        traj = buffer.sample_trajectories(cfg.num_trajectories, rng,
+                                          cfg.reward_loss_form) if self.redistributor.uses_trajectories else None
         if self.redistributor.top_episodes:  # IRCR: half the batch from the best episodes
             trans = buffer.sample_ircr(cfg.batch_size, rng)
         else:

@@ -155,7 +155,8 @@ class ReplayBuffer:
         cat = lambda a, b: torch.cat([a, t(np.ascontiguousarray(b))])  # noqa: E731
         return TransitionBatch(cat(half.obs, pick("obs")), cat(half.act, pick("act")),
                                cat(half.next_obs, pick("next_obs")), cat(half.done, pick("done")),
-                               cat(half.episode_return, ret), cat(half.delayed, np.where(last, ret, 0.0).astype(np.float32)),
+                               cat(half.episode_return, ret), cat(half.delayed,
+                                                                  np.where(last, ret, 0.0).astype(np.float32)),
                                torch.cat([half.dense, torch.full((n - n // 2,), float("nan"))]), rr)
 
     def sample_trajectories(self, m: int, rng: np.random.Generator, form: str = "mean") -> TrajectoryBatch:
@@ -226,14 +227,16 @@ class ReplayBuffer:
                      dense=self.dense[:n], ep_id=self.ep_id[:n], episodes=ep, **top,
                      top_returns=np.array([r for r, _ in self.top], np.float64),
                      top_lengths=np.array([len(e["done"]) for _, e in self.top], np.int64),
-                     meta=np.array([self.capacity, self.ptr, self.size, self.n_episodes, step, self._cur_len], np.int64))
+                     meta=np.array([self.capacity, self.ptr, self.size, self.n_episodes, step, self._cur_len],
+                                   np.int64))
 
     def load(self, path: str | os.PathLike) -> int:
         """Read what ``save`` wrote; returns the step it was saved at."""
         with np.load(path, allow_pickle=False) as z:
             capacity, ptr, size, n_episodes, step, cur_len = (int(x) for x in z["meta"])
             unwrapped = ptr == size and size <= self.capacity  # rows 0..size-1 in order
-            if (capacity != self.capacity and not unwrapped) or z["obs"].shape[1:] != (self.obs_dim,) or z["act"].shape[1:] != (self.act_dim,):
+            shapes = z["obs"].shape[1:] != (self.obs_dim,) or z["act"].shape[1:] != (self.act_dim,)
+            if (capacity != self.capacity and not unwrapped) or shapes:
                 raise ValueError("buffer shape differs from the run's config")
             for name in ("obs", "act", "next_obs", "done", "dense", "ep_id"):
                 getattr(self, name)[:size] = z[name]
@@ -243,7 +246,8 @@ class ReplayBuffer:
             if "top_lengths" in z.files and len(z["top_lengths"]):
                 bounds = np.concatenate([[0], np.cumsum(z["top_lengths"])])
                 for r, a, b in zip(z["top_returns"], bounds[:-1], bounds[1:]):
-                    self.top.append((float(r), {k: z[f"top_{k}"][a:b].copy() for k in ("obs", "act", "next_obs", "done")}))
+                    self.top.append((float(r),
+                                     {k: z[f"top_{k}"][a:b].copy() for k in ("obs", "act", "next_obs", "done")}))
         self.row_return[:] = np.nan
         self.row_last[:] = False
         for s, l, r in self.episodes.values():

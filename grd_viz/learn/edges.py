@@ -74,7 +74,8 @@ FOUND = ("confirmed", "in a confirmed group", "supported")
 
 
 def reward_edges(obs_labels: Sequence[str], act_labels: Sequence[str], probs: dict[str, Any] | None,
-                 greedy: dict[str, Any] | None, evidence: Evidence | list[EdgeEvidence | None] | None) -> list[RewardEdge]:
+                 greedy: dict[str,
+                              Any] | None, evidence: Evidence | list[EdgeEvidence | None] | None) -> list[RewardEdge]:
     """Every reward edge, state dims then actions, from the masks' P(edge) and greedy values (each
     ``{"s2r": (d_s,), "a2r": (d_a,)}``) and the evidence (an :class:`Evidence`, or one entry per
     edge). A method without masks (``probs`` None) has no reward edges."""

@@ -115,7 +115,8 @@ def _betacf(a: float, b: float, x: float) -> float:
     h = d
     for m in range(1, 300):
         m2 = 2 * m
-        for num in (m * (b - m) * x / ((a + m2 - 1) * (a + m2)), -(a + m) * (a + b + m) * x / ((a + m2) * (a + m2 + 1))):
+        for num in (m * (b - m) * x / ((a + m2 - 1) * (a + m2)),
+                    -(a + m) * (a + b + m) * x / ((a + m2) * (a + m2 + 1))):
             d = 1.0 + num * d
             d = 1.0 / (d if abs(d) > tiny else tiny)
             c = 1.0 + num / c
@@ -493,7 +494,8 @@ class Evidence:
         """The stored evidence; UnknownState names a state or source this version does not know."""
         for e in d["edges"]:
             if e["state"] not in STATES:
-                raise UnknownState(f"edge {e.get('label')!r} has the state {e['state']!r}, not one of {', '.join(STATES)}")
+                raise UnknownState(f"edge {e.get('label')!r} has the state {e['state']!r}, not one of "
+                                   f"{', '.join(STATES)}")
         if d.get("source", "buffer") not in SOURCES:
             raise UnknownState(f"the source {d['source']!r} is not one of {', '.join(SOURCES)}")
         edges = [_edge(e) for e in d["edges"]]
@@ -574,7 +576,8 @@ def decide(splits: Splits, labels: tuple[list[str], list[str]], step: int, rng: 
             if group_p < s.alpha:
                 edges[i].state = "in a confirmed group"
     placebo_p = [results[D + j][0] for j in range(D)]
-    groups = [GroupEvidence("actions", [edges[i].label for i in rest], "confirmed" if group_p < s.alpha else "undecided",
+    groups = [GroupEvidence("actions", [edges[i].label for i in rest],
+                            "confirmed" if group_p < s.alpha else "undecided",
                             *(float(v) for v in group_effect), float(group_p))] if rest else []
     return Evidence(step, ep.n_episodes, float(floor), unexplained, edges, placebo_p, groups,
                     {k: getattr(s, k) for k in ("splits", "alpha", "q")})

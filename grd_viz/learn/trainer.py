@@ -176,7 +176,8 @@ class _Run:
     """One training run's live state and its parts, called in order by :meth:`loop`."""
 
     def __init__(self, cfg: TrainConfig, spec, env, eval_env, run_dir: Path, on_event):
-        self.cfg, self.spec, self.env, self.eval_env, self.run_dir, self.on_event = cfg, spec, env, eval_env, run_dir, on_event
+        self.cfg, self.spec, self.env, self.eval_env = cfg, spec, env, eval_env
+        self.run_dir, self.on_event = run_dir, on_event
         self.rng = np.random.default_rng(cfg.seed)
         self.agent = Agent(cfg, spec)
         # IRCR keeps its best episodes; the arrays map lazily: untouched capacity costs no memory
@@ -299,7 +300,8 @@ class _Run:
         while c.update_credit >= 1.0:
             c.update_credit -= 1.0
             if self.updates_here == 0 and self.cfg.compile and self.cfg.progress:
-                self.bar.write("grd-viz: compiling the updates (torch.compile, once per process; --no-compile skips it)")
+                self.bar.write("grd-viz: compiling the updates (torch.compile, once per process; --no-compile skips "
+                               "it)")
             for k, v in self.agent.update(self.buffer, self.rng).items():
                 self.sums[k] = self.sums[k] + v if k in self.sums else v.clone()
             self.n_sum += 1
@@ -318,7 +320,8 @@ class _Run:
             rec.update({f"kept/{k}": int(v.sum()) for k, v in masks["greedy"].items()})
         self.event("train", rec)
         self.sums, self.n_sum = {}, 0
-        self.post.update({name: f"{rec[k]:.2g}" for k, name in (("loss/rew", "L_rew"), ("loss/dyn", "L_dyn")) if k in rec})
+        self.post.update({name: f"{rec[k]:.2g}" for k,
+                          name in (("loss/rew", "L_rew"), ("loss/dyn", "L_dyn")) if k in rec})
         self.bar.set_postfix(self.post, refresh=False)
 
     def eval_due(self) -> bool:

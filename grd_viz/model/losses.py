@@ -80,8 +80,11 @@ def edge_weights(logits: dict[str, torch.Tensor], lambdas, reduce: str = "sum",
     d = s2s.shape[0]
     kw = {"dtype": s2s.dtype, "device": s2s.device}
     eye = torch.eye(d, **kw)
-    n = {"s2r": logits["s2r"].shape[0], "a2r": logits["a2r"].shape[0], "off": max(d * (d - 1), 1), "diag": d,
-         "a2s": logits["a2s"].shape[0] * d} if reduce == "mean" else dict.fromkeys(("s2r", "a2r", "off", "diag", "a2s"), 1)
+    if reduce == "mean":
+        n = {"s2r": logits["s2r"].shape[0], "a2r": logits["a2r"].shape[0], "off": max(d * (d - 1), 1), "diag": d,
+             "a2s": logits["a2s"].shape[0] * d}
+    else:
+        n = dict.fromkeys(("s2r", "a2r", "off", "diag", "a2s"), 1)
     w = {"s2r": torch.full(logits["s2r"].shape[:-1], l1 / n["s2r"], **kw),
          "a2r": torch.full(logits["a2r"].shape[:-1], l2 / n["a2r"], **kw),
          "s2s": (l4 / n["diag"]) * eye + (l3 / n["off"]) * (1 - eye),

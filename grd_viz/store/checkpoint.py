@@ -113,7 +113,8 @@ def payload_bytes(payload: Any) -> int:
 def save_atomic(payload: dict[str, Any], path: str | os.PathLike) -> None:
     """torch.save to ``path.tmp`` in the same folder, fsync, then rename over ``path``. A checkpoint
     of the current format is sealed first: its digest is that of what is written."""
-    if isinstance(payload, dict) and payload.get("format") == FORMAT and payload.get("format_version") == FORMAT_VERSION:
+    if isinstance(payload,
+                  dict) and payload.get("format") == FORMAT and payload.get("format_version") == FORMAT_VERSION:
         seal(payload)
     with open_atomic(path) as f:
         torch.save(payload, f)
@@ -134,7 +135,8 @@ def migrate(data: dict[str, Any], version: int) -> dict[str, Any]:
         config = {**config, "sparsity_scale": "none"}
         env = config.get("env", TrainConfig.env)
         if config.get("sparsity") is None and not in_table_a2(env):
-            config["sparsity"] = list(SYNTHETIC_SPARSITY if task_name(env).startswith("CausalChain") else DEFAULT_SPARSITY)
+            chain = task_name(env).startswith("CausalChain")
+            config["sparsity"] = list(SYNTHETIC_SPARSITY if chain else DEFAULT_SPARSITY)
         data["config"] = config
     data.setdefault("created", None)
     data.setdefault("evidence", None)

@@ -71,7 +71,8 @@ def check_optimizer_state(stored: Any, groups: list[list[torch.Tensor]], what: s
     state dicts number them), its moments of each parameter's shape, all finite."""
     _dict(stored, what, ("state", "param_groups"))
     stored_groups = stored["param_groups"]
-    _need(isinstance(stored_groups, list) and len(stored_groups) == len(groups), f"{what} has other parameter groups than its config")
+    _need(isinstance(stored_groups, list) and len(stored_groups) == len(groups),
+          f"{what} has other parameter groups than its config")
     params, start = [], 0
     for g, want in zip(stored_groups, groups):
         _dict(g, f"{what}.param_groups", ("params", "lr"))
@@ -92,7 +93,8 @@ def validate(data: dict[str, Any]) -> tuple[TrainConfig, EnvSpec]:
     :func:`grd_viz.store.checkpoint.migrate` has brought to this version's shape); returns the
     config and env. Anything wrong is :class:`Invalid`, saying what."""
     versions = _dict(data["versions"], "versions")
-    _need(all(isinstance(k, str) and isinstance(v, str) for k, v in versions.items()), "versions must map names to strings")
+    _need(all(isinstance(k, str) and isinstance(v, str) for k, v in versions.items()),
+          "versions must map names to strings")
     _need(data["created"] is None or isinstance(data["created"], str), "created must be a time string")
     try:
         config = TrainConfig.from_dict(_dict(data["config"], "config"))

@@ -22,7 +22,9 @@ APP_DIR = _installed_or_checkout("app")
 #: What ``grd-viz dashboard`` tells the app it starts, through these environment variables: the
 #: folder it was given, "1" where the sidebar may open folders outside it (--any-folder), and the
 #: modules named with --env-module (comma-separated).
-DASHBOARD_FOLDER, DASHBOARD_ANY_FOLDER, DASHBOARD_ENV_MODULES = "GRD_VIZ_FOLDER", "GRD_VIZ_ANY_FOLDER", "GRD_VIZ_ENV_MODULES"
+DASHBOARD_FOLDER = "GRD_VIZ_FOLDER"
+DASHBOARD_ANY_FOLDER = "GRD_VIZ_ANY_FOLDER"
+DASHBOARD_ENV_MODULES = "GRD_VIZ_ENV_MODULES"
 #: Preference order for commands run without a checkpoint argument.
 DEFAULT_MODELS = ("HalfCheetah-grd-s0/checkpoint.pt", "CausalChain-grd-s0/checkpoint.pt")
 

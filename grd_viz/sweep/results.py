@@ -140,12 +140,13 @@ def final_table(res: SweepResults) -> list[dict]:
 
 def edge_agreement(res: SweepResults, env: str, by: str = "mask") -> tuple[list[str], list[str], np.ndarray, list[int]]:
     """How often each reward edge is kept across seeds, for the groups of ``env`` whose trials have
-    learned masks: (group labels (method and grid point), edge labels (state dims, then actions), fraction kept (groups x
+    learned masks: (group labels (method and grid point), edge labels (state dims, then actions),
+    fraction kept (groups x
     edges), seeds counted per group). ``by="mask"``: the greedy s->r and a->r masks of each trial's
     checkpoint; ``by="evidence"``: the edges its stored evidence confirms, alone or in a group (trials with
     evidence only)."""
     groups, rows, counts, labels = [], [], [], None
-    for group, trials in res.groups(env).items():
+    for _group, trials in res.groups(env).items():
         masks = [t.checkpoint for t in trials if t.checkpoint is not None and t.checkpoint.masks is not None
                  and (by == "mask" or t.checkpoint.evidence is not None)]
         if not masks:

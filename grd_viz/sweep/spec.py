@@ -242,7 +242,8 @@ def load_file(path: str | Path) -> dict:
     if "cpus_per_trial" in data:
         v = data["cpus_per_trial"]
         if not isinstance(v, (int, float)) or isinstance(v, bool):
-            raise GrdVizError(f"{p}: cpus_per_trial must be a number, like cpus_per_trial = 1 (got {kind(v)}: {v!r:.40})")
+            raise GrdVizError(f"{p}: cpus_per_trial must be a number, like cpus_per_trial = 1 (got {kind(v)}: "
+                              f"{v!r:.40})")
         out["cpus_per_trial"] = float(v)
     for k in ("config", "grid", "method"):
         if k in data and not isinstance(data[k], dict):

@@ -111,7 +111,8 @@ def find_runs(folder: str | Path) -> list[Path]:
     root = Path(folder)
     if not root.is_dir():
         return []
-    return sorted({p.parent for p in root.rglob(runfolder.METRICS)}, key=lambda d: -(d / runfolder.METRICS).stat().st_mtime)
+    return sorted({p.parent for p in root.rglob(runfolder.METRICS)},
+                  key=lambda d: -(d / runfolder.METRICS).stat().st_mtime)
 
 
 def read_metrics(run_dir: str | Path) -> list[dict[str, Any]]:

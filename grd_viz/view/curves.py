@@ -4,8 +4,9 @@ figures and their data as CSV. The dashboard's Training page and ``grd-viz repor
 TensorBoard's habits, with what a static series needs: one chart per scalar or group, smoothing
 (an exponential moving average, debiased at the start) only of the dense per-interval ``train``
 series, never of evaluations or episodes (20 points of an evaluation series are what the run
-measured); a log axis only where the positive values span a decade or more, the points it cannot draw (zero or below, such as L_sp while its gate is closed)
-counted in the title, and ticks written in full; steps/s from the intervals that updated (the warm-up's random steps run at
+measured); a log axis only where the positive values span a decade or more, the points it cannot
+draw (zero or below, such as L_sp while its gate is closed) counted in the title, and ticks
+written in full; steps/s from the intervals that updated (the warm-up's random steps run at
 thousands a second and say nothing of training speed).
 """
 
@@ -61,12 +62,14 @@ LOG_SPAN = 10.0  # a log axis when the positive values' max / min is at least th
 
 def log_ticks(lo: float, hi: float) -> dict[str, Any]:
     """Tick values and their text for a log axis over [lo, hi]: every decade, written as a power
-    of ten, over two decades or more; else 1, 2 and 5 times each decade, written in full (never
-    the bare leading digits plotly writes for the ticks between decades)."""
+    of ten, over two decades or more (every second or third one over many, so at most about six
+    labels); else 1, 2 and 5 times each decade, written in full (never the bare leading digits
+    plotly writes for the ticks between decades)."""
     a, b = math.floor(math.log10(lo)), math.ceil(math.log10(hi))
     if b - a >= 3:
-        vals = [10.0 ** k for k in range(a, b + 1)]
-        return {"tickvals": vals, "ticktext": [f"10<sup>{k}</sup>" for k in range(a, b + 1)]}
+        step = max(1, math.ceil((b - a) / 6))
+        ks = range(b - step * ((b - a) // step), b + 1, step)  # from the top decade down
+        return {"tickvals": [10.0 ** k for k in ks], "ticktext": [f"10<sup>{k}</sup>" for k in ks]}
     vals = [m * 10.0 ** k for k in range(a, b + 1) for m in (1, 2, 5) if lo / 1.5 <= m * 10.0 ** k <= hi * 1.5]
     return {"tickvals": vals, "ticktext": [f"{v:.4g}" for v in vals]}
 
@@ -166,14 +169,22 @@ def chart_figure(chart: Chart, drawn: list[Series], smoothing: float = 0.6, log_
         mode = "lines+markers" if s.kind == "eval" else "lines"
         fig.add_trace(go.Scatter(x=xs, y=ys, mode=mode, name=label, line={"color": color}, marker={"size": 5}))
     head = _wrapped(chart.title)
-    title = head + (f"<br><sup>{hidden} point(s) at or below zero are not drawn on the log axis</sup>"
-                    if hidden else "")
+    # the subtitle wrapped too, a line of its own each: a chart two a row on a narrow page cuts a long line
+    sub = "".join(f"<br><sup>{line}</sup>" for line in
+                  _wrapped(f"{hidden} point(s) at or below zero are not drawn on the log axis", 44).split("<br>")) \
+        if hidden else ""
+    title = head + sub
     yaxis: dict[str, Any] = {"type": "log", **log_ticks(min(positive), max(positive))} if log else {"type": "linear"}
-    fig.update_layout(title={"text": title, "font": {"size": 14}}, height=320, template="plotly_white",
-                      margin={"t": (60 if hidden else 44) + 18 * head.count("<br>"), "b": 40, "l": 50, "r": 10},
+    entries = len(fig.data) - sum(1 for t in fig.data if t.showlegend is False)
+    legend_room = 22 * entries if entries > 1 else 0  # a narrow chart lists its legend one entry a line
+    fig.update_layout(title={"text": title, "font": {"size": 14}},
+                      height=320 + 14 * sub.count("<br>") + legend_room, template="plotly_white",
+                      margin={"t": 44 + 18 * head.count("<br>") + 16 * sub.count("<br>"), "b": 40 + legend_room,
+                              "l": 50, "r": 10},
                       yaxis=yaxis,
                       xaxis_title="environment step" if x == "step" else "wall-clock hours since the run began",
-                      legend={"orientation": "h", "y": -0.28, "x": 0, "font": {"size": 11}})
+                      legend={"orientation": "h", "y": -56 / (180 + legend_room), "x": 0, "yanchor": "top",
+                              "font": {"size": 11}})
     return fig
 
 

@@ -198,7 +198,7 @@ def reward_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None, i
     keep = set()
     relevant = {n for n, d in full.nodes(data=True) if d["kind"] == "reward"}
     for t in range(slices - 1, -1, -1):  # walk back: a node matters if an edge leads it to a relevant node
-        for u, v, d in full.edges(data=True):
+        for u, v, _d in full.edges(data=True):
             if v in relevant and full.nodes[u]["slice"] == t:
                 keep.add((u, v))
         relevant |= {u for u, v in keep}
@@ -222,7 +222,8 @@ def _hide_unused(g: nx.DiGraph) -> None:
             d = g.nodes[n]
             if d["kind"] in ("state", "action"):
                 used.add((d["kind"], d["index"]))
-    drop = [n for n, d in g.nodes(data=True) if d["kind"] in ("state", "action") and (d["kind"], d["index"]) not in used]
+    drop = [n for n,
+            d in g.nodes(data=True) if d["kind"] in ("state", "action") and (d["kind"], d["index"]) not in used]
     g.remove_nodes_from(drop)
 
 
@@ -273,7 +274,8 @@ def reward_summary(ms: MaskSet, threshold: float | None = None, max_edges: int =
 def graph_diff(a: MaskSet, b: MaskSet, min_change: float = 0.0) -> dict[str, list[dict]]:
     """Edges gained (kept in b, not a), lost (kept in a, not b), and probability changes, per mask."""
     if (a.obs_dim, a.act_dim) != (b.obs_dim, b.act_dim):
-        raise GrdVizError(f"cannot compare graphs of different sizes ({a.obs_dim}/{a.act_dim} vs {b.obs_dim}/{b.act_dim})")
+        raise GrdVizError(f"cannot compare graphs of different sizes ({a.obs_dim}/{a.act_dim} vs "
+                          f"{b.obs_dim}/{b.act_dim})")
     out: dict[str, list[dict]] = {"gained": [], "lost": [], "changed": []}
     for name in MASK_NAMES:
         ka, kb = a.kept(name), b.kept(name)

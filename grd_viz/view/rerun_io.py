@@ -181,7 +181,8 @@ def graph_archetypes(g: nx.DiGraph) -> tuple[rr.GraphNodes, rr.GraphEdges]:
     ids = list(g.nodes)
     nodes = rr.GraphNodes(
         node_ids=ids,
-        labels=[f"{g.nodes[n]['label']} @t{g.nodes[n]['slice']}" if g.nodes[n]["kind"] != "return" else "R" for n in ids],
+        labels=[f"{g.nodes[n]['label']} @t{g.nodes[n]['slice']}" if g.nodes[n]["kind"] != "return" else "R"
+                for n in ids],
         positions=[(pos[n][0] * GRAPH_SCALE * 3, -pos[n][1] * GRAPH_SCALE / 3) for n in ids],
         colors=[_node_color(g.nodes[n], outline=False) for n in ids],
         radii=[6.0 if g.nodes[n].get("reward_parent") or g.nodes[n].get("compact") else 4.0 for n in ids],

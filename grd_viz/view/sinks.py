@@ -42,7 +42,8 @@ def add_sink_args(p: argparse.ArgumentParser, prefix: str = "", default_save: st
     g.add_argument(f"--{prefix}save", dest=f"{d}save", metavar="RRD",
                    help="write the recording to this .rrd file" + (f" (default here, with no display: {default_save})"
                                                                     if default_save else ""))
-    g.add_argument(f"--{prefix}spawn", dest=f"{d}spawn", action="store_true", help="spawn a Rerun viewer and stream to it")
+    g.add_argument(f"--{prefix}spawn", dest=f"{d}spawn", action="store_true",
+                   help="spawn a Rerun viewer and stream to it")
     g.add_argument(f"--{prefix}serve", dest=f"{d}serve", action="store_true",
                    help="serve gRPC plus the web viewer (see --bind, --port, --web-port)")
     g.add_argument(f"--{prefix}connect", dest=f"{d}connect", nargs="?", metavar="URL",

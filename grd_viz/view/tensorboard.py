@@ -3,7 +3,8 @@ sits in TensorBoard beside the user's other runs. Written by the ``tensorboard``
 writer (through ``torch.utils.tensorboard``), from the same records as metrics.jsonl: every
 ``train`` line's losses, speed and kept edges (``train/...``), each episode's delayed return
 (``episode/return``), each evaluation's return, corr(r~, r) and MSE (``eval/...``), and, where the
-evidence is taken, each reward edge's state (``evidence/<label>``: 0 negligible, 1 undecided, 2 supported, 3 confirmed). The
+evidence is taken, each reward edge's state (``evidence/<label>``: its code in
+grd_viz.learn.evidence.STATES). The
 step is the trainer's environment step, the wall time the record's own. Only this module imports
 tensorboard (``pip install -e ".[tensorboard]"``).
 """

@@ -77,7 +77,8 @@ class VideoWriter:
             raise GrdVizError(f"--video needs imageio's ffmpeg plugin: pip install imageio-ffmpeg ({e})") from None
         self.path, self.frames = path, 0
 
-    def episode(self, frames: list[tuple[int, np.ndarray]], grounded: np.ndarray, redistributed: np.ndarray | None) -> None:
+    def episode(self, frames: list[tuple[int, np.ndarray]], grounded: np.ndarray,
+                redistributed: np.ndarray | None) -> None:
         """Append an episode: ``frames`` as (step, frame) pairs, the rewards of all its steps."""
         for t, frame in frames:
             self.w.append_data(compose(frame, t, np.asarray(grounded, np.float64),

@@ -118,7 +118,8 @@ def _node_traces(fig: go.Figure, g: nx.DiGraph, pos: dict) -> None:
     for name, color in (("reward parent (orange outline)", REWARD_PARENT_COLOR),
                         ("in the policy state c^(s→π) (black outline)", COMPACT_COLOR)):
         fig.add_trace(go.Scatter(x=[None], y=[None], mode="markers", name=name, legendgroup="nodes",
-                                 marker=dict(size=12, color=KIND_STYLE["state"]["color"], line=dict(width=3, color=color))))
+                                 marker=dict(size=12, color=KIND_STYLE["state"]["color"],
+                                             line=dict(width=3, color=color))))
 
 
 def _layout(fig: go.Figure, g: nx.DiGraph, pos: dict, title: str, annotations: list[dict]) -> None:

@@ -36,7 +36,8 @@ def dynamics_figure(data, pred, labels: list[str], dims: list[int], imagined: np
         if imagined is not None:
             fig.add_trace(go.Scatter(x=x, y=imagined[:, j], line={"color": DYN_COLORS["imagined"], "width": 1.2,
                                                                   "dash": "dot"},
-                                     name=f"imagined: {horizon} steps on from every {horizon}-th real state", legendgroup="im",
+                                     name=f"imagined: {horizon} steps on from every {horizon}-th real state",
+                                     legendgroup="im",
                                      showlegend=first), row=row, col=1)
         if edited is not None:
             fig.add_trace(go.Scatter(x=x, y=edited.mean[:, j], line={"color": DYN_COLORS["edited"], "width": 1.2},
@@ -53,7 +54,8 @@ def dynamics_figure(data, pred, labels: list[str], dims: list[int], imagined: np
     return fig
 
 
-def imagined_figure(data, im, real_reward: np.ndarray, labels: list[str], dims: list[int], title: str = "") -> go.Figure:
+def imagined_figure(data, im, real_reward: np.ndarray, labels: list[str], dims: list[int],
+                    title: str = "") -> go.Figure:
     """An imagined rollout (:class:`grd_viz.view.beliefs.Imagined`) against the real one from the
     same state: one row per dim in ``dims``, then r~ on both (and the grounded r_t)."""
     h = len(im.action)
@@ -64,7 +66,8 @@ def imagined_figure(data, im, real_reward: np.ndarray, labels: list[str], dims: 
     fig = make_subplots(rows=len(dims) + 1, cols=1, shared_xaxes=True, vertical_spacing=0.06,
                         subplot_titles=[labels[j] for j in dims] + ["reward"])
     for row, j in enumerate(dims, start=1):
-        fig.add_trace(go.Scatter(x=t[:len(real)], y=real[:, j], name="real rollout", line={"color": DYN_COLORS["actual"]},
+        fig.add_trace(go.Scatter(x=t[:len(real)], y=real[:, j], name="real rollout",
+                                 line={"color": DYN_COLORS["actual"]},
                                  legendgroup="real", showlegend=row == 1), row=row, col=1)
         fig.add_trace(go.Scatter(x=t, y=im.obs[:, j], name="imagined (learned dynamics + policy)",
                                  line={"color": DYN_COLORS["imagined"]}, legendgroup="im", showlegend=row == 1),

@@ -42,7 +42,8 @@ def mask_heatmaps(ms: MaskSet, title: str = "") -> go.Figure:
                          **({"dtick": 1, "tickfont_size": 12} if small else {}))
         fig.update_xaxes(row=r, col=c, tickangle=-55, **({"dtick": 1, "tickfont_size": 12} if small else {}))
     longest = max((len(l) for l in [*ms.obs_labels, *ms.act_labels]), default=4) + 5  # "next " + label
-    fig.update_layout(title=dict(text=title, font=dict(size=15)), height=max(520, 28 * (ms.obs_dim + ms.act_dim) + 300 + 6 * longest),
+    fig.update_layout(title=dict(text=title, font=dict(size=15)),
+                      height=max(520, 28 * (ms.obs_dim + ms.act_dim) + 300 + 6 * longest),
                       width=max(820, 26 * ms.obs_dim + 620), margin=dict(r=110, b=20 + 6 * longest))
     return fig
 
@@ -105,7 +106,8 @@ def evidence_history_figure(history, obs_labels: list[str], act_labels: list[str
     z = h["state"].float().numpy().T if h else np.zeros((len(labels), 0))
     eff = h["effect"].numpy().T if h else z
     pv = h["p"].numpy().T if h else z
-    text = [[("no evidence taken" if z[i, j] < 0 else f"{STATES[int(z[i, j])]}<br>effect {eff[i, j]:.2e}, p {pv[i, j]:.2g}")
+    text = [[("no evidence taken" if z[i, j] < 0 else
+              f"{STATES[int(z[i, j])]}<br>effect {eff[i, j]:.2e}, p {pv[i, j]:.2g}")
              for j in range(z.shape[1])] for i in range(z.shape[0])]
     n = len(STATES) + 1  # "none", then the states by their codes
     scale = [[0.0, "#ffffff"], [1 / n, "#ffffff"]]

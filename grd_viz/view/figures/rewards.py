@@ -91,11 +91,15 @@ def intervention_figure(data, original: np.ndarray, edited: np.ndarray, what: st
     if at is not None:
         fig.add_vline(x=at, line={"color": REDISTRIBUTED, "dash": "dash", "width": 1})
     xaxis = {"title": "step t"}
-    if len(t) > FIGURE_A1_WINDOW + 50:
-        xaxis.update(range=[0, FIGURE_A1_WINDOW], rangeslider={"visible": True, "thickness": 0.12})
-    fig.update_layout(template="plotly_white", xaxis=xaxis, yaxis_title="reward", margin={"t": 80},
+    slider = len(t) > FIGURE_A1_WINDOW + 50
+    if slider:
+        xaxis.update(range=[0, FIGURE_A1_WINDOW], rangeslider={"visible": True, "thickness": 0.1})
+    # the legend under the axis title, and that under the range slider (as in Figure A1)
+    fig.update_layout(template="plotly_white", xaxis=xaxis, yaxis_title="reward",
+                      margin={"t": 80, "b": 150 if slider else 80},
                       title=dict(text=f"r~ with {what}<br><sup>sum r~ {np.sum(edited):.1f} vs {np.sum(original):.1f} "
-                                      f"as learned ({np.sum(edited) - np.sum(original):+.1f})</sup>", font=dict(size=15)),
-                      legend={"orientation": "h", "x": 0, "y": -0.32 if xaxis.get("rangeslider") else -0.18,
-                              "yanchor": "top"}, height=480)
+                                      f"as learned ({np.sum(edited) - np.sum(original):+.1f})</sup>",
+                                 font=dict(size=15)),
+                      legend={"orientation": "h", "x": 0, "y": -0.45 if slider else -0.18, "yanchor": "top"},
+                      height=540 if slider else 480)
     return fig

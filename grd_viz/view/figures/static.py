@@ -30,4 +30,5 @@ def write_static(fig: go.Figure, path, width: int | None = None, height: int | N
     try:
         fig.write_image(str(path), width=width, height=height, scale=scale if str(path).endswith(".png") else 1)
     except Exception as e:  # kaleido / the browser failing: one line, not its traceback
-        raise GrdVizError(f"{path}: static export failed ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
+        raise GrdVizError(f"{path}: static export failed ({type(e).__name__}: "
+                          f"{str(e).splitlines()[0] if str(e) else ''})") from None

@@ -18,7 +18,8 @@ def _curve(p0, p1, bend: float = 0.18, n: int = 24) -> tuple[np.ndarray, np.ndar
     (x0, y0), (x1, y1) = p0, p1
     mx, my = (x0 + x1) / 2 - bend * (y1 - y0), (y0 + y1) / 2 + bend * (x1 - x0)
     t = np.linspace(0, 1, n)
-    return ((1 - t) ** 2 * x0 + 2 * (1 - t) * t * mx + t ** 2 * x1, (1 - t) ** 2 * y0 + 2 * (1 - t) * t * my + t ** 2 * y1)
+    return ((1 - t) ** 2 * x0 + 2 * (1 - t) * t * mx + t ** 2 * x1,
+            (1 - t) ** 2 * y0 + 2 * (1 - t) * t * my + t ** 2 * y1)
 
 
 def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
@@ -37,7 +38,8 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
         note += f" · {g.graph['dropped']} weaker arcs left out"
     fig.update_layout(title=dict(text=f"{title}<br><sup>{note}</sup>"), plot_bgcolor="white", width=900, height=820,
                       xaxis=dict(visible=False, range=[-1.75, 1.75]), annotations=annotations,
-                      yaxis=dict(visible=False, range=[-1.4, 1.4], scaleanchor="x"), margin=dict(l=20, r=120, t=80, b=20))
+                      yaxis=dict(visible=False, range=[-1.4, 1.4],
+                                 scaleanchor="x"), margin=dict(l=20, r=120, t=80, b=20))
     return fig
 
 
@@ -118,4 +120,5 @@ def _legend(fig: go.Figure, g: nx.DiGraph) -> str:
                              marker=dict(colorscale=ARC_SCALE, cmin=0, cmax=1, color=[0.5], showscale=True,
                                          colorbar=dict(title="P(edge) into r<br>(grey: dynamics)", x=1.02,
                                                        len=0.45, y=0.25))))
-    return "arcs: P(edge) (a training quantity) by colour and width, labelled by lag (0: into r_t, 1: into the next state)"
+    return ("arcs: P(edge) (a training quantity) by colour and width, labelled by lag (0: into r_t, 1: into the "
+            "next state)")

@@ -15,7 +15,8 @@ Timelines: ``step`` (global over the replay, so episodes never overwrite each ot
 ``action/ep<k>``                        the actions, one labelled series each
 ``contribution/ep<k>``                  gradient x input of r~ per reward parent (state dims, then
                                         actions), one labelled series each
-``dynamics/<dim>/ep<k>``                with ``--dynamics``: phi_dyn's one-step prediction of each state dim: the actual s_{t+1},
+``dynamics/<dim>/ep<k>``                with ``--dynamics``: phi_dyn's one-step prediction of each
+                                        state dim: the actual s_{t+1},
                                         the mixture mean, mean -+ 2 std, and the state imagined
                                         ``--imagine H`` steps ahead from each real s_{kH} (GRD only)
 ``dynamics/summary``                    per dim: NLL, RMSE, the share of s_{t+1} inside the band

@@ -19,8 +19,10 @@ class Beliefs:
     per state dim, and, with edits, the edited model's r~ and prediction. One entity per state
     dim, a scalar batch per row."""
 
-    SERIES = (("actual next state", rgb(DYN_COLORS["actual"])), ("predicted (mixture mean)", rgb(DYN_COLORS["predicted"])),
-              ("mean - 2 std", (*rgb(DYN_COLORS["predicted"]), 70)), ("mean + 2 std", (*rgb(DYN_COLORS["predicted"]), 70)))
+    SERIES = (("actual next state", rgb(DYN_COLORS["actual"])),
+              ("predicted (mixture mean)", rgb(DYN_COLORS["predicted"])),
+              ("mean - 2 std", (*rgb(DYN_COLORS["predicted"]), 70)), ("mean + 2 std",
+                                                                      (*rgb(DYN_COLORS["predicted"]), 70)))
 
     def __init__(self, agent, ckpt: Checkpoint, opts: ReplayOptions):
         self.model = LearnedModel(agent, ckpt.method)

@@ -132,7 +132,8 @@ class Episode:
             lines += [f"| {names[i]} | {c[i]:+.3f} | {'█' * max(1, round(12 * abs(c[i]) / top))} |" for i in order]
             texts.append("\n".join(lines))
         self.rec.send_columns(E.CONTRIBUTION_RANKED, indexes=[rr.TimeColumn("step", sequence=[g for g, _ in buf]),
-                                                              rr.TimeColumn("episode_step", sequence=[s.t for _, s in buf])],
+                                                              rr.TimeColumn("episode_step",
+                                                                            sequence=[s.t for _, s in buf])],
                               columns=rr.TextDocument.columns(text=texts, media_type=["text/markdown"] * len(texts)))
 
     def _add(self, v: dict, series: str, x: float) -> None:
@@ -190,7 +191,7 @@ class Replay:
         """The viewer's layout for this replay."""
         return blueprint(self.ckpt, self.opts, self.models.s_par)
 
-    def __enter__(self) -> "Replay":
+    def __enter__(self) -> Replay:
         with ExitStack() as stack:  # what is opened here is closed again if a later step fails
             self.env = self.env if self.env is not None else self._open_env()
             stack.callback(close_env, self.env)
@@ -290,11 +291,12 @@ class _Progress:
         from tqdm import tqdm
 
         self.episodes = opts.episodes
-        self.per_episode = min(opts.max_steps or ckpt.env.max_episode_steps, ckpt.env.max_episode_steps or opts.max_steps)
+        self.per_episode = min(opts.max_steps or ckpt.env.max_episode_steps,
+                               ckpt.env.max_episode_steps or opts.max_steps)
         self.bar = tqdm(total=opts.episodes * self.per_episode if self.per_episode else None, disable=not opts.progress,
                         unit="step", desc="replay", dynamic_ncols=True, leave=False)
 
-    def __enter__(self) -> "_Progress":
+    def __enter__(self) -> _Progress:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -82,7 +82,8 @@ class Scene:
             self.rec.log(path, rr.Transform3D(translation=pos, quaternion=rr.Quaternion(xyzw=[q[1], q[2], q[3], q[0]])),
                          static=True)
             if typ == T.mjGEOM_CAPSULE:
-                arch = rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[[0, 0, -size[1]]], colors=[rgba])
+                arch = rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[[0, 0, -size[1]]],
+                                     colors=[rgba])
             elif typ == T.mjGEOM_CYLINDER:
                 arch = rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=[rgba])
             elif typ == T.mjGEOM_SPHERE:
