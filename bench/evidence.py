@@ -40,6 +40,7 @@ over the median env steps/s of its training records). Writes ``bench/out/evidenc
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import os
@@ -163,22 +164,61 @@ def train_all(a) -> None:
 
 
 # ---------------------------------------------------------------------------- scoring
-def _unique_shares(eps, s_true, a_true) -> dict[tuple[str, int], float]:
-    """Each true parent's R^2(truth) - R^2(truth without it), in-sample least squares."""
-    from identifiability import r2
-
-    full = r2(eps, s_true, a_true)[0]
-    out = {("state", i): full - r2(eps, [j for j in s_true if j != i], a_true)[0] for i in s_true}
-    out.update({("action", i): full - r2(eps, s_true, [j for j in a_true if j != i])[0] for i in a_true})
+def _terms(env, obs: np.ndarray, act: np.ndarray) -> dict[tuple[str, int], np.ndarray]:
+    """Per true parent of a RandomMDP env, every term of its reward the parent enters, per step
+    (its own term, its part of the interaction, an action's cost), scaled as the env scales r."""
+    u = env.unwrapped
+    c = u.reward_scale
+    out = {}
+    for w, tanh, i in zip(u._w, u._tanh, u._parents):
+        out[("state", int(i))] = c * w * (np.tanh(2 * obs[:, i]) if tanh else obs[:, i])
+    if u.interaction:
+        a, b = u.interaction
+        both = c * u._v * obs[:, a] * obs[:, b]
+        for i in (a, b):
+            out[("state", int(i))] = out.get(("state", int(i)), 0.0) + both
+    quad = u._quad if u._mixed else np.full(act.shape[1], 0.1)
+    lin = u._lin if u._mixed else np.zeros(act.shape[1])
+    for k in range(act.shape[1]):
+        out[("action", k)] = c * (lin[k] * act[:, k] - quad[k] * act[:, k] ** 2)
     return out
 
 
-def _buffer_episodes(buf):
-    out = []
-    for start, length, ret in buf.episodes.values():
-        rows = (start + np.arange(length)) % buf.capacity
-        out.append((buf.obs[rows].astype(np.float64), buf.act[rows].astype(np.float64),
-                    buf.dense[rows].astype(np.float64), float(ret)))
+def _kinds(env) -> dict[tuple[str, int], str]:
+    """Each input's kind against the truth: parent, echo (of a parent), child (of a parent),
+    parent of a parent, other; every action of RandomMDP is a parent."""
+    u = env.unwrapped
+    A, parents, echoes = u._A, set(int(i) for i in u._parents), {int(e) for e, _ in u.echoes}
+    out = {}
+    for i in range(A.shape[0]):
+        out[("state", i)] = ("parent" if i in parents else "echo" if i in echoes else
+                             "child" if any(A[i, p] != 0 for p in parents) else
+                             "parent of a parent" if any(A[p, i] != 0 for p in parents) else "other")
+    out.update({("action", k): "parent" for k in range(u._B.shape[1])})
+    return out
+
+
+def true_shares(buf, env) -> dict[tuple[str, int], float]:
+    """Each true parent's unique share given every other input: the variance over episodes of
+    its terms' episode means, less what the other inputs' step features predict of them (fitted
+    on every step, the test's own features), over the variance of R/T. 0 for a non-parent."""
+    from grd_viz.learn.design import BASIS, StepDesign, episodes_of
+
+    ep = episodes_of(buf)
+    rows = np.concatenate([(s + np.arange(n)) % buf.capacity for s, n, _ in (buf.episodes[k] for k in sorted(buf.episodes))])
+    terms = _terms(env, buf.obs[rows].astype(np.float64), buf.act[rows].astype(np.float64))
+    keys = list(terms)
+    design = StepDesign(ep, np.zeros(ep.n_episodes, np.int64), extra=np.stack([terms[k] for k in keys], 1))
+    target = np.array([r / n for s, n, r in (buf.episodes[k] for k in sorted(buf.episodes))])
+    d_s = buf.obs_dim
+    ridge = 1e-7 * np.maximum(design.var, 1e-12) * len(ep.z)
+    out = {}
+    for i, (kind, idx) in enumerate(keys):
+        j = idx if kind == "state" else d_s + idx
+        pred = np.setdiff1d(np.arange(design.P), design.block(j))
+        beta = np.linalg.solve(design.Gsum[np.ix_(pred, pred)] + np.diag(ridge[pred]), design.Csum[pred, BASIS * i])
+        resid = design.Mx[:, BASIS * i] - design.M[:, pred] @ beta
+        out[(kind, idx)] = float(np.var(resid) / max(np.var(target), 1e-300))
     return out
 
 
@@ -188,9 +228,46 @@ def _f1(pred: np.ndarray, true: np.ndarray) -> float:
     return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 1.0
 
 
-def score_run(run: Path, scale_check: bool = False) -> dict:
-    """The evidence on a run's buffer against its env's truth."""
+def _env_of(ck):
+    from grd_viz.envs.make import make_env
+
+    return make_env(ck.env.id, ck.env.kwargs, ck.env.max_episode_steps)
+
+
+def score_buffer(ck, buf, label: str, seed: int, settings=None, scale_check: bool = False, truth: bool = True) -> dict:
+    """The evidence on one buffer against its env's truth: every edge with its kind, true share,
+    state, interval and group; the run's placebo rates; what the masks keep."""
     from grd_viz.learn import evidence
+
+    t0 = time.perf_counter()
+    ev = evidence.take(buf, (ck.obs_labels, ck.act_labels), ck.step, seed, settings)
+    seconds = time.perf_counter() - t0
+    env = _env_of(ck) if truth else None
+    shares = true_shares(buf, env) if truth else {}
+    kinds = _kinds(env) if truth else {}
+    keep = {"state": ck.masks["greedy"]["s2r"].numpy(), "action": ck.masks["greedy"]["a2r"].numpy()}
+    edges = [{"kind": e.kind, "index": e.index, "label": e.label, "true": kinds.get((e.kind, e.index)) == "parent",
+              "type": kinds.get((e.kind, e.index), ""), "state": e.state, "p": e.p, "effect": e.effect, "low": e.low,
+              "high": e.high, "true_share": shares.get((e.kind, e.index), 0.0), "group": e.group,
+              "group_state": e.group_state, "kept": bool(keep[e.kind][e.index] > 0.5)} for e in ev.edges]
+    out = {"run": label, "step": ck.step, "episodes": ev.episodes, "floor": ev.floor, "seconds": seconds,
+           "placebo_p": ev.placebo_p, "calibrated": ev.calibrated, "edges": edges,
+           "groups": [vars(g) for g in ev.groups]}
+    if truth:
+        s_true = np.asarray(ck.env.true_masks["s2r"], float)
+        out.update(f1_evidence=_f1(ev.decided("state"), s_true), f1_learned=_f1(keep["state"], s_true))
+    if scale_check:  # the same buffer, its rewards scaled
+        agree = []
+        for c in (0.1, 10.0):
+            scaled = copy.copy(buf)
+            scaled.episodes = {k: (s0, n, r * c) for k, (s0, n, r) in buf.episodes.items()}
+            other = evidence.take(scaled, (ck.obs_labels, ck.act_labels), ck.step, seed, settings)
+            agree.append(float(np.mean([a.state == b.state for a, b in zip(ev.edges, other.edges)])))
+        out["scale_agreement"] = agree
+    return out
+
+
+def _buffer_of(run: Path):
     from grd_viz.learn.buffer import ReplayBuffer
     from grd_viz.store import runfolder
 
@@ -200,66 +277,67 @@ def score_run(run: Path, scale_check: bool = False) -> dict:
         raise SystemExit(f"{run}: no buffer of step {ck.step}")
     buf = ReplayBuffer(ck.config.buffer_size, ck.env.obs_dim, ck.env.act_dim)
     buf.load(bpath)
-    t0 = time.perf_counter()
-    ev = evidence.take(buf, (ck.obs_labels, ck.act_labels), ck.step, ck.config.seed)
-    seconds = time.perf_counter() - t0
-    truth = ck.env.true_masks
-    s_true, a_true = np.asarray(truth["s2r"], float), np.asarray(truth["a2r"], float)
-    shares = _unique_shares(_buffer_episodes(buf), list(np.flatnonzero(s_true)), list(np.flatnonzero(a_true)))
-    edges = []
-    for e in ev.edges:
-        true = bool((s_true if e.kind == "state" else a_true)[e.index])
-        share = shares.get((e.kind, e.index), 0.0) if true else 0.0
-        edges.append({"kind": e.kind, "label": e.label, "true": true, "state": e.state, "group": e.group, "p": e.p,
-                      "effect": e.effect, "low": e.low, "high": e.high, "true_share": share})
-    g = ck.masks["greedy"]
-    out = {"run": run.name, "step": ck.step, "episodes": ev.episodes, "floor": ev.floor, "seconds": seconds,
-           "placebo_p": ev.placebo_p, "group_p": ev.group_p, "edges": edges,
-           "f1_evidence": _f1(ev.decided("state"), s_true), "f1_evidence_a": _f1(ev.decided("action"), a_true),
-           "f1_learned": _f1(g["s2r"].numpy(), s_true), "f1_learned_a": _f1(g["a2r"].numpy(), a_true)}
-    if scale_check:  # the same buffer, its rewards scaled
-        agree = []
-        for c in (0.1, 10.0):
-            scaled = ReplayBuffer(ck.config.buffer_size, ck.env.obs_dim, ck.env.act_dim)
-            scaled.load(bpath)
-            scaled.episodes = {k: (s0, n, r * c) for k, (s0, n, r) in scaled.episodes.items()}
-            other = evidence.take(scaled, (ck.obs_labels, ck.act_labels), ck.step, ck.config.seed)
-            agree.append(float(np.mean([a.state == b.state for a, b in zip(ev.edges, other.edges)])))
-        out["scale_agreement"] = agree
-    return out
+    return ck, buf
+
+
+def collected(ck, episodes: int, seed: int):
+    """``episodes`` new episodes of the checkpoint's own stochastic policy, in a buffer."""
+    from grd_viz.learn.evaluation import collect
+    from grd_viz.view.rollout import close_env, open_env, single_thread
+
+    env = open_env(ck)
+    try:
+        with single_thread():
+            limit = ck.env.max_episode_steps or 1000
+            return collect(ck.agent(), env, episodes, seed, episodes * limit + limit)
+    finally:
+        close_env(env)
 
 
 def summarize(rows: list[dict]) -> dict:
-    """Pooled over runs: the rates, recall by share / floor, coverage, agreement."""
-    pl = np.array([p for r in rows for p in r["placebo_p"]])
-    edges = [(e, r["floor"]) for r in rows for e in r["edges"]]
-    null = np.array([e["p"] for e, _ in edges if not e["true"]])
-    confirmed = [e for e, _ in edges if e["state"] == "confirmed"]
-    strong = [e for e, f in edges if e["true"] and e["true_share"] >= 2 * f]
-    covered = [e["low"] <= e["true_share"] <= e["high"] for e, _ in edges]
+    """Pooled over runs: the rates by kind of non-parent and of placebo, false discoveries,
+    recall alone and group-aware, coverage, agreement across reward scales."""
+    edges = [(e, r) for r in rows for e in r["edges"]]
+    null = [e for e, _ in edges if not e["true"]]
+    structured = [p < 0.05 for r in rows for k in ("echo", "lead", "slow") for p in r["placebo_p"].get(k, [])]
+    shadows = [p < 0.05 for r in rows for p in r["placebo_p"].get("shadow", [])]
+    alone = [e for e, _ in edges if e["state"] == "confirmed"]
+    strong = [(e, r) for e, r in edges if e["true"] and e["true_share"] >= 2 * r["floor"]]
+
+    def found(e, r):  # confirmed alone, or in a confirmed group while no non-parent is confirmed alone
+        clean = not any(x["state"] == "confirmed" and not x["true"] for x in r["edges"])
+        return e["state"] == "confirmed" or (e["state"] == "in a confirmed group" and clean)
+
+    by_kind = {}
+    for e in null:
+        by_kind.setdefault(e["type"], []).append(e["p"] < 0.05)
+    per_run = [(float(np.mean([p < 0.05 for k in ("echo", "lead", "slow") for p in r["placebo_p"].get(k, [])])),
+                float(np.mean([e["p"] < 0.05 for e in r["edges"] if not e["true"]])) if any(not e["true"] for e in r["edges"])
+                else math.nan) for r in rows]
+    groups = [g for r in rows for g in r["groups"] if g["state"] == "confirmed"]
+    parents_of = {r["run"]: {e["label"] for e in r["edges"] if e["true"]} for r in rows}
+    empty_groups = [not (set(g["members"]) & parents_of[r["run"]]) for r in rows for g in r["groups"]
+                    if g["state"] == "confirmed"]
+    covered = [e["low"] <= e["true_share"] <= e["high"] for e, _ in edges if math.isfinite(e["high"])]
     agree = [a for r in rows for a in r.get("scale_agreement", [])]
-    bins = {}
-    for e, f in edges:
-        if e["true"]:
-            ratio = e["true_share"] / f if f > 0 else math.inf
-            key = "< 0.5" if ratio < 0.5 else "0.5-1" if ratio < 1 else "1-2" if ratio < 2 else "2-10" if ratio < 10 \
-                else ">= 10"
-            bins.setdefault(key, []).append(e["state"] == "confirmed")
-    return {"runs": len(rows), "placebo_rate": float(np.mean(pl < 0.05)) if len(pl) else math.nan, "placebos": len(pl),
-            "null_rate": float(np.mean(null < 0.05)) if len(null) else math.nan, "nulls": len(null),
-            "false_discoveries": float(np.mean([not e["true"] for e in confirmed])) if confirmed else math.nan,
-            "confirmed": len(confirmed),
-            "recall_2x_floor": float(np.mean([e["state"] == "confirmed" for e in strong])) if strong else math.nan,
-            "strong": len(strong), "coverage": float(np.mean(covered)) if covered else math.nan, "edges": len(covered),
-            "scale_agreement": float(np.mean(agree)) if agree else math.nan,
-            "recall_by_share": {k: (float(np.mean(v)), len(v)) for k, v in sorted(bins.items())},
-            # per state: how many edges, and the share of them that are true parents (not significant
-            # is not absent: what the names of the states rest on)
-            "by_state": {st: (len(v), float(np.mean(v)) if v else math.nan) for st in STATES
-                         for v in [[e["true"] for e, _ in edges if e["state"] == st]]},
-            "f1_evidence": float(np.mean([r["f1_evidence"] for r in rows])),
-            "f1_learned": float(np.mean([r["f1_learned"] for r in rows])),
-            "seconds": float(np.mean([r["seconds"] for r in rows]))}
+    mean = lambda v: float(np.mean(v)) if len(v) else math.nan  # noqa: E731
+    return {"runs": len(rows), "null_rate": mean([e["p"] < 0.05 for e in null]), "nulls": len(null),
+            "by_kind": {k: (mean(v), len(v)) for k, v in sorted(by_kind.items())},
+            "structured": mean(structured), "structured_n": len(structured), "shadows": mean(shadows),
+            "shadows_n": len(shadows),
+            "placebo_gap": mean([abs(a - b) for a, b in per_run if math.isfinite(b)]),
+            "not_calibrated": mean([not r["calibrated"] for r in rows]),
+            "false_discoveries": mean([not e["true"] for e in alone]), "confirmed": len(alone),
+            "runs_with_nonparent_alone": mean([any(e["state"] == "confirmed" and not e["true"] for e in r["edges"])
+                                               for r in rows]),
+            "recall_alone": mean([e["state"] == "confirmed" for e, _ in strong]), "strong": len(strong),
+            "recall_group": mean([found(e, r) for e, r in edges if e["true"]]),
+            "parents": sum(1 for e, _ in edges if e["true"]),
+            "groups_confirmed": len(groups), "groups_without_parent": mean(empty_groups),
+            "coverage": mean(covered), "intervals": len(covered), "scale_agreement": mean(agree),
+            "f1_evidence": mean([r["f1_evidence"] for r in rows if "f1_evidence" in r]),
+            "f1_learned": mean([r["f1_learned"] for r in rows if "f1_learned" in r]),
+            "seconds": mean([r["seconds"] for r in rows])}
 
 
 def _late(ck, key: str, last: int = 3) -> float:
@@ -281,9 +359,9 @@ def compare_uses(runs: Path) -> dict:
             continue
         a, b = load_checkpoint(learned / "checkpoint.pt"), load_checkpoint(decided / "checkpoint.pt")
         s_true = np.asarray(a.env.true_masks["s2r"], float)
-        # the confirmed set it trained with last, read raw: "confirmed" is named so in every version
+        # the set it trained with last: the edges confirmed alone or in a confirmed group
         stored = torch.load(decided / "checkpoint.pt", weights_only=True)["evidence"]["edges"]
-        used = [e["state"] == "confirmed" for e in stored if e["kind"] == "state"]
+        used = [e["state"] in ("confirmed", "in a confirmed group") for e in stored if e["kind"] == "state"]
         rows.append({"draw": d, "return_learned": _late(a, "eval_return"), "return_evidence": _late(b, "eval_return"),
                      "corr_learned": _late(a, "reward_corr"), "corr_evidence": _late(b, "reward_corr"),
                      "f1_learned": _f1(a.masks["greedy"]["s2r"].numpy(), s_true),
@@ -305,91 +383,110 @@ def compare_uses(runs: Path) -> dict:
             "f1_evidence": float(np.mean([r["f1_evidence"] for r in rows]))}
 
 
+SIZES = (1, 2, 4)  # episodes collected from each 12k run's policy, in multiples of its buffer's
+ALTERNATIVES = {"projected": {"form": "projected"}, "basis 4": {"basis": 4}}  # measured beside the default
+
+
 def score_all(a) -> None:
+    """Every 12k default-form run: the evidence on its buffer (and at rewards x0.1, x10 for seed
+    0), on 1x, 2x and 4x its episodes collected from its policy, and the alternatives on its buffer."""
+    from grd_viz.learn.evidence import EvidenceSettings
+
     runs = Path(a.runs)
     OUT.mkdir(parents=True, exist_ok=True)
-    results: dict = {"synthetic": {}, "mujoco": {}}
-    for n in STEPS:
-        rows = []
-        for d in DRAWS:
-            for seed in SEEDS:
-                run = run_dir(runs, d, "default", seed, n)
-                authors = run_dir(runs, d, "authors", seed, n)
-                if _step_of(run / "checkpoint.pt") < n:
-                    continue
-                row = score_run(run, scale_check=(seed == 0))
-                if _step_of(authors / "checkpoint.pt") >= n:
-                    g = load_checkpoint(authors / "checkpoint.pt").masks["greedy"]
-                    truth = load_checkpoint(run / "checkpoint.pt").env.true_masks
-                    row["f1_authors"] = _f1(g["s2r"].numpy(), np.asarray(truth["s2r"], float))
-                row["draw"], row["seed"] = d, seed
-                rows.append(row)
-                print(f"{run.name}: {row['episodes']} episodes, F1 evidence {row['f1_evidence']:.2f} learned "
-                      f"{row['f1_learned']:.2f} authors {row.get('f1_authors', float('nan')):.2f}, floor "
-                      f"{row['floor']:.1e}, {row['seconds']:.1f} s", flush=True)
-        if rows:
-            results["synthetic"][str(n)] = {"rows": rows, "summary": summarize(rows)}
-    for run in a.mujoco:
-        results["mujoco"][Path(run).name] = score_run(Path(run))
-    results["uses"] = compare_uses(runs)
-    (OUT / "evidence.json").write_text(json.dumps(results, indent=1))
+    rows: dict[str, list[dict]] = {}
+    for d in ALL_DRAWS:
+        family = "interaction" if d in INTERACTION_DRAWS else "plain"
+        for seed in SEEDS:
+            run = run_dir(runs, d, "default", seed, STEPS[0])
+            if _step_of(run / "checkpoint.pt") < STEPS[0]:
+                continue
+            ck, buf = _buffer_of(run)
+            row = score_buffer(ck, buf, run.name, seed, scale_check=(seed == 0 and family == "plain"))
+            row["draw"], row["seed"] = d, seed
+            rows.setdefault(f"{family}: buffer", []).append(row)
+            print(f"{run.name}: {row['episodes']} episodes, floor {row['floor']:.1e}, {row['seconds']:.1f} s, "
+                  f"confirmed {[e['label'] for e in row['edges'] if e['state'] == 'confirmed']}", flush=True)
+            for name, kw in ALTERNATIVES.items():
+                if family == "plain":
+                    alt = score_buffer(ck, buf, run.name, seed, EvidenceSettings(**kw))
+                    rows.setdefault(f"plain: buffer, {name}", []).append(alt)
+            for k in SIZES:
+                more = collected(ck, k * row["episodes"], 10_000 * (seed + 1) + 100 * k)
+                got = score_buffer(ck, more, run.name, seed)
+                got["draw"], got["seed"] = d, seed
+                rows.setdefault(f"{family}: collected {k}x", []).append(got)
+    results = {"synthetic": {name: {"rows": r, "summary": summarize(r)} for name, r in rows.items()},
+               "mujoco": {}, "uses": compare_uses(runs)}
+    for path in a.mujoco:
+        ck, buf = _buffer_of(Path(path))
+        results["mujoco"][Path(path).name] = score_buffer(ck, buf, Path(path).name, 0, truth=False)
+    for spec in a.collect_mujoco:
+        path, n = spec.rsplit(":", 1)
+        ck = load_checkpoint(path)
+        results["mujoco"][f"{Path(path).parent.name} ({n} collected)"] = score_buffer(ck, collected(ck, int(n), 0),
+                                                                                     Path(path).parent.name, 0,
+                                                                                     truth=False)
+    (OUT / "evidence.json").write_text(json.dumps(results, indent=1, default=float))
     (OUT / "evidence.md").write_text(report(results))
     print(report(results))
 
 
 def report(results: dict) -> str:
-    lines = ["# Evidence of the reward edges on held-out draws", "",
-             "`python bench/evidence.py score`: the evidence on the saved buffers of the default form's runs "
-             "(10 RandomMDP draws, 2 seeds; each row pools them).", "",
-             "| steps | runs | placebos p < 0.05 | non-parents p < 0.05 | false discoveries among confirmed | "
-             "recall, share >= 2x floor | 90% interval coverage | same state at x0.1, x10 | s->r F1: evidence / "
-             "learned (default form) | seconds per taking |", "|" + " --- |" * 10]
-    for n, r in results["synthetic"].items():
+    lines = ["# The evidence of the reward edges on held-out draws", "",
+             "`python bench/evidence.py score`: the evidence on the 12k-step runs of the default L_sp (10 RandomMDP "
+             "draws and 4 with an interaction, 2 seeds), on their buffers and on 1x, 2x and 4x their episodes "
+             "collected from their policies; each row pools its runs.", "",
+             "| data | runs | non-parents p < 0.05 | structured placebos | shadows | gap per run | runs not calibrated "
+             "| false discoveries alone | runs with a non-parent alone | recall alone, share >= 2x floor "
+             "| group-aware recall | confirmed groups without a parent | 90% interval coverage "
+             "| same state x0.1, x10 | seconds |", "|" + " --- |" * 15]
+    for name, r in results["synthetic"].items():
         s = r["summary"]
-        lines.append(f"| {n} | {s['runs']} | {s['placebo_rate']:.3f} ({s['placebos']}) | {s['null_rate']:.3f} "
-                     f"({s['nulls']}) | {s['false_discoveries']:.3f} ({s['confirmed']}) | {s['recall_2x_floor']:.2f} "
-                     f"({s['strong']}) | {s['coverage']:.2f} ({s['edges']}) | {s['scale_agreement']:.3f} | "
-                     f"{s['f1_evidence']:.2f} / {s['f1_learned']:.2f} | {s['seconds']:.1f} |")
-    for n, r in results["synthetic"].items():
-        lines += ["", f"Recall of the true parents by their true unique share over the run's floor, at {n} steps: "
-                  + ", ".join(f"{k}: {v[0]:.2f} ({v[1]})" for k, v in r["summary"]["recall_by_share"].items()), "",
-                  "Share of true parents among the edges of each state: "
-                  + ", ".join(f"{k} {v[1]:.2f} ({v[0]})" for k, v in r["summary"]["by_state"].items()), "",
-                  "| draw | seed | episodes | floor | s->r F1 evidence | learned (default) | learned (authors) | "
-                  "confirmed s->r | a->r group p |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-        for row in r["rows"]:
-            conf = ", ".join(e["label"] for e in row["edges"] if e["kind"] == "state" and e["state"] == "confirmed")
-            lines.append(f"| {row['draw']} | {row['seed']} | {row['episodes']} | {row['floor']:.1e} | "
-                         f"{row['f1_evidence']:.2f} | {row['f1_learned']:.2f} | {row.get('f1_authors', math.nan):.2f} "
-                         f"| "
-                         f"{conf or '-'} | {row['group_p']:.2g} |")
+        lines.append(f"| {name} | {s['runs']} | {s['null_rate']:.3f} ({s['nulls']}) | {s['structured']:.3f} "
+                     f"({s['structured_n']}) | {s['shadows']:.3f} ({s['shadows_n']}) | {s['placebo_gap']:.3f} | "
+                     f"{s['not_calibrated']:.2f} | {s['false_discoveries']:.3f} ({s['confirmed']}) | "
+                     f"{s['runs_with_nonparent_alone']:.2f} | {s['recall_alone']:.2f} ({s['strong']}) | "
+                     f"{s['recall_group']:.2f} ({s['parents']}) | {s['groups_without_parent']:.2f} "
+                     f"({s['groups_confirmed']}) | {s['coverage']:.2f} ({s['intervals']}) | "
+                     f"{s['scale_agreement']:.3f} | {s['seconds']:.1f} |")
+    lines += ["", "Non-parents with p < 0.05 by kind:", ""]
+    for name, r in results["synthetic"].items():
+        lines.append(f"- {name}: " + ", ".join(f"{k} {v[0]:.3f} ({v[1]})" for k, v in r["summary"]["by_kind"].items()))
+    main = results["synthetic"].get("plain: buffer")
+    if main:
+        lines += ["", "| draw | seed | episodes | floor | confirmed alone | confirmed groups | calibrated |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        for row in main["rows"] + results["synthetic"].get("interaction: buffer", {"rows": []})["rows"]:
+            alone = ", ".join(f"{e['label']}{'' if e['true'] else ' (non-parent)'}" for e in row["edges"]
+                              if e["state"] == "confirmed")
+            groups = "; ".join("{" + ", ".join(g["members"]) + "}" for g in row["groups"] if g["state"] == "confirmed")
+            lines.append(f"| {row['draw']} | {row['seed']} | {row['episodes']} | {row['floor']:.1e} | {alone or '-'} | "
+                         f"{groups or '-'} | {'yes' if row['calibrated'] else 'no'} |")
     u = results.get("uses", {"rows": []})
     if u["rows"]:
-        lines += ["", "## What the model uses: the masks as learned or the edges the evidence confirms",
-                  "", f"Seed 0, 12k steps, the default L_sp, `--reward-edges learned` against `--reward-edges "
-                      f"evidence`; "
-                  f"return and corr(r~, r) are the means of the last 3 evaluations (2 episodes each). Over "
-                  f"{len(u['rows'])} draws, the return with the evidence's edges differs from the learned masks' by "
-                  f"a median {u['relative_return']:+.1%} (90% bootstrap interval over draws "
-                  f"{u['relative_return_90'][0]:+.1%} to {u['relative_return_90'][1]:+.1%}): higher by more than 2% "
-                  f"on {u['wins']}, within 2% on {u['ties']}, lower on {u['losses']}; corr(r~, r) by a median "
-                  f"{u['corr_difference']:+.3f}; the s->r F1 of what phi_rew reads is {u['f1_evidence']:.2f} "
-                  f"against {u['f1_learned']:.2f} (means).", "",
-                  "| draw | return: learned | evidence | corr(r~, r): learned | evidence | s->r F1: learned | evidence "
-                  "|",
-                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        lines += ["", "## What the model uses: the masks as learned or the edges the evidence finds", "",
+                  f"Seed 0, 12k steps, `--reward-edges learned` against `--reward-edges evidence`; the return and "
+                  f"corr(r~, r) are the means of the last 3 evaluations (2 episodes each). Over {len(u['rows'])} draws "
+                  f"the return with the evidence's edges differs by a median {u['relative_return']:+.1%} (90% "
+                  f"bootstrap interval over draws {u['relative_return_90'][0]:+.1%} to {u['relative_return_90'][1]:+.1%}): "
+                  f"higher by more than 2% on {u['wins']}, within 2% on {u['ties']}, lower on {u['losses']}; "
+                  f"corr(r~, r) by a median {u['corr_difference']:+.3f}; the s->r F1 of what phi_rew reads is "
+                  f"{u['f1_evidence']:.2f} against {u['f1_learned']:.2f}.", "",
+                  "| draw | return: learned | evidence | corr(r~, r): learned | evidence | s->r F1: learned | evidence |",
+                  "|" + " --- |" * 7]
         for r in u["rows"]:
             lines.append(f"| {r['draw']} | {r['return_learned']:.1f} | {r['return_evidence']:.1f} | "
                          f"{r['corr_learned']:.3f} | {r['corr_evidence']:.3f} | {r['f1_learned']:.2f} | "
                          f"{r['f1_evidence']:.2f} |")
     for name, row in results["mujoco"].items():
         lines += ["", f"## {name} (step {row['step']}, {row['episodes']} episodes, floor {row['floor']:.1e}, "
-                  f"a->r group p {row['group_p']:.2g})", "", "| edge | label truth | state | effect [90%] | p |",
-                  "| --- | --- | --- | --- | --- |"]
+                  f"{'calibrated' if row['calibrated'] else 'NOT calibrated'})", "",
+                  "| edge | state | effect [90%] | p | group |", "| --- | --- | --- | --- | --- |"]
         for e in row["edges"]:
-            lines.append(f"| {e['label']} | {'parent' if e['true'] else '-'} | {e['state']}"
-                         f"{' (group)' if e['group'] else ''} | {e['effect']:.2e} [{e['low']:.2e}, {e['high']:.2e}] | "
-                         f"{e['p']:.2g} |")
+            lines.append(f"| {e['label']} | {e['state']} | {e['effect']:.2e} [{e['low']:.2e}, {e['high']:.2e}] | "
+                         f"{e['p']:.2g} | {e['group']} |")
+        lines += [f"- group {g['id']} ({', '.join(g['members'])}): {g['state']}, p {g['p']:.2g}" for g in row["groups"]]
     return "\n".join(lines) + "\n"
 
 
@@ -435,6 +532,8 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--only", choices=["12k-default", "12k", "50k"], default=None)
     ap.add_argument("--mujoco", nargs="*", default=[], metavar="RUN", help="MuJoCo run folders with their buffers")
+    ap.add_argument("--collect-mujoco", nargs="*", default=[], metavar="CKPT:N",
+                    help="MuJoCo checkpoints whose evidence is taken on N episodes of their policy")
     a = ap.parse_args()
     if a.what == "draws":
         for name, (kw, T) in ALL_DRAWS.items():

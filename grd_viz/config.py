@@ -220,13 +220,14 @@ class TrainConfig:
 
     # --- the evidence of the reward edges (grd_viz.learn.evidence) --------------------------------
     evidence: bool = True
-    """At each evaluation, test every reward edge on held-out episodes of the buffer (cross-fitted
-    return models, a test and an effect with its interval per edge; stored in the history)."""
+    """At each evaluation, test every reward edge on the buffer's episodes (a doubly robust test of
+    each input against all the others, cross-fitted by episode, groups for what the data cannot tell
+    apart, placebos; an effect with its interval per edge; stored in the history)."""
     evidence_min_episodes: int = 20
     """Finished episodes the buffer needs before the evidence is taken."""
     evidence_splits: int = 10
-    """Random halvings of the episodes for the evidence: a return model fitted on one half is
-    tested on the other, and the p-values are aggregated over the halvings."""
+    """Folds of episodes the evidence is cross-fitted over: every episode's residuals come from
+    models fitted on the other folds (at most a third of the episodes)."""
     reward_edges: RewardEdges = "learned"
     """The s->r and a->r edges phi_rew and the compact policy state use: 'learned' (the greedy
     masks, Eq. A14) or 'evidence' (the edges the evidence confirms, from its first taking on)."""

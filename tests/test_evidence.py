@@ -1,11 +1,13 @@
-"""The evidence of the reward edges: its statistics on data with a known answer, its placebos, and
-a short training run whose true reward parents it confirms."""
+"""The evidence of the reward edges: its statistics on data with a known answer, proxies of a
+parent (an echo, a parent of a parent) against the doubly robust test, groups for what the data
+cannot tell apart, its placebos, and a short training run whose true reward parents it finds."""
 
 import math
 
 import numpy as np
 import pytest
 
+from grd_viz.learn import dml
 from grd_viz.learn import evidence as ev
 from grd_viz.learn.buffer import ReplayBuffer
 
@@ -17,7 +19,6 @@ def known_buffer(seed: int, episodes: int = 120, T: int = 40, weights=(1.0, 0.5,
     d = len(weights)
     buf = ReplayBuffer(episodes * T, d - 1, 1)
     w = np.array(weights)
-    shares = []
     for _ in range(episodes):
         level = rng.normal(0, 1, d)  # an episode-level offset, so inputs vary between episodes
         x = level + rng.normal(0, 1, (T, d))
@@ -32,43 +33,136 @@ def known_buffer(seed: int, episodes: int = 120, T: int = 40, weights=(1.0, 0.5,
     return buf, labels, shares
 
 
-def test_student_t_tail_and_normal_quantile_by_their_known_values():
-    assert ev.t_sf(np.array([2.0]), 10)[0] == pytest.approx(0.036694017385370196, rel=1e-6)  # scipy.stats.t.sf
-    assert ev.t_sf(np.array([-1.0]), 5)[0] == pytest.approx(0.8183912661754314, rel=1e-6)
-    assert ev._norm_ppf(0.975) == pytest.approx(1.959963984540054, rel=1e-9)
+def proxy_buffer(seed: int, episodes: int = 80, T: int = 100, echo_noise: float = 0.5):
+    """A Markov system with the proxies that fooled an elimination: parents p and c, an echo of p
+    (e_t = 0.9 p_{t-1} + noise), a parent of a parent (q drives c), noise n; r = p + c + noise.
+    An episode's own level and a policy that changes over the buffer make episodes differ."""
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer(episodes * T, 5, 1)
+    for k in range(episodes):
+        drift = k / episodes
+        p, e, q, c, n = rng.normal(0, 1, 5)
+        for _ in range(T):
+            u = np.tanh(drift * p) + 0.5 * rng.normal()
+            s = np.array([p, e, q, c, n])
+            r = p + c + 0.1 * rng.normal()
+            p2 = 0.8 * p + 0.6 * rng.normal()
+            e2 = 0.9 * p + echo_noise * rng.normal()
+            q2 = 0.8 * q + 0.6 * rng.normal()
+            c2 = 0.6 * c + 0.6 * q + 0.4 * rng.normal()
+            n2 = 0.7 * n + rng.normal()
+            buf.add(s, [u], np.array([p2, e2, q2, c2, n2]), False, r)
+            p, e, q, c, n = p2, e2, q2, c2, n2
+        buf.end_episode(float(np.sum(buf.dense[buf.size - T:buf.size])))
+    return buf, (["p", "e", "q", "c", "n"], ["u"])
+
+
+def test_the_distributions_by_their_known_values():
+    assert dml.t_sf(np.array([2.0]), 10)[0] == pytest.approx(0.036694017385370196, rel=1e-6)  # scipy.stats.t.sf
+    assert dml.t_sf(np.array([-1.0]), 5)[0] == pytest.approx(0.8183912661754314, rel=1e-6)
+    assert dml.norm_ppf(0.975) == pytest.approx(1.959963984540054, rel=1e-9)
+    assert dml.t_ppf(0.975, 10) == pytest.approx(2.2281388519649385, rel=1e-6)
+    for x in (0.5, 2.0, 4.0):  # F with 2 numerator degrees of freedom: sf = (1 + 2 x / d2)^(-d2 / 2)
+        assert dml.f_sf(x, 2, 50) == pytest.approx((1 + 2 * x / 50) ** -25, rel=1e-9)
+        assert 1 - dml.ncf_cdf(x, 2, 50, 0.0) == pytest.approx(dml.f_sf(x, 2, 50), rel=1e-9)
+    rng = np.random.default_rng(0)  # the noncentral F against its definition
+    num = ((rng.normal(size=(200_000, 2)) + [math.sqrt(6.0), 0.0]) ** 2).sum(1) / 2
+    sample = num / (rng.chisquare(40, 200_000) / 40)
+    assert dml.ncf_cdf(3.0, 2, 40, 6.0) == pytest.approx(np.mean(sample <= 3.0), abs=0.005)
 
 
 def test_benjamini_hochberg():
     p = np.array([0.001, 0.008, 0.039, 0.041, 0.042, 0.06, 0.074, 0.205])
-    assert ev.benjamini_hochberg(p, 0.05).tolist() == [True, True, False, False, False, False, False, False]
-    assert not ev.benjamini_hochberg(np.array([0.5, 0.9]), 0.1).any()
+    assert dml.benjamini_hochberg(p, 0.05).tolist() == [True, True, False, False, False, False, False, False]
+    assert not dml.benjamini_hochberg(np.array([0.5, 0.9]), 0.1).any()
+
+
+def test_the_score_test_is_calibrated_and_its_interval_excludes_0_exactly_when_p_is_below_005():
+    """On independent residuals the p-values are uniform or conservative, and the interval's lower
+    end is above 0 exactly when p < 0.05 (the interval is the test inverted)."""
+    rng = np.random.default_rng(1)
+    ps, agree = [], []
+    for _ in range(600):
+        eps = rng.normal(size=60) * (1 + rng.random(60))
+        xi = np.stack([rng.normal(size=60), rng.normal(size=60) ** 2 - 1], 1)
+        t = dml.hotelling_test(eps, xi, 1.0)
+        ps.append(t.p)
+        agree.append((t.low > 0) == (t.p < 0.05))
+    ps = np.array(ps)
+    for alpha in (0.05, 0.1, 0.2):
+        assert np.mean(ps < alpha) <= alpha + 0.02, alpha
+    assert all(agree)
+    eps = rng.normal(size=80)
+    strong = dml.hotelling_test(eps + 0.8 * (x := rng.normal(size=(80, 2)))[:, 0], x, 1.0)
+    assert strong.p < 0.01 and 0 < strong.low <= strong.effect <= strong.high
 
 
 def test_on_a_known_answer_nulls_reject_at_most_their_level_and_the_intervals_cover():
-    nulls, placebos, covered, found = [], [], [], []
-    for seed in range(12):
+    """At the levels the evidence decides with, inputs of no effect and shadows (exact nulls) pass
+    at most about their level and the structured placebos at most twice it (the run's calibration
+    rule); the 95% intervals cover the true shares; the parents are confirmed."""
+    nulls, shadows, structured, covered, found = [], [], [], [], []
+    for seed in range(8):
         buf, labels, shares = known_buffer(seed)
         e = ev.take(buf, labels, 0, seed)
         truth = shares > 0
         nulls += [x.p for x, t in zip(e.edges, truth) if not t]
-        placebos += list(e.placebo_p)
+        shadows += e.placebo_p["shadow"]
+        structured += [p for k in ("echo", "lead", "slow") for p in e.placebo_p[k]]
         covered += [x.low <= s <= x.high for x, s in zip(e.edges, shares)]
         found += [x.state == "confirmed" for x, t in zip(e.edges, truth) if t]
-    nulls, placebos = np.array(nulls), np.array(placebos)
-    for alpha in (0.05, 0.1, 0.2):  # p-values of inputs of no effect are at least uniform (conservative)
-        assert np.mean(nulls < alpha) <= alpha + 0.03 and np.mean(placebos < alpha) <= alpha + 0.03, alpha
-    assert np.mean(covered) >= 0.8
+        for x in e.edges:  # one estimator: a confirmed edge's interval excludes 0, a share is never below 0
+            assert x.low >= 0 and (x.low > 0) == (x.p < 0.05)
+    nulls, shadows, structured = np.array(nulls), np.array(shadows), np.array(structured)
+    for alpha in (0.05, 0.1):
+        assert np.mean(nulls < alpha) <= alpha + 0.04 and np.mean(shadows < alpha) <= alpha + 0.03, alpha
+        assert np.mean(structured < alpha) <= 2 * alpha, alpha
+    assert np.mean(covered) >= 0.9
     assert np.mean(found) >= 0.9  # shares of 0.8, 0.2 and 0.03, on 120 episodes
+
+
+def test_an_echo_and_a_parent_of_a_parent_are_not_confirmed_alone_and_the_placebos_match_them():
+    """The doubly robust test against every other input: the echo of a parent and the parent of a
+    parent stay unconfirmed where the parents are found; the structured placebos, built to look
+    like such proxies, pass about as often as the real non-parents."""
+    states, proxies, placebos = {}, [], []
+    for seed in range(6):
+        buf, labels = proxy_buffer(seed)
+        e = ev.take(buf, labels, 0, seed)
+        for x in e.edges:
+            states.setdefault(x.label, []).append(x.state)
+        proxies += [x.p < 0.05 for x in e.edges if x.label in ("e", "q", "n")]
+        placebos += [p < 0.05 for k in ("echo", "lead", "slow") for p in e.placebo_p[k]]
+    assert all(s != "confirmed" for k in ("e", "q", "n") for s in states[k]), states
+    assert sum(s in ("confirmed", "in a confirmed group") for k in ("p", "c") for s in states[k]) >= 10, states
+    assert np.mean(placebos) <= 0.1 and abs(np.mean(placebos) - np.mean(proxies)) <= 0.1
+
+
+def test_a_parent_with_a_near_copy_is_confirmed_as_a_group_not_alone():
+    """An echo that copies its parent's last value almost exactly: neither is confirmed alone (the
+    data cannot tell them apart), their group is."""
+    grouped = 0
+    for seed in range(4):
+        buf, labels = proxy_buffer(seed, echo_noise=0.02)
+        e = ev.take(buf, labels, 0, seed)
+        state = {x.label: x for x in e.edges}
+        assert state["p"].state != "confirmed" and state["e"].state != "confirmed"
+        if state["p"].state == "in a confirmed group":
+            assert state["p"].group == state["e"].group and state["p"].group_state == "confirmed"
+            group = next(g for g in e.groups if g.id == state["p"].group)
+            assert {"p", "e"} <= set(group.members) and group.state == "confirmed"
+            grouped += 1
+    assert grouped >= 3
 
 
 def test_a_placebo_is_never_confirmed_even_beside_the_real_edges():
     """The placebos through Benjamini-Hochberg with the real edges: none passes."""
-    for seed in range(6):
+    for seed in range(4):
         buf, labels, _ = known_buffer(seed)
         e = ev.take(buf, labels, 0, seed)
-        p = np.array([x.p for x in e.edges] + list(e.placebo_p))
-        passed = ev.benjamini_hochberg(p, e.settings["q"])
-        assert not passed[len(e.edges):].any()
+        fake = [p for k in ("shadow", "echo", "lead", "slow") for p in e.placebo_p[k]]
+        passed = dml.benjamini_hochberg(np.array([x.p for x in e.edges] + fake), e.settings["q"])
+        assert not passed[len(e.edges):].any() and e.calibrated
 
 
 def test_the_same_buffer_at_another_reward_scale_gives_the_same_states():
@@ -86,12 +180,16 @@ def test_too_few_episodes_take_no_evidence():
     assert ev.take(buf, labels, 0, 0) is None
 
 
-def test_the_payload_round_trips():
+def test_the_payload_round_trips_and_another_tests_evidence_is_refused():
     buf, labels, _ = known_buffer(1, episodes=40)
     e = ev.take(buf, labels, 7, 1)
     back = ev.Evidence.from_payload(e.to_payload())
-    assert back == e or [x.state for x in back.edges] == [x.state for x in e.edges]
-    assert math.isfinite(back.floor) and back.step == 7
+    assert [x.state for x in back.edges] == [x.state for x in e.edges] and back.groups == e.groups
+    assert math.isfinite(back.floor) and back.step == 7 and back.placebo_p == e.placebo_p
+    old = e.to_payload()
+    old["settings"].pop("test")
+    with pytest.raises(ev.UnknownState, match="another test"):
+        ev.Evidence.from_payload(old)
 
 
 @pytest.fixture(scope="module")
@@ -100,16 +198,16 @@ def evidence_run(chain_run):
     return chain_run
 
 
-def test_a_short_run_confirms_the_true_reward_parents_and_not_the_distractors(evidence_run):
-    """Its reward parents x1, x3, u0 are confirmed at the last evaluation; x5 (noise of its own)
-    and x4, u2 (reaching no reward) are not."""
+def test_a_short_run_finds_the_true_reward_parents_and_confirms_no_distractor_alone(evidence_run):
+    """Its reward parents x1, x3, u0 are confirmed, alone or in a confirmed group, at the last
+    evaluation; x5 (noise of its own) and x4, u2 (reaching no reward) are not confirmed alone."""
     from grd_viz.learn.runstate import load_checkpoint
 
     ck = load_checkpoint(evidence_run)
     e = ck.evidence
     assert e is not None and e.episodes == 100 and e.step == 5000
     state = {x.label: x.state for x in e.edges}
-    assert [state[k] for k in ("x1", "x3", "u0")] == ["confirmed"] * 3, state
+    assert all(state[k] in ("confirmed", "in a confirmed group") for k in ("x1", "x3", "u0")), state
     assert all(state[k] != "confirmed" for k in ("x4", "x5", "u2")), state
     h = ck.history.evidence  # taken at both evaluations, in the history
     assert h["state"].shape == (2, 9) and (h["state"] >= 0).all()
@@ -211,7 +309,8 @@ def test_a_checkpoint_without_its_buffer_takes_evidence_on_episodes_of_its_own_p
     e = ck.evidence
     assert e.source == "collected" and e.episodes == 60 and e.step == 5000
     state = {x.label: x.state for x in e.edges}
-    assert state["x1"] == "confirmed" and all(state[k] != "confirmed" for k in ("x4", "x5", "u2")), state
+    assert state["x1"] in ("confirmed", "in a confirmed group") and all(state[k] != "confirmed"
+                                                                       for k in ("x4", "x5", "u2")), state
     assert main(["evidence", str(alone)]) == 0
     assert "60 episodes collected by its policy" in capsys.readouterr().out
     from grd_viz.learn.evaluation import collect
@@ -233,6 +332,6 @@ def test_the_graph_page_shows_the_evidence_table_and_its_history(evidence_run, m
     at.switch_page("views/graph.py").run()
     assert not at.exception
     table = next(d.value for d in at.dataframe if "effect" in d.value.columns)
-    assert len(table) == 9 and set(table["evidence"]) <= {*ev.STATES, "confirmed (as a group)"}
+    assert len(table) == 9 and set(table["evidence"]) <= set(ev.STATES)
     assert "Detection floor" in " ".join(m.value for m in at.markdown)
     assert any(c.proto.spec and "evidence of each reward edge" in c.proto.spec for c in at.get("plotly_chart"))

@@ -75,17 +75,20 @@ if ev is None:
             "buffer (`--save` stores it), and a run takes it at every evaluation. P(edge) above is a training "
             "quantity, not a confidence.")
 else:
+    if not ev.calibrated:
+        st.warning("The evidence is **not calibrated** on this run: its structured placebos (an echo, a lead, a slow "
+                   "copy of its own inputs) pass p < 0.05 too often, so its confirmed edges may hold non-parents.")
     st.markdown(evidence_note(ev, legend=True))
-    rows = [{"edge": f"{e.label} → r", "evidence": e.state, "effect": e.evidence.effect, "90% low": e.evidence.low,
-             "90% high": e.evidence.high, "p": e.evidence.p,
+    rows = [{"edge": f"{e.label} → r", "evidence": e.state, "effect": e.evidence.effect, "95% low": e.evidence.low,
+             "95% high": e.evidence.high, "p": e.evidence.p,
              "group": f"{e.evidence.group} ({e.evidence.group_state})" if e.evidence.group else "",
              "learned mask": "kept" if e.kept else "dropped", "P(edge)": round(e.p_edge, 3)}
             for e in ckpt.reward_edges()]
     st.dataframe(pd.DataFrame(rows), hide_index=True, width="stretch", key="evidence_table", column_config={
         "effect": st.column_config.NumberColumn(format="%.2e", help="the share of the returns' variance the edge's own "
                                                 "variation explains"),
-        "90% low": st.column_config.NumberColumn(format="%.2e"),
-        "90% high": st.column_config.NumberColumn(format="%.2e"),
+        "95% low": st.column_config.NumberColumn(format="%.2e"),
+        "95% high": st.column_config.NumberColumn(format="%.2e"),
         "p": st.column_config.NumberColumn(format="%.2g", help="of the edge's test against all the other inputs")})
     for line in ev.group_lines():
         st.caption(line)

@@ -43,12 +43,14 @@ if good:
     df = df.drop(columns=["path", "error", "modified", "state_parents", "action_parents", "reward_parents",
                           "evidence"]).rename(
         columns={"final_return": "return", "best_return": "best", "written": "written (UTC)"})
-    df = df[["run", "method", "steps", "return", "parents", "confirmed", "env", "seed", "best", "written (UTC)",
-             "checkpoint"]]
+    df = df[["run", "method", "steps", "return", "parents", "confirmed", "calibrated", "env", "seed", "best",
+             "written (UTC)", "checkpoint"]]
     st.dataframe(df, hide_index=True, width="stretch", key="runs_table", column_config={
         "run": st.column_config.TextColumn(pinned=True, width="medium", help="the checkpoint's folder"),
-        "confirmed": st.column_config.NumberColumn(width="small", help="reward edges its stored evidence confirms "
-                                                   "on held-out episodes (empty: no evidence stored)"),
+        "confirmed": st.column_config.NumberColumn(width="small", help="reward edges its stored evidence confirms, "
+                                                   "alone or in a confirmed group (empty: no evidence stored)"),
+        "calibrated": st.column_config.TextColumn(width="small", help="whether its evidence is calibrated: NO where "
+                                                  "its structured placebos pass p < 0.05 more often than 0.1"),
         "steps": st.column_config.NumberColumn(width="small"),
         "return": st.column_config.NumberColumn(format="%.1f", width="small", help="the last evaluation's return"),
         "best": st.column_config.NumberColumn(format="%.1f", width="small", help="the best evaluation's return"),

@@ -15,7 +15,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("evidence", help="test every reward edge of a run on held-out episodes of its buffer",
                        description="Test every reward edge (s->r, a->r) of a GRD run on held-out episodes of its "
                                    "replay buffer: per edge its state (confirmed, supported, undecided, negligible), "
-                                   "the share of the returns' variance it alone explains with a 90%% interval, a "
+                                   "the share of the returns' variance it alone explains with a 95%% interval, a "
                                    "one-sided p, and the run's detection floor. Without a buffer, the evidence the "
                                    "checkpoint stores, or (--collect N) evidence on N episodes of the checkpoint's "
                                    "own stochastic policy.",
@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     ckpt = checkpoint_arg(args.run)
     if ckpt.masks is None:
         raise GrdVizError(f"{ckpt.path}: method {ckpt.method!r} learns no reward edges: the evidence is of a GRD run")
-    settings = evidence.EvidenceSettings(splits=ckpt.config.evidence_splits,
+    settings = evidence.EvidenceSettings(folds=ckpt.config.evidence_splits,
                                          min_episodes=ckpt.config.evidence_min_episodes)
     need = max(settings.min_episodes, 12)
     bpath = None if args.collect else runfolder.buffer_for(ckpt.path.parent, ckpt.step)
@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{ckpt.path} ({ckpt.env.id}, step {ckpt.step}): evidence {source}")
     print(evidence_note(ev) + " States: grd-viz evidence --help.")
     width = max(len(e.label) for e in edges) + 5
-    print(f"{'edge':<{width}} {'state':<21} {'effect':>9}  {'90% interval':<22}  {'p':<10}learned mask")
+    print(f"{'edge':<{width}} {'state':<21} {'effect':>9}  {'95% interval':<22}  {'p':<10}learned mask")
     for e in edges:
         print(f"{e.label + ' -> r':<{width}} {edge_line(e)}  {'kept' if e.kept else 'dropped'} "
               f"(P(edge) {e.p_edge:.2f})")

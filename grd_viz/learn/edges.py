@@ -117,7 +117,9 @@ def evidence_note(ev: Evidence, legend: bool = False) -> str:
     and whether the run is calibrated, for every view that shows it; ``legend`` adds what each
     state means (:func:`states_legend`)."""
     note = (f"Tested on {ev.episodes} episodes {SOURCES[ev.source]} at step {ev.step}, each edge against all the "
-            f"others. Effect: the share of the returns' variance the edge's own variation explains, with a 90% "
-            f"interval from the same estimator as p. Detection floor {_fmt(ev.floor)} (the share this run detects 4 "
+            f"others. Effect: the share of the returns' variance the edge's own variation explains, with a 95% "
+            f"interval from the same test as p. Detection floor {_fmt(ev.floor)} (the share this run detects 4 "
             f"times in 5). {ev.calibration_note()}")
+    below = ev.floor_note()
+    note += (" " + below) if below else ""
     return note + (" " + states_legend() if legend else "")

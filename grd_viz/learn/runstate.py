@@ -99,14 +99,14 @@ class History:
                "high": [nan] * n_edges if ev is None else [e.high for e in ev.edges],
                "p": [nan] * n_edges if ev is None else [e.p for e in ev.edges],
                "floor": nan if ev is None else ev.floor, "placebo": nan if ev is None else ev.placebo_rate(),
-               "episodes": 0 if ev is None else ev.episodes}
+               "episodes": 0 if ev is None else ev.episodes, "test": 0 if ev is None else 1}
         missing = len(self) - 1 - (len(self.evidence["floor"]) if self.evidence else 0)
         for k, v in row.items():
-            dtype = torch.int8 if k == "state" else torch.int64 if k == "episodes" else torch.float32
+            dtype = torch.int8 if k in ("state", "test") else torch.int64 if k == "episodes" else torch.float32
             t = torch.tensor([v], dtype=dtype)
             old = self.evidence.get(k)
             if old is None:  # evaluations before the first entry: none taken
-                fill = torch.full((missing, *t.shape[1:]), NO_EVIDENCE if k == "state" else 0 if k == "episodes"
+                fill = torch.full((missing, *t.shape[1:]), NO_EVIDENCE if k == "state" else 0 if k in ("episodes", "test")
                                   else nan, dtype=dtype)
                 old = fill
             self.evidence[k] = torch.cat([old, t])
@@ -301,8 +301,8 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         raise fmt.refuse(read.path, str(e)) from None
     c = d["counters"]
     evidence, history = _evidence(read.path, d["evidence"]), History.from_payload(d["history"])
-    if evidence is _UNKNOWN_STATES:  # its evidence is re-taken, not guessed: the weights still load
-        evidence, history.evidence = None, {}
+    if evidence is _UNKNOWN_STATES or (history.evidence and "test" not in history.evidence):
+        evidence, history.evidence = (None if evidence is _UNKNOWN_STATES else evidence), {}  # re-taken, not guessed
     ckpt = Checkpoint(path=read.path, format_version=read.version, config=read.config, env=read.env,
                       counters=Counters(c["step"], c["episodes"], c["updates"], float(c["update_credit"])),
                       history=history, last_return=d["eval"]["last_return"],
@@ -321,13 +321,16 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
 def store_evidence(path: str | os.PathLike, evidence) -> None:
     """Rewrite the checkpoint at ``path`` with this evidence as its last one (its weights, history
     and counters as they are), under its run's lock: what ``grd-viz evidence --save`` does, so
-    a checkpoint without its buffer still shows the evidence."""
+    a checkpoint without its buffer still shows the evidence. A history of evidence of another
+    test is dropped (it would be read as this one's)."""
     from grd_viz.store import runfolder
 
     path = Path(path)
     with runfolder.RunLock(path.parent):
         data = dict(fmt.read_checkpoint(path).data)
         data["evidence"] = evidence.to_payload()
+        if data["history"]["evidence"] and "test" not in data["history"]["evidence"]:
+            data["history"] = {**data["history"], "evidence": {}}
         fmt.save_atomic(data, path)
 
 

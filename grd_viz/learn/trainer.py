@@ -353,14 +353,14 @@ class _Run:
         agent uses the edges it confirms from now on."""
         t0 = time.perf_counter()
         found = evidence.take(self.buffer, (self.spec.obs_labels, self.spec.act_labels), self.counters.step,
-                              self.cfg.seed, evidence.EvidenceSettings(splits=self.cfg.evidence_splits,
+                              self.cfg.seed, evidence.EvidenceSettings(folds=self.cfg.evidence_splits,
                                                                        min_episodes=self.cfg.evidence_min_episodes))
         self.history.add_evidence(found, self.spec.obs_dim + self.spec.act_dim)
         if found is None:
             return
         self.evidence = found
         ev["evidence"] = {"states": {k: found.states(k) for k in ("state", "action")}, "floor": found.floor,
-                          "placebo_rate": found.placebo_rate(), "episodes": found.episodes,
+                          "placebo_rate": found.placebo_rate(), "calibrated": found.calibrated, "episodes": found.episodes,
                           "seconds": round(time.perf_counter() - t0, 3)}
         if self.cfg.reward_edges == "evidence":
             self.agent.use_evidence(found)

@@ -147,7 +147,7 @@ def _masks(masks: Any, env: EnvSpec) -> None:
 
 #: The per-edge and per-evaluation entries of the history's evidence.
 HISTORY_EVIDENCE_EDGES = ("state", "effect", "low", "high", "p")
-HISTORY_EVIDENCE_RUN = ("floor", "placebo", "episodes")
+HISTORY_EVIDENCE_RUN = ("floor", "placebo", "episodes", "test")
 
 
 def _history(h: Any, env: EnvSpec, has_masks: bool) -> None:

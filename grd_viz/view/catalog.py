@@ -33,7 +33,8 @@ class RunRow:
     state_parents: int | None = None
     action_parents: int | None = None
     reward_parents: str | None = None  # their labels, for a method with masks
-    confirmed: int | None = None  # reward edges the stored evidence confirms (None: no evidence)
+    confirmed: int | None = None  # reward edges the stored evidence confirms, alone or in a group (None: no evidence)
+    calibrated: str | None = None  # "yes", or "NO" where its structured placebos pass too often (None: no evidence)
     evidence: dict[str, list[str]] | None = None  # each evidence state's reward parents' labels
     written: str = ""  # when the checkpoint was written (its own record), else the file's date
     modified: str = ""
@@ -85,7 +86,8 @@ def _evidence_of(ckpt: Checkpoint, edges: list[RewardEdge]) -> dict[str, Any]:
     by_state = {state: [e.label if e.kept else f"{e.label} (not kept by the mask)" for e in edges
                         if e.state == state and (e.kept or e.found)]
                 for state in LEGEND_ORDER}
-    return {"confirmed": sum(e.state in ("confirmed", "in a confirmed group") for e in edges), "evidence": by_state}
+    return {"confirmed": sum(e.state in ("confirmed", "in a confirmed group") for e in edges), "evidence": by_state,
+            "calibrated": "yes" if ckpt.evidence.calibrated else "NO"}
 
 
 def row_for(path: str | Path) -> RunRow:

@@ -1,13 +1,15 @@
 """The learned causal graph as data: a time-unrolled networkx DAG, its summary graph, exports.
 
 Node ids: ``s{i}@{t}``, ``a{k}@{t}``, ``r@{t}`` for each time slice t, and ``R`` (the return).
+Graph attributes: ``slices``, ``threshold`` and ``evidence`` ("calibrated" or "not calibrated",
+whether the evidence of the reward edges is calibrated on this run; "" without evidence).
 Node attributes: ``label`` ("rootx velocity"), ``kind`` (state / action / reward / return),
 ``index``, ``slice``, ``compact`` (in c^{s->pi}), ``reward_parent``.
 Edge attributes: ``prob`` (P(edge), a training quantity), ``kept`` (the greedy mask keeps it),
 ``mask`` (s2r, a2r, s2s, a2s, or "sum" for r@t -> R), ``lag`` (1 across slices, 0 within one); and
 on a reward edge (s2r, a2r) of a checkpoint with evidence, its row's attributes
 (:meth:`grd_viz.learn.edges.RewardEdge.attributes`): ``evidence`` (its state), ``effect``,
-``effect_low``, ``effect_high`` (the share of the returns' variance it explains and its 90%
+``effect_low``, ``effect_high`` (the share of the returns' variance it explains and its 95%
 interval), ``p``, ``group`` (the id of the group it was tested in, empty where none) and
 ``group_evidence`` (that group's state).
 
@@ -41,6 +43,7 @@ class MaskSet:
     act_labels: list[str]
     compact: np.ndarray | None = None
     rewards: list | None = None  # RewardEdge rows, state dims then actions (None: masks given as arrays)
+    calibrated: bool | None = None  # whether the evidence is calibrated on this run (None: no evidence)
 
     @classmethod
     def from_checkpoint(cls, ckpt, history_index: int | None = None) -> MaskSet:
@@ -65,6 +68,8 @@ class MaskSet:
         ms = cls.from_arrays(probs, greedy, ckpt.obs_labels, ckpt.act_labels, compact,
                              horizon=ckpt.config.policy_horizon)
         ms.rewards = ckpt.reward_edges(history_index)
+        if history_index is None and ckpt.evidence is not None:
+            ms.calibrated = ckpt.evidence.calibrated
         return ms
 
     @classmethod
@@ -121,6 +126,12 @@ class MaskSet:
         return {} if rows is None else rows[idx[0]].attributes()
 
 
+def _calibration(ms: MaskSet) -> str:
+    """The graph's ``evidence`` attribute: whether its reward edges' evidence is calibrated on
+    the run ("calibrated", "not calibrated"; "" without evidence)."""
+    return "" if ms.calibrated is None else "calibrated" if ms.calibrated else "not calibrated"
+
+
 #: More time slices than anyone reads (a lag of 32 steps); past it the drawing only grows.
 MAX_SLICES = 32
 
@@ -155,7 +166,7 @@ def unrolled_graph(ms: MaskSet, slices: int = 2, threshold: float | None = None,
                    include_return: bool = False, masks: Iterable[str] = MASK_NAMES) -> nx.DiGraph:
     """The time-unrolled DAG over ``slices`` time slices."""
     masks = _check(threshold, slices, masks)
-    g = nx.DiGraph(slices=slices, threshold=-1.0 if threshold is None else float(threshold))
+    g = nx.DiGraph(slices=slices, threshold=-1.0 if threshold is None else float(threshold), evidence=_calibration(ms))
     s_par, a_par = ms.included("s2r", threshold), ms.included("a2r", threshold)  # as the edges are drawn
     for t in range(slices):
         for i, label in enumerate(ms.obs_labels):
@@ -232,7 +243,7 @@ def summary_graph(ms: MaskSet, threshold: float | None = None, hide_unused: bool
     """The rolled-up graph: one node per variable; ``lag`` 1 marks edges into the next step
     (self-loops are a dimension's own persistence), ``lag`` 0 the edges into r_t."""
     masks = _check(threshold, 1, masks)
-    g = nx.DiGraph(threshold=-1.0 if threshold is None else float(threshold))
+    g = nx.DiGraph(threshold=-1.0 if threshold is None else float(threshold), evidence=_calibration(ms))
     s_par, a_par = ms.kept("s2r"), ms.kept("a2r")
     for i, label in enumerate(ms.obs_labels):
         g.add_node(f"s{i}", label=label, kind="state", index=i, slice=0, compact=bool(kept(ms.compact)[i]),

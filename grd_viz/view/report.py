@@ -79,7 +79,7 @@ def build_report(ckpt, seed: int = 0, max_steps: int = 0, episode=None) -> str:
 def _evidence_table(ckpt) -> str:
     from grd_viz.learn.edges import evidence_note, states_legend
 
-    head = "<tr><th>edge</th><th>evidence</th><th>effect</th><th>90% interval</th><th>p</th><th>group</th>" \
+    head = "<tr><th>edge</th><th>evidence</th><th>effect</th><th>95% interval</th><th>p</th><th>group</th>" \
            "<th>learned mask</th><th>P(edge)</th></tr>"
     rows = []
     for e in ckpt.reward_edges():

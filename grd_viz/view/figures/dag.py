@@ -31,7 +31,7 @@ def edge_evidence_text(d: dict) -> str:
         return ""
     group = f"<br>tested in group {d['group']}: {d['group_evidence']}" if d.get("group") else ""
     return (f"<br>evidence: {EVIDENCE_WORDS[d['evidence']]}<br>effect {d['effect']:.2e} of the returns' variance "
-            f"[{d['effect_low']:.2e}, {d['effect_high']:.2e}] (90%), p {d['p']:.2g}{group}")
+            f"[{d['effect_low']:.2e}, {d['effect_high']:.2e}] (95%), p {d['p']:.2g}{group}")
 
 
 def _edge_hover(g, u, v, d) -> str:
@@ -128,6 +128,8 @@ def _layout(fig: go.Figure, g: nx.DiGraph, pos: dict, title: str, annotations: l
     n_rows = max(1, len({p[1] for p in pos.values()}))
     drawn = "the greedy mask" if g.graph.get("threshold", -1.0) < 0 else f"P(edge) >= {g.graph['threshold']:g}"
     note = f"edges drawn: {drawn}; red into the reward r, grey the dynamics"
+    if g.graph.get("evidence") == "not calibrated":
+        note += "<br><b>the evidence is NOT CALIBRATED on this run</b>: its placebos pass too often"
     if g.graph.get("view") == "reward":
         note += "<br>the dynamics: only edges into a reward parent"
         if g.graph.get("dropped"):

@@ -36,6 +36,8 @@ def summary_figure(g: nx.DiGraph, title: str = "") -> go.Figure:
     note = _legend(fig, g)
     if g.graph.get("dropped"):
         note += f" · {g.graph['dropped']} weaker arcs left out"
+    if g.graph.get("evidence") == "not calibrated":
+        note += "<br><b>the evidence is NOT CALIBRATED on this run</b>: its placebos pass too often"
     fig.update_layout(title=dict(text=f"{title}<br><sup>{note}</sup>"), plot_bgcolor="white", width=900, height=820,
                       xaxis=dict(visible=False, range=[-1.75, 1.75]), annotations=annotations,
                       yaxis=dict(visible=False, range=[-1.4, 1.4],

@@ -36,7 +36,9 @@ def blueprint(ckpt: Checkpoint, opts: ReplayOptions, s_par: list[int]) -> rrb.Bl
         rrb.TimeSeriesView(name="Episode summaries", origin=f"/{E.SUMMARY}"))
     left = [view]
     if ckpt.masks is not None:
-        left.append(rrb.Spatial2DView(name="Learned causal graph (the reward and its ancestors)",
+        uncalibrated = ckpt.evidence is not None and not ckpt.evidence.calibrated
+        left.append(rrb.Spatial2DView(name="Learned causal graph (the reward and its ancestors)"
+                                      + (": its evidence NOT CALIBRATED on this run" if uncalibrated else ""),
                                       origin=f"/{E.GRAPH_VIEW}"))
     right = rrb.Vertical(reward, *parents, row_shares=[3.0] + [1.0] * len(parents)) if parents else reward
     # the frame and the graph down the whole left side (the graph's rows need the height for their

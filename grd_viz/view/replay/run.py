@@ -318,8 +318,11 @@ def _log_about(rec, ckpt: Checkpoint, models: Models) -> None:
         rerun_io.log_graph(rec, E.GRAPH, reward_graph(MaskSet.from_checkpoint(ckpt), slices=2), static=True)
     parents = (", ".join(ckpt.obs_labels[i] for i in models.s_par) if ckpt.masks is not None
                else "(no masks: all state dims)")
+    from grd_viz.learn.edges import evidence_note
+
+    evidence = f"The evidence of the reward edges: {evidence_note(ckpt.evidence)}\n\n" if ckpt.evidence is not None else ""
     rec.log(E.ABOUT, rr.TextDocument(
         f"# {ckpt.env.id} · {ckpt.method} · step {ckpt.step}\n\n"
-        f"Checkpoint `{ckpt.path}`.\n\nReward parents: {parents}.\n\n"
+        f"Checkpoint `{ckpt.path}`.\n\nReward parents: {parents}.\n\n{evidence}"
         + (f"Compared with: {', '.join(n for n, _ in models.others)}.\n" if models.others else ""),
         media_type="text/markdown"), static=True)
