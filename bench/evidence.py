@@ -1,35 +1,39 @@
 """Does the evidence of a reward edge mean what it says? Held-out draws, placebos, intervals.
 
-    python bench/evidence.py train [--runs DIR] [--jobs 1] [--only 12k|50k]   # the GRD runs (long)
-    python bench/evidence.py score [--runs DIR] [--mujoco RUN ...]             # evidence on their buffers
+    python bench/evidence.py train [--runs DIR] [--jobs 1] [--only 4k|12k|50k]  # the GRD runs (long)
+    python bench/evidence.py score [--runs DIR] [--policies 12k|4k] [--mujoco RUN ...]
     python bench/evidence.py cost                                              # one taking on 200k steps
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
 made on them: 6-12 state dims, 2-4 actions, episodes of 50-400 steps, rewards x0.1 to x10, 2-4
 reward parents with parents of their own, 1-2 echo distractors, and weak quadratic or linear
-action terms. Nothing was chosen on them. Each draw is trained with the README's small-env flags
+action terms; ``INTERACTION_DRAWS`` (4, from their own seed) add a product of two reward parents.
+Nothing was chosen on them. Each draw is trained with the README's small-env flags
 (``--warmup-steps 2000 --causal-lr 5e-3``) under both forms of L_sp (``default``: relative
 weights; ``authors``: their code's gated mean) for 2 seeds, to 12k steps (the folder is kept as
 ``<run>@12k``) and then resumed to 50k; and to 12k with ``--reward-edges evidence`` (seed 0), to
-compare what the model uses. Runs live under ``--runs`` (default ``runs/evidence``:
-buffers are large and not committed); a finished run is not run again.
+compare what the model uses. ``--only 4k`` trains the default form to 4k steps only (``<run>@4k``):
+the cheap source of a learned policy to collect episodes from. Runs live under ``--runs``
+(default ``runs/evidence``: buffers are large and not committed); a finished run is not run again.
 
-``score`` takes the evidence (grd_viz.learn.evidence) on every run's saved buffer of the default
-form and reports, pooled over the draws and seeds, at each step count:
+``score`` takes the evidence (grd_viz.learn.evidence) on the default form's runs and reports,
+pooled over the draws and seeds, per source of episodes (a 12k run's buffer; 1x, 2x and 4x the
+episodes of a 12k buffer collected from a run's policy):
 
-- the placebos' and the true non-parents' rate of p < 0.05;
-- the false discoveries among the confirmed edges;
-- recall of the true parents by their true unique share relative to the run's floor (the target:
-  edges at least twice the floor);
-- the coverage of the 90% intervals of the true unique share: R^2(truth) - R^2(truth without the
-  edge), least squares of the buffer's returns on the episode sums of x, tanh(2x), u, u^2 of the
-  true parents (bench/identifiability.py's fit; 0 for a non-parent);
-- the agreement of the states on one buffer with its rewards scaled x0.1 and x10;
-- per state, the share of its edges that are true parents;
-- the s->r F1 of the confirmed set beside that of each L_sp form's learned mask, per draw.
+- the true non-parents' rate of p < 0.05, by kind (echo, child of a parent, parent of a parent,
+  other), beside the structured placebos' and the shadows' rates, and their gap per run;
+- the false discoveries among the edges confirmed alone, and the runs with a non-parent
+  confirmed alone;
+- recall of the true parents whose true share given every other input is at least twice the
+  run's floor (``true_shares``), alone and group-aware;
+- the coverage of the 95% intervals of that true share (0 for a non-parent);
+- the agreement of the states on one episode set with its rewards scaled x0.1 and x10;
+- the s->r F1 of the confirmed set beside that of the learned mask;
+- the alternatives (``ALTERNATIVES``) on the same episodes.
 
-``--mujoco RUN`` adds a MuJoCo run folder with its buffer (its label truth, grd_viz.envs.truth).
-Writes ``bench/out/evidence/evidence.md`` and ``evidence.json``.
+``--mujoco RUN`` adds a MuJoCo run folder with its buffer, ``--collect-mujoco CKPT:N`` N episodes
+of a MuJoCo checkpoint's policy. Writes ``bench/out/evidence/evidence.md`` and ``evidence.json``
+(``evidence-4k.*`` for ``--policies 4k``).
 
 ``cost`` measures what one taking costs against the training it interrupts: 200 episodes (200k
 steps) of the shipped HalfCheetah model's policy in one buffer, the evidence taken on it three
@@ -60,7 +64,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fidelity import SYNTHETIC, form_args  # noqa: E402
 
 from grd_viz.errors import GrdVizError  # noqa: E402
-from grd_viz.learn.evidence import STATES  # noqa: E402
 from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -71,6 +74,9 @@ FORMS = ("default", "authors")
 VARIANTS = {"evidence": ["--reward-edges", "evidence"]}
 SEEDS = (0, 1)
 STEPS = (12_000, 50_000)
+#: a policy trained this far (2000 random steps, then 2000 of learning) is the cheap source of the
+#: collected episodes: ``score --policies 4k`` collects 1x, 2x and 4x a 12k buffer's episodes from it
+SHORT = 4_000
 MASTER_SEED = 20261217  # the draws' one seed; fixed before any run
 #: the interaction draws' seed, fixed before any run on them: the same ranges, and a product of two
 #: reward parents in the reward (RandomMDP's ``interaction``), which an additive return model misses
@@ -100,7 +106,8 @@ ALL_DRAWS = {**DRAWS, **INTERACTION_DRAWS}
 
 def run_dir(runs: Path, draw: str, form: str, seed: int, steps: int) -> Path:
     base = runs / f"{draw}-{form}-s{seed}"
-    return base.with_name(base.name + "@12k") if steps == STEPS[0] else base
+    tag = {STEPS[0]: "@12k", SHORT: "@4k"}.get(steps, "")
+    return base.with_name(base.name + tag)
 
 
 def _step_of(ck: Path) -> int:
@@ -116,8 +123,8 @@ def train_one(runs: Path, draw: str, form: str, seed: int, steps: int) -> str:
     if _step_of(out / "checkpoint.pt") >= steps:
         return "done"
     kw, T = ALL_DRAWS[draw]
-    if steps == STEPS[0] or not (out / "checkpoint.pt").exists():
-        if steps != STEPS[0]:  # start the long run from the 12k one
+    if steps in (STEPS[0], SHORT) or not (out / "checkpoint.pt").exists():
+        if steps not in (STEPS[0], SHORT):  # start the long run from the 12k one
             first = run_dir(runs, draw, form, seed, STEPS[0])
             if _step_of(first / "checkpoint.pt") < STEPS[0]:
                 return "waits for its 12k run"
@@ -143,6 +150,8 @@ def queue(only: str | None) -> list[tuple[str, str, int, int]]:
     """Every run, the cheap ones first: 12k default (the evidence's data), 12k authors, the evidence
     variant, then 50k by seed."""
     jobs = []
+    if only == "4k":
+        return [(d, "default", s, SHORT) for s in SEEDS for d in ALL_DRAWS]
     if only in (None, "12k", "12k-default"):
         jobs += [(d, "default", s, STEPS[0]) for s in SEEDS for d in ALL_DRAWS]
     if only in (None, "12k"):
@@ -205,7 +214,8 @@ def true_shares(buf, env) -> dict[tuple[str, int], float]:
     from grd_viz.learn.design import BASIS, StepDesign, episodes_of
 
     ep = episodes_of(buf)
-    rows = np.concatenate([(s + np.arange(n)) % buf.capacity for s, n, _ in (buf.episodes[k] for k in sorted(buf.episodes))])
+    spans = (buf.episodes[k] for k in sorted(buf.episodes))
+    rows = np.concatenate([(s + np.arange(n)) % buf.capacity for s, n, _ in spans])
     terms = _terms(env, buf.obs[rows].astype(np.float64), buf.act[rows].astype(np.float64))
     keys = list(terms)
     design = StepDesign(ep, np.zeros(ep.n_episodes, np.int64), extra=np.stack([terms[k] for k in keys], 1))
@@ -294,6 +304,10 @@ def collected(ck, episodes: int, seed: int):
         close_env(env)
 
 
+def _rate(hits: list) -> float:
+    return float(np.mean(hits)) if hits else math.nan
+
+
 def summarize(rows: list[dict]) -> dict:
     """Pooled over runs: the rates by kind of non-parent and of placebo, false discoveries,
     recall alone and group-aware, coverage, agreement across reward scales."""
@@ -312,8 +326,7 @@ def summarize(rows: list[dict]) -> dict:
     for e in null:
         by_kind.setdefault(e["type"], []).append(e["p"] < 0.05)
     per_run = [(float(np.mean([p < 0.05 for k in ("echo", "lead", "slow") for p in r["placebo_p"].get(k, [])])),
-                float(np.mean([e["p"] < 0.05 for e in r["edges"] if not e["true"]])) if any(not e["true"] for e in r["edges"])
-                else math.nan) for r in rows]
+                _rate([e["p"] < 0.05 for e in r["edges"] if not e["true"]])) for r in rows]
     groups = [g for r in rows for g in r["groups"] if g["state"] == "confirmed"]
     parents_of = {r["run"]: {e["label"] for e in r["edges"] if e["true"]} for r in rows}
     empty_groups = [not (set(g["members"]) & parents_of[r["run"]]) for r in rows for g in r["groups"]
@@ -388,35 +401,51 @@ ALTERNATIVES = {"projected": {"form": "projected"}, "basis 4": {"basis": 4}}  # 
 
 
 def score_all(a) -> None:
-    """Every 12k default-form run: the evidence on its buffer (and at rewards x0.1, x10 for seed
-    0), on 1x, 2x and 4x its episodes collected from its policy, and the alternatives on its buffer."""
+    """Every default-form run of ``--policies``: for the 12k runs, the evidence on its buffer (and
+    at rewards x0.1, x10 for seed 0) and the alternatives on it; then, from its policy, on 1x, 2x
+    and 4x the episodes a 12k buffer holds (the 4k runs: from 1x, the scale check and the
+    alternatives too)."""
     from grd_viz.learn.evidence import EvidenceSettings
 
     runs = Path(a.runs)
     OUT.mkdir(parents=True, exist_ok=True)
     rows: dict[str, list[dict]] = {}
+    steps = STEPS[0] if a.policies == "12k" else SHORT
     for d in ALL_DRAWS:
         family = "interaction" if d in INTERACTION_DRAWS else "plain"
         for seed in SEEDS:
-            run = run_dir(runs, d, "default", seed, STEPS[0])
-            if _step_of(run / "checkpoint.pt") < STEPS[0]:
+            run = run_dir(runs, d, "default", seed, steps)
+            if _step_of(run / "checkpoint.pt") < steps:
                 continue
-            ck, buf = _buffer_of(run)
-            row = score_buffer(ck, buf, run.name, seed, scale_check=(seed == 0 and family == "plain"))
-            row["draw"], row["seed"] = d, seed
-            rows.setdefault(f"{family}: buffer", []).append(row)
-            print(f"{run.name}: {row['episodes']} episodes, floor {row['floor']:.1e}, {row['seconds']:.1f} s, "
-                  f"confirmed {[e['label'] for e in row['edges'] if e['state'] == 'confirmed']}", flush=True)
-            for name, kw in ALTERNATIVES.items():
-                if family == "plain":
-                    alt = score_buffer(ck, buf, run.name, seed, EvidenceSettings(**kw))
-                    rows.setdefault(f"plain: buffer, {name}", []).append(alt)
+            ck = load_checkpoint(run / "checkpoint.pt")
+            check = seed == 0 and family == "plain"
+            episodes = STEPS[0] // ALL_DRAWS[d][1]
+            if steps == STEPS[0]:
+                ck, buf = _buffer_of(run)
+                row = score_buffer(ck, buf, run.name, seed, scale_check=check)
+                row["draw"], row["seed"] = d, seed
+                rows.setdefault(f"{family}: buffer", []).append(row)
+                episodes = row["episodes"]
+                print(f"{run.name}: {row['episodes']} episodes, floor {row['floor']:.1e}, {row['seconds']:.1f} s, "
+                      f"confirmed {[e['label'] for e in row['edges'] if e['state'] == 'confirmed']}", flush=True)
             for k in SIZES:
-                more = collected(ck, k * row["episodes"], 10_000 * (seed + 1) + 100 * k)
-                got = score_buffer(ck, more, run.name, seed)
+                more = collected(ck, k * episodes, 10_000 * (seed + 1) + 100 * k)
+                got = score_buffer(ck, more, run.name, seed, scale_check=check and k == 1 and steps == SHORT)
                 got["draw"], got["seed"] = d, seed
                 rows.setdefault(f"{family}: collected {k}x", []).append(got)
-    results = {"synthetic": {name: {"rows": r, "summary": summarize(r)} for name, r in rows.items()},
+                if k == 1:
+                    print(f"{run.name}: {got['episodes']} episodes collected, floor {got['floor']:.1e}, "
+                          f"{got['seconds']:.1f} s, confirmed "
+                          f"{[e['label'] for e in got['edges'] if e['state'] == 'confirmed']}", flush=True)
+                    first = more
+            if family == "plain":  # the alternatives on the buffer, or on the 1x collected
+                base = buf if steps == STEPS[0] else first
+                for name, kw in ALTERNATIVES.items():
+                    alt = score_buffer(ck, base, run.name, seed, EvidenceSettings(**kw))
+                    rows.setdefault(f"plain: {'buffer' if steps == STEPS[0] else 'collected 1x'}, {name}",
+                                    []).append(alt)
+    results = {"policies": a.policies, "synthetic": {name: {"rows": r, "summary": summarize(r)}
+                                                     for name, r in rows.items()},
                "mujoco": {}, "uses": compare_uses(runs)}
     for path in a.mujoco:
         ck, buf = _buffer_of(Path(path))
@@ -427,19 +456,23 @@ def score_all(a) -> None:
         results["mujoco"][f"{Path(path).parent.name} ({n} collected)"] = score_buffer(ck, collected(ck, int(n), 0),
                                                                                      Path(path).parent.name, 0,
                                                                                      truth=False)
-    (OUT / "evidence.json").write_text(json.dumps(results, indent=1, default=float))
-    (OUT / "evidence.md").write_text(report(results))
+    name = "evidence" if a.policies == "12k" else "evidence-4k"
+    (OUT / f"{name}.json").write_text(json.dumps(results, indent=1, default=float))
+    (OUT / f"{name}.md").write_text(report(results))
     print(report(results))
 
 
 def report(results: dict) -> str:
-    lines = ["# The evidence of the reward edges on held-out draws", "",
-             "`python bench/evidence.py score`: the evidence on the 12k-step runs of the default L_sp (10 RandomMDP "
-             "draws and 4 with an interaction, 2 seeds), on their buffers and on 1x, 2x and 4x their episodes "
-             "collected from their policies; each row pools its runs.", "",
+    source = ("`python bench/evidence.py score`: the evidence on the 12k-step runs of the default L_sp (10 RandomMDP "
+              "draws and 4 with an interaction, 2 seeds), on their buffers and on 1x, 2x and 4x their episodes "
+              "collected from their policies" if results.get("policies", "12k") == "12k" else
+              "`python bench/evidence.py score --policies 4k`: the evidence on episodes collected from the policies "
+              "of 4k-step runs of the default L_sp (2000 random steps, then 2000 of learning; 10 RandomMDP draws and "
+              "4 with an interaction, 2 seeds): 1x, 2x and 4x the episodes a 12k-step buffer holds")
+    lines = ["# The evidence of the reward edges on held-out draws", "", source + "; each row pools its runs.", "",
              "| data | runs | non-parents p < 0.05 | structured placebos | shadows | gap per run | runs not calibrated "
              "| false discoveries alone | runs with a non-parent alone | recall alone, share >= 2x floor "
-             "| group-aware recall | confirmed groups without a parent | 90% interval coverage "
+             "| group-aware recall | confirmed groups without a parent | 95% interval coverage "
              "| same state x0.1, x10 | seconds |", "|" + " --- |" * 15]
     for name, r in results["synthetic"].items():
         s = r["summary"]
@@ -453,11 +486,12 @@ def report(results: dict) -> str:
     lines += ["", "Non-parents with p < 0.05 by kind:", ""]
     for name, r in results["synthetic"].items():
         lines.append(f"- {name}: " + ", ".join(f"{k} {v[0]:.3f} ({v[1]})" for k, v in r["summary"]["by_kind"].items()))
-    main = results["synthetic"].get("plain: buffer")
+    first = "buffer" if results.get("policies", "12k") == "12k" else "collected 1x"
+    main = results["synthetic"].get(f"plain: {first}")
     if main:
         lines += ["", "| draw | seed | episodes | floor | confirmed alone | confirmed groups | calibrated |",
                   "| --- | --- | --- | --- | --- | --- | --- |"]
-        for row in main["rows"] + results["synthetic"].get("interaction: buffer", {"rows": []})["rows"]:
+        for row in main["rows"] + results["synthetic"].get(f"interaction: {first}", {"rows": []})["rows"]:
             alone = ", ".join(f"{e['label']}{'' if e['true'] else ' (non-parent)'}" for e in row["edges"]
                               if e["state"] == "confirmed")
             groups = "; ".join("{" + ", ".join(g["members"]) + "}" for g in row["groups"] if g["state"] == "confirmed")
@@ -469,11 +503,13 @@ def report(results: dict) -> str:
                   f"Seed 0, 12k steps, `--reward-edges learned` against `--reward-edges evidence`; the return and "
                   f"corr(r~, r) are the means of the last 3 evaluations (2 episodes each). Over {len(u['rows'])} draws "
                   f"the return with the evidence's edges differs by a median {u['relative_return']:+.1%} (90% "
-                  f"bootstrap interval over draws {u['relative_return_90'][0]:+.1%} to {u['relative_return_90'][1]:+.1%}): "
+                  f"bootstrap interval over draws {u['relative_return_90'][0]:+.1%} to "
+                  f"{u['relative_return_90'][1]:+.1%}): "
                   f"higher by more than 2% on {u['wins']}, within 2% on {u['ties']}, lower on {u['losses']}; "
                   f"corr(r~, r) by a median {u['corr_difference']:+.3f}; the s->r F1 of what phi_rew reads is "
                   f"{u['f1_evidence']:.2f} against {u['f1_learned']:.2f}.", "",
-                  "| draw | return: learned | evidence | corr(r~, r): learned | evidence | s->r F1: learned | evidence |",
+                  "| draw | return: learned | evidence | corr(r~, r): learned | evidence | s->r F1: learned "
+                  "| evidence |",
                   "|" + " --- |" * 7]
         for r in u["rows"]:
             lines.append(f"| {r['draw']} | {r['return_learned']:.1f} | {r['return_evidence']:.1f} | "
@@ -482,7 +518,7 @@ def report(results: dict) -> str:
     for name, row in results["mujoco"].items():
         lines += ["", f"## {name} (step {row['step']}, {row['episodes']} episodes, floor {row['floor']:.1e}, "
                   f"{'calibrated' if row['calibrated'] else 'NOT calibrated'})", "",
-                  "| edge | state | effect [90%] | p | group |", "| --- | --- | --- | --- | --- |"]
+                  "| edge | state | effect [95%] | p | group |", "| --- | --- | --- | --- | --- |"]
         for e in row["edges"]:
             lines.append(f"| {e['label']} | {e['state']} | {e['effect']:.2e} [{e['low']:.2e}, {e['high']:.2e}] | "
                          f"{e['p']:.2g} | {e['group']} |")
@@ -530,7 +566,10 @@ def main() -> None:
     ap.add_argument("what", choices=["train", "score", "draws", "cost"])
     ap.add_argument("--runs", default="runs/evidence", help="where the run folders live (default runs/evidence)")
     ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--only", choices=["12k-default", "12k", "50k"], default=None)
+    ap.add_argument("--only", choices=["4k", "12k-default", "12k", "50k"], default=None)
+    ap.add_argument("--policies", choices=["12k", "4k"], default="12k",
+                    help="score: the 12k runs (their buffers and episodes collected from their policies) or the "
+                         "4k runs (episodes collected from their policies only)")
     ap.add_argument("--mujoco", nargs="*", default=[], metavar="RUN", help="MuJoCo run folders with their buffers")
     ap.add_argument("--collect-mujoco", nargs="*", default=[], metavar="CKPT:N",
                     help="MuJoCo checkpoints whose evidence is taken on N episodes of their policy")

@@ -233,7 +233,8 @@ class StepDesign:
 
     def _dropped(self) -> np.ndarray:
         groups = {"lags": range(BASIS, BASIS + 4), "ma": range(BASIS + 4, BASIS + 4 + 2 * len(WINDOWS)),
-                  "forward": range(BASIS + 2, BASIS + 4), "mafwd": range(BASIS + 4 + len(WINDOWS), BASIS + 4 + 2 * len(WINDOWS)),
+                  "forward": range(BASIS + 2, BASIS + 4),
+                  "mafwd": range(BASIS + 4 + len(WINDOWS), BASIS + 4 + 2 * len(WINDOWS)),
                   "mean": [BLOCK - 2], "drift": [BLOCK - 1]}
         cols = [j * BLOCK + c for j in range(self.ep.n_inputs) for g in self.drop for c in groups[g]]
         return np.array(cols, np.int64)

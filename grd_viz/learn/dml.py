@@ -1,35 +1,28 @@
 """The statistics of the evidence (:mod:`grd_viz.learn.evidence`): a doubly robust test of "the
-return does not depend on this input (or group of inputs) given all the others", cross-fitted by
-episode, with its effect and interval from the same estimator.
+return does not depend on this input (or group of inputs) given all the others", with its effect
+and interval from the same test.
 
 Under the null, the return R (through y = standardised R/T) is independent of x_j's trajectory
 given the other inputs' trajectories. Two models carry the test, and its validity rests on the
 product of their errors (the Generalised Covariance Measure of Shah and Peters 2020, in the
 partialling-out form of Chernozhukov et al. 2018):
 
-- **the candidate's model**, fitted on steps (every step of the buffer, hundreds of thousands,
-  with no return involved): each basis function of x_j (z, z^2, two hinges of the standardised
-  input) regressed on every other input's step features: its value, lags -2..+2, backward and
-  forward moving averages over 3, 10 and 30 steps, its episode mean, and its product with the
-  episode's position in the buffer (the policy changes while the buffer fills), with the step's
-  time in the episode and the episode's position. Linear in these features, so an episode's mean
-  residual is its mean features' residual: xi_e, one vector per episode.
+- **the candidate's model** (:class:`grd_viz.learn.design.StepDesign`), fitted on every step of
+  the buffer with no return involved: x_j's basis functions given every other input's step
+  features (lags, moving averages in both directions, episode means, the episode's position in
+  the buffer). Linear in those features, so an episode's mean residual is its mean features'
+  residual: xi_e, one vector per episode.
 - **the return model**, fitted on episodes: y on the episode means of the other inputs' basis
-  functions (a Markovian reward additive in its inputs sums over an episode to a linear function
-  of them), ridge at a penalty generalised cross-validation chooses; its residual eps_e.
+  functions, ridge at the penalty generalised cross-validation chooses, cross-fitted by folds of
+  episodes; its residual eps_e.
 
-Both are cross-fitted: an episode's residuals come from models fitted on the other folds of
-episodes. xi_e is projected on a direction, the candidate's coefficients in the return model with
-every input (fitted on the other folds too: the projected covariance measure's split, Lundborg et
-al. 2024), so the test is one scalar: theta = sum eps xi / sum xi^2, its sandwich standard error,
-t = theta / se against Student's t with E - 1 degrees of freedom. The effect is the share of the
-returns' variance the input's own variation explains, theta^2 mean(xi^2) / Var(y): never below 0.
-Its 90% interval inverts the same t (each bound a one-sided 95% bound of |theta|), so the interval
-excludes 0 exactly when p < 0.05.
-
-No backward elimination: every input is tested against all the others. The alternative measured
-beside it (``bench/evidence.py``) is the unprojected test, Hotelling's T^2 over the basis's
-residual covariances (``form="hotelling"``).
+The test (:func:`hotelling_test`) is the score test of eps on xi: Hotelling's T^2 of the mean
+products eps_e xi_e with their uncentred covariance (their covariance under the null), in its F
+form. The effect is the share of Var(y) that xi's own variation explains at the least-squares
+coefficient, never below 0. Its 95% interval is the test inverted (Anderson and Rubin's
+construction): every coefficient the same test does not reject at 0.05, mapped to its share, so
+the interval's lower end is above 0 exactly when p < 0.05. :func:`projected_test` (the projected
+covariance measure's scalar form) is the alternative ``bench/evidence.py`` measures beside it.
 """
 
 from __future__ import annotations
@@ -75,7 +68,9 @@ def _betacf(a: float, b: float, x: float) -> float:
     h = d
     for m in range(1, 300):
         m2 = 2 * m
-        for num in (m * (b - m) * x / ((a + m2 - 1) * (a + m2)), -(a + m) * (a + b + m) * x / ((a + m2) * (a + m2 + 1))):
+        even = m * (b - m) * x / ((a + m2 - 1) * (a + m2))
+        odd = -(a + m) * (a + b + m) * x / ((a + m2) * (a + m2 + 1))
+        for num in (even, odd):
             d = 1.0 + num * d
             d = 1.0 / (d if abs(d) > tiny else tiny)
             c = 1.0 + num / c
@@ -241,7 +236,7 @@ class Tested:
     t: float
     p: float
     effect: float   # the share of Var(y) the candidate's own variation explains
-    low: float      # its 90% interval, from the same t
+    low: float      # its 95% interval: the same test inverted
     high: float
     variation: float  # mean(xi^2): how much of the candidate varies on its own, per episode
 
@@ -343,7 +338,8 @@ def hotelling_test(eps: np.ndarray, xi: np.ndarray, var_y: float, level: float =
     variation explains, theta' (xi'xi / n) theta / Var(y) at the least-squares theta, never below
     0; its interval is the least and largest share over every theta the same test does not reject
     at 1 - ``level`` (the test inverted, as Anderson and Rubin's), found along ``rays`` directions
-    from theta: its lower end is above 0 exactly when p < 1 - ``level``."""
+    from theta: its lower end is above 0 exactly when p < 1 - ``level``. Where the data bound no
+    upper end, it is 1: the residual's own variance is at most Var(y), so no share exceeds 1."""
     n, k = xi.shape
     if n <= k + 4:
         return NOTHING
@@ -361,8 +357,10 @@ def hotelling_test(eps: np.ndarray, xi: np.ndarray, var_y: float, level: float =
     if interval:
         crit = f_ppf(level, d1, d2)
         lo, hi = _inverted(eps, xi, theta, gram, crit, share, rays)
+        hi = min(hi, 1.0)  # the set can be unbounded (too little data); no share exceeds the whole
         if f0 <= crit:
             lo = 0.0
+    effect = min(effect, 1.0)
     return Tested(math.nan, math.nan, math.sqrt(max(f0 * k * (n - 1) / (n - k), 0.0)), p, effect, lo, hi,
                   float(np.mean(xi ** 2)))
 

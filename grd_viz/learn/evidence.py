@@ -7,16 +7,17 @@ input's trajectory, and how much of the returns does its own variation explain?
 
 - **One doubly robust test per input, against all the others** (:mod:`grd_viz.learn.dml`): the
   input's basis residuals given the other inputs, from a model fitted on every step of the buffer,
-  against the return's residual given the other inputs, from a model fitted on episodes, both
-  cross-fitted by episode. Its validity rests on the product of the two models' errors, and the
-  step-level model has hundreds of thousands of steps to learn from. No backward elimination.
+  against the return's residual given the other inputs, from a model fitted on episodes and
+  cross-fitted by folds of episodes; a score test of the two. Its validity rests on the product of
+  the two models' errors, and the step-level model has every step to learn from. No backward
+  elimination: an input's proxy cannot stand in for it.
 - **Groups for what the data cannot tell apart**: a parent and its echo (or its child, or its own
   parent) are near-collinear at the episode level, and no valid test confirms either alone. The
-  inputs are clustered by the correlation of their episode means (average linkage, cut at
-  |corr| = 0.5); a cluster's members not confirmed alone are tested together, given everything
-  outside them, by the same test (one level of a hierarchical testing, Meinshausen 2008;
-  Benjamini-Hochberg over the groups, Yekutieli 2008). The actions in no cluster form one group:
-  weak costs too small to show alone.
+  inputs (states and actions alike) are clustered by average linkage on how alike their episodes
+  are; from the top, a cluster's members not confirmed alone are tested together, given every
+  other input, by the same test at alpha times their share of the inputs, and its halves only once
+  it is confirmed (hierarchical testing, Meinshausen 2008). An edge not confirmed alone whose
+  smallest confirmed cluster holds it is **in a confirmed group**, and the group is named.
 - **Placebos that look like non-parents** (:mod:`grd_viz.learn.design`): shadows (an input's
   values from another episode) and structured placebos built from the run's own inputs (an echo,
   a nonlinear lead, a slow copy, each with noise from another episode), non-parents by
@@ -24,7 +25,7 @@ input's trajectory, and how much of the returns does its own variation explain?
   A run whose structured placebos pass p < alpha more often than 2 alpha is **not calibrated**,
   and says so wherever its evidence is shown.
 - **The effect**: the share of the returns' variance the input's own variation explains, with a
-  90% interval inverted from the same t as p (its lower end is above 0 exactly when p < 0.05).
+  95% interval from the same test inverted (its lower end is above 0 exactly when p < 0.05).
   The run's **floor** is the share this run detects four times in five, from the full return
   model's cross-fitted error and the number of episodes.
 
@@ -60,7 +61,7 @@ STATE_WORDS = {
 SOURCES = {"buffer": "of the run's buffer", "collected": "collected by the checkpoint's own stochastic policy"}
 NO_EVIDENCE = -1  # the state code of an evaluation without evidence (too few episodes)
 #: The test this version takes; evidence a checkpoint stores from another is set aside, not misread.
-TEST = "cross-fitted projected GCM"
+TEST = "score GCM, hierarchical groups"
 POWER = 0.8  # the floor: the share detected this often
 
 
@@ -74,7 +75,6 @@ class EvidenceSettings:
     alpha: float = 0.05
     q: float = 0.1       # Benjamini-Hochberg's false discovery rate
     min_episodes: int = 20
-    cluster: float = 0.5  # inputs whose episode means correlate at least this much are clustered
     form: str = "score"  # the score's Hotelling T^2; "projected": the projected covariance measure (bench/evidence.py)
     pairs: bool = True   # the return model reads the products of every two inputs too (interactions)
     drop: tuple = ()     # step features left out (experiments)
@@ -176,7 +176,8 @@ class Evidence:
 
     def to_payload(self) -> dict[str, Any]:
         return {"step": self.step, "episodes": self.episodes, "floor": self.floor, "unexplained": self.unexplained,
-                "edges": [vars(e).copy() for e in self.edges], "placebo_p": {k: list(v) for k, v in self.placebo_p.items()},
+                "edges": [vars(e).copy() for e in self.edges],
+                "placebo_p": {k: list(v) for k, v in self.placebo_p.items()},
                 "groups": [vars(g).copy() for g in self.groups], "settings": dict(self.settings),
                 "source": self.source}
 
@@ -188,7 +189,8 @@ class Evidence:
             raise UnknownState(f"it was taken by another test ({test or 'an earlier one'}), not this version's")
         for e in d["edges"]:
             if e["state"] not in STATES:
-                raise UnknownState(f"edge {e.get('label')!r} has the state {e['state']!r}, not one of {', '.join(STATES)}")
+                raise UnknownState(f"edge {e.get('label')!r} has the state {e['state']!r}, "
+                                   f"not one of {', '.join(STATES)}")
         if d["source"] not in SOURCES:
             raise UnknownState(f"the source {d['source']!r} is not one of {', '.join(SOURCES)}")
         return cls(d["step"], d["episodes"], d["floor"], d["unexplained"], [EdgeEvidence(**e) for e in d["edges"]],
@@ -219,7 +221,9 @@ def fold_of(index: np.ndarray, folds: int) -> np.ndarray:
 class _ReturnModels:
     """Per fold of episodes: ridge regressions of y on the other folds' episode means of the
     inputs' bases (and, with ``pairs``, of the products of every two inputs, which carry a reward's
-    interactions), at the penalty generalised cross-validation chooses for every input."""
+    interactions: kept only where they lower the full model's cross-fitted error, since on a
+    reward without interactions they add only variance), at the penalty generalised
+    cross-validation chooses."""
 
     def __init__(self, ep: Episodes, design: StepDesign, folds: np.ndarray, pairs: bool = True):
         self.ep, self.folds, self.D = ep, folds, ep.n_inputs
@@ -231,11 +235,23 @@ class _ReturnModels:
                              for s, n in zip(ep.start, ep.length)])
             blocks.append(prod)
         self.Phi = np.concatenate(blocks, 1)  # (E, 4 D + pairs)
-        self.lam = {}
-        for k in range(int(folds.max()) + 1):
-            train = folds != k
+        self.lam = self._penalties()
+        if self.pairs:  # the products stay only where they lower the full model's cross-fitted error
+            with_pairs = float(np.mean(self.fit([])[0] ** 2))
+            full, pairs = self.Phi, self.pairs
+            self.Phi, self.pairs = self.Phi[:, :BASIS * self.D], []
+            self.lam = self._penalties()
+            if with_pairs < float(np.mean(self.fit([])[0] ** 2)):
+                self.Phi, self.pairs = full, pairs
+                self.lam = self._penalties()
+
+    def _penalties(self) -> dict[int, float]:
+        lam = {}
+        for k in range(int(self.folds.max()) + 1):
+            train = self.folds != k
             A, _sd = dml.standardise(self.Phi[train])
-            self.lam[k] = dml.gcv_penalty(A, ep.y[train])
+            lam[k] = dml.gcv_penalty(A, self.ep.y[train])
+        return lam
 
     def cols(self, inputs) -> np.ndarray:
         """The columns of these inputs' bases and of the products of two of them."""
@@ -310,8 +326,8 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
             edges[j].group, edges[j].group_state, edges[j].state = found[g].id, "confirmed", "in a confirmed group"
     placebo_p = _placebos(design, returns, eps_all, fake, kinds, read, var_y, s.form)
     return Evidence(step, E, float(floor), unexplained, edges, placebo_p, found,
-                    {"folds": int(folds.max()) + 1, "alpha": s.alpha, "q": s.q, "cluster": s.cluster, "form": s.form,
-                     "test": TEST})
+                    {"folds": int(folds.max()) + 1, "alpha": s.alpha, "q": s.q, "form": s.form,
+                     "pairs": bool(returns.pairs), "test": TEST})
 
 
 def _leading(xi: np.ndarray, episodes: int) -> np.ndarray:

@@ -106,8 +106,8 @@ class History:
             t = torch.tensor([v], dtype=dtype)
             old = self.evidence.get(k)
             if old is None:  # evaluations before the first entry: none taken
-                fill = torch.full((missing, *t.shape[1:]), NO_EVIDENCE if k == "state" else 0 if k in ("episodes", "test")
-                                  else nan, dtype=dtype)
+                blank = NO_EVIDENCE if k == "state" else 0 if k in ("episodes", "test") else nan
+                fill = torch.full((missing, *t.shape[1:]), blank, dtype=dtype)
                 old = fill
             self.evidence[k] = torch.cat([old, t])
 

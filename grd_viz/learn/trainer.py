@@ -360,7 +360,8 @@ class _Run:
             return
         self.evidence = found
         ev["evidence"] = {"states": {k: found.states(k) for k in ("state", "action")}, "floor": found.floor,
-                          "placebo_rate": found.placebo_rate(), "calibrated": found.calibrated, "episodes": found.episodes,
+                          "placebo_rate": found.placebo_rate(), "calibrated": found.calibrated,
+                          "episodes": found.episodes,
                           "seconds": round(time.perf_counter() - t0, 3)}
         if self.cfg.reward_edges == "evidence":
             self.agent.use_evidence(found)
