@@ -185,7 +185,7 @@ def _read_guard(path: Path) -> None:
         try:
             with zipfile.ZipFile(path) as z:
                 infos = z.infolist()
-        except (zipfile.BadZipFile, OSError, ValueError):
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError):  # a damaged header
             raise _refuse(path, "is truncated or not a torch file") from None
         declared = sum(i.file_size for i in infos)
         if len(infos) > MAX_ENTRIES or declared > MAX_INFLATION * st.st_size + (1 << 20):
