@@ -6,7 +6,10 @@
 - ``adam``            optimizers built at their first step.
 - ``buffer``          the trajectory replay buffer.
 - ``evaluation``      deterministic episodes and how well r~ tracks r (shared with the viewers).
-- ``evidence``        the test of every reward edge on the buffer's episodes.
+- ``evidence``        the test of every reward edge on the buffer's episodes, and each edge's state.
+- ``dml``             its statistics: the score test, its interval, Benjamini-Hochberg, the distributions.
+- ``design``          its data: the episodes as arrays, the step design, the placebos.
+- ``groups``          its groups: inputs clustered by how alike their episodes are, tested from the top.
 - ``edges``           the reward edges as rows, one owner for "kept" and for their evidence.
 - ``runstate``        a run's state and its checkpoint, saved and loaded side by side.
 - ``trainer``         Algorithm 1, top to bottom: ``train(cfg)``.
