@@ -73,3 +73,36 @@ def test_the_shipped_halfcheetah_models_are_the_ones_the_readme_describes():
     assert rrd.method == "rrd-unbiased" and rrd.masks is None and rrd.step >= 100_000
     for ckpt in (grd, rrd):  # the metrics beside each checkpoint are its own, up to its step
         assert _last_metrics_step(ckpt.path) == ckpt.step
+
+
+ANT = MODELS_DIR / "Ant-grd-s0" / "checkpoint.pt"
+
+
+@pytest.mark.skipif(not ANT.exists(), reason="no shipped Ant model in this checkout")
+def test_the_shipped_ant_model_replays_with_frames_and_its_graph_reads_ants_labels(tmp_path):
+    """The paper's task: Ant-v5 without contact forces in the observation (the paper's MuJoCo
+    reported zeros), 50 replayed steps with their frames, and every node of its graph named by
+    what that dimension of Ant is."""
+    import gymnasium as gym
+
+    from grd_viz.cli import main
+    from grd_viz.envs.labels import action_labels, observation_labels
+    from grd_viz.view.graph import MaskSet, unrolled_graph
+
+    from .rrd_util import read_rrd, scalar_series
+
+    ck = load_checkpoint(ANT)
+    assert ck.method == "grd" and ck.env.id == "Ant-v5" and ck.step >= 200_000
+    assert ck.env.kwargs.get("include_cfrc_ext_in_observation") is False
+    env = gym.make("Ant-v5", include_cfrc_ext_in_observation=False)
+    assert ck.obs_labels == observation_labels(env) and ck.act_labels == action_labels(env)
+    env.close()
+    g = unrolled_graph(MaskSet.from_checkpoint(ck), slices=2)
+    names = {d["label"] for _, d in g.nodes(data=True) if d["kind"] in ("state", "action")}
+    assert names and names <= set(ck.obs_labels) | set(ck.act_labels)
+    rrd = tmp_path / "ant.rrd"
+    assert main(["replay", str(ANT), "--save", str(rrd), "--max-steps", "50", "--width", "64", "--height",
+                 "48"]) == 0
+    ents = read_rrd(rrd)
+    assert len(scalar_series(ents["/reward/ep0/redistributed"])) == 50
+    assert sum(1 for r in ents["/camera"] if not r["_static"]) == 50
