@@ -130,6 +130,7 @@ def _layout(fig: go.Figure, g: nx.DiGraph, pos: dict, title: str, annotations: l
     note = f"edges drawn: {drawn}; red into the reward r, grey the dynamics"
     if g.graph.get("evidence") == "not calibrated":
         note += "<br><b>the evidence is NOT CALIBRATED on this run</b>: its placebos pass too often"
+    note += _groups_note(g)
     if g.graph.get("view") == "reward":
         note += "<br>the dynamics: only edges into a reward parent"
         if g.graph.get("dropped"):
@@ -139,12 +140,28 @@ def _layout(fig: go.Figure, g: nx.DiGraph, pos: dict, title: str, annotations: l
     fig.update_layout(
         title=dict(text=f"{title}<br><sup>{note}</sup>" if title else f"<sup>{note}</sup>", font=dict(size=15)),
         plot_bgcolor="white", hovermode="closest", height=max(420, 26 * n_rows + 260), width=width,
-        margin=dict(l=room, r=room if slices > 1 else 40, t=110, b=20),
+        margin=dict(l=room, r=room if slices > 1 else 40, t=88 + 22 * note.count("<br>"), b=20),
         legend=dict(orientation="h", x=0, y=-0.02, yanchor="top", font=dict(size=11), tracegroupgap=4),
         xaxis=dict(tickvals=list(range(slices)), ticktext=[f"t{'' if t == 0 else f'+{t}'}" for t in range(slices)],
                    side="top", showgrid=False, zeroline=False,
                    range=[-0.06, slices - 1 + REWARD_X_OFFSET + 0.06 + (0.3 if "R" in g else 0)]),
         yaxis=dict(showticklabels=False, showgrid=False, zeroline=False), annotations=annotations)
+
+
+def _groups_note(g: nx.DiGraph, shown: int = 4) -> str:
+    """A line per confirmed group that holds drawn edges, naming it and its first members."""
+    groups: dict[str, list[str]] = {}
+    for u, _v, d in g.edges(data=True):
+        if d.get("evidence") == "in a confirmed group" and d.get("group"):
+            members = groups.setdefault(d["group"], [])
+            if g.nodes[u]["label"] not in members:
+                members.append(g.nodes[u]["label"])
+    lines = []
+    for gid, members in sorted(groups.items()):
+        more = f" and {len(members) - shown} more" if len(members) > shown else ""
+        lines.append(f"<br>group {gid}, confirmed together (the data cannot tell its members apart): "
+                     f"{', '.join(members[:shown])}{more}")
+    return "".join(lines)
 
 
 def _legend_edges(fig: go.Figure, g: nx.DiGraph) -> None:
