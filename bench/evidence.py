@@ -397,7 +397,9 @@ def compare_uses(runs: Path) -> dict:
 
 
 SIZES = (1, 2, 4)  # episodes collected from each 12k run's policy, in multiples of its buffer's
-ALTERNATIVES = {"projected": {"form": "projected"}, "basis 4": {"basis": 4}}  # measured beside the default
+#: measured beside the default on the same episodes: Wald's form of the same regression, the
+#: projected covariance measure, the return model without its pairwise products
+ALTERNATIVES = {"wald": {"form": "wald"}, "projected": {"form": "projected"}, "no pairs": {"pairs": False}}
 
 
 def score_all(a) -> None:

@@ -79,7 +79,8 @@ def test_benjamini_hochberg():
 
 def test_the_score_test_is_calibrated_and_its_interval_excludes_0_exactly_when_p_is_below_005():
     """On independent residuals the p-values are uniform or conservative, and the interval's lower
-    end is above 0 exactly when p < 0.05 (the interval is the test inverted)."""
+    end is above 0 exactly when p < 0.05 (the interval is the test inverted), for the score test
+    and for Wald's form of the same regression."""
     rng = np.random.default_rng(1)
     ps, agree = [], []
     for _ in range(600):
@@ -88,6 +89,8 @@ def test_the_score_test_is_calibrated_and_its_interval_excludes_0_exactly_when_p
         t = dml.hotelling_test(eps, xi, 1.0)
         ps.append(t.p)
         agree.append((t.low > 0) == (t.p < 0.05))
+        w = dml.wald_test(eps, xi, 1.0)  # the alternative the bench measures: its interval is its own test's
+        agree.append((w.low > 0) == (w.p < 0.05))
     ps = np.array(ps)
     for alpha in (0.05, 0.1, 0.2):
         assert np.mean(ps < alpha) <= alpha + 0.02, alpha

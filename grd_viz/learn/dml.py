@@ -356,7 +356,7 @@ def hotelling_test(eps: np.ndarray, xi: np.ndarray, var_y: float, level: float =
     lo = hi = math.nan
     if interval:
         crit = f_ppf(level, d1, d2)
-        lo, hi = _inverted(eps, xi, theta, gram, crit, share, rays)
+        lo, hi = _inverted(lambda th: _score_f(eps, xi, th), theta, gram, crit, share, rays)
         hi = min(hi, 1.0)  # the set can be unbounded (too little data); no share exceeds the whole
         if f0 <= crit:
             lo = 0.0
@@ -365,7 +365,53 @@ def hotelling_test(eps: np.ndarray, xi: np.ndarray, var_y: float, level: float =
                   float(np.mean(xi ** 2)))
 
 
-def _inverted(eps, xi, theta, gram, crit, share, rays: int) -> tuple[float, float]:
+def wald_test(eps: np.ndarray, xi: np.ndarray, var_y: float, level: float = 0.95,
+              interval: bool = True, rays: int = 24) -> Tested:
+    """The same regression of eps on xi tested by Wald's statistic: theta's HC3 sandwich
+    covariance from the fitted residuals eps - xi theta (each scaled by 1 / (1 - its leverage)),
+    Hotelling's T^2 of theta in its F form on (k, n - k). Under the null it is the score test's
+    twin; under a strong effect its covariance is not inflated by the effect itself, which bounds
+    the score test's T^2 near n over the kurtosis of xi. The interval is the same test inverted:
+    the least and largest share over the ellipsoid of theta it does not reject."""
+    n, k = xi.shape
+    if n <= k + 4:
+        return NOTHING
+    gram = xi.T @ xi / n
+    ridge = 1e-12 * np.trace(gram) / k * np.eye(k)
+    try:
+        inv = np.linalg.inv(gram + ridge)
+    except np.linalg.LinAlgError:
+        return NOTHING
+    theta = inv @ (xi.T @ eps / n)
+    lev = np.einsum("ij,jk,ik->i", xi, inv, xi) / n
+    r = xi * ((eps - xi @ theta) / np.maximum(1.0 - lev, 1e-3))[:, None]
+    cov = inv @ (r.T @ r / n) @ inv / n
+    try:
+        prec = np.linalg.inv(cov + 1e-12 * np.trace(cov) / k * np.eye(k) + 1e-300 * np.eye(k))
+    except np.linalg.LinAlgError:
+        return NOTHING
+
+    def stat(th: np.ndarray) -> float:
+        d = theta - th
+        return float(d @ prec @ d) * (n - k) / (k * (n - 1))
+
+    d1, d2 = k, n - k
+    f0 = stat(np.zeros(k))
+    p = f_sf(f0, d1, d2)
+    share = lambda th: float(th @ gram @ th) / var_y  # noqa: E731
+    effect = min(share(theta), 1.0)
+    lo = hi = math.nan
+    if interval:
+        crit = f_ppf(level, d1, d2)
+        lo, hi = _inverted(stat, theta, gram, crit, share, rays)
+        hi = min(hi, 1.0)
+        if f0 <= crit:
+            lo = 0.0
+    return Tested(math.nan, math.nan, math.sqrt(max(f0 * k * (n - 1) / (n - k), 0.0)), p, effect, lo, hi,
+                  float(np.mean(xi ** 2)))
+
+
+def _inverted(stat, theta, gram, crit, share, rays: int) -> tuple[float, float]:
     """(least, largest) share on the boundary of {theta0: score F <= crit}, along rays from theta
     in gram's whitened coordinates (the largest is inf where a ray never leaves the set)."""
     k = len(theta)
@@ -384,14 +430,14 @@ def _inverted(eps, xi, theta, gram, crit, share, rays: int) -> tuple[float, floa
     for d in dirs:
         step = back @ d
         r_hi = scale
-        while _score_f(eps, xi, theta + r_hi * step) <= crit:
+        while stat(theta + r_hi * step) <= crit:
             r_hi *= 2
             if r_hi > 1e6 * scale:
                 return min(lows, default=0.0), math.inf
         r_lo = 0.0
         for _ in range(24):
             mid = (r_lo + r_hi) / 2
-            r_lo, r_hi = (mid, r_hi) if _score_f(eps, xi, theta + mid * step) <= crit else (r_lo, mid)
+            r_lo, r_hi = (mid, r_hi) if stat(theta + mid * step) <= crit else (r_lo, mid)
         edge = share(theta + r_hi * step)
         lows.append(edge)
         highs.append(edge)

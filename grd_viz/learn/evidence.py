@@ -77,7 +77,8 @@ class EvidenceSettings:
     alpha: float = 0.05
     q: float = 0.1       # Benjamini-Hochberg's false discovery rate
     min_episodes: int = 20
-    form: str = "score"  # the score's Hotelling T^2; "projected": the projected covariance measure (bench/evidence.py)
+    form: str = "score"  # the score's Hotelling T^2; "wald": the same regression by Wald's; "projected": the
+    #                      projected covariance measure (bench/evidence.py measures them side by side)
     pairs: bool = True   # the return model reads the products of every two inputs too (interactions)
     drop: tuple = ()     # step features left out (experiments)
     basis: int = 2       # the basis functions of each input the test reads (z, z^2; 4 adds the two hinges)
@@ -302,6 +303,8 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
             _, w = returns.fit(members, returns.Phi[:, returns.cols(members)], weigh=BASIS * len(members))
             keep = np.concatenate([j * BASIS + read for j in range(len(members))])
             return dml.projected_test(eps, np.sum(xi * w[:, keep], 1), var_y)
+        if s.form == "wald":
+            return dml.wald_test(eps, _leading(xi, E), var_y)
         return dml.hotelling_test(eps, _leading(xi, E), var_y)
 
     tested = [run([j]) for j in range(D)]
@@ -362,6 +365,8 @@ def _placebos(design: StepDesign, returns: _ReturnModels, eps_all: np.ndarray, f
         if form == "projected":
             _, w = returns.fit([], design.Mx[:, BASIS * i + read], weigh=len(read))
             t = dml.projected_test(eps_all, np.sum(x * w, 1), var_y)
+        elif form == "wald":
+            t = dml.wald_test(eps_all, x, var_y, interval=False)
         else:
             t = dml.hotelling_test(eps_all, x, var_y, interval=False)
         out.setdefault(kinds[i], []).append(float(t.p))
