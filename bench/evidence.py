@@ -491,13 +491,18 @@ def report(results: dict) -> str:
     first = "buffer" if results.get("policies", "12k") == "12k" else "collected 1x"
     main = results["synthetic"].get(f"plain: {first}")
     if main:
-        lines += ["", "| draw | seed | episodes | floor | confirmed alone | confirmed groups | calibrated |",
-                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        lines += ["", f"Per run ({first}):", "",
+                  "| draw | seed | episodes | floor | non-parents p < 0.05 | structured placebos p < 0.05 "
+                  "| confirmed alone | confirmed groups | calibrated |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for row in main["rows"] + results["synthetic"].get(f"interaction: {first}", {"rows": []})["rows"]:
             alone = ", ".join(f"{e['label']}{'' if e['true'] else ' (non-parent)'}" for e in row["edges"]
                               if e["state"] == "confirmed")
             groups = "; ".join("{" + ", ".join(g["members"]) + "}" for g in row["groups"] if g["state"] == "confirmed")
-            lines.append(f"| {row['draw']} | {row['seed']} | {row['episodes']} | {row['floor']:.1e} | {alone or '-'} | "
+            nulls = [e["p"] < 0.05 for e in row["edges"] if not e["true"]]
+            fake = [p < 0.05 for k in ("echo", "lead", "slow") for p in row["placebo_p"].get(k, [])]
+            lines.append(f"| {row['draw']} | {row['seed']} | {row['episodes']} | {row['floor']:.1e} | "
+                         f"{sum(nulls)} of {len(nulls)} | {sum(fake)} of {len(fake)} | {alone or '-'} | "
                          f"{groups or '-'} | {'yes' if row['calibrated'] else 'no'} |")
     u = results.get("uses", {"rows": []})
     if u["rows"]:
