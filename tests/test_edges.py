@@ -33,6 +33,21 @@ def test_kept_is_the_greedy_mask_and_evidence_rides_along():
     assert all(e.attributes() == {} for e in reward_edges(["x0", "x1"], ["u0"], probs, greedy, None))
 
 
+def test_a_confirmed_group_that_holds_an_edge_is_named_with_its_members():
+    from grd_viz.learn.edges import groups_note
+    from grd_viz.learn.evidence import Evidence, GroupEvidence
+
+    edges = [EdgeEvidence("state", 0, "p", "in a confirmed group", 0.0, 0.0, 0.1, 0.3, "g2", "confirmed"),
+             EdgeEvidence("state", 1, "e", "in a confirmed group", 0.0, 0.0, 0.1, 0.4, "g2", "confirmed"),
+             EdgeEvidence("action", 0, "u", "undecided", 0.0, 0.0, 0.1, 0.5, "g1", "undecided")]
+    groups = [GroupEvidence("g1", ["p", "e", "u"], "undecided", 0.1, 0.0, 0.2, 0.2),
+              GroupEvidence("g2", ["p", "e"], "confirmed", 0.3, 0.1, 0.5, 0.001)]
+    ev = Evidence(0, 40, 0.01, 0.1, edges, {}, groups)
+    assert groups_note(ev) == "Group g2, confirmed together (the data cannot tell its members apart): p, e."
+    ev.edges[0].state = ev.edges[1].state = "confirmed"
+    assert groups_note(ev) == ""
+
+
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.parent.name)
 def test_info_evidence_the_graph_export_and_the_graph_page_say_the_same_state_of_every_edge(path, tmp_path,
                                                                                             monkeypatch):

@@ -112,6 +112,14 @@ def states_legend(markdown: bool = True) -> str:
     return "States: " + "; ".join(f"{b}{s}{b}: {STATE_WORDS[s]}" for s in LEGEND_ORDER) + "."
 
 
+def groups_note(ev: Evidence) -> str:
+    """The confirmed groups that hold an edge not confirmed alone, each named with its members
+    ('' where none does)."""
+    held = {e.group for e in ev.edges if e.state == "in a confirmed group"}
+    return " ".join(f"Group {g.id}, confirmed together (the data cannot tell its members apart): "
+                    f"{', '.join(g.members)}." for g in ev.groups if g.id in held)
+
+
 def evidence_note(ev: Evidence, legend: bool = False) -> str:
     """The one sentence that says what the evidence was taken on, what its effect and floor are
     and whether the run is calibrated, for every view that shows it; ``legend`` adds what each

@@ -318,10 +318,11 @@ def _log_about(rec, ckpt: Checkpoint, models: Models) -> None:
         rerun_io.log_graph(rec, E.GRAPH, reward_graph(MaskSet.from_checkpoint(ckpt), slices=2), static=True)
     parents = (", ".join(ckpt.obs_labels[i] for i in models.s_par) if ckpt.masks is not None
                else "(no masks: all state dims)")
-    from grd_viz.learn.edges import evidence_note
+    from grd_viz.learn.edges import evidence_note, groups_note
 
     evidence = ("" if ckpt.evidence is None else
-                f"The evidence of the reward edges: {evidence_note(ckpt.evidence)}\n\n")
+                f"The evidence of the reward edges: {evidence_note(ckpt.evidence)}\n\n"
+                + (f"{groups_note(ckpt.evidence)}\n\n" if groups_note(ckpt.evidence) else ""))
     rec.log(E.ABOUT, rr.TextDocument(
         f"# {ckpt.env.id} · {ckpt.method} · step {ckpt.step}\n\n"
         f"Checkpoint `{ckpt.path}`.\n\nReward parents: {parents}.\n\n{evidence}"
