@@ -440,12 +440,11 @@ def score_all(a) -> None:
                           f"{got['seconds']:.1f} s, confirmed "
                           f"{[e['label'] for e in got['edges'] if e['state'] == 'confirmed']}", flush=True)
                     first = more
-            if family == "plain":  # the alternatives on the buffer, or on the 1x collected
-                base = buf if steps == STEPS[0] else first
-                for name, kw in ALTERNATIVES.items():
-                    alt = score_buffer(ck, base, run.name, seed, EvidenceSettings(**kw))
-                    rows.setdefault(f"plain: {'buffer' if steps == STEPS[0] else 'collected 1x'}, {name}",
-                                    []).append(alt)
+            base = buf if steps == STEPS[0] else first  # the alternatives on the buffer, or on the 1x collected
+            for name, kw in ALTERNATIVES.items():
+                alt = score_buffer(ck, base, run.name, seed, EvidenceSettings(**kw))
+                rows.setdefault(f"{family}: {'buffer' if steps == STEPS[0] else 'collected 1x'}, {name}",
+                                []).append(alt)
     results = {"policies": a.policies, "synthetic": {name: {"rows": r, "summary": summarize(r)}
                                                      for name, r in rows.items()},
                "mujoco": {}, "uses": compare_uses(runs)}
