@@ -261,6 +261,7 @@ def score_buffer(ck, buf, label: str, seed: int, settings=None, scale_check: boo
               "high": e.high, "true_share": shares.get((e.kind, e.index), 0.0), "group": e.group,
               "group_state": e.group_state, "kept": bool(keep[e.kind][e.index] > 0.5)} for e in ev.edges]
     out = {"run": label, "step": ck.step, "episodes": ev.episodes, "floor": ev.floor, "seconds": seconds,
+           "settings": dict(ev.settings),
            "placebo_p": ev.placebo_p, "calibrated": ev.calibrated, "edges": edges,
            "groups": [vars(g) for g in ev.groups]}
     if truth:
