@@ -117,6 +117,7 @@ def _lock_pid(folder: Path) -> int | None:
     return pid if str(folder).encode() in cmdline else None
 
 
+@pytest.mark.timeout(1500)  # two whole sweeps: on a loaded 2-core machine each can take minutes
 def test_a_killed_trial_resumes_when_the_sweep_runs_again(tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "sweep"
@@ -124,7 +125,7 @@ def test_a_killed_trial_resumes_when_the_sweep_runs_again(tmp_path):
     first = subprocess.Popen(_sweep_cmd(out), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
     victim = out / "grd_viz_CausalChain-v0-grd-s0"
     killed_at = None
-    deadline = time.time() + 300
+    deadline = time.time() + 600
     while time.time() < deadline and first.poll() is None:  # kill it mid-run, after its first checkpoint
         pid = _lock_pid(victim)
         if pid and (victim / "checkpoint.pt").exists():
@@ -137,13 +138,13 @@ def test_a_killed_trial_resumes_when_the_sweep_runs_again(tmp_path):
                 killed_at = step
                 break
         time.sleep(0.2)
-    log, _ = first.communicate(timeout=300)
+    log, _ = first.communicate(timeout=600)
     assert killed_at is not None, log
     assert first.returncode == 1, log
     assert "1 trial(s) failed (grd_viz_CausalChain-v0-grd-s0" in log
     assert load_checkpoint(victim / "checkpoint.pt").step < TINY["steps"]
 
-    again = subprocess.run(_sweep_cmd(out), capture_output=True, text=True, env=env, timeout=300)
+    again = subprocess.run(_sweep_cmd(out), capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0, again.stdout + again.stderr
     text = again.stdout + again.stderr
     assert "grd_viz_CausalChain-v0-grd-s0: resume from step" in text, text
