@@ -237,6 +237,7 @@ def test_the_command_info_and_the_exports_carry_the_evidence(evidence_run, tmp_p
     assert main(["evidence", str(evidence_run.parent), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["taken"].startswith("taken on 100 episodes") and out["source"] == "buffer" and len(out["edges"]) == 9
+    assert out["calibrated"] is True and 0 <= out["placebo_rate"] <= 0.1
     assert main(["info", str(evidence_run), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     x1 = next(p for p in info["reward_parents"]["state"] if p["label"] == "x1")

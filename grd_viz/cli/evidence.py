@@ -77,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         payload = {k: v for k, v in ev.to_payload().items() if k != "edges"}
         print(json.dumps(jsonable({"checkpoint": str(ckpt.path), "taken": source, **payload,
+                                   "calibrated": ev.calibrated, "placebo_rate": ev.placebo_rate(),
                                    "edges": [e.as_dict() for e in edges]}), indent=2))
         return 0
     print(f"{ckpt.path} ({ckpt.env.id}, step {ckpt.step}): evidence {source}")
