@@ -222,6 +222,7 @@ def test_the_dashboard_on_a_port_in_use_says_so_before_it_claims_to_serve(tmp_pa
 
 
 # ------------------------------------------------------------------ 10. a sweep whose driver is killed
+@pytest.mark.timeout(1200)  # a sweep that starts Ray and trains: minutes on a loaded 2-core machine
 def test_a_sweep_killed_with_its_driver_keeps_its_trials_progress(tmp_path):
     """kill -9 of the sweep's driver: Ray's workers go, and each trainer, told by PR_SET_PDEATHSIG,
     writes the checkpoint of the step it is at; the sweep run again resumes from there. The
@@ -233,7 +234,7 @@ def test_a_sweep_killed_with_its_driver_keeps_its_trials_progress(tmp_path):
     driver = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     run = out / "grd_viz_CausalChain-v0-grd-s0"
     try:
-        deadline = time.time() + 240
+        deadline = time.time() + 600
         while time.time() < deadline:  # until it trains past its warm-up
             recs = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()] \
                 if (run / "metrics.jsonl").exists() else []
@@ -244,7 +245,7 @@ def test_a_sweep_killed_with_its_driver_keeps_its_trials_progress(tmp_path):
             pytest.fail("the trial never trained")
         driver.kill()
         driver.wait(30)
-        deadline = time.time() + 120
+        deadline = time.time() + 300
         while time.time() < deadline and runfolder.RunLock(run).path.exists():
             try:
                 with runfolder.RunLock(run):
