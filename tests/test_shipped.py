@@ -44,18 +44,21 @@ def test_every_shipped_checkpoint_loads_and_is_small(path: Path):
 CHEETAH = MODELS_DIR / "HalfCheetah-grd-s0" / "checkpoint.pt"
 
 
-@pytest.mark.skipif(not CHEETAH.exists(), reason="no shipped HalfCheetah model in this checkout")
-def test_the_shipped_halfcheetah_model_replays(tmp_path):
+def _replayed(ckpt: Path, steps: int, rrd: Path) -> tuple[int, int]:
+    """(redistributed rewards, camera frames) of ``steps`` replayed steps saved to ``rrd``."""
     from grd_viz.cli import main
 
     from .rrd_util import read_rrd, scalar_series
 
-    rrd = tmp_path / "r.rrd"
-    assert main(["replay", str(CHEETAH), "--save", str(rrd), "--max-steps", "5", "--width", "64", "--height",
+    assert main(["replay", str(ckpt), "--save", str(rrd), "--max-steps", str(steps), "--width", "64", "--height",
                  "48"]) == 0
     ents = read_rrd(rrd)
-    assert len(scalar_series(ents["/reward/ep0/redistributed"])) == 5
-    assert sum(1 for r in ents["/camera"] if not r["_static"]) == 5
+    return len(scalar_series(ents["/reward/ep0/redistributed"])), sum(1 for r in ents["/camera"] if not r["_static"])
+
+
+@pytest.mark.skipif(not CHEETAH.exists(), reason="no shipped HalfCheetah model in this checkout")
+def test_the_shipped_halfcheetah_model_replays(tmp_path):
+    assert _replayed(CHEETAH, 5, tmp_path / "r.rrd") == (5, 5)
 
 
 def _last_metrics_step(path: Path) -> int:
@@ -85,11 +88,8 @@ def test_the_shipped_ant_model_replays_with_frames_and_its_graph_reads_ants_labe
     what that dimension of Ant is."""
     import gymnasium as gym
 
-    from grd_viz.cli import main
     from grd_viz.envs.labels import action_labels, observation_labels
     from grd_viz.view.graph import MaskSet, unrolled_graph
-
-    from .rrd_util import read_rrd, scalar_series
 
     ck = load_checkpoint(ANT)
     assert ck.method == "grd" and ck.env.id == "Ant-v5" and ck.step >= 200_000
@@ -100,9 +100,4 @@ def test_the_shipped_ant_model_replays_with_frames_and_its_graph_reads_ants_labe
     g = unrolled_graph(MaskSet.from_checkpoint(ck), slices=2)
     names = {d["label"] for _, d in g.nodes(data=True) if d["kind"] in ("state", "action")}
     assert names and names <= set(ck.obs_labels) | set(ck.act_labels)
-    rrd = tmp_path / "ant.rrd"
-    assert main(["replay", str(ANT), "--save", str(rrd), "--max-steps", "50", "--width", "64", "--height",
-                 "48"]) == 0
-    ents = read_rrd(rrd)
-    assert len(scalar_series(ents["/reward/ep0/redistributed"])) == 50
-    assert sum(1 for r in ents["/camera"] if not r["_static"]) == 50
+    assert _replayed(ANT, 50, tmp_path / "ant.rrd") == (50, 50)
