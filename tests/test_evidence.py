@@ -336,6 +336,24 @@ def test_a_checkpoint_without_its_buffer_takes_evidence_on_episodes_of_its_own_p
     assert a.size == b.size > 0 and np.array_equal(a.act[:a.size], b.act[:b.size])
 
 
+def test_a_run_resumed_without_evidence_keeps_one_history_row_an_evaluation(evidence_run, tmp_path):
+    """--resume ... --no-evidence after evaluations with evidence: the new evaluation's row says
+    none was taken, and the checkpoint loads and replays."""
+    import shutil
+
+    from grd_viz.cli import main
+    from grd_viz.learn.runstate import load_checkpoint
+
+    run = tmp_path / "run"
+    shutil.copytree(evidence_run.parent, run)
+    assert main(["train", "--resume", str(run / "checkpoint.pt"), "--steps", "5100", "--no-evidence",
+                 "--no-progress"]) == 0
+    ck = load_checkpoint(run / "checkpoint.pt")
+    state = ck.history.evidence["state"]
+    assert ck.step == 5100 and state.shape == (3, 9) and (state[-1] == ev.NO_EVIDENCE).all() and (state[:2] >= 0).all()
+    assert main(["replay", str(run), "--save", str(tmp_path / "r.rrd"), "--max-steps", "3", "--no-render"]) == 0
+
+
 def test_the_graph_page_shows_the_evidence_table_and_its_history(evidence_run, monkeypatch):
     from pathlib import Path
 

@@ -342,6 +342,8 @@ class _Run:
             ev["kept"] = {k: int(v.sum()) for k, v in masks["greedy"].items()}
             if self.cfg.evidence:
                 self.take_evidence(ev)
+            elif self.history.evidence:  # a run resumed with --no-evidence: its history stays one row an evaluation
+                self.history.add_evidence(None, self.spec.obs_dim + self.spec.act_dim)
         self.event("eval", ev, {"masks": masks, "agent": self.agent,
                                 "evidence_labels": {"state": self.spec.obs_labels, "action": self.spec.act_labels}})
         self.post["eval"] = f"{ev['eval_return']:.1f}"
