@@ -348,21 +348,7 @@ def hotelling_test(eps: np.ndarray, xi: np.ndarray, var_y: float, level: float =
         theta = np.linalg.solve(gram + 1e-12 * np.trace(gram) / k * np.eye(k), xi.T @ eps / n)
     except np.linalg.LinAlgError:
         return NOTHING
-    d1, d2 = k, n - k
-    f0 = _score_f(eps, xi, np.zeros(k))
-    p = f_sf(f0, d1, d2)
-    share = lambda th: float(th @ gram @ th) / var_y  # noqa: E731
-    effect = share(theta)
-    lo = hi = math.nan
-    if interval:
-        crit = f_ppf(level, d1, d2)
-        lo, hi = _inverted(lambda th: _score_f(eps, xi, th), theta, gram, crit, share, rays)
-        hi = min(hi, 1.0)  # the set can be unbounded (too little data); no share exceeds the whole
-        if f0 <= crit:
-            lo = 0.0
-    effect = min(effect, 1.0)
-    return Tested(math.nan, math.nan, math.sqrt(max(f0 * k * (n - 1) / (n - k), 0.0)), p, effect, lo, hi,
-                  float(np.mean(xi ** 2)))
+    return _tested(lambda th: _score_f(eps, xi, th), theta, gram, xi, var_y, level, interval, rays)
 
 
 def wald_test(eps: np.ndarray, xi: np.ndarray, var_y: float, level: float = 0.95,
@@ -395,11 +381,18 @@ def wald_test(eps: np.ndarray, xi: np.ndarray, var_y: float, level: float = 0.95
         d = theta - th
         return float(d @ prec @ d) * (n - k) / (k * (n - 1))
 
+    return _tested(stat, theta, gram, xi, var_y, level, interval, rays)
+
+
+def _tested(stat, theta: np.ndarray, gram: np.ndarray, xi: np.ndarray, var_y: float, level: float,
+            interval: bool, rays: int) -> Tested:
+    """A test of theta = 0 by ``stat`` (its F on (k, n - k) at a hypothesised theta): p, the
+    share at theta, and the share's interval as the same test inverted, within [0, 1] (the set
+    can be unbounded with too little data; no share exceeds the whole)."""
+    n, k = xi.shape
     d1, d2 = k, n - k
     f0 = stat(np.zeros(k))
-    p = f_sf(f0, d1, d2)
     share = lambda th: float(th @ gram @ th) / var_y  # noqa: E731
-    effect = min(share(theta), 1.0)
     lo = hi = math.nan
     if interval:
         crit = f_ppf(level, d1, d2)
@@ -407,8 +400,8 @@ def wald_test(eps: np.ndarray, xi: np.ndarray, var_y: float, level: float = 0.95
         hi = min(hi, 1.0)
         if f0 <= crit:
             lo = 0.0
-    return Tested(math.nan, math.nan, math.sqrt(max(f0 * k * (n - 1) / (n - k), 0.0)), p, effect, lo, hi,
-                  float(np.mean(xi ** 2)))
+    return Tested(math.nan, math.nan, math.sqrt(max(f0 * k * (n - 1) / (n - k), 0.0)), f_sf(f0, d1, d2),
+                  min(share(theta), 1.0), lo, hi, float(np.mean(xi ** 2)))
 
 
 def _inverted(stat, theta, gram, crit, share, rays: int) -> tuple[float, float]:
