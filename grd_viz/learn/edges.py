@@ -112,12 +112,20 @@ def states_legend(markdown: bool = True) -> str:
     return "States: " + "; ".join(f"{b}{s}{b}: {STATE_WORDS[s]}" for s in LEGEND_ORDER) + "."
 
 
+def group_words(gid: str, members: list[str], shown: int | None = None) -> str:
+    """'group g2, confirmed together (...): a, b' for every view that names a confirmed group;
+    ``shown`` members at most, and how many more."""
+    more = f" and {len(members) - shown} more" if shown is not None and len(members) > shown else ""
+    return (f"group {gid}, confirmed together (the data cannot tell its members apart): "
+            f"{', '.join(members[:shown])}{more}")
+
+
 def groups_note(ev: Evidence) -> str:
     """The confirmed groups that hold an edge not confirmed alone, each named with its members
     ('' where none does)."""
     held = {e.group for e in ev.edges if e.state == "in a confirmed group"}
-    return " ".join(f"Group {g.id}, confirmed together (the data cannot tell its members apart): "
-                    f"{', '.join(g.members)}." for g in ev.groups if g.id in held)
+    words = [group_words(g.id, g.members) for g in ev.groups if g.id in held]
+    return " ".join(f"{w[0].upper()}{w[1:]}." for w in words)
 
 
 def evidence_note(ev: Evidence, legend: bool = False) -> str:

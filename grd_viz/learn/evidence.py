@@ -240,13 +240,11 @@ class _ReturnModels:
         self.Phi = np.concatenate(blocks, 1)  # (E, 4 D + pairs)
         self.lam = self._penalties()
         if self.pairs:  # the products stay only where they lower the full model's cross-fitted error
-            with_pairs = float(np.mean(self.fit([])[0] ** 2))
-            full, pairs = self.Phi, self.pairs
+            with_pairs = (self.Phi, self.pairs, self.lam, float(np.mean(self.fit([])[0] ** 2)))
             self.Phi, self.pairs = self.Phi[:, :BASIS * self.D], []
             self.lam = self._penalties()
-            if with_pairs < float(np.mean(self.fit([])[0] ** 2)):
-                self.Phi, self.pairs = full, pairs
-                self.lam = self._penalties()
+            if with_pairs[3] < float(np.mean(self.fit([])[0] ** 2)):
+                self.Phi, self.pairs, self.lam = with_pairs[:3]
 
     def _penalties(self) -> dict[int, float]:
         lam = {}

@@ -7,6 +7,7 @@ from __future__ import annotations
 import networkx as nx
 import plotly.graph_objects as go
 
+from grd_viz.learn.edges import group_words
 from grd_viz.view.graph import REWARD_X_OFFSET, node_positions
 from grd_viz.view.style import (
     COMPACT_COLOR,
@@ -156,12 +157,7 @@ def _groups_note(g: nx.DiGraph, shown: int = 4) -> str:
             members = groups.setdefault(d["group"], [])
             if g.nodes[u]["label"] not in members:
                 members.append(g.nodes[u]["label"])
-    lines = []
-    for gid, members in sorted(groups.items()):
-        more = f" and {len(members) - shown} more" if len(members) > shown else ""
-        lines.append(f"<br>group {gid}, confirmed together (the data cannot tell its members apart): "
-                     f"{', '.join(members[:shown])}{more}")
-    return "".join(lines)
+    return "".join(f"<br>{group_words(gid, members, shown)}" for gid, members in sorted(groups.items()))
 
 
 def _legend_edges(fig: go.Figure, g: nx.DiGraph) -> None:

@@ -320,9 +320,10 @@ def _log_about(rec, ckpt: Checkpoint, models: Models) -> None:
                else "(no masks: all state dims)")
     from grd_viz.learn.edges import evidence_note, groups_note
 
+    groups = groups_note(ckpt.evidence) if ckpt.evidence is not None else ""
     evidence = ("" if ckpt.evidence is None else
                 f"The evidence of the reward edges: {evidence_note(ckpt.evidence)}\n\n"
-                + (f"{groups_note(ckpt.evidence)}\n\n" if groups_note(ckpt.evidence) else ""))
+                + (f"{groups}\n\n" if groups else ""))
     rec.log(E.ABOUT, rr.TextDocument(
         f"# {ckpt.env.id} · {ckpt.method} · step {ckpt.step}\n\n"
         f"Checkpoint `{ckpt.path}`.\n\nReward parents: {parents}.\n\n{evidence}"
