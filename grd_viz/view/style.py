@@ -20,8 +20,9 @@ LAGGED_COLOR, WITHIN_COLOR = "rgba(60,60,60,{a})", "rgba(228,87,86,{a})"
 #: A dynamics edge where the background is dark (Rerun's viewer).
 DYNAMICS_EDGE = "#A5A5A5"
 
-#: The curves of an episode: grounded r_t, GRD's r~_t, an edited model's r~_t, the video's cursor.
-GROUNDED, REDISTRIBUTED, EDITED, CURSOR = "#6E6E6E", "#E45756", "#F58518", "#282828"
+#: The curves of an episode: grounded r_t (blue) and GRD's r~_t (red), as in the paper's Figure A1, an edited
+#: model's r~_t, the video's cursor.
+GROUNDED, REDISTRIBUTED, EDITED, CURSOR = "#1F77B4", "#E45756", "#F58518", "#282828"
 #: What the model believes: actual states black dots, the prediction a blue line in its light band.
 DYN_COLORS = {"actual": "#111111", "predicted": "#1F77B4", "band": "rgba(31,119,180,0.15)", "imagined": EDITED,
               "edited": REDISTRIBUTED}

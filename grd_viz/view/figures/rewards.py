@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import plotly.graph_objects as go
 
-from grd_viz.view.style import DYN_COLORS, GROUNDED, REDISTRIBUTED
+from grd_viz.view.style import CURSOR, EDITED, GROUNDED, REDISTRIBUTED
 
 #: Figure A1 opens on the first steps of a long episode (a 1000-step zigzag is unreadable); the
 #: range slider under it holds the whole episode.
@@ -85,11 +85,11 @@ def intervention_figure(data, original: np.ndarray, edited: np.ndarray, what: st
     fig.add_trace(go.Scatter(x=t, y=data.grounded, name=f"grounded r_t (sum {np.sum(data.grounded):.1f})",
                              line={"color": GROUNDED}))
     fig.add_trace(go.Scatter(x=t, y=original, name=f"r~_t as learned (sum {np.sum(original):.1f})",
-                             line={"color": DYN_COLORS["predicted"]}))
+                             line={"color": REDISTRIBUTED}))
     fig.add_trace(go.Scatter(x=t, y=edited, name=f"r~_t with {what} (sum {np.sum(edited):.1f})",
-                             line={"color": DYN_COLORS["edited"]}))
+                             line={"color": EDITED}))
     if at is not None:
-        fig.add_vline(x=at, line={"color": REDISTRIBUTED, "dash": "dash", "width": 1})
+        fig.add_vline(x=at, line={"color": CURSOR, "dash": "dash", "width": 1})
     xaxis = {"title": "step t"}
     slider = len(t) > FIGURE_A1_WINDOW + 50
     if slider:
