@@ -30,6 +30,7 @@ from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.make import describe, make_env  # noqa: E402
 from grd_viz.fast import compiling  # noqa: E402
 from grd_viz.fast.perf import keep_freed_memory  # noqa: E402
+from grd_viz.learn import devices  # noqa: E402
 from grd_viz.learn.agent import Agent  # noqa: E402
 from grd_viz.learn.buffer import ReplayBuffer  # noqa: E402
 from grd_viz.model import networks  # noqa: E402
@@ -68,13 +69,13 @@ def step_into(env, buf: ReplayBuffer, obs, action):
     return nxt
 
 
-def setup(env_id: str, method: str, warm: int, warm_updates: int):
-    """An agent of ``method``, a buffer of ``warm`` random steps, a reset env, warmed updates."""
-    cfg = TrainConfig(env=env_id, method=method, progress=False)
+def setup(env_id: str, method: str, warm: int, warm_updates: int, device: str = "cpu"):
+    """An agent of ``method`` on ``device``, a buffer of ``warm`` random steps, a reset env, warmed updates."""
+    cfg = TrainConfig(env=env_id, method=method, progress=False, device=device)
     env = make_env(env_id)
     spec = describe(env, env_id, {})
     rng = np.random.default_rng(0)
-    agent = Agent(cfg, spec)
+    agent = Agent(cfg, spec, devices.resolve(device))
     buf = filled_buffer(env, spec, warm, rng)
     obs, _ = env.reset(seed=1)
     for _ in range(warm_updates):  # warm the allocator
@@ -225,15 +226,20 @@ def loop_parts(env, buf, obs, agent, rng, steps: int):
             "update": float(np.median(update))}, obs
 
 
-def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int) -> float:
-    """grd-viz's ``--method sac-dense`` (SAC on the dense reward, whole state): steps/s with one
-    update per step, the loop of the trainer (act, env step, store, sample, update)."""
+def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int, device: str = "cpu",
+                    method: str = "sac-dense") -> float:
+    """grd-viz's ``--method sac-dense`` (SAC on the dense reward, whole state; or ``method``): steps/s
+    with one update per step, the loop of the trainer (act, env step, store, sample, update)."""
     torch.set_num_threads(threads)
-    _, env, agent, buf, obs, rng = setup(env_id, "sac-dense", warm, 20)
+    _, env, agent, buf, obs, rng = setup(env_id, method, warm, 20, device)
+    if device != "cpu":
+        torch.cuda.synchronize()
     t = time.perf_counter()
     for _ in range(steps):
         obs = step_into(env, buf, obs, agent.act(obs))
         agent.update(buf, rng)
+    if device != "cpu":
+        torch.cuda.synchronize()
     return steps / (time.perf_counter() - t)
 
 
@@ -296,6 +302,8 @@ import gymnasium as gym
 from sbx import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 env_id, steps, warm = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+import jax
+print("jax devices:", jax.devices(), file=sys.stderr)
 class Clock(BaseCallback):
     t0 = None
     def _on_step(self):
@@ -310,7 +318,7 @@ print(steps / (time.perf_counter() - clock.t0))
 """
 
 
-def bench_sbx(env_id: str, steps: int, warm: int, threads: int) -> float | None:
+def bench_sbx(env_id: str, steps: int, warm: int, threads: int, device: str = "cpu") -> float | None:
     """SBX's SAC with the SB3 run's settings, in a child process: XLA sizes its thread pool when
     JAX starts, so each thread count needs its own process (its start and the jit compile happen
     before the clock starts). None when sbx-rl is not installed."""
@@ -321,7 +329,8 @@ def bench_sbx(env_id: str, steps: int, warm: int, threads: int) -> float | None:
     if importlib.util.find_spec("sbx") is None:
         return None
     flags = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" if threads == 1 else ""
-    env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu", "OMP_NUM_THREADS": str(threads)}
+    env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu" if device == "cpu" else "cuda",
+           "OMP_NUM_THREADS": str(threads)}
     r = subprocess.run([sys.executable, "-c", SBX_RUN, env_id, str(steps), str(warm)], capture_output=True,
                        text=True, env=env)
     if r.returncode != 0:
@@ -330,7 +339,7 @@ def bench_sbx(env_id: str, steps: int, warm: int, threads: int) -> float | None:
     return float(r.stdout.strip().splitlines()[-1])
 
 
-def bench_sb3(env_id: str, steps: int, warm: int) -> float | None:
+def bench_sb3(env_id: str, steps: int, warm: int, device: str = "cpu") -> float | None:
     try:
         from stable_baselines3 import SAC
         from stable_baselines3.common.callbacks import BaseCallback
@@ -349,7 +358,7 @@ def bench_sb3(env_id: str, steps: int, warm: int) -> float | None:
             return True
 
     model = SAC("MlpPolicy", gym.make(env_id), batch_size=256, learning_starts=warm, train_freq=1, gradient_steps=1,
-                policy_kwargs={"net_arch": [256, 256]}, buffer_size=100_000, seed=0, device="cpu", verbose=0)
+                policy_kwargs={"net_arch": [256, 256]}, buffer_size=100_000, seed=0, device=device, verbose=0)
     clock = Clock()
     model.learn(total_timesteps=warm + 5 + steps, callback=clock)
     return steps / (time.perf_counter() - clock.t0)

@@ -117,6 +117,7 @@ SparsityScale = Literal["auto", "none", "target"]
 MaskSampling = Literal["step", "batch"]
 RewardLossForm = Literal["mean", "sum"]
 RewardEdges = Literal["learned", "evidence"]
+Device = Literal["auto", "cpu", "cuda"]
 METHODS: tuple[str, ...] = typing.get_args(Method)
 
 
@@ -249,6 +250,12 @@ class TrainConfig:
     (and cached on disk). If it fails (no C++ compiler) the run says so and goes on eagerly. The
     same arithmetic up to float rounding."""
 
+    device: Device = "auto"
+    """Where the networks, their updates and the sampled batches live: 'cpu', 'cuda' (refused where
+    torch sees no GPU), or 'auto' (a GPU when torch sees one, else the CPU). A checkpoint is written
+    with its tensors on the CPU, so it loads anywhere; the replay and the dashboard always read on
+    the CPU. The bit-for-bit resume holds on the CPU (and on one GPU with the same torch)."""
+
     def __post_init__(self) -> None:
         if isinstance(self.sparsity, (list, tuple)):
             try:
@@ -288,7 +295,7 @@ class TrainConfig:
         hints = typing.get_type_hints(type(self))
         need(self.evidence_splits >= 1, f"--evidence-splits must be >= 1 (got {self.evidence_splits})")
         for name in ("sparsity_form", "sparsity_reduce", "sparsity_scale", "reward_mask_sampling", "reward_loss_form",
-                     "reward_edges"):
+                     "reward_edges", "device"):
             allowed = typing.get_args(hints[name])
             need(getattr(self, name) in allowed, f"{flag_of(name)} must be one of "
                                                  f"{', '.join(map(repr, allowed))} (got {getattr(self, name)!r})")

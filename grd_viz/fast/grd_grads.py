@@ -197,7 +197,8 @@ def _uniforms(grd, valid: torch.Tensor) -> list[torch.Tensor]:
     out = []
     for name, logits in grd.causal.logits().items():
         batch = tuple(valid.shape) if per_step and name in ("s2r", "a2r") else ()
-        out.append(torch.rand((*batch, *logits.shape[:-1]), dtype=logits.dtype))  # clamped in _mask
+        # clamped in _mask
+        out.append(torch.rand((*batch, *logits.shape[:-1]), dtype=logits.dtype, device=logits.device))
     return out
 
 

@@ -35,24 +35,24 @@ def adam_step(*optimizers: torch.optim.Optimizer) -> None:
             opt.step()
             continue
         for g in opt.param_groups:
-            key = (g["lr"], g["betas"][0], g["betas"][1], g["eps"])
+            key = (g["lr"], g["betas"][0], g["betas"][1], g["eps"], g["params"][0].device if g["params"] else None)
             lists = groups.setdefault(key, ([], [], [], [], []))
             for p in g["params"]:
                 if p.grad is None:
                     continue
-                if p.grad.is_sparse or p.device.type != "cpu" or p.dtype != torch.float32:
-                    raise ValueError("adam_step: dense float32 CPU parameters only")
+                if p.grad.is_sparse or p.device.type not in ("cpu", "cuda") or p.dtype != torch.float32:
+                    raise ValueError("adam_step: dense float32 CPU or CUDA parameters only")
                 grad = p.grad
                 if grad.stride() != p.stride():  # the fused kernel walks memory in p's layout (a
                     grad = torch.empty_like(p).copy_(grad)  # transposed grad is silently misread)
                 state = opt.state[p]
-                if not state:  # as Adam initialises it (fused: a float32 step counter)
-                    state["step"] = torch.tensor(0.0, dtype=torch.float32)
+                if not state:  # as Adam initialises it (fused: a float32 step counter on p's device)
+                    state["step"] = torch.tensor(0.0, dtype=torch.float32, device=p.device)
                     state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
                     state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
                 for lst, t in zip(lists, (p, grad, state["exp_avg"], state["exp_avg_sq"], state["step"])):
                     lst.append(t)
-    for (lr, beta1, beta2, eps), (params, grads, exp_avgs, exp_avg_sqs, steps) in groups.items():
+    for (lr, beta1, beta2, eps, _), (params, grads, exp_avgs, exp_avg_sqs, steps) in groups.items():
         if not params:
             continue
         torch._foreach_add_(steps, 1)

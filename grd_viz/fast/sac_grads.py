@@ -157,7 +157,8 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     """One SAC update of ``sac`` (a :class:`grd_viz.learn.sac.SAC`); returns the metrics of
     ``SAC.update_autograd``. Compiled while ``sac.compiled`` is true."""
     n, d_a = obs.shape[0], sac.actor.scale.shape[-1]
-    eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)], dim=0)  # s' first, as the reference draws
+    # s' first, as the reference draws
+    eps = torch.cat([torch.randn(n, d_a, device=obs.device), torch.randn(n, d_a, device=obs.device)], dim=0)
     grads, l_q, q_mean, alpha, keep = CRITIC_PART(sac, obs, act, reward, next_obs, done, eps)
     for p, g in zip(sac.critic.parameters(), grads):
         p.grad = g

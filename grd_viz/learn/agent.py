@@ -7,16 +7,23 @@ import torch
 
 from grd_viz.config import TrainConfig
 from grd_viz.envs.make import EnvSpec
+from grd_viz.learn import devices
 from grd_viz.learn.buffer import ReplayBuffer
 from grd_viz.learn.redistribution import Redistributor, make_redistributor
 from grd_viz.learn.sac import SAC
 
 
 class Agent:
-    def __init__(self, cfg: TrainConfig, spec: EnvSpec):
-        self.cfg, self.spec = cfg, spec
+    """``device``: where its networks live and its updates run (:mod:`grd_viz.learn.devices`); they
+    are built on the CPU and moved, so the first weights are the seed's on any device."""
+
+    def __init__(self, cfg: TrainConfig, spec: EnvSpec, device: torch.device = devices.CPU):
+        self.cfg, self.spec, self.device = cfg, spec, torch.device(device)
         self.redistributor: Redistributor = make_redistributor(cfg.method, spec.obs_dim, spec.act_dim, cfg)
         self.sac = SAC(spec.obs_dim, spec.act_dim, spec.action_low, spec.action_high, cfg)
+        if self.device.type != "cpu":
+            self.redistributor.to(self.device)
+            self.sac.to(self.device)
         self.refresh_policy_mask()
 
     # ------------------------------------------------------------------ acting
@@ -34,9 +41,9 @@ class Agent:
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        x = self.policy_obs(torch.as_tensor(obs, dtype=torch.float32)[None])
+        x = self.policy_obs(torch.as_tensor(obs, dtype=torch.float32, device=self.device)[None])
         a = self.sac.actor.deterministic(x) if deterministic else self.sac.actor.sample(x, with_logp=False)[0]
-        return a[0].numpy()
+        return a[0].cpu().numpy()
 
     @property
     def has_reward_model(self) -> bool:
@@ -45,9 +52,9 @@ class Agent:
     @torch.no_grad()
     def predicted_reward(self, obs, act, next_obs) -> np.ndarray | None:
         """r~ of the method's per-step reward model, or None for a method without one."""
-        t = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float32)  # noqa: E731
+        t = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float32, device=self.device)  # noqa: E731
         r = self.redistributor.reward(t(obs), t(act), t(next_obs))
-        return None if r is None else r.numpy()
+        return None if r is None else r.cpu().numpy()
 
     # ------------------------------------------------------------------ learning
     def update(self, buffer: ReplayBuffer, rng: np.random.Generator) -> dict[str, torch.Tensor]:
@@ -60,6 +67,8 @@ class Agent:
             trans = buffer.sample_ircr(cfg.batch_size, rng)
         else:
             trans = buffer.sample_transitions(cfg.batch_size, rng, self.redistributor.complete_transitions)
+        if self.device.type != "cpu":
+            traj, trans = traj if traj is None else traj.to(self.device), trans.to(self.device)
         metrics, mask, reward = self.redistributor.step(traj, trans)
         masked = (lambda x: x) if mask is None else (lambda x: x * mask)  # noqa: E731
         metrics.update(self.sac.update(masked(trans.obs), trans.act, reward, masked(trans.next_obs), trans.done))
@@ -76,10 +85,12 @@ class Agent:
         return {**self.redistributor.adams, **self.sac.adams}
 
     def model_state(self) -> dict[str, dict]:
-        return {"redistributor": self.redistributor.state_dict(), "sac": self.sac.state_dict()}
+        """The weights, on the CPU (a checkpoint loads anywhere)."""
+        return devices.to_cpu({"redistributor": self.redistributor.state_dict(), "sac": self.sac.state_dict()})
 
     def optimizer_state(self) -> dict[str, dict]:
-        return {k: o.state_dict() for k, o in self.optimizers().items()}
+        """The optimizers' states, on the CPU; loading puts them on the parameters' device."""
+        return devices.to_cpu({k: o.state_dict() for k, o in self.optimizers().items()})
 
     def load_state(self, models: dict, optimizers: dict | None = None) -> None:
         self.redistributor.load_state_dict(models["redistributor"])

@@ -9,6 +9,7 @@ overwritten leave the table. The dense reward is stored for evaluation and drawi
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 
@@ -29,6 +30,9 @@ class TransitionBatch:
     dense: torch.Tensor    # the dense reward: read by the sac-dense oracle only
     return_range: tuple[float, float] = (0.0, 0.0)  # min and max R over the buffer's episodes
 
+    def to(self, device: torch.device) -> TransitionBatch:
+        return _moved(self, device)
+
 
 @dataclass
 class TrajectoryBatch:
@@ -40,6 +44,15 @@ class TrajectoryBatch:
     # () Var of L_rew's target over the buffer's finished episodes: R/T ('mean' form) or R ('sum'),
     # what relative sparsity weights multiply (ReplayBuffer.target_variance)
     target_var: torch.Tensor = field(default_factory=lambda: torch.tensor(1.0))
+
+    def to(self, device: torch.device) -> TrajectoryBatch:
+        return _moved(self, device)
+
+
+def _moved(batch, device: torch.device):
+    """A batch with its tensors on ``device`` (the buffer samples in host memory)."""
+    return dataclasses.replace(batch, **{f.name: getattr(batch, f.name).to(device) for f in dataclasses.fields(batch)
+                                         if torch.is_tensor(getattr(batch, f.name))})
 
 
 class ReplayBuffer:

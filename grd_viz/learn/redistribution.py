@@ -209,7 +209,7 @@ class RRD(Redistributor):
     def update(self, traj, trans):
         k = min(self.cfg.rrd_samples, traj.valid.shape[1])
         # K distinct valid steps per episode: the top-K of uniform keys, invalid steps keyed last
-        keys = torch.rand(traj.valid.shape).masked_fill(traj.valid == 0, -1.0)
+        keys = torch.rand(traj.valid.shape, device=traj.valid.device).masked_fill(traj.valid == 0, -1.0)
         idx = keys.topk(k, dim=1).indices                                        # (M, K)
         take = lambda x: x.gather(1, idx[..., None].expand(-1, -1, x.shape[-1]))  # noqa: E731
         picked = traj.valid.gather(1, idx)                                       # 0 where T < K

@@ -44,6 +44,7 @@ import torch
 
 from grd_viz.config import TrainConfig
 from grd_viz.envs.make import EnvSpec
+from grd_viz.learn import devices
 from grd_viz.learn.edges import RewardEdge, parents, reward_edges
 from grd_viz.model.causal import greedy_of_probs, kept
 from grd_viz.store import checkpoint as fmt
@@ -171,7 +172,7 @@ def masks_of(agent, obs_dim: int) -> dict[str, Any] | None:
     masks = agent.redistributor.masks()
     if masks is not None:
         masks["compact"] = policy_mask_used(agent, obs_dim)
-    return masks
+    return devices.to_cpu(masks)
 
 
 def capture(cfg: TrainConfig, spec: EnvSpec, agent, counters: Counters, history: History, best_return: float | None,
@@ -188,7 +189,7 @@ def capture(cfg: TrainConfig, spec: EnvSpec, agent, counters: Counters, history:
         "eval": {"last_return": float(history.eval_return[-1]) if evaluated else None,
                  "best_return": best_return if evaluated and best_return is not None and math.isfinite(best_return)
                  else None},
-        "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state},
+        "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state, **devices.rng_state(agent.device)},
         "evidence": None if evidence is None else evidence.to_payload(),
     }
 
@@ -282,6 +283,7 @@ class Checkpoint:
         optimizers, torch's and numpy's generators; returns its counters, history and best return."""
         agent.load_state(self.models, self.optimizers)
         torch.set_rng_state(self.rng["torch"])
+        devices.restore_rng(self.rng, agent.device)
         rng.bit_generator.state = self.rng["numpy"]
         best = self.best_return if self.best_return is not None else -math.inf
         return Counters(**vars(self.counters)), History.from_payload(self.history.to_payload()), best

@@ -32,7 +32,7 @@ from grd_viz.config import TrainConfig, task_name
 from grd_viz.envs.make import check_spaces, describe, make_env, probe_env
 from grd_viz.errors import GrdVizError
 from grd_viz.fast.perf import keep_freed_memory
-from grd_viz.learn import evidence
+from grd_viz.learn import devices, evidence
 from grd_viz.learn.agent import Agent
 from grd_viz.learn.buffer import ReplayBuffer
 from grd_viz.learn.cores import CoreShare
@@ -139,6 +139,7 @@ def train(cfg: TrainConfig, resume: Checkpoint | str | Path | None = None,
                 raise GrdVizError(f"{ckpt.path} is already at step {ckpt.step} of --steps {cfg.steps}: "
                                   f"pass a larger --steps to train further")
         check_resources(cfg, spec.obs_dim, spec.act_dim)
+        device = devices.resolve(cfg.device)
         run_dir = runfolder.prepare(cfg.run_dir())
         lock = runfolder.RunLock(run_dir).acquire()
     except BaseException:
@@ -146,7 +147,7 @@ def train(cfg: TrainConfig, resume: Checkpoint | str | Path | None = None,
         raise
     share = CoreShare(cfg.threads)
     try:
-        return _train(cfg, ckpt, env, eval_env, spec, run_dir, on_event, overwrite, share)
+        return _train(cfg, ckpt, env, eval_env, spec, run_dir, on_event, overwrite, share, device)
     finally:
         share.leave()
         lock.release()
@@ -154,7 +155,8 @@ def train(cfg: TrainConfig, resume: Checkpoint | str | Path | None = None,
         eval_env.close()
 
 
-def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: bool, share: CoreShare) -> Path:
+def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: bool, share: CoreShare,
+           device: torch.device) -> Path:
     resumed_here = ckpt is not None and run_dir.resolve() == ckpt.path.parent.resolve()
     if runfolder.holds_run(run_dir) and not resumed_here:
         if not overwrite:
@@ -165,7 +167,7 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
         torch.set_num_threads(cfg.threads)
     share.join()  # --threads 0: this run's share of the cores, while other runs train beside it
     _seed_everything(cfg.seed)
-    run = _Run(cfg, spec, env, eval_env, run_dir, on_event)
+    run = _Run(cfg, spec, env, eval_env, run_dir, on_event, device)
     if ckpt is not None:
         run.resume(ckpt, resumed_here)
     run.open_metrics(ckpt, resumed_here)
@@ -175,11 +177,11 @@ def _train(cfg, ckpt, env, eval_env, spec, run_dir: Path, on_event, overwrite: b
 class _Run:
     """One training run's live state and its parts, called in order by :meth:`loop`."""
 
-    def __init__(self, cfg: TrainConfig, spec, env, eval_env, run_dir: Path, on_event):
+    def __init__(self, cfg: TrainConfig, spec, env, eval_env, run_dir: Path, on_event, device: torch.device):
         self.cfg, self.spec, self.env, self.eval_env = cfg, spec, env, eval_env
         self.run_dir, self.on_event = run_dir, on_event
         self.rng = np.random.default_rng(cfg.seed)
-        self.agent = Agent(cfg, spec)
+        self.agent = Agent(cfg, spec, device)
         # IRCR keeps its best episodes; the arrays map lazily: untouched capacity costs no memory
         self.buffer = ReplayBuffer(cfg.buffer_size, spec.obs_dim, spec.act_dim, self.agent.redistributor.top_episodes)
         self.counters, self.history, self.best_return = Counters(), History(), -math.inf

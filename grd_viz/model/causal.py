@@ -75,9 +75,9 @@ def logistic_from_uniform(u: torch.Tensor) -> torch.Tensor:
     return torch.logit(u.clamp(1e-6, 1 - 1e-6))
 
 
-def logistic_noise(shape: tuple[int, ...], dtype=torch.float32) -> torch.Tensor:
+def logistic_noise(shape: tuple[int, ...], dtype=torch.float32, device=None) -> torch.Tensor:
     """Logistic(0, 1) draws: the difference of two independent Gumbel(0, 1) draws."""
-    return logistic_from_uniform(torch.rand(shape, dtype=dtype))
+    return logistic_from_uniform(torch.rand(shape, dtype=dtype, device=device))
 
 
 def straight_through_gumbel(logits: torch.Tensor, tau: float, noise: torch.Tensor | None = None,
@@ -92,7 +92,7 @@ def straight_through_gumbel(logits: torch.Tensor, tau: float, noise: torch.Tenso
     ``(*batch, *logits.shape[:-1])``; ``noise`` fixes the draw (tests).
     """
     if noise is None:
-        noise = logistic_noise((*batch, *logits.shape[:-1]), logits.dtype)
+        noise = logistic_noise((*batch, *logits.shape[:-1]), logits.dtype, logits.device)
     return _StraightThroughLogistic.apply(logits, noise, tau)
 
 

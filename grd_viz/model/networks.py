@@ -217,7 +217,7 @@ class Actor(nn.Module):
         """(action, log pi(action)) with the reparameterisation trick; ``with_logp=False``: the
         same action (the same noise drawn) and None, for acting."""
         out = self.net(obs)
-        eps = torch.randn(*out.shape[:-1], out.shape[-1] // 2)
+        eps = torch.randn(*out.shape[:-1], out.shape[-1] // 2, device=out.device)
         action, logp, _ = self.squash(out, eps, with_logp)
         return action, logp
 

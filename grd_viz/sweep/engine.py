@@ -29,7 +29,7 @@ from grd_viz.sweep.spec import MANIFEST, SweepSpec, Trial
 STARTED = ".sweep-started"  # a trial folder's marker: the task of this sweep run has started
 LOG = "train.log"
 #: may differ from a trial's checkpoint on resume: they change when and where a run writes, not what it learns
-FREE_FIELDS = ("steps", "threads", "progress", "out", "checkpoint_every")
+FREE_FIELDS = ("steps", "threads", "progress", "out", "checkpoint_every", "device")
 
 
 def _import_ray():
