@@ -70,3 +70,16 @@ def test_the_truth_is_recorded_for_the_registered_envs_only():
     assert describe(env, "Swimmer-v5", {}).true_masks is None  # no truth written for it
     with pytest.raises(ValueError, match="not among the observation's labels"):
         true_reward_parents("HalfCheetah", ["s0", "s1"], ["a0"])
+
+
+def test_ant_without_its_contact_forces_keeps_its_truth_over_the_dims_it_shows():
+    """The kwarg only narrows the observation: the reward is the registered one, its contact cost
+    read from dims the observation leaves out, so the observed parents are the root's height and
+    forward velocity and every actuator."""
+    kw = {"include_cfrc_ext_in_observation": False}
+    env = make_env("Ant-v5", kw)
+    spec = describe(env, "Ant-v5", kw)
+    parents = [label for label, m in zip(spec.obs_labels, spec.true_masks["s2r"]) if m]
+    assert spec.obs_dim == 27 and parents == ["root z position", "root x velocity"]
+    assert spec.true_masks["a2r"] == [1] * 8
+    env.close()

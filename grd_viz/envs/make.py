@@ -173,12 +173,17 @@ def episode_limit(env: gym.Env) -> int:
     return int(env.spec.max_episode_steps)
 
 
+#: Env kwargs that choose what the observation shows and leave the reward as registered: the label
+#: truth (grd_viz.envs.truth) still holds, over the dims that are shown.
+OBSERVATION_KWARGS = frozenset({"include_cfrc_ext_in_observation"})
+
+
 def describe(env: gym.Env, env_id: str, kwargs: dict[str, Any]) -> EnvSpec:
     """The EnvSpec of a made env: dims, bounds, labels, and true masks if the env knows them."""
     true = getattr(env.unwrapped, "true_masks", None)
     if callable(true):
         true = {k: np.asarray(v).astype(int).tolist() for k, v in true().items()}
-    elif not kwargs and re.fullmatch(r"[A-Za-z0-9]+-v5", env_id):  # a MuJoCo v5 task as registered
+    elif set(kwargs) <= OBSERVATION_KWARGS and re.fullmatch(r"[A-Za-z0-9]+-v5", env_id):  # a v5 task's own reward
         from grd_viz.config import task_name
         from grd_viz.envs.truth import true_reward_parents
 

@@ -13,8 +13,10 @@ Hopper's healthy test also bounds every other state entry by +-100; in motion th
 bind, so no reward varies with them and they are not counted. The synthetic env knows its own true
 masks (``CausalChainEnv.true_masks``). :func:`true_reward_parents` returns the s->r and a->r masks
 of a made env, or None where grd-viz does not know the truth. The truth holds for the env as
-registered: ``describe`` records it only for a v5 id made without env kwargs (a kwarg such as
-``ctrl_cost_weight=0`` changes the reward's parents).
+registered: ``describe`` records it only for a v5 id made without env kwargs other than those that
+choose what the observation shows (``make.OBSERVATION_KWARGS``: Ant without its contact forces keeps
+its reward, whose contact cost then reads dims the observation leaves out); a kwarg such as
+``ctrl_cost_weight=0`` changes the reward's parents.
 """
 
 from __future__ import annotations
