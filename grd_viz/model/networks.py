@@ -58,7 +58,8 @@ than the fusion saves, and the plain layers run (measured with ``bench/throughpu
 
 def _fuse(x: torch.Tensor) -> bool:
     # not inside torch.compile: inductor cannot lower oneDNN's fused op, and fuses the plain form itself
-    return FUSED and x.numel() >= FUSED_MIN_ROWS * x.shape[-1] and not torch.compiler.is_compiling()
+    return (FUSED and x.device.type == "cpu" and x.numel() >= FUSED_MIN_ROWS * x.shape[-1]
+            and not torch.compiler.is_compiling())
 
 
 def linear_relu(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
