@@ -53,6 +53,9 @@ def shrink(path: Path) -> None:
 
 
 def figures(ckpt_path: Path, out: Path) -> list[Path]:
+    """The graph, the summary graph, the masks and Figure A1 of a checkpoint, named by its task
+    (``graph-halfcheetah.png``, ``figure-a1-ant.png``, ...)."""
+    from grd_viz.config import task_name
     from grd_viz.learn.runstate import load_checkpoint
     from grd_viz.view.figures.dag import dag_figure
     from grd_viz.view.figures.masks import mask_heatmaps
@@ -64,13 +67,17 @@ def figures(ckpt_path: Path, out: Path) -> list[Path]:
 
     ckpt = load_checkpoint(ckpt_path)
     title = f"{ckpt.env.id} · {ckpt.method} · step {ckpt.step}"
+    task = task_name(ckpt.env.id).lower()
     ms = MaskSet.from_checkpoint(ckpt)
     made = []
-    for name, fig in (("graph-halfcheetah.png", dag_figure(reward_graph(ms, 2), title)),
-                      ("summary-halfcheetah.png", summary_figure(reward_summary(ms), title)),
-                      ("masks-halfcheetah.png", mask_heatmaps(ms, title)),
-                      ("figure-a1-halfcheetah.png", figure_a1(episode(ckpt, 0), title))):
-        write_static(fig, out / name, scale=1.0)
+    for name, fig in ((f"graph-{task}.png", dag_figure(reward_graph(ms, 2), title)),
+                      (f"summary-{task}.png", summary_figure(reward_summary(ms), title)),
+                      (f"masks-{task}.png", mask_heatmaps(ms, title)),
+                      (f"figure-a1-{task}.png", figure_a1(episode(ckpt, 0), title, interactive=False))):
+        # Figure A1 as `grd-viz figure -o x.png` writes it: the whole episode, the paper's shape
+        size = {"width": 1000, "height": 450} if name.startswith("figure-a1") else {}
+        size["scale"] = 1.0
+        write_static(fig, out / name, **size)
         made.append(out / name)
     return made
 
