@@ -55,6 +55,25 @@ def test_a_run_resumed_with_device_cuda_without_a_gpu_is_refused_and_keeps_its_c
     assert ckpt.read_bytes() == before
 
 
+@pytest.mark.skipif(CUDA, reason="a GPU is here")
+def test_a_gpu_runs_checkpoint_loads_here_and_resumes_with_device_cpu(tmp_path):
+    """A checkpoint whose config says cuda (as one written on a GPU machine does): it loads and
+    replays here, its resume is refused in one line that names --device cpu, and goes on with it."""
+    from grd_viz.store.checkpoint import read_checkpoint, save_atomic
+
+    ckpt = train(tiny_config(tmp_path, steps=200, eval_every=200))
+    data = dict(read_checkpoint(ckpt).data)
+    data["config"] = {**data["config"], "device": "cuda"}
+    save_atomic(data, ckpt)
+    assert load_checkpoint(ckpt).config.device == "cuda"
+    r = cli("train", "--resume", str(ckpt), "--steps", "300")
+    one_line_error(r, "--device cuda", "--device cpu")
+    r = cli("train", "--resume", str(ckpt), "--steps", "300", "--device", "cpu", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    resumed = load_checkpoint(ckpt)
+    assert resumed.step == 300 and resumed.config.device == "cpu"
+
+
 def test_a_checkpoint_holds_every_tensor_on_the_cpu(tiny_checkpoint):
     data = _state(tiny_checkpoint)
     for part in ("models", "optimizers", "masks", "history", "rng"):
