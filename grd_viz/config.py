@@ -254,7 +254,8 @@ class TrainConfig:
     """Where the networks, their updates and the sampled batches live: 'cpu', 'cuda' (refused where
     torch sees no GPU), or 'auto' (a GPU when torch sees one, else the CPU). A checkpoint is written
     with its tensors on the CPU, so it loads anywhere; the replay and the dashboard always read on
-    the CPU. The bit-for-bit resume holds on the CPU (and on one GPU with the same torch)."""
+    the CPU. The bit-for-bit resume is the CPU's (on a GPU a resumed run tracks the uninterrupted one
+    to float rounding)."""
 
     def __post_init__(self) -> None:
         if isinstance(self.sparsity, (list, tuple)):
