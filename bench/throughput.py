@@ -10,7 +10,9 @@ Measures, in one run on this machine:
      threads;
   3. the FLOPs of one GRD update (counted by torch's FlopCounterMode, forward + backward) and
      the machine's measured float32 matmul rate, i.e. the compute floor of an update.
-  4. where a step of the GRD loop goes: acting, the env step and store, the update.
+  4. where a step of the GRD loop goes: acting, the env step and store, the update;
+  5. two sweep trials at one thread each, run side by side (``cpus_per_trial = 1``), for
+     ``--method sac-dense`` and for SBX (``--only-trials``: this alone).
 Prints the ratios. Needs the [bench] extra (stable-baselines3, sbx-rl).
 """
 
@@ -328,15 +330,49 @@ def bench_sbx(env_id: str, steps: int, warm: int, threads: int, device: str = "c
 
     if importlib.util.find_spec("sbx") is None:
         return None
-    flags = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" if threads == 1 else ""
-    env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu" if device == "cpu" else "cuda",
-           "OMP_NUM_THREADS": str(threads)}
+    env = _sbx_env(threads, device)
     r = subprocess.run([sys.executable, "-c", SBX_RUN, env_id, str(steps), str(warm)], capture_output=True,
                        text=True, env=env)
     if r.returncode != 0:
         print(f"SBX failed: {r.stderr.strip().splitlines()[-1] if r.stderr.strip() else r.returncode}")
         return None
     return float(r.stdout.strip().splitlines()[-1])
+
+
+def _sbx_env(threads: int, device: str = "cpu") -> dict[str, str]:
+    """XLA's settings for ``threads`` threads (its pool is sized when JAX starts)."""
+    flags = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" if threads == 1 else ""
+    return {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu" if device == "cpu" else "cuda",
+            "OMP_NUM_THREADS": str(threads)}
+
+
+def side_by_side(env_id: str, steps: int, warm: int) -> dict[str, list[float] | None]:
+    """Two sweep trials at one thread each, as a sweep runs them (``cpus_per_trial = 1``): two
+    processes started together, each timing its own loop after its warm-up (and compile), for
+    ``--method sac-dense`` and for SBX. Steps/s of each process."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    ours = [sys.executable, os.path.abspath(__file__), "--child", "sac-dense", "--env", env_id, "--steps", str(steps),
+            "--warmup", str(warm)]
+    runs = {"sac-dense": (ours, {**os.environ, "OMP_NUM_THREADS": "1"})}
+    if importlib.util.find_spec("sbx") is not None:
+        runs["sbx"] = ([sys.executable, "-c", SBX_RUN, env_id, str(steps), str(warm)], _sbx_env(1))
+    out: dict[str, list[float] | None] = {"sbx": None}
+    for name, (cmd, env) in runs.items():
+        procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                 for _ in range(2)]
+        got = []
+        for p in procs:
+            stdout, stderr = p.communicate()
+            if p.returncode != 0:
+                print(f"{name} trial failed: {stderr.strip().splitlines()[-1] if stderr.strip() else p.returncode}")
+                got = None
+                break
+            got.append(float(stdout.strip().splitlines()[-1]))
+        out[name] = got
+    return out
 
 
 def bench_sb3(env_id: str, steps: int, warm: int, device: str = "cpu") -> float | None:
@@ -362,6 +398,17 @@ def bench_sb3(env_id: str, steps: int, warm: int, device: str = "cpu") -> float 
     clock = Clock()
     model.learn(total_timesteps=warm + 5 + steps, callback=clock)
     return steps / (time.perf_counter() - clock.t0)
+
+
+def report_trials(t: dict) -> None:
+    ours, sbx = t.get("sac-dense"), t.get("sbx")
+    if ours:
+        print(f"2 trials at 1 thread each, side by side: grd-viz --method sac-dense {ours[0]:.1f} + {ours[1]:.1f} = "
+              f"{sum(ours):.1f} steps/s")
+    if sbx:
+        print(f"2 trials at 1 thread each, side by side: SBX SAC {sbx[0]:.1f} + {sbx[1]:.1f} = {sum(sbx):.1f} steps/s")
+    if ours and sbx:
+        print(f"ratio grd-viz / SBX, two trials side by side: {sum(ours) / sum(sbx):.2f}x")
 
 
 def report_floor(g: dict) -> None:
@@ -397,7 +444,15 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=12, help="alternating GEMM-rate / update rounds for the floor")
     p.add_argument("--sb3-rounds", type=int, default=5, help="alternating sac-dense / SB3 rounds per thread count")
     p.add_argument("--only-floor", action="store_true", help="only the GRD update against its floor")
+    p.add_argument("--only-trials", action="store_true", help="only the two one-thread trials side by side")
+    p.add_argument("--child", choices=["sac-dense"], help=argparse.SUPPRESS)  # one trial of side_by_side
     args = p.parse_args()
+    if args.child:
+        print(bench_sac_dense(args.env, max(args.steps, 1000), args.warmup, 1))
+        return
+    if args.only_trials:
+        report_trials(side_by_side(args.env, max(args.steps, 1000), args.warmup))
+        return
 
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, env {args.env}")
     g = bench_grd(args.env, args.steps, args.warmup, args.rounds)
@@ -440,6 +495,7 @@ def main() -> None:
               f"eager {sac['hand_s'] * 1e3:.2f} ms, autograd {sac['autograd_s'] * 1e3:.2f} ms: compiled "
               f"{sac['hand_s'] / sac['compiled_s']:.2f}x the eager hand-written, "
               f"{sac['autograd_s'] / sac['compiled_s']:.2f}x autograd")
+    report_trials(side_by_side(args.env, max(args.steps, 1000), args.warmup))
 
 
 if __name__ == "__main__":
