@@ -159,3 +159,28 @@ def test_the_gpu_update_matches_the_cpu_update_from_the_same_state(tmp_path):
     assert len(outs[0]) == len(list(cpu.sac.critic.parameters()))
     for a, b in zip(*outs):
         assert torch.allclose(a, b, rtol=1e-4, atol=1e-5)
+
+
+# ------------------------------------------------------------------ sweeps
+def test_a_sweep_trial_sees_the_gpus_ray_gave_it_and_none_else():
+    from grd_viz.sweep.engine import trial_env
+
+    env = {"PATH": "/bin", "CUDA_VISIBLE_DEVICES": "0,1"}  # the driver's
+    assert trial_env(env, 0.0, "0,1")["CUDA_VISIBLE_DEVICES"] == ""  # no GPU share: --device auto takes the CPU
+    assert trial_env(env, 0.0, None)["CUDA_VISIBLE_DEVICES"] == ""
+    assert trial_env(env, 0.25, "1")["CUDA_VISIBLE_DEVICES"] == "1"  # Ray's assignment, not the driver's
+    assert trial_env(env, 0.25, "1")["PATH"] == "/bin"
+
+
+@pytest.mark.skipif(CUDA, reason="a GPU is here")
+def test_a_sweep_asking_for_gpus_without_one_is_refused_before_anything_is_written(tmp_path):
+    out = tmp_path / "sw"
+    r = cli("sweep", "--envs", "grd_viz/CausalChain-v0", "--seeds", "0", "--set", "steps=200",
+            "--gpus-per-trial", "0.5", "--out", str(out), "--no-progress")
+    one_line_error(r, "--gpus-per-trial 0.5", "no GPU", "--gpus-per-trial 0")
+    assert not out.exists()
+    r = cli("sweep", "--envs", "grd_viz/CausalChain-v0", "--seeds", "0", "--gpus-per-trial", "-1", "--out", str(out))
+    one_line_error(r, "--gpus-per-trial must be in [0, 64]")
+    f = tmp_path / "s.toml"
+    f.write_text('gpus_per_trial = "half"\n')
+    one_line_error(cli("sweep", str(f), "--out", str(out)), "gpus_per_trial must be a number")

@@ -29,6 +29,9 @@ def add_parser(sub) -> None:
     p.add_argument("--cpus-per-trial", type=float, default=None,
                    help="CPUs Ray gives each trial (default 1: as many trials at once as cores); each trial "
                         "trains with max(1, int(this)) threads")
+    p.add_argument("--gpus-per-trial", type=float, default=None,
+                   help="the share of a GPU Ray gives each trial (default 0: every trial trains on the CPU, its "
+                        "GPUs hidden; 0.25: four trials share each GPU, each with --device auto)")
     p.add_argument("--address", default=None, help="join this Ray cluster (HOST:PORT or ray://HOST:10001; the "
                                                    "--out folder must be one every node sees) instead of a local Ray")
     p.add_argument("--no-progress", action="store_true", help="no progress line (state changes still print)")
@@ -51,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
                      grid=grid, per_method=base.get("per_method", {}),
                      cpus_per_trial=args.cpus_per_trial if args.cpus_per_trial is not None
                      else base.get("cpus_per_trial", 1.0),
+                     gpus_per_trial=args.gpus_per_trial if args.gpus_per_trial is not None
+                     else base.get("gpus_per_trial", 0.0),
                      env_modules=[*base.get("env_modules", []), *args.env_module])
     from grd_viz.sweep.engine import run_sweep
 

@@ -98,10 +98,19 @@ def command(state: TrialState, threads: int, env_modules: list[str] = ()) -> lis
     return [sys.executable, "-m", "grd_viz.cli", "train", "--out", str(state.folder), *flags, *trusted, *again]
 
 
-def _run_trial(cmd: list[str], folder: str, run_id: str, env: dict) -> int:
+def trial_env(env: dict, gpus: float, assigned: str | None) -> dict:
+    """The trainer's environment: the driver's, with the GPUs Ray gave the task (its worker's
+    CUDA_VISIBLE_DEVICES) or, for a task given none, no GPU at all, so ``--device auto`` trains on
+    the CPU rather than on a GPU Ray did not schedule."""
+    return {**env, "CUDA_VISIBLE_DEVICES": assigned if gpus > 0 and assigned is not None else ""}
+
+
+def _run_trial(cmd: list[str], folder: str, run_id: str, env: dict, gpus: float = 0.0) -> int:
     """The Ray task: one grd-viz train process, its output appended to the trial's train.log. A
     stop of the task (or of the sweep) reaches the trainer as SIGTERM: it writes its checkpoint."""
     import subprocess
+
+    env = trial_env(env, gpus, os.environ.get("CUDA_VISIBLE_DEVICES"))
 
     os.makedirs(folder, exist_ok=True)
     with open(os.path.join(folder, STARTED), "w") as f:
@@ -124,6 +133,14 @@ def _run_trial(cmd: list[str], folder: str, run_id: str, env: dict) -> int:
             except Exception:
                 p.kill()
                 raise
+
+
+def _check_local_gpu(gpus: float) -> None:
+    import torch
+
+    if not torch.cuda.is_available():
+        raise GrdVizError(f"--gpus-per-trial {gpus:g}: torch sees no GPU on this machine; pass --gpus-per-trial 0 "
+                          f"to train every trial on the CPU")
 
 
 def local_trainer(folder: Path) -> int | None:
@@ -239,6 +256,8 @@ def run_sweep(spec: SweepSpec, address: str | None = None, progress: bool = True
     spec.check_envs(trials)
     if address:
         check_address(address)
+    elif spec.gpus_per_trial > 0:
+        _check_local_gpu(spec.gpus_per_trial)
     states = plan(trials)
     ray = _import_ray()
     spec.out.mkdir(parents=True, exist_ok=True)
@@ -262,10 +281,15 @@ def run_sweep(spec: SweepSpec, address: str | None = None, progress: bool = True
         ray.init(address="local", num_cpus=os.cpu_count() or 1, object_store_memory=80 * 2 ** 20,
                  _system_config={"kill_child_processes_on_worker_exit": False,
                                  "kill_child_processes_on_worker_exit_with_raylet_subreaper": False}, **kw)
-    task = ray.remote(num_cpus=spec.cpus_per_trial, max_retries=0)(_run_trial)
+    if address and spec.gpus_per_trial > 0 and not ray.cluster_resources().get("GPU", 0):
+        ray.shutdown()
+        raise GrdVizError(f"--gpus-per-trial {spec.gpus_per_trial:g}: the Ray cluster at {address} has no GPU; "
+                          f"pass --gpus-per-trial 0 to train on its CPUs")
+    task = ray.remote(num_cpus=spec.cpus_per_trial, num_gpus=spec.gpus_per_trial, max_retries=0)(_run_trial)
     run_id = uuid.uuid4().hex
     env = dict(os.environ)  # MuJoCo's GL backend as grd_viz.envs chose it
-    refs = {task.remote(command(s, threads, spec.env_modules), str(s.folder), run_id, env): s for s in todo}
+    refs = {task.remote(command(s, threads, spec.env_modules), str(s.folder), run_id, env, spec.gpus_per_trial): s
+            for s in todo}
     bar = Progress(states, run_id, enabled=progress)
     pending = list(refs)
     try:

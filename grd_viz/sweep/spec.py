@@ -8,6 +8,7 @@ A TOML file::
     methods = ["grd", "rrd-unbiased"]
     seeds = [0, 1]
     cpus_per_trial = 1
+    gpus_per_trial = 0  # 0: each trial on the CPU; 0.25: four trials share a GPU
 
     [config]            # every trial
     steps = 100000
@@ -131,6 +132,7 @@ class SweepSpec:
     grid: dict = field(default_factory=dict)        # field -> [values]
     per_method: dict = field(default_factory=dict)  # method -> {field: value}
     cpus_per_trial: float = 1.0
+    gpus_per_trial: float = 0.0   # Ray's share of a GPU per trial; 0: the trials see no GPU
     env_modules: list[str] = field(default_factory=list)
 
     def trials(self) -> list[Trial]:
@@ -150,6 +152,8 @@ class SweepSpec:
             raise GrdVizError(f"seeds must be distinct non-negative integers (got {self.seeds})")
         if not 0 < self.cpus_per_trial <= 1024:
             raise GrdVizError(f"--cpus-per-trial must be in (0, 1024] (got {self.cpus_per_trial})")
+        if not 0 <= self.gpus_per_trial <= 64:
+            raise GrdVizError(f"--gpus-per-trial must be in [0, 64] (got {self.gpus_per_trial})")
         keys = sorted(self.grid)
         out = []
         for env in self.envs:
@@ -217,7 +221,8 @@ def load_file(path: str | Path) -> dict:
         raise GrdVizError(f"{p}: cannot read the sweep file ({e})") from None
     except tomllib.TOMLDecodeError as e:
         raise GrdVizError(f"{p}: not valid TOML ({e})") from None
-    known = {"out", "envs", "methods", "seeds", "cpus_per_trial", "config", "grid", "method", "env_modules"}
+    known = {"out", "envs", "methods", "seeds", "cpus_per_trial", "gpus_per_trial", "config", "grid", "method",
+             "env_modules"}
     for k in data:
         if k not in known:
             raise GrdVizError(f"{p}: unknown key {k!r} (the keys are {', '.join(sorted(known))})")
@@ -239,12 +244,12 @@ def load_file(path: str | Path) -> dict:
             raise GrdVizError(f"{p}: out must be a folder's path as a string, like out = \"sweeps/mine\" "
                               f"(got {kind(data['out'])}: {data['out']!r:.40})")
         out["out"] = Path(data["out"])
-    if "cpus_per_trial" in data:
-        v = data["cpus_per_trial"]
-        if not isinstance(v, (int, float)) or isinstance(v, bool):
-            raise GrdVizError(f"{p}: cpus_per_trial must be a number, like cpus_per_trial = 1 (got {kind(v)}: "
-                              f"{v!r:.40})")
-        out["cpus_per_trial"] = float(v)
+    for k, example in (("cpus_per_trial", 1), ("gpus_per_trial", 0.25)):
+        if k in data:
+            v = data[k]
+            if not isinstance(v, (int, float)) or isinstance(v, bool):
+                raise GrdVizError(f"{p}: {k} must be a number, like {k} = {example} (got {kind(v)}: {v!r:.40})")
+            out[k] = float(v)
     for k in ("config", "grid", "method"):
         if k in data and not isinstance(data[k], dict):
             raise GrdVizError(f"{p}: {k} must be a table ([{k}] with one field = value a line), got {kind(data[k])}")
