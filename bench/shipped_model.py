@@ -7,9 +7,10 @@ its reward edges beside the task's label truth.
   evaluation of its history;
 - Figure A1: the seed-0 deterministic episode of its policy (``grd-viz figure``'s): its length,
   return, sum r~, corr(r~, r) and MSE;
-- each reward edge: the label truth (``grd_viz.envs.truth``), P(edge) and the greedy mask, and the
+- each reward edge: the label truth (``grd_viz.envs.truth``), P(edge) and the greedy mask, the
   evidence the checkpoint stores (state, effect [95% interval], p, group), with the evidence's
-  episodes, floor and calibration.
+  episodes, floor and calibration, and the state the run's own evidence gave it on its buffer at
+  its last evaluation.
 """
 
 from __future__ import annotations
@@ -54,8 +55,10 @@ def report(path: Path) -> str:
         lines += [f"evidence of step {ev.step}: {ev.episodes} episodes ({ev.source}), floor {ev.floor:.2g}, "
                   f"structured placebos at p < 0.05 {ev.placebo_rate():.3f}, "
                   f"{'calibrated' if ev.calibrated else 'NOT calibrated'}", ""]
-    lines += ["| edge | label truth | P(edge) | kept | evidence | effect [95%] | p | group |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    # the evidence the run took on its own buffer at its last evaluation, beside the stored one
+    trained = {(e.kind, e.index): e.state for e in ck.reward_edges(history_index=len(h) - 1)} if len(h) else {}
+    lines += ["| edge | label truth | P(edge) | kept | evidence | effect [95%] | p | group | on the run's buffer |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for e in ck.reward_edges():
         key = "s2r" if e.kind == "state" else "a2r"
         true = "-" if truth is None else ("parent" if truth[key][e.index] else "")
@@ -63,7 +66,7 @@ def report(path: Path) -> str:
         cells = ([x.state, f"{_g(x.effect)} [{_g(x.low)}, {_g(x.high)}]", _g(x.p), x.group or ""]
                  if x is not None else ["-", "-", "-", ""])
         lines.append(f"| {e.kind}: {e.label} | {true} | {e.p_edge:.2f} | {'yes' if e.kept else ''} | "
-                     + " | ".join(cells) + " |")
+                     + " | ".join(cells) + f" | {trained.get((e.kind, e.index)) or '-'} |")
     if ev is not None:
         for g in ev.groups:
             if g.state == "confirmed":
