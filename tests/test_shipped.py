@@ -101,3 +101,25 @@ def test_the_shipped_ant_model_replays_with_frames_and_its_graph_reads_ants_labe
     names = {d["label"] for _, d in g.nodes(data=True) if d["kind"] in ("state", "action")}
     assert names and names <= set(ck.obs_labels) | set(ck.act_labels)
     assert _replayed(ANT, 50, tmp_path / "ant.rrd") == (50, 50)
+
+
+@pytest.mark.skipif(not ANT.exists(), reason="no shipped Ant model in this checkout")
+def test_the_dashboard_of_the_shipped_models_lists_ant_and_draws_its_graph(monkeypatch):
+    """``grd-viz dashboard`` with no folder opens the shipped models: Ant is on the Runs page with its
+    reward parents, and its Graph page draws Ant's labels."""
+    import json
+
+    from streamlit.testing.v1 import AppTest
+
+    monkeypatch.setenv("GRD_VIZ_FOLDER", str(MODELS_DIR))
+    at = AppTest.from_file(str(Path(__file__).resolve().parent.parent / "app" / "dashboard.py"), default_timeout=180)
+    at.run()
+    assert not at.exception
+    good = at.dataframe[0].value
+    row = good[good["checkpoint"] == "Ant-grd-s0/checkpoint.pt"]
+    assert len(row) == 1 and row["method"].iloc[0] == "grd" and int(row["steps"].iloc[0]) >= 200_000
+    at.selectbox(key="runs_choice").set_value(str(ANT)).run()
+    at.switch_page("views/graph.py").run()
+    assert not at.exception
+    spec = json.dumps(json.loads(at.get("plotly_chart")[0].proto.spec))
+    assert "Ant-v5" in spec and "root x velocity" in spec
