@@ -19,7 +19,9 @@ def test_the_wheel_holds_every_module_the_app_and_the_shipped_models(tmp_path):
     app = {"grd_viz/" + str(p.relative_to(ROOT)) for p in (ROOT / "app").rglob("*.py")}
     assert "grd_viz/app/dashboard.py" in app and app <= names, sorted(app - names)
     shipped = {f"grd_viz/{p.relative_to(ROOT)}" for p in (ROOT / "models").glob("*/checkpoint.pt")}
-    assert len(shipped) == 3 and shipped <= names, sorted(shipped - names)
+    expected = {f"grd_viz/models/{m}/checkpoint.pt" for m in ("HalfCheetah-grd-s0", "HalfCheetah-rrd-unbiased-s1",
+                                                               "CausalChain-grd-s0", "Ant-grd-s0")}
+    assert shipped == expected and shipped <= names, (sorted(shipped ^ expected), sorted(shipped - names))
     assert not [n for n in names if n.startswith(("tests/", "bench/", "docs/")) or "buffer-" in n or n.endswith(".rrd")]
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     assert "grd-viz = grd_viz.cli:main" in zipfile.ZipFile(next(tmp_path.glob("*.whl"))).read(entry).decode()
