@@ -67,8 +67,9 @@ class Agent:
             trans = buffer.sample_ircr(cfg.batch_size, rng)
         else:
             trans = buffer.sample_transitions(cfg.batch_size, rng, self.redistributor.complete_transitions)
-        if self.device.type != "cpu":
-            traj, trans = traj if traj is None else traj.to(self.device), trans.to(self.device)
+        if self.device.type != "cpu":  # the buffer samples in host memory
+            trans = trans.to(self.device)
+            traj = traj.to(self.device) if traj is not None else None
         metrics, mask, reward = self.redistributor.step(traj, trans)
         masked = (lambda x: x) if mask is None else (lambda x: x * mask)  # noqa: E731
         metrics.update(self.sac.update(masked(trans.obs), trans.act, reward, masked(trans.next_obs), trans.done))
