@@ -137,7 +137,8 @@ def test_compiled_model_step_is_the_eager_one():
 
 def test_step_takes_the_mask_and_reward_before_the_update_in_one_compiled_graph():
     """``GRD.step``: c^{s->pi} and r~ of the SAC batch from the model as sampled (Algorithm 1,
-    lines 149-151), then the update; compiled, all of it is one graph."""
+    lines 149-151), then the update; compiled, all of it (the Adam step included, on the
+    optimizer's own states) is one graph, and it tracks the eager step."""
     from torch._dynamo.utils import counters
 
     counters.clear()
@@ -151,6 +152,7 @@ def test_step_takes_the_mask_and_reward_before_the_update_in_one_compiled_graph(
     torch.manual_seed(0)
     m_e, mask_e, reward_e = eager.step(traj, trans)
     assert comp.compiled and not counters["graph_break"], dict(counters["graph_break"])
+    assert counters["stats"]["unique_graphs"] == 1
     assert torch.equal(mask_c, mask_before) and torch.equal(mask_e, mask_before)
     assert torch.equal(reward_e, reward_before)
     assert torch.allclose(reward_c, reward_before, rtol=1e-5, atol=1e-6)
@@ -159,6 +161,37 @@ def test_step_takes_the_mask_and_reward_before_the_update_in_one_compiled_graph(
     for k in m_e:
         _close(m_c[k], m_e[k], k, rtol=1e-4)
     assert not torch.allclose(comp.train_reward(trans), reward_before)  # the step came after
+    for step in range(1, 4):
+        torch.manual_seed(step)
+        comp.step(*_batches(step))
+        torch.manual_seed(step)
+        eager.step(*_batches(step))
+    for (k, a), b in zip(comp.state_dict().items(), eager.state_dict().values()):
+        _close(a, b, k, rtol=1e-4)
+    sa, sb = comp.opt.state_dict()["state"], eager.opt.state_dict()["state"]
+    assert sa.keys() == sb.keys() and all(sa[i]["step"] == sb[i]["step"] == 4 for i in sa)
+    for i in sa:
+        for f in ("exp_avg", "exp_avg_sq"):
+            _close(sa[i][f], sb[i][f], f"{i} {f}", rtol=1e-4)
+
+
+def test_the_whole_step_run_eagerly_is_the_step_part_with_adam_step():
+    whole, ref = _grd(6), _grd(6)
+    for step in range(3):
+        traj, trans = _batches(step)
+        torch.manual_seed(step)
+        with torch.no_grad():
+            mask_w, reward_w, m_w = grd_grads.step_whole(*grd_grads._args(whole, traj, trans),
+                                                         grd_grads.adam_slots(whole.opt))
+        torch.manual_seed(step)
+        with torch.no_grad():
+            mask_r, reward_r, *out = grd_grads.step_part(*grd_grads._args(ref, traj, trans))
+        m_r = grd_grads._apply(ref, out)
+        _close(reward_w, reward_r, "reward", rtol=1e-4)
+        for k in m_r:
+            _close(m_w[k], m_r[k], k)
+    for (k, a), b in zip(whole.state_dict().items(), ref.state_dict().values()):
+        _close(a, b, k, rtol=1e-4)
 
 
 def test_a_failed_compile_is_said_once_and_the_autograd_form_goes_on(capsys, monkeypatch):

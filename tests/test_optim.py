@@ -1,10 +1,11 @@
-"""grd_viz.fast.optim.adam_step is torch.optim.Adam's step: parameters and states bit-equal."""
+"""grd_viz.fast.optim.adam_step is torch.optim.Adam's step: parameters and states bit-equal;
+adam_in_graph (Adam written out for a compiled update) is it to float32 rounding."""
 
 import copy
 
 import torch
 
-from grd_viz.fast.optim import adam_step, zero_grad
+from grd_viz.fast.optim import adam_in_graph, adam_slots, adam_step, zero_grad
 
 
 def _pair(**kw):
@@ -90,3 +91,42 @@ def test_a_gradient_in_another_layout_than_its_parameter_is_read_by_index():
         adam_step(o_p)
         adam_step(o_q)
     assert torch.equal(p, q)
+
+
+def test_adam_in_graph_is_the_fused_step_to_float32_rounding():
+    """On the optimizers' own state tensors (two optimizers, two learning rates): after many steps
+    the parameters and moments are the fused step's to rounding, the step counters equal, and
+    ``state_dict()`` is what Adam would save."""
+    nets, opts, copies, ref = _pair(fused=True)
+    for step in range(40):
+        gen = torch.Generator().manual_seed(step)
+        grads = [[torch.randn(p.shape, generator=gen) for p in n.parameters()] for n in nets]
+        for n, gs in zip(copies, grads):
+            for p, g in zip(n.parameters(), gs):
+                p.grad = g.clone()
+        adam_step(*ref)
+        with torch.no_grad():
+            for slots, gs in zip(adam_slots(*opts), grads):
+                adam_in_graph(slots, gs)
+    for na, nb in zip(nets, copies):
+        for x, y in zip(na.parameters(), nb.parameters()):
+            assert (x - y).abs().max() <= 1e-6 * y.abs().max()
+    for oa, ob in zip(opts, ref):
+        sa, sb = oa.state_dict(), ob.state_dict()
+        assert sa["param_groups"] == sb["param_groups"] and sa["state"].keys() == sb["state"].keys()
+        for k in sa["state"]:
+            assert torch.equal(sa["state"][k]["step"], sb["state"][k]["step"])
+            for f in ("exp_avg", "exp_avg_sq"):
+                a, b = sa["state"][k][f], sb["state"][k][f]
+                assert (a - b).abs().max() <= 1e-5 * b.abs().max()
+
+
+def test_adam_slots_follow_a_loaded_state_and_refuse_what_they_cannot_stand_in_for():
+    nets, opts, _, _ = _pair(fused=True)
+    first = adam_slots(opts[0])
+    assert first is adam_slots(opts[0]) or first == adam_slots(opts[0])
+    opts[0].load_state_dict(copy.deepcopy(opts[0].state_dict()))
+    again = adam_slots(opts[0])
+    assert all(a is opts[0].state[p]["exp_avg"] for a, p in zip(again[0].exp_avgs, nets[0].parameters()))
+    plain = torch.optim.Adam(nets[1].parameters(), lr=1e-3, amsgrad=True, fused=True)
+    assert adam_slots(plain) is None

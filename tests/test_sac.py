@@ -123,8 +123,9 @@ def test_update_runs_the_hand_written_gradients_and_tracks_the_reference(monkeyp
 
 
 def test_compiled_update_is_the_eager_one(capsys):
-    """``compile=True`` (the trainer's default) runs the same two parts through torch.compile:
-    parameters and metrics stay with the eager hand-written update over several updates; a
+    """``compile=True`` (the trainer's default) runs the whole update (both parts, the three Adam
+    steps and the Polyak step) as one compiled graph: parameters, optimizer states and metrics
+    stay with the eager hand-written update (two parts, ``adam_step``) over several updates; a
     compile that fails is said once and the update runs eagerly."""
     from torch._dynamo.utils import counters
 
@@ -139,16 +140,24 @@ def test_compiled_update_is_the_eager_one(capsys):
         torch.manual_seed(step)
         m_e = eager.update(*batch)
     assert comp.compiled, "the compiled path fell back to eager"
-    assert not counters["graph_break"], dict(counters["graph_break"])  # one graph per part
+    assert not counters["graph_break"], dict(counters["graph_break"])
+    assert counters["stats"]["unique_graphs"] == 1  # one program: nothing between its ops
     for (k, a), b in zip(comp.state_dict().items(), eager.state_dict().values()):
         _assert_close(a, b, k, rtol=1e-4)
+    for k, o in comp.optimizers().items():
+        sa, sb = o.state_dict()["state"], eager.optimizers()[k].state_dict()["state"]
+        assert sa.keys() == sb.keys()
+        for i in sa:
+            assert sa[i]["step"] == sb[i]["step"] == 5
+            for f in ("exp_avg", "exp_avg_sq"):
+                _assert_close(sa[i][f], sb[i][f], f"{k} {i} {f}", rtol=1e-4)
     for k in m_e:
         _assert_close(m_c[k], m_e[k], k, rtol=1e-4)
 
     broken = _sac(5, compile=True)
     def fail(*a, **k):
         raise RuntimeError("no C++ compiler\nsecond line")
-    parts = (sac_grads.CRITIC_PART, sac_grads.ACTOR_PART)
+    parts = (sac_grads.WHOLE_UPDATE, sac_grads.CRITIC_PART, sac_grads.ACTOR_PART)
     original = [p._compiled for p in parts]
     for p in parts:
         p._compiled = fail
@@ -161,3 +170,30 @@ def test_compiled_update_is_the_eager_one(capsys):
     err = capsys.readouterr().err
     assert not broken.compiled and set(m) == set(m_e)
     assert err.count("torch.compile of SAC's update failed (RuntimeError: no C++ compiler)") == 1
+
+
+def test_the_whole_update_run_eagerly_is_the_two_parts_with_adam_step():
+    """The function the compiler takes (Adam written out on the optimizers' states) is, run
+    eagerly, the reference's update to float32 rounding, and a loaded optimizer state is the one
+    it writes to."""
+    whole = _sac(6)
+    ref = copy.deepcopy(whole)
+    for step in range(8):
+        batch = _batch(step)
+        if step == 4:  # a resume: the optimizers' states are replaced by loaded ones
+            for o in whole.optimizers().values():
+                o.load_state_dict(copy.deepcopy(o.state_dict()))
+        torch.manual_seed(step)
+        n, d_a = batch[0].shape[0], 2
+        eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)])
+        with torch.no_grad():
+            m_w = sac_grads.whole_update(whole, *batch, eps, sac_grads.adam_slots(whole.opt_critic),
+                                         sac_grads.adam_slots(whole.opt_actor, whole.opt_alpha))
+        torch.manual_seed(step)
+        m_r = ref.update(*batch)
+    for (k, a), b in zip(whole.state_dict().items(), ref.state_dict().values()):
+        _assert_close(a, b, k, rtol=1e-4)
+    for k in m_r:
+        _assert_close(m_w[k], m_r[k], k, rtol=1e-4)
+    for k, o in whole.optimizers().items():
+        assert all(st["step"] == 8 for st in o.state.values()), k

@@ -21,6 +21,11 @@ HAND_GRADS = True
 """The one switch of the speed layer: whether ``SAC.update`` and a compiled ``GRD.update`` use the
 hand-written gradients (else both take their autograd reference)."""
 
+WHOLE = True
+"""Whether a compiled update is one program (its parts, the Adam steps and the Polyak step
+together); else its parts are compiled and the Adam steps run between them (``adam_step``).
+``bench/throughput.py`` times the two side by side."""
+
 # inductor's own lowering calls a torch helper it has deprecated: not the user's to act on
 warnings.filterwarnings("ignore", message=r"`torch\._prims_common\.check` is deprecated", category=FutureWarning)
 
@@ -78,8 +83,11 @@ _KEY_PASS: list = []  # made at the first compile: importing inductor costs a se
 
 
 class CompiledPart:
-    def __init__(self, fn: Callable, what: str, dynamic: bool | None = False):
-        self.fn, self.what, self.dynamic = fn, what, dynamic
+    def __init__(self, fn: Callable, what: str, dynamic: bool | None = False, whole: bool = False):
+        """``whole``: ``fn`` is a whole update that writes the optimizers' states itself; where
+        its compile fails, the call returns None (the caller takes its eager form) rather than
+        running ``fn`` eagerly."""
+        self.fn, self.what, self.dynamic, self.whole = fn, what, dynamic, whole
         self._compiled: Callable | None = None
 
     def compiled(self) -> Callable:
@@ -97,7 +105,7 @@ class CompiledPart:
 
     def __call__(self, owner: Any, *args):
         """``fn(owner, *args)``, compiled while ``owner.compiled`` is true (the owner, a SAC or GRD
-        module, is the function's first argument)."""
+        module, is the function's first argument); None where a whole update's compile failed."""
         if getattr(owner, "compiled", False):
             try:
                 return self.compiled()(owner, *args)
@@ -107,4 +115,6 @@ class CompiledPart:
                 first = text.splitlines()[0][:160] if text else ""
                 print(f"grd-viz: torch.compile of {self.what} failed ({type(e).__name__}: {first}); "
                       "running it eagerly (--no-compile skips the attempt)", file=sys.stderr)
+                if self.whole:
+                    return None
         return self.fn(owner, *args)

@@ -25,8 +25,9 @@ from __future__ import annotations
 
 import torch
 
+from grd_viz.fast import compiling
 from grd_viz.fast.compiling import CompiledPart
-from grd_viz.fast.optim import adam_step
+from grd_viz.fast.optim import AdamSlots, adam_in_graph, adam_slots, adam_step
 from grd_viz.model.causal import logistic_from_uniform, st_backward, st_forward
 from grd_viz.model.losses import edge_weights, sparsity_loss, sparsity_terms
 from grd_viz.model.networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
@@ -190,6 +191,22 @@ def step_part(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, nex
 STEP_PART = CompiledPart(step_part, "GRD's model step", dynamic=None)
 
 
+def step_whole(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s,
+               slots: list[AdamSlots]):
+    """:func:`step_part` and the Adam step of its gradients (``optim.adam_in_graph``, the two
+    groups of ``GRD.opt``: the networks, then the logits at their own learning rate) as one
+    function of tensors: compiled, one program for the mask, r~ and the whole model step.
+    Returns ``(policy mask, reward, metrics)``."""
+    mask, reward, l_rew, l_dyn, m_sp, g_rew, g_dyn, g_logits = step_part(
+        grd, traj_obs, traj_act, valid, returns, target_var, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s)
+    adam_in_graph(slots[0], [*g_rew, *g_dyn])
+    adam_in_graph(slots[1], [g_logits[name] for name, _ in grd.causal.named_parameters()])
+    return mask, reward, {"loss/rew": l_rew, "loss/dyn": l_dyn, **m_sp}
+
+
+STEP_WHOLE = CompiledPart(step_whole, "GRD's model step", dynamic=None, whole=True)
+
+
 def _uniforms(grd, valid: torch.Tensor) -> list[torch.Tensor]:
     """The masks' uniforms, drawn in ``CausalStructure.sample``'s order and shapes (its
     ``logistic_noise``; the clamp and the logit are in :func:`_mask`)."""
@@ -227,7 +244,15 @@ def update(grd, traj, trans) -> dict[str, torch.Tensor]:
 
 def step(grd, traj, trans):
     """``Redistributor.step``: ``(update's metrics, policy mask, reward)``, the mask and reward
-    from the model before the step, all in one compiled call."""
+    from the model before the step. While ``grd.compiled`` holds, all of it is one compiled
+    program (:func:`step_whole`); eagerly, :func:`step_part` then ``adam_step``."""
     with torch.no_grad():
-        mask, reward, *out = STEP_PART(*_args(grd, traj, trans))
+        args = _args(grd, traj, trans)
+        slots = adam_slots(grd.opt) if grd.compiled and compiling.WHOLE else None
+        if slots is not None and len(slots) == 2:
+            whole = STEP_WHOLE(*args, slots)
+            if whole is not None:
+                mask, reward, metrics = whole
+                return metrics, mask, reward
+        mask, reward, *out = STEP_PART(*args)
     return _apply(grd, out), mask, reward

@@ -12,6 +12,8 @@ Any optimizer it cannot stand in for (not fused, AMSGrad, weight decay, ...) is 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 
 _PLAIN = {"amsgrad": False, "maximize": False, "weight_decay": 0.0, "differentiable": False,
@@ -66,3 +68,65 @@ def zero_grad(*optimizers: torch.optim.Optimizer) -> None:
         for g in opt.param_groups:
             for p in g["params"]:
                 p.grad = None
+
+
+# ---------------------------------------------------------------- Adam inside a compiled update -----
+class AdamSlots(NamedTuple):
+    """One parameter group of a ``torch.optim.Adam``, as tensors a compiled update takes in: its
+    parameters and their moments and step counters (the optimizer's own state tensors, so the
+    update's writes are the optimizer's state) and the group's constants."""
+
+    params: list[torch.Tensor]
+    exp_avgs: list[torch.Tensor]
+    exp_avg_sqs: list[torch.Tensor]
+    steps: list[torch.Tensor]
+    lr: float
+    beta1: float
+    beta2: float
+    eps: float
+
+
+_SLOTS: dict[int, tuple] = {}
+
+
+def adam_slots(*optimizers: torch.optim.Optimizer) -> list[AdamSlots] | None:
+    """Each group of the optimizers as :class:`AdamSlots`, their states made as Adam makes them
+    where they are missing; None if an optimizer is not one :func:`adam_step` stands in for.
+    Kept per optimizer until its state dict is replaced (``load_state_dict``)."""
+    out: list[AdamSlots] = []
+    for opt in optimizers:
+        if not _stands_in_for(opt):
+            return None
+        kept = _SLOTS.get(id(opt))
+        if kept is None or kept[0] is not opt or kept[1] is not opt.state:
+            groups = []
+            for g in opt.param_groups:
+                lists: tuple[list, ...] = ([], [], [], [])
+                for p in g["params"]:
+                    state = opt.state[p]
+                    if not state:
+                        state["step"] = torch.tensor(0.0, dtype=torch.float32, device=p.device)
+                        state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                        state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                    for lst, t in zip(lists, (p, state["exp_avg"], state["exp_avg_sq"], state["step"])):
+                        lst.append(t)
+                groups.append(AdamSlots(*lists, float(g["lr"]), float(g["betas"][0]), float(g["betas"][1]),
+                                        float(g["eps"])))
+            kept = (opt, opt.state, groups)
+            _SLOTS[id(opt)] = kept
+        out.extend(kept[2])
+    return out
+
+
+def adam_in_graph(slots: AdamSlots, grads: list[torch.Tensor]) -> None:
+    """Adam's step on one group, written as tensor ops for a compiled update to fuse: the
+    arithmetic of ``torch._fused_adam_`` (what :func:`adam_step` calls), the same states after it
+    to float32 rounding. Elementwise only, so no thread count changes a bit of it."""
+    torch._foreach_add_(slots.steps, 1)
+    torch._foreach_lerp_(slots.exp_avgs, grads, 1.0 - slots.beta1)
+    torch._foreach_mul_(slots.exp_avg_sqs, slots.beta2)
+    torch._foreach_addcmul_(slots.exp_avg_sqs, grads, grads, value=1.0 - slots.beta2)
+    for p, m, v, step in zip(slots.params, slots.exp_avgs, slots.exp_avg_sqs, slots.steps):
+        step_size = slots.lr / (1.0 - torch.pow(slots.beta1, step))
+        denom = v.sqrt() / torch.sqrt(1.0 - torch.pow(slots.beta2, step)) + slots.eps
+        p.sub_(step_size * m / denom)

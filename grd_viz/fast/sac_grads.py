@@ -31,8 +31,9 @@ from __future__ import annotations
 
 import torch
 
+from grd_viz.fast import compiling
 from grd_viz.fast.compiling import CompiledPart
-from grd_viz.fast.optim import adam_step
+from grd_viz.fast.optim import AdamSlots, adam_in_graph, adam_slots, adam_step
 from grd_viz.model.networks import LOG_STD_SPAN, MLP, TwinCritic
 
 
@@ -151,14 +152,41 @@ CRITIC_PART = CompiledPart(critic_part, "SAC's update")
 ACTOR_PART = CompiledPart(actor_part, "SAC's update")
 
 
+def whole_update(sac, obs, act, reward, next_obs, done, eps, critic_slots: list[AdamSlots],
+                 actor_slots: list[AdamSlots]):
+    """The whole update as one function of tensors: :func:`critic_part`, the critics' Adam step,
+    :func:`actor_part` on the updated critics, the actor's and the temperature's Adam steps and
+    the Polyak step, each Adam step written out (``optim.adam_in_graph``) on the optimizers' own
+    state tensors. Compiled, it is one program with no Python between its ops. Returns the metrics."""
+    grads, l_q, q_mean, alpha, keep = critic_part(sac, obs, act, reward, next_obs, done, eps)
+    adam_in_graph(critic_slots[0], grads)
+    grads, g_alpha, l_pi, l_a, entropy = actor_part(sac, obs, alpha, keep)
+    adam_in_graph(actor_slots[0], grads)
+    adam_in_graph(actor_slots[1], [g_alpha])
+    torch._foreach_lerp_(list(sac.critic_target.parameters()), list(sac.critic.parameters()), sac.tau)
+    return {"loss/critic": l_q, "sac/q": q_mean, "loss/actor": l_pi, "sac/entropy": entropy,
+            "loss/alpha": l_a, "sac/alpha": alpha}
+
+
+WHOLE_UPDATE = CompiledPart(whole_update, "SAC's update", whole=True)
+
+
 # ---------------------------------------------------------------- the update -----------------
 @torch.no_grad()
 def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     """One SAC update of ``sac`` (a :class:`grd_viz.learn.sac.SAC`); returns the metrics of
-    ``SAC.update_autograd``. Compiled while ``sac.compiled`` is true."""
+    ``SAC.update_autograd``. While ``sac.compiled`` is true it runs as one compiled program
+    (:func:`whole_update`); eagerly, as the two parts with ``adam_step`` between them (the
+    reference the compiled program is tested against)."""
     n, d_a = obs.shape[0], sac.actor.scale.shape[-1]
     # s' first, as the reference draws
     eps = torch.cat([torch.randn(n, d_a, device=obs.device), torch.randn(n, d_a, device=obs.device)], dim=0)
+    if sac.compiled and compiling.WHOLE:
+        critic_slots, actor_slots = adam_slots(sac.opt_critic), adam_slots(sac.opt_actor, sac.opt_alpha)
+        if critic_slots is not None and actor_slots is not None and len(critic_slots) == 1 and len(actor_slots) == 2:
+            out = WHOLE_UPDATE(sac, obs, act, reward, next_obs, done, eps, critic_slots, actor_slots)
+            if out is not None:
+                return out
     grads, l_q, q_mean, alpha, keep = CRITIC_PART(sac, obs, act, reward, next_obs, done, eps)
     for p, g in zip(sac.critic.parameters(), grads):
         p.grad = g
