@@ -51,6 +51,9 @@ def report(path: Path) -> str:
               f"corr(r~, r) {_g(s.corr)}, MSE {_g(s.mse)}"]
     ev = ck.evidence
     lines += ["", "## The reward edges beside the label truth", ""]
+    if ck.masks is None:
+        return "\n".join(lines + [f"none: {ck.method} learns no causal structure, so it has no reward edges "
+                                   "to set beside the label truth"]) + "\n"
     if ev is not None:
         lines += [f"evidence of step {ev.step}: {ev.episodes} episodes ({ev.source}), floor {ev.floor:.2g}, "
                   f"structured placebos at p < 0.05 {ev.placebo_rate():.3f}, "

@@ -20,7 +20,8 @@ def test_the_wheel_holds_every_module_the_app_and_the_shipped_models(tmp_path):
     assert "grd_viz/app/dashboard.py" in app and app <= names, sorted(app - names)
     shipped = {f"grd_viz/{p.relative_to(ROOT)}" for p in (ROOT / "models").glob("*/checkpoint.pt")}
     expected = {f"grd_viz/models/{m}/checkpoint.pt" for m in ("HalfCheetah-grd-s0", "HalfCheetah-rrd-unbiased-s1",
-                                                               "CausalChain-grd-s0", "Ant-grd-s0")}
+                                                               "CausalChain-grd-s0", "Ant-grd-s0",
+                                                               "Ant-rrd-unbiased-s1")}
     assert shipped == expected and shipped <= names, (sorted(shipped ^ expected), sorted(shipped - names))
     assert not [n for n in names if n.startswith(("tests/", "bench/", "docs/")) or "buffer-" in n or n.endswith(".rrd")]
     entry = next(n for n in names if n.endswith("entry_points.txt"))

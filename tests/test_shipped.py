@@ -79,6 +79,15 @@ def test_the_shipped_halfcheetah_models_are_the_ones_the_readme_describes():
 
 
 ANT = MODELS_DIR / "Ant-grd-s0" / "checkpoint.pt"
+ANT_RRD = MODELS_DIR / "Ant-rrd-unbiased-s1" / "checkpoint.pt"
+
+
+@pytest.mark.skipif(not ANT_RRD.exists(), reason="no shipped Ant baseline in this checkout")
+def test_the_ant_baseline_is_rrd_unbiased_at_the_steps_of_the_grd_model():
+    grd, rrd = load_checkpoint(ANT), load_checkpoint(ANT_RRD)
+    assert rrd.method == "rrd-unbiased" and rrd.config.seed == 1 and rrd.masks is None
+    assert rrd.env.id == grd.env.id and rrd.env.kwargs == grd.env.kwargs and rrd.step == grd.step
+    assert _last_metrics_step(rrd.path) == rrd.step
 
 
 @pytest.mark.skipif(not ANT.exists(), reason="no shipped Ant model in this checkout")
@@ -123,3 +132,8 @@ def test_the_dashboard_of_the_shipped_models_lists_ant_and_draws_its_graph(monke
     assert not at.exception
     spec = json.dumps(json.loads(at.get("plotly_chart")[0].proto.spec))
     assert "Ant-v5" in spec and "root x velocity" in spec
+    # the Compare page sets the RRD baseline on Ant beside it
+    at.switch_page("views/compare.py").run()
+    assert not at.exception
+    if ANT_RRD.exists():
+        assert [Path(o).parent.name for o in at.selectbox(key="cmp_b").options] == ["Ant-rrd-unbiased-s1"]
