@@ -1,9 +1,12 @@
 """Where the time of an update above its FLOP floor goes, from profiler traces.
 
-    python bench/profile_update.py [--env HalfCheetah-v5] [--updates 30]
+    python bench/profile_update.py [--env HalfCheetah-v5] [--updates 30] [--threads 1,2]
 
-For GRD's full update and SAC's update (``--method sac-dense``, batch 256) on HalfCheetah-v5, it
-runs ``--updates`` updates under ``torch.profiler`` and splits each update's wall time into:
+For GRD's full update and SAC's update (``--method sac-dense``, batch 256) on HalfCheetah-v5, at
+each thread count and in each compiled form (``parts``: the compiled parts with ``adam_step``
+between them; ``whole``: the update as one compiled program, the default; see
+``grd_viz.fast.compiling.WHOLE``), it runs ``--updates`` updates under ``torch.profiler`` and
+splits each update's wall time into:
 
 - **GEMM**: the matrix products (aten mm / addmm / bmm / baddbmm / linear's mkldnn kernels),
   their own time, with the FLOPs they did (``FlopCounterMode``) over it: the rate GEMMs of these
@@ -33,6 +36,8 @@ import throughput as T  # noqa: E402
 import torch  # noqa: E402
 from torch.profiler import ProfilerActivity, profile  # noqa: E402
 
+from grd_viz.fast import compiling  # noqa: E402
+
 OUT = Path(__file__).resolve().parent / "out" / "profile.txt"
 GEMM = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::_addmm_activation", "mkldnn::",
         "aten::mkldnn_", "aten::_mkl_linear", "extern_kernels.mm", "extern_kernels.addmm", "extern_kernels.bmm")
@@ -40,15 +45,6 @@ GEMM = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::_addmm_a
 
 def _is_gemm(name: str) -> bool:
     return any(name.startswith(g) for g in GEMM)
-
-
-def gemm_flops(update) -> float:
-    """FLOPs of the update's matrix products (FlopCounterMode counts those, forward and backward)."""
-    from torch.utils.flop_counter import FlopCounterMode
-
-    with FlopCounterMode(display=False) as fc:
-        update()
-    return float(fc.get_total_flops())
 
 
 def split(update, n: int) -> dict:
@@ -84,9 +80,10 @@ def untraced(update, n: int) -> float:
 
 
 def report(name: str, update, n: int, flops: float, rate: float) -> list[str]:
+    """``flops``: the update's (all of them matrix products at these sizes: ``T.count_flops``)."""
     plain = untraced(update, n)
     s = split(update, n)
-    g_flops = gemm_flops(update)
+    g_flops = flops
     floor = flops / rate
     lines = [f"{name}: {flops / 1e9:.3f} GFLOP, {plain * 1e3:.2f} ms untraced ({plain / floor:.2f}x its floor of "
              f"{floor * 1e3:.2f} ms at {rate / 1e9:.0f} GFLOP/s); traced {s['wall'] * 1e3:.2f} ms:",
@@ -104,30 +101,41 @@ def report(name: str, update, n: int, flops: float, rate: float) -> list[str]:
     return lines
 
 
+FORMS = {"parts": False, "whole": True}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="HalfCheetah-v5")
     ap.add_argument("--updates", type=int, default=30)
     ap.add_argument("--warmup", type=int, default=5000, help="random steps in the buffer")
+    ap.add_argument("--threads", default="1,2", help="comma-separated thread counts")
     a = ap.parse_args()
-    lines = [f"torch {torch.__version__}, {torch.get_num_threads()} threads, env {a.env}, {a.updates} updates each"]
-    rate = T.matmul_rate()
+    lines = [f"torch {torch.__version__}, env {a.env}, {a.updates} updates each (SAC: 4x as many)"]
     cfg, env, agent, buf, obs, rng = T.setup(a.env, "grd", a.warmup, 5)
+    _, _, dense, dbuf, _, drng = T.setup(a.env, "sac-dense", a.warmup, 20)
+    tb = dbuf.sample_transitions(cfg.batch_size, drng)
 
     def grd():
         agent.update(buf, rng)
 
-    lines += report("GRD full update", grd, a.updates, T.count_flops(grd, agent), rate)
-    cfg, env, agent, buf, obs, rng = T.setup(a.env, "sac-dense", a.warmup, 20)
-    tb = buf.sample_transitions(cfg.batch_size, rng)
-
     def sac():
-        agent.sac.update(tb.obs, tb.act, tb.dense, tb.next_obs, tb.done)
+        dense.sac.update(tb.obs, tb.act, tb.dense, tb.next_obs, tb.done)
 
-    lines += report("SAC update", sac, a.updates * 4, T.count_flops(sac, agent), rate)
-    small = T.matmul_rate(n=256, reps=200)
-    lines.append(f"GEMM rates measured here: 1024^3 {rate / 1e9:.0f} GFLOP/s, 256^3 {small / 1e9:.0f} GFLOP/s "
-                 f"({small / rate:.2f}x)")
+    grd_flops, sac_flops = T.count_flops(grd, agent), T.count_flops(sac, dense)
+    for threads in (int(t) for t in a.threads.split(",")):
+        torch.set_num_threads(threads)
+        rate = T.matmul_rate()
+        small = T.matmul_rate(n=256, reps=200)
+        lines.append(f"--- {threads} thread(s); GEMM rates measured here: 1024^3 {rate / 1e9:.0f} GFLOP/s, "
+                     f"256^3 {small / 1e9:.0f} GFLOP/s ({small / rate:.2f}x)")
+        try:
+            for form, whole in FORMS.items():
+                compiling.WHOLE = whole
+                lines += report(f"GRD full update [{form}]", grd, a.updates, grd_flops, rate)
+                lines += report(f"SAC update [{form}]", sac, a.updates * 4, sac_flops, rate)
+        finally:
+            compiling.WHOLE = True
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

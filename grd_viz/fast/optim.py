@@ -8,6 +8,11 @@ of all the optimizers given, keeping their state in the optimizers themselves, s
 ``state_dict()`` / ``load_state_dict()`` and checkpoints are those of the plain optimizers.
 Any optimizer it cannot stand in for (not fused, AMSGrad, weight decay, ...) is stepped by its own
 ``step()``. ``tests/test_optim.py`` checks parameters and states bit-equal to ``step()``.
+
+Inside a compiled update (``grd_viz.fast.compiling.WHOLE``) the fused kernel cannot be traced
+(inductor has no lowering for it), so :func:`adam_in_graph` writes the same arithmetic as tensor
+ops for inductor to fuse, on the optimizers' own state tensors (:func:`adam_slots`): after it the
+optimizers hold the step as if ``step()`` had taken it, to float32 rounding.
 """
 
 from __future__ import annotations

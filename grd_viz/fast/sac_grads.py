@@ -20,11 +20,13 @@ optimizer states and metrics against it to float32 rounding.
 
 The gradients come from two pure functions, :func:`critic_part` (everything up to the critics'
 Adam step) and :func:`actor_part` (J_pi and J_alpha on the updated critics), which return them
-rather than set them. So they can run eagerly or through ``torch.compile`` (``compiled=True``,
-the trainer's default, ``--compile``): inductor fuses the ~90 small elementwise ops of an update
-(the squashed Gaussian and its backward, the targets, biases, ReLUs) into a few C++ loops around
-the same GEMMs, for some seconds of compiling once per process. Where compiling fails (no C++
-compiler, ...) the update says so once and runs eagerly.
+rather than set them. Eagerly, the update runs the two with ``adam_step`` between them: the
+reference. Compiled (``compiled=True``, the trainer's default, ``--compile``), the whole update,
+:func:`whole_update` (both parts, the three Adam steps written out on the optimizers' own state
+tensors, the Polyak step), is one ``torch.compile`` program: inductor fuses the small elementwise
+ops (the squashed Gaussian and its backward, the targets, biases, ReLUs, Adam) into C++ loops
+around the same GEMMs, with no Python between them, for some seconds of compiling once per
+process. Where compiling fails (no C++ compiler, ...) the update says so once and runs eagerly.
 """
 
 from __future__ import annotations
