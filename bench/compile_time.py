@@ -5,10 +5,11 @@
 In a child process per form with an empty inductor cache (``TORCHINDUCTOR_CACHE_DIR`` and the
 triton/AOT caches in a fresh temporary folder, as on a machine that never compiled these
 updates), then again in a child process on the cache it left (a second run on the same
-machine): the wall time of the first update (tracing, lowering, the C++ compile) and of an
-update after it. Forms: SAC's update (``--method sac-dense``) and GRD's full update (its step
-and the SAC update on the redistributed reward), each as one compiled program (the default)
-and as its compiled parts (``compiling.WHOLE = False``). Writes ``bench/out/compile_time.txt``.
+machine): the wall time of the first update (tracing, lowering, the C++ compile), and of an
+update after it as a check that the compiled form ran. Forms: SAC's update (``--method
+sac-dense``) and GRD's full update (its step and the SAC update on the redistributed reward),
+each as one compiled program (the default) and as its compiled parts (``compiling.WHOLE =
+False``). Writes ``bench/out/compile_time.txt``.
 """
 
 from __future__ import annotations
@@ -74,7 +75,8 @@ def main() -> None:
                 cold = child(a.env, method, whole, a.threads, Path(d))
                 warm = child(a.env, method, whole, a.threads, Path(d))
             lines.append(f"{name} [{form}]: cold first update {cold['first']:.1f} s, warm first update "
-                         f"{warm['first']:.2f} s, an update after them {cold['steady'] * 1e3:.1f} ms"
+                         f"{warm['first']:.2f} s (an update after them: {cold['steady'] * 1e3:.1f} ms, one sample; "
+                         "bench/throughput.py times the forms side by side)"
                          + ("" if cold["compiled"] else " (compile failed: eager)"))
             print(lines[-1], flush=True)
     OUT.parent.mkdir(parents=True, exist_ok=True)
