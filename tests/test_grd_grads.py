@@ -213,3 +213,30 @@ def test_a_failed_compile_is_said_once_and_the_autograd_form_goes_on(capsys, mon
         _close(a, b, k, rtol=1e-4)
     err = capsys.readouterr().err
     assert err.count("torch.compile of GRD's model step failed (RuntimeError: no C++ compiler)") == 1
+
+
+def test_a_kernel_compiled_at_one_thread_is_not_loaded_at_two(tmp_path, monkeypatch):
+    """Inductor's C++ kernels compiled at one thread sum some reductions wrongly when a process at
+    two threads loads them from the cache (the mixture's mean log-likelihood came out -0.03
+    against 2.37). The cache key holds the thread count, so each thread count compiles its own;
+    the model step, compiled at 1 thread and then at 2 in one process (dynamo recompiles on a
+    change of thread count, and looks the kernels up in the cache), tracks eager at both."""
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(tmp_path))
+    was = torch.get_num_threads()
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            comp = _grd(3, compile=True)
+            eager = copy.deepcopy(comp)
+            eager.compiled = False
+            for step in range(4):
+                traj, trans = _batches(step, t=7 if step < 2 else 9)
+                torch.manual_seed(step)
+                m_c = comp.update(traj, trans)
+                torch.manual_seed(step)
+                m_e = eager.update(traj, trans)
+                assert comp.compiled
+                for k in ("loss/rew", "loss/dyn"):
+                    assert abs(float(m_c[k]) - float(m_e[k])) <= 1e-4 * abs(float(m_e[k])), (threads, step, k)
+    finally:
+        torch.set_num_threads(was)

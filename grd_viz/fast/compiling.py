@@ -60,9 +60,11 @@ def _serial_reductions() -> bool:
 
 
 def _cache_key_pass():
-    """A graph pass that changes nothing and names the patch above: its uuid is part of inductor's
-    on-disk cache key, so a kernel compiled without the patch (another program, another version)
-    is never loaded for these updates."""
+    """A graph pass that changes nothing and names the patch above and the thread count: its uuid
+    is part of inductor's on-disk cache key, so a kernel compiled without the patch (another
+    program, another version) is never loaded for these updates, nor one compiled at another
+    thread count (a kernel compiled at one thread, loaded by a process at two, sums some of its
+    reductions wrongly: ``tests/test_grd_grads.py``)."""
     try:
         from torch._inductor.custom_graph_pass import CustomGraphPass
     except ImportError:  # pragma: no cover
@@ -73,7 +75,7 @@ def _cache_key_pass():
             return None
 
         def uuid(self) -> str:
-            return f"grd-viz serial reductions {serial}"
+            return f"grd-viz serial reductions {serial}, {torch.get_num_threads()} threads"
 
     serial = _serial_reductions()
     return SerialReductions()

@@ -17,6 +17,7 @@ optimizers hold the step as if ``step()`` had taken it, to float32 rounding.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import torch
@@ -123,15 +124,37 @@ def adam_slots(*optimizers: torch.optim.Optimizer) -> list[AdamSlots] | None:
     return out
 
 
-def adam_in_graph(slots: AdamSlots, grads: list[torch.Tensor]) -> None:
+def adam_scalars(slots: list[AdamSlots]) -> torch.Tensor | None:
+    """For each group, the step's ``lr / (1 - beta1^t)`` and ``sqrt(1 - beta2^t)`` for the step t
+    about to be taken, computed in double precision (as the fused kernel computes them) from the
+    group's step counter: a (groups, 2) float32 tensor. None for parameters on a GPU (reading
+    the counter would wait for the device; there :func:`adam_in_graph` computes them in the
+    graph). Handed into a compiled update as an input, they are read once per loop: computed in
+    the graph, inductor evaluates the two powers once per vector of each parameter's loop, which
+    costs more than the rest of Adam's arithmetic. (A tensor, not floats: a float argument
+    recompiles at every new value.)"""
+    out = []
+    for g in slots:
+        if not g.steps or g.steps[0].device.type != "cpu":
+            return None
+        t = float(g.steps[0]) + 1.0
+        out.append((g.lr / (1.0 - g.beta1 ** t), math.sqrt(1.0 - g.beta2 ** t)))
+    return torch.tensor(out, dtype=torch.float32)
+
+
+def adam_in_graph(slots: AdamSlots, grads: list[torch.Tensor], scalars: torch.Tensor | None = None) -> None:
     """Adam's step on one group, written as tensor ops for a compiled update to fuse: the
     arithmetic of ``torch._fused_adam_`` (what :func:`adam_step` calls), the same states after it
-    to float32 rounding. Elementwise only, so no thread count changes a bit of it."""
+    to float32 rounding. Elementwise only, so no thread count changes a bit of it. ``scalars``:
+    the group's row of :func:`adam_scalars` (else computed here from each step counter)."""
     torch._foreach_add_(slots.steps, 1)
     torch._foreach_lerp_(slots.exp_avgs, grads, 1.0 - slots.beta1)
     torch._foreach_mul_(slots.exp_avg_sqs, slots.beta2)
     torch._foreach_addcmul_(slots.exp_avg_sqs, grads, grads, value=1.0 - slots.beta2)
     for p, m, v, step in zip(slots.params, slots.exp_avgs, slots.exp_avg_sqs, slots.steps):
-        step_size = slots.lr / (1.0 - torch.pow(slots.beta1, step))
-        denom = v.sqrt() / torch.sqrt(1.0 - torch.pow(slots.beta2, step)) + slots.eps
-        p.sub_(step_size * m / denom)
+        if scalars is None:
+            step_size = slots.lr / (1.0 - torch.pow(slots.beta1, step))
+            bc2_sqrt = torch.sqrt(1.0 - torch.pow(slots.beta2, step))
+        else:
+            step_size, bc2_sqrt = scalars[0], scalars[1]
+        p.sub_(step_size * m / (v.sqrt() / bc2_sqrt + slots.eps))

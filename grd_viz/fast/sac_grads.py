@@ -35,7 +35,7 @@ import torch
 
 from grd_viz.fast import compiling
 from grd_viz.fast.compiling import CompiledPart
-from grd_viz.fast.optim import AdamSlots, adam_in_graph, adam_slots, adam_step
+from grd_viz.fast.optim import AdamSlots, adam_in_graph, adam_scalars, adam_slots, adam_step
 from grd_viz.model.networks import LOG_STD_SPAN, MLP, TwinCritic
 
 
@@ -155,16 +155,18 @@ ACTOR_PART = CompiledPart(actor_part, "SAC's update")
 
 
 def whole_update(sac, obs, act, reward, next_obs, done, eps, critic_slots: list[AdamSlots],
-                 actor_slots: list[AdamSlots]):
+                 actor_slots: list[AdamSlots], scalars: torch.Tensor | None = None):
     """The whole update as one function of tensors: :func:`critic_part`, the critics' Adam step,
     :func:`actor_part` on the updated critics, the actor's and the temperature's Adam steps and
     the Polyak step, each Adam step written out (``optim.adam_in_graph``) on the optimizers' own
-    state tensors. Compiled, it is one program with no Python between its ops. Returns the metrics."""
+    state tensors. Compiled, it is one program with no Python between its ops. ``scalars``:
+    ``optim.adam_scalars`` of the critic's, actor's and temperature's groups. Returns the metrics."""
+    sc = [None] * 3 if scalars is None else scalars
     grads, l_q, q_mean, alpha, keep = critic_part(sac, obs, act, reward, next_obs, done, eps)
-    adam_in_graph(critic_slots[0], grads)
+    adam_in_graph(critic_slots[0], grads, sc[0])
     grads, g_alpha, l_pi, l_a, entropy = actor_part(sac, obs, alpha, keep)
-    adam_in_graph(actor_slots[0], grads)
-    adam_in_graph(actor_slots[1], [g_alpha])
+    adam_in_graph(actor_slots[0], grads, sc[1])
+    adam_in_graph(actor_slots[1], [g_alpha], sc[2])
     torch._foreach_lerp_(list(sac.critic_target.parameters()), list(sac.critic.parameters()), sac.tau)
     return {"loss/critic": l_q, "sac/q": q_mean, "loss/actor": l_pi, "sac/entropy": entropy,
             "loss/alpha": l_a, "sac/alpha": alpha}
@@ -186,7 +188,8 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     if sac.compiled and compiling.WHOLE:
         critic_slots, actor_slots = adam_slots(sac.opt_critic), adam_slots(sac.opt_actor, sac.opt_alpha)
         if critic_slots is not None and actor_slots is not None and len(critic_slots) == 1 and len(actor_slots) == 2:
-            out = WHOLE_UPDATE(sac, obs, act, reward, next_obs, done, eps, critic_slots, actor_slots)
+            out = WHOLE_UPDATE(sac, obs, act, reward, next_obs, done, eps, critic_slots, actor_slots,
+                               adam_scalars(critic_slots + actor_slots))
             if out is not None:
                 return out
     grads, l_q, q_mean, alpha, keep = CRITIC_PART(sac, obs, act, reward, next_obs, done, eps)
