@@ -20,7 +20,7 @@ def test_every_shipped_checkpoint_loads_and_is_small(path: Path):
     assert path.stat().st_size < 20 * 2 ** 20
     assert (path.parent / "metrics.jsonl").exists()
     truth = ckpt.env.true_masks
-    if truth is not None:
+    if truth is not None and ckpt.masks is not None:  # a baseline learns no masks to score
         learned = {k: v.numpy() for k, v in ckpt.masks["greedy"].items()}
         scores = structure_scores(learned, truth)
         if "s2s" in truth:
