@@ -21,7 +21,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from throughput import bench_sac_dense, bench_sb3, bench_sbx  # noqa: E402
+from throughput import bench_loop, bench_sb3, bench_sbx  # noqa: E402
 
 
 def main() -> None:
@@ -40,8 +40,8 @@ def main() -> None:
     rows: dict[str, list[float]] = {"grd": [], "sac-dense": [], "sb3": [], "sbx": []}
     for r in range(a.rounds):
         t0 = time.perf_counter()
-        rows["grd"].append(bench_sac_dense(a.env, a.steps, a.warmup, torch.get_num_threads(), a.device, "grd"))
-        rows["sac-dense"].append(bench_sac_dense(a.env, a.steps, a.warmup, torch.get_num_threads(), a.device))
+        rows["grd"].append(bench_loop(a.env, a.steps, a.warmup, torch.get_num_threads(), a.device, "grd"))
+        rows["sac-dense"].append(bench_loop(a.env, a.steps, a.warmup, torch.get_num_threads(), a.device))
         sb3 = bench_sb3(a.env, a.steps, a.warmup, a.device)
         sbx = bench_sbx(a.env, a.steps, a.warmup, torch.get_num_threads(), a.device)
         for k, v in (("sb3", sb3), ("sbx", sbx)):

@@ -232,10 +232,11 @@ def loop_parts(env, buf, obs, agent, rng, steps: int):
             "update": float(np.median(update))}, obs
 
 
-def bench_sac_dense(env_id: str, steps: int, warm: int, threads: int, device: str = "cpu",
-                    method: str = "sac-dense") -> float:
-    """grd-viz's ``--method sac-dense`` (SAC on the dense reward, whole state; or ``method``): steps/s
-    with one update per step, the loop of the trainer (act, env step, store, sample, update)."""
+def bench_loop(env_id: str, steps: int, warm: int, threads: int, device: str = "cpu",
+               method: str = "sac-dense") -> float:
+    """The trainer's loop for ``method`` (default ``--method sac-dense``: SAC on the dense reward,
+    whole state; ``grd`` for GRD): steps/s with one update per step (act, env step, store,
+    sample, update)."""
     torch.set_num_threads(threads)
     _, env, agent, buf, obs, rng = setup(env_id, method, warm, 20, device)
     if device != "cpu":
@@ -287,7 +288,7 @@ def dense_vs_sb3(env_id: str, steps: int, warm: int, threads: int, rounds: int) 
     torch.set_num_threads(threads)
     ours, theirs, jax_sps = [], [], []
     for _ in range(rounds):
-        ours.append(bench_sac_dense(env_id, steps, warm, threads))
+        ours.append(bench_loop(env_id, steps, warm, threads))
         theirs.append(bench_sb3(env_id, steps, warm))
         jax_sps.append(bench_sbx(env_id, steps, warm, threads))
         if theirs[-1] is None:
@@ -458,7 +459,7 @@ def main() -> None:
     p.add_argument("--child", choices=["sac-dense"], help=argparse.SUPPRESS)  # one trial of side_by_side
     args = p.parse_args()
     if args.child:
-        print(bench_sac_dense(args.env, max(args.steps, 1000), args.warmup, 1))
+        print(bench_loop(args.env, max(args.steps, 1000), args.warmup, 1))
         return
     if args.only_trials:
         report_trials(side_by_side(args.env, max(args.steps, 1000), args.warmup))
