@@ -113,20 +113,29 @@ def test_hand_written_steps_track_the_reference_and_update_dispatches(monkeypatc
     assert len(calls) == 1
 
 
-def test_compiled_model_step_is_the_eager_one():
-    from torch._dynamo.utils import counters
-
-    counters.clear()
-    comp = _grd(3, compile=True)
+def _compiled_beside_eager(seed=3, steps=4):
+    """A compiled model and its eager copy, updated on the same batches and noise; the padded
+    length changes after two steps (a longer episode), so the compiled one recompiles once, with
+    dynamic shapes. Returns (compiled, eager, each step's (compiled, eager) metrics)."""
+    comp = _grd(seed, compile=True)
     eager = copy.deepcopy(comp)
     eager.compiled = False
-    for step in range(4):
-        # the second shape (a longer padded episode) recompiles once, with dynamic shapes
+    metrics = []
+    for step in range(steps):
         traj, trans = _batches(step, t=7 if step < 2 else 9)
         torch.manual_seed(step)
         m_c = comp.update(traj, trans)
         torch.manual_seed(step)
-        m_e = eager.update(traj, trans)
+        metrics.append((m_c, eager.update(traj, trans)))
+    return comp, eager, metrics
+
+
+def test_compiled_model_step_is_the_eager_one():
+    from torch._dynamo.utils import counters
+
+    counters.clear()
+    comp, eager, metrics = _compiled_beside_eager()
+    m_c, m_e = metrics[-1]
     assert comp.compiled, "the compiled path fell back to eager"
     assert not counters["graph_break"], dict(counters["graph_break"])  # one graph, no Python in between
     for (k, a), b in zip(comp.state_dict().items(), eager.state_dict().values()):
@@ -226,16 +235,9 @@ def test_a_kernel_compiled_at_one_thread_is_not_loaded_at_two(tmp_path, monkeypa
     try:
         for threads in (1, 2):
             torch.set_num_threads(threads)
-            comp = _grd(3, compile=True)
-            eager = copy.deepcopy(comp)
-            eager.compiled = False
-            for step in range(4):
-                traj, trans = _batches(step, t=7 if step < 2 else 9)
-                torch.manual_seed(step)
-                m_c = comp.update(traj, trans)
-                torch.manual_seed(step)
-                m_e = eager.update(traj, trans)
-                assert comp.compiled
+            comp, _, metrics = _compiled_beside_eager()
+            assert comp.compiled  # it never turns back on once off
+            for step, (m_c, m_e) in enumerate(metrics):
                 for k in ("loss/rew", "loss/dyn"):
                     assert abs(float(m_c[k]) - float(m_e[k])) <= 1e-4 * abs(float(m_e[k])), (threads, step, k)
     finally:

@@ -35,6 +35,17 @@ def _stands_in_for(opt: torch.optim.Optimizer) -> bool:
                for g in opt.param_groups)
 
 
+def _state(opt: torch.optim.Optimizer, p: torch.Tensor) -> dict:
+    """``opt``'s state of ``p``, made as Adam makes it where it is missing (fused: a float32 step
+    counter on p's device)."""
+    state = opt.state[p]
+    if not state:
+        state["step"] = torch.tensor(0.0, dtype=torch.float32, device=p.device)
+        state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+        state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+    return state
+
+
 def adam_step(*optimizers: torch.optim.Optimizer) -> None:
     """``opt.step()`` for each optimizer: the same parameters, states and step counts after it."""
     groups: dict[tuple, tuple[list, ...]] = {}
@@ -53,11 +64,7 @@ def adam_step(*optimizers: torch.optim.Optimizer) -> None:
                 grad = p.grad
                 if grad.stride() != p.stride():  # the fused kernel walks memory in p's layout (a
                     grad = torch.empty_like(p).copy_(grad)  # transposed grad is silently misread)
-                state = opt.state[p]
-                if not state:  # as Adam initialises it (fused: a float32 step counter on p's device)
-                    state["step"] = torch.tensor(0.0, dtype=torch.float32, device=p.device)
-                    state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                    state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                state = _state(opt, p)
                 for lst, t in zip(lists, (p, grad, state["exp_avg"], state["exp_avg_sq"], state["step"])):
                     lst.append(t)
     for (lr, beta1, beta2, eps, _), (params, grads, exp_avgs, exp_avg_sqs, steps) in groups.items():
@@ -92,35 +99,25 @@ class AdamSlots(NamedTuple):
     eps: float
 
 
-_SLOTS: dict[int, tuple] = {}
-
-
 def adam_slots(*optimizers: torch.optim.Optimizer) -> list[AdamSlots] | None:
     """Each group of the optimizers as :class:`AdamSlots`, their states made as Adam makes them
     where they are missing; None if an optimizer is not one :func:`adam_step` stands in for.
-    Kept per optimizer until its state dict is replaced (``load_state_dict``)."""
+    Kept on the optimizer until its state dict is replaced (``load_state_dict``)."""
     out: list[AdamSlots] = []
     for opt in optimizers:
         if not _stands_in_for(opt):
             return None
-        kept = _SLOTS.get(id(opt))
-        if kept is None or kept[0] is not opt or kept[1] is not opt.state:
+        kept = getattr(opt, "_grd_viz_slots", None)
+        if kept is None or kept[0] is not opt.state:
             groups = []
             for g in opt.param_groups:
-                lists: tuple[list, ...] = ([], [], [], [])
-                for p in g["params"]:
-                    state = opt.state[p]
-                    if not state:
-                        state["step"] = torch.tensor(0.0, dtype=torch.float32, device=p.device)
-                        state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                        state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                    for lst, t in zip(lists, (p, state["exp_avg"], state["exp_avg_sq"], state["step"])):
-                        lst.append(t)
-                groups.append(AdamSlots(*lists, float(g["lr"]), float(g["betas"][0]), float(g["betas"][1]),
-                                        float(g["eps"])))
-            kept = (opt, opt.state, groups)
-            _SLOTS[id(opt)] = kept
-        out.extend(kept[2])
+                states = [_state(opt, p) for p in g["params"]]
+                groups.append(AdamSlots(list(g["params"]), [st["exp_avg"] for st in states],
+                                        [st["exp_avg_sq"] for st in states], [st["step"] for st in states],
+                                        float(g["lr"]), float(g["betas"][0]), float(g["betas"][1]), float(g["eps"])))
+            kept = (opt.state, groups)
+            opt._grd_viz_slots = kept  # type: ignore[attr-defined]
+        out.extend(kept[1])
     return out
 
 

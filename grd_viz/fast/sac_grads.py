@@ -154,6 +154,13 @@ CRITIC_PART = CompiledPart(critic_part, "SAC's update")
 ACTOR_PART = CompiledPart(actor_part, "SAC's update")
 
 
+def _polyak_and_metrics(sac, l_q, q_mean, l_pi, entropy, l_a, alpha) -> dict[str, torch.Tensor]:
+    """The target critics' Polyak step, then the update's metrics (``SAC.update_autograd``'s)."""
+    torch._foreach_lerp_(list(sac.critic_target.parameters()), list(sac.critic.parameters()), sac.tau)
+    return {"loss/critic": l_q, "sac/q": q_mean, "loss/actor": l_pi, "sac/entropy": entropy,
+            "loss/alpha": l_a, "sac/alpha": alpha}
+
+
 def whole_update(sac, obs, act, reward, next_obs, done, eps, critic_slots: list[AdamSlots],
                  actor_slots: list[AdamSlots], scalars: torch.Tensor | None = None):
     """The whole update as one function of tensors: :func:`critic_part`, the critics' Adam step,
@@ -167,9 +174,7 @@ def whole_update(sac, obs, act, reward, next_obs, done, eps, critic_slots: list[
     grads, g_alpha, l_pi, l_a, entropy = actor_part(sac, obs, alpha, keep)
     adam_in_graph(actor_slots[0], grads, sc[1])
     adam_in_graph(actor_slots[1], [g_alpha], sc[2])
-    torch._foreach_lerp_(list(sac.critic_target.parameters()), list(sac.critic.parameters()), sac.tau)
-    return {"loss/critic": l_q, "sac/q": q_mean, "loss/actor": l_pi, "sac/entropy": entropy,
-            "loss/alpha": l_a, "sac/alpha": alpha}
+    return _polyak_and_metrics(sac, l_q, q_mean, l_pi, entropy, l_a, alpha)
 
 
 WHOLE_UPDATE = CompiledPart(whole_update, "SAC's update", whole=True)
@@ -203,6 +208,4 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     sac.log_alpha.grad = g_alpha
     adam_step(sac.opt_actor, sac.opt_alpha)
 
-    torch._foreach_lerp_(list(sac.critic_target.parameters()), list(sac.critic.parameters()), sac.tau)
-    return {"loss/critic": l_q, "sac/q": q_mean, "loss/actor": l_pi, "sac/entropy": entropy,
-            "loss/alpha": l_a, "sac/alpha": alpha}
+    return _polyak_and_metrics(sac, l_q, q_mean, l_pi, entropy, l_a, alpha)
