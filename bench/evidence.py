@@ -1,6 +1,6 @@
 """Does the evidence of a reward edge mean what it says? Held-out draws, placebos, intervals.
 
-    python bench/evidence.py train [--runs DIR] [--jobs 1] [--only 4k|12k|50k]  # the GRD runs (long)
+    python bench/evidence.py train [--runs DIR] [--jobs 1] [--only 4k|uses|12k|50k]  # the GRD runs (long)
     python bench/evidence.py score [--runs DIR] [--policies 12k|4k] [--mujoco RUN ...]
     python bench/evidence.py cost                                              # one taking on 200k steps
 
@@ -12,7 +12,7 @@ Nothing was chosen on them. Each draw is trained with the README's small-env fla
 (``--warmup-steps 2000 --causal-lr 5e-3``) under both forms of L_sp (``default``: relative
 weights; ``authors``: their code's gated mean) for 2 seeds, to 12k steps (the folder is kept as
 ``<run>@12k``) and then resumed to 50k; and to 12k with ``--reward-edges evidence`` (seed 0), to
-compare what the model uses. ``--only 4k`` trains the default form to 4k steps only (``<run>@4k``):
+compare what the model uses (``--only uses``: those 20 runs, a draw's pair at a time). ``--only 4k`` trains the default form to 4k steps only (``<run>@4k``):
 the cheap source of a learned policy to collect episodes from. Runs live under ``--runs``
 (default ``runs/evidence``: buffers are large and not committed); a finished run is not run again.
 
@@ -150,6 +150,8 @@ def queue(only: str | None) -> list[tuple[str, str, int, int]]:
     """Every run, the cheap ones first: 12k default (the evidence's data), 12k authors, the evidence
     variant, then 50k by seed."""
     jobs = []
+    if only == "uses":  # what the model uses, draw by draw: the default beside --reward-edges evidence
+        return [(d, f, 0, STEPS[0]) for d in DRAWS for f in ("default", "evidence")]
     if only == "4k":
         return [(d, "default", s, SHORT) for s in SEEDS for d in ALL_DRAWS]
     if only in (None, "12k", "12k-default"):
@@ -211,14 +213,15 @@ def true_shares(buf, env) -> dict[tuple[str, int], float]:
     """Each true parent's unique share given every other input: the variance over episodes of
     its terms' episode means, less what the other inputs' step features predict of them (fitted
     on every step, the test's own features), over the variance of R/T. 0 for a non-parent."""
-    from grd_viz.learn.design import BASIS, StepDesign, episodes_of
+    from grd_viz.learn.design import StepDesign, episodes_of
 
     ep = episodes_of(buf)
     spans = (buf.episodes[k] for k in sorted(buf.episodes))
     rows = np.concatenate([(s + np.arange(n)) % buf.capacity for s, n, _ in spans])
     terms = _terms(env, buf.obs[rows].astype(np.float64), buf.act[rows].astype(np.float64))
     keys = list(terms)
-    design = StepDesign(ep, np.zeros(ep.n_episodes, np.int64), extra=np.stack([terms[k] for k in keys], 1))
+    design = StepDesign(ep, np.zeros(ep.n_episodes, np.int64), extra=np.stack([terms[k] for k in keys], 1),
+                        extra_basis=1)
     target = np.array([r / n for s, n, r in (buf.episodes[k] for k in sorted(buf.episodes))])
     d_s = buf.obs_dim
     ridge = 1e-7 * np.maximum(design.var, 1e-12) * len(ep.z)
@@ -226,8 +229,8 @@ def true_shares(buf, env) -> dict[tuple[str, int], float]:
     for i, (kind, idx) in enumerate(keys):
         j = idx if kind == "state" else d_s + idx
         pred = np.setdiff1d(np.arange(design.P), design.block(j))
-        beta = np.linalg.solve(design.Gsum[np.ix_(pred, pred)] + np.diag(ridge[pred]), design.Csum[pred, BASIS * i])
-        resid = design.Mx[:, BASIS * i] - design.M[:, pred] @ beta
+        beta = np.linalg.solve(design.Gsum[np.ix_(pred, pred)] + np.diag(ridge[pred]), design.Csum[pred, i])
+        resid = design.Mx[:, i] - design.M[:, pred] @ beta
         out[(kind, idx)] = float(np.var(resid) / max(np.var(target), 1e-300))
     return out
 
@@ -464,6 +467,84 @@ def score_all(a) -> None:
     print(report(results))
 
 
+# ---------------------------------------------------------------------------- development draws
+#: Development draws for the test's own choices (its step features): RandomMDP structures from
+#: their own seed, never among DRAWS or INTERACTION_DRAWS, with a fixed random policy instead of a
+#: trained one, so they cost collection only. What is chosen on them is then measured once on the
+#: held-out draws.
+DEV_SEED = 20261223
+DEV_DRAWS = {**draws(12, DEV_SEED, "D", 5000), **draws(4, DEV_SEED + 1, "J", 6000, interaction=True)}
+#: the step model's forms measured on them (EvidenceSettings' fields)
+DEV_VARIANTS: dict[str, dict] = {"default": {}, "lagbasis": {"more": ("lagbasis",)}, "pairs": {"more": ("pairs",)},
+                                  "cube": {"more": ("cube",)}, "lagbasis+pairs": {"more": ("lagbasis", "pairs")}}
+
+
+class _RandomPolicy:
+    """A stand-in for a learned policy: u = tanh(W2 relu(W1 s + b1) + b2 + 0.2 noise), a random
+    two-layer network of 32 units from ``seed``, so the actions depend on the state nonlinearly and
+    with little noise, as a trained SAC policy's do."""
+
+    def __init__(self, obs_dim: int, act_dim: int, seed: int, hidden: int = 32, noise: float = 0.2):
+        g = np.random.default_rng([seed, 7])
+        self.W1, self.b1 = g.normal(0, 3.0 / math.sqrt(obs_dim), (hidden, obs_dim)), g.normal(0, 0.5, hidden)
+        self.W2, self.b2 = g.normal(0, 1.5 / math.sqrt(hidden), (act_dim, hidden)), g.normal(0, 0.3, act_dim)
+        self.noise, self.g = noise, np.random.default_rng([seed, 8])
+
+    def act(self, obs):
+        h = np.maximum(self.W1 @ np.asarray(obs, np.float64) + self.b1, 0.0)
+        return np.tanh(self.W2 @ h + self.b2 + self.noise * self.g.normal(size=len(self.b2)))
+
+
+def dev_all(a) -> None:
+    """The step model's forms (``DEV_VARIANTS``) side by side on the development draws, 1x and 4x."""
+    from types import SimpleNamespace
+
+    from grd_viz.envs.make import make_env
+    from grd_viz.learn import evidence
+    from grd_viz.learn.evaluation import collect
+    from grd_viz.learn.evidence import EvidenceSettings
+
+    rows: dict[str, list[dict]] = {}
+    for d, (kw, T) in DEV_DRAWS.items():
+        family = "interaction" if d.startswith("J") else "plain"
+        for seed in a.dev_seeds:
+            env = make_env(ENV, kw, T)
+            obs_labels, act_labels = list(env.unwrapped.observation_labels), list(env.unwrapped.action_labels)
+            policy = _RandomPolicy(len(obs_labels), len(act_labels), 100 * seed + int(d[1:3]))
+            for k in a.sizes:
+                n = k * (STEPS[0] // T)
+                buf = collect(policy, env, n, 1000 * seed + 10 * k, n * T + T)
+                shares, kinds = true_shares(buf, env), _kinds(env)
+                for name in a.variants:
+                    t0 = time.perf_counter()
+                    ev = evidence.take(buf, (obs_labels, act_labels), 0, seed, EvidenceSettings(**DEV_VARIANTS[name]))
+                    edges = [{"label": e.label, "true": kinds[(e.kind, e.index)] == "parent",
+                              "type": kinds[(e.kind, e.index)], "state": e.state, "p": e.p, "low": e.low,
+                              "high": e.high, "true_share": shares.get((e.kind, e.index), 0.0)} for e in ev.edges]
+                    rows.setdefault(f"{family} {k}x {name}", []).append(
+                        {"run": f"{d}-s{seed}", "floor": ev.floor, "calibrated": ev.calibrated, "edges": edges,
+                         "placebo_p": ev.placebo_p, "groups": [vars(g) for g in ev.groups],
+                         "seconds": time.perf_counter() - t0})
+            env.close()
+        print(f"{d}: done", flush=True)
+    lines = ["| data | runs | non-parents p < 0.05 | echo | child | parent of a parent | other | structured placebos "
+             "| shadows | not calibrated | runs with a non-parent alone | recall alone | group-aware recall "
+             "| coverage | seconds |", "|" + " --- |" * 15]
+    for name, r in rows.items():
+        s = summarize(r)
+        kind = {k: f"{v:.3f} ({n})" for k, (v, n) in s["by_kind"].items()}
+        lines.append(f"| {name} | {s['runs']} | {s['null_rate']:.3f} ({s['nulls']}) | {kind.get('echo', '-')} | "
+                     f"{kind.get('child', '-')} | {kind.get('parent of a parent', '-')} | {kind.get('other', '-')} | "
+                     f"{s['structured']:.3f} | {s['shadows']:.3f} | {s['not_calibrated']:.2f} | "
+                     f"{s['runs_with_nonparent_alone']:.2f} | {s['recall_alone']:.2f} ({s['strong']}) | "
+                     f"{s['recall_group']:.2f} | {s['coverage']:.2f} | {s['seconds']:.1f} |")
+    text = "\n".join(lines)
+    (OUT / "dev.md").write_text("# The step model's forms on the development draws\n\n`python bench/evidence.py dev "
+                                + " ".join(sys.argv[2:]) + "`\n\n" + text + "\n")
+    (OUT / "dev.json").write_text(json.dumps(rows, default=float))
+    print(text)
+
+
 def report(results: dict) -> str:
     source = ("`python bench/evidence.py score`: the evidence on the 12k-step runs of the default L_sp (10 RandomMDP "
               "draws and 4 with an interaction, 2 seeds), on their buffers and on 1x, 2x and 4x their episodes "
@@ -570,10 +651,13 @@ def cost(a) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["train", "score", "draws", "cost"])
+    ap.add_argument("what", choices=["train", "score", "draws", "cost", "dev"])
     ap.add_argument("--runs", default="runs/evidence", help="where the run folders live (default runs/evidence)")
     ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--only", choices=["4k", "12k-default", "12k", "50k"], default=None)
+    ap.add_argument("--variants", nargs="*", default=["default"], help="dev: the forms of DEV_VARIANTS to measure")
+    ap.add_argument("--sizes", nargs="*", type=int, default=[1, 4], help="dev: episodes, in multiples of a 12k buffer's")
+    ap.add_argument("--dev-seeds", nargs="*", type=int, default=[0, 1], help="dev: the policies' seeds")
+    ap.add_argument("--only", choices=["4k", "uses", "12k-default", "12k", "50k"], default=None)
     ap.add_argument("--policies", choices=["12k", "4k"], default="12k",
                     help="score: the 12k runs (their buffers and episodes collected from their policies) or the "
                          "4k runs (episodes collected from their policies only)")
@@ -588,6 +672,8 @@ def main() -> None:
         train_all(a)
     elif a.what == "cost":
         cost(a)
+    elif a.what == "dev":
+        dev_all(a)
     else:
         score_all(a)
 

@@ -14,15 +14,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: An input's step features: its basis (z, z^2, the hinges max(z - 1, 0) and max(-z - 1, 0): the
-#: targets of its own model and the return model's features), lags -2..+2, backward and forward
-#: moving averages, its episode mean, and z times the episode's position in the buffer.
-BASIS = 4
+#: The knots of an input's hinges: max(z - k, 0) and max(-z - k, 0) for each k > 0, max(z, 0) for 0.
+KNOTS = (1.0, 0.0, 0.5, 2.0)
+#: An input's step features: its basis (z, z^2 and the hinges at KNOTS of its standardised value, a
+#: piecewise-linear spline with a quadratic: the targets of its own model and the return model's
+#: features), lags -2..+2, backward and forward moving averages, its episode mean, and z times the
+#: episode's position in the buffer.
+BASIS = 2 + sum(2 if k > 0 else 1 for k in KNOTS)
 WINDOWS = (3, 10, 30)
 BLOCK = BASIS + 4 + 2 * len(WINDOWS) + 2
 #: The global columns: a constant, the episode's position in the buffer and its square, the step's
 #: time in its episode and its square.
 GLOBAL = 5
+#: Further feature families, measured on the development draws (``bench/evidence.py dev``): the
+#: number of columns each adds to an input's block ("pairs": the products of every two inputs at the
+#: step, a column shared by the two).
+MORE = {"lagbasis": 2 * (BASIS - 1), "cube": 1, "pairs": 0}
 #: Rows of the design built at once.
 CHUNK_ROWS = 20_000
 
@@ -161,36 +168,51 @@ def _moving(ep: Episodes, z: np.ndarray, k: int, backward: bool) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- the step design
-def basis(z: np.ndarray) -> np.ndarray:
-    """(..., BASIS): z, z^2 and the two hinges of a standardised input."""
-    return np.stack([z, z ** 2, np.maximum(z - 1.0, 0.0), np.maximum(-z - 1.0, 0.0)], axis=-1)
+def basis(z: np.ndarray, first: int = BASIS) -> np.ndarray:
+    """(..., first): the first ``first`` of z, z^2 and the hinges at KNOTS of a standardised input."""
+    cols = [z, z ** 2]
+    for k in KNOTS:
+        if len(cols) >= first:
+            break
+        cols += [np.maximum(z - k, 0.0), np.maximum(-z - k, 0.0)] if k > 0 else [np.maximum(z, 0.0)]
+    return np.stack(cols[:first], axis=-1)
 
 
 class StepDesign:
     """The step features of every input (and of the placebos' bases), summed per fold."""
 
-    def __init__(self, ep: Episodes, folds: np.ndarray, extra: np.ndarray | None = None, drop: tuple = ()):
+    def __init__(self, ep: Episodes, folds: np.ndarray, extra: np.ndarray | None = None, drop: tuple = (),
+                 more: tuple = (), extra_basis: int = 2):
         """``folds``: (E,) the fold of each episode; ``extra``: (N, m) series whose bases are
-        targets only (the placebos): their cross Gram with the design and their episode means."""
-        self.ep, self.folds, self.drop = ep, folds, drop
+        targets only (the placebos): the first ``extra_basis`` functions of each (what the test
+        reads), their cross Gram with the design and their episode means. ``more``: further
+        feature families (:data:`MORE`)."""
+        self.ep, self.folds, self.drop, self.more = ep, folds, drop, tuple(more)
+        self.extra_basis = int(extra_basis)
         self.K = int(folds.max()) + 1 if len(folds) else 0
         D = ep.n_inputs
-        self.P = D * BLOCK + GLOBAL
+        self.width = BLOCK + sum(MORE[m] for m in self.more if m in MORE and MORE[m])
+        self.pairs = [(i, k) for i in range(D) for k in range(i + 1, D)] if "pairs" in self.more else []
+        self.P = D * self.width + len(self.pairs) + GLOBAL
         self.G = np.zeros((self.K, self.P, self.P))  # the Gram of each fold's rows
         m = 0 if extra is None else extra.shape[1]
-        self.C = np.zeros((self.K, self.P, BASIS * m))  # the design against the extras' bases
+        self.C = np.zeros((self.K, self.P, self.extra_basis * m))  # the design against the extras' bases
         self.M = np.zeros((ep.n_episodes, self.P))       # episode means of the design
-        self.Mx = np.zeros((ep.n_episodes, BASIS * m))   # and of the extras' bases
+        self.Mx = np.zeros((ep.n_episodes, self.extra_basis * m))   # and of the extras' bases
         self.var = np.zeros(self.P)                      # each column's variance over all steps
         self._build(extra)
 
     def block(self, j: int) -> np.ndarray:
-        """The columns of input j."""
-        return np.arange(j * BLOCK, (j + 1) * BLOCK)
+        """The columns of input j: its block, and the products it enters."""
+        own = np.arange(j * self.width, (j + 1) * self.width)
+        if not self.pairs:
+            return own
+        base = self.ep.n_inputs * self.width
+        return np.concatenate([own, [base + n for n, (a, b) in enumerate(self.pairs) if j in (a, b)]]).astype(np.int64)
 
     def targets(self, j: int) -> np.ndarray:
         """Input j's basis: the first BASIS columns of its block."""
-        return np.arange(j * BLOCK, j * BLOCK + BASIS)
+        return np.arange(j * self.width, j * self.width + BASIS)
 
     def _build(self, extra) -> None:
         ep = self.ep
@@ -206,12 +228,12 @@ class StepDesign:
                 rows += ep.length[e1]
                 e1 += 1
             sl = slice(ep.start[e0], ep.start[e1 - 1] + ep.length[e1 - 1])
-            X = np.concatenate([self._features(ep, e0, e1), np.stack([np.ones(rows), pos[sl], pos[sl] ** 2, tau[sl],
+            X = np.concatenate([self._features(ep, e0, e1, self.more), np.stack([np.ones(rows), pos[sl], pos[sl] ** 2, tau[sl],
                                                                       tau[sl] ** 2], 1)], 1)
             if self.drop:
                 X[:, self._dropped()] = 0.0
             ep_rows = episode[sl]
-            B = basis(extra[sl]).reshape(rows, -1) if extra is not None else None
+            B = basis(extra[sl], self.extra_basis).reshape(rows, -1) if extra is not None else None
             for k in np.unique(self.folds[ep_rows]):
                 keep = self.folds[ep_rows] == k
                 Xk = X[keep]
@@ -236,12 +258,13 @@ class StepDesign:
                   "forward": range(BASIS + 2, BASIS + 4),
                   "mafwd": range(BASIS + 4 + len(WINDOWS), BASIS + 4 + 2 * len(WINDOWS)),
                   "mean": [BLOCK - 2], "drift": [BLOCK - 1]}
-        cols = [j * BLOCK + c for j in range(self.ep.n_inputs) for g in self.drop for c in groups[g]]
+        cols = [j * self.width + c for j in range(self.ep.n_inputs) for g in self.drop for c in groups[g]]
         return np.array(cols, np.int64)
 
     @staticmethod
-    def _features(ep: Episodes, e0: int, e1: int) -> np.ndarray:
-        """(rows, D * BLOCK): the blocks of every input over episodes e0..e1-1, input by input."""
+    def _features(ep: Episodes, e0: int, e1: int, more: tuple = ()) -> np.ndarray:
+        """(rows, D * width + pairs): the blocks of every input over episodes e0..e1-1, input by
+        input, then the products of every two inputs (with ``"pairs"`` in ``more``)."""
         r0 = ep.start[e0]
         sub = Episodes(ep.z[r0:ep.start[e1 - 1] + ep.length[e1 - 1]], ep.start[e0:e1] - r0, ep.length[e0:e1],
                        ep.y[e0:e1], ep.index[e0:e1], ep.position[e0:e1])
@@ -253,7 +276,17 @@ class StepDesign:
         means = np.repeat(np.stack([z[s:s + n].mean(0) for s, n in zip(sub.start, sub.length)]), sub.length, axis=0)
         pos = np.repeat(sub.position, sub.length)
         cols += [means[..., None], (z * pos[:, None])[..., None]]
-        return np.concatenate(cols, axis=-1).reshape(len(z), -1)
+        if "lagbasis" in more:  # the rest of the basis at lags -1 and +1
+            for sh in (-1, 1):
+                lagged = np.stack([_within(sub, z[:, j], sh) for j in range(z.shape[1])], 1)
+                cols.append(basis(lagged)[..., 1:])
+        if "cube" in more:
+            cols.append((z ** 3)[..., None])
+        X = np.concatenate(cols, axis=-1).reshape(len(z), -1)
+        if "pairs" in more:
+            i, k = np.triu_indices(z.shape[1], 1)
+            X = np.concatenate([X, z[:, i] * z[:, k]], 1)
+        return X
 
     def _precision(self) -> np.ndarray:
         """The inverse of the Gram of every step (a little ridge on every column, for the collinear

@@ -81,7 +81,8 @@ class EvidenceSettings:
     #                      projected covariance measure (bench/evidence.py measures them side by side)
     pairs: bool = True   # the return model reads the products of every two inputs too (interactions)
     drop: tuple = ()     # step features left out (experiments)
-    basis: int = 2       # the basis functions of each input the test reads (z, z^2; 4 adds the two hinges)
+    more: tuple = ()     # further step feature families (grd_viz.learn.design.MORE)
+    basis: int = 2       # the basis functions of each input the test reads (z, z^2; more add the hinges)
 
 
 @dataclass
@@ -288,14 +289,14 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     names = [*obs_labels, *act_labels]
     folds = fold_of(ep.index, max(2, min(s.folds, E // 3)))
     fake, kinds, _sources = placebos(ep, rng, folds)
-    design = StepDesign(ep, folds, extra=fake, drop=s.drop)
+    design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=s.basis)
     returns = _ReturnModels(ep, design, folds, s.pairs)
     var_y = float(np.var(ep.y)) or 1.0
     read = np.array([b for b in range(BASIS) if b < s.basis])
 
     def run(members: list[int]) -> dml.Tested:
         eps, _ = returns.fit(members)
-        own = np.concatenate([design.block(j) for j in members])
+        own = np.unique(np.concatenate([design.block(j) for j in members]))
         xi = design.residuals(own, np.concatenate([design.targets(j)[read] for j in members]))
         if s.form == "projected":
             _, w = returns.fit(members, returns.Phi[:, returns.cols(members)], weigh=BASIS * len(members))
@@ -356,12 +357,13 @@ def _placebos(design: StepDesign, returns: _ReturnModels, eps_all: np.ndarray, f
               read: np.ndarray, var_y: float, form: str) -> dict[str, list[float]]:
     """Every placebo through the same test, against every real input: its p-value, by kind."""
     m = fake.shape[1]
-    xi = design.residuals(np.zeros(0, np.int64), extra=np.arange(BASIS * m)) if m else np.zeros((0, 0))
+    b = design.extra_basis
+    xi = design.residuals(np.zeros(0, np.int64), extra=np.arange(b * m)) if m else np.zeros((0, 0))
     out: dict[str, list[float]] = {}
     for i in range(m):
-        x = xi[:, BASIS * i + read]
+        x = xi[:, b * i + read]
         if form == "projected":
-            _, w = returns.fit([], design.Mx[:, BASIS * i + read], weigh=len(read))
+            _, w = returns.fit([], design.Mx[:, b * i + read], weigh=len(read))
             t = dml.projected_test(eps_all, np.sum(x * w, 1), var_y)
         elif form == "wald":
             t = dml.wald_test(eps_all, x, var_y, interval=False)

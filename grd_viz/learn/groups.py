@@ -101,7 +101,7 @@ def _similarity(design: StepDesign, ep: Episodes, inputs: list[int]) -> np.ndarr
     for a in range(n):
         for b in range(a + 1, n):
             i, j = inputs[a], inputs[b]
-            own = np.concatenate([design.block(m) for m in sorted((i, j))])
+            own = np.unique(np.concatenate([design.block(m) for m in sorted((i, j))]))
             both = np.var(design.residuals(own, np.array([design.targets(i)[0], design.targets(j)[0]])), axis=0)
             hide = max(1 - alone[i] / max(both[0], 1e-300), 1 - alone[j] / max(both[1], 1e-300), 0.0)
             sim[a, b] = sim[b, a] = max(sim[a, b], hide)
