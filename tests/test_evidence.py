@@ -144,26 +144,33 @@ def test_an_echo_and_a_parent_of_a_parent_are_not_confirmed_alone_and_the_placeb
 
 
 def test_a_parent_with_a_near_copy_is_confirmed_as_a_group_not_alone():
-    """An echo that copies its parent's last value almost exactly: neither is confirmed alone (the
-    data cannot tell them apart), their group is."""
+    """An echo that copies its parent's last value almost exactly: the echo is never confirmed
+    alone, and the parent is found in a confirmed group with it. Only the parent's last step of
+    each episode has no copy in the inputs (its echo falls in the next observation), so a valid
+    test may now and then confirm the parent alone, a true discovery; never the echo."""
     grouped = 0
-    for seed in range(4):
+    for seed in range(8):
         buf, labels = proxy_buffer(seed, echo_noise=0.02)
         e = ev.take(buf, labels, 0, seed)
         state = {x.label: x for x in e.edges}
-        assert state["p"].state != "confirmed" and state["e"].state != "confirmed"
+        assert state["e"].state != "confirmed"
+        assert state["p"].state in ("confirmed", "in a confirmed group")
         if state["p"].state == "in a confirmed group":
             assert state["p"].group == state["e"].group and state["p"].group_state == "confirmed"
             group = next(g for g in e.groups if g.id == state["p"].group)
             assert {"p", "e"} <= set(group.members) and group.state == "confirmed"
             grouped += 1
-    assert grouped >= 3
+    assert grouped >= 6
 
 
 def test_placebos_beside_the_real_edges_are_a_small_share_of_the_discoveries():
     """The placebos through Benjamini-Hochberg with the real edges, pooled over 8 buffers: they
-    are at most 2q of what passes (BH bounds the expected share at q), and every run is calibrated."""
-    placebos = discoveries = 0
+    are at most 2q of what passes (BH bounds the expected share at q); the structured placebos
+    pass p < 0.05 at their level pooled, and at most 2 of the 8 runs mark themselves not
+    calibrated: a run's flag compares 54 placebos, built from 6 inputs, with 2 alpha, so a
+    valid test still raises it on some runs (6 of 54 at a rate of 0.05: about 1 run in 10)."""
+    placebos = discoveries = flagged = 0
+    structured = []
     for seed in range(8):
         buf, labels, _ = known_buffer(seed)
         e = ev.take(buf, labels, 0, seed)
@@ -171,8 +178,10 @@ def test_placebos_beside_the_real_edges_are_a_small_share_of_the_discoveries():
         passed = dml.benjamini_hochberg(np.array([x.p for x in e.edges] + fake), e.settings["q"])
         placebos += int(passed[len(e.edges):].sum())
         discoveries += int(passed.sum())
-        assert e.calibrated
+        flagged += not e.calibrated
+        structured += [p < 0.05 for k in ("echo", "lead", "slow") for p in e.placebo_p[k]]
     assert discoveries >= 8 * 3 and placebos <= 2 * e.settings["q"] * discoveries
+    assert np.mean(structured) <= 0.075 and flagged <= 2
 
 
 def test_the_same_buffer_at_another_reward_scale_gives_the_same_states():
