@@ -21,15 +21,17 @@ KNOTS = (1.0, 0.0, 0.5, 2.0)
 #: features), lags -2..+2, backward and forward moving averages, its episode mean, and z times the
 #: episode's position in the buffer.
 BASIS = 2 + sum(2 if k > 0 else 1 for k in KNOTS)
+#: The columns of an input's block beyond its basis.
+FEATURES = 4 + 2 * 3 + 2
 WINDOWS = (3, 10, 30)
-BLOCK = BASIS + 4 + 2 * len(WINDOWS) + 2
+BLOCK = BASIS + FEATURES
 #: The global columns: a constant, the episode's position in the buffer and its square, the step's
 #: time in its episode and its square.
 GLOBAL = 5
 #: Further feature families, measured on the development draws (``bench/evidence.py dev``): the
 #: number of columns each adds to an input's block ("pairs": the products of every two inputs at the
 #: step, a column shared by the two).
-MORE = {"lagbasis": 2 * (BASIS - 1), "cube": 1, "pairs": 0}
+MORE = {"lagbasis": 2 * (BASIS - 1), "cube": 1, "pairs": 0}  # lagbasis: twice the basis less z
 #: Rows of the design built at once.
 CHUNK_ROWS = 20_000
 
@@ -168,10 +170,15 @@ def _moving(ep: Episodes, z: np.ndarray, k: int, backward: bool) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- the step design
-def basis(z: np.ndarray, first: int = BASIS) -> np.ndarray:
-    """(..., first): the first ``first`` of z, z^2 and the hinges at KNOTS of a standardised input."""
+def n_basis(knots: tuple = KNOTS) -> int:
+    return 2 + sum(2 if k > 0 else 1 for k in knots)
+
+
+def basis(z: np.ndarray, first: int = BASIS, knots: tuple = KNOTS) -> np.ndarray:
+    """(..., first): the first ``first`` of z, z^2 and the hinges at ``knots`` of a standardised
+    input."""
     cols = [z, z ** 2]
-    for k in KNOTS:
+    for k in knots:
         if len(cols) >= first:
             break
         cols += [np.maximum(z - k, 0.0), np.maximum(-z - k, 0.0)] if k > 0 else [np.maximum(z, 0.0)]
@@ -182,16 +189,17 @@ class StepDesign:
     """The step features of every input (and of the placebos' bases), summed per fold."""
 
     def __init__(self, ep: Episodes, folds: np.ndarray, extra: np.ndarray | None = None, drop: tuple = (),
-                 more: tuple = (), extra_basis: int = 2):
+                 more: tuple = (), extra_basis: int = 2, knots: tuple = KNOTS):
         """``folds``: (E,) the fold of each episode; ``extra``: (N, m) series whose bases are
         targets only (the placebos): the first ``extra_basis`` functions of each (what the test
         reads), their cross Gram with the design and their episode means. ``more``: further
-        feature families (:data:`MORE`)."""
+        feature families (:data:`MORE`); ``knots``: those of the inputs' hinges."""
         self.ep, self.folds, self.drop, self.more = ep, folds, drop, tuple(more)
+        self.knots, self.nb = tuple(knots), n_basis(knots)
         self.extra_basis = int(extra_basis)
         self.K = int(folds.max()) + 1 if len(folds) else 0
         D = ep.n_inputs
-        self.width = BLOCK + sum(MORE[m] for m in self.more if m in MORE and MORE[m])
+        self.width = self.nb + FEATURES + sum(2 * (self.nb - 1) if m == "lagbasis" else MORE[m] for m in self.more)
         self.pairs = [(i, k) for i in range(D) for k in range(i + 1, D)] if "pairs" in self.more else []
         self.P = D * self.width + len(self.pairs) + GLOBAL
         self.G = np.zeros((self.K, self.P, self.P))  # the Gram of each fold's rows
@@ -211,8 +219,8 @@ class StepDesign:
         return np.concatenate([own, [base + n for n, (a, b) in enumerate(self.pairs) if j in (a, b)]]).astype(np.int64)
 
     def targets(self, j: int) -> np.ndarray:
-        """Input j's basis: the first BASIS columns of its block."""
-        return np.arange(j * self.width, j * self.width + BASIS)
+        """Input j's basis: the first ``nb`` columns of its block."""
+        return np.arange(j * self.width, j * self.width + self.nb)
 
     def _build(self, extra) -> None:
         ep = self.ep
@@ -228,7 +236,7 @@ class StepDesign:
                 rows += ep.length[e1]
                 e1 += 1
             sl = slice(ep.start[e0], ep.start[e1 - 1] + ep.length[e1 - 1])
-            X = np.concatenate([self._features(ep, e0, e1, self.more), np.stack([np.ones(rows), pos[sl], pos[sl] ** 2, tau[sl],
+            X = np.concatenate([self._features(ep, e0, e1, self.more, self.knots), np.stack([np.ones(rows), pos[sl], pos[sl] ** 2, tau[sl],
                                                                       tau[sl] ** 2], 1)], 1)
             if self.drop:
                 X[:, self._dropped()] = 0.0
@@ -254,22 +262,24 @@ class StepDesign:
         self.Csum = self.C.sum(0)
 
     def _dropped(self) -> np.ndarray:
-        groups = {"lags": range(BASIS, BASIS + 4), "ma": range(BASIS + 4, BASIS + 4 + 2 * len(WINDOWS)),
-                  "forward": range(BASIS + 2, BASIS + 4),
-                  "mafwd": range(BASIS + 4 + len(WINDOWS), BASIS + 4 + 2 * len(WINDOWS)),
-                  "mean": [BLOCK - 2], "drift": [BLOCK - 1]}
+        b = self.nb
+        groups = {"lags": range(b, b + 4), "ma": range(b + 4, b + 4 + 2 * len(WINDOWS)),
+                  "forward": range(b + 2, b + 4),
+                  "mafwd": range(b + 4 + len(WINDOWS), b + 4 + 2 * len(WINDOWS)),
+                  "mean": [b + FEATURES - 2], "drift": [b + FEATURES - 1]}
         cols = [j * self.width + c for j in range(self.ep.n_inputs) for g in self.drop for c in groups[g]]
         return np.array(cols, np.int64)
 
     @staticmethod
-    def _features(ep: Episodes, e0: int, e1: int, more: tuple = ()) -> np.ndarray:
+    def _features(ep: Episodes, e0: int, e1: int, more: tuple = (), knots: tuple = KNOTS) -> np.ndarray:
         """(rows, D * width + pairs): the blocks of every input over episodes e0..e1-1, input by
         input, then the products of every two inputs (with ``"pairs"`` in ``more``)."""
         r0 = ep.start[e0]
         sub = Episodes(ep.z[r0:ep.start[e1 - 1] + ep.length[e1 - 1]], ep.start[e0:e1] - r0, ep.length[e0:e1],
                        ep.y[e0:e1], ep.index[e0:e1], ep.position[e0:e1])
         z = sub.z
-        cols = [basis(z)]
+        nb = n_basis(knots)
+        cols = [basis(z, nb, knots)]
         cols += [np.stack([_within(sub, z[:, j], s) for j in range(z.shape[1])], 1)[..., None] for s in (-1, -2, 1, 2)]
         cols += [np.stack([_moving(sub, z[:, j], k, back) for j in range(z.shape[1])], 1)[..., None]
                  for back in (True, False) for k in WINDOWS]
@@ -279,7 +289,7 @@ class StepDesign:
         if "lagbasis" in more:  # the rest of the basis at lags -1 and +1
             for sh in (-1, 1):
                 lagged = np.stack([_within(sub, z[:, j], sh) for j in range(z.shape[1])], 1)
-                cols.append(basis(lagged)[..., 1:])
+                cols.append(basis(lagged, nb, knots)[..., 1:])
         if "cube" in more:
             cols.append((z ** 3)[..., None])
         X = np.concatenate(cols, axis=-1).reshape(len(z), -1)

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from grd_viz.learn import dml
-from grd_viz.learn.design import BASIS, STRUCTURED, Episodes, StepDesign, episodes_of, placebos
+from grd_viz.learn.design import KNOTS, STRUCTURED, Episodes, StepDesign, episodes_of, placebos
 from grd_viz.learn.groups import hierarchy
 
 #: The states of an edge, in the order of their codes in a run's history (a state is added at the end).
@@ -83,6 +83,7 @@ class EvidenceSettings:
     drop: tuple = ()     # step features left out (experiments)
     more: tuple = ()     # further step feature families (grd_viz.learn.design.MORE)
     basis: int = 2       # the basis functions of each input the test reads (z, z^2; more add the hinges)
+    knots: tuple = KNOTS  # those of the inputs' hinges (grd_viz.learn.design.KNOTS)
 
 
 @dataclass
@@ -230,7 +231,7 @@ class _ReturnModels:
     cross-validation chooses."""
 
     def __init__(self, ep: Episodes, design: StepDesign, folds: np.ndarray, pairs: bool = True):
-        self.ep, self.folds, self.D = ep, folds, ep.n_inputs
+        self.ep, self.folds, self.D, self.nb = ep, folds, ep.n_inputs, design.nb
         blocks = [design.M[:, design.targets(j)] for j in range(self.D)]
         self.pairs = [(i, j) for i in range(self.D) for j in range(i + 1, self.D)] if pairs else []
         if self.pairs:
@@ -242,7 +243,7 @@ class _ReturnModels:
         self.lam = self._penalties()
         if self.pairs:  # the products stay only where they lower the full model's cross-fitted error
             with_pairs = (self.Phi, self.pairs, self.lam, float(np.mean(self.fit([])[0] ** 2)))
-            self.Phi, self.pairs = self.Phi[:, :BASIS * self.D], []
+            self.Phi, self.pairs = self.Phi[:, :self.nb * self.D], []
             self.lam = self._penalties()
             if with_pairs[3] < float(np.mean(self.fit([])[0] ** 2)):
                 self.Phi, self.pairs, self.lam = with_pairs[:3]
@@ -258,8 +259,8 @@ class _ReturnModels:
     def cols(self, inputs) -> np.ndarray:
         """The columns of these inputs' bases and of the products of two of them."""
         inputs = set(inputs)
-        base = [np.arange(j * BASIS, (j + 1) * BASIS) for j in sorted(inputs)]
-        pair = [BASIS * self.D + n for n, (i, j) in enumerate(self.pairs) if i in inputs and j in inputs]
+        base = [np.arange(j * self.nb, (j + 1) * self.nb) for j in sorted(inputs)]
+        pair = [self.nb * self.D + n for n, (i, j) in enumerate(self.pairs) if i in inputs and j in inputs]
         return np.concatenate([*base, np.array(pair, np.int64)]).astype(np.int64) if inputs else np.zeros(0, np.int64)
 
     def fit(self, without: list[int], extra: np.ndarray | None = None, weigh: int = 0):
@@ -289,18 +290,18 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     names = [*obs_labels, *act_labels]
     folds = fold_of(ep.index, max(2, min(s.folds, E // 3)))
     fake, kinds, _sources = placebos(ep, rng, folds)
-    design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=s.basis)
+    design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=s.basis, knots=s.knots)
     returns = _ReturnModels(ep, design, folds, s.pairs)
     var_y = float(np.var(ep.y)) or 1.0
-    read = np.array([b for b in range(BASIS) if b < s.basis])
+    read = np.array([b for b in range(design.nb) if b < s.basis])
 
     def run(members: list[int]) -> dml.Tested:
         eps, _ = returns.fit(members)
         own = np.unique(np.concatenate([design.block(j) for j in members]))
         xi = design.residuals(own, np.concatenate([design.targets(j)[read] for j in members]))
         if s.form == "projected":
-            _, w = returns.fit(members, returns.Phi[:, returns.cols(members)], weigh=BASIS * len(members))
-            keep = np.concatenate([j * BASIS + read for j in range(len(members))])
+            _, w = returns.fit(members, returns.Phi[:, returns.cols(members)], weigh=design.nb * len(members))
+            keep = np.concatenate([j * design.nb + read for j in range(len(members))])
             return dml.projected_test(eps, np.sum(xi * w[:, keep], 1), var_y)
         if s.form == "wald":
             return dml.wald_test(eps, _leading(xi, E), var_y)
