@@ -475,7 +475,8 @@ def score_all(a) -> None:
 DEV_SEED = 20261223
 DEV_DRAWS = {**draws(12, DEV_SEED, "D", 5000), **draws(4, DEV_SEED + 1, "J", 6000, interaction=True)}
 #: the step model's forms measured on them (EvidenceSettings' fields)
-DEV_VARIANTS: dict[str, dict] = {"default": {}, "hinges at 1": {"knots": (1.0,)}, "lagbasis": {"more": ("lagbasis",)}, "pairs": {"more": ("pairs",)},
+DEV_VARIANTS: dict[str, dict] = {"default": {}, "hinges at 1": {"knots": (1.0,)},
+                                  "return model on 4": {"return_basis": 4}, "return model on 9": {"return_basis": 9}, "lagbasis": {"more": ("lagbasis",)}, "pairs": {"more": ("pairs",)},
                                   "cube": {"more": ("cube",)}, "lagbasis+pairs": {"more": ("lagbasis", "pairs")}}
 
 

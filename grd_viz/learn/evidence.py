@@ -84,6 +84,7 @@ class EvidenceSettings:
     more: tuple = ()     # further step feature families (grd_viz.learn.design.MORE)
     basis: int = 2       # the basis functions of each input the test reads (z, z^2; more add the hinges)
     knots: tuple = KNOTS  # those of the inputs' hinges (grd_viz.learn.design.KNOTS)
+    return_basis: int = 0  # the basis functions of each input the return model reads (0: all)
 
 
 @dataclass
@@ -225,28 +226,33 @@ def fold_of(index: np.ndarray, folds: int) -> np.ndarray:
 
 class _ReturnModels:
     """Per fold of episodes: ridge regressions of y on the other folds' episode means of the
-    inputs' bases (and, with ``pairs``, of the products of every two inputs, which carry a reward's
-    interactions: kept only where they lower the full model's cross-fitted error, since on a
-    reward without interactions they add only variance), at the penalty generalised
-    cross-validation chooses."""
+    inputs' bases, at the penalty generalised cross-validation chooses. Its form is the one of
+    lowest cross-fitted error among: each input's first four basis functions (z, z^2, the hinges
+    at +-1) or its whole spline basis, each with or without (``pairs``) the products of every two
+    inputs, which carry a reward's interactions. The richer forms pay where the episodes bear
+    their columns and a reward needs them; with few episodes for many inputs they add only
+    variance and cost power, and the error says which."""
 
-    def __init__(self, ep: Episodes, design: StepDesign, folds: np.ndarray, pairs: bool = True):
-        self.ep, self.folds, self.D, self.nb = ep, folds, ep.n_inputs, design.nb
-        blocks = [design.M[:, design.targets(j)] for j in range(self.D)]
-        self.pairs = [(i, j) for i in range(self.D) for j in range(i + 1, self.D)] if pairs else []
-        if self.pairs:
-            a, b = np.array(self.pairs).T
-            prod = np.stack([np.mean(ep.z[s:s + n, a] * ep.z[s:s + n, b], axis=0)
-                             for s, n in zip(ep.start, ep.length)])
-            blocks.append(prod)
-        self.Phi = np.concatenate(blocks, 1)  # (E, 4 D + pairs)
-        self.lam = self._penalties()
-        if self.pairs:  # the products stay only where they lower the full model's cross-fitted error
-            with_pairs = (self.Phi, self.pairs, self.lam, float(np.mean(self.fit([])[0] ** 2)))
-            self.Phi, self.pairs = self.Phi[:, :self.nb * self.D], []
-            self.lam = self._penalties()
-            if with_pairs[3] < float(np.mean(self.fit([])[0] ** 2)):
-                self.Phi, self.pairs, self.lam = with_pairs[:3]
+    def __init__(self, ep: Episodes, design: StepDesign, folds: np.ndarray, pairs: bool = True, basis: int = 0):
+        self.ep, self.folds, self.D = ep, folds, ep.n_inputs
+        sizes = [min(basis, design.nb)] if basis else sorted({min(4, design.nb), design.nb})
+        products = None
+        if pairs:
+            a, b = np.array([(i, j) for i in range(self.D) for j in range(i + 1, self.D)]).T
+            products = np.stack([np.mean(ep.z[s:s + n, a] * ep.z[s:s + n, b], axis=0)
+                                 for s, n in zip(ep.start, ep.length)])
+        best = None
+        for nb in sizes:
+            for with_pairs in ([False, True] if products is not None and self.D > 1 else [False]):
+                self.nb = nb
+                self.pairs = [(i, j) for i in range(self.D) for j in range(i + 1, self.D)] if with_pairs else []
+                blocks = [design.M[:, design.targets(j)[:nb]] for j in range(self.D)]
+                self.Phi = np.concatenate(blocks + ([products] if with_pairs else []), 1)  # (E, nb D + pairs)
+                self.lam = self._penalties()
+                err = float(np.mean(self.fit([])[0] ** 2))
+                if best is None or err < best[0]:
+                    best = (err, nb, self.pairs, self.Phi, self.lam)
+        _, self.nb, self.pairs, self.Phi, self.lam = best
 
     def _penalties(self) -> dict[int, float]:
         lam = {}
@@ -291,7 +297,7 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     folds = fold_of(ep.index, max(2, min(s.folds, E // 3)))
     fake, kinds, _sources = placebos(ep, rng, folds)
     design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=s.basis, knots=s.knots)
-    returns = _ReturnModels(ep, design, folds, s.pairs)
+    returns = _ReturnModels(ep, design, folds, s.pairs, s.return_basis)
     var_y = float(np.var(ep.y)) or 1.0
     read = np.array([b for b in range(design.nb) if b < s.basis])
 
@@ -300,8 +306,8 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
         own = np.unique(np.concatenate([design.block(j) for j in members]))
         xi = design.residuals(own, np.concatenate([design.targets(j)[read] for j in members]))
         if s.form == "projected":
-            _, w = returns.fit(members, returns.Phi[:, returns.cols(members)], weigh=design.nb * len(members))
-            keep = np.concatenate([j * design.nb + read for j in range(len(members))])
+            _, w = returns.fit(members, returns.Phi[:, returns.cols(members)], weigh=returns.nb * len(members))
+            keep = np.concatenate([j * returns.nb + read for j in range(len(members))])
             return dml.projected_test(eps, np.sum(xi * w[:, keep], 1), var_y)
         if s.form == "wald":
             return dml.wald_test(eps, _leading(xi, E), var_y)
