@@ -12,7 +12,8 @@ Nothing was chosen on them. Each draw is trained with the README's small-env fla
 (``--warmup-steps 2000 --causal-lr 5e-3``) under both forms of L_sp (``default``: relative
 weights; ``authors``: their code's gated mean) for 2 seeds, to 12k steps (the folder is kept as
 ``<run>@12k``) and then resumed to 50k; and to 12k with ``--reward-edges evidence`` (seed 0), to
-compare what the model uses (``--only uses``: those 20 runs, a draw's pair at a time). ``--only 4k`` trains the default form to 4k steps only (``<run>@4k``):
+compare what the model uses (``--only uses``: those 20 runs, a draw's pair at a time).
+``--only 4k`` trains the default form to 4k steps only (``<run>@4k``):
 the cheap source of a learned policy to collect episodes from. Runs live under ``--runs``
 (default ``runs/evidence``: buffers are large and not committed); a finished run is not run again.
 
@@ -475,9 +476,23 @@ def score_all(a) -> None:
 DEV_SEED = 20261223
 DEV_DRAWS = {**draws(12, DEV_SEED, "D", 5000), **draws(4, DEV_SEED + 1, "J", 6000, interaction=True)}
 #: the step model's forms measured on them (EvidenceSettings' fields)
-DEV_VARIANTS: dict[str, dict] = {"default": {}, "hinges at 1": {"knots": (1.0,)},
-                                  "return model on 4": {"return_basis": 4}, "return model on 9": {"return_basis": 9}, "lagbasis": {"more": ("lagbasis",)}, "pairs": {"more": ("pairs",)},
-                                  "cube": {"more": ("cube",)}, "lagbasis+pairs": {"more": ("lagbasis", "pairs")}}
+DEV_VARIANTS: dict[str, dict] = {
+    "default": {}, "hinges at 1": {"knots": (1.0,)}, "return model on 4": {"return_basis": 4},
+    "return model on 9": {"return_basis": 9}, "lagbasis": {"more": ("lagbasis",)}, "pairs": {"more": ("pairs",)},
+    "cube": {"more": ("cube",)}, "lagbasis+pairs": {"more": ("lagbasis", "pairs")}}
+
+
+class _LinearPolicy:
+    """u = tanh(W s + b + 0.5 noise): actions that depend on the state linearly before the squash."""
+
+    def __init__(self, obs_dim: int, act_dim: int, seed: int):
+        g = np.random.default_rng([seed, 7])
+        self.W = g.normal(0, 1.5 / math.sqrt(obs_dim), (act_dim, obs_dim))
+        self.b = g.normal(0, 0.3, act_dim)
+        self.g = np.random.default_rng([seed, 8])
+
+    def act(self, obs):
+        return np.tanh(self.W @ np.asarray(obs, np.float64) + self.b + 0.5 * self.g.normal(size=len(self.b)))
 
 
 class _RandomPolicy:
@@ -498,8 +513,6 @@ class _RandomPolicy:
 
 def dev_all(a) -> None:
     """The step model's forms (``DEV_VARIANTS``) side by side on the development draws, 1x and 4x."""
-    from types import SimpleNamespace
-
     from grd_viz.envs.make import make_env
     from grd_viz.learn import evidence
     from grd_viz.learn.evaluation import collect
@@ -511,7 +524,8 @@ def dev_all(a) -> None:
         for seed in a.dev_seeds:
             env = make_env(ENV, kw, T)
             obs_labels, act_labels = list(env.unwrapped.observation_labels), list(env.unwrapped.action_labels)
-            policy = _RandomPolicy(len(obs_labels), len(act_labels), 100 * seed + int(d[1:3]))
+            make = _LinearPolicy if a.dev_policy == "linear" else _RandomPolicy
+            policy = make(len(obs_labels), len(act_labels), 100 * seed + int(d[1:3]))
             for k in a.sizes:
                 n = k * (STEPS[0] // T)
                 buf = collect(policy, env, n, 1000 * seed + 10 * k, n * T + T)
@@ -656,7 +670,10 @@ def main() -> None:
     ap.add_argument("--runs", default="runs/evidence", help="where the run folders live (default runs/evidence)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--variants", nargs="*", default=["default"], help="dev: the forms of DEV_VARIANTS to measure")
-    ap.add_argument("--sizes", nargs="*", type=int, default=[1, 4], help="dev: episodes, in multiples of a 12k buffer's")
+    ap.add_argument("--sizes", nargs="*", type=int, default=[1, 4],
+                    help="dev: episodes, in multiples of a 12k buffer's")
+    ap.add_argument("--dev-policy", choices=["network", "linear"], default="network",
+                    help="dev: a random two-layer network (default) or a linear map as the policy")
     ap.add_argument("--dev-seeds", nargs="*", type=int, default=[0, 1], help="dev: the policies' seeds")
     ap.add_argument("--only", choices=["4k", "uses", "12k-default", "12k", "50k"], default=None)
     ap.add_argument("--policies", choices=["12k", "4k"], default="12k",

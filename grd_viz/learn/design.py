@@ -236,8 +236,8 @@ class StepDesign:
                 rows += ep.length[e1]
                 e1 += 1
             sl = slice(ep.start[e0], ep.start[e1 - 1] + ep.length[e1 - 1])
-            X = np.concatenate([self._features(ep, e0, e1, self.more, self.knots), np.stack([np.ones(rows), pos[sl], pos[sl] ** 2, tau[sl],
-                                                                      tau[sl] ** 2], 1)], 1)
+            glob = np.stack([np.ones(rows), pos[sl], pos[sl] ** 2, tau[sl], tau[sl] ** 2], 1)
+            X = np.concatenate([self._features(ep, e0, e1, self.more, self.knots), glob], 1)
             if self.drop:
                 X[:, self._dropped()] = 0.0
             ep_rows = episode[sl]

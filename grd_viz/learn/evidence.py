@@ -338,7 +338,7 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     placebo_p = _placebos(design, returns, eps_all, fake, kinds, read, var_y, s.form)
     return Evidence(step, E, float(floor), unexplained, edges, placebo_p, found,
                     {"folds": int(folds.max()) + 1, "alpha": s.alpha, "q": s.q, "form": s.form,
-                     "pairs": bool(returns.pairs), "test": TEST})
+                     "pairs": bool(returns.pairs), "basis": int(returns.nb), "test": TEST})
 
 
 def _leading(xi: np.ndarray, episodes: int) -> np.ndarray:
