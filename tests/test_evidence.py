@@ -100,6 +100,24 @@ def test_the_score_test_is_calibrated_and_its_interval_excludes_0_exactly_when_p
     assert strong.p < 0.01 and 0 < strong.low <= strong.effect <= strong.high
 
 
+def test_a_group_s_effect_lies_in_its_interval_where_the_data_bound_no_upper_end():
+    """Twelve heavy-tailed directions at 100 episodes (a group's test): the set of coefficients
+    the test keeps is often unbounded, and the least share is still searched along every other
+    ray, the one toward 0 among them, so the effect never lies outside its own interval."""
+    g = np.random.default_rng(0)
+    significant = 0
+    for _ in range(200):
+        xi = g.standard_t(2, size=(100, 12)) * g.uniform(0.2, 3, 12)
+        beta = np.zeros(12)
+        beta[g.integers(0, 12)] = g.uniform(0.1, 2)
+        eps = xi @ beta + g.standard_t(2, 100)
+        t = dml.hotelling_test(eps, xi, float(np.var(eps)) * 2)
+        if t.p < 0.05:
+            significant += 1
+            assert 0 < t.low <= t.effect <= t.high, (t.p, t.effect, t.low, t.high)
+    assert significant >= 10
+
+
 def test_on_a_known_answer_nulls_reject_at_most_their_level_and_the_intervals_cover():
     """At the levels the evidence decides with, inputs of no effect and shadows (exact nulls) pass
     at most about their level and the structured placebos at most twice it (the run's calibration

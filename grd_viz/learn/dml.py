@@ -406,7 +406,9 @@ def _tested(stat, theta: np.ndarray, gram: np.ndarray, xi: np.ndarray, var_y: fl
 
 def _inverted(stat, theta, gram, crit, share, rays: int) -> tuple[float, float]:
     """(least, largest) share on the boundary of {theta0: score F <= crit}, along rays from theta
-    in gram's whitened coordinates (the largest is inf where a ray never leaves the set)."""
+    in gram's whitened coordinates (the largest is inf where a ray never leaves the set). The rays
+    toward 0 and away from it are among them: the share falls along the first, so the least is
+    never above the share at theta (which the set holds, its F being 0), whatever the rays miss."""
     k = len(theta)
     vals, vecs = np.linalg.eigh(gram)
     back = vecs / np.sqrt(np.maximum(vals, 1e-300))  # whitened -> theta
@@ -418,15 +420,19 @@ def _inverted(stat, theta, gram, crit, share, rays: int) -> tuple[float, float]:
     else:
         g = np.random.default_rng(k).normal(size=(rays, k))
         dirs = np.concatenate([g / np.linalg.norm(g, axis=1, keepdims=True), np.eye(k), -np.eye(k)])
+    w = np.sqrt(np.maximum(vals, 0.0)) * (vecs.T @ theta)  # theta, whitened
+    if k > 1 and np.linalg.norm(w) > 0:
+        dirs = np.concatenate([dirs, [-w / np.linalg.norm(w), w / np.linalg.norm(w)]])
     scale = math.sqrt(max(share(theta), 1e-12) + 1e-6)
     lows, highs = [], []
     for d in dirs:
         step = back @ d
         r_hi = scale
-        while stat(theta + r_hi * step) <= crit:
+        while stat(theta + r_hi * step) <= crit and r_hi <= 1e6 * scale:
             r_hi *= 2
-            if r_hi > 1e6 * scale:
-                return min(lows, default=0.0), math.inf
+        if r_hi > 1e6 * scale:  # this ray never leaves the set: no upper end; the others still bound the least
+            highs.append(math.inf)
+            continue
         r_lo = 0.0
         for _ in range(24):
             mid = (r_lo + r_hi) / 2
@@ -434,4 +440,4 @@ def _inverted(stat, theta, gram, crit, share, rays: int) -> tuple[float, float]:
         edge = share(theta + r_hi * step)
         lows.append(edge)
         highs.append(edge)
-    return min(lows), max(highs)
+    return min(lows, default=0.0), max(highs)
