@@ -3,6 +3,8 @@
     python bench/evidence.py train [--runs DIR] [--jobs 1] [--only 4k|uses|12k|50k]  # the GRD runs (long)
     python bench/evidence.py score [--runs DIR] [--policies 12k|4k] [--mujoco RUN ...]
     python bench/evidence.py cost                                              # one taking on 200k steps
+    python bench/evidence.py uses                   # --reward-edges learned against evidence, on the runs there are
+    python bench/evidence.py dev [--variants ...]   # the test's forms on development draws (collection only)
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
 made on them: 6-12 state dims, 2-4 actions, episodes of 50-400 steps, rewards x0.1 to x10, 2-4
@@ -600,7 +602,21 @@ def report(results: dict) -> str:
             lines.append(f"| {row['draw']} | {row['seed']} | {row['episodes']} | {row['floor']:.1e} | "
                          f"{sum(nulls)} of {len(nulls)} | {sum(fake)} of {len(fake)} | {alone or '-'} | "
                          f"{groups or '-'} | {'yes' if row['calibrated'] else 'no'} |")
-    u = results.get("uses", {"rows": []})
+    lines += uses_lines(results.get("uses", {"rows": []}))
+    for name, row in results["mujoco"].items():
+        lines += ["", f"## {name} (step {row['step']}, {row['episodes']} episodes, floor {row['floor']:.1e}, "
+                  f"{'calibrated' if row['calibrated'] else 'NOT calibrated'})", "",
+                  "| edge | state | effect [95%] | p | group |", "| --- | --- | --- | --- | --- |"]
+        for e in row["edges"]:
+            lines.append(f"| {e['label']} | {e['state']} | {e['effect']:.2e} [{e['low']:.2e}, {e['high']:.2e}] | "
+                         f"{e['p']:.2g} | {e['group']} |")
+        lines += [f"- group {g['id']} ({', '.join(g['members'])}): {g['state']}, p {g['p']:.2g}" for g in row["groups"]]
+    return "\n".join(lines) + "\n"
+
+
+def uses_lines(u: dict) -> list[str]:
+    """The table of what the model uses: the masks as learned beside the evidence's edges."""
+    lines: list[str] = []
     if u["rows"]:
         lines += ["", "## What the model uses: the masks as learned or the edges the evidence finds", "",
                   f"Seed 0, 12k steps, `--reward-edges learned` against `--reward-edges evidence`; the return and "
@@ -618,15 +634,18 @@ def report(results: dict) -> str:
             lines.append(f"| {r['draw']} | {r['return_learned']:.1f} | {r['return_evidence']:.1f} | "
                          f"{r['corr_learned']:.3f} | {r['corr_evidence']:.3f} | {r['f1_learned']:.2f} | "
                          f"{r['f1_evidence']:.2f} |")
-    for name, row in results["mujoco"].items():
-        lines += ["", f"## {name} (step {row['step']}, {row['episodes']} episodes, floor {row['floor']:.1e}, "
-                  f"{'calibrated' if row['calibrated'] else 'NOT calibrated'})", "",
-                  "| edge | state | effect [95%] | p | group |", "| --- | --- | --- | --- | --- |"]
-        for e in row["edges"]:
-            lines.append(f"| {e['label']} | {e['state']} | {e['effect']:.2e} [{e['low']:.2e}, {e['high']:.2e}] | "
-                         f"{e['p']:.2g} | {e['group']} |")
-        lines += [f"- group {g['id']} ({', '.join(g['members'])}): {g['state']}, p {g['p']:.2g}" for g in row["groups"]]
-    return "\n".join(lines) + "\n"
+    return lines
+
+
+def uses_only(a) -> None:
+    """``uses``: the what-the-model-uses comparison alone, on the runs there are
+    (``bench/out/evidence/uses.md``)."""
+    OUT.mkdir(parents=True, exist_ok=True)
+    u = compare_uses(Path(a.runs))
+    text = "\n".join(["# What the model uses", "", "`python bench/evidence.py uses`", *uses_lines(u)]) + "\n"
+    (OUT / "uses.md").write_text(text)
+    (OUT / "uses.json").write_text(json.dumps(u, indent=1, default=float))
+    print(text)
 
 
 def cost(a) -> None:
@@ -666,7 +685,7 @@ def cost(a) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["train", "score", "draws", "cost", "dev"])
+    ap.add_argument("what", choices=["train", "score", "draws", "cost", "dev", "uses"])
     ap.add_argument("--runs", default="runs/evidence", help="where the run folders live (default runs/evidence)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--variants", nargs="*", default=["default"], help="dev: the forms of DEV_VARIANTS to measure")
@@ -692,6 +711,8 @@ def main() -> None:
         cost(a)
     elif a.what == "dev":
         dev_all(a)
+    elif a.what == "uses":
+        uses_only(a)
     else:
         score_all(a)
 
