@@ -14,7 +14,8 @@ Nothing was chosen on them. Each draw is trained with the README's small-env fla
 (``--warmup-steps 2000 --causal-lr 5e-3``) under both forms of L_sp (``default``: relative
 weights; ``authors``: their code's gated mean) for 2 seeds, to 12k steps (the folder is kept as
 ``<run>@12k``) and then resumed to 50k; and to 12k with ``--reward-edges evidence`` (seed 0), to
-compare what the model uses (``--only uses``: those 20 runs, a draw's pair at a time).
+compare what the model uses (``--only uses``: those 20 runs, a draw's pair at a time;
+``--only 12k-rest``: the other 12k default runs, on another core beside it).
 ``--only 4k`` trains the default form to 4k steps only (``<run>@4k``):
 the cheap source of a learned policy to collect episodes from. Runs live under ``--runs``
 (default ``runs/evidence``: buffers are large and not committed); a finished run is not run again.
@@ -157,6 +158,8 @@ def queue(only: str | None) -> list[tuple[str, str, int, int]]:
         return [(d, f, 0, STEPS[0]) for d in DRAWS for f in ("default", "evidence")]
     if only == "4k":
         return [(d, "default", s, SHORT) for s in SEEDS for d in ALL_DRAWS]
+    if only == "12k-rest":  # the 12k default runs that "uses" does not make, beside it on another core
+        return [(d, "default", s, STEPS[0]) for s in SEEDS for d in ALL_DRAWS if s or d not in DRAWS]
     if only in (None, "12k", "12k-default"):
         jobs += [(d, "default", s, STEPS[0]) for s in SEEDS for d in ALL_DRAWS]
     if only in (None, "12k"):
@@ -694,7 +697,7 @@ def main() -> None:
     ap.add_argument("--dev-policy", choices=["network", "linear"], default="network",
                     help="dev: a random two-layer network (default) or a linear map as the policy")
     ap.add_argument("--dev-seeds", nargs="*", type=int, default=[0, 1], help="dev: the policies' seeds")
-    ap.add_argument("--only", choices=["4k", "uses", "12k-default", "12k", "50k"], default=None)
+    ap.add_argument("--only", choices=["4k", "uses", "12k-rest", "12k-default", "12k", "50k"], default=None)
     ap.add_argument("--policies", choices=["12k", "4k"], default="12k",
                     help="score: the 12k runs (their buffers and episodes collected from their policies) or the "
                          "4k runs (episodes collected from their policies only)")
