@@ -484,7 +484,7 @@ DEV_DRAWS = {**draws(12, DEV_SEED, "D", 5000), **draws(4, DEV_SEED + 1, "J", 600
 DEV_VARIANTS: dict[str, dict] = {
     "default": {}, "hinges at 1": {"knots": (1.0,)}, "return model on 4": {"return_basis": 4},
     "return model on 9": {"return_basis": 9}, "lagbasis": {"more": ("lagbasis",)}, "pairs": {"more": ("pairs",)},
-    "cube": {"more": ("cube",)}, "lagbasis+pairs": {"more": ("lagbasis", "pairs")}}
+    "cube": {"more": ("cube",)}, "lagbasis+pairs": {"more": ("lagbasis", "pairs")}, "mix": {"mix": True}}
 
 
 class _LinearPolicy:
@@ -524,6 +524,11 @@ def dev_all(a) -> None:
     from grd_viz.learn.evidence import EvidenceSettings
 
     rows: dict[str, list[dict]] = {}
+
+    def mixed(r: list[dict]) -> str:
+        hits = [p < 0.05 for row in r for p in row["placebo_p"].get("mix", [])]
+        return f"{np.mean(hits):.3f}" if hits else "-"
+
     for d, (kw, T) in DEV_DRAWS.items():
         family = "interaction" if d.startswith("J") else "plain"
         for seed in a.dev_seeds:
@@ -548,14 +553,14 @@ def dev_all(a) -> None:
             env.close()
         print(f"{d}: done", flush=True)
     lines = ["| data | runs | non-parents p < 0.05 | echo | child | parent of a parent | other | structured placebos "
-             "| shadows | not calibrated | runs with a non-parent alone | recall alone | group-aware recall "
-             "| coverage | seconds |", "|" + " --- |" * 15]
+             "| mixed placebos | shadows | not calibrated | runs with a non-parent alone | recall alone "
+             "| group-aware recall | coverage | seconds |", "|" + " --- |" * 16]
     for name, r in rows.items():
         s = summarize(r)
         kind = {k: f"{v:.3f} ({n})" for k, (v, n) in s["by_kind"].items()}
         lines.append(f"| {name} | {s['runs']} | {s['null_rate']:.3f} ({s['nulls']}) | {kind.get('echo', '-')} | "
                      f"{kind.get('child', '-')} | {kind.get('parent of a parent', '-')} | {kind.get('other', '-')} | "
-                     f"{s['structured']:.3f} | {s['shadows']:.3f} | {s['not_calibrated']:.2f} | "
+                     f"{s['structured']:.3f} | {mixed(r)} | {s['shadows']:.3f} | {s['not_calibrated']:.2f} | "
                      f"{s['runs_with_nonparent_alone']:.2f} | {s['recall_alone']:.2f} ({s['strong']}) | "
                      f"{s['recall_group']:.2f} | {s['coverage']:.2f} | {s['seconds']:.1f} |")
     text = "\n".join(lines)

@@ -131,7 +131,7 @@ def _within_folds(folds: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def placebos(ep: Episodes, rng: np.random.Generator, folds: np.ndarray | None = None,
-             draws: int = 3) -> tuple[np.ndarray, list[str], list[int]]:
+             draws: int = 3, mix: bool = False) -> tuple[np.ndarray, list[str], list[int]]:
     """``draws`` placebos of every kind for every input, each with its own noise: (N, 4 draws D)
     standardised series, their kinds, and the input each is built from. Several draws make a
     run's placebo rates precise enough to say whether it is calibrated. Their values from another
@@ -152,6 +152,16 @@ def placebos(ep: Episodes, rng: np.random.Generator, folds: np.ndarray | None = 
                 c = made[kind]
                 cols.append((c - c.mean()) / (c.std() if c.std() > 1e-12 else 1.0))
                 kinds.append(kind)
+                sources.append(j)
+    if mix and D > 1:  # a nonlinear function of two inputs at once, as a policy's inverse is
+        for j in range(D):
+            for _ in range(draws):
+                k = (j + 1 + int(rng.integers(0, D - 1))) % D
+                other = (j + 1 + int(rng.integers(0, D - 1))) % D
+                noise = _shadow(ep, ep.z[:, other], _within_folds(folds, rng))
+                c = np.tanh(1.5 * (ep.z[:, j] + ep.z[:, k]) / np.sqrt(2)) + 0.5 * noise
+                cols.append((c - c.mean()) / (c.std() if c.std() > 1e-12 else 1.0))
+                kinds.append("mix")
                 sources.append(j)
     return (np.stack(cols, 1) if cols else np.zeros((len(ep.z), 0))), kinds, sources
 

@@ -85,6 +85,7 @@ class EvidenceSettings:
     basis: int = 2       # the basis functions of each input the test reads (z, z^2; more add the hinges)
     knots: tuple = KNOTS  # those of the inputs' hinges (grd_viz.learn.design.KNOTS)
     return_basis: int = 0  # the basis functions of each input the return model reads (0: all)
+    mix: bool = False    # placebos that are a nonlinear function of two inputs (measured in bench/evidence.py dev)
 
 
 @dataclass
@@ -295,7 +296,7 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     d_s = len(obs_labels)
     names = [*obs_labels, *act_labels]
     folds = fold_of(ep.index, max(2, min(s.folds, E // 3)))
-    fake, kinds, _sources = placebos(ep, rng, folds)
+    fake, kinds, _sources = placebos(ep, rng, folds, mix=s.mix)
     design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=s.basis, knots=s.knots)
     returns = _ReturnModels(ep, design, folds, s.pairs, s.return_basis)
     var_y = float(np.var(ep.y)) or 1.0
