@@ -1,8 +1,9 @@
 """The data of the evidence (:mod:`grd_viz.learn.evidence`): a buffer's finished episodes as
 arrays, the placebos built from them, and the step design the candidates' models are fitted on.
 
-The step design has one block of :data:`BLOCK` columns per input (the first four its basis, the
-targets of its own model; the rest what the others' models read of it) and a few global columns.
+The step design has one block of :data:`BLOCK` columns per input (the first :data:`BASIS` its
+basis, the targets of its own model; the rest what the others' models read of it), the
+products of every two inputs where the ``"pairs"`` family is asked for, and a few global columns.
 Its Gram matrix over every step and its episode means are kept, so a fitted model's residual of an
 episode's mean is one product. Nothing of size steps x columns is ever held whole: the rows
 are built and summed a chunk of episodes at a time.
@@ -21,9 +22,9 @@ KNOTS = (1.0, 0.0, 0.5, 2.0)
 #: features), lags -2..+2, backward and forward moving averages, its episode mean, and z times the
 #: episode's position in the buffer.
 BASIS = 2 + sum(2 if k > 0 else 1 for k in KNOTS)
-#: The columns of an input's block beyond its basis.
-FEATURES = 4 + 2 * 3 + 2
 WINDOWS = (3, 10, 30)
+#: The columns of an input's block beyond its basis.
+FEATURES = 4 + 2 * len(WINDOWS) + 2
 BLOCK = BASIS + FEATURES
 #: The global columns: a constant, the episode's position in the buffer and its square, the step's
 #: time in its episode and its square.
