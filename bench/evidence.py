@@ -5,6 +5,7 @@
     python bench/evidence.py cost                                              # one taking on 200k steps
     python bench/evidence.py uses                   # --reward-edges learned against evidence, on the runs there are
     python bench/evidence.py dev [--variants ...]   # the test's forms on development draws (collection only)
+    python bench/evidence.py dev-features [--features 256] [--dev-seeds 0]  # a nonlinear step model, 4x
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
 made on them: 6-12 state dims, 2-4 actions, episodes of 50-400 steps, rewards x0.1 to x10, 2-4
@@ -483,8 +484,10 @@ DEV_DRAWS = {**draws(12, DEV_SEED, "D", 5000), **draws(4, DEV_SEED + 1, "J", 600
 #: the step model's forms measured on them (EvidenceSettings' fields)
 DEV_VARIANTS: dict[str, dict] = {
     "default": {}, "hinges at 1": {"knots": (1.0,)}, "return model on 4": {"return_basis": 4},
-    "return model on 9": {"return_basis": 9}, "lagbasis": {"more": ("lagbasis",)}, "pairs": {"more": ("pairs",)},
-    "cube": {"more": ("cube",)}, "lagbasis+pairs": {"more": ("lagbasis", "pairs")}, "mix": {"mix": True}}
+    "return model on 9": {"return_basis": 9}, "mix": {"mix": True},
+    # richer step models, measured with the four functions of "hinges at 1"
+    "lagbasis": {"knots": (1.0,), "more": ("lagbasis",)}, "pairs": {"knots": (1.0,), "more": ("pairs",)},
+    "cube": {"knots": (1.0,), "more": ("cube",)}, "lagbasis+pairs": {"knots": (1.0,), "more": ("lagbasis", "pairs")}}
 
 
 class _LinearPolicy:
@@ -567,6 +570,80 @@ def dev_all(a) -> None:
     (OUT / "dev.md").write_text("# The step model's forms on the development draws\n\n`python bench/evidence.py dev "
                                 + " ".join(sys.argv[2:]) + "`\n\n" + text + "\n")
     (OUT / "dev.json").write_text(json.dumps(rows, default=float))
+    print(text)
+
+
+def dev_features(a) -> None:
+    """``dev-features``: each non-parent's test of the plain development draws (4x, one policy seed)
+    with the step model as it is, and with ``--features`` random ReLU features of the other inputs
+    at the step added to it, fitted per candidate: does a nonlinear step model mend the 4x leak?"""
+    from grd_viz.envs.make import make_env
+    from grd_viz.learn import dml
+    from grd_viz.learn.design import StepDesign, episode_of_rows, episodes_of
+    from grd_viz.learn.evaluation import collect
+    from grd_viz.learn.evidence import _ReturnModels, fold_of
+
+    R, seed, out = a.features, a.dev_seeds[0], {}
+    for d, (kw, T) in DEV_DRAWS.items():
+        if not d.startswith("D"):
+            continue
+        env = make_env(ENV, kw, T)
+        kinds, d_s = _kinds(env), env.observation_space.shape[0]
+        policy = _RandomPolicy(d_s, env.action_space.shape[0], 100 * seed + int(d[1:3]))
+        n = 4 * (STEPS[0] // T)
+        ep = episodes_of(collect(policy, env, n, 1000 * seed + 40, n * T + T))
+        E, D = ep.n_episodes, ep.n_inputs
+        folds = fold_of(ep.index, max(2, min(10, E // 3)))
+        design = StepDesign(ep, folds)
+        returns = _ReturnModels(ep, design, folds, True)
+        var_y = float(np.var(ep.y)) or 1.0
+        g, epi = np.random.default_rng(0), episode_of_rows(ep)
+        t = np.arange(len(ep.z)) - np.repeat(ep.start, ep.length)
+        tau, pos = t / max(int(ep.length.max()), 1), ep.position[epi]
+        for j in range(D):
+            kind = kinds[("state", j) if j < d_s else ("action", j - d_s)]
+            if kind == "parent":
+                continue
+            eps, _ = returns.fit([j])
+            own, tg = design.block(j), design.targets(j)[:2]
+            p0 = dml.hotelling_test(eps, design.residuals(own, tg), var_y, interval=False).p
+            others = [i for i in range(D) if i != j]
+            W = g.normal(0, 1.5 / math.sqrt(len(others)), (len(others), R))
+            b = g.uniform(-1.5, 1.5, R)
+            pred = np.setdiff1d(np.arange(design.P), own)
+            GXF, GFF, MF = np.zeros((design.P, R)), np.zeros((R, R)), np.zeros((E, R))
+            e0 = 0
+            while e0 < E:  # the design's rows again, a chunk of episodes at a time
+                e1 = min(E, e0 + max(1, 20_000 // int(ep.length.max())))
+                sl = slice(ep.start[e0], ep.start[e1 - 1] + ep.length[e1 - 1])
+                rows = sl.stop - sl.start
+                glob = np.stack([np.ones(rows), pos[sl], pos[sl] ** 2, tau[sl], tau[sl] ** 2], 1)
+                X = np.concatenate([StepDesign._features(ep, e0, e1, (), design.knots), glob], 1)
+                F = np.maximum(ep.z[sl][:, others] @ W + b, 0.0)
+                GXF += X.T @ F
+                GFF += F.T @ F
+                np.add.at(MF, epi[sl], F)
+                e0 = e1
+            MF /= ep.length[:, None]
+            G = design.Gsum
+            A = np.block([[G[np.ix_(pred, pred)], GXF[pred]], [GXF[pred].T, GFF]])
+            A += np.diag(1e-7 * np.maximum(np.diag(A) / len(ep.z), 1e-12) * len(ep.z))
+            beta = np.linalg.solve(A, np.concatenate([G[np.ix_(pred, tg)], GXF[tg].T], 0))
+            xi = design.M[:, tg] - np.concatenate([design.M[:, pred], MF], 1) @ beta
+            p1 = dml.hotelling_test(eps, xi, var_y, interval=False).p
+            out.setdefault(kind, []).append((p0 < 0.05, p1 < 0.05))
+        env.close()
+        print(f"{d}: done", flush=True)
+    lines = [f"# Random ReLU features in the step model: plain development draws, 4x, policy seed {seed}", "",
+             f"`python bench/evidence.py dev-features --features {R} --dev-seeds {seed}`", "",
+             "| non-parents | tests | p < 0.05, the step model as it is | with the features |",
+             "| --- | --- | --- | --- |"]
+    every = [x for v in out.values() for x in v]
+    for kind, v in sorted(out.items()) + [("all", every)]:
+        v = np.array(v)
+        lines.append(f"| {kind} | {len(v)} | {v[:, 0].mean():.3f} | {v[:, 1].mean():.3f} |")
+    text = "\n".join(lines) + "\n"
+    (OUT / f"dev-features-{R}-s{seed}.md").write_text(text)
     print(text)
 
 
@@ -693,12 +770,13 @@ def cost(a) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["train", "score", "draws", "cost", "dev", "uses"])
+    ap.add_argument("what", choices=["train", "score", "draws", "cost", "dev", "dev-features", "uses"])
     ap.add_argument("--runs", default="runs/evidence", help="where the run folders live (default runs/evidence)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--variants", nargs="*", default=["default"], help="dev: the forms of DEV_VARIANTS to measure")
     ap.add_argument("--sizes", nargs="*", type=int, default=[1, 4],
                     help="dev: episodes, in multiples of a 12k buffer's")
+    ap.add_argument("--features", type=int, default=256, help="dev-features: random ReLU features per candidate")
     ap.add_argument("--dev-policy", choices=["network", "linear"], default="network",
                     help="dev: a random two-layer network (default) or a linear map as the policy")
     ap.add_argument("--dev-seeds", nargs="*", type=int, default=[0, 1], help="dev: the policies' seeds")
@@ -719,6 +797,8 @@ def main() -> None:
         cost(a)
     elif a.what == "dev":
         dev_all(a)
+    elif a.what == "dev-features":
+        dev_features(a)
     elif a.what == "uses":
         uses_only(a)
     else:
