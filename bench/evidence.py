@@ -567,9 +567,9 @@ def dev_all(a) -> None:
                      f"{s['runs_with_nonparent_alone']:.2f} | {s['recall_alone']:.2f} ({s['strong']}) | "
                      f"{s['recall_group']:.2f} | {s['coverage']:.2f} | {s['seconds']:.1f} |")
     text = "\n".join(lines)
-    (OUT / "dev.md").write_text("# The step model's forms on the development draws\n\n`python bench/evidence.py dev "
-                                + " ".join(sys.argv[2:]) + "`\n\n" + text + "\n")
-    (OUT / "dev.json").write_text(json.dumps(rows, default=float))
+    (OUT / f"{a.name}.md").write_text("# The step model's forms on the development draws\n\n`python bench/evidence.py "
+                                      "dev " + " ".join(sys.argv[2:]) + "`\n\n" + text + "\n")
+    (OUT / f"{a.name}.json").write_text(json.dumps(rows, default=float))
     print(text)
 
 
@@ -776,6 +776,7 @@ def main() -> None:
     ap.add_argument("--variants", nargs="*", default=["default"], help="dev: the forms of DEV_VARIANTS to measure")
     ap.add_argument("--sizes", nargs="*", type=int, default=[1, 4],
                     help="dev: episodes, in multiples of a 12k buffer's")
+    ap.add_argument("--name", default="dev", help="dev: the name of its output in bench/out/evidence (default dev)")
     ap.add_argument("--features", type=int, default=256, help="dev-features: random ReLU features per candidate")
     ap.add_argument("--dev-policy", choices=["network", "linear"], default="network",
                     help="dev: a random two-layer network (default) or a linear map as the policy")
