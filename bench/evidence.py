@@ -598,8 +598,6 @@ def dev_features(a) -> None:
         returns = _ReturnModels(ep, design, folds, True)
         var_y = float(np.var(ep.y)) or 1.0
         g, epi = np.random.default_rng(0), episode_of_rows(ep)
-        t = np.arange(len(ep.z)) - np.repeat(ep.start, ep.length)
-        tau, pos = t / max(int(ep.length.max()), 1), ep.position[epi]
         for j in range(D):
             kind = kinds[("state", j) if j < d_s else ("action", j - d_s)]
             if kind == "parent":
@@ -612,18 +610,11 @@ def dev_features(a) -> None:
             b = g.uniform(-1.5, 1.5, R)
             pred = np.setdiff1d(np.arange(design.P), own)
             GXF, GFF, MF = np.zeros((design.P, R)), np.zeros((R, R)), np.zeros((E, R))
-            e0 = 0
-            while e0 < E:  # the design's rows again, a chunk of episodes at a time
-                e1 = min(E, e0 + max(1, 20_000 // int(ep.length.max())))
-                sl = slice(ep.start[e0], ep.start[e1 - 1] + ep.length[e1 - 1])
-                rows = sl.stop - sl.start
-                glob = np.stack([np.ones(rows), pos[sl], pos[sl] ** 2, tau[sl], tau[sl] ** 2], 1)
-                X = np.concatenate([StepDesign._features(ep, e0, e1, (), design.knots), glob], 1)
+            for sl, X in design.chunks():  # the design's rows again, beside the features
                 F = np.maximum(ep.z[sl][:, others] @ W + b, 0.0)
                 GXF += X.T @ F
                 GFF += F.T @ F
                 np.add.at(MF, epi[sl], F)
-                e0 = e1
             MF /= ep.length[:, None]
             G = design.Gsum
             A = np.block([[G[np.ix_(pred, pred)], GXF[pred]], [GXF[pred].T, GFF]])

@@ -21,7 +21,14 @@ KNOTS = (1.0, 0.0, 0.5, 2.0)
 #: piecewise-linear spline with a quadratic: the targets of its own model and the return model's
 #: features), lags -2..+2, backward and forward moving averages, its episode mean, and z times the
 #: episode's position in the buffer.
-BASIS = 2 + sum(2 if k > 0 else 1 for k in KNOTS)
+
+
+def n_basis(knots: tuple = KNOTS) -> int:
+    """The number of basis functions of an input with hinges at ``knots``."""
+    return 2 + sum(2 if k > 0 else 1 for k in knots)
+
+
+BASIS = n_basis(KNOTS)
 WINDOWS = (3, 10, 30)
 #: The columns of an input's block beyond its basis.
 FEATURES = 4 + 2 * len(WINDOWS) + 2
@@ -29,10 +36,11 @@ BLOCK = BASIS + FEATURES
 #: The global columns: a constant, the episode's position in the buffer and its square, the step's
 #: time in its episode and its square.
 GLOBAL = 5
-#: Further feature families, measured on the development draws (``bench/evidence.py dev``): the
-#: number of columns each adds to an input's block ("pairs": the products of every two inputs at the
-#: step, a column shared by the two).
-MORE = {"lagbasis": 2 * (BASIS - 1), "cube": 1, "pairs": 0}  # lagbasis: twice the basis less z
+#: Further feature families, measured on the development draws (``bench/evidence.py dev``), and the
+#: columns each adds to an input's block of nb basis functions: "lagbasis" the basis but z at lags
+#: -1 and +1, "cube" z^3, "pairs" none (the products of every two inputs at the step, each a column
+#: shared by the two, after the blocks).
+MORE = {"lagbasis": lambda nb: 2 * (nb - 1), "cube": lambda nb: 1, "pairs": lambda nb: 0}
 #: Rows of the design built at once.
 CHUNK_ROWS = 20_000
 
@@ -131,6 +139,13 @@ def _within_folds(folds: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return perm
 
 
+def _noise(ep: Episodes, j: int, folds: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A placebo's noise for input j: another input's values in another episode of the same fold."""
+    D = ep.n_inputs
+    other = (j + 1 + int(rng.integers(0, D - 1))) % D if D > 1 else j
+    return _shadow(ep, ep.z[:, other], _within_folds(folds, rng))
+
+
 def placebos(ep: Episodes, rng: np.random.Generator, folds: np.ndarray | None = None,
              draws: int = 3, mix: bool = False) -> tuple[np.ndarray, list[str], list[int]]:
     """``draws`` placebos of every kind for every input, each with its own noise: (N, 4 draws D)
@@ -143,8 +158,7 @@ def placebos(ep: Episodes, rng: np.random.Generator, folds: np.ndarray | None = 
     for j in range(D):
         z = ep.z[:, j]
         for _ in range(draws):
-            other = (j + 1 + int(rng.integers(0, D - 1))) % D if D > 1 else j
-            noise = _shadow(ep, ep.z[:, other], _within_folds(folds, rng))
+            noise = _noise(ep, j, folds, rng)
             made = {"shadow": _shadow(ep, z, _within_folds(folds, rng)),
                     "echo": 0.9 * _within(ep, z, -1) + 0.44 * noise,
                     "lead": np.tanh(1.5 * _within(ep, z, 1)) + 0.5 * noise,
@@ -158,8 +172,7 @@ def placebos(ep: Episodes, rng: np.random.Generator, folds: np.ndarray | None = 
         for j in range(D):
             for _ in range(draws):
                 k = (j + 1 + int(rng.integers(0, D - 1))) % D
-                other = (j + 1 + int(rng.integers(0, D - 1))) % D
-                noise = _shadow(ep, ep.z[:, other], _within_folds(folds, rng))
+                noise = _noise(ep, j, folds, rng)
                 c = np.tanh(1.5 * (ep.z[:, j] + ep.z[:, k]) / np.sqrt(2)) + 0.5 * noise
                 cols.append((c - c.mean()) / (c.std() if c.std() > 1e-12 else 1.0))
                 kinds.append("mix")
@@ -181,10 +194,6 @@ def _moving(ep: Episodes, z: np.ndarray, k: int, backward: bool) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- the step design
-def n_basis(knots: tuple = KNOTS) -> int:
-    return 2 + sum(2 if k > 0 else 1 for k in knots)
-
-
 def basis(z: np.ndarray, first: int = BASIS, knots: tuple = KNOTS) -> np.ndarray:
     """(..., first): the first ``first`` of z, z^2 and the hinges at ``knots`` of a standardised
     input."""
@@ -210,7 +219,7 @@ class StepDesign:
         self.extra_basis = int(extra_basis)
         self.K = int(folds.max()) + 1 if len(folds) else 0
         D = ep.n_inputs
-        self.width = self.nb + FEATURES + sum(2 * (self.nb - 1) if m == "lagbasis" else MORE[m] for m in self.more)
+        self.width = self.nb + FEATURES + sum(MORE[m](self.nb) for m in self.more)
         self.pairs = [(i, k) for i in range(D) for k in range(i + 1, D)] if "pairs" in self.more else []
         self.P = D * self.width + len(self.pairs) + GLOBAL
         self.G = np.zeros((self.K, self.P, self.P))  # the Gram of each fold's rows
@@ -233,15 +242,16 @@ class StepDesign:
         """Input j's basis: the first ``nb`` columns of its block."""
         return np.arange(j * self.width, j * self.width + self.nb)
 
-    def _build(self, extra) -> None:
+    def chunks(self):
+        """(rows, X): the design's rows a chunk of whole episodes at a time (lags and averages stay
+        within them), every column as the Gram holds it."""
         ep = self.ep
         episode = episode_of_rows(ep)
         t = np.arange(len(ep.z)) - np.repeat(ep.start, ep.length)
         tau = t / max(int(ep.length.max()) if len(ep.length) else 1, 1)
         pos = ep.position[episode]
-        total, sumsq, n = np.zeros(self.P), np.zeros(self.P), len(ep.z)
         e0 = 0
-        while e0 < ep.n_episodes:  # whole episodes per chunk: lags and averages stay within them
+        while e0 < ep.n_episodes:
             e1, rows = e0, 0
             while e1 < ep.n_episodes and (rows == 0 or rows + ep.length[e1] <= CHUNK_ROWS):
                 rows += ep.length[e1]
@@ -251,8 +261,16 @@ class StepDesign:
             X = np.concatenate([self._features(ep, e0, e1, self.more, self.knots), glob], 1)
             if self.drop:
                 X[:, self._dropped()] = 0.0
+            yield sl, X
+            e0 = e1
+
+    def _build(self, extra) -> None:
+        ep = self.ep
+        episode = episode_of_rows(ep)
+        total, sumsq, n = np.zeros(self.P), np.zeros(self.P), len(ep.z)
+        for sl, X in self.chunks():
             ep_rows = episode[sl]
-            B = basis(extra[sl], self.extra_basis).reshape(rows, -1) if extra is not None else None
+            B = basis(extra[sl], self.extra_basis).reshape(len(X), -1) if extra is not None else None
             for k in np.unique(self.folds[ep_rows]):
                 keep = self.folds[ep_rows] == k
                 Xk = X[keep]
@@ -264,7 +282,6 @@ class StepDesign:
                 np.add.at(self.Mx, ep_rows, B)
             total += X.sum(0)
             sumsq += (X ** 2).sum(0)
-            e0 = e1
         self.M /= ep.length[:, None]
         if extra is not None:
             self.Mx /= ep.length[:, None]

@@ -237,16 +237,16 @@ class _ReturnModels:
     def __init__(self, ep: Episodes, design: StepDesign, folds: np.ndarray, pairs: bool = True, basis: int = 0):
         self.ep, self.folds, self.D = ep, folds, ep.n_inputs
         sizes = [min(basis, design.nb)] if basis else sorted({min(4, design.nb), design.nb})
+        every = [(i, j) for i in range(self.D) for j in range(i + 1, self.D)] if pairs else []
         products = None
-        if pairs:
-            a, b = np.array([(i, j) for i in range(self.D) for j in range(i + 1, self.D)]).T
+        if every:
+            a, b = np.array(every).T
             products = np.stack([np.mean(ep.z[s:s + n, a] * ep.z[s:s + n, b], axis=0)
                                  for s, n in zip(ep.start, ep.length)])
         best = None
         for nb in sizes:
-            for with_pairs in ([False, True] if products is not None and self.D > 1 else [False]):
-                self.nb = nb
-                self.pairs = [(i, j) for i in range(self.D) for j in range(i + 1, self.D)] if with_pairs else []
+            for with_pairs in ([False, True] if every else [False]):
+                self.nb, self.pairs = nb, every if with_pairs else []
                 blocks = [design.M[:, design.targets(j)[:nb]] for j in range(self.D)]
                 self.Phi = np.concatenate(blocks + ([products] if with_pairs else []), 1)  # (E, nb D + pairs)
                 self.lam = self._penalties()
@@ -300,7 +300,7 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=s.basis, knots=s.knots)
     returns = _ReturnModels(ep, design, folds, s.pairs, s.return_basis)
     var_y = float(np.var(ep.y)) or 1.0
-    read = np.array([b for b in range(design.nb) if b < s.basis])
+    read = np.arange(min(s.basis, design.nb))
 
     def run(members: list[int]) -> dml.Tested:
         eps, _ = returns.fit(members)
