@@ -487,7 +487,8 @@ DEV_VARIANTS: dict[str, dict] = {
     "return model on 9": {"return_basis": 9}, "mix": {"mix": True},
     # richer step models, measured with the four functions of "hinges at 1"
     "lagbasis": {"knots": (1.0,), "more": ("lagbasis",)}, "pairs": {"knots": (1.0,), "more": ("pairs",)},
-    "cube": {"knots": (1.0,), "more": ("cube",)}, "lagbasis+pairs": {"knots": (1.0,), "more": ("lagbasis", "pairs")}}
+    "cube": {"knots": (1.0,), "more": ("cube",)}, "lagbasis+pairs": {"knots": (1.0,), "more": ("lagbasis", "pairs")},
+    "epbasis": {"more": ("epbasis",)}}
 
 
 class _LinearPolicy:
@@ -759,9 +760,65 @@ def cost(a) -> None:
     print("\n".join(lines))
 
 
+#: The rules that turn a run's p-values into "confirmed alone", measured by ``rules``.
+RULES = {"Holm at 0.1 (the default)": lambda p: _dml().holm(p, 0.1) & (p < 0.05),
+         "Benjamini-Hochberg at q = 0.1": lambda p: _dml().benjamini_hochberg(p, 0.1) & (p < 0.05)}
+
+
+def _dml():
+    from grd_viz.learn import dml
+
+    return dml
+
+
+def rules(a) -> None:
+    """Each rule of RULES re-applied to the p-values of the edges the stored records hold
+    (``--records``: a JSON of ``dev`` or ``score``), beside what the same rule gives when every
+    non-parent's p is replaced by a uniform draw (a test exactly at its level, the parents' p as
+    measured): the runs that confirm a non-parent alone, the false discoveries among the edges
+    confirmed alone, and recall alone of the parents whose true share is at least twice the floor.
+    Only the decisions alone are re-made; the groups are as the records hold them."""
+    rng = np.random.default_rng(0)
+    lines = ["| records | rule | runs | runs with a non-parent alone | at an exact level (90% of draws) | "
+             "false discoveries alone | recall alone, share >= 2x floor |", "|" + " --- |" * 7]
+    for path in a.records:
+        data = json.loads(Path(path).read_text())
+        if "synthetic" in data:  # score's: {name: {"rows": [...]}}
+            data = {k: v["rows"] for k, v in data["synthetic"].items() if "," not in k}
+        for key, rows in data.items():
+            if a.keys and not any(k in key for k in a.keys):
+                continue
+            for name, rule in RULES.items():
+                hits, exact, false, confirmed, found, strong = [], [], 0, 0, 0, 0
+                for r in rows:
+                    p = np.array([e["p"] for e in r["edges"]], float)
+                    true = np.array([e["true"] for e in r["edges"]], bool)
+                    big = np.array([e["true"] and e["true_share"] >= 2 * r["floor"] for e in r["edges"]], bool)
+                    c = rule(p)
+                    hits.append(bool(np.any(c & ~true)))
+                    false, confirmed = false + int(np.sum(c & ~true)), confirmed + int(c.sum())
+                    found, strong = found + int(np.sum(c & big)), strong + int(big.sum())
+                    draws = []
+                    for _ in range(400):
+                        q = p.copy()
+                        q[~true] = rng.uniform(size=int((~true).sum()))
+                        draws.append(bool(np.any(rule(q) & ~true)))
+                    exact.append(draws)
+                exact = np.array(exact, float).mean(0)  # per draw: the share of runs
+                lo, hi = np.quantile(exact, [0.05, 0.95])
+                lines.append(f"| {Path(path).name}: {key} | {name} | {len(rows)} | {np.mean(hits):.2f} | "
+                             f"{exact.mean():.2f} [{lo:.2f}, {hi:.2f}] | {false / max(confirmed, 1):.3f} of "
+                             f"{confirmed} | {found / max(strong, 1):.2f} of {strong} |")
+    text = "\n".join(lines)
+    (OUT / "rules.md").write_text("# The rule of \"confirmed alone\", on stored records\n\n`python bench/evidence.py "
+                                  "rules " + " ".join(sys.argv[2:]) + "`\n\n" + text + "\n")
+    print(text)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["train", "score", "draws", "cost", "dev", "dev-features", "uses"])
+    ap.add_argument("what", choices=["train", "score", "draws", "cost", "dev", "dev-features", "uses",
+                                           "rules"])
     ap.add_argument("--runs", default="runs/evidence", help="where the run folders live (default runs/evidence)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--variants", nargs="*", default=["default"], help="dev: the forms of DEV_VARIANTS to measure")
@@ -779,6 +836,8 @@ def main() -> None:
     ap.add_argument("--mujoco", nargs="*", default=[], metavar="RUN", help="MuJoCo run folders with their buffers")
     ap.add_argument("--collect-mujoco", nargs="*", default=[], metavar="CKPT:N",
                     help="MuJoCo checkpoints whose evidence is taken on N episodes of their policy")
+    ap.add_argument("--records", nargs="*", default=[], help="rules: JSON records of dev or score")
+    ap.add_argument("--keys", nargs="*", default=[], help="rules: only the records' rows whose name holds one of these")
     a = ap.parse_args()
     if a.what == "draws":
         for name, (kw, T) in ALL_DRAWS.items():
@@ -793,6 +852,8 @@ def main() -> None:
         dev_features(a)
     elif a.what == "uses":
         uses_only(a)
+    elif a.what == "rules":
+        rules(a)
     else:
         score_all(a)
 

@@ -77,6 +77,17 @@ def test_benjamini_hochberg():
     assert not dml.benjamini_hochberg(np.array([0.5, 0.9]), 0.1).any()
 
 
+def test_holm():
+    p = np.array([0.03, 0.001, 0.012, 0.2, 0.02])
+    # 0.001 <= 0.1/5, 0.012 <= 0.1/4, 0.02 <= 0.1/3, 0.03 <= 0.1/2, 0.2 > 0.1/1
+    assert dml.holm(p, 0.1).tolist() == [True, True, True, False, True]
+    # step-down: 0.03 > 0.1/4 stops it, so 0.031 (<= 0.1/3) and 0.04 (<= 0.1/2) do not pass either
+    assert dml.holm(np.array([0.03, 0.001, 0.031, 0.2, 0.04]), 0.1).tolist() == [False, True, False, False, False]
+    assert not dml.holm(np.zeros(0), 0.1).any()
+    rng = np.random.default_rng(0)  # under the global null, any rejection in at most `level` of the families
+    assert np.mean([dml.holm(rng.uniform(size=20), 0.1).any() for _ in range(4000)]) <= 0.1 + 0.015
+
+
 def test_the_score_test_is_calibrated_and_its_interval_excludes_0_exactly_when_p_is_below_005():
     """On independent residuals the p-values are uniform or conservative, and the interval's lower
     end is above 0 exactly when p < 0.05 (the interval is the test inverted), for the score test
@@ -181,24 +192,25 @@ def test_a_parent_with_a_near_copy_is_confirmed_as_a_group_not_alone():
     assert grouped >= 6
 
 
-def test_placebos_beside_the_real_edges_are_a_small_share_of_the_discoveries():
-    """The placebos through Benjamini-Hochberg with the real edges, pooled over 8 buffers: they
-    are at most 2q of what passes (BH bounds the expected share at q); the structured placebos
+def test_placebos_beside_the_real_edges_are_seldom_confirmed():
+    """The placebos through Holm's correction with the real edges, over 8 buffers: a placebo is
+    confirmed on at most 2 of the 8 runs (Holm bounds the chance of any at the familywise level,
+    0.1), while the parents still are; the structured placebos
     pass p < 0.05 at their level pooled, and at most 2 of the 8 runs mark themselves not
     calibrated: a run's flag compares 54 placebos, built from 6 inputs, with 2 alpha, so a
     valid test still raises it on some runs (6 of 54 at a rate of 0.05: about 1 run in 10)."""
-    placebos = discoveries = flagged = 0
+    with_placebo = discoveries = flagged = 0
     structured = []
     for seed in range(8):
         buf, labels, _ = known_buffer(seed)
         e = ev.take(buf, labels, 0, seed)
         fake = [p for k in ("shadow", "echo", "lead", "slow") for p in e.placebo_p[k]]
-        passed = dml.benjamini_hochberg(np.array([x.p for x in e.edges] + fake), e.settings["q"])
-        placebos += int(passed[len(e.edges):].sum())
-        discoveries += int(passed.sum())
+        passed = dml.holm(np.array([x.p for x in e.edges] + fake), e.settings["familywise"])
+        with_placebo += bool(passed[len(e.edges):].any())
+        discoveries += int(passed[:len(e.edges)].sum())
         flagged += not e.calibrated
         structured += [p < 0.05 for k in ("echo", "lead", "slow") for p in e.placebo_p[k]]
-    assert discoveries >= 8 * 3 and placebos <= 2 * e.settings["q"] * discoveries
+    assert discoveries >= 8 * 3 and with_placebo <= 2
     assert np.mean(structured) <= 0.075 and flagged <= 2
 
 
@@ -236,8 +248,10 @@ def evidence_run(chain_run):
 
 
 def test_a_short_run_finds_the_true_reward_parents_and_confirms_no_distractor_alone(evidence_run):
-    """Its state parents x1 and x3 are confirmed, alone or in a confirmed group, at the last
-    evaluation; x5 (noise of its own) and x4, u2 (reaching no reward) are not confirmed alone. Its
+    """At the last evaluation its strong state parent x1 is confirmed, and x3, whose share of the
+    returns is a tenth of x1's, is at least supported (p < 0.05: at 100 episodes, 0.017 on seed 0,
+    short of Holm's 0.1/8 over the nine edges); x5 (noise of its own) and x4, u2 (reaching no
+    reward) are not confirmed alone. Its
     third parent, u0 (the cost -2 (u0 - 0.5)^2), varies little between episodes once the policy
     holds u0 near 0.5: at 100 episodes its p is 0.06-0.15 over seeds 0-2 (0.07 at 200), so it is
     undecided, and the evidence must not call it negligible."""
@@ -247,7 +261,8 @@ def test_a_short_run_finds_the_true_reward_parents_and_confirms_no_distractor_al
     e = ck.evidence
     assert e is not None and e.episodes == 100 and e.step == 5000 and e.calibrated
     state = {x.label: x.state for x in e.edges}
-    assert all(state[k] in ("confirmed", "in a confirmed group") for k in ("x1", "x3")), state
+    assert state["x1"] in ("confirmed", "in a confirmed group"), state
+    assert state["x3"] in ("confirmed", "in a confirmed group", "supported"), state
     assert state["u0"] != "negligible", state
     assert all(state[k] != "confirmed" for k in ("x4", "x5", "u2")), state
     h = ck.history.evidence  # taken at both evaluations, in the history

@@ -38,9 +38,11 @@ BLOCK = BASIS + FEATURES
 GLOBAL = 5
 #: Further feature families, measured on the development draws (``bench/evidence.py dev``), and the
 #: columns each adds to an input's block of nb basis functions: "lagbasis" the basis but z at lags
-#: -1 and +1, "cube" z^3, "pairs" none (the products of every two inputs at the step, each a column
-#: shared by the two, after the blocks).
-MORE = {"lagbasis": lambda nb: 2 * (nb - 1), "cube": lambda nb: 1, "pairs": lambda nb: 0}
+#: -1 and +1, "cube" z^3, "epbasis" the episode means of the basis but z (whose mean the block
+#: holds), "pairs" none (the products of every two inputs at the step, each a column shared by the
+#: two, after the blocks).
+MORE = {"lagbasis": lambda nb: 2 * (nb - 1), "cube": lambda nb: 1, "epbasis": lambda nb: nb - 1,
+        "pairs": lambda nb: 0}
 #: Rows of the design built at once.
 CHUNK_ROWS = 20_000
 
@@ -320,6 +322,10 @@ class StepDesign:
                 cols.append(basis(lagged, nb, knots)[..., 1:])
         if "cube" in more:
             cols.append((z ** 3)[..., None])
+        if "epbasis" in more:  # the return model's features, so the residual is orthogonal to them
+            b = basis(z, nb, knots)[..., 1:]
+            cols.append(np.repeat(np.stack([b[s:s + n].mean(0) for s, n in zip(sub.start, sub.length)]),
+                                  sub.length, axis=0))
         X = np.concatenate(cols, axis=-1).reshape(len(z), -1)
         if "pairs" in more:
             i, k = np.triu_indices(z.shape[1], 1)

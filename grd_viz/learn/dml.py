@@ -174,6 +174,19 @@ def folded_bounds(t: float, df: float, tail: float = 0.05) -> tuple[float, float
     return (0.0 if above(0.0) >= tail else solve(tail)), solve(1.0 - tail)
 
 
+def holm(p: np.ndarray, level: float) -> np.ndarray:
+    """Which of the p-values Holm's step-down procedure rejects at familywise level ``level``: the
+    chance that any rejected null is true is at most ``level``, whatever the tests' dependence."""
+    p = np.asarray(p, np.float64)
+    m = len(p)
+    out = np.zeros(m, bool)
+    for k, i in enumerate(np.argsort(p, kind="stable")):
+        if not p[i] <= level / (m - k):
+            break
+        out[i] = True
+    return out
+
+
 def benjamini_hochberg(p: np.ndarray, q: float) -> np.ndarray:
     """Which of the p-values pass Benjamini-Hochberg at FDR q."""
     p = np.asarray(p, np.float64)

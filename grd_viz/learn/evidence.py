@@ -50,7 +50,8 @@ from grd_viz.learn.groups import hierarchy
 STATES = ("negligible", "undecided", "supported", "confirmed", "in a confirmed group")
 #: What each state means, in words (every view explains the states with these).
 STATE_WORDS = {
-    "confirmed": "significant after Benjamini-Hochberg over every reward edge, and at p < 0.05 on its own",
+    "confirmed": "significant after Holm's correction at 0.1 over every reward edge (at most one run in ten "
+                 "confirms any false edge), and at p < 0.05 on its own",
     "in a confirmed group": "not significant alone, but the group it was tested in is confirmed: the data cannot "
                             "tell its members apart",
     "supported": "p < 0.05 uncorrected",
@@ -63,7 +64,7 @@ STATE_WORDS = {
 SOURCES = {"buffer": "of the run's buffer", "collected": "collected by the checkpoint's own stochastic policy"}
 NO_EVIDENCE = -1  # the state code of an evaluation without evidence (too few episodes)
 #: The test this version takes; evidence a checkpoint stores from another is set aside, not misread.
-TEST = "score GCM, hierarchical groups"
+TEST = "score GCM, Holm, hierarchical groups"
 POWER = 0.8  # the floor: the share detected this often
 
 
@@ -75,7 +76,7 @@ class UnknownState(ValueError):
 class EvidenceSettings:
     folds: int = 10      # the cross-fitting's folds of episodes
     alpha: float = 0.05
-    q: float = 0.1       # Benjamini-Hochberg's false discovery rate
+    familywise: float = 0.1  # Holm's level over the run's edges: the chance that any confirmed edge is false
     min_episodes: int = 20
     form: str = "score"  # the score's Hotelling T^2; "wald": the same regression by Wald's; "projected": the
     #                      projected covariance measure (bench/evidence.py measures them side by side)
@@ -319,7 +320,7 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     unexplained = float(np.mean(eps_all ** 2)) / var_y
     floor = (dml.norm_ppf(1 - s.alpha / 2) + dml.norm_ppf(POWER)) ** 2 * unexplained / max(E, 1)
     p = np.array([t.p for t in tested])
-    alone = dml.benjamini_hochberg(p, s.q) & (p < s.alpha)
+    alone = dml.holm(p, s.familywise) & (p < s.alpha)
     edges = []
     for j, t in enumerate(tested):
         kind, idx = ("state", j) if j < d_s else ("action", j - d_s)
@@ -338,7 +339,7 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
             edges[j].group, edges[j].group_state, edges[j].state = found[g].id, "confirmed", "in a confirmed group"
     placebo_p = _placebos(design, returns, eps_all, fake, kinds, read, var_y, s.form)
     return Evidence(step, E, float(floor), unexplained, edges, placebo_p, found,
-                    {"folds": int(folds.max()) + 1, "alpha": s.alpha, "q": s.q, "form": s.form,
+                    {"folds": int(folds.max()) + 1, "alpha": s.alpha, "familywise": s.familywise, "form": s.form,
                      "pairs": bool(returns.pairs), "basis": int(returns.nb), "test": TEST})
 
 
