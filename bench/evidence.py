@@ -53,6 +53,7 @@ import copy
 import json
 import math
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -504,6 +505,18 @@ class _LinearPolicy:
         return np.tanh(self.W @ np.asarray(obs, np.float64) + self.b + 0.5 * self.g.normal(size=len(self.b)))
 
 
+class _OpenLoopPolicy:
+    """u = tanh(b + 0.8 noise): actions independent of the state, so no input is the policy's
+    inverse of another."""
+
+    def __init__(self, obs_dim: int, act_dim: int, seed: int):
+        self.b = np.random.default_rng([seed, 7]).normal(0, 0.3, act_dim)
+        self.g = np.random.default_rng([seed, 8])
+
+    def act(self, obs):
+        return np.tanh(self.b + 0.8 * self.g.normal(size=len(self.b)))
+
+
 class _RandomPolicy:
     """A stand-in for a learned policy: u = tanh(W2 relu(W1 s + b1) + b2 + 0.2 noise), a random
     two-layer network of 32 units from ``seed``, so the actions depend on the state nonlinearly and
@@ -538,7 +551,7 @@ def dev_all(a) -> None:
         for seed in a.dev_seeds:
             env = make_env(ENV, kw, T)
             obs_labels, act_labels = list(env.unwrapped.observation_labels), list(env.unwrapped.action_labels)
-            make = _LinearPolicy if a.dev_policy == "linear" else _RandomPolicy
+            make = {"linear": _LinearPolicy, "open": _OpenLoopPolicy, "network": _RandomPolicy}[a.dev_policy]
             policy = make(len(obs_labels), len(act_labels), 100 * seed + int(d[1:3]))
             for k in a.sizes:
                 n = k * (STEPS[0] // T)
@@ -569,7 +582,7 @@ def dev_all(a) -> None:
                      f"{s['recall_group']:.2f} | {s['coverage']:.2f} | {s['seconds']:.1f} |")
     text = "\n".join(lines)
     (OUT / f"{a.name}.md").write_text("# The step model's forms on the development draws\n\n`python bench/evidence.py "
-                                      "dev " + " ".join(sys.argv[2:]) + "`\n\n" + text + "\n")
+                                      "dev " + shlex.join(sys.argv[2:]) + "`\n\n" + text + "\n")
     (OUT / f"{a.name}.json").write_text(json.dumps(rows, default=float))
     print(text)
 
@@ -811,7 +824,7 @@ def rules(a) -> None:
                              f"{confirmed} | {found / max(strong, 1):.2f} of {strong} |")
     text = "\n".join(lines)
     (OUT / "rules.md").write_text("# The rule of \"confirmed alone\", on stored records\n\n`python bench/evidence.py "
-                                  "rules " + " ".join(sys.argv[2:]) + "`\n\n" + text + "\n")
+                                  "rules " + shlex.join(sys.argv[2:]) + "`\n\n" + text + "\n")
     print(text)
 
 
@@ -826,8 +839,9 @@ def main() -> None:
                     help="dev: episodes, in multiples of a 12k buffer's")
     ap.add_argument("--name", default="dev", help="dev: the name of its output in bench/out/evidence (default dev)")
     ap.add_argument("--features", type=int, default=256, help="dev-features: random ReLU features per candidate")
-    ap.add_argument("--dev-policy", choices=["network", "linear"], default="network",
-                    help="dev: a random two-layer network (default) or a linear map as the policy")
+    ap.add_argument("--dev-policy", choices=["network", "linear", "open"], default="network",
+                    help="dev: a random two-layer network (default), a linear map, or actions independent of "
+                         "the state (open) as the policy")
     ap.add_argument("--dev-seeds", nargs="*", type=int, default=[0, 1], help="dev: the policies' seeds")
     ap.add_argument("--only", choices=["4k", "uses", "12k-rest", "12k-default", "12k", "50k"], default=None)
     ap.add_argument("--policies", choices=["12k", "4k"], default="12k",

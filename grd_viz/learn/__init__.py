@@ -7,7 +7,7 @@
 - ``buffer``          the trajectory replay buffer.
 - ``evaluation``      deterministic episodes and how well r~ tracks r (shared with the viewers).
 - ``evidence``        the test of every reward edge on the buffer's episodes, and each edge's state.
-- ``dml``             its statistics: the score test, its interval, Benjamini-Hochberg, the distributions.
+- ``dml``             its statistics: the score test, its interval, Holm's correction, the distributions.
 - ``design``          its data: the episodes as arrays, the step design, the placebos.
 - ``groups``          its groups: inputs clustered by how alike their episodes are, tested from the top.
 - ``edges``           the reward edges as rows, one owner for "kept" and for their evidence.
