@@ -587,10 +587,34 @@ def dev_all(a) -> None:
     print(text)
 
 
+def _inverse_features(policy, z: np.ndarray, mean: np.ndarray, std: np.ndarray, j: int, d_s: int,
+                      grid: int = 41) -> np.ndarray:
+    """(N, 2): the policy's inverse for state dim j at each step, E[z_j | a_t, the other dims of
+    s_t] under the known policy (:class:`_RandomPolicy`: a = tanh(m(s) + noise)) and z_j's
+    standard normal marginal as its prior, with its square: what the actions say of z_j."""
+    x = z * std + mean
+    s, a = x[:, :d_s], np.clip(x[:, d_s:], -0.999, 0.999)
+    target = np.arctanh(a)                                   # m(s) + noise
+    values = np.linspace(-3.5, 3.5, grid)
+    logw = np.empty((len(z), grid))
+    for g, v in enumerate(values):
+        s2 = s.copy()
+        s2[:, j] = v * std[j] + mean[j]
+        h = np.maximum(s2 @ policy.W1.T + policy.b1, 0.0)
+        m = h @ policy.W2.T + policy.b2
+        logw[:, g] = -0.5 * np.sum((target - m) ** 2, 1) / policy.noise ** 2 - 0.5 * v ** 2
+    w = np.exp(logw - logw.max(1, keepdims=True))
+    w /= w.sum(1, keepdims=True)
+    post = w @ values
+    return np.stack([post, w @ values ** 2], 1)
+
+
 def dev_features(a) -> None:
     """``dev-features``: each non-parent's test of the plain development draws (4x, one policy seed)
-    with the step model as it is, and with ``--features`` random ReLU features of the other inputs
-    at the step added to it, fitted per candidate: does a nonlinear step model mend the 4x leak?"""
+    with the step model as it is, and with more columns of the other inputs at the step added to
+    it, fitted per candidate: ``--features`` random ReLU features, or (``--inverse``) the known
+    policy's inverse for the candidate (:func:`_inverse_features`). Does a nonlinear step model
+    mend the 4x leak?"""
     from grd_viz.envs.make import make_env
     from grd_viz.learn import dml
     from grd_viz.learn.design import StepDesign, episode_of_rows, episodes_of
@@ -605,7 +629,12 @@ def dev_features(a) -> None:
         kinds, d_s = _kinds(env), env.observation_space.shape[0]
         policy = _RandomPolicy(d_s, env.action_space.shape[0], 100 * seed + int(d[1:3]))
         n = 4 * (STEPS[0] // T)
-        ep = episodes_of(collect(policy, env, n, 1000 * seed + 40, n * T + T))
+        buf = collect(policy, env, n, 1000 * seed + 40, n * T + T)
+        ep = episodes_of(buf)
+        spans = [buf.episodes[k] for k in sorted(buf.episodes)]
+        rows = np.concatenate([s0 + np.arange(length) for s0, length, _ in spans])
+        raw = np.concatenate([buf.obs[rows], buf.act[rows]], axis=1).astype(np.float64)
+        mu, sd = raw.mean(0), np.where(raw.std(0) > 1e-8, raw.std(0), 1.0)
         E, D = ep.n_episodes, ep.n_inputs
         folds = fold_of(ep.index, max(2, min(10, E // 3)))
         design = StepDesign(ep, folds)
@@ -622,10 +651,12 @@ def dev_features(a) -> None:
             others = [i for i in range(D) if i != j]
             W = g.normal(0, 1.5 / math.sqrt(len(others)), (len(others), R))
             b = g.uniform(-1.5, 1.5, R)
+            inv = _inverse_features(policy, ep.z, mu, sd, j, d_s) if a.inverse and j < d_s else None
+            R = 2 if inv is not None else a.features
             pred = np.setdiff1d(np.arange(design.P), own)
             GXF, GFF, MF = np.zeros((design.P, R)), np.zeros((R, R)), np.zeros((E, R))
             for sl, X in design.chunks():  # the design's rows again, beside the features
-                F = np.maximum(ep.z[sl][:, others] @ W + b, 0.0)
+                F = inv[sl] if inv is not None else np.maximum(ep.z[sl][:, others] @ W + b, 0.0)
                 GXF += X.T @ F
                 GFF += F.T @ F
                 np.add.at(MF, epi[sl], F)
@@ -639,8 +670,10 @@ def dev_features(a) -> None:
             out.setdefault(kind, []).append((p0 < 0.05, p1 < 0.05))
         env.close()
         print(f"{d}: done", flush=True)
-    lines = [f"# Random ReLU features in the step model: plain development draws, 4x, policy seed {seed}", "",
-             f"`python bench/evidence.py dev-features --features {R} --dev-seeds {seed}`", "",
+    what = "The known policy's inverse" if a.inverse else "Random ReLU features"
+    cmd = "--inverse" if a.inverse else f"--features {a.features}"
+    lines = [f"# {what} in the step model: plain development draws, 4x, policy seed {seed}", "",
+             f"`python bench/evidence.py dev-features {cmd} --dev-seeds {seed}`", "",
              "| non-parents | tests | p < 0.05, the step model as it is | with the features |",
              "| --- | --- | --- | --- |"]
     every = [x for v in out.values() for x in v]
@@ -648,7 +681,7 @@ def dev_features(a) -> None:
         v = np.array(v)
         lines.append(f"| {kind} | {len(v)} | {v[:, 0].mean():.3f} | {v[:, 1].mean():.3f} |")
     text = "\n".join(lines) + "\n"
-    (OUT / f"dev-features-{R}-s{seed}.md").write_text(text)
+    (OUT / f"dev-{'inverse' if a.inverse else f'features-{a.features}'}-s{seed}.md").write_text(text)
     print(text)
 
 
@@ -839,6 +872,8 @@ def main() -> None:
                     help="dev: episodes, in multiples of a 12k buffer's")
     ap.add_argument("--name", default="dev", help="dev: the name of its output in bench/out/evidence (default dev)")
     ap.add_argument("--features", type=int, default=256, help="dev-features: random ReLU features per candidate")
+    ap.add_argument("--inverse", action="store_true",
+                    help="dev-features: the known policy's inverse for the candidate instead of random features")
     ap.add_argument("--dev-policy", choices=["network", "linear", "open"], default="network",
                     help="dev: a random two-layer network (default), a linear map, or actions independent of "
                          "the state (open) as the policy")
