@@ -98,9 +98,9 @@ def test_diff_of_a_graph_with_itself_is_empty_and_names_changes():
 
 def test_graph_of_a_trained_synthetic_checkpoint_draws_its_mask_and_the_evidence_picks_the_true_parents():
     """The shipped CausalChain model: the graph's reward parents are the ones its greedy mask
-    keeps (x0, a parent of the parent x1, among them), and its evidence confirms the env's true
-    state parents x1 and x3 and nothing else; its third parent u0, a cost its policy keeps small,
-    is undecided on the 120 episodes it was taken on (p 0.15)."""
+    keeps (x0, a parent of the parent x1, among them), and its evidence, on the 120 episodes it
+    was taken on, confirms the env's three true parents and nothing else: x1, x3 and u0 (a cost
+    its policy keeps small, p 3e-4 there; undecided on fewer episodes, test_evidence)."""
     from grd_viz.store.shipped import MODELS_DIR
 
     ckpt = load_checkpoint(MODELS_DIR / "CausalChain-grd-s0" / "checkpoint.pt")
@@ -113,7 +113,8 @@ def test_graph_of_a_trained_synthetic_checkpoint_draws_its_mask_and_the_evidence
                                                                       m in zip(ckpt.act_labels, truth["a2r"]) if m}
     confirmed = {e.label for e in ckpt.evidence.edges if e.state == "confirmed"}
     state = {e.label: e.state for e in ckpt.evidence.edges}
-    assert true == {"x1", "x3", "u0"} and confirmed == {"x1", "x3"} and state["u0"] == "undecided"
+    assert true == {"x1", "x3", "u0"} and confirmed == true
+    assert all(state[k] != "in a confirmed group" for k in true)
     first = MaskSet.from_checkpoint(ckpt, history_index=0)
     assert first.probs["s2s"].shape == (6, 6)
 
