@@ -1,4 +1,4 @@
-"""``grd-viz evidence``: every reward edge tested on held-out episodes of a run's buffer."""
+"""``grd-viz evidence``: every reward edge tested on the episodes of a run's buffer."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ from grd_viz.learn.edges import evidence_note, states_legend
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("evidence", help="test every reward edge of a run on held-out episodes of its buffer",
-                       description="Test every reward edge (s->r, a->r) of a GRD run on held-out episodes of its "
-                                   "replay buffer: per edge its state (confirmed, in a confirmed group, supported, "
+    p = sub.add_parser("evidence", help="test every reward edge of a run on the episodes of its buffer",
+                       description="Test every reward edge (s->r, a->r) of a GRD run on the episodes of its replay "
+                                   "buffer, each against all the others: per edge its state (confirmed, in a confirmed group, supported, "
                                    "undecided, negligible), the share of the returns' variance it alone explains with "
                                    "a 95% interval, the p of its test, and the run's detection floor. Without a "
                                    "buffer, the evidence the checkpoint stores, or (--collect N) evidence on N "
