@@ -50,8 +50,8 @@ from grd_viz.learn.groups import hierarchy
 STATES = ("negligible", "undecided", "supported", "confirmed", "in a confirmed group")
 #: What each state means, in words (every view explains the states with these).
 STATE_WORDS = {
-    "confirmed": "significant after Holm's correction at 0.1 over every reward edge (at most one run in ten "
-                 "confirms any false edge), and at p < 0.05 on its own",
+    "confirmed": "significant after Holm's correction at 0.1 over every reward edge (where the test holds its "
+                 "level, at most one run in ten confirms any false edge), and at p < 0.05 on its own",
     "in a confirmed group": "not significant alone, but the group it was tested in is confirmed: the data cannot "
                             "tell its members apart",
     "supported": "p < 0.05 uncorrected",
