@@ -621,7 +621,7 @@ def dev_features(a) -> None:
     from grd_viz.learn.evaluation import collect
     from grd_viz.learn.evidence import _ReturnModels, fold_of
 
-    R, seed, out = a.features, a.dev_seeds[0], {}
+    seed, out = a.dev_seeds[0], {}
     for d, (kw, T) in DEV_DRAWS.items():
         if not d.startswith("D"):
             continue
@@ -649,12 +649,12 @@ def dev_features(a) -> None:
             own, tg = design.block(j), design.targets(j)[:2]
             p0 = dml.hotelling_test(eps, design.residuals(own, tg), var_y, interval=False).p
             others = [i for i in range(D) if i != j]
-            W = g.normal(0, 1.5 / math.sqrt(len(others)), (len(others), R))
-            b = g.uniform(-1.5, 1.5, R)
+            W = g.normal(0, 1.5 / math.sqrt(len(others)), (len(others), a.features))
+            b = g.uniform(-1.5, 1.5, a.features)
             inv = _inverse_features(policy, ep.z, mu, sd, j, d_s) if a.inverse and j < d_s else None
-            R = 2 if inv is not None else a.features
+            width = inv.shape[1] if inv is not None else a.features
             pred = np.setdiff1d(np.arange(design.P), own)
-            GXF, GFF, MF = np.zeros((design.P, R)), np.zeros((R, R)), np.zeros((E, R))
+            GXF, GFF, MF = np.zeros((design.P, width)), np.zeros((width, width)), np.zeros((E, width))
             for sl, X in design.chunks():  # the design's rows again, beside the features
                 F = inv[sl] if inv is not None else np.maximum(ep.z[sl][:, others] @ W + b, 0.0)
                 GXF += X.T @ F
