@@ -70,6 +70,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fidelity import SYNTHETIC, form_args  # noqa: E402
 
 from grd_viz.errors import GrdVizError  # noqa: E402
+from grd_viz.learn import dml  # noqa: E402
 from grd_viz.learn.runstate import load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -616,7 +617,6 @@ def dev_features(a) -> None:
     policy's inverse for the candidate (:func:`_inverse_features`). Does a nonlinear step model
     mend the 4x leak?"""
     from grd_viz.envs.make import make_env
-    from grd_viz.learn import dml
     from grd_viz.learn.design import StepDesign, episode_of_rows, episodes_of
     from grd_viz.learn.evaluation import collect
     from grd_viz.learn.evidence import _ReturnModels, fold_of
@@ -807,14 +807,8 @@ def cost(a) -> None:
 
 
 #: The rules that turn a run's p-values into "confirmed alone", measured by ``rules``.
-RULES = {"Holm at 0.1 (the default)": lambda p: _dml().holm(p, 0.1) & (p < 0.05),
-         "Benjamini-Hochberg at q = 0.1": lambda p: _dml().benjamini_hochberg(p, 0.1) & (p < 0.05)}
-
-
-def _dml():
-    from grd_viz.learn import dml
-
-    return dml
+RULES = {"Holm at 0.1 (the default)": lambda p: dml.holm(p, 0.1) & (p < 0.05),
+         "Benjamini-Hochberg at q = 0.1": lambda p: dml.benjamini_hochberg(p, 0.1) & (p < 0.05)}
 
 
 def rules(a) -> None:
@@ -861,10 +855,19 @@ def rules(a) -> None:
     print(text)
 
 
+def print_draws(a) -> None:
+    for name, (kw, T) in ALL_DRAWS.items():
+        print(name, T, json.dumps(kw))
+
+
+#: The script's subcommands.
+COMMANDS = {"train": train_all, "score": score_all, "draws": print_draws, "cost": cost, "dev": dev_all,
+            "dev-features": dev_features, "uses": uses_only, "rules": rules}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["train", "score", "draws", "cost", "dev", "dev-features", "uses",
-                                           "rules"])
+    ap.add_argument("what", choices=list(COMMANDS))
     ap.add_argument("--runs", default="runs/evidence", help="where the run folders live (default runs/evidence)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--variants", nargs="*", default=["default"], help="dev: the forms of DEV_VARIANTS to measure")
@@ -888,23 +891,7 @@ def main() -> None:
     ap.add_argument("--records", nargs="*", default=[], help="rules: JSON records of dev or score")
     ap.add_argument("--keys", nargs="*", default=[], help="rules: only the records' rows whose name holds one of these")
     a = ap.parse_args()
-    if a.what == "draws":
-        for name, (kw, T) in ALL_DRAWS.items():
-            print(name, T, json.dumps(kw))
-    elif a.what == "train":
-        train_all(a)
-    elif a.what == "cost":
-        cost(a)
-    elif a.what == "dev":
-        dev_all(a)
-    elif a.what == "dev-features":
-        dev_features(a)
-    elif a.what == "uses":
-        uses_only(a)
-    elif a.what == "rules":
-        rules(a)
-    else:
-        score_all(a)
+    COMMANDS[a.what](a)
 
 
 if __name__ == "__main__":

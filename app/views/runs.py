@@ -74,8 +74,9 @@ if good:
         st.markdown(f"**Reward parents** of `{common.relative(row['path'], root)}` ({row['state_parents']} state, "
                     f"{row['action_parents']} action), kept by the learned masks: {row['reward_parents'] or '-'}")
         if row["evidence"] is not None:
-            st.markdown("**Their evidence** on the run's episodes (the Graph page has each edge's effect): " + "; ".join(
-                f"*{state}*: {', '.join(labels)}" for state, labels in row["evidence"].items() if labels))
+            st.markdown("**Their evidence** on the run's episodes (the Graph page has each edge's effect): "
+                        + "; ".join(f"*{state}*: {', '.join(labels)}" for state, labels in row["evidence"].items()
+                                    if labels))
         else:
             st.caption("No evidence stored: `grd-viz evidence RUN --save` takes it on the run's buffer.")
 if bad:

@@ -48,8 +48,8 @@ if len(names):
     names, labels, frac, counts = results.edge_agreement(res, env, by="evidence")
     if len(names):
         st.caption("The same for the evidence: the share of a group's seeds whose evidence (taken on its buffer's "
-                   "episodes or on episodes of its policy, stored in its checkpoint) confirms the edge. Where the masks disagree "
-                   "across seeds and the evidence does not, the data decided what L_sp left open.")
+                   "episodes or on episodes of its policy, stored in its checkpoint) confirms the edge. Where the "
+                   "masks disagree across seeds and the evidence does not, the data decided what L_sp left open.")
         st.plotly_chart(agreement_figure(names, labels, frac, counts, title=f"{env}: confirmed by the evidence",
                                          what="confirmed"),
                         key="sw_agree_evidence")

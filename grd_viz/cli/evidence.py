@@ -14,11 +14,11 @@ from grd_viz.learn.edges import evidence_note, states_legend
 def add_parser(sub) -> None:
     p = sub.add_parser("evidence", help="test every reward edge of a run on the episodes of its buffer",
                        description="Test every reward edge (s->r, a->r) of a GRD run on the episodes of its replay "
-                                   "buffer, each against all the others: per edge its state (confirmed, in a confirmed group, supported, "
-                                   "undecided, negligible), the share of the returns' variance it alone explains with "
-                                   "a 95% interval, the p of its test, and the run's detection floor. Without a "
-                                   "buffer, the evidence the checkpoint stores, or (--collect N) evidence on N "
-                                   "episodes of the checkpoint's own stochastic policy.",
+                                   "buffer, each against all the others: per edge its state (confirmed, in a confirmed "
+                                   "group, supported, undecided, negligible), the share of the returns' variance it "
+                                   "alone explains with a 95% interval, the p of its test, and the run's detection "
+                                   "floor. Without a buffer, the evidence the checkpoint stores, or (--collect N) "
+                                   "evidence on N episodes of the checkpoint's own stochastic policy.",
                        epilog=states_legend(markdown=False).replace("%", "%%"))
     p.add_argument("run", nargs="?", help="a run folder or its checkpoint.pt (default: the shipped model)")
     p.add_argument("--json", action="store_true", help="machine-readable output")

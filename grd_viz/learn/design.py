@@ -141,11 +141,14 @@ def _within_folds(folds: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return perm
 
 
+def _other(j: int, D: int, rng: np.random.Generator) -> int:
+    """Another of the D inputs than j, at random (j itself where it is the only one)."""
+    return (j + 1 + int(rng.integers(0, D - 1))) % D if D > 1 else j
+
+
 def _noise(ep: Episodes, j: int, folds: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """A placebo's noise for input j: another input's values in another episode of the same fold."""
-    D = ep.n_inputs
-    other = (j + 1 + int(rng.integers(0, D - 1))) % D if D > 1 else j
-    return _shadow(ep, ep.z[:, other], _within_folds(folds, rng))
+    return _shadow(ep, ep.z[:, _other(j, ep.n_inputs, rng)], _within_folds(folds, rng))
 
 
 def placebos(ep: Episodes, rng: np.random.Generator, folds: np.ndarray | None = None,
@@ -157,6 +160,12 @@ def placebos(ep: Episodes, rng: np.random.Generator, folds: np.ndarray | None = 
     D = ep.n_inputs
     folds = np.zeros(ep.n_episodes, np.int64) if folds is None else folds
     cols, kinds, sources = [], [], []
+
+    def add(c: np.ndarray, kind: str, j: int) -> None:
+        cols.append((c - c.mean()) / (c.std() if c.std() > 1e-12 else 1.0))
+        kinds.append(kind)
+        sources.append(j)
+
     for j in range(D):
         z = ep.z[:, j]
         for _ in range(draws):
@@ -166,19 +175,13 @@ def placebos(ep: Episodes, rng: np.random.Generator, folds: np.ndarray | None = 
                     "lead": np.tanh(1.5 * _within(ep, z, 1)) + 0.5 * noise,
                     "slow": _moving(ep, z, 10, backward=True) + 0.3 * noise}
             for kind in PLACEBO_KINDS:
-                c = made[kind]
-                cols.append((c - c.mean()) / (c.std() if c.std() > 1e-12 else 1.0))
-                kinds.append(kind)
-                sources.append(j)
+                add(made[kind], kind, j)
     if mix and D > 1:  # a nonlinear function of two inputs at once, as a policy's inverse is
         for j in range(D):
             for _ in range(draws):
-                k = (j + 1 + int(rng.integers(0, D - 1))) % D
+                k = _other(j, D, rng)
                 noise = _noise(ep, j, folds, rng)
-                c = np.tanh(1.5 * (ep.z[:, j] + ep.z[:, k]) / np.sqrt(2)) + 0.5 * noise
-                cols.append((c - c.mean()) / (c.std() if c.std() > 1e-12 else 1.0))
-                kinds.append("mix")
-                sources.append(j)
+                add(np.tanh(1.5 * (ep.z[:, j] + ep.z[:, k]) / np.sqrt(2)) + 0.5 * noise, "mix", j)
     return (np.stack(cols, 1) if cols else np.zeros((len(ep.z), 0))), kinds, sources
 
 
