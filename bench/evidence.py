@@ -818,6 +818,11 @@ def rules(a) -> None:
     measured): the runs that confirm a non-parent alone, the false discoveries among the edges
     confirmed alone, and recall alone of the parents whose true share is at least twice the floor.
     Only the decisions alone are re-made; the groups are as the records hold them."""
+    if not a.records:
+        raise SystemExit("rules: name the records to re-decide with --records FILE.json (of dev or score)")
+    for path in a.records:
+        if not Path(path).is_file():
+            raise SystemExit(f"rules: {path}: no such file; --records takes JSON records of dev or score")
     rng = np.random.default_rng(0)
     lines = ["| records | rule | runs | runs with a non-parent alone | at an exact level (90% of draws) | "
              "false discoveries alone | recall alone, share >= 2x floor |", "|" + " --- |" * 7]
