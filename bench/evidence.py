@@ -631,10 +631,6 @@ def dev_features(a) -> None:
         n = 4 * (STEPS[0] // T)
         buf = collect(policy, env, n, 1000 * seed + 40, n * T + T)
         ep = episodes_of(buf)
-        spans = [buf.episodes[k] for k in sorted(buf.episodes)]
-        rows = np.concatenate([s0 + np.arange(length) for s0, length, _ in spans])
-        raw = np.concatenate([buf.obs[rows], buf.act[rows]], axis=1).astype(np.float64)
-        mu, sd = raw.mean(0), np.where(raw.std(0) > 1e-8, raw.std(0), 1.0)
         E, D = ep.n_episodes, ep.n_inputs
         folds = fold_of(ep.index, max(2, min(10, E // 3)))
         design = StepDesign(ep, folds)
@@ -651,7 +647,7 @@ def dev_features(a) -> None:
             others = [i for i in range(D) if i != j]
             W = g.normal(0, 1.5 / math.sqrt(len(others)), (len(others), a.features))
             b = g.uniform(-1.5, 1.5, a.features)
-            inv = _inverse_features(policy, ep.z, mu, sd, j, d_s) if a.inverse and j < d_s else None
+            inv = _inverse_features(policy, ep.z, ep.mean, ep.scale, j, d_s) if a.inverse and j < d_s else None
             width = inv.shape[1] if inv is not None else a.features
             pred = np.setdiff1d(np.arange(design.P), own)
             GXF, GFF, MF = np.zeros((design.P, width)), np.zeros((width, width)), np.zeros((E, width))

@@ -58,6 +58,8 @@ class Episodes:
     y: np.ndarray        # (E,)
     index: np.ndarray    # (E,) the buffer's episode index
     position: np.ndarray  # (E,) the episode's place in the buffer, standardised (the policy changes)
+    mean: np.ndarray | float = 0.0  # (D,) the raw inputs' mean: z = (x - mean) / scale
+    scale: np.ndarray | float = 1.0  # (D,) their standard deviation (1 where an input is constant)
 
     @property
     def n_episodes(self) -> int:
@@ -76,15 +78,16 @@ def episodes_of(buffer) -> Episodes:
     rows = (np.concatenate([(s + np.arange(length)) % buffer.capacity for s, length, _ in spans]) if spans
             else np.zeros(0, np.int64))
     x = np.concatenate([buffer.obs[rows], buffer.act[rows]], axis=1).astype(np.float64)
-    mean, std = (x.mean(0), x.std(0)) if len(x) else (0.0, 1.0)
-    z = (x - mean) / np.where(std > 1e-8, std, 1.0)
+    mean, std = (x.mean(0), x.std(0)) if len(x) else (np.zeros(x.shape[1]), np.ones(x.shape[1]))
+    scale = np.where(std > 1e-8, std, 1.0)
+    z = (x - mean) / scale
     E = len(spans)
     start = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64) if E else np.zeros(0, np.int64)
     target = np.array([r / length for (_, length, r) in spans], np.float64)
     y = (target - target.mean()) / (target.std() if E > 1 and target.std() > 0 else 1.0) if E else target
     rank = np.arange(E, dtype=np.float64)
     position = (rank - rank.mean()) / (rank.std() if E > 1 else 1.0)
-    return Episodes(z, start, lengths, y, np.array(keys, np.int64), position)
+    return Episodes(z, start, lengths, y, np.array(keys, np.int64), position, mean, scale)
 
 
 def episode_of_rows(ep: Episodes) -> np.ndarray:
