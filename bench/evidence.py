@@ -758,12 +758,18 @@ def uses_lines(u: dict) -> list[str]:
 
 def uses_only(a) -> None:
     """``uses``: the what-the-model-uses comparison alone, on the runs there are
-    (``bench/out/evidence/uses.md``)."""
+    (``bench/out/evidence/uses.md``); the same section of ``evidence.md`` is brought up to date
+    with it, so the comparison is written once."""
     OUT.mkdir(parents=True, exist_ok=True)
     u = compare_uses(Path(a.runs))
     text = "\n".join(["# What the model uses", "", "`python bench/evidence.py uses`", *uses_lines(u)]) + "\n"
     (OUT / "uses.md").write_text(text)
     (OUT / "uses.json").write_text(json.dumps(u, indent=1, default=float))
+    if (OUT / "evidence.json").exists():
+        results = json.loads((OUT / "evidence.json").read_text())
+        results["uses"] = u
+        (OUT / "evidence.json").write_text(json.dumps(results, indent=1, default=float))
+        (OUT / "evidence.md").write_text(report(results))
     print(text)
 
 
