@@ -4,6 +4,7 @@
     python bench/evidence.py score [--runs DIR] [--policies 12k|4k] [--mujoco RUN ...]
     python bench/evidence.py cost                                              # one taking on 200k steps
     python bench/evidence.py uses                   # --reward-edges learned against evidence, on the runs there are
+    python bench/evidence.py masks                  # the learned s->r mask's F1 at 50k, on the runs there are
     python bench/evidence.py dev [--variants ...]   # the test's forms on development draws (collection only)
     python bench/evidence.py dev-features [--features 256] [--dev-seeds 0]  # a nonlinear step model, 4x
 
@@ -773,6 +774,49 @@ def uses_only(a) -> None:
     print(text)
 
 
+def masks(a) -> None:
+    """``masks``: the s->r F1 of the learned mask on the 50k runs there are (both forms of L_sp),
+    beside the same run's mask at 12k and the edges the evidence decides (alone or in a confirmed
+    group) on the 50k buffer (``bench/out/evidence/masks-50k.md``)."""
+    runs, rows = Path(a.runs), []
+    for d in DRAWS:
+        for form in FORMS:
+            for seed in SEEDS:
+                run = run_dir(runs, d, form, seed, STEPS[1])
+                if _step_of(run / "checkpoint.pt") < STEPS[1]:
+                    continue
+                ck, buf = _buffer_of(run)
+                row = score_buffer(ck, buf, run.name, seed)
+                early = run_dir(runs, d, form, seed, STEPS[0]) / "checkpoint.pt"
+                s_true = np.asarray(ck.env.true_masks["s2r"], float)
+                f1_12k = (_f1(load_checkpoint(early).masks["greedy"]["s2r"].numpy(), s_true)
+                          if _step_of(early) >= STEPS[0] else math.nan)
+                rows.append({"draw": d, "form": form, "seed": seed, "episodes": row["episodes"],
+                             "f1_learned_12k": f1_12k, "f1_learned": row["f1_learned"],
+                             "f1_evidence": row["f1_evidence"]})
+                print(f"{run.name}: F1 learned {f1_12k:.2f} at 12k, {row['f1_learned']:.2f} at 50k; "
+                      f"evidence {row['f1_evidence']:.2f} on {row['episodes']} episodes", flush=True)
+    lines = ["# The learned s->r mask at 50k steps", "", "`python bench/evidence.py masks`: per 50k-step run (both "
+             "forms of L_sp, 2 seeds of the 10 draws), the s->r F1 of the greedy mask at 12k and at 50k, and of the "
+             "edges the evidence decides (alone or in a confirmed group) on the 50k buffer.", "",
+             f"{len(rows)} of {len(DRAWS) * len(FORMS) * len(SEEDS)} runs have reached 50k.", "",
+             "| form | runs | mask at 12k | mask at 50k | evidence on the 50k buffer |",
+             "| --- | --- | --- | --- | --- |"]
+    for form in FORMS:
+        r = [x for x in rows if x["form"] == form]
+        if r:
+            m = {k: np.nanmean([x[k] for x in r]) for k in ("f1_learned_12k", "f1_learned", "f1_evidence")}
+            lines.append(f"| {form} | {len(r)} | {m['f1_learned_12k']:.2f} | {m['f1_learned']:.2f} | "
+                         f"{m['f1_evidence']:.2f} |")
+    lines += ["", "| run | episodes | mask at 12k | mask at 50k | evidence |", "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {x['draw']}-{x['form']}-s{x['seed']} | {x['episodes']} | {x['f1_learned_12k']:.2f} | "
+              f"{x['f1_learned']:.2f} | {x['f1_evidence']:.2f} |" for x in rows]
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "masks-50k.md").write_text("\n".join(lines) + "\n")
+    (OUT / "masks-50k.json").write_text(json.dumps(rows, indent=1, default=float))
+    print("\n".join(lines))
+
+
 def cost(a) -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from grd_viz.learn import evidence
@@ -869,7 +913,7 @@ def print_draws(a) -> None:
 
 #: The script's subcommands.
 COMMANDS = {"train": train_all, "score": score_all, "draws": print_draws, "cost": cost, "dev": dev_all,
-            "dev-features": dev_features, "uses": uses_only, "rules": rules}
+            "dev-features": dev_features, "uses": uses_only, "rules": rules, "masks": masks}
 
 
 def main() -> None:
