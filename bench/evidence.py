@@ -796,6 +796,9 @@ def masks(a) -> None:
                              "f1_evidence": row["f1_evidence"]})
                 print(f"{run.name}: F1 learned {f1_12k:.2f} at 12k, {row['f1_learned']:.2f} at 50k; "
                       f"evidence {row['f1_evidence']:.2f} on {row['episodes']} episodes", flush=True)
+    if not rows:
+        raise SystemExit(f"masks: no run under {runs} has reached {STEPS[1]} steps; train them with "
+                         "`python bench/evidence.py train --only 50k`")
     lines = ["# The learned s->r mask at 50k steps", "", "`python bench/evidence.py masks`: per 50k-step run (both "
              "forms of L_sp, 2 seeds of the 10 draws), the s->r F1 of the greedy mask at 12k and at 50k, and of the "
              "edges the evidence decides (alone or in a confirmed group) on the 50k buffer.", "",
