@@ -5,7 +5,7 @@
     python bench/evidence.py cost                                              # one taking on 200k steps
     python bench/evidence.py uses                   # --reward-edges learned against evidence, on the runs there are
     python bench/evidence.py masks                  # the learned s->r mask's F1 at 50k, on the runs there are
-    python bench/evidence.py dev [--variants ...]   # the test's forms on development draws (collection only)
+    python bench/evidence.py dev [--variants ...] [--dev-draws interaction]  # the test's forms on development draws
     python bench/evidence.py dev-features [--features 256] [--dev-seeds 0]  # a nonlinear step model, 4x
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
@@ -484,6 +484,9 @@ def score_all(a) -> None:
 #: held-out draws.
 DEV_SEED = 20261223
 DEV_DRAWS = {**draws(12, DEV_SEED, "D", 5000), **draws(4, DEV_SEED + 1, "J", 6000, interaction=True)}
+#: more development draws with an interaction, from their own seed (``dev --dev-draws interaction``):
+#: does the held-out interaction draws' leak appear where the test may be worked on?
+DEV_INTERACTION = draws(12, DEV_SEED + 2, "K", 7000, interaction=True)
 #: the step model's forms measured on them (EvidenceSettings' fields)
 DEV_VARIANTS: dict[str, dict] = {
     "default": {}, "hinges at 1": {"knots": (1.0,)}, "return model on 4": {"return_basis": 4},
@@ -548,8 +551,8 @@ def dev_all(a) -> None:
         hits = [p < 0.05 for row in r for p in row["placebo_p"].get("mix", [])]
         return f"{np.mean(hits):.3f}" if hits else "-"
 
-    for d, (kw, T) in DEV_DRAWS.items():
-        family = "interaction" if d.startswith("J") else "plain"
+    for d, (kw, T) in (DEV_INTERACTION if a.dev_draws == "interaction" else DEV_DRAWS).items():
+        family = "interaction" if d.startswith(("J", "K")) else "plain"
         for seed in a.dev_seeds:
             env = make_env(ENV, kw, T)
             obs_labels, act_labels = list(env.unwrapped.observation_labels), list(env.unwrapped.action_labels)
@@ -935,6 +938,9 @@ def main() -> None:
                     help="dev: a random two-layer network (default), a linear map, or actions independent of "
                          "the state (open) as the policy")
     ap.add_argument("--dev-seeds", nargs="*", type=int, default=[0, 1], help="dev: the policies' seeds")
+    ap.add_argument("--dev-draws", choices=["dev", "interaction"], default="dev",
+                    help="dev: the development draws (12 plain, 4 with an interaction), or 12 more with an "
+                         "interaction")
     ap.add_argument("--only", choices=["4k", "uses", "12k-rest", "12k-default", "12k", "50k"], default=None)
     ap.add_argument("--policies", choices=["12k", "4k"], default="12k",
                     help="score: the 12k runs (their buffers and episodes collected from their policies) or the "
