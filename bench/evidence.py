@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import itertools
 import json
 import math
 import os
@@ -782,29 +783,27 @@ def masks(a) -> None:
     beside the same run's mask at 12k and the edges the evidence decides (alone or in a confirmed
     group) on the 50k buffer (``bench/out/evidence/masks-50k.md``)."""
     runs, rows = Path(a.runs), []
-    for d in DRAWS:
-        for form in FORMS:
-            for seed in SEEDS:
-                run = run_dir(runs, d, form, seed, STEPS[1])
-                if _step_of(run / "checkpoint.pt") < STEPS[1]:
-                    continue
-                ck, buf = _buffer_of(run)
-                row = score_buffer(ck, buf, run.name, seed)
-                early = run_dir(runs, d, form, seed, STEPS[0]) / "checkpoint.pt"
-                s_true = np.asarray(ck.env.true_masks["s2r"], float)
-                f1_12k = (_f1(load_checkpoint(early).masks["greedy"]["s2r"].numpy(), s_true)
-                          if _step_of(early) >= STEPS[0] else math.nan)
-                rows.append({"draw": d, "form": form, "seed": seed, "episodes": row["episodes"],
-                             "f1_learned_12k": f1_12k, "f1_learned": row["f1_learned"],
-                             "f1_evidence": row["f1_evidence"]})
-                print(f"{run.name}: F1 learned {f1_12k:.2f} at 12k, {row['f1_learned']:.2f} at 50k; "
-                      f"evidence {row['f1_evidence']:.2f} on {row['episodes']} episodes", flush=True)
+    for d, form, seed in itertools.product(DRAWS, FORMS, SEEDS):
+        run = run_dir(runs, d, form, seed, STEPS[1])
+        if _step_of(run / "checkpoint.pt") < STEPS[1]:
+            continue
+        ck, buf = _buffer_of(run)
+        row = score_buffer(ck, buf, run.name, seed)
+        early = run_dir(runs, d, form, seed, STEPS[0]) / "checkpoint.pt"
+        first = load_checkpoint(early) if early.exists() else None
+        f1_12k = (_f1(first.masks["greedy"]["s2r"].numpy(), np.asarray(ck.env.true_masks["s2r"], float))
+                  if first is not None and first.step >= STEPS[0] else math.nan)
+        rows.append({"draw": d, "form": form, "seed": seed, "episodes": row["episodes"], "f1_learned_12k": f1_12k,
+                     "f1_learned": row["f1_learned"], "f1_evidence": row["f1_evidence"]})
+        print(f"{run.name}: F1 learned {f1_12k:.2f} at 12k, {row['f1_learned']:.2f} at 50k; "
+              f"evidence {row['f1_evidence']:.2f} on {row['episodes']} episodes", flush=True)
     if not rows:
         raise SystemExit(f"masks: no run under {runs} has reached {STEPS[1]} steps; train them with "
                          "`python bench/evidence.py train --only 50k`")
     lines = ["# The learned s->r mask at 50k steps", "", "`python bench/evidence.py masks`: per 50k-step run (both "
-             "forms of L_sp, 2 seeds of the 10 draws), the s->r F1 of the greedy mask at 12k and at 50k, and of the "
-             "edges the evidence decides (alone or in a confirmed group) on the 50k buffer.", "",
+             f"forms of L_sp, {len(SEEDS)} seeds of the {len(DRAWS)} draws), the s->r F1 of the greedy mask at 12k "
+             "and at 50k, and of the edges the evidence decides (alone or in a confirmed group) on the 50k buffer.",
+             "",
              f"{len(rows)} of {len(DRAWS) * len(FORMS) * len(SEEDS)} runs have reached 50k.", "",
              "| form | runs | mask at 12k | mask at 50k | evidence on the 50k buffer |",
              "| --- | --- | --- | --- | --- |"]

@@ -312,7 +312,7 @@ class StepDesign:
         input, then the products of every two inputs (with ``"pairs"`` in ``more``)."""
         r0 = ep.start[e0]
         sub = Episodes(ep.z[r0:ep.start[e1 - 1] + ep.length[e1 - 1]], ep.start[e0:e1] - r0, ep.length[e0:e1],
-                       ep.y[e0:e1], ep.index[e0:e1], ep.position[e0:e1])
+                       ep.y[e0:e1], ep.index[e0:e1], ep.position[e0:e1], ep.mean, ep.scale)
         z = sub.z
         nb = n_basis(knots)
         cols = [basis(z, nb, knots)]
