@@ -460,6 +460,9 @@ def score_all(a) -> None:
                 alt = score_buffer(ck, base, run.name, seed, EvidenceSettings(**kw))
                 rows.setdefault(f"{family}: {'buffer' if steps == STEPS[0] else 'collected 1x'}, {name}",
                                 []).append(alt)
+    if not rows and not a.mujoco and not a.collect_mujoco:
+        raise SystemExit(f"score: no {a.policies} default run under {runs}; train them with "
+                         f"`python bench/evidence.py train --only {'4k' if a.policies == '4k' else '12k-default'}`")
     results = {"policies": a.policies, "synthetic": {name: {"rows": r, "summary": summarize(r)}
                                                      for name, r in rows.items()},
                "mujoco": {}, "uses": compare_uses(runs)}
@@ -767,6 +770,9 @@ def uses_only(a) -> None:
     with it, so the comparison is written once."""
     OUT.mkdir(parents=True, exist_ok=True)
     u = compare_uses(Path(a.runs))
+    if not u["rows"]:
+        raise SystemExit(f"uses: no draw under {a.runs} has both its 12k runs (default and evidence, seed 0); "
+                         "train them with `python bench/evidence.py train --only uses`")
     text = "\n".join(["# What the model uses", "", "`python bench/evidence.py uses`", *uses_lines(u)]) + "\n"
     (OUT / "uses.md").write_text(text)
     (OUT / "uses.json").write_text(json.dumps(u, indent=1, default=float))
