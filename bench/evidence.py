@@ -305,8 +305,9 @@ def _buffer_of(run: Path):
     return ck, buf
 
 
-def collected(ck, episodes: int, seed: int):
-    """``episodes`` new episodes of the checkpoint's own stochastic policy, in a buffer."""
+def collected(ck, episodes: int, seed: int, actions: str = "policy"):
+    """``episodes`` new episodes of the checkpoint's own stochastic policy, in a buffer; ``actions``
+    as evaluation.collect takes it (the policy on the state, or its actions replayed)."""
     from grd_viz.learn.evaluation import collect
     from grd_viz.view.rollout import close_env, open_env, single_thread
 
@@ -314,7 +315,7 @@ def collected(ck, episodes: int, seed: int):
     try:
         with single_thread():
             limit = ck.env.max_episode_steps or 1000
-            return collect(ck.agent(), env, episodes, seed, episodes * limit + limit)
+            return collect(ck.agent(), env, episodes, seed, episodes * limit + limit, actions)
     finally:
         close_env(env)
 
@@ -428,6 +429,9 @@ def score_all(a) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     rows: dict[str, list[dict]] = {}
     steps = STEPS[0] if a.policies == "12k" else SHORT
+    name = "evidence" if a.policies == "12k" else "evidence-4k"
+    if a.actions == "replayed":
+        return _score_replayed(a, runs, steps, name)
     for d in ALL_DRAWS:
         family = "interaction" if d in INTERACTION_DRAWS else "plain"
         for seed in SEEDS:
@@ -475,8 +479,48 @@ def score_all(a) -> None:
         results["mujoco"][f"{Path(path).parent.name} ({n} collected)"] = score_buffer(ck, collected(ck, int(n), 0),
                                                                                      Path(path).parent.name, 0,
                                                                                      truth=False)
-    name = "evidence" if a.policies == "12k" else "evidence-4k"
     (OUT / f"{name}.json").write_text(json.dumps(results, indent=1, default=float))
+    (OUT / f"{name}.md").write_text(report(results))
+    print(report(results))
+
+
+def _score_replayed(a, runs: Path, steps: int, name: str) -> None:
+    """``score --actions replayed``: on every run, 1x, 2x and 4x its episodes collected with its
+    policy's actions replayed (evaluation.collect), on the same env seeds as the closed-loop rows;
+    added to the stored record beside those rows, the rest of it kept."""
+    path = OUT / f"{name}.json"
+    if not path.exists():
+        raise SystemExit(f"score --actions replayed: no {path} to add to; run `python bench/evidence.py score` first")
+    results = json.loads(path.read_text())
+    new: dict[str, list[dict]] = {}
+    for d in ALL_DRAWS:
+        family = "interaction" if d in INTERACTION_DRAWS else "plain"
+        for seed in SEEDS:
+            run = run_dir(runs, d, "default", seed, steps)
+            if _step_of(run / "checkpoint.pt") < steps:
+                continue
+            ck = load_checkpoint(run / "checkpoint.pt")
+            stored = [r for r in results["synthetic"].get(f"{family}: buffer", {"rows": []})["rows"]
+                      if r["draw"] == d and r["seed"] == seed]
+            episodes = stored[0]["episodes"] if stored and steps == STEPS[0] else STEPS[0] // ALL_DRAWS[d][1]
+            for k in SIZES:
+                got = score_buffer(ck, collected(ck, k * episodes, 10_000 * (seed + 1) + 100 * k, "replayed"),
+                                   run.name, seed)
+                got["draw"], got["seed"] = d, seed
+                new.setdefault(f"{family}: collected {k}x, replayed", []).append(got)
+                print(f"{run.name}: {k}x replayed, {got['episodes']} episodes, {got['seconds']:.1f} s, confirmed "
+                      f"{[e['label'] for e in got['edges'] if e['state'] == 'confirmed']}", flush=True)
+    if not new:
+        raise SystemExit(f"score: no {a.policies} default run under {runs}")
+    old = {k: v for k, v in results["synthetic"].items() if not k.endswith(", replayed")}
+    synthetic = {}
+    for key, value in old.items():  # each replayed row right after its closed-loop one
+        synthetic[key] = value
+        if f"{key}, replayed" in new:
+            synthetic[f"{key}, replayed"] = {"rows": new[f"{key}, replayed"],
+                                            "summary": summarize(new[f"{key}, replayed"])}
+    results["synthetic"] = synthetic
+    path.write_text(json.dumps(results, indent=1, default=float))
     (OUT / f"{name}.md").write_text(report(results))
     print(report(results))
 
@@ -560,11 +604,13 @@ def dev_all(a) -> None:
         for seed in a.dev_seeds:
             env = make_env(ENV, kw, T)
             obs_labels, act_labels = list(env.unwrapped.observation_labels), list(env.unwrapped.action_labels)
-            make = {"linear": _LinearPolicy, "open": _OpenLoopPolicy, "network": _RandomPolicy}[a.dev_policy]
+            make = {"linear": _LinearPolicy, "open": _OpenLoopPolicy, "network": _RandomPolicy,
+                    "replay": _RandomPolicy}[a.dev_policy]
             policy = make(len(obs_labels), len(act_labels), 100 * seed + int(d[1:3]))
             for k in a.sizes:
                 n = k * (STEPS[0] // T)
-                buf = collect(policy, env, n, 1000 * seed + 10 * k, n * T + T)
+                buf = collect(policy, env, n, 1000 * seed + 10 * k, n * T + T,
+                              "replayed" if a.dev_policy == "replay" else "policy")
                 shares, kinds = true_shares(buf, env), _kinds(env)
                 for name in a.variants:
                     t0 = time.perf_counter()
@@ -939,9 +985,11 @@ def main() -> None:
     ap.add_argument("--features", type=int, default=256, help="dev-features: random ReLU features per candidate")
     ap.add_argument("--inverse", action="store_true",
                     help="dev-features: the known policy's inverse for the candidate instead of random features")
-    ap.add_argument("--dev-policy", choices=["network", "linear", "open"], default="network",
-                    help="dev: a random two-layer network (default), a linear map, or actions independent of "
-                         "the state (open) as the policy")
+    ap.add_argument("--dev-policy", choices=["network", "linear", "open", "replay"],
+                    default="network",
+                    help="dev: a random two-layer network (default), a linear map, actions independent of the "
+                         "state (open), or the network's actions replayed from its other episodes "
+                         "(replay: evaluation.collect's replayed actions) as the policy")
     ap.add_argument("--dev-seeds", nargs="*", type=int, default=[0, 1], help="dev: the policies' seeds")
     ap.add_argument("--dev-draws", choices=["dev", "interaction"], default="dev",
                     help="dev: the development draws (12 plain, 4 with an interaction), or 12 more with an "
@@ -953,6 +1001,10 @@ def main() -> None:
     ap.add_argument("--mujoco", nargs="*", default=[], metavar="RUN", help="MuJoCo run folders with their buffers")
     ap.add_argument("--collect-mujoco", nargs="*", default=[], metavar="CKPT:N",
                     help="MuJoCo checkpoints whose evidence is taken on N episodes of their policy")
+    ap.add_argument("--actions", choices=["policy", "replayed"], default="policy",
+                    help="score: collect with each policy acting on its state (and score the buffers and the "
+                         "alternatives too), or add the rows of episodes that replay its actions to the stored "
+                         "record")
     ap.add_argument("--records", nargs="*", default=[], help="rules: JSON records of dev or score")
     ap.add_argument("--keys", nargs="*", default=[], help="rules: only the records' rows whose name holds one of these")
     a = ap.parse_args()

@@ -348,7 +348,8 @@ def test_evidence_in_a_state_this_version_does_not_name_is_set_aside_with_a_one_
 
 
 def test_a_checkpoint_without_its_buffer_takes_evidence_on_episodes_of_its_own_policy(evidence_run, tmp_path, capsys):
-    """--collect N rolls the stochastic policy out N episodes and tests the edges on them; the
+    """--collect N plays N episodes with the stochastic policy's actions (replayed from its other
+    episodes by default, on the state with --actions policy) and tests the edges on them; the
     stored evidence says where its episodes came from; too few episodes is a one-line error."""
     import shutil
 
@@ -360,22 +361,46 @@ def test_a_checkpoint_without_its_buffer_takes_evidence_on_episodes_of_its_own_p
     shutil.copy(evidence_run, alone / "checkpoint.pt")
     assert main(["evidence", str(alone), "--collect", "5"]) == 2
     assert "at least 20 episodes" in capsys.readouterr().err
-    assert main(["evidence", str(alone), "--collect", "60", "--save"]) == 0
-    capsys.readouterr()
-    ck = load_checkpoint(alone / "checkpoint.pt")
-    e = ck.evidence
-    assert e.source == "collected" and e.episodes == 60 and e.step == 5000
-    state = {x.label: x.state for x in e.edges}
-    assert state["x1"] in ("confirmed", "in a confirmed group") and all(state[k] != "confirmed"
-                                                                       for k in ("x4", "x5", "u2")), state
-    assert main(["evidence", str(alone)]) == 0
-    assert "60 episodes collected by its policy" in capsys.readouterr().out
+    for actions, source, said in (("policy", "collected", "collected by its policy"),
+                                  ("replayed", "replayed", "playing its policy's actions")):
+        assert main(["evidence", str(alone), "--collect", "60", "--actions", actions, "--save"]) == 0
+        capsys.readouterr()
+        ck = load_checkpoint(alone / "checkpoint.pt")
+        e = ck.evidence
+        assert e.source == source and e.episodes == 60 and e.step == 5000
+        state = {x.label: x.state for x in e.edges}
+        assert state["x1"] in ("confirmed", "in a confirmed group") and all(state[k] != "confirmed"
+                                                                           for k in ("x4", "x5", "u2")), state
+        assert main(["evidence", str(alone)]) == 0
+        assert f"60 episodes {said}" in capsys.readouterr().out
     from grd_viz.learn.evaluation import collect
     from grd_viz.view.rollout import open_env
 
     env = open_env(ck)
     a, b = (collect(ck.agent(), env, 3, 5, 1000) for _ in range(2))  # the same seed, the same episodes
     assert a.size == b.size > 0 and np.array_equal(a.act[:a.size], b.act[:b.size])
+
+
+def test_replayed_episodes_play_the_policys_actions_from_its_other_episodes(evidence_run):
+    """Replayed episode i plays closed-loop episode i+1's actions in order, whatever state it
+    meets: the same actions on other env seeds, states that differ."""
+    from grd_viz.learn.evaluation import REPLAY_SEEDS, collect, replayed
+    from grd_viz.learn.runstate import load_checkpoint
+    from grd_viz.view.rollout import open_env
+
+    ck = load_checkpoint(evidence_run)
+    env = open_env(ck)
+    source = collect(ck.agent(), env, 4, 7 + REPLAY_SEEDS, 10_000)
+    got = collect(ck.agent(), env, 4, 7, 10_000, actions="replayed")
+    other = replayed(source, env, 4, 70, 10_000)  # the same actions from other initial states
+    assert got.n_complete == 4 and got.size == source.size  # fixed-length episodes
+    T = source.size // 4
+    src = source.act[:source.size].reshape(4, T, -1)
+    assert np.array_equal(got.act[:got.size].reshape(4, T, -1), np.roll(src, -1, axis=0))
+    assert np.array_equal(got.act[:got.size], other.act[:other.size])
+    assert not np.array_equal(got.obs[:got.size], other.obs[:other.size])
+    with pytest.raises(ValueError, match="actions must be one of"):
+        collect(ck.agent(), env, 1, 0, 100, actions="random")
 
 
 def test_a_run_resumed_without_evidence_keeps_one_history_row_an_evaluation(evidence_run, tmp_path):

@@ -9,6 +9,7 @@ import sys
 from grd_viz.cli.common import checkpoint_arg, edge_line, jsonable
 from grd_viz.errors import GrdVizError
 from grd_viz.learn.edges import evidence_note, states_legend
+from grd_viz.learn.evaluation import ACTIONS
 
 
 def add_parser(sub) -> None:
@@ -18,7 +19,8 @@ def add_parser(sub) -> None:
                                    "group, supported, undecided, negligible), the share of the returns' variance it "
                                    "alone explains with a 95% interval, the p of its test, and the run's detection "
                                    "floor. Without a buffer, the evidence the checkpoint stores, or (--collect N) "
-                                   "evidence on N episodes of the checkpoint's own stochastic policy.",
+                                   "evidence on N new episodes that play the checkpoint's own stochastic policy's "
+                                   "actions.",
                        epilog=states_legend(markdown=False).replace("%", "%%"))
     p.add_argument("run", nargs="?", help="a run folder or its checkpoint.pt (default: the shipped model)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
@@ -26,6 +28,11 @@ def add_parser(sub) -> None:
                    help="take the evidence on N new episodes of the checkpoint's stochastic policy instead of the "
                         "buffer (for a checkpoint whose buffer is gone; it tests the edges on what this policy "
                         "visits, not on what the run trained on)")
+    p.add_argument("--actions", choices=ACTIONS, default="replayed",
+                   help="how the --collect episodes act: replayed (the default) plays, open loop, the actions the "
+                        "policy took in another of its episodes, so no action reads the state it meets; policy acts "
+                        "on the state, as training did, where a non-parent's noise reaches the inputs the return "
+                        "depends on through the actions and can pass as a parent")
     p.add_argument("--seed", type=int, default=0, help="first env seed of the --collect episodes (default 0)")
     p.add_argument("--save", action="store_true", help="store the evidence in the checkpoint (what a shipped model "
                    "carries, since its buffer does not ship)")
@@ -46,8 +53,9 @@ def run(args: argparse.Namespace) -> int:
     if args.collect:
         if args.collect < need:
             raise GrdVizError(f"--collect {args.collect}: the evidence needs at least {need} episodes")
-        ev = _collected(ckpt, args.collect, args.seed, settings)
-        source = f"taken on {ev.episodes} episodes collected by the step-{ckpt.step} policy (seeds {args.seed}..)"
+        ev = _collected(ckpt, args.collect, args.seed, settings, args.actions)
+        how = "playing the actions" if args.actions == "replayed" else "collected by"
+        source = f"taken on {ev.episodes} episodes {how} the step-{ckpt.step} policy (seeds {args.seed}..)"
     elif bpath is not None:
         buf = ReplayBuffer(ckpt.config.buffer_size, ckpt.env.obs_dim, ckpt.env.act_dim)  # maps lazily
         try:
@@ -64,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
         if args.save:
             raise GrdVizError(f"{ckpt.path}: no buffer of step {ckpt.step} beside it to take new evidence on; "
                               f"it stores the evidence of step {ckpt.evidence.step}")
-        kind = "collected by its policy" if ckpt.evidence.source == "collected" else "of its buffer"
+        kind = {"collected": "collected by its policy", "replayed": "playing its policy's actions"}.get(
+            ckpt.evidence.source, "of its buffer")
         ev, source = ckpt.evidence, (f"stored in the checkpoint (step {ckpt.evidence.step}, "
                                      f"{ckpt.evidence.episodes} episodes {kind})")
     else:
@@ -94,8 +103,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _collected(ckpt, episodes: int, seed: int, settings):
-    """Evidence on ``episodes`` new episodes of the checkpoint's stochastic policy."""
+def _collected(ckpt, episodes: int, seed: int, settings, actions: str):
+    """Evidence on ``episodes`` new episodes of the checkpoint's stochastic policy, acting as
+    ``actions`` says (evaluation.ACTIONS)."""
     import dataclasses
 
     from grd_viz.learn import evidence
@@ -106,11 +116,12 @@ def _collected(ckpt, episodes: int, seed: int, settings):
     try:
         with single_thread():
             limit = ckpt.env.max_episode_steps or 1000
-            buf = collect(ckpt.agent(), env, episodes, seed, max(ckpt.config.buffer_size, episodes * limit))
+            buf = collect(ckpt.agent(), env, episodes, seed, max(ckpt.config.buffer_size, episodes * limit),
+                          actions)
     finally:
         close_env(env)
     ev = evidence.take(buf, (ckpt.obs_labels, ckpt.act_labels), ckpt.step, seed, settings)
-    return dataclasses.replace(ev, source="collected")
+    return dataclasses.replace(ev, source="collected" if actions == "policy" else "replayed")
 
 
 def _save(ckpt, ev) -> None:

@@ -40,19 +40,65 @@ def steps(agent, env, seed: int, render_every: int = 0, max_steps: int = 0) -> I
         obs = nxt
 
 
-def collect(agent, env, episodes: int, seed: int, capacity: int):
-    """``episodes`` episodes of the stochastic policy (as training acts; seeds seed, seed+1, ...)
-    in a fresh ReplayBuffer of ``capacity`` rows, each closed with its return. The policy's noise
-    is drawn from ``seed`` too (the caller's torch RNG is left as it was): the same call gives the
-    same episodes."""
+#: How collected episodes choose their actions: ``policy`` acts on the state it meets (closed
+#: loop); ``replayed`` plays, in order, the actions the policy took in another of its closed-loop
+#: episodes, so no action reads the state it meets and the actions keep the policy's own
+#: distribution. A policy that reads its state lets an input's own noise reach the actions and,
+#: through them, the inputs the return depends on; the evidence's step-level model of one input
+#: given the others then misses part of that dependence, and non-parents leak.
+ACTIONS = ("replayed", "policy")
+#: the seed offset of the closed-loop episodes whose actions a replayed collection plays
+REPLAY_SEEDS = 1_000_003
+
+
+def collect(agent, env, episodes: int, seed: int, capacity: int, actions: str = "policy"):
+    """``episodes`` episodes (env seeds seed, seed+1, ...) in a fresh ReplayBuffer of ``capacity``
+    rows, each closed with its return; ``actions`` (:data:`ACTIONS`) says how they act:
+    ``policy``, the stochastic policy as training acts; ``replayed``, episode i plays the actions
+    of closed-loop episode i+1 (of ``episodes`` run first on seeds ``seed + REPLAY_SEEDS``...),
+    going on into the next one's where it outlasts them. The policy's noise is drawn from the seed
+    too (the caller's torch RNG is left as it was): the same call gives the same episodes."""
     import torch
 
     from grd_viz.learn.buffer import ReplayBuffer
 
+    if actions not in ACTIONS:
+        raise ValueError(f"actions must be one of {', '.join(ACTIONS)}, got {actions!r}")
+    if actions == "replayed":
+        return replayed(collect(agent, env, episodes, seed + REPLAY_SEEDS, capacity), env, episodes, seed, capacity)
     buf = ReplayBuffer(capacity, env.observation_space.shape[0], env.action_space.shape[0])
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         _collect_into(buf, agent, env, episodes, seed)
+    return buf
+
+
+class _Replay:
+    """Acts with a recorded action sequence, from a given row on, cycling at its end."""
+
+    def __init__(self, actions: np.ndarray, start: int):
+        self.actions, self.k = actions, start
+
+    def act(self, obs):
+        a = self.actions[self.k % len(self.actions)]
+        self.k += 1
+        return a
+
+
+def replayed(source, env, episodes: int, seed: int, capacity: int):
+    """``episodes`` episodes (env seeds seed, seed+1, ...) where episode i plays the actions of
+    ``source``'s episode i+1 (mod its count) in order, and of the episodes after it where it runs
+    longer: open loop, with the actions the policy took in other episodes."""
+    from grd_viz.learn.buffer import ReplayBuffer
+
+    rows = source.size
+    acts, ep = source.act[:rows].copy(), source.ep_id[:rows]
+    starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
+    if rows == 0 or len(starts) == 0:
+        raise ValueError("replayed: the source buffer holds no episode to replay")
+    buf = ReplayBuffer(capacity, env.observation_space.shape[0], env.action_space.shape[0])
+    for i in range(episodes):
+        _collect_into(buf, _Replay(acts, int(starts[(i + 1) % len(starts)])), env, 1, seed + i)
     return buf
 
 

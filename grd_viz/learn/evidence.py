@@ -61,7 +61,9 @@ STATE_WORDS = {
                   "than this run can see",
 }
 #: Where an evidence's episodes came from, in words.
-SOURCES = {"buffer": "of the run's buffer", "collected": "collected by the checkpoint's own stochastic policy"}
+SOURCES = {"buffer": "of the run's buffer", "collected": "collected by the checkpoint's own stochastic policy",
+           "replayed": "collected open loop, each playing the actions the checkpoint's stochastic policy took in "
+                       "another episode"}
 NO_EVIDENCE = -1  # the state code of an evaluation without evidence (too few episodes)
 #: The test this version takes; evidence a checkpoint stores from another is set aside, not misread.
 TEST = "score GCM, Holm, hierarchical groups"
@@ -130,8 +132,9 @@ class Evidence:
     placebo_p: dict[str, list[float]]  # per kind of placebo (design.PLACEBO_KINDS), their p-values
     groups: list[GroupEvidence] = field(default_factory=list)
     settings: dict[str, Any] = field(default_factory=dict)
-    # what the episodes are: "buffer" (the run's replay buffer, what it trained on) or "collected"
-    # (episodes of the checkpoint's stochastic policy, for a checkpoint whose buffer is gone)
+    # what the episodes are: "buffer" (the run's replay buffer, what it trained on), "collected"
+    # (episodes of the checkpoint's stochastic policy, acting on its state) or "replayed" (episodes
+    # that play the actions that policy took in others: evaluation.ACTIONS)
     source: str = "buffer"
 
     def states(self, kind: str) -> list[str]:
