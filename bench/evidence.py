@@ -525,6 +525,33 @@ def _score_replayed(a, runs: Path, steps: int, name: str) -> None:
     print(report(results))
 
 
+def actions_check(a) -> None:
+    """``actions``: what the two ways of acting give on the MuJoCo checkpoints named with
+    ``--collect-mujoco CKPT:N``: N episodes acting on the state and N replaying the actions, their
+    mean length and return (``bench/out/evidence/actions.txt``)."""
+    from grd_viz.learn.evaluation import collect
+    from grd_viz.view.rollout import close_env, open_env, single_thread
+
+    lines = [f"$ python bench/evidence.py actions {shlex.join(sys.argv[2:])}"]
+    for spec in a.collect_mujoco:
+        path, n = spec.rsplit(":", 1)
+        ck = load_checkpoint(path)
+        env = open_env(ck)
+        try:
+            with single_thread():
+                for actions in ("policy", "replayed"):
+                    buf = collect(ck.agent(), env, int(n), 0, int(n) * (ck.env.max_episode_steps or 1000), actions)
+                    ep = buf.ep_id[:buf.size]
+                    length = np.bincount(ep - ep.min())
+                    ret = np.bincount(ep - ep.min(), weights=buf.dense[:buf.size])
+                    lines.append(f"{path} ({ck.env.id}), {n} episodes, actions {actions}: length {length.mean():.1f} "
+                                 f"(sd {length.std():.1f}), return {ret.mean():.1f} (sd {ret.std():.1f})")
+                    print(lines[-1], flush=True)
+        finally:
+            close_env(env)
+    (OUT / "actions.txt").write_text("\n".join(lines) + "\n")
+
+
 # ---------------------------------------------------------------------------- development draws
 #: Development draws for the test's own choices (its step features): RandomMDP structures from
 #: their own seed, never among DRAWS or INTERACTION_DRAWS, with a fixed random policy instead of a
@@ -969,8 +996,8 @@ def print_draws(a) -> None:
 
 
 #: The script's subcommands.
-COMMANDS = {"train": train_all, "score": score_all, "draws": print_draws, "cost": cost, "dev": dev_all,
-            "dev-features": dev_features, "uses": uses_only, "rules": rules, "masks": masks}
+COMMANDS = {"train": train_all, "score": score_all, "actions": actions_check, "draws": print_draws, "cost": cost,
+            "dev": dev_all, "dev-features": dev_features, "uses": uses_only, "rules": rules, "masks": masks}
 
 
 def main() -> None:

@@ -362,7 +362,7 @@ def test_a_checkpoint_without_its_buffer_takes_evidence_on_episodes_of_its_own_p
     assert main(["evidence", str(alone), "--collect", "5"]) == 2
     assert "at least 20 episodes" in capsys.readouterr().err
     for actions, source, said in (("policy", "collected", "collected by its policy"),
-                                  ("replayed", "replayed", "playing its policy's actions")):
+                                  ("replayed", "replayed", "replaying its policy's actions")):
         assert main(["evidence", str(alone), "--collect", "60", "--actions", actions, "--save"]) == 0
         capsys.readouterr()
         ck = load_checkpoint(alone / "checkpoint.pt")

@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         if args.collect < need:
             raise GrdVizError(f"--collect {args.collect}: the evidence needs at least {need} episodes")
         ev = _collected(ckpt, args.collect, args.seed, settings, args.actions)
-        how = "playing the actions" if args.actions == "replayed" else "collected by"
+        how = "replaying the actions of" if args.actions == "replayed" else "collected by"
         source = f"taken on {ev.episodes} episodes {how} the step-{ckpt.step} policy (seeds {args.seed}..)"
     elif bpath is not None:
         buf = ReplayBuffer(ckpt.config.buffer_size, ckpt.env.obs_dim, ckpt.env.act_dim)  # maps lazily
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         if args.save:
             raise GrdVizError(f"{ckpt.path}: no buffer of step {ckpt.step} beside it to take new evidence on; "
                               f"it stores the evidence of step {ckpt.evidence.step}")
-        kind = {"collected": "collected by its policy", "replayed": "playing its policy's actions"}.get(
+        kind = {"collected": "collected by its policy", "replayed": "replaying its policy's actions"}.get(
             ckpt.evidence.source, "of its buffer")
         ev, source = ckpt.evidence, (f"stored in the checkpoint (step {ckpt.evidence.step}, "
                                      f"{ckpt.evidence.episodes} episodes {kind})")

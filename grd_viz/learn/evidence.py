@@ -62,8 +62,8 @@ STATE_WORDS = {
 }
 #: Where an evidence's episodes came from, in words.
 SOURCES = {"buffer": "of the run's buffer", "collected": "collected by the checkpoint's own stochastic policy",
-           "replayed": "collected open loop, each playing the actions the checkpoint's stochastic policy took in "
-                       "another episode"}
+           "replayed": "that replay, open loop, the actions taken in other episodes by the checkpoint's own "
+                       "stochastic policy"}
 NO_EVIDENCE = -1  # the state code of an evaluation without evidence (too few episodes)
 #: The test this version takes; evidence a checkpoint stores from another is set aside, not misread.
 TEST = "score GCM, Holm, hierarchical groups"
