@@ -762,10 +762,19 @@ def dev_features(a) -> None:
     print(text)
 
 
+def wilson(rate: float, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The 95% Wilson score interval of a proportion ``rate`` of ``n``."""
+    if not n or not math.isfinite(rate):
+        return math.nan, math.nan
+    centre, half = rate + z * z / (2 * n), z * math.sqrt(rate * (1 - rate) / n + z * z / (4 * n * n))
+    return max(0.0, (centre - half) / (1 + z * z / n)), min(1.0, (centre + half) / (1 + z * z / n))
+
+
 def report(results: dict) -> str:
     source = ("`python bench/evidence.py score`: the evidence on the 12k-step runs of the default L_sp (10 RandomMDP "
               "draws and 4 with an interaction, 2 seeds), on their buffers and on 1x, 2x and 4x their episodes "
-              "collected from their policies" if results.get("policies", "12k") == "12k" else
+              "collected from their policies, acting on the state, and (rows marked replayed, `score --actions "
+              "replayed`) replaying the policy's actions from its other episodes" if results.get("policies", "12k") == "12k" else
               "`python bench/evidence.py score --policies 4k`: the evidence on episodes collected from the policies "
               "of 4k-step runs of the default L_sp (2000 random steps, then 2000 of learning; 10 RandomMDP draws and "
               "4 with an interaction, 2 seeds): 1x, 2x and 4x the episodes a 12k-step buffer holds")
@@ -783,6 +792,26 @@ def report(results: dict) -> str:
                      f"{s['recall_group']:.2f} ({s['parents']}) | {s['groups_without_parent']:.2f} "
                      f"({s['groups_confirmed']}) | {s['coverage']:.2f} ({s['intervals']}) | "
                      f"{s['scale_agreement']:.3f} | {s['seconds']:.1f} |")
+    pooled = [k.split(": ", 1)[1] for k in results["synthetic"] if k.startswith("plain: collected")
+              and f"interaction: {k.split(': ', 1)[1]}" in results["synthetic"] and k.count(",") <= 1
+              and (k.count(",") == 0 or k.endswith(", replayed"))]
+    if pooled:
+        lines += ["", "Pooled over both families (plain and interaction draws), with the 95% Wilson interval over "
+                  "edges (the edges of a run are not independent, so the intervals are narrower than the truth):",
+                  "", "| data | runs | non-parents p < 0.05 | false discoveries alone | runs with a non-parent alone "
+                  "| recall alone, share >= 2x floor | group-aware recall | 95% interval coverage |",
+                  "|" + " --- |" * 8]
+        for size in pooled:
+            s = summarize(results["synthetic"][f"plain: {size}"]["rows"]
+                          + results["synthetic"][f"interaction: {size}"]["rows"])
+
+            def cell(rate, n):
+                lo, hi = wilson(rate, n)
+                return f"{rate:.3f} of {n} [{lo:.3f}, {hi:.3f}]" if n else "-"
+            lines.append(f"| {size} | {s['runs']} | {cell(s['null_rate'], s['nulls'])} | "
+                         f"{cell(s['false_discoveries'], s['confirmed'])} | {s['runs_with_nonparent_alone']:.2f} | "
+                         f"{cell(s['recall_alone'], s['strong'])} | {cell(s['recall_group'], s['parents'])} | "
+                         f"{cell(s['coverage'], s['intervals'])} |")
     lines += ["", "Non-parents with p < 0.05 by kind:", ""]
     for name, r in results["synthetic"].items():
         lines.append(f"- {name}: " + ", ".join(f"{k} {v[0]:.3f} ({v[1]})" for k, v in r["summary"]["by_kind"].items()))
