@@ -774,7 +774,8 @@ def report(results: dict) -> str:
     source = ("`python bench/evidence.py score`: the evidence on the 12k-step runs of the default L_sp (10 RandomMDP "
               "draws and 4 with an interaction, 2 seeds), on their buffers and on 1x, 2x and 4x their episodes "
               "collected from their policies, acting on the state, and (rows marked replayed, `score --actions "
-              "replayed`) replaying the policy's actions from its other episodes" if results.get("policies", "12k") == "12k" else
+              "replayed`) replaying the policy's actions from its other episodes"
+              if results.get("policies", "12k") == "12k" else
               "`python bench/evidence.py score --policies 4k`: the evidence on episodes collected from the policies "
               "of 4k-step runs of the default L_sp (2000 random steps, then 2000 of learning; 10 RandomMDP draws and "
               "4 with an interaction, 2 seeds): 1x, 2x and 4x the episodes a 12k-step buffer holds")
