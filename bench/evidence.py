@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import itertools
 import json
 import math
@@ -258,9 +259,11 @@ def _env_of(ck):
     return make_env(ck.env.id, ck.env.kwargs, ck.env.max_episode_steps)
 
 
-def score_buffer(ck, buf, label: str, seed: int, settings=None, scale_check: bool = False, truth: bool = True) -> dict:
+def score_buffer(ck, buf, label: str, seed: int, settings=None, scale_check: bool = False, truth: bool = True,
+                 level90: bool = False) -> dict:
     """The evidence on one buffer against its env's truth: every edge with its kind, true share,
-    state, interval and group; the run's placebo rates; what the masks keep."""
+    state, interval and group; the run's placebo rates; what the masks keep. ``level90``: each
+    edge's 90% interval too (``low90``, ``high90``), from the same test at that level."""
     from grd_viz.learn import evidence
 
     t0 = time.perf_counter()
@@ -274,6 +277,11 @@ def score_buffer(ck, buf, label: str, seed: int, settings=None, scale_check: boo
               "type": kinds.get((e.kind, e.index), ""), "state": e.state, "p": e.p, "effect": e.effect, "low": e.low,
               "high": e.high, "true_share": shares.get((e.kind, e.index), 0.0), "group": e.group,
               "group_state": e.group_state, "kept": bool(keep[e.kind][e.index] > 0.5)} for e in ev.edges]
+    if level90:
+        at90 = evidence.take(buf, (ck.obs_labels, ck.act_labels), ck.step, seed,
+                             dataclasses.replace(settings or evidence.EvidenceSettings(), level=0.9))
+        for row, e in zip(edges, at90.edges):
+            row["low90"], row["high90"] = e.low, e.high
     out = {"run": label, "step": ck.step, "episodes": ev.episodes, "floor": ev.floor, "seconds": seconds,
            "settings": dict(ev.settings),
            "placebo_p": ev.placebo_p, "calibrated": ev.calibrated, "edges": edges,
@@ -348,6 +356,8 @@ def summarize(rows: list[dict]) -> dict:
     empty_groups = [not (set(g["members"]) & parents_of[r["run"]]) for r in rows for g in r["groups"]
                     if g["state"] == "confirmed"]
     covered = [e["low"] <= e["true_share"] <= e["high"] for e, _ in edges if math.isfinite(e["high"])]
+    covered90 = [e["low90"] <= e["true_share"] <= e["high90"] for e, _ in edges
+                 if "high90" in e and math.isfinite(e["high90"])]
     agree = [a for r in rows for a in r.get("scale_agreement", [])]
     mean = lambda v: float(np.mean(v)) if len(v) else math.nan  # noqa: E731
     return {"runs": len(rows), "null_rate": mean([e["p"] < 0.05 for e in null]), "nulls": len(null),
@@ -363,7 +373,8 @@ def summarize(rows: list[dict]) -> dict:
             "recall_group": mean([found(e, r) for e, r in edges if e["true"]]),
             "parents": sum(1 for e, _ in edges if e["true"]),
             "groups_confirmed": len(groups), "groups_without_parent": mean(empty_groups),
-            "coverage": mean(covered), "intervals": len(covered), "scale_agreement": mean(agree),
+            "coverage": mean(covered), "intervals": len(covered), "coverage90": mean(covered90),
+            "intervals90": len(covered90), "scale_agreement": mean(agree),
             "f1_evidence": mean([r["f1_evidence"] for r in rows if "f1_evidence" in r]),
             "f1_learned": mean([r["f1_learned"] for r in rows if "f1_learned" in r]),
             "seconds": mean([r["seconds"] for r in rows])}
@@ -505,7 +516,7 @@ def _score_replayed(a, runs: Path, steps: int, name: str) -> None:
             episodes = stored[0]["episodes"] if stored and steps == STEPS[0] else STEPS[0] // ALL_DRAWS[d][1]
             for k in SIZES:
                 got = score_buffer(ck, collected(ck, k * episodes, 10_000 * (seed + 1) + 100 * k, "replayed"),
-                                   run.name, seed)
+                                   run.name, seed, level90=True)
                 got["draw"], got["seed"] = d, seed
                 new.setdefault(f"{family}: collected {k}x, replayed", []).append(got)
                 print(f"{run.name}: {k}x replayed, {got['episodes']} episodes, {got['seconds']:.1f} s, confirmed "
@@ -800,8 +811,8 @@ def report(results: dict) -> str:
         lines += ["", "Pooled over both families (plain and interaction draws), with the 95% Wilson interval over "
                   "edges (the edges of a run are not independent, so the intervals are narrower than the truth):",
                   "", "| data | runs | non-parents p < 0.05 | false discoveries alone | runs with a non-parent alone "
-                  "| recall alone, share >= 2x floor | group-aware recall | 95% interval coverage |",
-                  "|" + " --- |" * 8]
+                  "| recall alone, share >= 2x floor | group-aware recall | 95% interval coverage "
+                  "| 90% interval coverage |", "|" + " --- |" * 9]
         for size in pooled:
             s = summarize(results["synthetic"][f"plain: {size}"]["rows"]
                           + results["synthetic"][f"interaction: {size}"]["rows"])
@@ -812,7 +823,7 @@ def report(results: dict) -> str:
             lines.append(f"| {size} | {s['runs']} | {cell(s['null_rate'], s['nulls'])} | "
                          f"{cell(s['false_discoveries'], s['confirmed'])} | {s['runs_with_nonparent_alone']:.2f} | "
                          f"{cell(s['recall_alone'], s['strong'])} | {cell(s['recall_group'], s['parents'])} | "
-                         f"{cell(s['coverage'], s['intervals'])} |")
+                         f"{cell(s['coverage'], s['intervals'])} | {cell(s['coverage90'], s['intervals90'])} |")
     lines += ["", "Non-parents with p < 0.05 by kind:", ""]
     for name, r in results["synthetic"].items():
         lines.append(f"- {name}: " + ", ".join(f"{k} {v[0]:.3f} ({v[1]})" for k, v in r["summary"]["by_kind"].items()))

@@ -89,6 +89,7 @@ class EvidenceSettings:
     knots: tuple = KNOTS  # those of the inputs' hinges (grd_viz.learn.design.KNOTS)
     return_basis: int = 0  # the basis functions of each input the return model reads (0: all)
     mix: bool = False    # placebos that are a nonlinear function of two inputs (measured in bench/evidence.py dev)
+    level: float = 0.95  # the intervals' level (bench/evidence.py measures the 0.9 intervals' coverage too)
 
 
 @dataclass
@@ -313,10 +314,10 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
         if s.form == "projected":
             _, w = returns.fit(members, returns.Phi[:, returns.cols(members)], weigh=returns.nb * len(members))
             keep = np.concatenate([j * returns.nb + read for j in range(len(members))])
-            return dml.projected_test(eps, np.sum(xi * w[:, keep], 1), var_y)
+            return dml.projected_test(eps, np.sum(xi * w[:, keep], 1), var_y, s.level)
         if s.form == "wald":
-            return dml.wald_test(eps, _leading(xi, E), var_y)
-        return dml.hotelling_test(eps, _leading(xi, E), var_y)
+            return dml.wald_test(eps, _leading(xi, E), var_y, s.level)
+        return dml.hotelling_test(eps, _leading(xi, E), var_y, s.level)
 
     tested = [run([j]) for j in range(D)]
     eps_all, _ = returns.fit([])
