@@ -132,11 +132,17 @@ def test_a_group_s_effect_lies_in_its_interval_where_the_data_bound_no_upper_end
 def test_on_a_known_answer_nulls_reject_at_most_their_level_and_the_intervals_cover():
     """At the levels the evidence decides with, inputs of no effect and shadows (exact nulls) pass
     at most about their level and the structured placebos at most twice it (the run's calibration
-    rule); the 95% intervals cover the true shares; the parents are confirmed."""
-    nulls, shadows, structured, covered, found = [], [], [], [], []
+    rule); the 95% and 90% intervals (the same test at either level) cover the true shares; the
+    parents are confirmed."""
+    nulls, shadows, structured, covered, covered90, found = [], [], [], [], [], []
     for seed in range(8):
         buf, labels, shares = known_buffer(seed)
         e = ev.take(buf, labels, 0, seed)
+        e90 = ev.take(buf, labels, 0, seed, ev.EvidenceSettings(level=0.9))  # the same test at another level
+        for x, y in zip(e.edges, e90.edges):
+            assert x.p == y.p and x.effect == y.effect and x.low <= y.low <= y.high <= x.high
+            assert (y.low > 0) == (x.p < 0.1)
+        covered90 += [x.low <= s <= x.high for x, s in zip(e90.edges, shares)]
         truth = shares > 0
         nulls += [x.p for x, t in zip(e.edges, truth) if not t]
         shadows += e.placebo_p["shadow"]
@@ -149,7 +155,7 @@ def test_on_a_known_answer_nulls_reject_at_most_their_level_and_the_intervals_co
     for alpha in (0.05, 0.1):
         assert np.mean(nulls < alpha) <= alpha + 0.04 and np.mean(shadows < alpha) <= alpha + 0.03, alpha
         assert np.mean(structured < alpha) <= 2 * alpha, alpha
-    assert np.mean(covered) >= 0.9
+    assert np.mean(covered) >= 0.9 and np.mean(covered90) >= 0.8
     assert np.mean(found) >= 0.9  # shares of 0.8, 0.2 and 0.03, on 120 episodes
 
 
