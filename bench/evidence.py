@@ -824,6 +824,28 @@ def report(results: dict) -> str:
                          f"{cell(s['false_discoveries'], s['confirmed'])} | {s['runs_with_nonparent_alone']:.2f} | "
                          f"{cell(s['recall_alone'], s['strong'])} | {cell(s['recall_group'], s['parents'])} | "
                          f"{cell(s['coverage'], s['intervals'])} | {cell(s['coverage90'], s['intervals90'])} |")
+    with90 = [k for k, r in results["synthetic"].items() if any("high90" in e for row in r["rows"][:1]
+                                                                   for e in row["edges"])]
+    if with90:
+        lines += ["", "Where the 90% intervals miss the true share (its share given every other input):", ""]
+        for key in with90:
+            miss, ratio, n = {"above": 0, "below": 0, "non-parent": 0}, [], 0
+            for row in results["synthetic"][key]["rows"]:
+                for e in row["edges"]:
+                    if not math.isfinite(e["high90"]):
+                        continue
+                    n += 1
+                    if e["low90"] <= e["true_share"] <= e["high90"]:
+                        continue
+                    if not e["true"]:
+                        miss["non-parent"] += 1
+                        continue
+                    miss["above" if e["true_share"] > e["high90"] else "below"] += 1
+                    ratio.append(e["true_share"] / max(e["effect"], 1e-12))
+            lines.append(f"- {key}: {sum(miss.values())} of {n} miss: a parent's true share above its interval "
+                         f"{miss['above']}, below it {miss['below']}, a non-parent's (share 0) {miss['non-parent']}; "
+                         f"among the parents missed, the true share a median {np.median(ratio):.1f} times the "
+                         f"estimate" if ratio else f"- {key}: {sum(miss.values())} of {n} miss")
     lines += ["", "Non-parents with p < 0.05 by kind:", ""]
     for name, r in results["synthetic"].items():
         lines.append(f"- {name}: " + ", ".join(f"{k} {v[0]:.3f} ({v[1]})" for k, v in r["summary"]["by_kind"].items()))
