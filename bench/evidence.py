@@ -580,7 +580,10 @@ DEV_VARIANTS: dict[str, dict] = {
     # richer step models, measured with the four functions of "hinges at 1"
     "lagbasis": {"knots": (1.0,), "more": ("lagbasis",)}, "pairs": {"knots": (1.0,), "more": ("pairs",)},
     "cube": {"knots": (1.0,), "more": ("cube",)}, "lagbasis+pairs": {"knots": (1.0,), "more": ("lagbasis", "pairs")},
-    "epbasis": {"more": ("epbasis",)}}
+    "epbasis": {"more": ("epbasis",)},
+    # the intervals at level 0.9 (coverage only: p and the confirmed states are the default's), and
+    # the test reading each candidate's four functions (z, z^2 and the hinges) instead of two
+    "level 0.9": {"level": 0.9}, "basis 4": {"basis": 4}, "basis 4, level 0.9": {"basis": 4, "level": 0.9}}
 
 
 class _LinearPolicy:

@@ -367,6 +367,9 @@ def test_a_checkpoint_without_its_buffer_takes_evidence_on_episodes_of_its_own_p
     shutil.copy(evidence_run, alone / "checkpoint.pt")
     assert main(["evidence", str(alone), "--collect", "5"]) == 2
     assert "at least 20 episodes" in capsys.readouterr().err
+    assert main(["evidence", str(alone), "--actions", "policy"]) == 2
+    err = capsys.readouterr().err
+    assert "add --collect N" in err and len(err.strip().splitlines()) == 1
     for actions, source, said in (("policy", "collected", "collected by its policy"),
                                   ("replayed", "replayed", "replaying its policy's actions")):
         assert main(["evidence", str(alone), "--collect", "60", "--actions", actions, "--save"]) == 0

@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
                    help="take the evidence on N new episodes of the checkpoint's stochastic policy instead of the "
                         "buffer (for a checkpoint whose buffer is gone; it tests the edges on what this policy "
                         "visits, not on what the run trained on)")
-    p.add_argument("--actions", choices=ACTIONS, default="replayed",
+    p.add_argument("--actions", choices=ACTIONS, default=None,
                    help="how the --collect episodes act: replayed (the default) plays, open loop, the actions the "
                         "policy took in another of its episodes, so no action reads the state it meets; policy acts "
                         "on the state, as training did, where a non-parent's noise reaches the inputs the return "
@@ -49,12 +49,15 @@ def run(args: argparse.Namespace) -> int:
     settings = evidence.EvidenceSettings(folds=ckpt.config.evidence_splits,
                                          min_episodes=ckpt.config.evidence_min_episodes)
     need = max(settings.min_episodes, 12)
+    if args.actions and not args.collect:
+        raise GrdVizError(f"--actions {args.actions}: it says how the --collect episodes act; add --collect N")
+    actions = args.actions or "replayed"
     bpath = None if args.collect else runfolder.buffer_for(ckpt.path.parent, ckpt.step)
     if args.collect:
         if args.collect < need:
             raise GrdVizError(f"--collect {args.collect}: the evidence needs at least {need} episodes")
-        ev = _collected(ckpt, args.collect, args.seed, settings, args.actions)
-        how = "replaying the actions of" if args.actions == "replayed" else "collected by"
+        ev = _collected(ckpt, args.collect, args.seed, settings, actions)
+        how = "replaying the actions of" if actions == "replayed" else "collected by"
         source = f"taken on {ev.episodes} episodes {how} the step-{ckpt.step} policy (seeds {args.seed}..)"
     elif bpath is not None:
         buf = ReplayBuffer(ckpt.config.buffer_size, ckpt.env.obs_dim, ckpt.env.act_dim)  # maps lazily
