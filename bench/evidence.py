@@ -120,6 +120,21 @@ def run_dir(runs: Path, draw: str, form: str, seed: int, steps: int) -> Path:
     return base.with_name(base.name + tag)
 
 
+def _reached(runs: Path, steps: int):
+    """Every default-form run of ALL_DRAWS at both seeds that has got to ``steps``, its checkpoint
+    read once: (draw, family, seed, run folder, checkpoint)."""
+    for d in ALL_DRAWS:
+        family = "interaction" if d in INTERACTION_DRAWS else "plain"
+        for seed in SEEDS:
+            run = run_dir(runs, d, "default", seed, steps)
+            try:
+                ck = load_checkpoint(run / "checkpoint.pt") if (run / "checkpoint.pt").exists() else None
+            except GrdVizError:
+                ck = None
+            if ck is not None and ck.step >= steps:
+                yield d, family, seed, run, ck
+
+
 def _step_of(ck: Path) -> int:
     try:
         return load_checkpoint(ck).step if ck.exists() else 0
@@ -440,41 +455,35 @@ def score_all(a) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     rows: dict[str, list[dict]] = {}
     steps = STEPS[0] if a.policies == "12k" else SHORT
-    name = "evidence" if a.policies == "12k" else "evidence-4k"
+    record = "evidence" if a.policies == "12k" else "evidence-4k"
     if a.actions == "replayed":
-        return _score_replayed(a, runs, steps, name)
-    for d in ALL_DRAWS:
-        family = "interaction" if d in INTERACTION_DRAWS else "plain"
-        for seed in SEEDS:
-            run = run_dir(runs, d, "default", seed, steps)
-            if _step_of(run / "checkpoint.pt") < steps:
-                continue
-            ck = load_checkpoint(run / "checkpoint.pt")
-            check = seed == 0 and family == "plain"
-            episodes = STEPS[0] // ALL_DRAWS[d][1]
-            if steps == STEPS[0]:
-                ck, buf = _buffer_of(run)
-                row = score_buffer(ck, buf, run.name, seed, scale_check=check)
-                row["draw"], row["seed"] = d, seed
-                rows.setdefault(f"{family}: buffer", []).append(row)
-                episodes = row["episodes"]
-                print(f"{run.name}: {row['episodes']} episodes, floor {row['floor']:.1e}, {row['seconds']:.1f} s, "
-                      f"confirmed {[e['label'] for e in row['edges'] if e['state'] == 'confirmed']}", flush=True)
-            for k in SIZES:
-                more = collected(ck, k * episodes, 10_000 * (seed + 1) + 100 * k)
-                got = score_buffer(ck, more, run.name, seed, scale_check=check and k == 1 and steps == SHORT)
-                got["draw"], got["seed"] = d, seed
-                rows.setdefault(f"{family}: collected {k}x", []).append(got)
-                if k == 1:
-                    print(f"{run.name}: {got['episodes']} episodes collected, floor {got['floor']:.1e}, "
-                          f"{got['seconds']:.1f} s, confirmed "
-                          f"{[e['label'] for e in got['edges'] if e['state'] == 'confirmed']}", flush=True)
-                    first = more
-            base = buf if steps == STEPS[0] else first  # the alternatives on the buffer, or on the 1x collected
-            for name, kw in ALTERNATIVES.items():
-                alt = score_buffer(ck, base, run.name, seed, EvidenceSettings(**kw))
-                rows.setdefault(f"{family}: {'buffer' if steps == STEPS[0] else 'collected 1x'}, {name}",
-                                []).append(alt)
+        return _score_replayed(a, runs, steps, record)
+    for d, family, seed, run, ck in _reached(runs, steps):
+        check = seed == 0 and family == "plain"
+        episodes = STEPS[0] // ALL_DRAWS[d][1]
+        if steps == STEPS[0]:
+            ck, buf = _buffer_of(run)
+            row = score_buffer(ck, buf, run.name, seed, scale_check=check)
+            row["draw"], row["seed"] = d, seed
+            rows.setdefault(f"{family}: buffer", []).append(row)
+            episodes = row["episodes"]
+            print(f"{run.name}: {row['episodes']} episodes, floor {row['floor']:.1e}, {row['seconds']:.1f} s, "
+                  f"confirmed {[e['label'] for e in row['edges'] if e['state'] == 'confirmed']}", flush=True)
+        for k in SIZES:
+            more = collected(ck, k * episodes, 10_000 * (seed + 1) + 100 * k)
+            got = score_buffer(ck, more, run.name, seed, scale_check=check and k == 1 and steps == SHORT)
+            got["draw"], got["seed"] = d, seed
+            rows.setdefault(f"{family}: collected {k}x", []).append(got)
+            if k == 1:
+                print(f"{run.name}: {got['episodes']} episodes collected, floor {got['floor']:.1e}, "
+                      f"{got['seconds']:.1f} s, confirmed "
+                      f"{[e['label'] for e in got['edges'] if e['state'] == 'confirmed']}", flush=True)
+                first = more
+        base = buf if steps == STEPS[0] else first  # the alternatives on the buffer, or on the 1x collected
+        for name, kw in ALTERNATIVES.items():
+            alt = score_buffer(ck, base, run.name, seed, EvidenceSettings(**kw))
+            rows.setdefault(f"{family}: {'buffer' if steps == STEPS[0] else 'collected 1x'}, {name}",
+                            []).append(alt)
     if not rows and not a.mujoco and not a.collect_mujoco:
         raise SystemExit(f"score: no {a.policies} default run under {runs}; train them with "
                          f"`python bench/evidence.py train --only {'4k' if a.policies == '4k' else '12k-default'}`")
@@ -490,8 +499,8 @@ def score_all(a) -> None:
         results["mujoco"][f"{Path(path).parent.name} ({n} collected)"] = score_buffer(ck, collected(ck, int(n), 0),
                                                                                      Path(path).parent.name, 0,
                                                                                      truth=False)
-    (OUT / f"{name}.json").write_text(json.dumps(results, indent=1, default=float))
-    (OUT / f"{name}.md").write_text(report(results))
+    (OUT / f"{record}.json").write_text(json.dumps(results, indent=1, default=float))
+    (OUT / f"{record}.md").write_text(report(results))
     print(report(results))
 
 
@@ -504,23 +513,17 @@ def _score_replayed(a, runs: Path, steps: int, name: str) -> None:
         raise SystemExit(f"score --actions replayed: no {path} to add to; run `python bench/evidence.py score` first")
     results = json.loads(path.read_text())
     new: dict[str, list[dict]] = {}
-    for d in ALL_DRAWS:
-        family = "interaction" if d in INTERACTION_DRAWS else "plain"
-        for seed in SEEDS:
-            run = run_dir(runs, d, "default", seed, steps)
-            if _step_of(run / "checkpoint.pt") < steps:
-                continue
-            ck = load_checkpoint(run / "checkpoint.pt")
-            stored = [r for r in results["synthetic"].get(f"{family}: buffer", {"rows": []})["rows"]
-                      if r["draw"] == d and r["seed"] == seed]
-            episodes = stored[0]["episodes"] if stored and steps == STEPS[0] else STEPS[0] // ALL_DRAWS[d][1]
-            for k in SIZES:
-                got = score_buffer(ck, collected(ck, k * episodes, 10_000 * (seed + 1) + 100 * k, "replayed"),
-                                   run.name, seed, level90=True)
-                got["draw"], got["seed"] = d, seed
-                new.setdefault(f"{family}: collected {k}x, replayed", []).append(got)
-                print(f"{run.name}: {k}x replayed, {got['episodes']} episodes, {got['seconds']:.1f} s, confirmed "
-                      f"{[e['label'] for e in got['edges'] if e['state'] == 'confirmed']}", flush=True)
+    for d, family, seed, run, ck in _reached(runs, steps):
+        stored = [r for r in results["synthetic"].get(f"{family}: buffer", {"rows": []})["rows"]
+                  if r["draw"] == d and r["seed"] == seed]
+        episodes = stored[0]["episodes"] if stored and steps == STEPS[0] else STEPS[0] // ALL_DRAWS[d][1]
+        for k in SIZES:
+            got = score_buffer(ck, collected(ck, k * episodes, 10_000 * (seed + 1) + 100 * k, "replayed"),
+                               run.name, seed, level90=True)
+            got["draw"], got["seed"] = d, seed
+            new.setdefault(f"{family}: collected {k}x, replayed", []).append(got)
+            print(f"{run.name}: {k}x replayed, {got['episodes']} episodes, {got['seconds']:.1f} s, confirmed "
+                  f"{[e['label'] for e in got['edges'] if e['state'] == 'confirmed']}", flush=True)
     if not new:
         raise SystemExit(f"score: no {a.policies} default run under {runs}")
     old = {k: v for k, v in results["synthetic"].items() if not k.endswith(", replayed")}
