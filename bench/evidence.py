@@ -127,12 +127,18 @@ def _reached(runs: Path, steps: int):
         family = "interaction" if d in INTERACTION_DRAWS else "plain"
         for seed in SEEDS:
             run = run_dir(runs, d, "default", seed, steps)
-            try:
-                ck = load_checkpoint(run / "checkpoint.pt") if (run / "checkpoint.pt").exists() else None
-            except GrdVizError:
-                ck = None
-            if ck is not None and ck.step >= steps:
+            ck = _checkpoint_at(run, steps)
+            if ck is not None:
                 yield d, family, seed, run, ck
+
+
+def _checkpoint_at(run: Path, steps: int):
+    """The run's checkpoint, read once, where it has got to ``steps``; else None."""
+    try:
+        ck = load_checkpoint(run / "checkpoint.pt") if (run / "checkpoint.pt").exists() else None
+    except GrdVizError:
+        return None
+    return ck if ck is not None and ck.step >= steps else None
 
 
 def _step_of(ck: Path) -> int:
@@ -315,11 +321,12 @@ def score_buffer(ck, buf, label: str, seed: int, settings=None, scale_check: boo
     return out
 
 
-def _buffer_of(run: Path):
+def _buffer_of(run: Path, ck=None):
+    """The run's checkpoint (``ck`` where already read) and the buffer of its step."""
     from grd_viz.learn.buffer import ReplayBuffer
     from grd_viz.store import runfolder
 
-    ck = load_checkpoint(run / "checkpoint.pt")
+    ck = ck if ck is not None else load_checkpoint(run / "checkpoint.pt")
     bpath = runfolder.buffer_for(run, ck.step)
     if bpath is None:
         raise SystemExit(f"{run}: no buffer of step {ck.step}")
@@ -410,9 +417,9 @@ def compare_uses(runs: Path) -> dict:
     rows = []
     for d in DRAWS:
         learned, decided = run_dir(runs, d, "default", 0, STEPS[0]), run_dir(runs, d, "evidence", 0, STEPS[0])
-        if _step_of(learned / "checkpoint.pt") < STEPS[0] or _step_of(decided / "checkpoint.pt") < STEPS[0]:
+        a, b = _checkpoint_at(learned, STEPS[0]), _checkpoint_at(decided, STEPS[0])
+        if a is None or b is None:
             continue
-        a, b = load_checkpoint(learned / "checkpoint.pt"), load_checkpoint(decided / "checkpoint.pt")
         s_true = np.asarray(a.env.true_masks["s2r"], float)
         # the set it trained with last: the edges confirmed alone or in a confirmed group
         stored = torch.load(decided / "checkpoint.pt", weights_only=True)["evidence"]["edges"]
@@ -462,7 +469,7 @@ def score_all(a) -> None:
         check = seed == 0 and family == "plain"
         episodes = STEPS[0] // ALL_DRAWS[d][1]
         if steps == STEPS[0]:
-            ck, buf = _buffer_of(run)
+            ck, buf = _buffer_of(run, ck)
             row = score_buffer(ck, buf, run.name, seed, scale_check=check)
             row["draw"], row["seed"] = d, seed
             rows.setdefault(f"{family}: buffer", []).append(row)
@@ -933,9 +940,10 @@ def masks(a) -> None:
     runs, rows = Path(a.runs), []
     for d, form, seed in itertools.product(DRAWS, FORMS, SEEDS):
         run = run_dir(runs, d, form, seed, STEPS[1])
-        if _step_of(run / "checkpoint.pt") < STEPS[1]:
+        ck = _checkpoint_at(run, STEPS[1])
+        if ck is None:
             continue
-        ck, buf = _buffer_of(run)
+        ck, buf = _buffer_of(run, ck)
         row = score_buffer(ck, buf, run.name, seed)
         early = run_dir(runs, d, form, seed, STEPS[0]) / "checkpoint.pt"
         first = load_checkpoint(early) if early.exists() else None
