@@ -56,6 +56,7 @@ import itertools
 import json
 import math
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -141,23 +142,16 @@ def _checkpoint_at(run: Path, steps: int):
     return ck if ck is not None and ck.step >= steps else None
 
 
-def _step_of(ck: Path) -> int:
-    try:
-        return load_checkpoint(ck).step if ck.exists() else 0
-    except GrdVizError:
-        return 0
-
-
 def train_one(runs: Path, draw: str, form: str, seed: int, steps: int) -> str:
     """One run to ``steps``: the 12k run from scratch, the 50k run resumed from a copy of it."""
     out = run_dir(runs, draw, form, seed, steps)
-    if _step_of(out / "checkpoint.pt") >= steps:
+    if _checkpoint_at(out, steps) is not None:
         return "done"
     kw, T = ALL_DRAWS[draw]
     if steps in (STEPS[0], SHORT) or not (out / "checkpoint.pt").exists():
         if steps not in (STEPS[0], SHORT):  # start the long run from the 12k one
             first = run_dir(runs, draw, form, seed, STEPS[0])
-            if _step_of(first / "checkpoint.pt") < STEPS[0]:
+            if _checkpoint_at(first, STEPS[0]) is None:
                 return "waits for its 12k run"
             shutil.rmtree(out, ignore_errors=True)
             shutil.copytree(first, out, ignore=shutil.ignore_patterns("run.lock"))
@@ -511,11 +505,11 @@ def score_all(a) -> None:
     print(report(results))
 
 
-def _score_replayed(a, runs: Path, steps: int, name: str) -> None:
+def _score_replayed(a, runs: Path, steps: int, record: str) -> None:
     """``score --actions replayed``: on every run, 1x, 2x and 4x its episodes collected with its
     policy's actions replayed (evaluation.collect), on the same env seeds as the closed-loop rows;
     added to the stored record beside those rows, the rest of it kept."""
-    path = OUT / f"{name}.json"
+    path = OUT / f"{record}.json"
     if not path.exists():
         raise SystemExit(f"score --actions replayed: no {path} to add to; run `python bench/evidence.py score` first")
     results = json.loads(path.read_text())
@@ -542,7 +536,7 @@ def _score_replayed(a, runs: Path, steps: int, name: str) -> None:
                                             "summary": summarize(new[f"{key}, replayed"])}
     results["synthetic"] = synthetic
     path.write_text(json.dumps(results, indent=1, default=float))
-    (OUT / f"{name}.md").write_text(report(results))
+    (OUT / f"{record}.md").write_text(report(results))
     print(report(results))
 
 
@@ -562,9 +556,7 @@ def actions_check(a) -> None:
             with single_thread():
                 for actions in ("policy", "replayed"):
                     buf = collect(ck.agent(), env, int(n), 0, int(n) * (ck.env.max_episode_steps or 1000), actions)
-                    ep = buf.ep_id[:buf.size]
-                    length = np.bincount(ep - ep.min())
-                    ret = np.bincount(ep - ep.min(), weights=buf.dense[:buf.size])
+                    length, ret = (np.array([e[i] for e in buf.episodes.values()]) for i in (1, 2))
                     lines.append(f"{path} ({ck.env.id}), {n} episodes, actions {actions}: length {length.mean():.1f} "
                                  f"(sd {length.std():.1f}), return {ret.mean():.1f} (sd {ret.std():.1f})")
                     print(lines[-1], flush=True)
@@ -817,9 +809,13 @@ def report(results: dict) -> str:
                      f"{s['recall_group']:.2f} ({s['parents']}) | {s['groups_without_parent']:.2f} "
                      f"({s['groups_confirmed']}) | {s['coverage']:.2f} ({s['intervals']}) | "
                      f"{s['scale_agreement']:.3f} | {s['seconds']:.1f} |")
-    pooled = [k.split(": ", 1)[1] for k in results["synthetic"] if k.startswith("plain: collected")
-              and f"interaction: {k.split(': ', 1)[1]}" in results["synthetic"] and k.count(",") <= 1
-              and (k.count(",") == 0 or k.endswith(", replayed"))]
+    def cell(rate, n):
+        lo, hi = wilson(rate, n)
+        return f"{rate:.3f} of {n} [{lo:.3f}, {hi:.3f}]" if n else "-"
+
+    # the collected sizes both families have, either way of acting (not the alternatives' rows)
+    pooled = [m.group(1) for k in results["synthetic"] if (m := re.fullmatch(r"plain: (collected \dx(, replayed)?)", k))
+              and f"interaction: {m.group(1)}" in results["synthetic"]]
     if pooled:
         lines += ["", "Pooled over both families (plain and interaction draws), with the 95% Wilson interval over "
                   "edges (the edges of a run are not independent, so the intervals are narrower than the truth):",
@@ -829,10 +825,6 @@ def report(results: dict) -> str:
         for size in pooled:
             s = summarize(results["synthetic"][f"plain: {size}"]["rows"]
                           + results["synthetic"][f"interaction: {size}"]["rows"])
-
-            def cell(rate, n):
-                lo, hi = wilson(rate, n)
-                return f"{rate:.3f} of {n} [{lo:.3f}, {hi:.3f}]" if n else "-"
             lines.append(f"| {size} | {s['runs']} | {cell(s['null_rate'], s['nulls'])} | "
                          f"{cell(s['false_discoveries'], s['confirmed'])} | {s['runs_with_nonparent_alone']:.2f} | "
                          f"{cell(s['recall_alone'], s['strong'])} | {cell(s['recall_group'], s['parents'])} | "

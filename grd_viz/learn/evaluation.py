@@ -91,14 +91,13 @@ def replayed(source, env, episodes: int, seed: int, capacity: int):
     longer: open loop, with the actions the policy took in other episodes."""
     from grd_viz.learn.buffer import ReplayBuffer
 
-    rows = source.size
-    acts, ep = source.act[:rows].copy(), source.ep_id[:rows]
-    starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
-    if rows == 0 or len(starts) == 0:
+    starts = [start for start, _, _ in source.episodes.values()]  # in the order they were played
+    if not starts:
         raise ValueError("replayed: the source buffer holds no episode to replay")
+    acts = source.act[:source.size]
     buf = ReplayBuffer(capacity, env.observation_space.shape[0], env.action_space.shape[0])
     for i in range(episodes):
-        _collect_into(buf, _Replay(acts, int(starts[(i + 1) % len(starts)])), env, 1, seed + i)
+        _collect_into(buf, _Replay(acts, starts[(i + 1) % len(starts)]), env, 1, seed + i)
     return buf
 
 
