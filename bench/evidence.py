@@ -547,6 +547,8 @@ def actions_check(a) -> None:
     from grd_viz.learn.evaluation import collect
     from grd_viz.view.rollout import close_env, open_env, single_thread
 
+    if not a.collect_mujoco or any(not spec.rpartition(":")[2].isdigit() for spec in a.collect_mujoco):
+        raise SystemExit("actions: name the checkpoints and episodes as --collect-mujoco CKPT:N ...")
     lines = [f"$ python bench/evidence.py actions {shlex.join(sys.argv[2:])}"]
     for spec in a.collect_mujoco:
         path, n = spec.rsplit(":", 1)
