@@ -587,7 +587,14 @@ DEV_VARIANTS: dict[str, dict] = {
     "epbasis": {"more": ("epbasis",)},
     # the intervals at level 0.9 (coverage only: p and the confirmed states are the default's), and
     # the test reading each candidate's four functions (z, z^2 and the hinges) instead of two
-    "level 0.9": {"level": 0.9}, "basis 4": {"basis": 4}, "basis 4, level 0.9": {"basis": 4, "level": 0.9}}
+    "level 0.9": {"level": 0.9}, "basis 4": {"basis": 4}, "basis 4, level 0.9": {"basis": 4, "level": 0.9},
+    # the same, the step model reading the others' whole basis at lags -1 and +1 too, so a proxy's
+    # nonlinear functions are residualised on its parent's (on every step, with no return involved)
+    "lagbasis, level 0.9": {"more": ("lagbasis",), "level": 0.9},
+    "basis 4 lagbasis, level 0.9": {"basis": 4, "more": ("lagbasis",), "level": 0.9},
+    # the test reading the candidate's products with every other input where the return model reads them
+    "products, level 0.9": {"products": "all", "level": 0.9},
+    "product direction, level 0.9": {"products": "direction", "level": 0.9}}
 
 
 class _LinearPolicy:

@@ -159,6 +159,31 @@ def test_on_a_known_answer_nulls_reject_at_most_their_level_and_the_intervals_co
     assert np.mean(found) >= 0.9  # shares of 0.8, 0.2 and 0.03, on 120 episodes
 
 
+def test_the_test_reads_a_candidate_s_products_where_the_return_model_reads_them():
+    """r = x0 x1 + 0.5 x2 on inputs of zero mean: x0's and x1's effect passes only through their
+    product, which z and z^2 of either alone cannot see; with ``products`` the test reads each
+    candidate's products with the others too (the return model having chosen the products), and
+    finds both, while the inputs of no effect stay unconfirmed."""
+    rng = np.random.default_rng(3)
+    episodes, T = 150, 40
+    buf = ReplayBuffer(episodes * T, 4, 1)
+    for _ in range(episodes):
+        x = rng.normal(0, 1, 5) + rng.normal(0, 1, (T, 5))
+        r = x[:, 0] * x[:, 1] + 0.5 * x[:, 2] + rng.normal(0, 0.5, T)
+        for t in range(T):
+            buf.add(x[t, :-1], x[t, -1:], x[t, :-1], False, r[t])
+        buf.end_episode(float(r.sum()))
+    labels = ([f"x{i}" for i in range(4)], ["u0"])
+    main = ev.take(buf, labels, 0, 0)
+    both = ev.take(buf, labels, 0, 0, ev.EvidenceSettings(products="all"))
+    assert both.settings["pairs"]
+    assert all(e.state != "confirmed" for e in main.edges[:2])
+    assert [e.state for e in both.edges[:3]] == ["confirmed"] * 3
+    assert all(e.state != "confirmed" for e in both.edges[3:])
+    for e in both.edges:  # still one estimator
+        assert e.low >= 0 and (e.low > 0) == (e.p < 0.05)
+
+
 def test_an_echo_and_a_parent_of_a_parent_are_not_confirmed_alone_and_the_placebos_match_them():
     """The doubly robust test against every other input: the echo of a parent, the parent of a
     parent and the noise are confirmed alone no more often than a valid test's nulls (at most 3 of

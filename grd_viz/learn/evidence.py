@@ -90,6 +90,10 @@ class EvidenceSettings:
     return_basis: int = 0  # the basis functions of each input the return model reads (0: all)
     mix: bool = False    # placebos that are a nonlinear function of two inputs (measured in bench/evidence.py dev)
     level: float = 0.95  # the intervals' level (bench/evidence.py measures the 0.9 intervals' coverage too)
+    products: str = ""   # where the return model reads the products of two inputs, the test reads too
+    #                      "all" the candidate's products with every other input, or "direction" their sum
+    #                      weighted as the return model (fitted on the other folds) weighs them
+    #                      (measured in bench/evidence.py dev)
 
 
 @dataclass
@@ -304,13 +308,22 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     fake, kinds, _sources = placebos(ep, rng, folds, mix=s.mix)
     design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=s.basis, knots=s.knots)
     returns = _ReturnModels(ep, design, folds, s.pairs, s.return_basis)
+    products = s.products if returns.pairs and s.form != "projected" else ""
+    if products and "pairs" not in s.more:  # the products at the step, as the test's targets
+        design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more + ("pairs",), extra_basis=s.basis,
+                            knots=s.knots)
     var_y = float(np.var(ep.y)) or 1.0
     read = np.arange(min(s.basis, design.nb))
 
     def run(members: list[int]) -> dml.Tested:
         eps, _ = returns.fit(members)
         own = np.unique(np.concatenate([design.block(j) for j in members]))
-        xi = design.residuals(own, np.concatenate([design.targets(j)[read] for j in members]))
+        targets = np.concatenate([design.targets(j)[read] for j in members])
+        if products == "all":
+            targets = np.unique(np.concatenate([targets, *[design.block(j)[design.width:] for j in members]]))
+        xi = design.residuals(own, targets)
+        if products == "direction":
+            xi = np.concatenate([xi, _product_direction(design, returns, members, own)], 1)
         if s.form == "projected":
             _, w = returns.fit(members, returns.Phi[:, returns.cols(members)], weigh=returns.nb * len(members))
             keep = np.concatenate([j * returns.nb + read for j in range(len(members))])
@@ -345,6 +358,16 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     return Evidence(step, E, float(floor), unexplained, edges, placebo_p, found,
                     {"folds": int(folds.max()) + 1, "alpha": s.alpha, "familywise": s.familywise, "form": s.form,
                      "pairs": bool(returns.pairs), "basis": int(returns.nb), "test": TEST})
+
+
+def _product_direction(design: StepDesign, returns: _ReturnModels, members: list[int], own: np.ndarray) -> np.ndarray:
+    """(E, 1): the members' products with the other inputs, summed as the return model fitted on
+    each episode's other folds weighs them, each episode's mean residual on the step design."""
+    pairs = [n for n, (a, b) in enumerate(returns.pairs) if a in members or b in members]
+    _, w = returns.fit(members, returns.Phi[:, returns.nb * returns.D + np.array(pairs, np.int64)], weigh=len(pairs))
+    index = {pair: n for n, pair in enumerate(design.pairs)}
+    targets = design.ep.n_inputs * design.width + np.array([index[returns.pairs[n]] for n in pairs], np.int64)
+    return np.sum(design.residuals(own, targets) * w, 1, keepdims=True)
 
 
 def _leading(xi: np.ndarray, episodes: int) -> np.ndarray:
