@@ -7,6 +7,7 @@
     python bench/evidence.py masks                  # the learned s->r mask's F1 at 50k, on the runs there are
     python bench/evidence.py dev [--variants ...] [--dev-draws interaction]  # the test's forms on development draws
     python bench/evidence.py dev-features [--features 256] [--dev-seeds 0]  # a nonlinear step model, 4x
+    python bench/evidence.py misses --records FILE.json ...  # the 90% intervals' coverage by reward term
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
 made on them: 6-12 state dims, 2-4 actions, episodes of 50-400 steps, rewards x0.1 to x10, 2-4
@@ -1068,6 +1069,71 @@ def rules(a) -> None:
     print(text)
 
 
+def _term_of(env, kind: str, index: int) -> str:
+    """The reward term an input of a RandomMDP env enters: "interaction parent", "tanh parent",
+    "linear parent", "action" or "non-parent"."""
+    u = env.unwrapped
+    if kind == "action":
+        return "action"
+    tanh = {int(i): bool(t) for i, t in zip(u._parents, u._tanh)}
+    if index in set(u.interaction or ()):
+        return "interaction parent"
+    return {True: "tanh parent", False: "linear parent"}.get(tanh.get(index), "non-parent")
+
+
+def misses(a) -> None:
+    """The 90% intervals' coverage of the stored records (``--records``: JSON of ``dev`` or
+    ``score``; a dev row's intervals where its variant is at level 0.9, a score row's ``low90`` and
+    ``high90``), by the reward term each edge enters, with how many of those that miss lie below
+    their true share (the interval too low)."""
+    from grd_viz.envs.make import make_env
+
+    if not a.records:
+        raise SystemExit("misses: name the records to read with --records FILE.json (of dev or score)")
+    for path in a.records:
+        if not Path(path).is_file():
+            raise SystemExit(f"misses: {path}: no such file; --records takes JSON records of dev or score")
+    known = {**ALL_DRAWS, **DEV_DRAWS, **DEV_INTERACTION}
+    envs: dict[str, object] = {}
+    terms = ("linear parent", "tanh parent", "interaction parent", "action", "non-parent")
+    lines = ["| records | " + " | ".join(terms) + " | all |", "|" + " --- |" * (len(terms) + 2)]
+    for path in a.records:
+        data = json.loads(Path(path).read_text())
+        if "synthetic" in data:
+            data = {k: v["rows"] for k, v in data["synthetic"].items()}
+        for key, rows in data.items():
+            if a.keys and not any(k in key for k in a.keys):
+                continue
+            at90 = "level 0.9" in key
+            if not at90 and not any("high90" in e for r in rows for e in r["edges"]):
+                continue
+            count = {t: [0, 0, 0] for t in terms}  # edges, missed, of those the interval below the truth
+            for r in rows:
+                draw = next(d for d in known if r["run"].startswith(d + "-"))
+                if draw not in envs:
+                    kw, T = known[draw]
+                    envs[draw] = make_env(ENV, kw, T)
+                for i, e in enumerate(r["edges"]):
+                    lo, hi = (e["low"], e["high"]) if at90 else (e["low90"], e["high90"])
+                    kind = e.get("kind", "action" if i >= envs[draw].unwrapped._A.shape[0] else "state")
+                    index = e.get("index", i if kind == "state" else i - envs[draw].unwrapped._A.shape[0])
+                    c = count[_term_of(envs[draw], kind, index)]
+                    c[0] += 1
+                    if not lo <= e["true_share"] <= hi:
+                        c[1] += 1
+                        c[2] += int(e["true_share"] > hi)
+            cells = [f"{1 - m / n:.2f} of {n} ({b} of {m} too low)" if n else "-" for n, m, b in count.values()]
+            n, m = sum(c[0] for c in count.values()), sum(c[1] for c in count.values())
+            lines.append(f"| {Path(path).name}: {key} | " + " | ".join(cells) + f" | {1 - m / max(n, 1):.2f} of {n} |")
+    text = "\n".join(lines)
+    (OUT / "misses.md").write_text("# Where the 90% intervals miss, by the reward term an edge enters\n\n"
+                                   "`python bench/evidence.py misses " + shlex.join(sys.argv[2:]) + "`\n\n"
+                                   "Each cell: the share of those edges whose 90% interval holds the true share "
+                                   "(given every other input), of how many; in brackets, of the intervals that "
+                                   "miss, how many lie below the true share.\n\n" + text + "\n")
+    print(text)
+
+
 def print_draws(a) -> None:
     for name, (kw, T) in ALL_DRAWS.items():
         print(name, T, json.dumps(kw))
@@ -1075,7 +1141,8 @@ def print_draws(a) -> None:
 
 #: The script's subcommands.
 COMMANDS = {"train": train_all, "score": score_all, "actions": actions_check, "draws": print_draws, "cost": cost,
-            "dev": dev_all, "dev-features": dev_features, "uses": uses_only, "rules": rules, "masks": masks}
+            "dev": dev_all, "dev-features": dev_features, "uses": uses_only, "rules": rules, "masks": masks,
+            "misses": misses}
 
 
 def main() -> None:
@@ -1110,8 +1177,9 @@ def main() -> None:
                     help="score: collect with each policy acting on its state (and score the buffers and the "
                          "alternatives too), or add the rows of episodes that replay its actions to the stored "
                          "record")
-    ap.add_argument("--records", nargs="*", default=[], help="rules: JSON records of dev or score")
-    ap.add_argument("--keys", nargs="*", default=[], help="rules: only the records' rows whose name holds one of these")
+    ap.add_argument("--records", nargs="*", default=[], help="rules, misses: JSON records of dev or score")
+    ap.add_argument("--keys", nargs="*", default=[],
+                    help="rules, misses: only the records' rows whose name holds one of these")
     a = ap.parse_args()
     COMMANDS[a.what](a)
 
