@@ -595,7 +595,9 @@ DEV_VARIANTS: dict[str, dict] = {
     "basis 4 lagbasis, level 0.9": {"basis": 4, "more": ("lagbasis",), "level": 0.9},
     # the test reading the candidate's products with every other input where the return model reads them
     "products, level 0.9": {"products": "all", "level": 0.9},
-    "product direction, level 0.9": {"products": "direction", "level": 0.9}}
+    "product direction, level 0.9": {"products": "direction", "level": 0.9},
+    # the test reading z clipped at +-1 too: an odd saturating function, one degree of freedom more
+    "clip, level 0.9": {"clip": True, "level": 0.9}}
 
 
 class _LinearPolicy:

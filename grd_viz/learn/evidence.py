@@ -90,6 +90,8 @@ class EvidenceSettings:
     return_basis: int = 0  # the basis functions of each input the return model reads (0: all)
     mix: bool = False    # placebos that are a nonlinear function of two inputs (measured in bench/evidence.py dev)
     level: float = 0.95  # the intervals' level (bench/evidence.py measures the 0.9 intervals' coverage too)
+    clip: bool = False   # the test reads z clipped at +-1 too, an odd saturating function (a tanh's shape)
+    #                      (measured in bench/evidence.py dev)
     products: str = ""   # where the return model reads the products of two inputs, the test reads too
     #                      "all" the candidate's products with every other input, or "direction" their sum
     #                      weighted as the return model (fitted on the other folds) weighs them
@@ -306,11 +308,14 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     names = [*obs_labels, *act_labels]
     folds = fold_of(ep.index, max(2, min(s.folds, E // 3)))
     fake, kinds, _sources = placebos(ep, rng, folds, mix=s.mix)
-    design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=s.basis, knots=s.knots)
+    if s.clip and not (len(s.knots) and s.knots[0] > 0):
+        raise ValueError("clip reads the hinges at the first knot, which must be above 0")
+    width = max(s.basis, 4) if s.clip else s.basis  # the placebos' basis functions the test reads of
+    design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=width, knots=s.knots)
     returns = _ReturnModels(ep, design, folds, s.pairs, s.return_basis)
     products = s.products if returns.pairs and s.form != "projected" else ""
     if products and "pairs" not in s.more:  # the products at the step, as the test's targets
-        design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more + ("pairs",), extra_basis=s.basis,
+        design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more + ("pairs",), extra_basis=width,
                             knots=s.knots)
     var_y = float(np.var(ep.y)) or 1.0
     read = np.arange(min(s.basis, design.nb))
@@ -322,6 +327,9 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
         if products == "all":
             targets = np.unique(np.concatenate([targets, *[design.block(j)[design.width:] for j in members]]))
         xi = design.residuals(own, targets)
+        if s.clip:  # clip(z, -1, 1) = z - max(z - 1, 0) + max(-z - 1, 0), less z: the hinges' difference
+            hinge = design.residuals(own, np.concatenate([design.targets(j)[2:4] for j in members]))
+            xi = np.concatenate([xi, hinge[:, 0::2] - hinge[:, 1::2]], 1)
         if products == "direction":
             xi = np.concatenate([xi, _product_direction(design, returns, members, own)], 1)
         if s.form == "projected":
@@ -354,7 +362,7 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
         if holding:
             g = min(holding, key=lambda g: len(groups[g]))
             edges[j].group, edges[j].group_state, edges[j].state = found[g].id, "confirmed", "in a confirmed group"
-    placebo_p = _placebos(design, returns, eps_all, fake, kinds, read, var_y, s.form)
+    placebo_p = _placebos(design, returns, eps_all, fake, kinds, read, var_y, s.form, s.clip)
     return Evidence(step, E, float(floor), unexplained, edges, placebo_p, found,
                     {"folds": int(folds.max()) + 1, "alpha": s.alpha, "familywise": s.familywise, "form": s.form,
                      "pairs": bool(returns.pairs), "basis": int(returns.nb), "test": TEST})
@@ -390,7 +398,7 @@ def _state(t: dml.Tested, confirmed: bool, alpha: float, floor: float) -> str:
 
 
 def _placebos(design: StepDesign, returns: _ReturnModels, eps_all: np.ndarray, fake: np.ndarray, kinds: list[str],
-              read: np.ndarray, var_y: float, form: str) -> dict[str, list[float]]:
+              read: np.ndarray, var_y: float, form: str, clip: bool = False) -> dict[str, list[float]]:
     """Every placebo through the same test, against every real input: its p-value, by kind."""
     m = fake.shape[1]
     b = design.extra_basis
@@ -398,6 +406,8 @@ def _placebos(design: StepDesign, returns: _ReturnModels, eps_all: np.ndarray, f
     out: dict[str, list[float]] = {}
     for i in range(m):
         x = xi[:, b * i + read]
+        if clip:
+            x = np.concatenate([x, xi[:, b * i + 2:b * i + 3] - xi[:, b * i + 3:b * i + 4]], 1)
         if form == "projected":
             _, w = returns.fit([], design.Mx[:, b * i + read], weigh=len(read))
             t = dml.projected_test(eps_all, np.sum(x * w, 1), var_y)
