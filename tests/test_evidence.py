@@ -184,6 +184,20 @@ def test_the_test_reads_a_candidate_s_products_where_the_return_model_reads_them
         assert e.low >= 0 and (e.low > 0) == (e.p < 0.05)
 
 
+def test_the_test_reading_z_clipped_keeps_one_estimator_and_needs_a_hinge_to_read():
+    """``clip`` adds z clipped at +-1 to what the test reads of each candidate and of each placebo:
+    the same parents are confirmed, p and the interval agree, and knots without a hinge at a
+    positive first knot are refused."""
+    buf, labels, shares = known_buffer(0)
+    e = ev.take(buf, labels, 0, 0, ev.EvidenceSettings(clip=True))
+    assert [x.state == "confirmed" for x in e.edges[:2]] == [True, True]
+    for x in e.edges:
+        assert x.low >= 0 and (x.low > 0) == (x.p < 0.05)
+    assert len(e.placebo_p["echo"]) == len(ev.take(buf, labels, 0, 0).placebo_p["echo"])
+    with pytest.raises(ValueError, match="first knot"):
+        ev.take(buf, labels, 0, 0, ev.EvidenceSettings(clip=True, knots=(0.0, 1.0)))
+
+
 def test_an_echo_and_a_parent_of_a_parent_are_not_confirmed_alone_and_the_placebos_match_them():
     """The doubly robust test against every other input: the echo of a parent, the parent of a
     parent and the noise are confirmed alone no more often than a valid test's nulls (at most 3 of
