@@ -8,6 +8,7 @@
     python bench/evidence.py dev [--variants ...] [--dev-draws interaction]  # the test's forms on development draws
     python bench/evidence.py dev-features [--features 256] [--dev-seeds 0]  # a nonlinear step model, 4x
     python bench/evidence.py misses --records FILE.json ...  # the 90% intervals' coverage by reward term
+    python bench/evidence.py truths                 # the true share against richer models of the others
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
 made on them: 6-12 state dims, 2-4 actions, episodes of 50-400 steps, rewards x0.1 to x10, 2-4
@@ -237,10 +238,11 @@ def _kinds(env) -> dict[tuple[str, int], str]:
     return out
 
 
-def true_shares(buf, env) -> dict[tuple[str, int], float]:
+def true_shares(buf, env, more: tuple = ()) -> dict[tuple[str, int], float]:
     """Each true parent's unique share given every other input: the variance over episodes of
     its terms' episode means, less what the other inputs' step features predict of them (fitted
-    on every step, the test's own features), over the variance of R/T. 0 for a non-parent."""
+    on every step, the test's own features; ``more``: further families of them,
+    grd_viz.learn.design.MORE), over the variance of R/T. 0 for a non-parent."""
     from grd_viz.learn.design import StepDesign, episodes_of
 
     ep = episodes_of(buf)
@@ -249,7 +251,7 @@ def true_shares(buf, env) -> dict[tuple[str, int], float]:
     terms = _terms(env, buf.obs[rows].astype(np.float64), buf.act[rows].astype(np.float64))
     keys = list(terms)
     design = StepDesign(ep, np.zeros(ep.n_episodes, np.int64), extra=np.stack([terms[k] for k in keys], 1),
-                        extra_basis=1)
+                        extra_basis=1, more=more)
     target = np.array([r / n for s, n, r in (buf.episodes[k] for k in sorted(buf.episodes))])
     d_s = buf.obs_dim
     ridge = 1e-7 * np.maximum(design.var, 1e-12) * len(ep.z)
@@ -1136,6 +1138,43 @@ def misses(a) -> None:
     print(text)
 
 
+#: The step models of the other inputs the truth is computed with by ``truths``: richer ones can
+#: only lower a parent's share given them (a residual given more is never larger).
+TRUTH_FORMS = {"the test's step features": (), "+ basis at lags -1, +1": ("lagbasis",),
+               "+ z^3": ("lagbasis", "cube"), "+ products of every two": ("lagbasis", "cube", "pairs")}
+
+
+def truths(a) -> None:
+    """Is the bench's true share converged? Each parent's share given the other inputs, computed
+    with ever richer step models of them (``TRUTH_FORMS``), on the development draws' episodes
+    (replayed, 4x, policy seed 0): the median ratio to the share the bench uses, by reward term."""
+    from grd_viz.envs.make import make_env
+    from grd_viz.learn.evaluation import collect
+
+    ratios: dict[str, list[list[float]]] = {}
+    for d, (kw, T) in DEV_DRAWS.items():
+        env = make_env(ENV, kw, T)
+        policy = _RandomPolicy(env.observation_space.shape[0], env.action_space.shape[0], int(d[1:3]))
+        n = 4 * (STEPS[0] // T)
+        buf = collect(policy, env, n, 40, n * T + T, "replayed")
+        shares = [true_shares(buf, env, m) for m in TRUTH_FORMS.values()]
+        for key, base in shares[0].items():
+            if base >= 1e-4:  # the shares a test can see at these episodes
+                ratios.setdefault(_term_of(env, *key), []).append([s[key] / base for s in shares])
+        env.close()
+        print(f"{d}: done", flush=True)
+    lines = ["| reward term | parents | " + " | ".join(TRUTH_FORMS) + " |", "|" + " --- |" * (len(TRUTH_FORMS) + 2)]
+    for term, r in sorted(ratios.items()):
+        med = np.median(np.array(r), 0)
+        lines.append(f"| {term} | {len(r)} | " + " | ".join(f"{m:.3f}" for m in med) + " |")
+    text = "\n".join(lines)
+    (OUT / "truths.md").write_text("# The true share against richer step models of the other inputs\n\n"
+                                   "`python bench/evidence.py truths`: the development draws, replayed, 4x, policy "
+                                   "seed 0; per reward term, the median ratio of a parent's share given the other "
+                                   "inputs to the share the bench uses (parents of share >= 1e-4).\n\n" + text + "\n")
+    print(text)
+
+
 def print_draws(a) -> None:
     for name, (kw, T) in ALL_DRAWS.items():
         print(name, T, json.dumps(kw))
@@ -1144,7 +1183,7 @@ def print_draws(a) -> None:
 #: The script's subcommands.
 COMMANDS = {"train": train_all, "score": score_all, "actions": actions_check, "draws": print_draws, "cost": cost,
             "dev": dev_all, "dev-features": dev_features, "uses": uses_only, "rules": rules, "masks": masks,
-            "misses": misses}
+            "misses": misses, "truths": truths}
 
 
 def main() -> None:
