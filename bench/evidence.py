@@ -8,7 +8,7 @@
     python bench/evidence.py dev [--variants ...] [--dev-draws interaction]  # the test's forms on development draws
     python bench/evidence.py dev-features [--features 256] [--dev-seeds 0]  # a nonlinear step model, 4x
     python bench/evidence.py misses --records FILE.json ...  # the 90% intervals' coverage by reward term
-    python bench/evidence.py truths                 # the true share against richer models of the others
+    python bench/evidence.py truths [--held-out]    # the true share against richer models of the others
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
 made on them: 6-12 state dims, 2-4 actions, episodes of 50-400 steps, rewards x0.1 to x10, 2-4
@@ -1151,6 +1151,8 @@ def truths(a) -> None:
     from grd_viz.envs.make import make_env
     from grd_viz.learn.evaluation import collect
 
+    if a.held_out:
+        return truths_held_out(a)
     ratios: dict[str, list[list[float]]] = {}
     for d, (kw, T) in DEV_DRAWS.items():
         env = make_env(ENV, kw, T)
@@ -1172,6 +1174,56 @@ def truths(a) -> None:
                                    "`python bench/evidence.py truths`: the development draws, replayed, 4x, policy "
                                    "seed 0; per reward term, the median ratio of a parent's share given the other "
                                    "inputs to the share the bench uses (parents of share >= 1e-4).\n\n" + text + "\n")
+    print(text)
+
+
+def _rows_of(results: dict, key: str, draw: str, seed: int) -> list[dict]:
+    """The stored record's rows of ``key`` for one draw and seed."""
+    return [r for r in results[key]["rows"] if r["draw"] == draw and r["seed"] == seed]
+
+
+def truths_held_out(a) -> None:
+    """``truths --held-out``: the 90% intervals of the stored record's 4x replayed rows against the
+    truth given the richest of TRUTH_FORMS, on the same episodes (re-collected from each run's
+    policy on score's seeds; the bench's own truth recomputed on them must match the record's)."""
+    path = OUT / "evidence.json"
+    if not path.exists():
+        raise SystemExit(f"truths --held-out: no {path}; run `python bench/evidence.py score` first")
+    results = json.loads(path.read_text())["synthetic"]
+    richest = list(TRUTH_FORMS.values())[-1]
+    count: dict[tuple[str, str], list[int]] = {}  # (family, term) -> edges, covered by the bench's, by the richer
+    for d, family, seed, run, ck in _reached(Path(a.runs), STEPS[0]):
+        stored = _rows_of(results, f"{family}: collected 4x, replayed", d, seed)
+        if not stored:
+            continue
+        row, episodes = stored[0], _rows_of(results, f"{family}: buffer", d, seed)[0]["episodes"]
+        buf = collected(ck, 4 * episodes, 10_000 * (seed + 1) + 400, "replayed")
+        env = _env_of(ck)
+        base, rich = true_shares(buf, env), true_shares(buf, env, richest)
+        for e in row["edges"]:
+            key = (e["kind"], e["index"])
+            if abs(base.get(key, 0.0) - e["true_share"]) > 1e-6 * e["true_share"] + 1e-12:
+                raise SystemExit(f"truths --held-out: {run.name}: the re-collected episodes differ from the record's")
+            c = count.setdefault((family, _term_of(env, *key)), [0, 0, 0])
+            c[0] += 1
+            c[1] += int(e["low90"] <= e["true_share"] <= e["high90"])
+            c[2] += int(e["low90"] <= rich.get(key, 0.0) <= e["high90"])
+        env.close()
+        print(f"{run.name}: done", flush=True)
+    lines = ["| family | reward term | edges | 90% intervals covering the bench's truth | the truth given the richest "
+             "step model |", "|" + " --- |" * 5]
+    for fam in ("plain", "interaction", "all"):
+        keys = [k for k in count if fam in ("all", k[0])]
+        for term in sorted({k[1] for k in keys}) + ["all"]:
+            n, b, r = (sum(count[k][i] for k in keys if term in ("all", k[1])) for i in range(3))
+            if n:
+                lines.append(f"| {fam} | {term} | {n} | {b / n:.3f} | {r / n:.3f} |")
+    text = "\n".join(lines)
+    (OUT / "truths-held-out.md").write_text(
+        "# The held-out draws' 90% intervals against a richer truth\n\n`python bench/evidence.py truths "
+        "--held-out`: the stored record's 4x replayed rows (intervals as stored), their episodes re-collected; the "
+        "truth given the other inputs' step features (the bench's) and given also their basis at lags -1 and +1, "
+        "z^3 and the products of every two.\n\n" + text + "\n")
     print(text)
 
 
@@ -1219,6 +1271,8 @@ def main() -> None:
                          "alternatives too), or add the rows of episodes that replay its actions to the stored "
                          "record")
     ap.add_argument("--records", nargs="*", default=[], help="rules, misses: JSON records of dev or score")
+    ap.add_argument("--held-out", action="store_true",
+                    help="truths: the stored held-out record's 4x replayed intervals against the richer truth")
     ap.add_argument("--keys", nargs="*", default=[],
                     help="rules, misses: only the records' rows whose name holds one of these")
     a = ap.parse_args()
