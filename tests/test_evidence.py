@@ -176,7 +176,7 @@ def test_the_test_reads_a_candidate_s_products_where_the_return_model_reads_them
     labels = ([f"x{i}" for i in range(4)], ["u0"])
     main = ev.take(buf, labels, 0, 0)
     both = ev.take(buf, labels, 0, 0, ev.EvidenceSettings(products="all"))
-    assert both.settings["pairs"]
+    assert both.settings["pairs"] and both.settings["products"] == "all"
     assert all(e.state != "confirmed" for e in main.edges[:2])
     assert [e.state for e in both.edges[:3]] == ["confirmed"] * 3
     assert all(e.state != "confirmed" for e in both.edges[3:])
@@ -196,6 +196,9 @@ def test_the_test_reading_z_clipped_keeps_one_estimator_and_needs_a_hinge_to_rea
     assert len(e.placebo_p["echo"]) == len(ev.take(buf, labels, 0, 0).placebo_p["echo"])
     with pytest.raises(ValueError, match="first knot"):
         ev.take(buf, labels, 0, 0, ev.EvidenceSettings(clip=True, knots=(0.0, 1.0)))
+    assert e.settings["clip"] and "clip" not in ev.take(buf, labels, 0, 0).settings
+    with pytest.raises(ValueError, match="products 'every'"):
+        ev.take(buf, labels, 0, 0, ev.EvidenceSettings(products="every"))
 
 
 def test_an_echo_and_a_parent_of_a_parent_are_not_confirmed_alone_and_the_placebos_match_them():

@@ -310,7 +310,9 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     fake, kinds, _sources = placebos(ep, rng, folds, mix=s.mix)
     if s.clip and not (len(s.knots) and s.knots[0] > 0):
         raise ValueError("clip reads the hinges at the first knot, which must be above 0")
-    width = max(s.basis, 4) if s.clip else s.basis  # the placebos' basis functions the test reads of
+    if s.products not in ("", "all", "direction"):
+        raise ValueError(f"products {s.products!r}: choose '', 'all' or 'direction'")
+    width = max(s.basis, 4) if s.clip else s.basis  # the placebos' basis functions built (clip reads the hinges)
     design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=width, knots=s.knots)
     returns = _ReturnModels(ep, design, folds, s.pairs, s.return_basis)
     products = s.products if returns.pairs and s.form != "projected" else ""
@@ -365,7 +367,8 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     placebo_p = _placebos(design, returns, eps_all, fake, kinds, read, var_y, s.form, s.clip)
     return Evidence(step, E, float(floor), unexplained, edges, placebo_p, found,
                     {"folds": int(folds.max()) + 1, "alpha": s.alpha, "familywise": s.familywise, "form": s.form,
-                     "pairs": bool(returns.pairs), "basis": int(returns.nb), "test": TEST})
+                     "pairs": bool(returns.pairs), "basis": int(returns.nb), "test": TEST,
+                     **({"clip": True} if s.clip else {}), **({"products": products} if products else {})})
 
 
 def _product_direction(design: StepDesign, returns: _ReturnModels, members: list[int], own: np.ndarray) -> np.ndarray:
