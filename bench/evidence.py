@@ -1183,15 +1183,16 @@ def _rows_of(results: dict, key: str, draw: str, seed: int) -> list[dict]:
 
 
 def truths_held_out(a) -> None:
-    """``truths --held-out``: the 90% intervals of the stored record's 4x replayed rows against the
-    truth given the richest of TRUTH_FORMS, on the same episodes (re-collected from each run's
-    policy on score's seeds; the bench's own truth recomputed on them must match the record's)."""
+    """``truths --held-out``: the 90% and 95% intervals of the stored record's 4x replayed rows
+    against the truth given the richest of TRUTH_FORMS, on the same episodes (re-collected from
+    each run's policy on score's seeds; the bench's own truth recomputed on them must match the
+    record's)."""
     path = OUT / "evidence.json"
     if not path.exists():
         raise SystemExit(f"truths --held-out: no {path}; run `python bench/evidence.py score` first")
     results = json.loads(path.read_text())["synthetic"]
     richest = list(TRUTH_FORMS.values())[-1]
-    count: dict[tuple[str, str], list[int]] = {}  # (family, term) -> edges, covered by the bench's, by the richer
+    count: dict[tuple[str, str], list[int]] = {}  # (family, term) -> edges; covered at 90%, 95%: bench's, richer
     for d, family, seed, run, ck in _reached(Path(a.runs), STEPS[0]):
         stored = _rows_of(results, f"{family}: collected 4x, replayed", d, seed)
         if not stored:
@@ -1204,24 +1205,26 @@ def truths_held_out(a) -> None:
             key = (e["kind"], e["index"])
             if abs(base.get(key, 0.0) - e["true_share"]) > 1e-6 * e["true_share"] + 1e-12:
                 raise SystemExit(f"truths --held-out: {run.name}: the re-collected episodes differ from the record's")
-            c = count.setdefault((family, _term_of(env, *key)), [0, 0, 0])
+            c = count.setdefault((family, _term_of(env, *key)), [0, 0, 0, 0, 0])
             c[0] += 1
-            c[1] += int(e["low90"] <= e["true_share"] <= e["high90"])
-            c[2] += int(e["low90"] <= rich.get(key, 0.0) <= e["high90"])
+            for i, (lo, hi) in enumerate(((e["low90"], e["high90"]), (e["low"], e["high"]))):
+                c[1 + 2 * i] += int(lo <= e["true_share"] <= hi)
+                c[2 + 2 * i] += int(lo <= rich.get(key, 0.0) <= hi)
         env.close()
         print(f"{run.name}: done", flush=True)
     lines = ["| family | reward term | edges | 90% intervals covering the bench's truth | the truth given the richest "
-             "step model |", "|" + " --- |" * 5]
+             "step model | 95% intervals covering the bench's truth | the richer truth |", "|" + " --- |" * 7]
     for fam in ("plain", "interaction", "all"):
         keys = [k for k in count if fam in ("all", k[0])]
         for term in sorted({k[1] for k in keys}) + ["all"]:
-            n, b, r = (sum(count[k][i] for k in keys if term in ("all", k[1])) for i in range(3))
+            n, *cov = (sum(count[k][i] for k in keys if term in ("all", k[1])) for i in range(5))
             if n:
-                lines.append(f"| {fam} | {term} | {n} | {b / n:.3f} | {r / n:.3f} |")
+                lines.append(f"| {fam} | {term} | {n} | " + " | ".join(f"{c / n:.3f}" for c in cov) + " |")
     text = "\n".join(lines)
     (OUT / "truths-held-out.md").write_text(
-        "# The held-out draws' 90% intervals against a richer truth\n\n`python bench/evidence.py truths "
-        "--held-out`: the stored record's 4x replayed rows (intervals as stored), their episodes re-collected; the "
+        "# The held-out draws' intervals against a richer truth\n\n`python bench/evidence.py truths "
+        "--held-out`: the stored record's 4x replayed rows (90% and 95% intervals as stored), their episodes "
+        "re-collected; the "
         "truth given the other inputs' step features (the bench's) and given also their basis at lags -1 and +1, "
         "z^3 and the products of every two.\n\n" + text + "\n")
     print(text)
