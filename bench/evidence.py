@@ -332,6 +332,16 @@ def _buffer_of(run: Path, ck=None):
     return ck, buf
 
 
+def _rows_of(results: dict, key: str, draw: str, seed: int) -> list[dict]:
+    """The stored record's rows of ``key`` for one draw and seed."""
+    return [r for r in results.get(key, {"rows": []})["rows"] if r["draw"] == draw and r["seed"] == seed]
+
+
+def collect_seed(seed: int, k: int) -> int:
+    """The env seed ``score`` collects k x a run's episodes from, for the run of ``seed``."""
+    return 10_000 * (seed + 1) + 100 * k
+
+
 def collected(ck, episodes: int, seed: int, actions: str = "policy"):
     """``episodes`` new episodes of the checkpoint's own stochastic policy, in a buffer; ``actions``
     as evaluation.collect takes it (the policy on the state, or its actions replayed)."""
@@ -474,7 +484,7 @@ def score_all(a) -> None:
             print(f"{run.name}: {row['episodes']} episodes, floor {row['floor']:.1e}, {row['seconds']:.1f} s, "
                   f"confirmed {[e['label'] for e in row['edges'] if e['state'] == 'confirmed']}", flush=True)
         for k in SIZES:
-            more = collected(ck, k * episodes, 10_000 * (seed + 1) + 100 * k)
+            more = collected(ck, k * episodes, collect_seed(seed, k))
             got = score_buffer(ck, more, run.name, seed, scale_check=check and k == 1 and steps == SHORT)
             got["draw"], got["seed"] = d, seed
             rows.setdefault(f"{family}: collected {k}x", []).append(got)
@@ -518,11 +528,10 @@ def _score_replayed(a, runs: Path, steps: int, record: str) -> None:
     results = json.loads(path.read_text())
     new: dict[str, list[dict]] = {}
     for d, family, seed, run, ck in _reached(runs, steps):
-        stored = [r for r in results["synthetic"].get(f"{family}: buffer", {"rows": []})["rows"]
-                  if r["draw"] == d and r["seed"] == seed]
+        stored = _rows_of(results["synthetic"], f"{family}: buffer", d, seed)
         episodes = stored[0]["episodes"] if stored and steps == STEPS[0] else STEPS[0] // ALL_DRAWS[d][1]
         for k in SIZES:
-            got = score_buffer(ck, collected(ck, k * episodes, 10_000 * (seed + 1) + 100 * k, "replayed"),
+            got = score_buffer(ck, collected(ck, k * episodes, collect_seed(seed, k), "replayed"),
                                run.name, seed, level90=True)
             got["draw"], got["seed"] = d, seed
             new.setdefault(f"{family}: collected {k}x, replayed", []).append(got)
@@ -643,11 +652,23 @@ class _RandomPolicy:
         return np.tanh(self.W2 @ h + self.b2 + self.noise * self.g.normal(size=len(self.b2)))
 
 
+def dev_policy(make, env, draw: str, seed: int):
+    """The development policy of class ``make`` for one draw and policy seed."""
+    return make(env.observation_space.shape[0], env.action_space.shape[0], 100 * seed + int(draw[1:3]))
+
+
+def dev_episodes(policy, env, T: int, seed: int, k: int, actions: str = "policy"):
+    """k x a 12k buffer's episodes of a development policy (of policy seed ``seed``), in a buffer."""
+    from grd_viz.learn.evaluation import collect
+
+    n = k * (STEPS[0] // T)
+    return collect(policy, env, n, 1000 * seed + 10 * k, n * T + T, actions)
+
+
 def dev_all(a) -> None:
     """The step model's forms (``DEV_VARIANTS``) side by side on the development draws, 1x and 4x."""
     from grd_viz.envs.make import make_env
     from grd_viz.learn import evidence
-    from grd_viz.learn.evaluation import collect
     from grd_viz.learn.evidence import EvidenceSettings
 
     rows: dict[str, list[dict]] = {}
@@ -663,11 +684,9 @@ def dev_all(a) -> None:
             obs_labels, act_labels = list(env.unwrapped.observation_labels), list(env.unwrapped.action_labels)
             make = {"linear": _LinearPolicy, "open": _OpenLoopPolicy, "network": _RandomPolicy,
                     "replay": _RandomPolicy}[a.dev_policy]
-            policy = make(len(obs_labels), len(act_labels), 100 * seed + int(d[1:3]))
+            policy = dev_policy(make, env, d, seed)
             for k in a.sizes:
-                n = k * (STEPS[0] // T)
-                buf = collect(policy, env, n, 1000 * seed + 10 * k, n * T + T,
-                              "replayed" if a.dev_policy == "replay" else "policy")
+                buf = dev_episodes(policy, env, T, seed, k, "replayed" if a.dev_policy == "replay" else "policy")
                 shares, kinds = true_shares(buf, env), _kinds(env)
                 for name in a.variants:
                     t0 = time.perf_counter()
@@ -729,7 +748,6 @@ def dev_features(a) -> None:
     mend the 4x leak?"""
     from grd_viz.envs.make import make_env
     from grd_viz.learn.design import StepDesign, episode_of_rows, episodes_of
-    from grd_viz.learn.evaluation import collect
     from grd_viz.learn.evidence import _ReturnModels, fold_of
 
     seed, out = a.dev_seeds[0], {}
@@ -738,9 +756,8 @@ def dev_features(a) -> None:
             continue
         env = make_env(ENV, kw, T)
         kinds, d_s = _kinds(env), env.observation_space.shape[0]
-        policy = _RandomPolicy(d_s, env.action_space.shape[0], 100 * seed + int(d[1:3]))
-        n = 4 * (STEPS[0] // T)
-        buf = collect(policy, env, n, 1000 * seed + 40, n * T + T)
+        policy = dev_policy(_RandomPolicy, env, d, seed)
+        buf = dev_episodes(policy, env, T, seed, 4)
         ep = episodes_of(buf)
         E, D = ep.n_episodes, ep.n_inputs
         folds = fold_of(ep.index, max(2, min(10, E // 3)))
@@ -1149,16 +1166,13 @@ def truths(a) -> None:
     with ever richer step models of them (``TRUTH_FORMS``), on the development draws' episodes
     (replayed, 4x, policy seed 0): the median ratio to the share the bench uses, by reward term."""
     from grd_viz.envs.make import make_env
-    from grd_viz.learn.evaluation import collect
 
     if a.held_out:
         return truths_held_out(a)
     ratios: dict[str, list[list[float]]] = {}
     for d, (kw, T) in DEV_DRAWS.items():
         env = make_env(ENV, kw, T)
-        policy = _RandomPolicy(env.observation_space.shape[0], env.action_space.shape[0], int(d[1:3]))
-        n = 4 * (STEPS[0] // T)
-        buf = collect(policy, env, n, 40, n * T + T, "replayed")
+        buf = dev_episodes(dev_policy(_RandomPolicy, env, d, 0), env, T, 0, 4, "replayed")
         shares = [true_shares(buf, env, m) for m in TRUTH_FORMS.values()]
         for key, base in shares[0].items():
             if base >= 1e-4:  # the shares a test can see at these episodes
@@ -1177,11 +1191,6 @@ def truths(a) -> None:
     print(text)
 
 
-def _rows_of(results: dict, key: str, draw: str, seed: int) -> list[dict]:
-    """The stored record's rows of ``key`` for one draw and seed."""
-    return [r for r in results[key]["rows"] if r["draw"] == draw and r["seed"] == seed]
-
-
 def truths_held_out(a) -> None:
     """``truths --held-out``: the 90% and 95% intervals of the stored record's 4x replayed rows
     against the truth given the richest of TRUTH_FORMS, on the same episodes (re-collected from
@@ -1198,7 +1207,7 @@ def truths_held_out(a) -> None:
         if not stored:
             continue
         row, episodes = stored[0], _rows_of(results, f"{family}: buffer", d, seed)[0]["episodes"]
-        buf = collected(ck, 4 * episodes, 10_000 * (seed + 1) + 400, "replayed")
+        buf = collected(ck, 4 * episodes, collect_seed(seed, 4), "replayed")
         env = _env_of(ck)
         base, rich = true_shares(buf, env), true_shares(buf, env, richest)
         for e in row["edges"]:
