@@ -608,7 +608,11 @@ DEV_VARIANTS: dict[str, dict] = {
     "products, level 0.9": {"products": "all", "level": 0.9},
     "product direction, level 0.9": {"products": "direction", "level": 0.9},
     # the test reading z clipped at +-1 too: an odd saturating function, one degree of freedom more
-    "clip, level 0.9": {"clip": True, "level": 0.9}}
+    "clip, level 0.9": {"clip": True, "level": 0.9},
+    # the test reading z^3 too, an odd function whose conditional mean given a proxy's polynomials under
+    # additive noise stays among them (a hinge's does not); with and without the others' basis at lags -1, +1
+    "cube3, level 0.9": {"cube": True, "basis": 3, "level": 0.9},
+    "cube3 lagbasis, level 0.9": {"cube": True, "basis": 3, "more": ("lagbasis",), "level": 0.9}}
 
 
 class _LinearPolicy:

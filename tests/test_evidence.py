@@ -201,6 +201,34 @@ def test_the_test_reading_z_clipped_keeps_one_estimator_and_needs_a_hinge_to_rea
         ev.take(buf, labels, 0, 0, ev.EvidenceSettings(products="every"))
 
 
+def test_the_test_reading_z_cubed_sees_an_odd_term_that_z_and_z_squared_cannot():
+    """r = x0^3 - 6 x0 + 0.5 x1 with each episode's level L ~ N(0, 1) under unit step noise: the
+    episode mean of x0's term is L^3 - 3 L, a Hermite polynomial orthogonal to L and L^2, so z and
+    z^2 of x0 read none of it; with ``cube`` the test reads z^3 too and confirms both parents, the
+    inputs of no effect stay unconfirmed, one estimator is kept, and cube with clip is refused."""
+    rng = np.random.default_rng(3)
+    episodes, T = 150, 40
+    buf = ReplayBuffer(episodes * T, 4, 1)
+    for _ in range(episodes):
+        x = rng.normal(0, 1, 5) + rng.normal(0, 1, (T, 5))
+        r = x[:, 0] ** 3 - 6 * x[:, 0] + 0.5 * x[:, 1] + rng.normal(0, 0.5, T)
+        for t in range(T):
+            buf.add(x[t, :-1], x[t, -1:], x[t, :-1], False, r[t])
+        buf.end_episode(float(r.sum()))
+    labels = ([f"x{i}" for i in range(4)], ["u0"])
+    plain = ev.take(buf, labels, 0, 0)
+    cubed = ev.take(buf, labels, 0, 0, ev.EvidenceSettings(cube=True, basis=3))
+    assert plain.edges[0].state != "confirmed"
+    assert [e.state for e in cubed.edges[:2]] == ["confirmed"] * 2
+    assert all(e.state != "confirmed" for e in cubed.edges[2:])
+    assert cubed.edges[0].effect > 10 * plain.edges[0].effect
+    for e in cubed.edges:
+        assert e.low >= 0 and (e.low > 0) == (e.p < 0.05)
+    assert cubed.settings["cube"] and "cube" not in plain.settings
+    with pytest.raises(ValueError, match="choose one"):
+        ev.take(buf, labels, 0, 0, ev.EvidenceSettings(cube=True, clip=True))
+
+
 def test_an_echo_and_a_parent_of_a_parent_are_not_confirmed_alone_and_the_placebos_match_them():
     """The doubly robust test against every other input: the echo of a parent, the parent of a
     parent and the noise are confirmed alone no more often than a valid test's nulls (at most 3 of

@@ -23,9 +23,9 @@ KNOTS = (1.0, 0.0, 0.5, 2.0)
 #: episode's position in the buffer.
 
 
-def n_basis(knots: tuple = KNOTS) -> int:
-    """The number of basis functions of an input with hinges at ``knots``."""
-    return 2 + sum(2 if k > 0 else 1 for k in knots)
+def n_basis(knots: tuple = KNOTS, cube: bool = False) -> int:
+    """The number of basis functions of an input with hinges at ``knots`` (and z^3 with ``cube``)."""
+    return 2 + int(cube) + sum(2 if k > 0 else 1 for k in knots)
 
 
 BASIS = n_basis(KNOTS)
@@ -202,10 +202,10 @@ def _moving(ep: Episodes, z: np.ndarray, k: int, backward: bool) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- the step design
-def basis(z: np.ndarray, first: int = BASIS, knots: tuple = KNOTS) -> np.ndarray:
-    """(..., first): the first ``first`` of z, z^2 and the hinges at ``knots`` of a standardised
-    input."""
-    cols = [z, z ** 2]
+def basis(z: np.ndarray, first: int = BASIS, knots: tuple = KNOTS, cube: bool = False) -> np.ndarray:
+    """(..., first): the first ``first`` of z, z^2 (z^3 with ``cube``) and the hinges at ``knots``
+    of a standardised input."""
+    cols = [z, z ** 2] + ([z ** 3] if cube else [])
     for k in knots:
         if len(cols) >= first:
             break
@@ -217,13 +217,14 @@ class StepDesign:
     """The step features of every input (and of the placebos' bases), summed per fold."""
 
     def __init__(self, ep: Episodes, folds: np.ndarray, extra: np.ndarray | None = None, drop: tuple = (),
-                 more: tuple = (), extra_basis: int = 2, knots: tuple = KNOTS):
+                 more: tuple = (), extra_basis: int = 2, knots: tuple = KNOTS, cube: bool = False):
         """``folds``: (E,) the fold of each episode; ``extra``: (N, m) series whose bases are
         targets only (the placebos): the first ``extra_basis`` functions of each (what the test
         reads), their cross Gram with the design and their episode means. ``more``: further
-        feature families (:data:`MORE`); ``knots``: those of the inputs' hinges."""
+        feature families (:data:`MORE`); ``knots``: those of the inputs' hinges; ``cube``: z^3 is
+        the third function of every basis (before the hinges)."""
         self.ep, self.folds, self.drop, self.more = ep, folds, drop, tuple(more)
-        self.knots, self.nb = tuple(knots), n_basis(knots)
+        self.knots, self.cube, self.nb = tuple(knots), bool(cube), n_basis(knots, cube)
         self.extra_basis = int(extra_basis)
         self.K = int(folds.max()) + 1 if len(folds) else 0
         D = ep.n_inputs
@@ -266,7 +267,7 @@ class StepDesign:
                 e1 += 1
             sl = slice(ep.start[e0], ep.start[e1 - 1] + ep.length[e1 - 1])
             glob = np.stack([np.ones(rows), pos[sl], pos[sl] ** 2, tau[sl], tau[sl] ** 2], 1)
-            X = np.concatenate([self._features(ep, e0, e1, self.more, self.knots), glob], 1)
+            X = np.concatenate([self._features(ep, e0, e1, self.more, self.knots, self.cube), glob], 1)
             if self.drop:
                 X[:, self._dropped()] = 0.0
             yield sl, X
@@ -278,7 +279,8 @@ class StepDesign:
         total, sumsq, n = np.zeros(self.P), np.zeros(self.P), len(ep.z)
         for sl, X in self.chunks():
             ep_rows = episode[sl]
-            B = basis(extra[sl], self.extra_basis).reshape(len(X), -1) if extra is not None else None
+            B = (basis(extra[sl], self.extra_basis, self.knots, self.cube).reshape(len(X), -1)
+                 if extra is not None else None)
             for k in np.unique(self.folds[ep_rows]):
                 keep = self.folds[ep_rows] == k
                 Xk = X[keep]
@@ -307,15 +309,16 @@ class StepDesign:
         return np.array(cols, np.int64)
 
     @staticmethod
-    def _features(ep: Episodes, e0: int, e1: int, more: tuple = (), knots: tuple = KNOTS) -> np.ndarray:
+    def _features(ep: Episodes, e0: int, e1: int, more: tuple = (), knots: tuple = KNOTS,
+                  cube: bool = False) -> np.ndarray:
         """(rows, D * width + pairs): the blocks of every input over episodes e0..e1-1, input by
         input, then the products of every two inputs (with ``"pairs"`` in ``more``)."""
         r0 = ep.start[e0]
         sub = Episodes(ep.z[r0:ep.start[e1 - 1] + ep.length[e1 - 1]], ep.start[e0:e1] - r0, ep.length[e0:e1],
                        ep.y[e0:e1], ep.index[e0:e1], ep.position[e0:e1], ep.mean, ep.scale)
         z = sub.z
-        nb = n_basis(knots)
-        cols = [basis(z, nb, knots)]
+        nb = n_basis(knots, cube)
+        cols = [basis(z, nb, knots, cube)]
         cols += [np.stack([_within(sub, z[:, j], s) for j in range(z.shape[1])], 1)[..., None] for s in (-1, -2, 1, 2)]
         cols += [np.stack([_moving(sub, z[:, j], k, back) for j in range(z.shape[1])], 1)[..., None]
                  for back in (True, False) for k in WINDOWS]
@@ -325,11 +328,11 @@ class StepDesign:
         if "lagbasis" in more:  # the rest of the basis at lags -1 and +1
             for sh in (-1, 1):
                 lagged = np.stack([_within(sub, z[:, j], sh) for j in range(z.shape[1])], 1)
-                cols.append(basis(lagged, nb, knots)[..., 1:])
+                cols.append(basis(lagged, nb, knots, cube)[..., 1:])
         if "cube" in more:
             cols.append((z ** 3)[..., None])
         if "epbasis" in more:  # the return model's features, so the residual is orthogonal to them
-            b = basis(z, nb, knots)[..., 1:]
+            b = basis(z, nb, knots, cube)[..., 1:]
             cols.append(np.repeat(np.stack([b[s:s + n].mean(0) for s, n in zip(sub.start, sub.length)]),
                                   sub.length, axis=0))
         X = np.concatenate(cols, axis=-1).reshape(len(z), -1)

@@ -92,6 +92,10 @@ class EvidenceSettings:
     level: float = 0.95  # the intervals' level (bench/evidence.py measures the 0.9 intervals' coverage too)
     clip: bool = False   # the test reads z clipped at +-1 too, an odd saturating function (a tanh's shape)
     #                      (measured in bench/evidence.py dev)
+    cube: bool = False   # z^3 is the third function of every input's basis, before the hinges: the test
+    #                      reads it with basis 3, the step model and the return model as one more feature
+    #                      (a polynomial's conditional mean under additive noise stays in the span of the
+    #                      parent's polynomials, a hinge's does not; measured in bench/evidence.py dev)
     products: str = ""   # where the return model reads the products of two inputs, the test reads too
     #                      "all" the candidate's products with every other input, or "direction" their sum
     #                      weighted as the return model (fitted on the other folds) weighs them
@@ -240,14 +244,15 @@ class _ReturnModels:
     """Per fold of episodes: ridge regressions of y on the other folds' episode means of the
     inputs' bases, at the penalty generalised cross-validation chooses. Its form is the one of
     lowest cross-fitted error among: each input's first four basis functions (z, z^2, the hinges
-    at +-1) or its whole spline basis, each with or without (``pairs``) the products of every two
-    inputs, which carry a reward's interactions. The richer forms pay where the episodes bear
-    their columns and a reward needs them; with few episodes for many inputs they add only
-    variance and cost power, and the error says which."""
+    at +-1; five with ``cube``: z^3 before them) or its whole spline basis, each with or without
+    (``pairs``) the products of every two inputs, which carry a reward's interactions. The richer
+    forms pay where the episodes bear their columns and a reward needs them; with few episodes for
+    many inputs they add only variance and cost power, and the error says which."""
 
     def __init__(self, ep: Episodes, design: StepDesign, folds: np.ndarray, pairs: bool = True, basis: int = 0):
         self.ep, self.folds, self.D = ep, folds, ep.n_inputs
-        sizes = [min(basis, design.nb)] if basis else sorted({min(4, design.nb), design.nb})
+        small = 4 + int(design.cube)  # z, z^2 (z^3) and the hinges at +-1
+        sizes = [min(basis, design.nb)] if basis else sorted({min(small, design.nb), design.nb})
         every = [(i, j) for i in range(self.D) for j in range(i + 1, self.D)] if pairs else []
         products = None
         if every:
@@ -310,15 +315,18 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     fake, kinds, _sources = placebos(ep, rng, folds, mix=s.mix)
     if s.clip and not (len(s.knots) and s.knots[0] > 0):
         raise ValueError("clip reads the hinges at the first knot, which must be above 0")
+    if s.clip and s.cube:
+        raise ValueError("clip reads the hinges as the third and fourth functions; cube puts z^3 there: choose one")
     if s.products not in ("", "all", "direction"):
         raise ValueError(f"products {s.products!r}: choose '', 'all' or 'direction'")
     width = max(s.basis, 4) if s.clip else s.basis  # the placebos' basis functions built (clip reads the hinges)
-    design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=width, knots=s.knots)
+    design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=width, knots=s.knots,
+                        cube=s.cube)
     returns = _ReturnModels(ep, design, folds, s.pairs, s.return_basis)
     products = s.products if returns.pairs and s.form != "projected" else ""
     if products and "pairs" not in s.more:  # the products at the step, as the test's targets
         design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more + ("pairs",), extra_basis=width,
-                            knots=s.knots)
+                            knots=s.knots, cube=s.cube)
     var_y = float(np.var(ep.y)) or 1.0
     read = np.arange(min(s.basis, design.nb))
 
@@ -368,7 +376,8 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     return Evidence(step, E, float(floor), unexplained, edges, placebo_p, found,
                     {"folds": int(folds.max()) + 1, "alpha": s.alpha, "familywise": s.familywise, "form": s.form,
                      "pairs": bool(returns.pairs), "basis": int(returns.nb), "test": TEST,
-                     **({"clip": True} if s.clip else {}), **({"products": products} if products else {})})
+                     **({"clip": True} if s.clip else {}),
+                     **({"cube": True} if s.cube else {}), **({"products": products} if products else {})})
 
 
 def _product_direction(design: StepDesign, returns: _ReturnModels, members: list[int], own: np.ndarray) -> np.ndarray:
