@@ -9,6 +9,7 @@
     python bench/evidence.py dev-features [--features 256] [--dev-seeds 0]  # a nonlinear step model, 4x
     python bench/evidence.py misses --records FILE.json ...  # the 90% intervals' coverage by reward term
     python bench/evidence.py truths [--held-out]    # the true share against richer models of the others
+    python bench/evidence.py candidate --variants NAME [--seeds 0]  # a reading, once on the held-out 4x replayed
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
 made on them: 6-12 state dims, 2-4 actions, episodes of 50-400 steps, rewards x0.1 to x10, 2-4
@@ -611,7 +612,7 @@ DEV_VARIANTS: dict[str, dict] = {
     "clip, level 0.9": {"clip": True, "level": 0.9},
     # the test reading z^3 too, an odd function whose conditional mean given a proxy's polynomials under
     # additive noise stays among them (a hinge's does not); with and without the others' basis at lags -1, +1
-    "cube3, level 0.9": {"cube": True, "basis": 3, "level": 0.9},
+    "cube3, level 0.9": {"cube": True, "basis": 3, "level": 0.9}, "cube3": {"cube": True, "basis": 3},
     "cube3 lagbasis, level 0.9": {"cube": True, "basis": 3, "more": ("lagbasis",), "level": 0.9}}
 
 
@@ -1243,6 +1244,72 @@ def truths_held_out(a) -> None:
     print(text)
 
 
+def candidate(a) -> None:
+    """``candidate --variants NAME [--seeds S ...]``: a reading chosen on the development draws,
+    measured once on the held-out draws' 4x replayed episodes (re-collected on score's seeds; the
+    bench's truth recomputed on them must equal the stored record's, else it stops), its 95% and
+    90% intervals, beside the stored record's default rows on the same episodes. Each seed's runs
+    are kept in ``candidate-NAME-sS.json``, so two processes can share the draws; the report pools
+    every seed there is."""
+    from grd_viz.learn.evidence import EvidenceSettings
+
+    path = OUT / "evidence.json"
+    if not path.exists():
+        raise SystemExit(f"candidate: no {path}; run `python bench/evidence.py score` first")
+    if len(a.variants) != 1 or a.variants[0] not in DEV_VARIANTS or a.variants[0] == "default":
+        raise SystemExit(f"candidate: name one reading with --variants, one of {sorted(DEV_VARIANTS)} but default")
+    name = a.variants[0]
+    kw = {k: v for k, v in DEV_VARIANTS[name].items() if k != "level"}
+    slug = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
+    stored = json.loads(path.read_text())["synthetic"]
+    for seed in a.seeds:
+        rows: dict[str, list[dict]] = {}
+        for d, family, s, run, ck in _reached(Path(a.runs), STEPS[0]):
+            old = _rows_of(stored, f"{family}: collected 4x, replayed", d, s)
+            if s != seed or not old:
+                continue
+            episodes = _rows_of(stored, f"{family}: buffer", d, s)[0]["episodes"]
+            buf = collected(ck, 4 * episodes, collect_seed(s, 4), "replayed")
+            got = score_buffer(ck, buf, run.name, s, EvidenceSettings(**kw), level90=True)
+            for e, o in zip(got["edges"], old[0]["edges"]):
+                if abs(e["true_share"] - o["true_share"]) > 1e-6 * o["true_share"] + 1e-12:
+                    raise SystemExit(f"candidate: {run.name}: the re-collected episodes differ from the record's")
+            got["draw"], got["seed"] = d, s
+            rows.setdefault(family, []).append(got)
+            print(f"{run.name}: {got['seconds']:.1f} s, confirmed "
+                  f"{[e['label'] for e in got['edges'] if e['state'] == 'confirmed']}", flush=True)
+        (OUT / f"candidate-{slug}-s{seed}.json").write_text(json.dumps(rows, indent=1, default=float))
+    parts = [json.loads(f.read_text()) for f in sorted(OUT.glob(f"candidate-{slug}-s*.json"))]
+    mine = {fam: [r for part in parts for r in part.get(fam, [])] for fam in ("plain", "interaction")}
+    done = {(r["draw"], r["seed"]) for rs in mine.values() for r in rs}
+    base = {fam: [r for r in stored[f"{fam}: collected 4x, replayed"]["rows"] if (r["draw"], r["seed"]) in done]
+            for fam in mine}
+
+    def line(label, rs):
+        s = summarize(rs)
+        return (f"| {label} | {s['runs']} | {s['null_rate']:.3f} ({s['nulls']}) | {s['structured']:.3f} | "
+                f"{s['not_calibrated']:.2f} | {s['false_discoveries']:.3f} ({s['confirmed']}) | "
+                f"{s['runs_with_nonparent_alone']:.2f} | {s['recall_alone']:.2f} ({s['strong']}) | "
+                f"{s['recall_group']:.2f} ({s['parents']}) | {s['coverage']:.3f} ({s['intervals']}) | "
+                f"{s['coverage90']:.3f} ({s['intervals90']}) |")
+
+    lines = ["| 4x replayed | runs | non-parents p < 0.05 | structured placebos | runs not calibrated "
+             "| false discoveries alone | runs with a non-parent alone | recall alone, share >= 2x floor "
+             "| group-aware recall | 95% interval coverage | 90% interval coverage |", "|" + " --- |" * 11]
+    for fam in ("plain", "interaction", "pooled"):
+        keys = ("plain", "interaction") if fam == "pooled" else (fam,)
+        ours, theirs = [r for k in keys for r in mine[k]], [r for k in keys for r in base[k]]
+        if ours:
+            lines += [line(f"{fam}, the default (stored)", theirs), line(f"{fam}, {name}", ours)]
+    text = "\n".join(lines)
+    (OUT / f"candidate-{slug}.md").write_text(
+        f"# A reading measured once on the held-out draws: {name}\n\n`python bench/evidence.py candidate "
+        f"--variants '{name}'` (settings {kw}): the held-out draws' 12k runs, 4x their episodes with the "
+        "policy's actions replayed, re-collected on score's seeds (the same episodes as the stored record's rows, "
+        "checked by their true shares), beside the stored default rows of those runs.\n\n" + text + "\n")
+    print(text)
+
+
 def print_draws(a) -> None:
     for name, (kw, T) in ALL_DRAWS.items():
         print(name, T, json.dumps(kw))
@@ -1251,7 +1318,7 @@ def print_draws(a) -> None:
 #: The script's subcommands.
 COMMANDS = {"train": train_all, "score": score_all, "actions": actions_check, "draws": print_draws, "cost": cost,
             "dev": dev_all, "dev-features": dev_features, "uses": uses_only, "rules": rules, "masks": masks,
-            "misses": misses, "truths": truths}
+            "misses": misses, "truths": truths, "candidate": candidate}
 
 
 def main() -> None:
@@ -1289,6 +1356,8 @@ def main() -> None:
     ap.add_argument("--records", nargs="*", default=[], help="rules, misses: JSON records of dev or score")
     ap.add_argument("--held-out", action="store_true",
                     help="truths: the stored held-out record's 4x replayed intervals against the richer truth")
+    ap.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS),
+                    help="candidate: the runs' seeds to measure (the report pools every seed measured)")
     ap.add_argument("--keys", nargs="*", default=[],
                     help="rules, misses: only the records' rows whose name holds one of these")
     a = ap.parse_args()
