@@ -9,7 +9,7 @@
     python bench/evidence.py dev-features [--features 256] [--dev-seeds 0]  # a nonlinear step model, 4x
     python bench/evidence.py misses --records FILE.json ...  # the 90% intervals' coverage by reward term
     python bench/evidence.py truths [--held-out]    # the true share against richer models of the others
-    python bench/evidence.py candidate --variants NAME [--seeds 0]  # a reading, once on the held-out 4x replayed
+    python bench/evidence.py candidate --variants NAME --sizes 4 [--seeds 0]  # a reading, once on held-out draws
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
 made on them: 6-12 state dims, 2-4 actions, episodes of 50-400 steps, rewards x0.1 to x10, 2-4
@@ -1245,12 +1245,13 @@ def truths_held_out(a) -> None:
 
 
 def candidate(a) -> None:
-    """``candidate --variants NAME [--seeds S ...]``: a reading chosen on the development draws,
-    measured once on the held-out draws' 4x replayed episodes (re-collected on score's seeds; the
-    bench's truth recomputed on them must equal the stored record's, else it stops), its 95% and
-    90% intervals, beside the stored record's default rows on the same episodes. Each seed's runs
-    are kept in ``candidate-NAME-sS.json``, so two processes can share the draws; the report pools
-    every seed there is."""
+    """``candidate --variants NAME [--sizes 4] [--seeds S ...]``: a reading chosen on the
+    development draws, measured once on the held-out draws' episodes with their policy's actions
+    replayed (``--sizes``: 1x, 2x or 4x a run's; re-collected on score's seeds, and the bench's truth
+    recomputed on them must equal the stored record's, else it stops), its 95% and 90% intervals,
+    beside the stored record's default rows on the same episodes. Each seed's and size's runs are
+    kept in ``candidate-NAME-sS-Kx.json``, so two processes can share the draws; the report pools
+    every seed there is, size by size."""
     from grd_viz.learn.evidence import EvidenceSettings
 
     path = OUT / "evidence.json"
@@ -1258,32 +1259,29 @@ def candidate(a) -> None:
         raise SystemExit(f"candidate: no {path}; run `python bench/evidence.py score` first")
     if len(a.variants) != 1 or a.variants[0] not in DEV_VARIANTS or a.variants[0] == "default":
         raise SystemExit(f"candidate: name one reading with --variants, one of {sorted(DEV_VARIANTS)} but default")
+    if not set(a.sizes) <= set(SIZES):
+        raise SystemExit(f"candidate: --sizes takes {', '.join(map(str, SIZES))} (the stored record's)")
     name = a.variants[0]
     kw = {k: v for k, v in DEV_VARIANTS[name].items() if k != "level"}
     slug = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
     stored = json.loads(path.read_text())["synthetic"]
-    for seed in a.seeds:
+    for seed, k in itertools.product(a.seeds, a.sizes):
         rows: dict[str, list[dict]] = {}
         for d, family, s, run, ck in _reached(Path(a.runs), STEPS[0]):
-            old = _rows_of(stored, f"{family}: collected 4x, replayed", d, s)
+            old = _rows_of(stored, f"{family}: collected {k}x, replayed", d, s)
             if s != seed or not old:
                 continue
             episodes = _rows_of(stored, f"{family}: buffer", d, s)[0]["episodes"]
-            buf = collected(ck, 4 * episodes, collect_seed(s, 4), "replayed")
+            buf = collected(ck, k * episodes, collect_seed(s, k), "replayed")
             got = score_buffer(ck, buf, run.name, s, EvidenceSettings(**kw), level90=True)
             for e, o in zip(got["edges"], old[0]["edges"]):
                 if abs(e["true_share"] - o["true_share"]) > 1e-6 * o["true_share"] + 1e-12:
                     raise SystemExit(f"candidate: {run.name}: the re-collected episodes differ from the record's")
             got["draw"], got["seed"] = d, s
             rows.setdefault(family, []).append(got)
-            print(f"{run.name}: {got['seconds']:.1f} s, confirmed "
+            print(f"{run.name} {k}x: {got['seconds']:.1f} s, confirmed "
                   f"{[e['label'] for e in got['edges'] if e['state'] == 'confirmed']}", flush=True)
-        (OUT / f"candidate-{slug}-s{seed}.json").write_text(json.dumps(rows, indent=1, default=float))
-    parts = [json.loads(f.read_text()) for f in sorted(OUT.glob(f"candidate-{slug}-s*.json"))]
-    mine = {fam: [r for part in parts for r in part.get(fam, [])] for fam in ("plain", "interaction")}
-    done = {(r["draw"], r["seed"]) for rs in mine.values() for r in rs}
-    base = {fam: [r for r in stored[f"{fam}: collected 4x, replayed"]["rows"] if (r["draw"], r["seed"]) in done]
-            for fam in mine}
+        (OUT / f"candidate-{slug}-s{seed}-{k}x.json").write_text(json.dumps(rows, indent=1, default=float))
 
     def line(label, rs):
         s = summarize(rs)
@@ -1293,20 +1291,26 @@ def candidate(a) -> None:
                 f"{s['recall_group']:.2f} ({s['parents']}) | {s['coverage']:.3f} ({s['intervals']}) | "
                 f"{s['coverage90']:.3f} ({s['intervals90']}) |")
 
-    lines = ["| 4x replayed | runs | non-parents p < 0.05 | structured placebos | runs not calibrated "
+    lines = ["| replayed | runs | non-parents p < 0.05 | structured placebos | runs not calibrated "
              "| false discoveries alone | runs with a non-parent alone | recall alone, share >= 2x floor "
              "| group-aware recall | 95% interval coverage | 90% interval coverage |", "|" + " --- |" * 11]
-    for fam in ("plain", "interaction", "pooled"):
-        keys = ("plain", "interaction") if fam == "pooled" else (fam,)
-        ours, theirs = [r for k in keys for r in mine[k]], [r for k in keys for r in base[k]]
-        if ours:
-            lines += [line(f"{fam}, the default (stored)", theirs), line(f"{fam}, {name}", ours)]
+    for k in SIZES:
+        parts = [json.loads(f.read_text()) for f in sorted(OUT.glob(f"candidate-{slug}-s*-{k}x.json"))]
+        mine = {fam: [r for part in parts for r in part.get(fam, [])] for fam in ("plain", "interaction")}
+        done = {(r["draw"], r["seed"]) for rs in mine.values() for r in rs}
+        base = {fam: [r for r in stored[f"{fam}: collected {k}x, replayed"]["rows"] if (r["draw"], r["seed"]) in done]
+                for fam in mine}
+        for fam in ("plain", "interaction", "pooled"):
+            keys = ("plain", "interaction") if fam == "pooled" else (fam,)
+            ours, theirs = [r for f in keys for r in mine[f]], [r for f in keys for r in base[f]]
+            if ours:
+                lines += [line(f"{fam} {k}x, the default (stored)", theirs), line(f"{fam} {k}x, {name}", ours)]
     text = "\n".join(lines)
     (OUT / f"candidate-{slug}.md").write_text(
         f"# A reading measured once on the held-out draws: {name}\n\n`python bench/evidence.py candidate "
-        f"--variants '{name}'` (settings {kw}): the held-out draws' 12k runs, 4x their episodes with the "
-        "policy's actions replayed, re-collected on score's seeds (the same episodes as the stored record's rows, "
-        "checked by their true shares), beside the stored default rows of those runs.\n\n" + text + "\n")
+        f"--variants '{name}' --sizes K`, settings {kw}: the held-out draws' 12k runs, K x their episodes with "
+        "the policy's actions replayed, re-collected on score's seeds (the same episodes as the stored record's "
+        "rows, checked by their true shares), beside the stored default rows of those runs.\n\n" + text + "\n")
     print(text)
 
 
