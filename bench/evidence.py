@@ -1245,13 +1245,14 @@ def truths_held_out(a) -> None:
 
 
 def candidate(a) -> None:
-    """``candidate --variants NAME [--sizes 4] [--seeds S ...]``: a reading chosen on the
-    development draws, measured once on the held-out draws' episodes with their policy's actions
-    replayed (``--sizes``: 1x, 2x or 4x a run's; re-collected on score's seeds, and the bench's truth
-    recomputed on them must equal the stored record's, else it stops), its 95% and 90% intervals,
-    beside the stored record's default rows on the same episodes. Each seed's and size's runs are
-    kept in ``candidate-NAME-sS-Kx.json``, so two processes can share the draws; the report pools
-    every seed there is, size by size."""
+    """``candidate --variants NAME [--sizes 4] [--seeds S ...] [--actions replayed|policy]``: a
+    reading chosen on the development draws, measured once on the held-out draws' episodes
+    (``--sizes``: 1x, 2x or 4x a run's, with the policy's actions replayed or acting on the state;
+    re-collected on score's seeds, and the bench's truth recomputed on them must equal the stored
+    record's, else it stops), its 95% and 90% intervals, beside the stored record's default rows on
+    the same episodes. Each seed's, size's and way of acting's runs are kept in
+    ``candidate-NAME-sS-Kx[-policy].json``, so two processes can share the draws; the report pools
+    every seed there is, row by row."""
     from grd_viz.learn.evidence import EvidenceSettings
 
     path = OUT / "evidence.json"
@@ -1265,23 +1266,26 @@ def candidate(a) -> None:
     kw = {k: v for k, v in DEV_VARIANTS[name].items() if k != "level"}
     slug = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
     stored = json.loads(path.read_text())["synthetic"]
+    ways = {"replayed": (", replayed", ""), "policy": ("", "-policy")}  # the record's row, the file's tail
+    actions = a.actions or "replayed"
     for seed, k in itertools.product(a.seeds, a.sizes):
         rows: dict[str, list[dict]] = {}
         for d, family, s, run, ck in _reached(Path(a.runs), STEPS[0]):
-            old = _rows_of(stored, f"{family}: collected {k}x, replayed", d, s)
+            old = _rows_of(stored, f"{family}: collected {k}x{ways[actions][0]}", d, s)
             if s != seed or not old:
                 continue
             episodes = _rows_of(stored, f"{family}: buffer", d, s)[0]["episodes"]
-            buf = collected(ck, k * episodes, collect_seed(s, k), "replayed")
+            buf = collected(ck, k * episodes, collect_seed(s, k), actions)
             got = score_buffer(ck, buf, run.name, s, EvidenceSettings(**kw), level90=True)
             for e, o in zip(got["edges"], old[0]["edges"]):
                 if abs(e["true_share"] - o["true_share"]) > 1e-6 * o["true_share"] + 1e-12:
                     raise SystemExit(f"candidate: {run.name}: the re-collected episodes differ from the record's")
             got["draw"], got["seed"] = d, s
             rows.setdefault(family, []).append(got)
-            print(f"{run.name} {k}x: {got['seconds']:.1f} s, confirmed "
+            print(f"{run.name} {k}x {actions}: {got['seconds']:.1f} s, confirmed "
                   f"{[e['label'] for e in got['edges'] if e['state'] == 'confirmed']}", flush=True)
-        (OUT / f"candidate-{slug}-s{seed}-{k}x.json").write_text(json.dumps(rows, indent=1, default=float))
+        record = OUT / f"candidate-{slug}-s{seed}-{k}x{ways[actions][1]}.json"
+        record.write_text(json.dumps(rows, indent=1, default=float))
 
     def line(label, rs):
         s = summarize(rs)
@@ -1291,26 +1295,51 @@ def candidate(a) -> None:
                 f"{s['recall_group']:.2f} ({s['parents']}) | {s['coverage']:.3f} ({s['intervals']}) | "
                 f"{s['coverage90']:.3f} ({s['intervals90']}) |")
 
-    lines = ["| replayed | runs | non-parents p < 0.05 | structured placebos | runs not calibrated "
+    lines = ["| episodes | runs | non-parents p < 0.05 | structured placebos | runs not calibrated "
              "| false discoveries alone | runs with a non-parent alone | recall alone, share >= 2x floor "
              "| group-aware recall | 95% interval coverage | 90% interval coverage |", "|" + " --- |" * 11]
-    for k in SIZES:
-        parts = [json.loads(f.read_text()) for f in sorted(OUT.glob(f"candidate-{slug}-s*-{k}x.json"))]
+    for (way, (row, tail)), k in itertools.product(ways.items(), SIZES):
+        parts = [json.loads(f.read_text()) for f in sorted(OUT.glob(f"candidate-{slug}-s*-{k}x{tail}.json"))]
         mine = {fam: [r for part in parts for r in part.get(fam, [])] for fam in ("plain", "interaction")}
         done = {(r["draw"], r["seed"]) for rs in mine.values() for r in rs}
-        base = {fam: [r for r in stored[f"{fam}: collected {k}x, replayed"]["rows"] if (r["draw"], r["seed"]) in done]
+        base = {fam: [r for r in stored[f"{fam}: collected {k}x{row}"]["rows"] if (r["draw"], r["seed"]) in done]
                 for fam in mine}
         for fam in ("plain", "interaction", "pooled"):
             keys = ("plain", "interaction") if fam == "pooled" else (fam,)
             ours, theirs = [r for f in keys for r in mine[f]], [r for f in keys for r in base[f]]
             if ours:
-                lines += [line(f"{fam} {k}x, the default (stored)", theirs), line(f"{fam} {k}x, {name}", ours)]
-    text = "\n".join(lines)
+                lines += [line(f"{fam} {k}x {way}, the default (stored)", theirs),
+                          line(f"{fam} {k}x {way}, {name}", ours)]
+    mujoco = OUT / f"candidate-{slug}-mujoco.md"
+    if a.mujoco or a.collect_mujoco:  # the MuJoCo models' edges, the default and the reading on the same episodes
+        sources = [(Path(r).name + " (its buffer)", *_buffer_of(Path(r))) for r in a.mujoco]
+        for spec in a.collect_mujoco:
+            ckpt_path, n = spec.rsplit(":", 1)
+            ck = load_checkpoint(ckpt_path)
+            sources.append((f"{Path(ckpt_path).parent.name} ({n} episodes its policy collected acting on the "
+                            f"state, seeds 0..)", ck, collected(ck, int(n), 0)))
+        out = []
+        for label, ck, buf in sources:
+            both = [score_buffer(ck, buf, label, 0, EvidenceSettings(**kw_), truth=False) for kw_ in ({}, kw)]
+            out += ["", f"## {label}", "", f"| edge | the default: state, p | {name}: state, p |",
+                    "| --- | --- | --- |"]
+            for e0, e1 in zip(both[0]["edges"], both[1]["edges"]):
+                out.append(f"| {e0['label']} | {e0['state']}, {e0['p']:.2g} | {e1['state']}, {e1['p']:.2g} |")
+            for tag, row in zip(("the default", name), both):
+                out += [f"- {tag}: group {g['id']} ({', '.join(g['members'])}) {g['state']}, p {g['p']:.2g}"
+                        for g in row["groups"] if g["state"] == "confirmed"]
+                out.append(f"- {tag}: {'calibrated' if row['calibrated'] else 'NOT calibrated'}, "
+                           f"{row['seconds']:.1f} s")
+        mujoco.write_text("\n".join(out) + "\n")
+    text = "\n".join(lines) + ("\n\n" + mujoco.read_text() if mujoco.exists() else "")
     (OUT / f"candidate-{slug}.md").write_text(
         f"# A reading measured once on the held-out draws: {name}\n\n`python bench/evidence.py candidate "
-        f"--variants '{name}' --sizes K`, settings {kw}: the held-out draws' 12k runs, K x their episodes with "
-        "the policy's actions replayed, re-collected on score's seeds (the same episodes as the stored record's "
-        "rows, checked by their true shares), beside the stored default rows of those runs.\n\n" + text + "\n")
+        f"--variants '{name}' --sizes K [--actions policy]`, settings {kw}: the held-out draws' 12k runs, K x "
+        "their episodes with the policy's actions replayed (or acting on the state), re-collected on score's "
+        "seeds (the same episodes as the stored record's rows, checked by their true shares), beside the stored "
+        "default rows of those runs; with `--mujoco RUN` "
+        "and `--collect-mujoco CKPT:N`, the MuJoCo models' edges under both on the same episodes.\n\n"
+        + text + "\n")
     print(text)
 
 
@@ -1353,10 +1382,10 @@ def main() -> None:
     ap.add_argument("--mujoco", nargs="*", default=[], metavar="RUN", help="MuJoCo run folders with their buffers")
     ap.add_argument("--collect-mujoco", nargs="*", default=[], metavar="CKPT:N",
                     help="MuJoCo checkpoints whose evidence is taken on N episodes of their policy")
-    ap.add_argument("--actions", choices=["policy", "replayed"], default="policy",
-                    help="score: collect with each policy acting on its state (and score the buffers and the "
-                         "alternatives too), or add the rows of episodes that replay its actions to the stored "
-                         "record")
+    ap.add_argument("--actions", choices=["policy", "replayed"], default=None,
+                    help="score: collect with each policy acting on its state (the default; and score the buffers "
+                         "and the alternatives too), or add the rows of episodes that replay its actions to the "
+                         "stored record; candidate: replayed (the default) or acting on the state")
     ap.add_argument("--records", nargs="*", default=[], help="rules, misses: JSON records of dev or score")
     ap.add_argument("--held-out", action="store_true",
                     help="truths: the stored held-out record's 4x replayed intervals against the richer truth")
