@@ -1107,22 +1107,49 @@ def _term_of(env, kind: str, index: int) -> str:
     return {True: "tanh parent", False: "linear parent"}.get(tanh.get(index), "non-parent")
 
 
+TERMS = ("linear parent", "tanh parent", "interaction parent", "action", "non-parent")
+
+
+def _coverage_by_term(rows: list[dict], at90: bool, envs: dict) -> str:
+    """The cells of one row of misses' table: per reward term (``TERMS``) the share of edges whose
+    90% interval (a dev row's own interval where ``at90``, else ``low90``, ``high90``) holds the
+    true share, of how many, and how many of those missed lie below it; then all edges'."""
+    from grd_viz.envs.make import make_env
+
+    known = {**ALL_DRAWS, **DEV_DRAWS, **DEV_INTERACTION}
+    count = {t: [0, 0, 0] for t in TERMS}  # edges, missed, of those the interval below the truth
+    for r in rows:
+        draw = next(d for d in known if r["run"].startswith(d + "-"))
+        if draw not in envs:
+            kw, T = known[draw]
+            envs[draw] = make_env(ENV, kw, T)
+        for i, e in enumerate(r["edges"]):
+            lo, hi = (e["low"], e["high"]) if at90 else (e["low90"], e["high90"])
+            kind = e.get("kind", "action" if i >= envs[draw].unwrapped._A.shape[0] else "state")
+            index = e.get("index", i if kind == "state" else i - envs[draw].unwrapped._A.shape[0])
+            c = count[_term_of(envs[draw], kind, index)]
+            c[0] += 1
+            if not lo <= e["true_share"] <= hi:
+                c[1] += 1
+                c[2] += int(e["true_share"] > hi)
+    cells = [f"{1 - m / n:.2f} of {n} ({b} of {m} too low)" if n else "-" for n, m, b in count.values()]
+    n, m = sum(c[0] for c in count.values()), sum(c[1] for c in count.values())
+    return " | ".join(cells) + f" | {1 - m / max(n, 1):.2f} of {n}"
+
+
 def misses(a) -> None:
     """The 90% intervals' coverage of the stored records (``--records``: JSON of ``dev`` or
     ``score``; a dev row's intervals where its variant is at level 0.9, a score row's ``low90`` and
     ``high90``), by the reward term each edge enters, with how many of those that miss lie below
     their true share (the interval too low)."""
-    from grd_viz.envs.make import make_env
 
     if not a.records:
         raise SystemExit("misses: name the records to read with --records FILE.json (of dev or score)")
     for path in a.records:
         if not Path(path).is_file():
             raise SystemExit(f"misses: {path}: no such file; --records takes JSON records of dev or score")
-    known = {**ALL_DRAWS, **DEV_DRAWS, **DEV_INTERACTION}
     envs: dict[str, object] = {}
-    terms = ("linear parent", "tanh parent", "interaction parent", "action", "non-parent")
-    lines = ["| records | " + " | ".join(terms) + " | all |", "|" + " --- |" * (len(terms) + 2)]
+    lines = ["| records | " + " | ".join(TERMS) + " | all |", "|" + " --- |" * (len(TERMS) + 2)]
     for path in a.records:
         data = json.loads(Path(path).read_text())
         if "synthetic" in data:
@@ -1133,24 +1160,7 @@ def misses(a) -> None:
             at90 = "level 0.9" in key
             if not at90 and not any("high90" in e for r in rows for e in r["edges"]):
                 continue
-            count = {t: [0, 0, 0] for t in terms}  # edges, missed, of those the interval below the truth
-            for r in rows:
-                draw = next(d for d in known if r["run"].startswith(d + "-"))
-                if draw not in envs:
-                    kw, T = known[draw]
-                    envs[draw] = make_env(ENV, kw, T)
-                for i, e in enumerate(r["edges"]):
-                    lo, hi = (e["low"], e["high"]) if at90 else (e["low90"], e["high90"])
-                    kind = e.get("kind", "action" if i >= envs[draw].unwrapped._A.shape[0] else "state")
-                    index = e.get("index", i if kind == "state" else i - envs[draw].unwrapped._A.shape[0])
-                    c = count[_term_of(envs[draw], kind, index)]
-                    c[0] += 1
-                    if not lo <= e["true_share"] <= hi:
-                        c[1] += 1
-                        c[2] += int(e["true_share"] > hi)
-            cells = [f"{1 - m / n:.2f} of {n} ({b} of {m} too low)" if n else "-" for n, m, b in count.values()]
-            n, m = sum(c[0] for c in count.values()), sum(c[1] for c in count.values())
-            lines.append(f"| {Path(path).name}: {key} | " + " | ".join(cells) + f" | {1 - m / max(n, 1):.2f} of {n} |")
+            lines.append(f"| {Path(path).name}: {key} | " + _coverage_by_term(rows, at90, envs) + " |")
     text = "\n".join(lines)
     (OUT / "misses.md").write_text("# Where the 90% intervals miss, by the reward term an edge enters\n\n"
                                    "`python bench/evidence.py misses " + shlex.join(sys.argv[2:]) + "`\n\n"
@@ -1310,6 +1320,19 @@ def candidate(a) -> None:
             if ours:
                 lines += [line(f"{fam} {k}x {way}, the default (stored)", theirs),
                           line(f"{fam} {k}x {way}, {name}", ours)]
+    envs: dict[str, object] = {}
+    terms = ["", "Where the 90% intervals hold the true share, by the reward term an edge enters (as `misses`):", "",
+             "| episodes | " + " | ".join(TERMS) + " | all |", "|" + " --- |" * (len(TERMS) + 2)]
+    for k in SIZES:
+        parts = [json.loads(f.read_text()) for f in sorted(OUT.glob(f"candidate-{slug}-s*-{k}x.json"))]
+        ours = [r for part in parts for fam in ("plain", "interaction") for r in part.get(fam, [])]
+        done = {(r["draw"], r["seed"]) for r in ours}
+        theirs = [r for fam in ("plain", "interaction") for r in stored[f"{fam}: collected {k}x, replayed"]["rows"]
+                  if (r["draw"], r["seed"]) in done]
+        if ours:
+            terms += [f"| {k}x replayed, the default (stored) | " + _coverage_by_term(theirs, False, envs) + " |",
+                      f"| {k}x replayed, {name} | " + _coverage_by_term(ours, False, envs) + " |"]
+    lines += terms
     mujoco = OUT / f"candidate-{slug}-mujoco.md"
     if a.mujoco or a.collect_mujoco:  # the MuJoCo models' edges, the default and the reading on the same episodes
         sources = [(Path(r).name + " (its buffer)", *_buffer_of(Path(r))) for r in a.mujoco]
