@@ -1413,7 +1413,8 @@ def main() -> None:
     ap.add_argument("--held-out", action="store_true",
                     help="truths: the stored held-out record's 4x replayed intervals against the richer truth")
     ap.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS),
-                    help="candidate: the runs' seeds to measure (the report pools every seed measured)")
+                    help="candidate: the runs' seeds to measure (the report pools every seed measured; "
+                         "none: only the report)")
     ap.add_argument("--keys", nargs="*", default=[],
                     help="rules, misses: only the records' rows whose name holds one of these")
     a = ap.parse_args()
