@@ -85,7 +85,7 @@ class EvidenceSettings:
     pairs: bool = True   # the return model reads the products of every two inputs too (interactions)
     drop: tuple = ()     # step features left out (experiments)
     more: tuple = ()     # further step feature families (grd_viz.learn.design.MORE)
-    basis: int = 2       # the basis functions of each input the test reads (z, z^2; more add the hinges)
+    basis: int = 2       # the basis functions of each input the test reads (z, z^2; then z^3 with cube, the hinges)
     knots: tuple = KNOTS  # those of the inputs' hinges (grd_viz.learn.design.KNOTS)
     return_basis: int = 0  # the basis functions of each input the return model reads (0: all)
     mix: bool = False    # placebos that are a nonlinear function of two inputs (measured in bench/evidence.py dev)
