@@ -1303,7 +1303,7 @@ def candidate(a) -> None:
                 f"{s['not_calibrated']:.2f} | {s['false_discoveries']:.3f} ({s['confirmed']}) | "
                 f"{s['runs_with_nonparent_alone']:.2f} | {s['recall_alone']:.2f} ({s['strong']}) | "
                 f"{s['recall_group']:.2f} ({s['parents']}) | {s['coverage']:.3f} ({s['intervals']}) | "
-                f"{s['coverage90']:.3f} ({s['intervals90']}) |")
+                + (f"{s['coverage90']:.3f} ({s['intervals90']}) |" if s["intervals90"] else "- |"))
 
     lines = ["| episodes | runs | non-parents p < 0.05 | structured placebos | runs not calibrated "
              "| false discoveries alone | runs with a non-parent alone | recall alone, share >= 2x floor "
