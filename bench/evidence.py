@@ -1207,7 +1207,8 @@ def truths(a) -> None:
 
 
 def truths_held_out(a) -> None:
-    """``truths --held-out``: the 90% and 95% intervals of the stored record's 4x replayed rows
+    """``truths --held-out [--variants NAME]``: the 90% and 95% intervals of the stored record's
+    (or, with ``--variants``, that reading's rows from ``candidate``) 4x replayed rows
     against the truth given the richest of TRUTH_FORMS, on the same episodes (re-collected from
     each run's policy on score's seeds; the bench's own truth recomputed on them must match the
     record's)."""
@@ -1215,10 +1216,21 @@ def truths_held_out(a) -> None:
     if not path.exists():
         raise SystemExit(f"truths --held-out: no {path}; run `python bench/evidence.py score` first")
     results = json.loads(path.read_text())["synthetic"]
+    reading = next((v for v in a.variants if v != "default"), "")
+    slug = re.sub(r"[^a-z0-9]+", "-", reading.lower()).strip("-")
+    measured = {}  # a reading's own 4x replayed rows, from `candidate`, in place of the record's
+    for f in sorted(OUT.glob(f"candidate-{slug}-s*-4x.json")) if reading else []:
+        for rows in json.loads(f.read_text()).values():
+            measured.update({(r["draw"], r["seed"]): r for r in rows})
+    if reading and not measured:
+        raise SystemExit(f"truths --held-out --variants {reading!r}: no candidate-{slug}-s*-4x.json; run "
+                         f"`python bench/evidence.py candidate --variants '{reading}' --sizes 4` first")
     richest = list(TRUTH_FORMS.values())[-1]
     count: dict[tuple[str, str], list[int]] = {}  # (family, term) -> edges; covered at 90%, 95%: bench's, richer
     for d, family, seed, run, ck in _reached(Path(a.runs), STEPS[0]):
         stored = _rows_of(results, f"{family}: collected 4x, replayed", d, seed)
+        if reading:
+            stored = [measured[(d, seed)]] if (d, seed) in measured else []
         if not stored:
             continue
         row, episodes = stored[0], _rows_of(results, f"{family}: buffer", d, seed)[0]["episodes"]
@@ -1245,10 +1257,11 @@ def truths_held_out(a) -> None:
             if n:
                 lines.append(f"| {fam} | {term} | {n} | " + " | ".join(f"{c / n:.3f}" for c in cov) + " |")
     text = "\n".join(lines)
-    (OUT / "truths-held-out.md").write_text(
+    rows_of = f"the reading {reading}'s rows measured by `candidate`" if reading else "the stored record's"
+    (OUT / f"truths-held-out{'-' + slug if reading else ''}.md").write_text(
         "# The held-out draws' intervals against a richer truth\n\n`python bench/evidence.py truths "
-        "--held-out`: the stored record's 4x replayed rows (90% and 95% intervals as stored), their episodes "
-        "re-collected; the "
+        f"--held-out{' --variants ' + shlex.quote(reading) if reading else ''}`: {rows_of}"
+        " 4x replayed rows (90% and 95% intervals as stored), their episodes re-collected; the "
         "truth given the other inputs' step features (the bench's) and given also their basis at lags -1 and +1, "
         "z^3 and the products of every two.\n\n" + text + "\n")
     print(text)
