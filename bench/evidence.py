@@ -613,7 +613,9 @@ DEV_VARIANTS: dict[str, dict] = {
     # the test reading z^3 too, an odd function whose conditional mean given a proxy's polynomials under
     # additive noise stays among them (a hinge's does not); with and without the others' basis at lags -1, +1
     "cube3, level 0.9": {"cube": True, "basis": 3, "level": 0.9}, "cube3": {"cube": True, "basis": 3},
-    "cube3 lagbasis, level 0.9": {"cube": True, "basis": 3, "more": ("lagbasis",), "level": 0.9}}
+    "cube3 lagbasis, level 0.9": {"cube": True, "basis": 3, "more": ("lagbasis",), "level": 0.9},
+    # z^3 in the step and return models only, the test reading z and z^2 (no degree of freedom more)
+    "cube2, level 0.9": {"cube": True, "level": 0.9}, "cube2": {"cube": True}}
 
 
 class _LinearPolicy:
