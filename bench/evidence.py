@@ -1208,6 +1208,25 @@ def truths(a) -> None:
     print(text)
 
 
+def _slug(reading: str) -> str:
+    """A reading's name as it appears in the names of its ``candidate`` records."""
+    return re.sub(r"[^a-z0-9]+", "-", reading.lower()).strip("-")
+
+
+def _candidate_rows(slug: str, k: int, tail: str = "") -> dict[str, list[dict]]:
+    """A reading's ``candidate`` rows of k x the episodes (``tail``: "-policy" acting on the state),
+    every seed's record pooled, by family."""
+    parts = [json.loads(f.read_text()) for f in sorted(OUT.glob(f"candidate-{slug}-s*-{k}x{tail}.json"))]
+    return {fam: [r for part in parts for r in part.get(fam, [])] for fam in ("plain", "interaction")}
+
+
+def _same_episodes(command: str, run: Path, shares: list[float], stored: list[float]) -> None:
+    """Stop unless the true shares of re-collected episodes equal the stored record's: the same
+    seeds must have given the same episodes."""
+    if any(abs(a - b) > 1e-6 * b + 1e-12 for a, b in zip(shares, stored)):
+        raise SystemExit(f"{command}: {run.name}: the re-collected episodes differ from the record's")
+
+
 def truths_held_out(a) -> None:
     """``truths --held-out [--variants NAME]``: the 90% and 95% intervals of the stored record's
     (or, with ``--variants``, that reading's rows from ``candidate``) 4x replayed rows
@@ -1219,11 +1238,10 @@ def truths_held_out(a) -> None:
         raise SystemExit(f"truths --held-out: no {path}; run `python bench/evidence.py score` first")
     results = json.loads(path.read_text())["synthetic"]
     reading = next((v for v in a.variants if v != "default"), "")
-    slug = re.sub(r"[^a-z0-9]+", "-", reading.lower()).strip("-")
-    measured = {}  # a reading's own 4x replayed rows, from `candidate`, in place of the record's
-    for f in sorted(OUT.glob(f"candidate-{slug}-s*-4x.json")) if reading else []:
-        for rows in json.loads(f.read_text()).values():
-            measured.update({(r["draw"], r["seed"]): r for r in rows})
+    slug = _slug(reading)
+    # a reading's own 4x replayed rows, from `candidate`, in place of the record's
+    measured = {(r["draw"], r["seed"]): r for rows in (_candidate_rows(slug, 4).values() if reading else [])
+                for r in rows}
     if reading and not measured:
         raise SystemExit(f"truths --held-out --variants {reading!r}: no candidate-{slug}-s*-4x.json; run "
                          f"`python bench/evidence.py candidate --variants '{reading}' --sizes 4` first")
@@ -1239,10 +1257,10 @@ def truths_held_out(a) -> None:
         buf = collected(ck, 4 * episodes, collect_seed(seed, 4), "replayed")
         env = _env_of(ck)
         base, rich = true_shares(buf, env), true_shares(buf, env, richest)
+        _same_episodes("truths --held-out", run, [base.get((e["kind"], e["index"]), 0.0) for e in row["edges"]],
+                       [e["true_share"] for e in row["edges"]])
         for e in row["edges"]:
             key = (e["kind"], e["index"])
-            if abs(base.get(key, 0.0) - e["true_share"]) > 1e-6 * e["true_share"] + 1e-12:
-                raise SystemExit(f"truths --held-out: {run.name}: the re-collected episodes differ from the record's")
             c = count.setdefault((family, _term_of(env, *key)), [0, 0, 0, 0, 0])
             c[0] += 1
             for i, (lo, hi) in enumerate(((e["low90"], e["high90"]), (e["low"], e["high"]))):
@@ -1289,7 +1307,7 @@ def candidate(a) -> None:
         raise SystemExit(f"candidate: --sizes takes {', '.join(map(str, SIZES))} (the stored record's)")
     name = a.variants[0]
     kw = {k: v for k, v in DEV_VARIANTS[name].items() if k != "level"}
-    slug = re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-")
+    slug = _slug(name)
     stored = json.loads(path.read_text())["synthetic"]
     ways = {"replayed": (", replayed", ""), "policy": ("", "-policy")}  # the record's row, the file's tail
     actions = a.actions or "replayed"
@@ -1302,9 +1320,8 @@ def candidate(a) -> None:
             episodes = _rows_of(stored, f"{family}: buffer", d, s)[0]["episodes"]
             buf = collected(ck, k * episodes, collect_seed(s, k), actions)
             got = score_buffer(ck, buf, run.name, s, EvidenceSettings(**kw), level90=True)
-            for e, o in zip(got["edges"], old[0]["edges"]):
-                if abs(e["true_share"] - o["true_share"]) > 1e-6 * o["true_share"] + 1e-12:
-                    raise SystemExit(f"candidate: {run.name}: the re-collected episodes differ from the record's")
+            _same_episodes("candidate", run, [e["true_share"] for e in got["edges"]],
+                           [e["true_share"] for e in old[0]["edges"]])
             got["draw"], got["seed"] = d, s
             rows.setdefault(family, []).append(got)
             print(f"{run.name} {k}x {actions}: {got['seconds']:.1f} s, confirmed "
@@ -1323,9 +1340,11 @@ def candidate(a) -> None:
     lines = ["| episodes | runs | non-parents p < 0.05 | structured placebos | runs not calibrated "
              "| false discoveries alone | runs with a non-parent alone | recall alone, share >= 2x floor "
              "| group-aware recall | 95% interval coverage | 90% interval coverage |", "|" + " --- |" * 11]
+    terms = ["", "Where the 90% intervals hold the true share, by the reward term an edge enters (as `misses`):", "",
+             "| episodes | " + " | ".join(TERMS) + " | all |", "|" + " --- |" * (len(TERMS) + 2)]
+    envs: dict[str, object] = {}
     for (way, (row, tail)), k in itertools.product(ways.items(), SIZES):
-        parts = [json.loads(f.read_text()) for f in sorted(OUT.glob(f"candidate-{slug}-s*-{k}x{tail}.json"))]
-        mine = {fam: [r for part in parts for r in part.get(fam, [])] for fam in ("plain", "interaction")}
+        mine = _candidate_rows(slug, k, tail)
         done = {(r["draw"], r["seed"]) for rs in mine.values() for r in rs}
         base = {fam: [r for r in stored[f"{fam}: collected {k}x{row}"]["rows"] if (r["draw"], r["seed"]) in done]
                 for fam in mine}
@@ -1335,16 +1354,8 @@ def candidate(a) -> None:
             if ours:
                 lines += [line(f"{fam} {k}x {way}, the default (stored)", theirs),
                           line(f"{fam} {k}x {way}, {name}", ours)]
-    envs: dict[str, object] = {}
-    terms = ["", "Where the 90% intervals hold the true share, by the reward term an edge enters (as `misses`):", "",
-             "| episodes | " + " | ".join(TERMS) + " | all |", "|" + " --- |" * (len(TERMS) + 2)]
-    for k in SIZES:
-        parts = [json.loads(f.read_text()) for f in sorted(OUT.glob(f"candidate-{slug}-s*-{k}x.json"))]
-        ours = [r for part in parts for fam in ("plain", "interaction") for r in part.get(fam, [])]
-        done = {(r["draw"], r["seed"]) for r in ours}
-        theirs = [r for fam in ("plain", "interaction") for r in stored[f"{fam}: collected {k}x, replayed"]["rows"]
-                  if (r["draw"], r["seed"]) in done]
-        if ours:
+        ours, theirs = mine["plain"] + mine["interaction"], base["plain"] + base["interaction"]
+        if ours and way == "replayed":  # the stored rows acting on the state hold no 90% interval
             terms += [f"| {k}x replayed, the default (stored) | " + _coverage_by_term(theirs, False, envs) + " |",
                       f"| {k}x replayed, {name} | " + _coverage_by_term(ours, False, envs) + " |"]
     lines += terms
