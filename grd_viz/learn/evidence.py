@@ -101,6 +101,16 @@ class EvidenceSettings:
     #                      weighted as the return model (fitted on the other folds) weighs them
     #                      (measured in bench/evidence.py dev)
 
+    def __post_init__(self) -> None:
+        """Readings that cannot be taken are refused here, before any work."""
+        if self.clip and not (len(self.knots) and self.knots[0] > 0):
+            raise ValueError("clip reads the hinges at the first knot, which must be above 0")
+        if self.clip and self.cube:
+            raise ValueError("clip reads the hinges as the third and fourth functions; cube puts z^3 there: "
+                             "choose one")
+        if self.products not in ("", "all", "direction"):
+            raise ValueError(f"products {self.products!r}: choose '', 'all' or 'direction'")
+
 
 @dataclass
 class EdgeEvidence:
@@ -313,12 +323,6 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
     names = [*obs_labels, *act_labels]
     folds = fold_of(ep.index, max(2, min(s.folds, E // 3)))
     fake, kinds, _sources = placebos(ep, rng, folds, mix=s.mix)
-    if s.clip and not (len(s.knots) and s.knots[0] > 0):
-        raise ValueError("clip reads the hinges at the first knot, which must be above 0")
-    if s.clip and s.cube:
-        raise ValueError("clip reads the hinges as the third and fourth functions; cube puts z^3 there: choose one")
-    if s.products not in ("", "all", "direction"):
-        raise ValueError(f"products {s.products!r}: choose '', 'all' or 'direction'")
     width = max(s.basis, 4) if s.clip else s.basis  # the placebos' basis functions built (clip reads the hinges)
     design = StepDesign(ep, folds, extra=fake, drop=s.drop, more=s.more, extra_basis=width, knots=s.knots,
                         cube=s.cube)
