@@ -340,9 +340,10 @@ def decide(ep: Episodes, labels: tuple[list[str], list[str]], step: int, setting
         targets = np.concatenate([design.targets(j)[read] for j in members])
         if products == "all":
             targets = np.unique(np.concatenate([targets, *[design.block(j)[design.width:] for j in members]]))
-        xi = design.residuals(own, targets)
+        hinges = np.concatenate([design.targets(j)[2:4] for j in members]) if s.clip else targets[:0]
+        xi = design.residuals(own, np.concatenate([targets, hinges]))
         if s.clip:  # clip(z, -1, 1) = z - max(z - 1, 0) + max(-z - 1, 0), less z: the hinges' difference
-            hinge = design.residuals(own, np.concatenate([design.targets(j)[2:4] for j in members]))
+            xi, hinge = xi[:, :len(targets)], xi[:, len(targets):]
             xi = np.concatenate([xi, hinge[:, 0::2] - hinge[:, 1::2]], 1)
         if products == "direction":
             xi = np.concatenate([xi, _product_direction(design, returns, members, own)], 1)
