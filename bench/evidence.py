@@ -9,6 +9,7 @@
     python bench/evidence.py dev-features [--features 256] [--dev-seeds 0]  # a nonlinear step model, 4x
     python bench/evidence.py misses --records FILE.json ...  # the 90% intervals' coverage by reward term
     python bench/evidence.py truths [--held-out]    # the true share against richer models of the others
+    python bench/evidence.py exact --sizes 1 2 4    # the held-out figures against the exact true share
     python bench/evidence.py candidate --variants NAME --sizes 4 [--seeds 0]  # a reading, once on held-out draws
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
@@ -263,6 +264,43 @@ def true_shares(buf, env, more: tuple = ()) -> dict[tuple[str, int], float]:
         beta = np.linalg.solve(design.Gsum[np.ix_(pred, pred)] + np.diag(ridge[pred]), design.Csum[pred, i])
         resid = design.Mx[:, i] - design.M[:, pred] @ beta
         out[(kind, idx)] = float(np.var(resid) / max(np.var(target), 1e-300))
+    return out
+
+
+def exact_shares(buf, env, bench: dict | None = None) -> dict[tuple[str, int], float]:
+    """Each true state parent's unique share given every other input, exactly: its terms' episode
+    means less their conditional mean given the other dims' whole trajectories and every action
+    (the Gaussian law of RandomMDPEnv.states_given_others; a tanh term's mean by Gauss-Hermite,
+    an interaction's as the partner's value times the parent's mean), their variance over
+    episodes over that of R/T. Exact only where the actions do not read the episode's states
+    (replayed); an action's share stays the bench's (``true_shares``), whose step features bound it."""
+    u = env.unwrapped
+    c, keys = u.reward_scale, sorted(buf.episodes)
+    spans = [buf.episodes[k] for k in keys]
+    target = np.array([r / n for _, n, r in spans])
+    means = {("state", int(i)): np.zeros(len(spans)) for i in u._parents}
+    nodes, weights = np.polynomial.hermite_e.hermegauss(48)
+    weights = weights / weights.sum()
+    for T in sorted({n for _, n, _ in spans}):
+        idx = [e for e, (_, n, _) in enumerate(spans) if n == T]
+        rows = np.stack([(spans[e][0] + np.arange(T)) % buf.capacity for e in idx])
+        obs, act = buf.obs[rows].astype(np.float64), buf.act[rows].astype(np.float64)
+        law = u.states_given_others(obs, act, u._parents)
+        for w, tanh, i in zip(u._w, u._tanh, u._parents):
+            mu, var = law[int(i)]
+            x = obs[:, :, i]
+            if tanh:
+                own = np.tanh(2 * x) - np.tanh(2 * (mu[..., None] + np.sqrt(var)[:, None] * nodes)) @ weights
+            else:
+                own = x - mu
+            gap = c * w * own
+            if u.interaction and i in u.interaction:
+                partner = u.interaction[1] if i == u.interaction[0] else u.interaction[0]
+                gap = gap + c * u._v * obs[:, :, partner] * (x - mu)
+            means[("state", int(i))][idx] = gap.mean(1)
+    out = {key: float(np.var(m) / max(np.var(target), 1e-300)) for key, m in means.items()}
+    bench = true_shares(buf, env) if bench is None else bench
+    out.update({key: v for key, v in bench.items() if key[0] == "action"})
     return out
 
 
@@ -1190,13 +1228,14 @@ def truths(a) -> None:
     for d, (kw, T) in DEV_DRAWS.items():
         env = make_env(ENV, kw, T)
         buf = dev_episodes(dev_policy(_RandomPolicy, env, d, 0), env, T, 0, 4, "replayed")
-        shares = [true_shares(buf, env, m) for m in TRUTH_FORMS.values()]
+        shares = [true_shares(buf, env, m) for m in TRUTH_FORMS.values()] + [exact_shares(buf, env)]
         for key, base in shares[0].items():
             if base >= 1e-4:  # the shares a test can see at these episodes
                 ratios.setdefault(_term_of(env, *key), []).append([s[key] / base for s in shares])
         env.close()
         print(f"{d}: done", flush=True)
-    lines = ["| reward term | parents | " + " | ".join(TRUTH_FORMS) + " |", "|" + " --- |" * (len(TRUTH_FORMS) + 2)]
+    lines = ["| reward term | parents | " + " | ".join(TRUTH_FORMS) + " | exact (Gaussian conditioning) |",
+             "|" + " --- |" * (len(TRUTH_FORMS) + 3)]
     for term, r in sorted(ratios.items()):
         med = np.median(np.array(r), 0)
         lines.append(f"| {term} | {len(r)} | " + " | ".join(f"{m:.3f}" for m in med) + " |")
@@ -1204,7 +1243,10 @@ def truths(a) -> None:
     (OUT / "truths.md").write_text("# The true share against richer step models of the other inputs\n\n"
                                    "`python bench/evidence.py truths`: the development draws, replayed, 4x, policy "
                                    "seed 0; per reward term, the median ratio of a parent's share given the other "
-                                   "inputs to the share the bench uses (parents of share >= 1e-4).\n\n" + text + "\n")
+                                   "inputs to the share the bench uses (parents of share >= 1e-4); the last column the "
+                                   "state parents' exact share (`exact_shares`: their law given every other input, "
+                                   "Gaussian where the actions are "
+                                   "replayed), the actions' the bench's.\n\n" + text + "\n")
     print(text)
 
 
@@ -1284,6 +1326,87 @@ def truths_held_out(a) -> None:
         " 4x replayed rows (90% and 95% intervals as stored), their episodes re-collected; the "
         "truth given the other inputs' step features (the bench's) and given also their basis at lags -1 and +1, "
         "z^3 and the products of every two.\n\n" + text + "\n")
+    print(text)
+
+
+EXACT = OUT / "exact-shares.json"
+
+
+def _exact_rows(rows: list[dict], store: dict, k: int) -> list[dict]:
+    """``rows`` (of k x replayed episodes) with each edge's true share the exact one of ``store``
+    (``exact``'s record), the runs it lacks left out."""
+    out = []
+    for r in rows:
+        shares = store.get(r["run"], {}).get(f"{k}x")
+        if shares is not None:
+            edges = [{**e, "true_share": shares.get(f"{e['kind']}:{e['index']}", 0.0)} for e in r["edges"]]
+            out.append({**r, "edges": edges})
+    return out
+
+
+def exact_all(a) -> None:
+    """``exact [--sizes 1 2 4]``: the state parents' exact true shares (``exact_shares``) on the
+    stored record's replayed rows, their episodes re-collected on score's seeds (the bench's truth
+    on them checked equal to the record's), kept in ``exact-shares.json`` (resumed: a run's size
+    done is not done again); then the figures that rest on a truth (recall alone, the intervals'
+    coverage) against the bench's truth and the exact one, for the default and for each reading
+    ``candidate`` measured on the same episodes."""
+    path = OUT / "evidence.json"
+    if not path.exists():
+        raise SystemExit(f"exact: no {path}; run `python bench/evidence.py score` first")
+    results = json.loads(path.read_text())["synthetic"]
+    store = json.loads(EXACT.read_text()) if EXACT.exists() else {}
+    sizes = [k for k in a.sizes if k in SIZES]
+    for d, family, seed, run, ck in _reached(Path(a.runs), STEPS[0]):
+        for k in sizes:
+            stored = _rows_of(results, f"{family}: collected {k}x, replayed", d, seed)
+            if not stored or f"{k}x" in store.get(run.name, {}):
+                continue
+            episodes = _rows_of(results, f"{family}: buffer", d, seed)[0]["episodes"]
+            buf, env = collected(ck, k * episodes, collect_seed(seed, k), "replayed"), _env_of(ck)
+            bench = true_shares(buf, env)
+            _same_episodes("exact", run, [bench.get((e["kind"], e["index"]), 0.0) for e in stored[0]["edges"]],
+                           [e["true_share"] for e in stored[0]["edges"]])
+            shares = exact_shares(buf, env, bench)
+            env.close()
+            # merged into the file as it is now: two processes may fill it with different sizes
+            store = json.loads(EXACT.read_text()) if EXACT.exists() else {}
+            store.setdefault(run.name, {})[f"{k}x"] = {f"{kind}:{i}": v for (kind, i), v in shares.items()}
+            EXACT.with_suffix(f".{os.getpid()}").write_text(json.dumps(store, indent=1))
+            EXACT.with_suffix(f".{os.getpid()}").replace(EXACT)
+            print(f"{run.name} {k}x: " + ", ".join(f"x{i} {bench[('state', i)]:.2e} -> {v:.2e}"
+                                                   for (kind, i), v in shares.items() if kind == "state"), flush=True)
+    readings = sorted({f.name.split("-s")[0][len("candidate-"):] for f in OUT.glob("candidate-*-s*-*x.json")})
+    lines = ["| episodes | reading | family | truth | recall alone, share >= 2x floor | 90% intervals that cover | "
+             "95% intervals that cover |", "|" + " --- |" * 7]
+    terms = ["| reading | truth | " + " | ".join(TERMS) + " | all |", "|" + " --- |" * (len(TERMS) + 3)]
+    envs: dict[str, object] = {}
+    for k in SIZES:
+        for reading in ["default"] + readings:
+            by_family = ({fam: results.get(f"{fam}: collected {k}x, replayed", {"rows": []})["rows"]
+                          for fam in ("plain", "interaction")} if reading == "default" else _candidate_rows(reading, k))
+            by_family["pooled"] = by_family["plain"] + by_family["interaction"]
+            for fam, rows in by_family.items():
+                exact = _exact_rows(rows, store, k)
+                if not exact:
+                    continue
+                bench = [r for r in rows if r["run"] in {x["run"] for x in exact}]
+                for truth, rs in (("the bench's", bench), ("exact", exact)):
+                    sm = summarize(rs)
+                    lines.append(f"| {k}x ({len(rs)} runs) | {reading} | {fam} | {truth} | "
+                                 f"{sm['recall_alone']:.2f} of {sm['strong']} | {sm['coverage90']:.3f} of "
+                                 f"{sm['intervals90']} | {sm['coverage']:.3f} |")
+                    if k == 4 and fam == "pooled":
+                        terms.append(f"| {reading} | {truth} | " + _coverage_by_term(rs, False, envs) + " |")
+    text = ("\n".join(lines) + "\n\nAt 4x replayed, pooled: the 90% intervals' coverage by reward term (in brackets, "
+            "of those that miss, how many lie below the truth)\n\n" + "\n".join(terms))
+    (OUT / "exact.md").write_text(
+        "# The held-out draws against the exact true share\n\n`python bench/evidence.py exact`: on the stored "
+        "record's replayed rows (and each reading measured by `candidate` on the same episodes), a state parent's "
+        "true share given every other input computed exactly (`exact_shares`: given the replayed actions, the "
+        "states of a RandomMDP episode are jointly Gaussian, so a state's law given every other input is known), "
+        "beside the bench's (the share given the other inputs' step features, an upper bound of it); an action's "
+        "share is the bench's in both. Only recall alone and coverage rest on the truth.\n\n" + text + "\n")
     print(text)
 
 
@@ -1398,9 +1521,9 @@ def print_draws(a) -> None:
 
 
 #: The script's subcommands.
-COMMANDS = {"train": train_all, "score": score_all, "actions": actions_check, "draws": print_draws, "cost": cost,
-            "dev": dev_all, "dev-features": dev_features, "uses": uses_only, "rules": rules, "masks": masks,
-            "misses": misses, "truths": truths, "candidate": candidate}
+COMMANDS = {"train": train_all, "score": score_all, "exact": exact_all, "actions": actions_check,
+            "draws": print_draws, "cost": cost, "dev": dev_all, "dev-features": dev_features, "uses": uses_only,
+            "rules": rules, "masks": masks, "misses": misses, "truths": truths, "candidate": candidate}
 
 
 def main() -> None:

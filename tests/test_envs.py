@@ -130,3 +130,29 @@ def test_mujoco_warnings_go_through_python_warnings_and_leave_no_log_file(tmp_pa
     assert "MuJoCo warning: another test warning" in capsys.readouterr().err
     make_env("HalfCheetah-v5").close()
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_random_mdp_law_of_a_state_given_the_others_is_the_regression_on_every_other_input():
+    """RandomMDPEnv.states_given_others is exact: on many short episodes with actions that do not
+    read the state, least squares of x_j(t) on the other dims' whole trajectories and every action
+    predicts what it gives, and its variance is the residual's."""
+    from grd_viz.envs.synthetic import RandomMDPEnv
+
+    env = RandomMDPEnv(structure_seed=3, state_dims=4, action_dims=2)
+    rng = np.random.default_rng(0)
+    E, T, d, j = 40_000, 4, 4, 1
+    obs, act = np.zeros((E, T, d)), rng.uniform(-1.2, 1.2, (E, T, 2))  # beyond +-1: the env clips
+    s = rng.normal(0, 0.5, (E, d))
+    for t in range(T):
+        obs[:, t] = s
+        s = s @ env._A.T + np.clip(act[:, t], -1, 1) @ env._B.T + env.noise * rng.normal(size=(E, d))
+    mean, var = env.states_given_others(obs, act, [j])[j]
+    X = np.concatenate([np.delete(obs, j, axis=2).reshape(E, -1), np.clip(act, -1, 1).reshape(E, -1),
+                        np.ones((E, 1))], 1)
+    for t in range(T):
+        y = obs[:, t, j]
+        fit = X @ np.linalg.lstsq(X, y, rcond=None)[0]
+        assert np.sqrt(np.mean((fit - mean[:, t]) ** 2)) < 0.05 * np.sqrt(var[t])
+        assert np.var(y - mean[:, t]) == pytest.approx(var[t], rel=0.03)
+        assert np.var(y - fit) <= np.var(y - mean[:, t]) * 1.001  # in sample, least squares is the best line
+    assert 0 < var.min() < np.var(obs[:, :, j], 0).min()  # the others tell much of x_j, not all

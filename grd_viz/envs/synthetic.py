@@ -177,6 +177,46 @@ class RandomMDPEnv(gym.Env):
         return {"s2r": s2r, "a2r": np.ones(self._B.shape[1], int),
                 "s2s": (self._A.T != 0).astype(int), "a2s": (self._B.T != 0).astype(int)}
 
+    def states_given_others(self, obs: np.ndarray, act: np.ndarray, dims) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """The exact law of each state dim j in ``dims`` at every step of episodes ``obs`` (E, T, d)
+        and ``act`` (E, T, k) given every other input of the episode (the other dims' whole
+        trajectories and every action): {j: (its mean (E, T), its variance (T,))}. Exact where the
+        actions do not depend on the episode's states (replayed from another episode, or open
+        loop): given them the states are jointly Gaussian (s_0 ~ N(0, 0.5^2 I), s' = A s +
+        B clip(a) + noise), so x_j's trajectory given the other dims' is Gaussian, its mean linear
+        in them."""
+        A, B, d = self._A, self._B, self._A.shape[0]
+        E, T = obs.shape[0], obs.shape[1]
+        # the random part's covariance: C_t = Cov(s_t), Cov(s_u, s_t) = A^(u-t) C_t for u >= t
+        C = np.empty((T, d, d))
+        C[0] = 0.25 * np.eye(d)
+        for t in range(1, T):
+            C[t] = A @ C[t - 1] @ A.T + self.noise ** 2 * np.eye(d)
+        S = np.zeros((T, d, T, d))
+        P = C.copy()  # A^k C_t at lag k
+        for k in range(T):
+            t = np.arange(T - k)
+            S[t + k, :, t, :] = P[: T - k]
+            S[t, :, t + k, :] = np.swapaxes(P[: T - k], 1, 2)
+            P = np.einsum("ab,tbc->tac", A, P)
+        S = S.reshape(T * d, T * d)
+        # the mean given the actions: m_0 = 0, m_(t+1) = A m_t + B clip(a_t)
+        m = np.zeros((E, T, d))
+        a = np.clip(act, -1.0, 1.0)
+        for t in range(1, T):
+            m[:, t] = m[:, t - 1] @ A.T + a[:, t - 1] @ B.T
+        dev = (obs - m).reshape(E, T * d)
+        Q = np.linalg.inv(S)  # the precision: x_j's law given the rest is read off its rows
+        Q = (Q + Q.T) / 2
+        out = {}
+        for j in dims:
+            own = np.arange(T) * d + int(j)
+            rest = np.setdiff1d(np.arange(T * d), own)
+            cov = np.linalg.inv(Q[np.ix_(own, own)])  # (T, T): the conditional covariance
+            gain = -cov @ Q[np.ix_(own, rest)]
+            out[int(j)] = (m[:, :, int(j)] + dev[:, rest] @ gain.T, np.maximum(np.diag(cov), 0.0))
+        return out
+
     def reward(self, s: np.ndarray, a: np.ndarray) -> float:
         x = s[self._parents]
         terms = np.where(self._tanh, np.tanh(2.0 * x), x)
