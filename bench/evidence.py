@@ -1405,8 +1405,9 @@ def exact_all(a) -> None:
         "record's replayed rows (and each reading measured by `candidate` on the same episodes), a state parent's "
         "true share given every other input computed exactly (`exact_shares`: given the replayed actions, the "
         "states of a RandomMDP episode are jointly Gaussian, so a state's law given every other input is known), "
-        "beside the bench's (the share given the other inputs' step features, an upper bound of it); an action's "
-        "share is the bench's in both. Only recall alone and coverage rest on the truth.\n\n" + text + "\n")
+        "beside the bench's (the share given the other inputs' step features: it overstates a share a nonlinear "
+        "function of those inputs holds and, fitted on few episodes, can understate one); an action's share is the "
+        "bench's in both. Only recall alone and coverage rest on the truth.\n\n" + text + "\n")
     print(text)
 
 
