@@ -1393,9 +1393,10 @@ def exact_all(a) -> None:
                 bench = [r for r in rows if r["run"] in {x["run"] for x in exact}]
                 for truth, rs in (("the bench's", bench), ("exact", exact)):
                     sm = summarize(rs)
+                    lo, hi = wilson(sm["coverage90"], sm["intervals90"])
                     lines.append(f"| {k}x ({len(rs)} runs) | {reading} | {fam} | {truth} | "
                                  f"{sm['recall_alone']:.2f} of {sm['strong']} | {sm['coverage90']:.3f} of "
-                                 f"{sm['intervals90']} | {sm['coverage']:.3f} |")
+                                 f"{sm['intervals90']} [{lo:.3f}, {hi:.3f}] | {sm['coverage']:.3f} |")
                     if k == 4 and fam == "pooled":
                         terms.append(f"| {reading} | {truth} | " + _coverage_by_term(rs, False, envs) + " |")
     text = ("\n".join(lines) + "\n\nAt 4x replayed, pooled: the 90% intervals' coverage by reward term (in brackets, "
@@ -1407,7 +1408,8 @@ def exact_all(a) -> None:
         "states of a RandomMDP episode are jointly Gaussian, so a state's law given every other input is known), "
         "beside the bench's (the share given the other inputs' step features: it overstates a share a nonlinear "
         "function of those inputs holds and, fitted on few episodes, can understate one); an action's share is the "
-        "bench's in both. Only recall alone and coverage rest on the truth.\n\n" + text + "\n")
+        "bench's in both. Only recall alone and coverage rest on the truth. In brackets the 95% Wilson interval over "
+        "edges (the edges of a run are not independent, so it is narrower than the truth).\n\n" + text + "\n")
     print(text)
 
 
