@@ -273,7 +273,8 @@ def exact_shares(buf, env, bench: dict | None = None) -> dict[tuple[str, int], f
     (the Gaussian law of RandomMDPEnv.states_given_others; a tanh term's mean by Gauss-Hermite,
     an interaction's as the partner's value times the parent's mean), their variance over
     episodes over that of R/T. Exact only where the actions do not read the episode's states
-    (replayed); an action's share stays the bench's (``true_shares``), whose step features bound it."""
+    (replayed); an action's share stays the bench's (``bench``, or ``true_shares``): the replayed
+    actions' own law is not Gaussian."""
     u = env.unwrapped
     c, keys = u.reward_scale, sorted(buf.episodes)
     spans = [buf.episodes[k] for k in keys]
