@@ -156,3 +156,13 @@ def test_random_mdp_law_of_a_state_given_the_others_is_the_regression_on_every_o
         assert np.var(y - mean[:, t]) == pytest.approx(var[t], rel=0.03)
         assert np.var(y - fit) <= np.var(y - mean[:, t]) * 1.001  # in sample, least squares is the best line
     assert 0 < var.min() < np.var(obs[:, :, j], 0).min()  # the others tell much of x_j, not all
+    # the law is Gaussian: a nonlinear function's conditional mean is its mean under it (a tanh term
+    # by Gauss-Hermite, as bench/evidence.py's exact shares take it), so what is left of tanh(2 x_j)
+    # after it is unpredictable from the others, here from that mean's bins
+    nodes, weights = np.polynomial.hermite_e.hermegauss(48)
+    fit = np.tanh(2 * (mean[..., None] + np.sqrt(var)[:, None] * nodes)) @ (weights / weights.sum())
+    left = np.tanh(2 * obs[:, :, j]) - fit
+    edges = np.quantile(mean, np.linspace(0, 1, 11))
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        cell = left[(mean >= lo) & (mean <= hi)]
+        assert abs(cell.mean()) < 4 * cell.std() / np.sqrt(len(cell))
