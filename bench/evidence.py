@@ -10,6 +10,7 @@
     python bench/evidence.py misses --records FILE.json ...  # the 90% intervals' coverage by reward term
     python bench/evidence.py truths [--held-out]    # the true share against richer models of the others
     python bench/evidence.py exact --sizes 1 2 4    # the held-out figures against the exact true share
+    python bench/evidence.py exact --records bench/out/evidence/dev-cube.json  # a dev record's, the same
     python bench/evidence.py candidate --variants NAME --sizes 4 [--seeds 0]  # a reading, once on held-out draws
 
 ``DRAWS`` are RandomMDP structures drawn once from a fixed seed (``draws()``), before any run was
@@ -1345,6 +1346,53 @@ def _exact_rows(rows: list[dict], store: dict, k: int) -> list[dict]:
     return out
 
 
+def exact_dev(a) -> None:
+    """``exact --records dev-X.json ...``: the development records' 4x rows at level 0.9 (replayed,
+    ``dev --dev-policy replay``) against the exact share beside the bench's, by reward term; their
+    episodes made again from the draw and policy seed (the bench's truth on them checked equal to
+    the record's). Writes ``exact-dev.md``."""
+    from grd_viz.envs.make import make_env
+
+    known, envs, lines = {**DEV_DRAWS, **DEV_INTERACTION}, {}, []
+    for path in a.records:
+        if not Path(path).is_file():
+            raise SystemExit(f"exact: {path}: no such file; --records takes JSON records of dev")
+        data = json.loads(Path(path).read_text())
+        keys = [k for k in data if re.match(r"\w+ 4x .*level 0\.9$", k)]
+        shares: dict[str, tuple[dict, dict]] = {}
+        for run in sorted({r["run"] for k in keys for r in data[k]}):
+            draw, seed = run.rsplit("-s", 1)[0], int(run.rsplit("-s", 1)[1])
+            kw, T = known[draw]
+            env = make_env(ENV, kw, T)
+            buf = dev_episodes(dev_policy(_RandomPolicy, env, draw, seed), env, T, seed, 4, "replayed")
+            bench = true_shares(buf, env)
+            shares[run] = (bench, exact_shares(buf, env, bench))
+            env.close()
+            print(f"{Path(path).name} {run}: done", flush=True)
+        for k in keys:
+            rows = {"the bench's": [], "exact": []}
+            for r in data[k]:
+                bench, exact = shares[r["run"]]
+                d_s = known[r["run"].rsplit("-s", 1)[0]][0].get("state_dims", 8)
+                inputs = [("state", i) if i < d_s else ("action", i - d_s) for i in range(len(r["edges"]))]
+                _same_episodes("exact", Path(r["run"]), [bench.get(x, 0.0) for x in inputs],
+                               [e["true_share"] for e in r["edges"]])
+                for truth, got in (("the bench's", bench), ("exact", exact)):
+                    rows[truth].append({**r, "edges": [{**e, "true_share": got.get(x, 0.0)}
+                                                       for e, x in zip(r["edges"], inputs)]})
+            for truth, rs in rows.items():
+                lines.append(f"| {Path(path).name}: {k} | {truth} | " + _coverage_by_term(rs, True, envs) + " |")
+    text = "\n".join(["| records | truth | " + " | ".join(TERMS) + " | all |", "|" + " --- |" * (len(TERMS) + 3)]
+                     + lines)
+    (OUT / "exact-dev.md").write_text(
+        "# The development draws' 90% intervals against the exact true share\n\n`python bench/evidence.py exact "
+        + shlex.join(sys.argv[2:]) + "`: each record's 4x rows at level 0.9 (episodes replayed), their episodes "
+        "made again; per reward term the share of edges whose 90% interval holds the truth, of how many (in "
+        "brackets, of those that miss, how many lie below it). An action's share is the bench's in both.\n\n"
+        + text + "\n")
+    print(text)
+
+
 def exact_all(a) -> None:
     """``exact [--sizes 1 2 4]``: the state parents' exact true shares (``exact_shares``) on the
     stored record's replayed rows, their episodes re-collected on score's seeds (the bench's truth
@@ -1352,6 +1400,8 @@ def exact_all(a) -> None:
     done is not done again); then the figures that rest on a truth (recall alone, the intervals'
     coverage) against the bench's truth and the exact one, for the default and for each reading
     ``candidate`` measured on the same episodes."""
+    if a.records:
+        return exact_dev(a)
     path = OUT / "evidence.json"
     if not path.exists():
         raise SystemExit(f"exact: no {path}; run `python bench/evidence.py score` first")
@@ -1562,7 +1612,7 @@ def main() -> None:
                     help="score: collect with each policy acting on its state (the default; and score the buffers "
                          "and the alternatives too), or add the rows of episodes that replay its actions to the "
                          "stored record; candidate: replayed (the default) or acting on the state")
-    ap.add_argument("--records", nargs="*", default=[], help="rules, misses: JSON records of dev or score")
+    ap.add_argument("--records", nargs="*", default=[], help="rules, misses, exact: JSON records of dev or score")
     ap.add_argument("--held-out", action="store_true",
                     help="truths: the stored held-out record's 4x replayed intervals against the richer truth")
     ap.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS),
