@@ -1346,6 +1346,21 @@ def _exact_rows(rows: list[dict], store: dict, k: int) -> list[dict]:
     return out
 
 
+BOOTSTRAP = 20_000
+
+
+def _run_bootstrap(rows: list[dict], seed: int = 0) -> tuple[float, float]:
+    """The 95% percentile interval of the pooled 90% intervals' coverage, the runs resampled with
+    replacement (a run's edges move together, so the runs are the units)."""
+    kept = [[e for e in r["edges"] if "high90" in e and math.isfinite(e["high90"])] for r in rows]  # as summarize
+    per = np.array([[sum(e["low90"] <= e["true_share"] <= e["high90"] for e in es), len(es)] for es in kept], float)
+    if not len(per):
+        return math.nan, math.nan
+    pick = np.random.default_rng(seed).integers(0, len(per), (BOOTSTRAP, len(per)))
+    rates = per[pick, 0].sum(1) / np.maximum(per[pick, 1].sum(1), 1)
+    return float(np.percentile(rates, 2.5)), float(np.percentile(rates, 97.5))
+
+
 def exact_dev(a) -> None:
     """``exact --records dev-X.json ...``: the development records' 4x rows at level 0.9 (replayed,
     ``dev --dev-policy replay``) against the exact share beside the bench's, by reward term; their
@@ -1444,7 +1459,7 @@ def exact_all(a) -> None:
                 bench = [r for r in rows if r["run"] in {x["run"] for x in exact}]
                 for truth, rs in (("the bench's", bench), ("exact", exact)):
                     sm = summarize(rs)
-                    lo, hi = wilson(sm["coverage90"], sm["intervals90"])
+                    lo, hi = _run_bootstrap(rs)
                     lines.append(f"| {k}x ({len(rs)} runs) | {reading} | {fam} | {truth} | "
                                  f"{sm['recall_alone']:.2f} of {sm['strong']} | {sm['coverage90']:.3f} of "
                                  f"{sm['intervals90']} [{lo:.3f}, {hi:.3f}] | {sm['coverage']:.3f} |")
@@ -1459,8 +1474,9 @@ def exact_all(a) -> None:
         "states of a RandomMDP episode are jointly Gaussian, so a state's law given every other input is known), "
         "beside the bench's (the share given the other inputs' step features: it overstates a share a nonlinear "
         "function of those inputs holds and, fitted on few episodes, can understate one); an action's share is the "
-        "bench's in both. Only recall alone and coverage rest on the truth. In brackets the 95% Wilson interval over "
-        "edges (the edges of a run are not independent, so it is narrower than the truth).\n\n" + text + "\n")
+        "bench's in both. Only recall alone and coverage rest on the truth. In brackets the 90% coverage's 95% "
+        "interval from resampling the runs (the edges of a run are not independent; percentile bootstrap, "
+        f"{BOOTSTRAP} draws).\n\n" + text + "\n")
     print(text)
 
 
