@@ -1220,8 +1220,9 @@ TRUTH_FORMS = {"the test's step features": (), "+ basis at lags -1, +1": ("lagba
 
 def truths(a) -> None:
     """Is the bench's true share converged? Each parent's share given the other inputs, computed
-    with ever richer step models of them (``TRUTH_FORMS``), on the development draws' episodes
-    (replayed, 4x, policy seed 0): the median ratio to the share the bench uses, by reward term."""
+    with ever richer step models of them (``TRUTH_FORMS``) and exactly (``exact_shares``), on the
+    development draws' episodes (replayed, 4x, policy seed 0): the median ratio to the share the
+    bench uses, by reward term."""
     from grd_viz.envs.make import make_env
 
     if a.held_out:
