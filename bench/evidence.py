@@ -1231,7 +1231,8 @@ def truths(a) -> None:
     for d, (kw, T) in DEV_DRAWS.items():
         env = make_env(ENV, kw, T)
         buf = dev_episodes(dev_policy(_RandomPolicy, env, d, 0), env, T, 0, 4, "replayed")
-        shares = [true_shares(buf, env, m) for m in TRUTH_FORMS.values()] + [exact_shares(buf, env)]
+        shares = [true_shares(buf, env, m) for m in TRUTH_FORMS.values()]
+        shares.append(exact_shares(buf, env, shares[0]))
         for key, base in shares[0].items():
             if base >= 1e-4:  # the shares a test can see at these episodes
                 ratios.setdefault(_term_of(env, *key), []).append([s[key] / base for s in shares])
@@ -1335,15 +1336,21 @@ def truths_held_out(a) -> None:
 EXACT = OUT / "exact-shares.json"
 
 
+def _with_truth(row: dict, inputs: list[tuple[str, int]], shares: dict) -> dict:
+    """``row`` with each edge's true share that of its input (``inputs``, in the edges' order) in
+    ``shares`` (0 for an input it lacks: a non-parent)."""
+    return {**row, "edges": [{**e, "true_share": shares.get(x, 0.0)} for e, x in zip(row["edges"], inputs)]}
+
+
 def _exact_rows(rows: list[dict], store: dict, k: int) -> list[dict]:
     """``rows`` (of k x replayed episodes) with each edge's true share the exact one of ``store``
-    (``exact``'s record), the runs it lacks left out."""
+    (``exact``'s record, keyed "kind:index"), the runs it lacks left out."""
     out = []
     for r in rows:
         shares = store.get(r["run"], {}).get(f"{k}x")
         if shares is not None:
-            edges = [{**e, "true_share": shares.get(f"{e['kind']}:{e['index']}", 0.0)} for e in r["edges"]]
-            out.append({**r, "edges": edges})
+            shares = {(key.split(":")[0], int(key.split(":")[1])): v for key, v in shares.items()}
+            out.append(_with_truth(r, [(e["kind"], e["index"]) for e in r["edges"]], shares))
     return out
 
 
@@ -1375,27 +1382,25 @@ def exact_dev(a) -> None:
             raise SystemExit(f"exact: {path}: no such file; --records takes JSON records of dev")
         data = json.loads(Path(path).read_text())
         keys = [k for k in data if re.match(r"\w+ 4x .*level 0\.9$", k)]
-        shares: dict[str, tuple[dict, dict]] = {}
+        shares: dict[str, tuple[int, dict, dict]] = {}  # run -> its state dims, the bench's and exact shares
         for run in sorted({r["run"] for k in keys for r in data[k]}):
             draw, seed = run.rsplit("-s", 1)[0], int(run.rsplit("-s", 1)[1])
             kw, T = known[draw]
             env = make_env(ENV, kw, T)
             buf = dev_episodes(dev_policy(_RandomPolicy, env, draw, seed), env, T, seed, 4, "replayed")
             bench = true_shares(buf, env)
-            shares[run] = (bench, exact_shares(buf, env, bench))
+            shares[run] = (buf.obs_dim, bench, exact_shares(buf, env, bench))
             env.close()
             print(f"{Path(path).name} {run}: done", flush=True)
         for k in keys:
             rows = {"the bench's": [], "exact": []}
             for r in data[k]:
-                bench, exact = shares[r["run"]]
-                d_s = known[r["run"].rsplit("-s", 1)[0]][0].get("state_dims", 8)
+                d_s, bench, exact = shares[r["run"]]
                 inputs = [("state", i) if i < d_s else ("action", i - d_s) for i in range(len(r["edges"]))]
                 _same_episodes("exact", Path(r["run"]), [bench.get(x, 0.0) for x in inputs],
                                [e["true_share"] for e in r["edges"]])
-                for truth, got in (("the bench's", bench), ("exact", exact)):
-                    rows[truth].append({**r, "edges": [{**e, "true_share": got.get(x, 0.0)}
-                                                       for e, x in zip(r["edges"], inputs)]})
+                rows["the bench's"].append(_with_truth(r, inputs, bench))
+                rows["exact"].append(_with_truth(r, inputs, exact))
             for truth, rs in rows.items():
                 lines.append(f"| {Path(path).name}: {k} | {truth} | " + _coverage_by_term(rs, True, envs) + " |")
     text = "\n".join(["| records | truth | " + " | ".join(TERMS) + " | all |", "|" + " --- |" * (len(TERMS) + 3)]
@@ -1423,9 +1428,10 @@ def exact_all(a) -> None:
         raise SystemExit(f"exact: no {path}; run `python bench/evidence.py score` first")
     results = json.loads(path.read_text())["synthetic"]
     store = json.loads(EXACT.read_text()) if EXACT.exists() else {}
-    sizes = [k for k in a.sizes if k in SIZES]
+    if not a.sizes or any(k not in SIZES for k in a.sizes):
+        raise SystemExit(f"exact: --sizes takes {', '.join(map(str, SIZES))} (the stored record's)")
     for d, family, seed, run, ck in _reached(Path(a.runs), STEPS[0]):
-        for k in sizes:
+        for k in a.sizes:
             stored = _rows_of(results, f"{family}: collected {k}x, replayed", d, seed)
             if not stored or f"{k}x" in store.get(run.name, {}):
                 continue
@@ -1443,7 +1449,8 @@ def exact_all(a) -> None:
             EXACT.with_suffix(f".{os.getpid()}").replace(EXACT)
             print(f"{run.name} {k}x: " + ", ".join(f"x{i} {bench[('state', i)]:.2e} -> {v:.2e}"
                                                    for (kind, i), v in shares.items() if kind == "state"), flush=True)
-    readings = sorted({f.name.split("-s")[0][len("candidate-"):] for f in OUT.glob("candidate-*-s*-*x.json")})
+    readings = sorted({m.group(1) for f in OUT.glob("candidate-*.json")
+                       if (m := re.fullmatch(r"candidate-(.+)-s\d+-\d+x(-policy)?\.json", f.name))})
     lines = ["| episodes | reading | family | truth | recall alone, share >= 2x floor | 90% intervals that cover | "
              "95% intervals that cover |", "|" + " --- |" * 7]
     terms = ["| reading | truth | " + " | ".join(TERMS) + " | all |", "|" + " --- |" * (len(TERMS) + 3)]
