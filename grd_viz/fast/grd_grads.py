@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import torch
 
-from grd_viz.fast import compiling
+from grd_viz.fast import compiling, gemm
 from grd_viz.fast.compiling import CompiledPart
 from grd_viz.fast.optim import AdamSlots, adam_in_graph, adam_scalars, adam_slots, adam_step
 from grd_viz.model.causal import logistic_from_uniform, st_backward, st_forward
@@ -49,7 +49,7 @@ def _linear_relu(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Ten
     """relu(x w^T + b), the bias added in the ReLU's loop. Written ``- (-b)`` because inductor turns
     ``mm + b`` back into ``addmm``, which first copies the bias over the whole output; the result
     is the same to the bit."""
-    return torch.relu(torch.mm(x, w.t()) - (-b))
+    return torch.relu(gemm.mm(x, w.t()) - (-b))
 
 
 def _relu_back(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -69,7 +69,7 @@ def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str)
     # gradient's GEMM gives its gradient (no sum over the rows)
     ones = torch.ones_like(valid)[..., None]
     x = torch.cat([obs * ms, act * ma, ones], dim=-1).reshape(m * t_len, -1)
-    h1 = torch.relu(torch.mm(x, torch.cat([w1, b1[:, None]], dim=1).t()))
+    h1 = torch.relu(gemm.mm(x, torch.cat([w1, b1[:, None]], dim=1).t()))
     h2 = _linear_relu(h1, w2, b2)
     pred = (torch.mv(h2, w3[0]) + b3).view(m, t_len)
 
@@ -84,11 +84,11 @@ def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str)
     g_pred = (g_total[:, None] * valid).reshape(-1)                 # (M T,)
     g_w3, g_b3 = torch.mv(h2.t(), g_pred)[None], g_pred.sum()[None]
     g2 = _relu_back(g_pred[:, None] * w3, h2)
-    g_w2, g_b2 = torch.mm(g2.t(), h1), g2.sum(0)
-    g1 = _relu_back(torch.mm(g2, w2), h1)
-    g_w1b = torch.mm(x.t(), g1).t()                                  # (x^T g)^T: faster than g^T x for this shape
+    g_w2, g_b2 = gemm.mm(g2.t(), h1), g2.sum(0)
+    g1 = _relu_back(gemm.mm(g2, w2), h1)
+    g_w1b = gemm.mm(x.t(), g1).t()                                  # (x^T g)^T: faster than g^T x for this shape
     g_w1, g_b1 = g_w1b[:, :-1].contiguous(), g_w1b[:, -1].contiguous()
-    g_x = torch.mm(g1, w1).view(m, t_len, -1)
+    g_x = gemm.mm(g1, w1).view(m, t_len, -1)
     g_ms, g_ma = g_x[..., :d_s] * obs, g_x[..., d_s:] * act
     if zs.dim() == 1:  # one mask for the whole batch ('batch' sampling)
         g_ms, g_ma = g_ms.sum(dim=(0, 1)), g_ma.sum(dim=(0, 1))
@@ -112,10 +112,10 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     # the per-target bias as the folded weight's last row against a column of ones, as in phi_rew
     xin = torch.cat([obs, act, torch.ones_like(obs[:, :1])], dim=-1)
     wfb = torch.cat([wf.reshape(d_s + d_a, -1), (w_e.t() + b1).reshape(1, -1)], dim=0)
-    h1 = torch.relu(torch.mm(xin, wfb))                               # (N, d_s H)
+    h1 = torch.relu(gemm.mm(xin, wfb))                               # (N, d_s H)
     h1r = h1.view(n * d_s, -1)
     h2 = _linear_relu(h1r, w2, b2)
-    out = torch.addmm(b3, h2, w3.t()).view(n, d_s, 3 * k)
+    out = (gemm.mm(h2, w3.t()) + b3).view(n, d_s, 3 * k)
     logit, mean, ls_raw = out.split(k, dim=-1)
 
     # the mixture's log-likelihood (MDNDynamics.log_prob on the clamped log std)
@@ -133,11 +133,11 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     inside = (ls_raw >= MDN_LOG_STD_MIN) & (ls_raw <= MDN_LOG_STD_MAX)
     g_ls = torch.where(inside, g_a * (z * z - 1), torch.zeros_like(g_a))
     g_out = torch.cat([g_logit, g_mean, g_ls], dim=-1).view(n * d_s, 3 * k)
-    g_w3, g_b3 = torch.mm(g_out.t(), h2), g_out.sum(0)
-    g2 = _relu_back(torch.mm(g_out, w3), h2)
-    g_w2, g_b2 = torch.mm(g2.t(), h1r), g2.sum(0)
-    g1 = _relu_back(torch.mm(g2, w2), h1r).view(n, -1)               # (N, d_s H)
-    g_wfb = torch.mm(xin.t(), g1)
+    g_w3, g_b3 = gemm.mm(g_out.t(), h2), g_out.sum(0)
+    g2 = _relu_back(gemm.mm(g_out, w3), h2)
+    g_w2, g_b2 = gemm.mm(g2.t(), h1r), g2.sum(0)
+    g1 = _relu_back(gemm.mm(g2, w2), h1r).view(n, -1)               # (N, d_s H)
+    g_wfb = gemm.mm(xin.t(), g1)
     g_wf = g_wfb[:-1].view(d_s + d_a, d_s, -1)                         # (source, target, H)
     g_bias = g_wfb[-1].view(d_s, -1)                                  # (target, H)
     g_ws_t = (s2s[:, :, None] * g_wf[:d_s]).sum(1)

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import torch
 
-from grd_viz.fast import compiling
+from grd_viz.fast import compiling, gemm
 from grd_viz.fast.compiling import CompiledPart
 from grd_viz.fast.optim import AdamSlots, adam_in_graph, adam_scalars, adam_slots, adam_step
 from grd_viz.model.networks import LOG_STD_SPAN, MLP, TwinCritic
@@ -48,29 +48,29 @@ def _relu_grad_(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 def mlp_forward(net: MLP, x: torch.Tensor):
     """FC-ReLU-FC-ReLU-FC on (B, in) -> (output, what the backward needs)."""
     l1, l2, l3 = net.fc1, net.fc2, net.out
-    h1 = torch.relu_(torch.addmm(l1.bias, x, l1.weight.t()))
-    h2 = torch.relu_(torch.addmm(l2.bias, h1, l2.weight.t()))
-    return torch.addmm(l3.bias, h2, l3.weight.t()), (x, h1, h2)
+    h1 = torch.relu_(gemm.mm(x, l1.weight.t()).add_(l1.bias))
+    h2 = torch.relu_(gemm.mm(h1, l2.weight.t()).add_(l2.bias))
+    return gemm.mm(h2, l3.weight.t()).add_(l3.bias), (x, h1, h2)
 
 
 def mlp_backward(net: MLP, cache, g: torch.Tensor) -> list[torch.Tensor]:
     """The gradients of ``net``'s parameters (in ``net.parameters()`` order) for the output gradient g."""
     x, h1, h2 = cache
     l2, l3 = net.fc2, net.out
-    g_w3, g_b3 = torch.mm(g.t(), h2), g.sum(0)
-    g2 = _relu_grad_(torch.mm(g, l3.weight), h2)
-    g_w2, g_b2 = torch.mm(g2.t(), h1), g2.sum(0)
-    g1 = _relu_grad_(torch.mm(g2, l2.weight), h1)
-    return [torch.mm(g1.t(), x), g1.sum(0), g_w2, g_b2, g_w3, g_b3]
+    g_w3, g_b3 = gemm.mm(g.t(), h2), g.sum(0)
+    g2 = _relu_grad_(gemm.mm(g, l3.weight), h2)
+    g_w2, g_b2 = gemm.mm(g2.t(), h1), g2.sum(0)
+    g1 = _relu_grad_(gemm.mm(g2, l2.weight), h1)
+    return [gemm.mm(g1.t(), x), g1.sum(0), g_w2, g_b2, g_w3, g_b3]
 
 
 # ---------------------------------------------------------------- the twin critics -----------
 def twin_forward(critic: TwinCritic, x: torch.Tensor):
     """Both Q networks on (B, in) -> ((2, B), what the backward needs)."""
     xe = x.expand(2, -1, -1)
-    h1 = torch.relu_(torch.bmm(xe, critic.l1.weight).add_(critic.l1.bias))
-    h2 = torch.relu_(torch.bmm(h1, critic.l2.weight).add_(critic.l2.bias))
-    return torch.bmm(h2, critic.l3.weight).add_(critic.l3.bias).squeeze(-1), (xe, h1, h2)
+    h1 = torch.relu_(gemm.bmm(xe, critic.l1.weight).add_(critic.l1.bias))
+    h2 = torch.relu_(gemm.bmm(h1, critic.l2.weight).add_(critic.l2.bias))
+    return gemm.bmm(h2, critic.l3.weight).add_(critic.l3.bias).squeeze(-1), (xe, h1, h2)
 
 
 def twin_backward(critic: TwinCritic, cache, g: torch.Tensor, weights: bool = True, input_from: int | None = None):
@@ -82,16 +82,16 @@ def twin_backward(critic: TwinCritic, cache, g: torch.Tensor, weights: bool = Tr
     l1, l2, l3 = critic.l1, critic.l2, critic.l3
     grads = None
     if weights:
-        g_w3, g_b3 = torch.bmm(h2.transpose(1, 2), g), g.sum(1, keepdim=True)
+        g_w3, g_b3 = gemm.bmm(h2.transpose(1, 2), g), g.sum(1, keepdim=True)
     g2 = _relu_grad_(g * l3.weight.transpose(1, 2), h2)  # an outer product: a bmm with inner dim 1 is far slower
     if weights:
-        g_w2, g_b2 = torch.bmm(h1.transpose(1, 2), g2), g2.sum(1, keepdim=True)
-    g1 = _relu_grad_(torch.bmm(g2, l2.weight.transpose(1, 2)), h1)
+        g_w2, g_b2 = gemm.bmm(h1.transpose(1, 2), g2), g2.sum(1, keepdim=True)
+    g1 = _relu_grad_(gemm.bmm(g2, l2.weight.transpose(1, 2)), h1)
     if weights:
-        grads = [torch.bmm(xe.transpose(1, 2), g1), g1.sum(1, keepdim=True), g_w2, g_b2, g_w3, g_b3]
+        grads = [gemm.bmm(xe.transpose(1, 2), g1), g1.sum(1, keepdim=True), g_w2, g_b2, g_w3, g_b3]
     g_in = None
     if input_from is not None:
-        g_in = torch.bmm(g1, l1.weight[:, input_from:, :].transpose(1, 2)).sum(0)
+        g_in = gemm.bmm(g1, l1.weight[:, input_from:, :].transpose(1, 2)).sum(0)
     return grads, g_in
 
 

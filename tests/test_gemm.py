@@ -1,0 +1,110 @@
+"""grd_viz.fast.gemm: the updates' matrix products through oneDNN, the same bits at every thread count."""
+
+import pytest
+import torch
+
+from grd_viz.fast import gemm
+
+needs_onednn = pytest.mark.skipif(not gemm.ONEDNN, reason="no oneDNN in this torch build")
+
+# (M, K, N) of the products in the SAC update (HalfCheetah: 17 state dims, 6 actions, batch 256,
+# the actor's 512-row pass) and in GRD's model step (4000 trajectory steps, 256 x 17 transitions)
+SHAPES = [(512, 17, 256), (512, 256, 256), (512, 256, 12), (256, 23, 256), (256, 256, 256), (12, 256, 256),
+          (23, 256, 256), (256, 4000, 256), (26, 4000, 256), (4352, 256, 256), (4352, 256, 9), (9, 4352, 256),
+          (256, 24, 4352), (24, 256, 4352)]
+
+
+def _factor(rows: int, cols: int, layout: str, gen: torch.Generator) -> torch.Tensor:
+    if layout == "row":
+        return torch.randn(rows, cols, generator=gen)
+    return torch.randn(cols, rows, generator=gen).t()  # a transposed view: column-major
+
+
+def _pairs():
+    gen = torch.Generator().manual_seed(0)
+    for m, k, n in SHAPES:
+        for la, lb in (("row", "row"), ("row", "col"), ("col", "row")):
+            yield (m, k, n, la, lb), _factor(m, k, la, gen), _factor(k, n, lb, gen)
+
+
+def test_mm_is_torch_mm_to_float32_rounding_on_every_layout():
+    for what, a, b in _pairs():
+        ref = torch.mm(a.double(), b.double())
+        # float32 rounding of a k-term sum: a few ulps of sum |a_i b_i|
+        tol = 8 * torch.finfo(torch.float32).eps * torch.mm(a.abs().double(), b.abs().double())
+        err = (gemm.mm(a, b).double() - ref).abs()
+        assert bool((err <= tol).all()), what
+        assert gemm.mm(a, b).shape == (a.shape[0], b.shape[1])
+
+
+@needs_onednn
+def test_onednn_product_gives_the_same_bits_at_every_thread_count():
+    threads = torch.get_num_threads()
+    taken = 0
+    try:
+        for what, a, b in _pairs():
+            taken += gemm.onednn_pays(a, b)
+            outs = []
+            for t in (1, 2, 3, 4):
+                torch.set_num_threads(t)
+                outs.append(gemm.mm(a, b))
+            assert all(torch.equal(o, outs[0]) for o in outs[1:]), what
+    finally:
+        torch.set_num_threads(threads)
+    assert taken >= len(SHAPES)  # most products here do take oneDNN's kernel
+
+
+@needs_onednn
+def test_the_choice_of_kernel():
+    a, b = torch.randn(256, 256), torch.randn(256, 256)
+    assert gemm.onednn_pays(a, b) and gemm.onednn_pays(a.t(), b) and gemm.onednn_pays(a, b.t())
+    assert not gemm.onednn_pays(a, b[:, :1])                       # a matrix-vector product
+    assert not gemm.onednn_pays(torch.randn(8, 8), torch.randn(8, 8))   # too small to pay for the setup
+    assert not gemm.onednn_pays(a.t(), b[:, :16].contiguous())     # transposed left factor, narrow output
+    assert not gemm.onednn_pays(a[:, ::2], b[::2])                 # strides neither row- nor column-major
+    # the right factor a slice of a wider row-major matrix (the twin critics' action columns) is
+    # not dense either way: the plain product
+    assert not gemm.onednn_pays(a, torch.randn(256, 512)[:, :256])
+    assert torch.equal(gemm.mm(a, b), torch.ops.mkldnn._linear_pointwise(a, b.t(), None, "none", [], ""))
+    assert torch.equal(gemm.mm(a, b[:, :1]), torch.mm(a, b[:, :1]))
+
+
+def test_plain_where_oneDNN_cannot_serve():
+    a = torch.randn(64, 300, requires_grad=True)
+    b = torch.randn(300, 64)
+    y = gemm.mm(a, b)                      # autograd needs the graph: torch.mm, differentiable
+    y.sum().backward()
+    assert torch.allclose(a.grad, b.sum(1).expand(64, -1), rtol=1e-4, atol=1e-4)
+    a64, b64 = torch.randn(64, 300, dtype=torch.float64), torch.randn(300, 64, dtype=torch.float64)
+    assert torch.equal(gemm.mm(a64, b64), torch.mm(a64, b64))
+    old = gemm.ONEDNN
+    try:
+        gemm.ONEDNN = False
+        assert torch.equal(gemm.mm(a.detach(), b), torch.mm(a.detach(), b))
+    finally:
+        gemm.ONEDNN = old
+
+
+def test_bmm_is_torch_bmm_for_the_twin_critics():
+    gen = torch.Generator().manual_seed(1)
+    x = torch.randn(256, 23, generator=gen).expand(2, -1, -1)
+    w = torch.randn(2, 23, 256, generator=gen)
+    h = torch.randn(2, 256, 256, generator=gen)
+    for a, b in ((x, w), (h, torch.randn(2, 256, 256, generator=gen).transpose(1, 2)),
+                 (h.transpose(1, 2), torch.randn(2, 256, 256, generator=gen)), (h, torch.randn(2, 256, 1))):
+        ref = torch.bmm(a.double(), b.double())
+        assert torch.allclose(gemm.bmm(a, b).double(), ref, rtol=1e-4, atol=1e-3)
+
+
+@needs_onednn
+def test_a_compiled_program_calls_the_same_kernel():
+    def f(x, w, g):
+        h = torch.relu(gemm.mm(x, w.t()))
+        return gemm.mm(torch.where(h > 0, g, 0).t(), x), gemm.mm(g, w)
+
+    gen = torch.Generator().manual_seed(2)
+    x, w = torch.randn(600, 64, generator=gen), torch.randn(64, 64, generator=gen)
+    g = torch.randn(600, 64, generator=gen)
+    compiled = torch.compile(f, fullgraph=True)
+    for e, c in zip(f(x, w, g), compiled(x, w, g)):
+        assert torch.equal(e, c)
