@@ -5,16 +5,18 @@
 For GRD's full update and SAC's update (``--method sac-dense``, batch 256) on HalfCheetah-v5, at
 each thread count and in each compiled form (``parts``: the compiled parts with ``adam_step``
 between them; ``whole``: the update as one compiled program, the default; see
-``grd_viz.fast.compiling.WHOLE``), it runs ``--updates`` updates under ``torch.profiler`` and
+``grd_viz.fast.compiling.WHOLE``; and ``whole`` with MKL's matrix products in place of oneDNN's,
+``grd_viz.fast.gemm.ONEDNN``), it runs ``--updates`` updates under ``torch.profiler`` and
 splits each update's wall time into:
 
-- **GEMM**: the matrix products (aten mm / addmm / bmm / baddbmm / linear's mkldnn kernels),
+- **GEMM**: the matrix products (aten mm / addmm / bmm / baddbmm / oneDNN's kernels),
   their own time, with the FLOPs they did (``FlopCounterMode``) over it: the rate GEMMs of these
   shapes reach, against the 1024^3 GEMM rate measured in the same run;
 - **fused kernels**: inductor's generated C++ loops (the elementwise work of the compiled
   updates) and any other aten op's own time;
 - **outside the ops**: the wall time no op accounts for: Python, the dispatcher, the optimizer's
-  bookkeeping, the profiler's own cost (so this share is an upper bound).
+  bookkeeping, the profiler's own cost (so this share is an upper bound), and the own time of
+  ``grd_viz::mm`` (the Python that calls oneDNN's kernel).
 
 The floor assumes every FLOP runs at the 1024^3 rate; the GEMMs' own rate at the update's
 shapes, and the time outside GEMMs, say how far the update can come to it. Writes
@@ -36,11 +38,15 @@ import throughput as T  # noqa: E402
 import torch  # noqa: E402
 from torch.profiler import ProfilerActivity, profile  # noqa: E402
 
-from grd_viz.fast import compiling  # noqa: E402
+from grd_viz.fast import compiling, gemm  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out" / "profile.txt"
 GEMM = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::_addmm_activation", "mkldnn::",
         "aten::mkldnn_", "aten::_mkl_linear", "extern_kernels.mm", "extern_kernels.addmm", "extern_kernels.bmm")
+
+
+# grd_viz.fast.gemm's operator: its own time is the Python around oneDNN's kernel (a child event)
+DISPATCH = ("grd_viz::",)
 
 
 def _is_gemm(name: str) -> bool:
@@ -63,7 +69,7 @@ def split(update, n: int) -> dict:
         self_s = e.self_cpu_time_total / 1e6 / n
         if _is_gemm(e.key):
             gemm += self_s
-        else:
+        elif not e.key.startswith(DISPATCH):  # else outside the ops, with Python and dispatch
             other += self_s
         top[e.key] = top.get(e.key, 0.0) + self_s
     return {"wall": wall, "gemm": gemm, "other": other, "outside": max(wall - gemm - other, 0.0),
@@ -101,7 +107,8 @@ def report(name: str, update, n: int, flops: float, rate: float) -> list[str]:
     return lines
 
 
-FORMS = {"parts": False, "whole": True}
+FORMS = {"parts": (False, True), "whole": (True, True), "whole, MKL's products": (True, False)}
+"""form -> (``compiling.WHOLE``, ``gemm.ONEDNN``)."""
 
 
 def main() -> None:
@@ -123,19 +130,22 @@ def main() -> None:
         dense.sac.update(tb.obs, tb.act, tb.dense, tb.next_obs, tb.done)
 
     grd_flops, sac_flops = T.count_flops(grd, agent), T.count_flops(sac, dense)
+    dnn = gemm.ONEDNN
     for threads in (int(t) for t in a.threads.split(",")):
         torch.set_num_threads(threads)
         rate = T.matmul_rate()
         small = T.matmul_rate(n=256, reps=200)
-        lines.append(f"--- {threads} thread(s); GEMM rates measured here: 1024^3 {rate / 1e9:.0f} GFLOP/s, "
-                     f"256^3 {small / 1e9:.0f} GFLOP/s ({small / rate:.2f}x)")
+        mkl = T.matmul_rate(mm=torch.mm)
+        lines.append(f"--- {threads} thread(s); GEMM rates of the updates' kernel (grd_viz.fast.gemm) measured here: "
+                     f"1024^3 {rate / 1e9:.0f} GFLOP/s, 256^3 {small / 1e9:.0f} GFLOP/s ({small / rate:.2f}x); "
+                     f"MKL's (torch.mm) 1024^3 {mkl / 1e9:.0f} GFLOP/s. Each floor below is at the first.")
         try:
-            for form, whole in FORMS.items():
-                compiling.WHOLE = whole
+            for form, (whole, onednn) in FORMS.items():
+                compiling.WHOLE, gemm.ONEDNN = whole, onednn and dnn
                 lines += report(f"GRD full update [{form}]", grd, a.updates, grd_flops, rate)
                 lines += report(f"SAC update [{form}]", sac, a.updates * 4, sac_flops, rate)
         finally:
-            compiling.WHOLE = True
+            compiling.WHOLE, gemm.ONEDNN = True, dnn
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

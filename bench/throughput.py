@@ -7,9 +7,10 @@ Measures, in one run on this machine:
      (SAC + phi_rew on M trajectories + phi_dyn + phi_cau), and the SAC part alone;
   2. Stable-Baselines3 SAC and SBX's (SB3 in JAX, jitted), same env, 256-256 networks, batch
      256, one update per step, against ``--method sac-dense`` in alternating rounds at 1 and 2
-     threads;
+     threads, and at 1 thread again with each process held to one CPU;
   3. the FLOPs of one GRD update (counted by torch's FlopCounterMode, forward + backward) and
-     the machine's measured float32 matmul rate, i.e. the compute floor of an update.
+     the machine's measured float32 matmul rate of the updates' own kernel (``grd_viz.fast.gemm``),
+     i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's;
   4. where a step of the GRD loop goes: acting, the env step and store, the update;
   5. two sweep trials at one thread each, run side by side (``cpus_per_trial = 1``), for
      ``--method sac-dense`` and for SBX (``--only-trials``: this alone).
@@ -30,7 +31,7 @@ from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.make import describe, make_env  # noqa: E402
-from grd_viz.fast import compiling  # noqa: E402
+from grd_viz.fast import compiling, gemm  # noqa: E402
 from grd_viz.fast.perf import keep_freed_memory  # noqa: E402
 from grd_viz.learn import devices  # noqa: E402
 from grd_viz.learn.agent import Agent  # noqa: E402
@@ -40,15 +41,18 @@ from grd_viz.model import networks  # noqa: E402
 keep_freed_memory()  # as grd_viz.learn.trainer.train does (the SB3 runs below get it too)
 
 
-def matmul_rate(n: int = 1024, reps: int = 20, tries: int = 3) -> float:
-    """Measured float32 GEMM FLOP/s (square n x n), the best of a few tries."""
+def matmul_rate(n: int = 1024, reps: int = 20, tries: int = 3, mm=gemm.mm) -> float:
+    """Measured float32 GEMM FLOP/s (square n x n), the best of a few tries, of ``mm``: by default
+    the updates' own product (``grd_viz.fast.gemm.mm``, oneDNN's kernel where it is the faster),
+    so a floor is the update's FLOPs at the best rate this machine's kernels reach;
+    ``torch.mm`` gives MKL's."""
     a, b = torch.randn(n, n), torch.randn(n, n)
-    torch.mm(a, b)
+    mm(a, b)
     best = 0.0
     for _ in range(tries):
         t = time.perf_counter()
         for _ in range(reps):
-            torch.mm(a, b)
+            mm(a, b)
         best = max(best, 2 * n ** 3 * reps / (time.perf_counter() - t))
     return best
 
@@ -112,18 +116,18 @@ def paired_ratios(update, flops: float, pairs: int, n: int = 1024) -> dict:
     before it at ~0.5, with one sampled a round earlier at ~0.1), so a fine pairing tracks the
     drift that the rounds of :func:`floor_rounds` average over. Median and quartiles of the ratios."""
     a, b = torch.randn(n, n), torch.randn(n, n)
-    torch.mm(a, b)
+    gemm.mm(a, b)
     ratios, times = [], []
     for _ in range(pairs):
-        gemm = []
+        sample = []
         for _ in range(2):
             t = time.perf_counter()
-            torch.mm(a, b)
-            gemm.append(time.perf_counter() - t)
+            gemm.mm(a, b)
+            sample.append(time.perf_counter() - t)
         t = time.perf_counter()
         update()
         dt = time.perf_counter() - t
-        times.append(dt), ratios.append(dt * (2 * n ** 3 / min(gemm)) / flops)
+        times.append(dt), ratios.append(dt * (2 * n ** 3 / min(sample)) / flops)
     q1, med, q3 = np.percentile(ratios, [25, 50, 75])
     return {"ratio": float(med), "q1": float(q1), "q3": float(q3), "update_s": float(np.median(times)), "pairs": pairs}
 
@@ -148,22 +152,25 @@ def count_flops(fn, agent: Agent) -> float:
 
 
 def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[str, float]:
-    """Median update time of four forms of the generative model step in alternating rounds in
-    this process: the step as one compiled program (the default), its compiled hand-written
-    gradients with ``adam_step`` after them (``compiling.WHOLE = False``), autograd with the fast
-    layers (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd with their plain
-    reference forms. The SAC part stays as it is (compiled, in the same form)."""
+    """Median update time of five forms of the full update in alternating rounds in this process:
+    one compiled program (the default), the same program with MKL's matrix products instead of
+    oneDNN's (``gemm.ONEDNN = False``: both the model step and the SAC part), its compiled
+    hand-written gradients with ``adam_step`` after them (``compiling.WHOLE = False``), autograd
+    with the fast layers (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd with
+    their plain reference forms. Except in the MKL form, the SAC part stays as it is (compiled, in
+    the same form)."""
     red = agent.redistributor
     fold, fused, was_compiled = networks.MDNDynamics.forward, networks.FUSED, red.compiled
-    forms = {"compiled": (True, True, fused, fold), "parts": (True, False, fused, fold),
-             "autograd": (False, True, fused, fold),
-             "reference": (False, True, False, networks.MDNDynamics.forward_concat)}
+    dnn = gemm.ONEDNN
+    forms = {"compiled": (True, True, fused, fold, dnn), "mkl": (True, True, fused, fold, False),
+             "parts": (True, False, fused, fold, dnn), "autograd": (False, True, fused, fold, dnn),
+             "reference": (False, True, False, networks.MDNDynamics.forward_concat, dnn)}
     times = {k: [] for k in forms}
     try:
         for _ in range(rounds):
-            for name, (compiled, whole, fast, forward) in forms.items():
+            for name, (compiled, whole, fast, forward, onednn) in forms.items():
                 red.compiled, networks.FUSED, networks.MDNDynamics.forward = compiled, fast, forward
-                compiling.WHOLE = whole
+                compiling.WHOLE, gemm.ONEDNN = whole, onednn
                 update(), update()
                 t = time.perf_counter()
                 for _ in range(per_round):
@@ -171,7 +178,7 @@ def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[
                 times[name].append((time.perf_counter() - t) / per_round)
     finally:
         red.compiled, networks.FUSED, networks.MDNDynamics.forward = was_compiled, fused, fold
-        compiling.WHOLE = True
+        compiling.WHOLE, gemm.ONEDNN = True, dnn
     return {k: float(np.median(v)) for k, v in times.items()}
 
 
@@ -260,22 +267,25 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     out = floor_rounds({"sac": (update, flops)}, rounds, 20)["sac"]
     out["flops"] = flops
     out["rate_small"] = matmul_rate(n=cfg.batch_size, reps=200)
-    # one compiled program (the default) vs the compiled parts with adam_step between them vs the
-    # hand-written gradients eagerly vs autograd, alternating rounds
-    forms = {"compiled": (True, True, True), "parts": (True, True, False), "hand": (True, False, True),
-             "autograd": (False, False, True)}
+    out["rate_mkl"] = matmul_rate(mm=torch.mm)
+    # one compiled program (the default) vs the same with MKL's products vs the compiled parts with
+    # adam_step between them vs the hand-written gradients eagerly vs autograd, alternating rounds
+    dnn = gemm.ONEDNN
+    forms = {"compiled": (True, True, True, dnn), "mkl": (True, True, True, False), "parts": (True, True, False, dnn),
+             "hand": (True, False, True, dnn), "autograd": (False, False, True, dnn)}
     times = {k: [] for k in forms}
     try:
         for _ in range(rounds):
-            for name, (hand, compiled, whole) in forms.items():
+            for name, (hand, compiled, whole, onednn) in forms.items():
                 compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = hand, compiled, whole
+                gemm.ONEDNN = onednn
                 update(), update()
                 t = time.perf_counter()
                 for _ in range(20):
                     update()
                 times[name].append((time.perf_counter() - t) / 20)
     finally:
-        compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = True, True, True
+        compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE, gemm.ONEDNN = True, True, True, dnn
     for name, v in times.items():
         out[name + "_s"] = float(np.median(v))
     return out
@@ -286,27 +296,42 @@ def dense_vs_sb3(env_id: str, steps: int, warm: int, threads: int, rounds: int) 
     whole) in alternating rounds at ``threads`` threads: each round runs all three, so a slow
     patch of the machine slows each; the per-round ratios and their medians."""
     torch.set_num_threads(threads)
-    ours, theirs, jax_sps = [], [], []
+    ours, theirs, jax_sps, ours_pinned, jax_pinned = [], [], [], [], []
+    cpu = min(os.sched_getaffinity(0)) if threads == 1 and hasattr(os, "sched_getaffinity") else None
     for _ in range(rounds):
         ours.append(bench_loop(env_id, steps, warm, threads))
         theirs.append(bench_sb3(env_id, steps, warm))
         jax_sps.append(bench_sbx(env_id, steps, warm, threads))
         if theirs[-1] is None:
             return {"ours": float(np.median(ours)), "sb3": None, "sbx": None}
-    out = {"ours": float(np.median(ours)), "sb3": float(np.median(theirs)), "sbx": None}
-    for key, other in (("", theirs), ("_sbx", jax_sps)):
-        if any(x is None for x in other):
+        if cpu is not None and jax_sps[-1] is not None:
+            # one CPU each: XLA's one-thread setting still runs some of SBX's work beside its Python
+            # thread (its dispatch is asynchronous), so unpinned it uses more than one CPU
+            allowed = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, {cpu})
+            try:
+                ours_pinned.append(bench_loop(env_id, steps, warm, threads))
+            finally:
+                os.sched_setaffinity(0, allowed)
+            jax_pinned.append(bench_sbx(env_id, steps, warm, threads, pin=cpu))
+    out = {"ours": float(np.median(ours)), "sb3": float(np.median(theirs)), "sbx": None, "sbx_pinned": None}
+    for key, mine, other in (("", ours, theirs), ("_sbx", ours, jax_sps), ("_pinned", ours_pinned, jax_pinned)):
+        if not other or any(x is None for x in other):
             continue
-        ratios = [a / b for a, b in zip(ours, other)]
+        ratios = [a / b for a, b in zip(mine, other)]
         out.update({"ratio" + key: float(np.median(ratios)), "ratio_min" + key: min(ratios),
                     "ratio_max" + key: max(ratios)})
     if "ratio_sbx" in out:
         out["sbx"] = float(np.median(jax_sps))
+    if "ratio_pinned" in out:
+        out["ours_pinned"], out["sbx_pinned"] = float(np.median(ours_pinned)), float(np.median(jax_pinned))
     return out
 
 
 SBX_RUN = """
-import sys, time
+import os, sys, time
+if len(sys.argv) > 4:  # pinned to one CPU before JAX starts its threads
+    os.sched_setaffinity(0, {int(sys.argv[4])})
 import gymnasium as gym
 from sbx import SAC
 from stable_baselines3.common.callbacks import BaseCallback
@@ -327,10 +352,12 @@ print(steps / (time.perf_counter() - clock.t0))
 """
 
 
-def bench_sbx(env_id: str, steps: int, warm: int, threads: int, device: str = "cpu") -> float | None:
+def bench_sbx(env_id: str, steps: int, warm: int, threads: int, device: str = "cpu",
+              pin: int | None = None) -> float | None:
     """SBX's SAC with the SB3 run's settings, in a child process: XLA sizes its thread pool when
     JAX starts, so each thread count needs its own process (its start and the jit compile happen
-    before the clock starts). None when sbx-rl is not installed."""
+    before the clock starts). ``pin``: a CPU the process is held to. None when sbx-rl is not
+    installed."""
     import importlib.util
     import subprocess
     import sys
@@ -338,8 +365,8 @@ def bench_sbx(env_id: str, steps: int, warm: int, threads: int, device: str = "c
     if importlib.util.find_spec("sbx") is None:
         return None
     env = _sbx_env(threads, device)
-    r = subprocess.run([sys.executable, "-c", SBX_RUN, env_id, str(steps), str(warm)], capture_output=True,
-                       text=True, env=env)
+    cmd = [sys.executable, "-c", SBX_RUN, env_id, str(steps), str(warm)] + ([] if pin is None else [str(pin)])
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if r.returncode != 0:
         print(f"SBX failed: {r.stderr.strip().splitlines()[-1] if r.stderr.strip() else r.returncode}")
         return None
@@ -425,6 +452,9 @@ def report_floor(g: dict, threads: int) -> None:
           f"layers (alternating rounds): {f['compiled'] * 1e3:.2f} / {f['parts'] * 1e3:.2f} / "
           f"{f['autograd'] * 1e3:.2f} / {f['reference'] * 1e3:.2f} ms: one program {f['parts'] / f['compiled']:.2f}x "
           f"the parts, {f['autograd'] / f['compiled']:.2f}x and {f['reference'] / f['compiled']:.2f}x autograd")
+    print(f"[{threads} thread(s)] full GRD update, one compiled program with oneDNN's products / with MKL's "
+          f"(alternating rounds): {f['compiled'] * 1e3:.2f} / {f['mkl'] * 1e3:.2f} ms: "
+          f"{f['mkl'] / f['compiled']:.2f}x")
     for name, key, fl in (("GRD full update", "full", g["flops"]),
                           ("generative model step", "model", g["model_flops"])):
         m = g[key]
@@ -471,6 +501,9 @@ def main() -> None:
     grds, sacs = {}, {}
     for t in thread_counts:
         torch.set_num_threads(t)
+        print(f"[{t} thread(s)] 1024^3 GEMM rate: the updates' kernel (grd_viz.fast.gemm, oneDNN "
+              f"{'on' if gemm.ONEDNN else 'off'}) {matmul_rate() / 1e9:.0f} GFLOP/s, MKL's (torch.mm) "
+              f"{matmul_rate(mm=torch.mm) / 1e9:.0f} GFLOP/s; the floors below take the updates' kernel")
         grds[t] = bench_grd(args.env, args.steps, args.warmup, args.rounds)
         report_floor(grds[t], t)
     if args.only_floor:
@@ -499,18 +532,25 @@ def main() -> None:
                 print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, SBX SAC {d['sbx']:7.1f} "
                       f"steps/s (medians of {args.sb3_rounds} alternating rounds): {d['ratio_sbx']:.2f}x, rounds "
                       f"{d['ratio_min_sbx']:.2f}-{d['ratio_max_sbx']:.2f} (target >= {1.2 if t == 1 else 1.5}x)")
+                if d["sbx_pinned"] is not None:
+                    print(f"{t} thread(s), each held to one CPU: grd-viz --method sac-dense {d['ours_pinned']:7.1f} "
+                          f"steps/s, SBX SAC {d['sbx_pinned']:7.1f} steps/s: {d['ratio_pinned']:.2f}x, rounds "
+                          f"{d['ratio_min_pinned']:.2f}-{d['ratio_max_pinned']:.2f} (target >= 1.2x)")
             else:
                 print(f"{t} thread(s): SBX not installed (pip install -e '.[bench]'): no JAX peer")
         print(f"ratio grd-viz GRD (full) / SB3 SAC:   {g['sps'] / sb3:8.2f}x")
     for t, sac in sacs.items():
         print(f"[{t} thread(s)] SAC update alone: {sac['flops'] / 1e9:.3f} GFLOP, "
               f"{sac['update_s'] * 1e3:.2f} ms; "
-              f"floor {sac['flops'] / sac['rate'] * 1e3:.2f} ms at the 1024^3 GEMM rate ({sac['ratio']:.2f}x, rounds "
+              f"floor {sac['flops'] / sac['rate'] * 1e3:.2f} ms at the 1024^3 GEMM rate of the updates' kernel "
+              f"({sac['rate'] / 1e9:.0f} GFLOP/s; {sac['ratio']:.2f}x, rounds "
               f"{sac['ratio_min']:.2f}-{sac['ratio_max']:.2f}; target <= 1.5x), "
               f"{sac['flops'] / sac['rate_small'] * 1e3:.2f} ms at the rate of a 256^3 GEMM "
-              f"({sac['rate_small'] / 1e9:.0f} GFLOP/s)")
+              f"({sac['rate_small'] / 1e9:.0f} GFLOP/s); MKL's 1024^3 rate {sac['rate_mkl'] / 1e9:.0f} GFLOP/s "
+              f"(floor {sac['flops'] / sac['rate_mkl'] * 1e3:.2f} ms)")
         print(f"[{t} thread(s)] SAC update (alternating rounds): one compiled program "
-              f"{sac['compiled_s'] * 1e3:.2f} ms, "
+              f"{sac['compiled_s'] * 1e3:.2f} ms, the same with MKL's products {sac['mkl_s'] * 1e3:.2f} ms "
+              f"({sac['mkl_s'] / sac['compiled_s']:.2f}x), "
               f"compiled parts with adam_step {sac['parts_s'] * 1e3:.2f} ms, hand-written eagerly "
               f"{sac['hand_s'] * 1e3:.2f} ms, autograd {sac['autograd_s'] * 1e3:.2f} ms: one program "
               f"{sac['parts_s'] / sac['compiled_s']:.2f}x the parts, {sac['hand_s'] / sac['compiled_s']:.2f}x eager, "
