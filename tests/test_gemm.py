@@ -85,6 +85,15 @@ def test_plain_where_oneDNN_cannot_serve():
         gemm.ONEDNN = old
 
 
+def test_torch_flop_counter_counts_the_product():
+    from torch.utils.flop_counter import FlopCounterMode
+
+    a, b = torch.randn(300, 200), torch.randn(200, 100)
+    with FlopCounterMode(display=False) as fc:
+        gemm.mm(a, b), gemm.mm(a.t().contiguous().t(), b), gemm.bmm(torch.randn(2, 300, 200), torch.randn(2, 200, 100))
+    assert fc.get_total_flops() == 4 * 2 * 300 * 200 * 100
+
+
 def test_bmm_is_torch_bmm_for_the_twin_critics():
     gen = torch.Generator().manual_seed(1)
     x = torch.randn(256, 23, generator=gen).expand(2, -1, -1)

@@ -78,6 +78,13 @@ def _register():
     lib.define("mm(Tensor a, Tensor b) -> Tensor", tags=(torch.Tag.needs_exact_strides,))
     lib.impl("mm", _mm_cpu, "CPU")
     lib._register_fake("mm", lambda a, b: a.new_empty((a.shape[0], b.shape[1])))
+    # torch's FLOP counter (FlopCounterMode) counts it as the product it is
+    from torch.utils import flop_counter
+
+    def flops(a_shape, b_shape, *args, out_shape=None, **kwargs) -> int:
+        return 2 * a_shape[0] * a_shape[1] * b_shape[1]
+
+    flop_counter.register_flop_formula(torch.ops.grd_viz.mm)(flops)
     return lib
 
 
