@@ -100,7 +100,14 @@ def mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``torch.mm(a, b)``, through oneDNN where that is faster (:func:`onednn_pays`)."""
     if _plain(a, b) or not onednn_pays(a, b):
         return torch.mm(a, b)
-    return torch.ops.grd_viz.mm(a, b)
+    return torch.ops.grd_viz.mm(_rows(a), b)
+
+
+def _rows(a: torch.Tensor) -> torch.Tensor:
+    """The left factor row-major: oneDNN's product copies a transposed one first (a weight
+    gradient's ``g^T``), and copied here, inside a compiled program, inductor writes that copy in
+    a tiled loop, often the loop that computes ``a``, rather than aten's slower strided copy."""
+    return a.contiguous() if _layout(a) == "col" and a.shape[0] > 1 else a
 
 
 def bmm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -108,4 +115,4 @@ def bmm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     stacked, where oneDNN's product is the faster for a member; else ``torch.bmm``."""
     if _plain(a, b) or not onednn_pays(a[0], b[0]):
         return torch.bmm(a, b)
-    return torch.stack([torch.ops.grd_viz.mm(a[i], b[i]) for i in range(a.shape[0])])
+    return torch.stack([torch.ops.grd_viz.mm(_rows(a[i]), b[i]) for i in range(a.shape[0])])
