@@ -63,10 +63,9 @@ def onednn_pays(a: torch.Tensor, b: torch.Tensor) -> bool:
 
 
 def _mm_cpu(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    if onednn_pays(a, b):
-        # x W^T with W = b^T: oneDNN reads either factor's strides, so neither is copied
-        return torch.ops.mkldnn._linear_pointwise(a, b.t(), None, "none", [], "")
-    return torch.mm(a, b)
+    # x W^T with W = b^T, read in place whatever its strides; the choice of kernel is made by the
+    # caller (mm, bmm), while tracing where compiled: this runs inside every compiled call
+    return torch.ops.mkldnn._linear_pointwise(a, b.t(), None, "none", [], "")
 
 
 def _register():
