@@ -21,14 +21,15 @@ from __future__ import annotations
 import torch
 
 
-def _available() -> bool:
+def onednn_available() -> bool:
+    """Whether this torch build has oneDNN with its linear op (``torch.ops.mkldnn._linear_pointwise``)."""
     try:
         return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
     except (AttributeError, RuntimeError):
         return False
 
 
-ONEDNN = _available()
+ONEDNN = onednn_available()
 """Whether :func:`mm` may take oneDNN's product; False gives ``torch.mm`` everywhere (the side-by-side
 timing of ``bench/gemm.py`` and ``bench/throughput.py`` sets it)."""
 
