@@ -29,9 +29,6 @@ def onednn_available() -> bool:
         return False
 
 
-ONEDNN = onednn_available()
-"""Whether :func:`mm` may take oneDNN's product; False gives ``torch.mm`` everywhere (the side-by-side
-timing of ``bench/gemm.py`` and ``bench/throughput.py`` sets it)."""
 
 MIN_FLOP = 1_000_000
 """Below this many floating-point operations oneDNN's per-call setup costs more than its kernel saves."""
@@ -69,26 +66,37 @@ def _mm_cpu(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.ops.mkldnn._linear_pointwise(a, b.t(), None, "none", [], "")
 
 
-def _register():
+_LIB: list = []  # the library object: the operator lives as long as it does
+
+
+def _register() -> bool:
+    """Define ``grd_viz::mm``; False where this torch cannot (then the plain products run)."""
     if hasattr(torch.ops.grd_viz, "mm"):  # a second import of this module (importlib.reload)
-        return None
-    lib = torch.library.Library("grd_viz", "DEF")
+        return True
     # exact strides: inside a compiled program the operator sees the layouts it was traced with,
     # so the choice :func:`mm` made while tracing is the one the kernel makes
-    lib.define("mm(Tensor a, Tensor b) -> Tensor", tags=(torch.Tag.needs_exact_strides,))
-    lib.impl("mm", _mm_cpu, "CPU")
-    lib._register_fake("mm", lambda a, b: a.new_empty((a.shape[0], b.shape[1])))
-    # torch's FLOP counter (FlopCounterMode) counts it as the product it is
-    from torch.utils import flop_counter
+    tag = getattr(torch.Tag, "needs_exact_strides", None) or getattr(torch.Tag, "needs_fixed_stride_order", None)
+    try:
+        lib = torch.library.Library("grd_viz", "DEF")
+        lib.define("mm(Tensor a, Tensor b) -> Tensor", tags=(tag,) if tag is not None else ())
+        lib.impl("mm", _mm_cpu, "CPU")
+        lib._register_fake("mm", lambda a, b: a.new_empty((a.shape[0], b.shape[1])))
+        # torch's FLOP counter (FlopCounterMode) counts it as the product it is
+        from torch.utils import flop_counter
 
-    def flops(a_shape, b_shape, *args, out_shape=None, **kwargs) -> int:
-        return 2 * a_shape[0] * a_shape[1] * b_shape[1]
+        def flops(a_shape, b_shape, *args, out_shape=None, **kwargs) -> int:
+            return 2 * a_shape[0] * a_shape[1] * b_shape[1]
 
-    flop_counter.register_flop_formula(torch.ops.grd_viz.mm)(flops)
-    return lib
+        flop_counter.register_flop_formula(torch.ops.grd_viz.mm)(flops)
+    except (AttributeError, RuntimeError, TypeError, ImportError):  # an older torch's library API
+        return False
+    _LIB.append(lib)
+    return True
 
 
-_LIB = _register() if ONEDNN else None  # kept: the operator lives as long as its library object
+ONEDNN = onednn_available() and _register()
+"""Whether :func:`mm` may take oneDNN's product; False gives ``torch.mm`` everywhere (the side-by-side
+timing of ``bench/gemm.py`` and ``bench/throughput.py`` sets it)."""
 
 
 def _plain(a: torch.Tensor, b: torch.Tensor) -> bool:
