@@ -29,7 +29,6 @@ def onednn_available() -> bool:
         return False
 
 
-
 MIN_FLOP = 1_000_000
 """Below this many floating-point operations oneDNN's per-call setup costs more than its kernel saves."""
 
