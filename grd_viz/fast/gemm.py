@@ -20,14 +20,7 @@ from __future__ import annotations
 
 import torch
 
-
-def onednn_available() -> bool:
-    """Whether this torch build has oneDNN with its linear op (``torch.ops.mkldnn._linear_pointwise``)."""
-    try:
-        return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
-    except (AttributeError, RuntimeError):
-        return False
-
+from grd_viz.model.networks import onednn_available
 
 MIN_FLOP = 1_000_000
 """Below this many floating-point operations oneDNN's per-call setup costs more than its kernel saves."""

@@ -9,12 +9,18 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from grd_viz.fast.gemm import onednn_available
-
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0     # actor (CleanRL's bounds)
 LOG_STD_SPAN = 0.5 * (LOG_STD_MAX - LOG_STD_MIN)
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 MDN_LOG_STD_MIN, MDN_LOG_STD_MAX = -7.0, 4.0
+
+
+def onednn_available() -> bool:
+    """Whether this torch build has oneDNN with its linear op (``torch.ops.mkldnn._linear_pointwise``)."""
+    try:
+        return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+    except (AttributeError, RuntimeError):
+        return False
 
 
 FUSED = onednn_available()
