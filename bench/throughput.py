@@ -13,7 +13,7 @@ Measures, in one run on this machine:
      i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's;
   4. where a step of the GRD loop goes: acting, the env step and store, the update;
   5. two sweep trials at one thread each, run side by side (``cpus_per_trial = 1``), for
-     ``--method sac-dense`` and for SBX (``--only-trials``: this alone).
+     ``--method sac-dense`` and for SBX (``--only-trials``: this alone; ``--only-peers``: 2. alone).
 Prints the ratios. Needs the [bench] extra (stable-baselines3, sbx-rl).
 """
 
@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections import defaultdict
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -73,6 +74,11 @@ def step_into(env, buf: ReplayBuffer, obs, action):
         buf.end_episode(R)
         return env.reset()[0]
     return nxt
+
+
+CPUS: dict[str, list[float]] = defaultdict(list)
+"""CPUs each timed loop kept busy: its process's CPU time over the loop's wall time (all its threads),
+per call of :func:`bench_loop` (by method) and :func:`bench_sbx` ('sbx', 'sbx_pinned')."""
 
 
 def setup(env_id: str, method: str, warm: int, warm_updates: int, device: str = "cpu"):
@@ -248,13 +254,15 @@ def bench_loop(env_id: str, steps: int, warm: int, threads: int, device: str = "
     _, env, agent, buf, obs, rng = setup(env_id, method, warm, 20, device)
     if device != "cpu":
         torch.cuda.synchronize()
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for _ in range(steps):
         obs = step_into(env, buf, obs, agent.act(obs))
         agent.update(buf, rng)
     if device != "cpu":
         torch.cuda.synchronize()
-    return steps / (time.perf_counter() - t)
+    wall = time.perf_counter() - t
+    CPUS[method].append((time.process_time() - c) / wall)
+    return steps / wall
 
 
 def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
@@ -296,6 +304,7 @@ def dense_vs_sb3(env_id: str, steps: int, warm: int, threads: int, rounds: int) 
     whole) in alternating rounds at ``threads`` threads: each round runs all three, so a slow
     patch of the machine slows each; the per-round ratios and their medians."""
     torch.set_num_threads(threads)
+    CPUS.clear()
     ours, theirs, jax_sps, ours_pinned, jax_pinned = [], [], [], [], []
     cpu = min(os.sched_getaffinity(0)) if threads == 1 and hasattr(os, "sched_getaffinity") else None
     for _ in range(rounds):
@@ -325,6 +334,10 @@ def dense_vs_sb3(env_id: str, steps: int, warm: int, threads: int, rounds: int) 
         out["sbx"] = float(np.median(jax_sps))
     if "ratio_pinned" in out:
         out["ours_pinned"], out["sbx_pinned"] = float(np.median(ours_pinned)), float(np.median(jax_pinned))
+    # the unpinned calls come first in each round: ours[0::2] when pinned calls were made too
+    step = 2 if ours_pinned else 1
+    out["cpus"] = {"sac-dense": float(np.median(CPUS["sac-dense"][0::step])) if CPUS["sac-dense"] else None,
+                   "sbx": float(np.median(CPUS["sbx"])) if CPUS["sbx"] else None}
     return out
 
 
@@ -339,16 +352,17 @@ env_id, steps, warm = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 import jax
 print("jax devices:", jax.devices(), file=sys.stderr)
 class Clock(BaseCallback):
-    t0 = None
+    t0 = c0 = None
     def _on_step(self):
         if self.num_timesteps == warm + 5:
-            self.t0 = time.perf_counter()
+            self.t0, self.c0 = time.perf_counter(), time.process_time()
         return True
 model = SAC("MlpPolicy", gym.make(env_id), batch_size=256, learning_starts=warm, train_freq=1, gradient_steps=1,
             policy_kwargs={"net_arch": [256, 256]}, buffer_size=100_000, seed=0, verbose=0)
 clock = Clock()
 model.learn(total_timesteps=warm + 5 + steps, callback=clock)
-print(steps / (time.perf_counter() - clock.t0))
+wall = time.perf_counter() - clock.t0
+print(steps / wall, (time.process_time() - clock.c0) / wall)
 """
 
 
@@ -370,7 +384,9 @@ def bench_sbx(env_id: str, steps: int, warm: int, threads: int, device: str = "c
     if r.returncode != 0:
         print(f"SBX failed: {r.stderr.strip().splitlines()[-1] if r.stderr.strip() else r.returncode}")
         return None
-    return float(r.stdout.strip().splitlines()[-1])
+    sps, cpus = (float(x) for x in r.stdout.strip().splitlines()[-1].split())
+    CPUS["sbx" if pin is None else "sbx_pinned"].append(cpus)
+    return sps
 
 
 def _sbx_env(threads: int, device: str = "cpu") -> dict[str, str]:
@@ -445,6 +461,28 @@ def report_trials(t: dict) -> None:
         print(f"ratio grd-viz / SBX, two trials side by side: {sum(ours) / sum(sbx):.2f}x")
 
 
+def report_dense(dense: dict, rounds: int) -> None:
+    for t, d in dense.items():
+        print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, "
+              f"SB3 SAC {d['sb3']:7.1f} steps/s "
+              f"(medians of {rounds} alternating rounds): {d['ratio']:.2f}x, rounds "
+              f"{d['ratio_min']:.2f}-{d['ratio_max']:.2f} (target >= 3x)")
+        if d["sbx"] is None:
+            print(f"{t} thread(s): SBX not installed (pip install -e '.[bench]'): no JAX peer")
+            continue
+        print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, SBX SAC {d['sbx']:7.1f} "
+              f"steps/s (medians of {rounds} alternating rounds): {d['ratio_sbx']:.2f}x, rounds "
+              f"{d['ratio_min_sbx']:.2f}-{d['ratio_max_sbx']:.2f} (target >= {1.2 if t == 1 else 1.5}x)")
+        cpus = d["cpus"]
+        if cpus["sac-dense"] is not None and cpus["sbx"] is not None:
+            print(f"{t} thread(s): CPUs kept busy over the timed steps (process CPU time / wall time, medians): "
+                  f"grd-viz --method sac-dense {cpus['sac-dense']:.2f}, SBX SAC {cpus['sbx']:.2f}")
+        if d["sbx_pinned"] is not None:
+            print(f"{t} thread(s), each held to one CPU: grd-viz --method sac-dense {d['ours_pinned']:7.1f} "
+                  f"steps/s, SBX SAC {d['sbx_pinned']:7.1f} steps/s: {d['ratio_pinned']:.2f}x, rounds "
+                  f"{d['ratio_min_pinned']:.2f}-{d['ratio_max_pinned']:.2f} (target >= 1.2x)")
+
+
 def report_floor(g: dict, threads: int) -> None:
     f = g["forms"]
     print(f"[{threads} thread(s)] full GRD update, the whole update as one compiled program / its compiled parts "
@@ -486,6 +524,8 @@ def main() -> None:
     p.add_argument("--sb3-rounds", type=int, default=5, help="alternating sac-dense / SB3 rounds per thread count")
     p.add_argument("--only-floor", action="store_true", help="only the GRD update against its floor")
     p.add_argument("--only-trials", action="store_true", help="only the two one-thread trials side by side")
+    p.add_argument("--only-peers", action="store_true",
+                   help="only sac-dense against SB3 and SBX in alternating rounds, at 1 and 2 threads")
     p.add_argument("--child", choices=["sac-dense"], help=argparse.SUPPRESS)  # one trial of side_by_side
     args = p.parse_args()
     if args.child:
@@ -493,6 +533,11 @@ def main() -> None:
         return
     if args.only_trials:
         report_trials(side_by_side(args.env, max(args.steps, 1000), args.warmup))
+        return
+    if args.only_peers:
+        n = torch.get_num_threads()
+        report_dense({t: dense_vs_sb3(args.env, max(args.steps, 1000), args.warmup, t, args.sb3_rounds)
+                      for t in sorted({1, n})}, args.sb3_rounds)
         return
 
     n_threads = torch.get_num_threads()
@@ -523,21 +568,7 @@ def main() -> None:
     else:
         print(f"Stable-Baselines3 SAC, 1 update/step: {sb3:8.1f} steps/s")
         print(f"ratio grd-viz SAC / SB3 SAC:          {g['sac_sps'] / sb3:8.2f}x")
-        for t, d in dense.items():
-            print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, "
-                  f"SB3 SAC {d['sb3']:7.1f} steps/s "
-                  f"(medians of {args.sb3_rounds} alternating rounds): {d['ratio']:.2f}x, rounds "
-                  f"{d['ratio_min']:.2f}-{d['ratio_max']:.2f} (target >= 3x)")
-            if d["sbx"] is not None:
-                print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, SBX SAC {d['sbx']:7.1f} "
-                      f"steps/s (medians of {args.sb3_rounds} alternating rounds): {d['ratio_sbx']:.2f}x, rounds "
-                      f"{d['ratio_min_sbx']:.2f}-{d['ratio_max_sbx']:.2f} (target >= {1.2 if t == 1 else 1.5}x)")
-                if d["sbx_pinned"] is not None:
-                    print(f"{t} thread(s), each held to one CPU: grd-viz --method sac-dense {d['ours_pinned']:7.1f} "
-                          f"steps/s, SBX SAC {d['sbx_pinned']:7.1f} steps/s: {d['ratio_pinned']:.2f}x, rounds "
-                          f"{d['ratio_min_pinned']:.2f}-{d['ratio_max_pinned']:.2f} (target >= 1.2x)")
-            else:
-                print(f"{t} thread(s): SBX not installed (pip install -e '.[bench]'): no JAX peer")
+        report_dense(dense, args.sb3_rounds)
         print(f"ratio grd-viz GRD (full) / SB3 SAC:   {g['sps'] / sb3:8.2f}x")
     for t, sac in sacs.items():
         print(f"[{t} thread(s)] SAC update alone: {sac['flops'] / 1e9:.3f} GFLOP, "
