@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from collections import defaultdict
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -74,11 +73,6 @@ def step_into(env, buf: ReplayBuffer, obs, action):
         buf.end_episode(R)
         return env.reset()[0]
     return nxt
-
-
-CPUS: dict[str, list[float]] = defaultdict(list)
-"""CPUs each timed loop kept busy: its process's CPU time over the loop's wall time (all its threads),
-per call of :func:`bench_loop` (by method) and :func:`bench_sbx` ('sbx', 'sbx_pinned')."""
 
 
 def setup(env_id: str, method: str, warm: int, warm_updates: int, device: str = "cpu"):
@@ -250,6 +244,13 @@ def bench_loop(env_id: str, steps: int, warm: int, threads: int, device: str = "
     """The trainer's loop for ``method`` (default ``--method sac-dense``: SAC on the dense reward,
     whole state; ``grd`` for GRD): steps/s with one update per step (act, env step, store,
     sample, update)."""
+    return loop_rate(env_id, steps, warm, threads, device, method)[0]
+
+
+def loop_rate(env_id: str, steps: int, warm: int, threads: int, device: str = "cpu",
+              method: str = "sac-dense") -> tuple[float, float]:
+    """:func:`bench_loop`'s (steps/s, CPUs kept busy): the process's CPU time over the timed
+    loop's wall time, all its threads counted."""
     torch.set_num_threads(threads)
     _, env, agent, buf, obs, rng = setup(env_id, method, warm, 20, device)
     if device != "cpu":
@@ -261,8 +262,7 @@ def bench_loop(env_id: str, steps: int, warm: int, threads: int, device: str = "
     if device != "cpu":
         torch.cuda.synchronize()
     wall = time.perf_counter() - t
-    CPUS[method].append((time.process_time() - c) / wall)
-    return steps / wall
+    return steps / wall, (time.process_time() - c) / wall
 
 
 def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
@@ -304,18 +304,21 @@ def dense_vs_sb3(env_id: str, steps: int, warm: int, threads: int, rounds: int) 
     whole) in alternating rounds at ``threads`` threads: each round runs all three, so a slow
     patch of the machine slows each; the per-round ratios and their medians."""
     torch.set_num_threads(threads)
-    CPUS.clear()
     ours, theirs, jax_sps, ours_pinned, jax_pinned = [], [], [], [], []
+    cpus: dict[str, list[float]] = {"sac-dense": [], "sbx": []}
     cpu = min(os.sched_getaffinity(0)) if threads == 1 and hasattr(os, "sched_getaffinity") else None
     for _ in range(rounds):
-        ours.append(bench_loop(env_id, steps, warm, threads))
+        sps, busy = loop_rate(env_id, steps, warm, threads)
+        ours.append(sps), cpus["sac-dense"].append(busy)
         theirs.append(bench_sb3(env_id, steps, warm))
-        jax_sps.append(bench_sbx(env_id, steps, warm, threads))
+        jax = sbx_rate(env_id, steps, warm, threads)
+        jax_sps.append(None if jax is None else jax[0])
+        if jax is not None:
+            cpus["sbx"].append(jax[1])
         if theirs[-1] is None:
             return {"ours": float(np.median(ours)), "sb3": None, "sbx": None}
         if cpu is not None and jax_sps[-1] is not None:
-            # one CPU each: XLA's one-thread setting still runs some of SBX's work beside its Python
-            # thread (its dispatch is asynchronous), so unpinned it uses more than one CPU
+            # one CPU each: with XLA's one-thread setting SBX still keeps more than one CPU busy
             allowed = os.sched_getaffinity(0)
             os.sched_setaffinity(0, {cpu})
             try:
@@ -334,10 +337,7 @@ def dense_vs_sb3(env_id: str, steps: int, warm: int, threads: int, rounds: int) 
         out["sbx"] = float(np.median(jax_sps))
     if "ratio_pinned" in out:
         out["ours_pinned"], out["sbx_pinned"] = float(np.median(ours_pinned)), float(np.median(jax_pinned))
-    # the unpinned calls come first in each round: ours[0::2] when pinned calls were made too
-    step = 2 if ours_pinned else 1
-    out["cpus"] = {"sac-dense": float(np.median(CPUS["sac-dense"][0::step])) if CPUS["sac-dense"] else None,
-                   "sbx": float(np.median(CPUS["sbx"])) if CPUS["sbx"] else None}
+    out["cpus"] = {k: float(np.median(v)) if v else None for k, v in cpus.items()}
     return out
 
 
@@ -370,8 +370,15 @@ def bench_sbx(env_id: str, steps: int, warm: int, threads: int, device: str = "c
               pin: int | None = None) -> float | None:
     """SBX's SAC with the SB3 run's settings, in a child process: XLA sizes its thread pool when
     JAX starts, so each thread count needs its own process (its start and the jit compile happen
-    before the clock starts). ``pin``: a CPU the process is held to. None when sbx-rl is not
-    installed."""
+    before the clock starts). ``pin``: a CPU the process is held to. Steps/s, or None when sbx-rl
+    is not installed."""
+    r = sbx_rate(env_id, steps, warm, threads, device, pin)
+    return None if r is None else r[0]
+
+
+def sbx_rate(env_id: str, steps: int, warm: int, threads: int, device: str = "cpu",
+             pin: int | None = None) -> tuple[float, float] | None:
+    """:func:`bench_sbx`'s (steps/s, CPUs its process kept busy over the timed steps)."""
     import importlib.util
     import subprocess
     import sys
@@ -385,8 +392,7 @@ def bench_sbx(env_id: str, steps: int, warm: int, threads: int, device: str = "c
         print(f"SBX failed: {r.stderr.strip().splitlines()[-1] if r.stderr.strip() else r.returncode}")
         return None
     sps, cpus = (float(x) for x in r.stdout.strip().splitlines()[-1].split())
-    CPUS["sbx" if pin is None else "sbx_pinned"].append(cpus)
-    return sps
+    return sps, cpus
 
 
 def _sbx_env(threads: int, device: str = "cpu") -> dict[str, str]:
@@ -463,6 +469,9 @@ def report_trials(t: dict) -> None:
 
 def report_dense(dense: dict, rounds: int) -> None:
     for t, d in dense.items():
+        if d["sb3"] is None:
+            print(f"{t} thread(s): stable-baselines3 not installed (pip install -e '.[bench]'): no side-by-side")
+            continue
         print(f"{t} thread(s): grd-viz --method sac-dense {d['ours']:7.1f} steps/s, "
               f"SB3 SAC {d['sb3']:7.1f} steps/s "
               f"(medians of {rounds} alternating rounds): {d['ratio']:.2f}x, rounds "

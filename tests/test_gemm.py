@@ -85,6 +85,16 @@ def test_plain_where_oneDNN_cannot_serve():
         gemm.ONEDNN = old
 
 
+def test_addmm_is_the_product_and_its_bias():
+    gen = torch.Generator().manual_seed(3)
+    bias, a = torch.randn(256, generator=gen), torch.randn(512, 300, generator=gen)
+    b = torch.randn(256, 300, generator=gen)
+    assert torch.allclose(gemm.addmm(bias, a, b.t()), torch.addmm(bias, a, b.t()), rtol=1e-5, atol=1e-4)
+    assert torch.equal(gemm.addmm(bias, a, b.t()), gemm.mm(a, b.t()) + bias)
+    small = torch.randn(4, 300, generator=gen)  # too small for oneDNN: the plain fused op, to the bit
+    assert torch.equal(gemm.addmm(bias[:4], small, small.t()), torch.addmm(bias[:4], small, small.t()))
+
+
 def test_torch_flop_counter_counts_the_product():
     from torch.utils.flop_counter import FlopCounterMode
 

@@ -5,9 +5,10 @@ torch's CPU build sends ``torch.mm`` to MKL's sgemm. On a CPU that MKL does not 
 torch ships beside it, picks its kernels by instruction set. ``bench/gemm.py`` measures the two
 side by side on the shapes the updates use.
 
-:func:`mm` is ``a @ b``; :func:`bmm` is ``torch.bmm`` for the twin critics' stacked weights (two
-products). Each runs oneDNN's matrix product (``torch.ops.mkldnn._linear_pointwise``) where
-:func:`onednn_pays` says so, else ``torch.mm``. Inside ``torch.compile`` the product is one
+:func:`mm` is ``a @ b``, :func:`addmm` the same with a bias; :func:`bmm` is ``torch.bmm`` for the
+twin critics' stacked weights (two products). Each runs oneDNN's matrix product
+(``torch.ops.mkldnn._linear_pointwise``) where :func:`onednn_pays` says so, else the plain torch
+op. Inside ``torch.compile`` the product is one
 opaque operator, ``grd_viz::mm`` (inductor lowers oneDNN's own op only for frozen weights), so a
 compiled update calls the same kernels as its eager form. oneDNN's float32 product gives the same
 bits at every thread count on these shapes (``tests/test_gemm.py``), as MKL's does under the
@@ -101,6 +102,14 @@ def mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     if _plain(a, b) or not onednn_pays(a, b):
         return torch.mm(a, b)
     return torch.ops.grd_viz.mm(_rows(a), b)
+
+
+def addmm(bias: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``torch.addmm(bias, a, b)``: where oneDNN's product is the faster, that product with the
+    bias added after it; else the plain fused op."""
+    if _plain(a, b) or not onednn_pays(a, b):
+        return torch.addmm(bias, a, b)
+    return torch.ops.grd_viz.mm(_rows(a), b).add_(bias)
 
 
 def _rows(a: torch.Tensor) -> torch.Tensor:

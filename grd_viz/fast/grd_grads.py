@@ -115,7 +115,7 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     h1 = torch.relu(gemm.mm(xin, wfb))                               # (N, d_s H)
     h1r = h1.view(n * d_s, -1)
     h2 = _linear_relu(h1r, w2, b2)
-    out = (gemm.mm(h2, w3.t()) + b3).view(n, d_s, 3 * k)
+    out = gemm.addmm(b3, h2, w3.t()).view(n, d_s, 3 * k)
     logit, mean, ls_raw = out.split(k, dim=-1)
 
     # the mixture's log-likelihood (MDNDynamics.log_prob on the clamped log std)

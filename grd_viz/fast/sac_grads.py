@@ -48,9 +48,9 @@ def _relu_grad_(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 def mlp_forward(net: MLP, x: torch.Tensor):
     """FC-ReLU-FC-ReLU-FC on (B, in) -> (output, what the backward needs)."""
     l1, l2, l3 = net.fc1, net.fc2, net.out
-    h1 = torch.relu_(gemm.mm(x, l1.weight.t()).add_(l1.bias))
-    h2 = torch.relu_(gemm.mm(h1, l2.weight.t()).add_(l2.bias))
-    return gemm.mm(h2, l3.weight.t()).add_(l3.bias), (x, h1, h2)
+    h1 = torch.relu_(gemm.addmm(l1.bias, x, l1.weight.t()))
+    h2 = torch.relu_(gemm.addmm(l2.bias, h1, l2.weight.t()))
+    return gemm.addmm(l3.bias, h2, l3.weight.t()), (x, h1, h2)
 
 
 def mlp_backward(net: MLP, cache, g: torch.Tensor) -> list[torch.Tensor]:
