@@ -74,15 +74,25 @@ def times(a: torch.Tensor, b: torch.Tensor) -> tuple[float, float]:
     return min(t_mkl), min(t_dnn)
 
 
+def thread_counts(text: str) -> list[int]:
+    try:
+        counts = [int(t) for t in text.split(",")]
+    except ValueError:
+        counts = []
+    if not counts or min(counts) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: give thread counts as positive integers, e.g. 1,2")
+    return counts
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--threads", default="1,2", help="comma-separated thread counts")
+    ap.add_argument("--threads", default="1,2", type=thread_counts, help="comma-separated thread counts")
     args = ap.parse_args()
     if not gemm.ONEDNN:
         raise SystemExit("this torch build has no oneDNN: nothing to compare")
     lines = [f"torch {torch.__version__}; times in microseconds, MKL / oneDNN; the kernel grd_viz.fast.gemm takes"]
     gen = torch.Generator().manual_seed(0)
-    for threads in (int(t) for t in args.threads.split(",")):
+    for threads in args.threads:
         torch.set_num_threads(threads)
         lines.append(f"--- {threads} thread(s)")
         for m, k, n, layout, what in SHAPES:
