@@ -95,6 +95,39 @@ def test_addmm_is_the_product_and_its_bias():
     assert torch.equal(gemm.addmm(bias[:4], small, small.t()), torch.addmm(bias[:4], small, small.t()))
 
 
+@needs_onednn
+def test_the_kernels_bias_and_relu_give_the_bits_of_the_separate_ops():
+    # oneDNN's post-ops, at every thread count: relu(a b + bias) as one call is the product, then
+    # the bias, then the ReLU, to the bit, for the layers of the updates (and the twin critics')
+    gen = torch.Generator().manual_seed(4)
+    old = torch.get_num_threads()
+    try:
+        for threads in (1, 2, 3):
+            torch.set_num_threads(threads)
+            for m, k, n in ((512, 17, 256), (512, 256, 256), (256, 23, 256), (4000, 25, 256), (4352, 256, 9)):
+                a, w, bias = (torch.randn(m, k, generator=gen), torch.randn(n, k, generator=gen),
+                              torch.randn(n, generator=gen))
+                assert gemm.fused(a, w.t())
+                assert torch.equal(gemm.addmm(bias, a, w.t()), gemm.mm(a, w.t()) + bias)
+                assert torch.equal(gemm.addmm(bias, a, w.t(), relu=True), torch.relu(gemm.mm(a, w.t()) + bias))
+                assert torch.equal(gemm.mm(a, w.t(), relu=True), torch.relu(gemm.mm(a, w.t())))
+            x = torch.randn(256, 23, generator=gen).expand(2, -1, -1)
+            w2, b2 = torch.randn(2, 23, 256, generator=gen), torch.randn(2, 1, 256, generator=gen)
+            assert torch.equal(gemm.bmm(x, w2, b2, relu=True), torch.relu(gemm.bmm(x, w2) + b2))
+    finally:
+        torch.set_num_threads(old)
+
+
+def test_plain_bias_and_relu_are_torchs_ops():
+    gen = torch.Generator().manual_seed(5)
+    a, w, bias = torch.randn(4, 30, generator=gen), torch.randn(8, 30, generator=gen), torch.randn(8, generator=gen)
+    assert not gemm.fused(a, w.t())  # under 1 MFLOP
+    assert torch.equal(gemm.addmm(bias, a, w.t(), relu=True), torch.relu(torch.addmm(bias, a, w.t())))
+    assert torch.equal(gemm.mm(a, w.t(), relu=True), torch.relu(torch.mm(a, w.t())))
+    x, w2, b2 = torch.randn(2, 4, 30, generator=gen), torch.randn(2, 30, 1, generator=gen), torch.randn(2, 1, 1)
+    assert torch.equal(gemm.bmm(x, w2, b2, relu=True), torch.relu(torch.bmm(x, w2) + b2))
+
+
 def test_torch_flop_counter_counts_the_product():
     from torch.utils.flop_counter import FlopCounterMode
 
@@ -117,13 +150,23 @@ def test_bmm_is_torch_bmm_for_the_twin_critics():
 
 @needs_onednn
 def test_a_compiled_program_calls_the_same_kernel():
-    def f(x, w, g):
-        h = torch.relu(gemm.mm(x, w.t()))
-        return gemm.mm(torch.where(h > 0, g, 0).t(), x), gemm.mm(g, w)
+    from torch.profiler import ProfilerActivity, profile
 
+    def f(x, w, b, g):
+        h = gemm.addmm(b, x, w.t(), relu=True)
+        h2 = gemm.mm(x, w.t(), relu=True)
+        return h2, gemm.mm(torch.where(h > 0, g, 0).t(), x), gemm.mm(g, w)
+
+    lowered = gemm.lower_into_inductor()  # as grd_viz.fast.compiling does before its first compile
     gen = torch.Generator().manual_seed(2)
-    x, w = torch.randn(600, 64, generator=gen), torch.randn(64, 64, generator=gen)
+    x, w, b = torch.randn(600, 64, generator=gen), torch.randn(64, 64, generator=gen), torch.randn(64, generator=gen)
     g = torch.randn(600, 64, generator=gen)
     compiled = torch.compile(f, fullgraph=True)
-    for e, c in zip(f(x, w, g), compiled(x, w, g)):
+    for e, c in zip(f(x, w, b, g), compiled(x, w, b, g)):
         assert torch.equal(e, c)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        compiled(x, w, b, g)
+    names = {e.key for e in prof.key_averages()}
+    assert "mkldnn::_linear_pointwise" in names
+    # lowered, the program calls oneDNN's kernel itself, not the operator's Python
+    assert ("grd_viz::mm" in names) != lowered

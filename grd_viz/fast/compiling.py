@@ -17,6 +17,8 @@ from typing import Any
 
 import torch
 
+from grd_viz.fast import gemm
+
 HAND_GRADS = True
 """The one switch of the speed layer: whether ``SAC.update`` and a compiled ``GRD.update`` use the
 hand-written gradients (else both take their autograd reference)."""
@@ -60,11 +62,12 @@ def _serial_reductions() -> bool:
 
 
 def _cache_key_pass():
-    """A graph pass that changes nothing and names the patch above and the thread count: its uuid
-    is part of inductor's on-disk cache key, so a kernel compiled without the patch (another
-    program, another version) is never loaded for these updates, nor one compiled at another
-    thread count (a kernel compiled at one thread, loaded by a process at two, sums some of its
-    reductions wrongly: ``tests/test_grd_grads.py``)."""
+    """A graph pass that changes nothing and names the patch above, the lowering of the matrix
+    products (``gemm.lower_into_inductor``) and the thread count: its uuid is part of inductor's
+    on-disk cache key, so a kernel compiled without the patch or the lowering (another program,
+    another version) is never loaded for these updates, nor one compiled at another thread count
+    (a kernel compiled at one thread, loaded by a process at two, sums some of its reductions
+    wrongly: ``tests/test_grd_grads.py``)."""
     try:
         from torch._inductor.custom_graph_pass import CustomGraphPass
     except ImportError:  # pragma: no cover
@@ -75,9 +78,11 @@ def _cache_key_pass():
             return None
 
         def uuid(self) -> str:
-            return f"grd-viz serial reductions {serial}, {torch.get_num_threads()} threads"
+            return (f"grd-viz serial reductions {serial}, products lowered to oneDNN {lowered}, "
+                    f"{torch.get_num_threads()} threads")
 
     serial = _serial_reductions()
+    lowered = gemm.lower_into_inductor()
     return SerialReductions()
 
 

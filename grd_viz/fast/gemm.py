@@ -5,14 +5,19 @@ torch's CPU build sends ``torch.mm`` to MKL's sgemm. On a CPU that MKL does not 
 torch ships beside it, picks its kernels by instruction set. ``bench/gemm.py`` measures the two
 side by side on the shapes the updates use.
 
-:func:`mm` is ``a @ b``, :func:`addmm` the same with a bias; :func:`bmm` is ``torch.bmm`` for the
-twin critics' stacked weights (two products). Each runs oneDNN's matrix product
-(``torch.ops.mkldnn._linear_pointwise``) where :func:`onednn_pays` says so, else the plain torch
-op. Inside ``torch.compile`` the product is one
-opaque operator, ``grd_viz::mm`` (inductor lowers oneDNN's own op only for frozen weights), so a
-compiled update calls the same kernels as its eager form. oneDNN's float32 product gives the same
-bits at every thread count on these shapes (``tests/test_gemm.py``), as MKL's does under the
-conditional reproducibility the package sets (``MKL_CBWR``): the resume guarantee holds.
+:func:`mm` is ``a @ b``, :func:`addmm` the same with a bias (and, optionally, the ReLU after it);
+:func:`bmm` is ``torch.bmm`` for the twin critics' stacked weights (two products), with the same
+optional bias and ReLU. Each runs oneDNN's matrix product (``torch.ops.mkldnn._linear_pointwise``,
+the bias and the ReLU applied by the kernel to each tile it writes) where :func:`onednn_pays` says
+so, else the plain torch ops. oneDNN's bias and ReLU give the same bits as the separate ops.
+
+Inside ``torch.compile`` the product is one opaque operator, ``grd_viz::mm`` (inductor lowers
+oneDNN's own op only for frozen weights), so a compiled update calls the same kernels as its eager
+form. Where this torch's inductor allows it (:func:`lower_into_inductor`), the compiled program
+calls oneDNN's kernel directly rather than through the operator's Python. oneDNN's float32
+product gives the same bits at every thread count on these shapes (``tests/test_gemm.py``), as
+MKL's does under the conditional reproducibility the package sets (``MKL_CBWR``): the resume
+guarantee holds.
 
 Off the CPU, for other dtypes, and where autograd needs the graph, both are the plain torch ops.
 """
@@ -53,10 +58,10 @@ def onednn_pays(a: torch.Tensor, b: torch.Tensor) -> bool:
     return not (la == "col" and n < NARROW)
 
 
-def _mm_cpu(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    # x W^T with W = b^T, read in place whatever its strides; the choice of kernel is made by the
-    # caller (mm, bmm), while tracing where compiled: this runs inside every compiled call
-    return torch.ops.mkldnn._linear_pointwise(a, b.t(), None, "none", [], "")
+def _mm_cpu(a: torch.Tensor, b: torch.Tensor, bias: torch.Tensor | None = None, act: str = "none") -> torch.Tensor:
+    # x W^T (+ bias, then act) with W = b^T, read in place whatever its strides; the choice of
+    # kernel is made by the caller (mm, addmm, bmm), while tracing where compiled
+    return torch.ops.mkldnn._linear_pointwise(a, b.t(), bias, act, [], "")
 
 
 _LIB: list = []  # the library object: the operator lives as long as it does
@@ -71,9 +76,11 @@ def _register() -> bool:
     tag = getattr(torch.Tag, "needs_exact_strides", None) or getattr(torch.Tag, "needs_fixed_stride_order", None)
     try:
         lib = torch.library.Library("grd_viz", "DEF")
-        lib.define("mm(Tensor a, Tensor b) -> Tensor", tags=(tag,) if tag is not None else ())
+        # act: "none" or "relu" (oneDNN's post-op names)
+        lib.define("mm(Tensor a, Tensor b, Tensor? bias=None, str act='none') -> Tensor",
+                   tags=(tag,) if tag is not None else ())
         lib.impl("mm", _mm_cpu, "CPU")
-        lib._register_fake("mm", lambda a, b: a.new_empty((a.shape[0], b.shape[1])))
+        lib._register_fake("mm", lambda a, b, bias=None, act="none": a.new_empty((a.shape[0], b.shape[1])))
         # torch's FLOP counter (FlopCounterMode) counts it as the product it is
         from torch.utils import flop_counter
 
@@ -91,25 +98,63 @@ ONEDNN = onednn_available() and _register()
 """Whether :func:`mm` may take oneDNN's product; False gives ``torch.mm`` everywhere (the side-by-side
 timing of ``bench/gemm.py`` and ``bench/throughput.py`` sets it)."""
 
+_LOWERED: list[bool] = []  # the answer of lower_into_inductor, once a process
+
+
+def lower_into_inductor() -> bool:
+    """Have inductor compile ``grd_viz::mm`` to a direct call of oneDNN's kernel, with the right
+    factor's transpose as a view: the compiled program then runs no Python per product (the
+    operator's own takes some microseconds a call). The operator keeps its exact-strides tag, so
+    the kernel sees the layouts :func:`mm` chose it for. False where this torch's inductor has no
+    such hooks (then the operator's Python runs, with the same kernels and bits). Called before
+    the first compile (``grd_viz.fast.compiling``); it names itself in inductor's cache key there."""
+    if _LOWERED:
+        return _LOWERED[0]
+    try:
+        from torch._inductor import ir
+        from torch._inductor.lowering import lowerings, permute, register_lowering
+
+        op = torch.ops.grd_viz.mm.default  # AttributeError where _register could not define it
+        if op not in lowerings:
+            def lowered(a, b, bias=None, act="none"):
+                call = ir.FallbackKernel.create(torch.ops.mkldnn._linear_pointwise.default,
+                                                a, permute(b, [1, 0]), bias, act, [], "")
+                return ir.TensorBox.create(call)
+
+            register_lowering(op, type_promotion_kind=None)(lowered)
+        ok = True
+    except (ImportError, AttributeError, TypeError):  # another torch's inductor
+        ok = False
+    _LOWERED.append(ok)
+    return ok
+
 
 def _plain(a: torch.Tensor, b: torch.Tensor) -> bool:
     return (not ONEDNN or a.device.type != "cpu" or a.dtype != torch.float32 or b.dtype != torch.float32
             or (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)))
 
 
-def mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``torch.mm(a, b)``, through oneDNN where that is faster (:func:`onednn_pays`)."""
-    if _plain(a, b) or not onednn_pays(a, b):
-        return torch.mm(a, b)
-    return torch.ops.grd_viz.mm(_rows(a), b)
+def fused(a: torch.Tensor, b: torch.Tensor) -> bool:
+    """Whether :func:`mm` (and :func:`addmm`) take oneDNN's product for ``a @ b``."""
+    return not _plain(a, b) and onednn_pays(a, b)
 
 
-def addmm(bias: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``torch.addmm(bias, a, b)``: where oneDNN's product is the faster, that product with the
-    bias added after it; else the plain fused op."""
-    if _plain(a, b) or not onednn_pays(a, b):
-        return torch.addmm(bias, a, b)
-    return torch.ops.grd_viz.mm(_rows(a), b).add_(bias)
+def mm(a: torch.Tensor, b: torch.Tensor, relu: bool = False) -> torch.Tensor:
+    """``torch.mm(a, b)``, and with ``relu`` its ReLU, through oneDNN where that is faster
+    (:func:`onednn_pays`; the ReLU then taken by the kernel as it writes the output)."""
+    if not fused(a, b):
+        return torch.relu(torch.mm(a, b)) if relu else torch.mm(a, b)
+    return torch.ops.grd_viz.mm(_rows(a), b, None, "relu" if relu else "none")
+
+
+def addmm(bias: torch.Tensor, a: torch.Tensor, b: torch.Tensor, relu: bool = False) -> torch.Tensor:
+    """``torch.addmm(bias, a, b)`` (1-D ``bias``), and with ``relu`` its ReLU: where oneDNN's
+    product is the faster, one call of it that adds the bias (and takes the ReLU) as it writes
+    the output; else the plain ops."""
+    if not fused(a, b):
+        out = torch.addmm(bias, a, b)
+        return torch.relu_(out) if relu else out
+    return torch.ops.grd_viz.mm(_rows(a), b, bias, "relu" if relu else "none")
 
 
 def _rows(a: torch.Tensor) -> torch.Tensor:
@@ -119,9 +164,15 @@ def _rows(a: torch.Tensor) -> torch.Tensor:
     return a.contiguous() if _layout(a) == "col" and a.shape[0] > 1 else a
 
 
-def bmm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``torch.bmm(a, b)`` for a short batch (the twin critics' two): one :func:`mm` per member,
-    stacked, where oneDNN's product is the faster for a member; else ``torch.bmm``."""
+def bmm(a: torch.Tensor, b: torch.Tensor, bias: torch.Tensor | None = None, relu: bool = False) -> torch.Tensor:
+    """``torch.bmm(a, b)`` for a short batch (the twin critics' two), then, if given, the bias
+    (E, 1, n) added in place, then with ``relu`` the ReLU in place: one oneDNN product per member
+    (bias and ReLU inside it), stacked, where that is the faster for a member; else the plain ops."""
     if _plain(a, b) or not onednn_pays(a[0], b[0]):
-        return torch.bmm(a, b)
-    return torch.stack([torch.ops.grd_viz.mm(_rows(a[i]), b[i]) for i in range(a.shape[0])])
+        out = torch.bmm(a, b)
+        if bias is not None:
+            out = out.add_(bias)
+        return torch.relu_(out) if relu else out
+    act = "relu" if relu else "none"
+    return torch.stack([torch.ops.grd_viz.mm(_rows(a[i]), b[i], None if bias is None else bias[i].reshape(-1), act)
+                        for i in range(a.shape[0])])

@@ -46,10 +46,12 @@ def _mask_backward(g_mask: torch.Tensor, z: torch.Tensor, tau: float, edge_dims:
 
 
 def _linear_relu(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """relu(x w^T + b), the bias added in the ReLU's loop. Written ``- (-b)`` because inductor turns
-    ``mm + b`` back into ``addmm``, which first copies the bias over the whole output; the result
-    is the same to the bit."""
-    return torch.relu(gemm.mm(x, w.t()) - (-b))
+    """relu(x w^T + b): oneDNN's one call where it is the faster (``gemm.addmm``), else the bias
+    added in the ReLU's loop, written ``- (-b)`` because inductor turns ``mm + b`` back into
+    ``addmm``, which first copies the bias over the whole output; the result is the same to the bit."""
+    if gemm.fused(x, w.t()):
+        return gemm.addmm(b, x, w.t(), relu=True)
+    return torch.relu(torch.mm(x, w.t()) - (-b))
 
 
 def _relu_back(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -69,7 +71,7 @@ def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str)
     # gradient's GEMM gives its gradient (no sum over the rows)
     ones = torch.ones_like(valid)[..., None]
     x = torch.cat([obs * ms, act * ma, ones], dim=-1).reshape(m * t_len, -1)
-    h1 = torch.relu(gemm.mm(x, torch.cat([w1, b1[:, None]], dim=1).t()))
+    h1 = gemm.mm(x, torch.cat([w1, b1[:, None]], dim=1).t(), relu=True)
     h2 = _linear_relu(h1, w2, b2)
     pred = (torch.mv(h2, w3[0]) + b3).view(m, t_len)
 
@@ -112,7 +114,7 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     # the per-target bias as the folded weight's last row against a column of ones, as in phi_rew
     xin = torch.cat([obs, act, torch.ones_like(obs[:, :1])], dim=-1)
     wfb = torch.cat([wf.reshape(d_s + d_a, -1), (w_e.t() + b1).reshape(1, -1)], dim=0)
-    h1 = torch.relu(gemm.mm(xin, wfb))                               # (N, d_s H)
+    h1 = gemm.mm(xin, wfb, relu=True)                                # (N, d_s H)
     h1r = h1.view(n * d_s, -1)
     h2 = _linear_relu(h1r, w2, b2)
     out = gemm.addmm(b3, h2, w3.t()).view(n, d_s, 3 * k)

@@ -48,8 +48,8 @@ def _relu_grad_(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 def mlp_forward(net: MLP, x: torch.Tensor):
     """FC-ReLU-FC-ReLU-FC on (B, in) -> (output, what the backward needs)."""
     l1, l2, l3 = net.fc1, net.fc2, net.out
-    h1 = torch.relu_(gemm.addmm(l1.bias, x, l1.weight.t()))
-    h2 = torch.relu_(gemm.addmm(l2.bias, h1, l2.weight.t()))
+    h1 = gemm.addmm(l1.bias, x, l1.weight.t(), relu=True)
+    h2 = gemm.addmm(l2.bias, h1, l2.weight.t(), relu=True)
     return gemm.addmm(l3.bias, h2, l3.weight.t()), (x, h1, h2)
 
 
@@ -68,9 +68,9 @@ def mlp_backward(net: MLP, cache, g: torch.Tensor) -> list[torch.Tensor]:
 def twin_forward(critic: TwinCritic, x: torch.Tensor):
     """Both Q networks on (B, in) -> ((2, B), what the backward needs)."""
     xe = x.expand(2, -1, -1)
-    h1 = torch.relu_(gemm.bmm(xe, critic.l1.weight).add_(critic.l1.bias))
-    h2 = torch.relu_(gemm.bmm(h1, critic.l2.weight).add_(critic.l2.bias))
-    return gemm.bmm(h2, critic.l3.weight).add_(critic.l3.bias).squeeze(-1), (xe, h1, h2)
+    h1 = gemm.bmm(xe, critic.l1.weight, critic.l1.bias, relu=True)
+    h2 = gemm.bmm(h1, critic.l2.weight, critic.l2.bias, relu=True)
+    return gemm.bmm(h2, critic.l3.weight, critic.l3.bias).squeeze(-1), (xe, h1, h2)
 
 
 def twin_backward(critic: TwinCritic, cache, g: torch.Tensor, weights: bool = True, input_from: int | None = None):
