@@ -154,27 +154,32 @@ CRITIC_PART = CompiledPart(critic_part, "SAC's update")
 ACTOR_PART = CompiledPart(actor_part, "SAC's update")
 
 
-def _polyak_and_metrics(sac, l_q, q_mean, l_pi, entropy, l_a, alpha) -> dict[str, torch.Tensor]:
-    """The target critics' Polyak step, then the update's metrics (``SAC.update_autograd``'s)."""
+def _polyak(sac) -> None:
+    """The target critics' Polyak step (it reads only the critics, so it may follow their Adam step)."""
     torch._foreach_lerp_(list(sac.critic_target.parameters()), list(sac.critic.parameters()), sac.tau)
+
+
+def _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha) -> dict[str, torch.Tensor]:
+    """The update's metrics (``SAC.update_autograd``'s)."""
     return {"loss/critic": l_q, "sac/q": q_mean, "loss/actor": l_pi, "sac/entropy": entropy,
             "loss/alpha": l_a, "sac/alpha": alpha}
 
 
 def whole_update(sac, obs, act, reward, next_obs, done, eps, critic_slots: list[AdamSlots],
                  actor_slots: list[AdamSlots], scalars: torch.Tensor | None = None):
-    """The whole update as one function of tensors: :func:`critic_part`, the critics' Adam step,
-    :func:`actor_part` on the updated critics, the actor's and the temperature's Adam steps and
-    the Polyak step, each Adam step written out (``optim.adam_in_graph``) on the optimizers' own
+    """The whole update as one function of tensors: :func:`critic_part`, the critics' Adam step
+    and the Polyak step, :func:`actor_part` on the updated critics, the actor's and the
+    temperature's Adam steps, each Adam step written out (``optim.adam_in_graph``) on the optimizers' own
     state tensors. Compiled, it is one program with no Python between its ops. ``scalars``:
     ``optim.adam_scalars`` of the critic's, actor's and temperature's groups. Returns the metrics."""
     sc = [None] * 3 if scalars is None else scalars
     grads, l_q, q_mean, alpha, keep = critic_part(sac, obs, act, reward, next_obs, done, eps)
     adam_in_graph(critic_slots[0], grads, sc[0])
+    _polyak(sac)  # beside the critics' Adam step, so inductor writes both in one loop
     grads, g_alpha, l_pi, l_a, entropy = actor_part(sac, obs, alpha, keep)
     adam_in_graph(actor_slots[0], grads, sc[1])
     adam_in_graph(actor_slots[1], [g_alpha], sc[2])
-    return _polyak_and_metrics(sac, l_q, q_mean, l_pi, entropy, l_a, alpha)
+    return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha)
 
 
 WHOLE_UPDATE = CompiledPart(whole_update, "SAC's update", whole=True)
@@ -208,4 +213,5 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     sac.log_alpha.grad = g_alpha
     adam_step(sac.opt_actor, sac.opt_alpha)
 
-    return _polyak_and_metrics(sac, l_q, q_mean, l_pi, entropy, l_a, alpha)
+    _polyak(sac)
+    return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha)
