@@ -39,18 +39,25 @@ def textbook_update(s: SAC, obs, act, reward, next_obs, done):
             t.lerp_(p, s.tau)
 
 
-def _sac(seed=0, hidden=32, compile=False):
+def _sac(seed=0, hidden=32, compile=False, dims=(5, 2)):
     torch.manual_seed(seed)
     cfg = TrainConfig(env="HalfCheetah-v5", method="sac-dense", progress=False, hidden=hidden, compile=compile)
-    return SAC(5, 2, -2 * np.ones(2), np.array([1.0, 3.0]), cfg)  # bounds: a scale and a shift
+    d_s, d_a = dims
+    low, high = -2 * np.ones(d_a), np.linspace(1.0, 3.0, d_a)  # bounds: a scale and a shift
+    return SAC(d_s, d_a, low, high, cfg)
 
 
-def _batch(step, n=64):
+# HalfCheetah's sizes: where oneDNN's products serve the critics, they run member by member
+CHEETAH = (17, 6)
+
+
+def _batch(step, n=64, dims=(5, 2)):
     gen = torch.Generator().manual_seed(step)
-    obs = torch.randn(n, 5, generator=gen)
+    d_s, d_a = dims
+    obs = torch.randn(n, d_s, generator=gen)
     obs[:, 3] = 0.0  # a dimension c^{s->pi} masks out
-    return (obs, torch.rand(n, 2, generator=gen) * 2 - 1, torch.randn(n, generator=gen),
-            torch.randn(n, 5, generator=gen), (torch.rand(n, generator=gen) < 0.1).float())
+    return (obs, torch.rand(n, d_a, generator=gen) * 2 - 1, torch.randn(n, generator=gen),
+            torch.randn(n, d_s, generator=gen), (torch.rand(n, generator=gen) < 0.1).float())
 
 
 def test_sac_update_autograd_is_the_textbook_sequence_bit_for_bit():
@@ -83,10 +90,10 @@ def _assert_close(a: torch.Tensor, b: torch.Tensor, what: str, rtol=2e-5):
 def test_hand_written_gradients_are_autograds():
     """One update from the same state and noise: every parameter's gradient (the critics' from
     J_Q, the actor's from J_pi, log alpha's from J_alpha) and every metric agree."""
-    for seed, hidden in ((0, 32), (1, 256)):
-        hand = _sac(seed, hidden)
+    for seed, hidden, dims in ((0, 32, (5, 2)), (1, 256, (5, 2)), (2, 256, CHEETAH)):
+        hand = _sac(seed, hidden, dims=dims)
         ref = copy.deepcopy(hand)
-        batch = _batch(seed, n=256 if hidden == 256 else 64)
+        batch = _batch(seed, n=256 if hidden == 256 else 64, dims=dims)
         torch.manual_seed(7)
         m_hand = sac_grads.update(hand, *batch)
         torch.manual_seed(7)
@@ -129,30 +136,33 @@ def test_compiled_update_is_the_eager_one(capsys):
     compile that fails is said once and the update runs eagerly."""
     from torch._dynamo.utils import counters
 
-    counters.clear()
-    comp = _sac(4, hidden=64, compile=True)
-    eager = copy.deepcopy(comp)
-    eager.compiled = False
-    for step in range(5):
-        batch = _batch(step, n=128)
-        torch.manual_seed(step)
-        m_c = comp.update(*batch)
-        torch.manual_seed(step)
-        m_e = eager.update(*batch)
-    assert comp.compiled, "the compiled path fell back to eager"
-    assert not counters["graph_break"], dict(counters["graph_break"])
-    assert counters["stats"]["unique_graphs"] == 1  # one program: nothing between its ops
-    for (k, a), b in zip(comp.state_dict().items(), eager.state_dict().values()):
-        _assert_close(a, b, k, rtol=1e-4)
-    for k, o in comp.optimizers().items():
-        sa, sb = o.state_dict()["state"], eager.optimizers()[k].state_dict()["state"]
-        assert sa.keys() == sb.keys()
-        for i in sa:
-            assert sa[i]["step"] == sb[i]["step"] == 5
-            for f in ("exp_avg", "exp_avg_sq"):
-                _assert_close(sa[i][f], sb[i][f], f"{k} {i} {f}", rtol=1e-4)
-    for k in m_e:
-        _assert_close(m_c[k], m_e[k], k, rtol=1e-4)
+    # the twin critics stacked (one bmm a layer), then member by member (HalfCheetah's sizes,
+    # where oneDNN's products serve them)
+    for hidden, n, dims in ((64, 128, (5, 2)), (128, 256, CHEETAH)):
+        counters.clear()
+        comp = _sac(4, hidden=hidden, compile=True, dims=dims)
+        eager = copy.deepcopy(comp)
+        eager.compiled = False
+        for step in range(5):
+            batch = _batch(step, n=n, dims=dims)
+            torch.manual_seed(step)
+            m_c = comp.update(*batch)
+            torch.manual_seed(step)
+            m_e = eager.update(*batch)
+        assert comp.compiled, "the compiled path fell back to eager"
+        assert not counters["graph_break"], dict(counters["graph_break"])
+        assert counters["stats"]["unique_graphs"] == 1  # one program: nothing between its ops
+        for (k, a), b in zip(comp.state_dict().items(), eager.state_dict().values()):
+            _assert_close(a, b, k, rtol=1e-4)
+        for k, o in comp.optimizers().items():
+            sa, sb = o.state_dict()["state"], eager.optimizers()[k].state_dict()["state"]
+            assert sa.keys() == sb.keys()
+            for i in sa:
+                assert sa[i]["step"] == sb[i]["step"] == 5
+                for f in ("exp_avg", "exp_avg_sq"):
+                    _assert_close(sa[i][f], sb[i][f], f"{k} {i} {f}", rtol=1e-4)
+        for k in m_e:
+            _assert_close(m_c[k], m_e[k], k, rtol=1e-4)
 
     broken = _sac(5, compile=True)
     def fail(*a, **k):
@@ -170,6 +180,33 @@ def test_compiled_update_is_the_eager_one(capsys):
     err = capsys.readouterr().err
     assert not broken.compiled and set(m) == set(m_e)
     assert err.count("torch.compile of SAC's update failed (RuntimeError: no C++ compiler)") == 1
+
+
+def test_the_twin_critics_member_by_member_are_the_stacked_form():
+    """Where oneDNN's products serve the critics they run member by member: the Q values, the
+    parameter gradients and the input gradient are the stacked form's (one bmm a layer, the
+    plain products) to float32 rounding."""
+    from grd_viz.fast import gemm
+
+    critic = _sac(3, hidden=256, dims=CHEETAH).critic
+    gen = torch.Generator().manual_seed(3)
+    x, g = torch.randn(256, 23, generator=gen), torch.randn(2, 256, generator=gen)
+    with torch.no_grad():
+        q, cache = sac_grads.twin_forward(critic, x)
+        grads, g_in = sac_grads.twin_backward(critic, cache, g, input_from=17)
+        old = gemm.ONEDNN
+        try:
+            gemm.ONEDNN = False
+            q_s, cache_s = sac_grads.twin_forward(critic, x)
+            grads_s, g_in_s = sac_grads.twin_backward(critic, cache_s, g, input_from=17)
+        finally:
+            gemm.ONEDNN = old
+    assert isinstance(cache[1], list) == gemm.ONEDNN and not isinstance(cache_s[1], list)
+    _assert_close(q, q_s, "Q")
+    _assert_close(g_in, g_in_s, "input gradient")
+    for (name, p), a, b in zip(critic.named_parameters(), grads, grads_s):
+        assert a.shape == b.shape == p.shape
+        _assert_close(a, b, name)
 
 
 def test_the_whole_update_run_eagerly_is_the_two_parts_with_adam_step():

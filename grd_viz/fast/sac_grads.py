@@ -65,18 +65,31 @@ def mlp_backward(net: MLP, cache, g: torch.Tensor) -> list[torch.Tensor]:
 
 
 # ---------------------------------------------------------------- the twin critics -----------
+# Two forms of one computation. Stacked: one bmm a layer over the (2, B, .) activations, the form
+# for a GPU and for the plain products. Member by member: where oneDNN's products serve the
+# critics (``gemm.fused``), each member's product is a call of its own that writes its own buffer,
+# and stacking the two would copy every hidden layer; the members' activations stay apart, and only
+# the parameter gradients are stacked, for Adam.
 def twin_forward(critic: TwinCritic, x: torch.Tensor):
     """Both Q networks on (B, in) -> ((2, B), what the backward needs)."""
+    l1, l2, l3 = critic.l1, critic.l2, critic.l3
+    if gemm.fused(x, l1.weight[0]):
+        h1 = [gemm.addmm(l1.bias[i, 0], x, l1.weight[i], relu=True) for i in range(2)]
+        h2 = [gemm.addmm(l2.bias[i, 0], h1[i], l2.weight[i], relu=True) for i in range(2)]
+        q = torch.stack([torch.mv(h2[i], l3.weight[i, :, 0]) for i in range(2)]) + l3.bias[:, 0]
+        return q, (x, h1, h2)
     xe = x.expand(2, -1, -1)
-    h1 = gemm.bmm(xe, critic.l1.weight, critic.l1.bias, relu=True)
-    h2 = gemm.bmm(h1, critic.l2.weight, critic.l2.bias, relu=True)
-    return gemm.bmm(h2, critic.l3.weight, critic.l3.bias).squeeze(-1), (xe, h1, h2)
+    h1 = gemm.bmm(xe, l1.weight, l1.bias, relu=True)
+    h2 = gemm.bmm(h1, l2.weight, l2.bias, relu=True)
+    return gemm.bmm(h2, l3.weight, l3.bias).squeeze(-1), (xe, h1, h2)
 
 
 def twin_backward(critic: TwinCritic, cache, g: torch.Tensor, weights: bool = True, input_from: int | None = None):
     """For the gradient g (2, B) of the Q values: (the critics' parameter gradients in
     ``critic.parameters()`` order, or None unless ``weights``; the gradient of the input's columns
     ``input_from:`` summed over the two critics, or None unless ``input_from`` is given)."""
+    if isinstance(cache[1], list):
+        return _twin_backward_members(critic, cache, g, weights, input_from)
     xe, h1, h2 = cache
     g = g.unsqueeze(-1)
     l1, l2, l3 = critic.l1, critic.l2, critic.l3
@@ -92,6 +105,25 @@ def twin_backward(critic: TwinCritic, cache, g: torch.Tensor, weights: bool = Tr
     g_in = None
     if input_from is not None:
         g_in = gemm.bmm(g1, l1.weight[:, input_from:, :].transpose(1, 2)).sum(0)
+    return grads, g_in
+
+
+def _twin_backward_members(critic: TwinCritic, cache, g: torch.Tensor, weights: bool, input_from: int | None):
+    """:func:`twin_backward` on the member-by-member form's cache."""
+    x, h1, h2 = cache
+    l1, l2, l3 = critic.l1, critic.l2, critic.l3
+    xt = x.t().contiguous() if weights else None  # the two first-layer weight gradients' left factor
+    per, g_in = [], None
+    for i in range(2):
+        g2 = _relu_grad_(g[i][:, None] * l3.weight[i].t(), h2[i])  # an outer product, as above
+        g1 = _relu_grad_(gemm.mm(g2, l2.weight[i].t()), h1[i])
+        if weights:
+            per.append([gemm.mm(xt, g1), g1.sum(0, keepdim=True), gemm.mm(h1[i].t(), g2), g2.sum(0, keepdim=True),
+                        torch.mv(h2[i].t(), g[i])[:, None], g[i].sum().view(1, 1)])
+        if input_from is not None:
+            part = gemm.mm(g1, l1.weight[i, input_from:].t())
+            g_in = part if g_in is None else g_in + part
+    grads = [torch.stack([a, b]) for a, b in zip(*per)] if weights else None
     return grads, g_in
 
 
