@@ -426,7 +426,7 @@ def side_by_side(env_id: str, steps: int, warm: int) -> dict[str, list[float] | 
                 print(f"{name} trial failed: {stderr.strip().splitlines()[-1] if stderr.strip() else p.returncode}")
                 got = None
                 break
-            got.append(float(stdout.strip().splitlines()[-1]))
+            got.append(float(stdout.strip().splitlines()[-1].split()[0]))  # steps/s (SBX's child adds its CPUs)
         out[name] = got
     return out
 
