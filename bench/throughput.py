@@ -10,7 +10,8 @@ Measures, in one run on this machine:
      threads, and at 1 thread again with each process held to one CPU;
   3. the FLOPs of one GRD update (counted by torch's FlopCounterMode, forward + backward) and
      the machine's measured float32 matmul rate of the updates' own kernel (``grd_viz.fast.gemm``),
-     i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's;
+     i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's, and
+     the SAC update with its twin critics stacked beside member by member (``sac_grads.MEMBERS``);
   4. where a step of the GRD loop goes: acting, the env step and store, the update;
   5. two sweep trials at one thread each, run side by side (``cpus_per_trial = 1``), for
      ``--method sac-dense`` and for SBX (``--only-trials``: this alone; ``--only-peers``: 2. alone).
@@ -31,7 +32,7 @@ from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
 from grd_viz.config import TrainConfig  # noqa: E402
 from grd_viz.envs.make import describe, make_env  # noqa: E402
-from grd_viz.fast import compiling, gemm  # noqa: E402
+from grd_viz.fast import compiling, gemm, sac_grads  # noqa: E402
 from grd_viz.fast.perf import keep_freed_memory  # noqa: E402
 from grd_viz.learn import devices  # noqa: E402
 from grd_viz.learn.agent import Agent  # noqa: E402
@@ -276,17 +277,19 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     out["flops"] = flops
     out["rate_small"] = matmul_rate(n=cfg.batch_size, reps=200)
     out["rate_mkl"] = matmul_rate(mm=torch.mm)
-    # one compiled program (the default) vs the same with MKL's products vs the compiled parts with
-    # adam_step between them vs the hand-written gradients eagerly vs autograd, alternating rounds
+    # one compiled program (the default) vs the same with MKL's products vs the same with the twin
+    # critics stacked (sac_grads.MEMBERS) vs the compiled parts with adam_step between them vs the
+    # hand-written gradients eagerly vs autograd, alternating rounds
     dnn = gemm.ONEDNN
-    forms = {"compiled": (True, True, True, dnn), "mkl": (True, True, True, False), "parts": (True, True, False, dnn),
-             "hand": (True, False, True, dnn), "autograd": (False, False, True, dnn)}
+    forms = {"compiled": (True, True, True, dnn, True), "mkl": (True, True, True, False, True),
+             "stacked": (True, True, True, dnn, False), "parts": (True, True, False, dnn, True),
+             "hand": (True, False, True, dnn, True), "autograd": (False, False, True, dnn, True)}
     times = {k: [] for k in forms}
     try:
         for _ in range(rounds):
-            for name, (hand, compiled, whole, onednn) in forms.items():
+            for name, (hand, compiled, whole, onednn, members) in forms.items():
                 compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = hand, compiled, whole
-                gemm.ONEDNN = onednn
+                gemm.ONEDNN, sac_grads.MEMBERS = onednn, members
                 update(), update()
                 t = time.perf_counter()
                 for _ in range(20):
@@ -294,6 +297,7 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
                 times[name].append((time.perf_counter() - t) / 20)
     finally:
         compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE, gemm.ONEDNN = True, True, True, dnn
+        sac_grads.MEMBERS = True
     for name, v in times.items():
         out[name + "_s"] = float(np.median(v))
     return out
@@ -590,7 +594,8 @@ def main() -> None:
               f"(floor {sac['flops'] / sac['rate_mkl'] * 1e3:.2f} ms)")
         print(f"[{t} thread(s)] SAC update (alternating rounds): one compiled program "
               f"{sac['compiled_s'] * 1e3:.2f} ms, the same with MKL's products {sac['mkl_s'] * 1e3:.2f} ms "
-              f"({sac['mkl_s'] / sac['compiled_s']:.2f}x), "
+              f"({sac['mkl_s'] / sac['compiled_s']:.2f}x), the same with the twin critics stacked "
+              f"{sac['stacked_s'] * 1e3:.2f} ms ({sac['stacked_s'] / sac['compiled_s']:.2f}x), "
               f"compiled parts with adam_step {sac['parts_s'] * 1e3:.2f} ms, hand-written eagerly "
               f"{sac['hand_s'] * 1e3:.2f} ms, autograd {sac['autograd_s'] * 1e3:.2f} ms: one program "
               f"{sac['parts_s'] / sac['compiled_s']:.2f}x the parts, {sac['hand_s'] / sac['compiled_s']:.2f}x eager, "

@@ -202,6 +202,15 @@ def test_the_twin_critics_member_by_member_are_the_stacked_form():
         finally:
             gemm.ONEDNN = old
     assert isinstance(cache[1], list) == gemm.ONEDNN and not isinstance(cache_s[1], list)
+    old = sac_grads.MEMBERS
+    try:  # the switch the benches time the two forms with
+        sac_grads.MEMBERS = False
+        with torch.no_grad():
+            q_o, cache_o = sac_grads.twin_forward(critic, x)
+    finally:
+        sac_grads.MEMBERS = old
+    assert not isinstance(cache_o[1], list)
+    _assert_close(q_o, q, "Q, stacked on oneDNN's products")
     _assert_close(q, q_s, "Q")
     _assert_close(g_in, g_in_s, "input gradient")
     for (name, p), a, b in zip(critic.named_parameters(), grads, grads_s):

@@ -70,10 +70,15 @@ def mlp_backward(net: MLP, cache, g: torch.Tensor) -> list[torch.Tensor]:
 # critics (``gemm.fused``), each member's product is a call of its own that writes its own buffer,
 # and stacking the two would copy every hidden layer; the members' activations stay apart, and only
 # the parameter gradients are stacked, for Adam.
+MEMBERS = True
+"""Whether the twin critics run member by member where oneDNN's products serve them (else
+stacked everywhere; ``bench/throughput.py`` times the two side by side)."""
+
+
 def twin_forward(critic: TwinCritic, x: torch.Tensor):
     """Both Q networks on (B, in) -> ((2, B), what the backward needs)."""
     l1, l2, l3 = critic.l1, critic.l2, critic.l3
-    if gemm.fused(x, l1.weight[0]):
+    if MEMBERS and gemm.fused(x, l1.weight[0]):
         h1 = [gemm.addmm(l1.bias[i, 0], x, l1.weight[i], relu=True) for i in range(2)]
         h2 = [gemm.addmm(l2.bias[i, 0], h1[i], l2.weight[i], relu=True) for i in range(2)]
         q = torch.stack([torch.mv(h2[i], l3.weight[i, :, 0]) for i in range(2)]) + l3.bias[:, 0]
