@@ -82,7 +82,7 @@ def _cache_key_pass():
                     f"{torch.get_num_threads()} threads")
 
     serial = _serial_reductions()
-    lowered = gemm.lower_into_inductor()
+    lowered = gemm.lower_into_inductor()  # made by CompiledPart.compiled before this; cached
     return SerialReductions()
 
 
@@ -103,6 +103,7 @@ class CompiledPart:
             # not fullgraph: under a dispatch mode (a FLOP counter, a profiler's) dynamo skips the
             # frame and the function runs eagerly instead of failing (tests check there is one graph)
             options: dict[str, Any] = {"cpp.dynamic_threads": True}
+            gemm.lower_into_inductor()  # once a process, before the first compile
             if not _KEY_PASS:
                 _KEY_PASS.append(_cache_key_pass())
             if _KEY_PASS[0] is not None:

@@ -24,6 +24,8 @@ Off the CPU, for other dtypes, and where autograd needs the graph, both are the 
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 from grd_viz.model.networks import onednn_available
@@ -98,9 +100,7 @@ ONEDNN = onednn_available() and _register()
 """Whether :func:`mm` may take oneDNN's product; False gives ``torch.mm`` everywhere (the side-by-side
 timing of ``bench/gemm.py`` and ``bench/throughput.py`` sets it)."""
 
-_LOWERED: list[bool] = []  # the answer of lower_into_inductor, once a process
-
-
+@functools.cache
 def lower_into_inductor() -> bool:
     """Have inductor compile ``grd_viz::mm`` to a direct call of oneDNN's kernel, with the right
     factor's transpose as a view: the compiled program then runs no Python per product (the
@@ -108,8 +108,6 @@ def lower_into_inductor() -> bool:
     the kernel sees the layouts :func:`mm` chose it for. False where this torch's inductor has no
     such hooks (then the operator's Python runs, with the same kernels and bits). Called before
     the first compile (``grd_viz.fast.compiling``); it names itself in inductor's cache key there."""
-    if _LOWERED:
-        return _LOWERED[0]
     try:
         from torch._inductor import ir
         from torch._inductor.lowering import lowerings, permute, register_lowering
@@ -122,16 +120,18 @@ def lower_into_inductor() -> bool:
                 return ir.TensorBox.create(call)
 
             register_lowering(op, type_promotion_kind=None)(lowered)
-        ok = True
+        return True
     except (ImportError, AttributeError, TypeError):  # another torch's inductor
-        ok = False
-    _LOWERED.append(ok)
-    return ok
+        return False
 
 
 def _plain(a: torch.Tensor, b: torch.Tensor) -> bool:
     return (not ONEDNN or a.device.type != "cpu" or a.dtype != torch.float32 or b.dtype != torch.float32
             or (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)))
+
+
+def _act(relu: bool) -> str:
+    return "relu" if relu else "none"  # oneDNN's post-op names
 
 
 def fused(a: torch.Tensor, b: torch.Tensor) -> bool:
@@ -144,7 +144,7 @@ def mm(a: torch.Tensor, b: torch.Tensor, relu: bool = False) -> torch.Tensor:
     (:func:`onednn_pays`; the ReLU then taken by the kernel as it writes the output)."""
     if not fused(a, b):
         return torch.relu(torch.mm(a, b)) if relu else torch.mm(a, b)
-    return torch.ops.grd_viz.mm(_rows(a), b, None, "relu" if relu else "none")
+    return torch.ops.grd_viz.mm(_rows(a), b, None, _act(relu))
 
 
 def addmm(bias: torch.Tensor, a: torch.Tensor, b: torch.Tensor, relu: bool = False) -> torch.Tensor:
@@ -154,7 +154,7 @@ def addmm(bias: torch.Tensor, a: torch.Tensor, b: torch.Tensor, relu: bool = Fal
     if not fused(a, b):
         out = torch.addmm(bias, a, b)
         return torch.relu_(out) if relu else out
-    return torch.ops.grd_viz.mm(_rows(a), b, bias, "relu" if relu else "none")
+    return torch.ops.grd_viz.mm(_rows(a), b, bias, _act(relu))
 
 
 def _rows(a: torch.Tensor) -> torch.Tensor:
@@ -168,11 +168,10 @@ def bmm(a: torch.Tensor, b: torch.Tensor, bias: torch.Tensor | None = None, relu
     """``torch.bmm(a, b)`` for a short batch (the twin critics' two), then, if given, the bias
     (E, 1, n) added in place, then with ``relu`` the ReLU in place: one oneDNN product per member
     (bias and ReLU inside it), stacked, where that is the faster for a member; else the plain ops."""
-    if _plain(a, b) or not onednn_pays(a[0], b[0]):
+    if not fused(a[0], b[0]):
         out = torch.bmm(a, b)
         if bias is not None:
             out = out.add_(bias)
         return torch.relu_(out) if relu else out
-    act = "relu" if relu else "none"
-    return torch.stack([torch.ops.grd_viz.mm(_rows(a[i]), b[i], None if bias is None else bias[i].reshape(-1), act)
-                        for i in range(a.shape[0])])
+    return torch.stack([torch.ops.grd_viz.mm(_rows(a[i]), b[i], None if bias is None else bias[i].reshape(-1),
+                                             _act(relu)) for i in range(a.shape[0])])
