@@ -102,7 +102,12 @@ class CompiledPart:
             # dynamic_threads: the C++ loops read the thread count at run time, not compile time
             # not fullgraph: under a dispatch mode (a FLOP counter, a profiler's) dynamo skips the
             # frame and the function runs eagerly instead of failing (tests check there is one graph)
-            options: dict[str, Any] = {"cpp.dynamic_threads": True}
+            # no size or alignment asserts: the generated wrapper checks each input's and each
+            # product's layout on every call (about a hundred calls of Python in SAC's update);
+            # dynamo's guards already check the inputs, the products' layouts are fixed by their
+            # operator, and the tests hold every compiled program to its eager form
+            options: dict[str, Any] = {"cpp.dynamic_threads": True, "size_asserts": False,
+                                       "alignment_asserts": False}
             gemm.lower_into_inductor()  # once a process, before the first compile
             if not _KEY_PASS:
                 _KEY_PASS.append(_cache_key_pass())

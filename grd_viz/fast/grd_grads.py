@@ -54,6 +54,19 @@ def _linear_relu(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Ten
     return torch.relu(torch.mm(x, w.t()) - (-b))
 
 
+def reward(grd, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+    """r~ = phi_rew([c^{s->r} * s, c^{a->r} * a]) under the reward edges in use (``GRD.reward``)
+    through this module's products: inside a compiled program the networks' own layers are MKL's
+    products (``grd_viz.fast.gemm``). ``GRD.score``, the networks' differentiable form, gives the
+    same r~ to float32 rounding."""
+    net = grd.reward_model.net
+    s2r, a2r = grd.reward_edges()
+    lead = obs.shape[:-1]
+    x = torch.cat([obs * s2r, act * a2r], dim=-1).reshape(-1, obs.shape[-1] + act.shape[-1])
+    h = _linear_relu(_linear_relu(x, net.fc1.weight, net.fc1.bias), net.fc2.weight, net.fc2.bias)
+    return (torch.mv(h, net.out.weight[0]) + net.out.bias).reshape(lead)
+
+
 def _relu_back(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return torch.where(y > 0, g, torch.zeros_like(g))
 

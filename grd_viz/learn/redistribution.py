@@ -163,7 +163,9 @@ class GRD(Redistributor):
 
     @torch.no_grad()
     def reward(self, obs, act, next_obs):
-        return self.score(obs, act, next_obs)
+        """r~ under the reward edges in use (``score``'s, to float32 rounding), through the
+        updates' products (``grd_grads.reward``)."""
+        return grd_grads.reward(self, obs, act)
 
     @torch.no_grad()
     def policy_mask(self):
