@@ -18,6 +18,10 @@ splits each update's wall time into:
   bookkeeping, the profiler's own cost (so this share is an upper bound), and the own time of
   ``grd_viz::mm`` (the Python that calls oneDNN's kernel).
 
+Before the forms, at each thread count, what dynamo's entry costs SAC's update as one program:
+the frame evaluation with its guard check, timed against the same program run through dynamo's
+transformed code directly (:func:`dynamo_entry`).
+
 The floor assumes every FLOP runs at the 1024^3 rate; the GEMMs' own rate at the update's
 shapes, and the time outside GEMMs, say how far the update can come to it. Writes
 ``bench/out/profile.txt``.
@@ -26,19 +30,22 @@ shapes, and the time outside GEMMs, say how far the update can come to it. Write
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import sys
 import time
+import types
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import numpy as np  # noqa: E402
 import throughput as T  # noqa: E402
 import torch  # noqa: E402
 from torch.profiler import ProfilerActivity, profile  # noqa: E402
 
-from grd_viz.fast import compiling, gemm  # noqa: E402
+from grd_viz.fast import compiling, gemm, sac_grads  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out" / "profile.txt"
 GEMM = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::_addmm_activation", "mkldnn::",
@@ -107,6 +114,64 @@ def report(name: str, update, n: int, flops: float, rate: float) -> list[str]:
     return lines
 
 
+def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
+    """What dynamo's entry costs SAC's update as one program each call: the frame evaluation (the
+    cache lookup with its guard check, and the wrappers around the call). The same compiled program
+    runs through dynamo's transformed code directly, without that entry, in alternating rounds
+    against the plain call, on the arguments of one real update. Then the guard check alone, right
+    after an update (its data out of the caches) and again at once (in them). ``sac``: one update.
+    Reads dynamo's cache entries, a private API: where this torch lacks it, says so."""
+    try:
+        from torch._dynamo.eval_frame import _debug_get_cache_entry_list
+    except ImportError:
+        return ["  dynamo's entry: this torch has no cache-entry list to read"]
+    seen: dict = {}
+    real = sac_grads.WHOLE_UPDATE
+    names = list(inspect.signature(sac_grads.whole_update).parameters)
+
+    class Keep:  # the program's arguments of one real update
+        def __call__(self, *args):
+            seen.update(zip(names, args))
+            return real(*args)
+
+    sac_grads.WHOLE_UPDATE = Keep()
+    try:
+        sac()
+    finally:
+        sac_grads.WHOLE_UPDATE = real
+    with torch.no_grad():  # the update's grad mode, which its guards check
+        entries = [e for e in _debug_get_cache_entry_list(sac_grads.whole_update.__code__)
+                   if e.guard_manager.check(seen)]
+        if not seen or not entries:
+            return ["  dynamo's entry: no compiled program matched the update's arguments"]
+        args = [seen[k] for k in names]
+        entry, call = entries[0], real.compiled()
+        direct = types.FunctionType(entry.code, sac_grads.whole_update.__globals__)
+        for _ in range(5):
+            call(*args), direct(*args)
+        timed: dict[str, list[float]] = {"call": [], "direct": []}
+        for r in range(rounds):
+            for k, fn in (("call", call), ("direct", direct))[::1 if r % 2 == 0 else -1]:
+                t = time.perf_counter()
+                for _ in range(per_round):
+                    fn(*args)
+                timed[k].append((time.perf_counter() - t) / per_round)
+        after, again = [], []
+        for _ in range(100):
+            call(*args)
+            for out in (after, again):
+                t = time.perf_counter()
+                entry.guard_manager.check(seen)
+                out.append(time.perf_counter() - t)
+    c, d = np.median(timed["call"]), np.median(timed["direct"])
+    ratio = np.array(timed["direct"]) / np.array(timed["call"])
+    return [f"  dynamo's entry (alternating rounds of {per_round}): the update {c * 1e3:.2f} ms called, "
+            f"{d * 1e3:.2f} ms through dynamo's transformed code without the entry: the entry "
+            f"{(c - d) * 1e3:.2f} ms, {(c - d) / c:.0%} of the update (direct / called {np.median(ratio):.3f}, rounds "
+            f"{ratio.min():.3f}-{ratio.max():.3f}); its guard check alone {np.median(after) * 1e6:.0f} us "
+            f"right after an update, {np.median(again) * 1e6:.0f} us again at once"]
+
+
 FORMS = {"parts": (False, True), "whole": (True, True), "whole, MKL's products": (True, False)}
 """form -> (``compiling.WHOLE``, ``gemm.ONEDNN``)."""
 
@@ -139,6 +204,8 @@ def main() -> None:
         lines.append(f"--- {threads} thread(s); GEMM rates of the updates' kernel (grd_viz.fast.gemm) measured here: "
                      f"1024^3 {rate / 1e9:.0f} GFLOP/s, 256^3 {small / 1e9:.0f} GFLOP/s ({small / rate:.2f}x); "
                      f"MKL's (torch.mm) 1024^3 {mkl / 1e9:.0f} GFLOP/s. Each floor below is at the first.")
+        lines.append("SAC update [whole]:")
+        lines += dynamo_entry(sac)
         try:
             for form, (whole, onednn) in FORMS.items():
                 compiling.WHOLE, gemm.ONEDNN = whole, onednn and dnn
