@@ -242,3 +242,20 @@ def test_a_kernel_compiled_at_one_thread_is_not_loaded_at_two(tmp_path, monkeypa
                     assert abs(float(m_c[k]) - float(m_e[k])) <= 1e-4 * abs(float(m_e[k])), (threads, step, k)
     finally:
         torch.set_num_threads(was)
+
+
+def test_reward_is_the_networks_r_to_float32_rounding():
+    """``GRD.reward`` (``grd_grads.reward``: the updates' products, oneDNN's at these sizes) gives
+    ``GRD.score``'s r~ to float32 rounding: for a batch, a batch of batches and one step, and under
+    decided edges."""
+    torch.manual_seed(0)
+    g = GRD(D_S, D_A, TrainConfig(env="HalfCheetah-v5", hidden=256))
+    for shape in [(256,), (3, 5), ()]:
+        obs, act = torch.randn(*shape, D_S), torch.randn(*shape, D_A)
+        r = g.reward(obs, act, obs)
+        assert r.shape == shape
+        torch.testing.assert_close(r, g.score(obs, act, obs).detach(), rtol=1e-5, atol=1e-6)
+    g.decide_reward_edges([1.0] * D_S, [0.0] * D_A)
+    obs, act = torch.randn(256, D_S), torch.randn(256, D_A)
+    torch.testing.assert_close(g.reward(obs, act, obs), g.score(obs, act, obs).detach(), rtol=1e-5, atol=1e-6)
+    assert torch.equal(g.reward(obs, act, obs), g.reward(obs, act * 0 + 7, obs))  # no a->r edge in use
