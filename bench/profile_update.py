@@ -139,10 +139,12 @@ def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
         sac()
     finally:
         sac_grads.WHOLE_UPDATE = real
+    if not seen:
+        return ["  dynamo's entry: the update did not run as one compiled program"]
     with torch.no_grad():  # the update's grad mode, which its guards check
         entries = [e for e in _debug_get_cache_entry_list(sac_grads.whole_update.__code__)
                    if e.guard_manager.check(seen)]
-        if not seen or not entries:
+        if not entries:
             return ["  dynamo's entry: no compiled program matched the update's arguments"]
         args = [seen[k] for k in names]
         entry, call = entries[0], real.compiled()
