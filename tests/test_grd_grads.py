@@ -259,3 +259,25 @@ def test_reward_is_the_networks_r_to_float32_rounding():
     obs, act = torch.randn(256, D_S), torch.randn(256, D_A)
     torch.testing.assert_close(g.reward(obs, act, obs), g.score(obs, act, obs).detach(), rtol=1e-5, atol=1e-6)
     assert torch.equal(g.reward(obs, act, obs), g.reward(obs, act * 0 + 7, obs))  # no a->r edge in use
+
+
+def test_column_sums_are_the_same_bits_at_one_and_two_threads():
+    """The bias gradients' column sums (``grd_grads._column_sums``, a product) at the sizes of
+    HalfCheetah's phi_rew (4000 rows) and phi_dyn (17 x 256 rows): the same bits at 1 and 2
+    threads, as the resume guarantee needs, and the exact sums within float32 summation's error
+    bound ((rows - 1) u sum |g|, u the unit roundoff)."""
+    was = torch.get_num_threads()
+    gen = torch.Generator().manual_seed(0)
+    try:
+        for rows in (4000, 17 * 256):
+            g = torch.randn(rows, 256, generator=gen)
+            sums = []
+            for threads in (1, 2):
+                torch.set_num_threads(threads)
+                sums.append(grd_grads._column_sums(g))
+            assert torch.equal(sums[0], sums[1]), rows
+            assert sums[0].shape == (256,)
+            exact, bound = g.double().sum(0), (rows - 1) * 2.0 ** -24 * g.double().abs().sum(0)
+            assert ((sums[0].double() - exact).abs() <= bound).all(), rows
+    finally:
+        torch.set_num_threads(was)

@@ -71,6 +71,14 @@ def _relu_back(g: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return torch.where(y > 0, g, torch.zeros_like(g))
 
 
+def _column_sums(g: torch.Tensor) -> torch.Tensor:
+    """``g.sum(0)`` of a (rows, out) gradient, a layer's bias gradient, as the product 1^T g.
+    Inductor writes a column sum as a loop down each 16-column strip of all the rows, which at
+    GRD's thousands of rows is slower than the product's one pass over them. The product gives
+    the same bits at every thread count (MKL under the package's ``MKL_CBWR``)."""
+    return torch.mm(torch.ones((1, g.shape[0]), dtype=g.dtype, device=g.device), g).view(-1)
+
+
 def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str):
     """L_rew and the gradients of phi_rew's parameters and of the s2r, a2r logits."""
     causal, net = grd.causal, grd.reward_model.net
@@ -99,7 +107,7 @@ def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str)
     g_pred = (g_total[:, None] * valid).reshape(-1)                 # (M T,)
     g_w3, g_b3 = torch.mv(h2.t(), g_pred)[None], g_pred.sum()[None]
     g2 = _relu_back(g_pred[:, None] * w3, h2)
-    g_w2, g_b2 = gemm.mm(g2.t(), h1), g2.sum(0)
+    g_w2, g_b2 = gemm.mm(g2.t(), h1), _column_sums(g2)
     g1 = _relu_back(gemm.mm(g2, w2), h1)
     g_w1b = gemm.mm(x.t(), g1).t()                                  # (x^T g)^T: faster than g^T x for this shape
     g_w1, g_b1 = g_w1b[:, :-1].contiguous(), g_w1b[:, -1].contiguous()
@@ -150,7 +158,7 @@ def _dynamics_part(grd, obs, act, next_obs, u_ss, u_as, tau: float):
     g_out = torch.cat([g_logit, g_mean, g_ls], dim=-1).view(n * d_s, 3 * k)
     g_w3, g_b3 = gemm.mm(g_out.t(), h2), g_out.sum(0)
     g2 = _relu_back(gemm.mm(g_out, w3), h2)
-    g_w2, g_b2 = gemm.mm(g2.t(), h1r), g2.sum(0)
+    g_w2, g_b2 = gemm.mm(g2.t(), h1r), _column_sums(g2)
     g1 = _relu_back(gemm.mm(g2, w2), h1r).view(n, -1)               # (N, d_s H)
     g_wfb = gemm.mm(xin.t(), g1)
     g_wf = g_wfb[:-1].view(d_s + d_a, d_s, -1)                         # (source, target, H)
