@@ -6,10 +6,12 @@ Why: at HalfCheetah's sizes about half the step is the six 256-wide GEMMs and th
 elementwise passes over (4000-4352, 256) activations (ReLU backwards, bias sums, the masks, the
 mixture likelihood) and autograd's nodes around them. Written out as one pure
 function, :func:`model_part`, it runs through ``torch.compile`` (``TrainConfig.compile``), which
-fuses each ReLU backward with its bias sum and the likelihood's forward and backward into a few
-loops around the same GEMMs. L_sp's gradient on the logits is written out too. The trainer's
-step, compiled, is one program (:func:`step_whole`: the SAC batch's c^{s->pi} and r~, the model
-step and its Adam step); eagerly, :func:`step_part` then ``adam_step``, the reference.
+fuses each ReLU backward with the copies the products need and the likelihood's forward and
+backward into a few loops around the same GEMMs; the bias gradients come out of products
+(a column of ones in the first layers, :func:`_column_sums` in the 256-wide ones). L_sp's
+gradient on the logits is written out too. The trainer's step, compiled, is one program
+(:func:`step_whole`: the SAC batch's c^{s->pi} and r~, the model step and its Adam step);
+eagerly, :func:`step_part` then ``adam_step``, the reference.
 
 What it computes, for the straight-through masks m = [l0 - l1 + noise > 0] (gradient: that of
 sigmoid((l0 - l1 + noise) / tau); ``causal.st_forward`` / ``st_backward``, as the autograd path uses):
