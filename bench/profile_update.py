@@ -129,12 +129,11 @@ def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
     real = sac_grads.WHOLE_UPDATE
     names = list(inspect.signature(sac_grads.whole_update).parameters)
 
-    class Keep:  # the program's arguments of one real update
-        def __call__(self, *args):
-            seen.update(zip(names, args))
-            return real(*args)
+    def keep(*args):  # the program's arguments of one real update
+        seen.update(zip(names, args))
+        return real(*args)
 
-    sac_grads.WHOLE_UPDATE = Keep()
+    sac_grads.WHOLE_UPDATE = keep
     try:
         sac()
     finally:
