@@ -8,8 +8,9 @@ updates), then again in a child process on the cache it left (a second run on th
 machine): the wall time of the first update (tracing, lowering, the C++ compile), and of an
 update after it as a check that the compiled form ran. Forms: SAC's update (``--method
 sac-dense``) and GRD's full update (its step and the SAC update on the redistributed reward),
-each as one compiled program (the default) and as its compiled parts (``compiling.WHOLE =
-False``). Writes ``bench/out/compile_time.txt``.
+each as one compiled program (the default), the same with SAC's program called from Python
+rather than from C++ (``CompiledPart.cpp_wrapper``), and as its compiled parts
+(``compiling.WHOLE = False``). Writes ``bench/out/compile_time.txt``.
 """
 
 from __future__ import annotations
@@ -30,10 +31,11 @@ sys.path.insert(0, sys.argv[1])
 os.environ.setdefault("MUJOCO_GL", "egl")
 import torch
 import throughput as T
-from grd_viz.fast import compiling
-env_id, method, whole, threads = sys.argv[2], sys.argv[3], sys.argv[4] == "1", int(sys.argv[5])
+from grd_viz.fast import compiling, sac_grads
+env_id, method, form, threads = sys.argv[2], sys.argv[3], sys.argv[4], int(sys.argv[5])
 torch.set_num_threads(threads)
-compiling.WHOLE = whole
+compiling.WHOLE = form != "parts"
+sac_grads.WHOLE_UPDATE.cpp_wrapper = form != "python"
 cfg, env, agent, buf, obs, rng = T.setup(env_id, method, 2000, 0)
 if method == "sac-dense":
     tb = buf.sample_transitions(cfg.batch_size, rng)
@@ -51,11 +53,18 @@ print(json.dumps({"first": first, "steady": steady, "compiled": bool(agent.sac.c
 """
 
 
-def child(env_id: str, method: str, whole: bool, threads: int, cache: Path) -> dict:
+FORMS = (("whole", "one program"),
+         ("python", "one program, SAC's called from Python"),
+         ("parts", "compiled parts"))
+"""The forms: the default; the same with inductor's Python wrapper for SAC's program (where it is
+C++: ``CompiledPart.cpp_wrapper``); the compiled parts with the Adam steps between them."""
+
+
+def child(env_id: str, method: str, form: str, threads: int, cache: Path) -> dict:
     env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(cache / "inductor"), "TRITON_CACHE_DIR": str(cache / "triton"),
            "TORCHINDUCTOR_FX_GRAPH_CACHE": "1", "TORCHINDUCTOR_AUTOGRAD_CACHE": "1"}
     bench = str(Path(__file__).resolve().parent)
-    out = subprocess.run([sys.executable, "-c", CHILD, bench, env_id, method, "1" if whole else "0", str(threads)],
+    out = subprocess.run([sys.executable, "-c", CHILD, bench, env_id, method, form, str(threads)],
                          env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -70,11 +79,11 @@ def main() -> None:
     lines = [f"torch {torch.__version__}, {a.threads} threads, env {a.env}; the first update and a later one, "
              "in a child process with an empty compile cache (cold) and again on the cache it left (warm)"]
     for method, name in (("sac-dense", "SAC update"), ("grd", "GRD full update")):
-        for whole, form in ((True, "one program"), (False, "compiled parts")):
+        for form, what in FORMS:
             with tempfile.TemporaryDirectory() as d:
-                cold = child(a.env, method, whole, a.threads, Path(d))
-                warm = child(a.env, method, whole, a.threads, Path(d))
-            lines.append(f"{name} [{form}]: cold first update {cold['first']:.1f} s, warm first update "
+                cold = child(a.env, method, form, a.threads, Path(d))
+                warm = child(a.env, method, form, a.threads, Path(d))
+            lines.append(f"{name} [{what}]: cold first update {cold['first']:.1f} s, warm first update "
                          f"{warm['first']:.2f} s (an update after them: {cold['steady'] * 1e3:.1f} ms, one sample; "
                          "bench/throughput.py times the forms side by side)"
                          + ("" if cold["compiled"] else " (compile failed: eager)"))

@@ -11,7 +11,8 @@ Measures, in one run on this machine:
   3. the FLOPs of one GRD update (counted by torch's FlopCounterMode, forward + backward) and
      the machine's measured float32 matmul rate of the updates' own kernel (``grd_viz.fast.gemm``),
      i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's, and
-     the SAC update with its twin critics stacked beside member by member (``sac_grads.MEMBERS``);
+     the SAC update with its twin critics stacked beside member by member (``sac_grads.MEMBERS``)
+     and its program called from Python beside C++ (``CompiledPart.cpp_wrapper``);
   4. where a step of the GRD loop goes: acting, the env step and store, the update;
   5. two sweep trials at one thread each, run side by side (``cpus_per_trial = 1``), for
      ``--method sac-dense`` and for SBX (``--only-trials``: this alone; ``--only-peers``: 2. alone).
@@ -278,18 +279,20 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     out["rate_small"] = matmul_rate(n=cfg.batch_size, reps=200)
     out["rate_mkl"] = matmul_rate(mm=torch.mm)
     # one compiled program (the default) vs the same with MKL's products vs the same with the twin
-    # critics stacked (sac_grads.MEMBERS) vs the compiled parts with adam_step between them vs the
-    # hand-written gradients eagerly vs autograd, alternating rounds
-    dnn = gemm.ONEDNN
-    forms = {"compiled": (True, True, True, dnn, True), "mkl": (True, True, True, False, True),
-             "stacked": (True, True, True, dnn, False), "parts": (True, True, False, dnn, True),
-             "hand": (True, False, True, dnn, True), "autograd": (False, False, True, dnn, True)}
+    # critics stacked (sac_grads.MEMBERS) vs the same called from Python (inductor's Python wrapper
+    # where it is C++) vs the compiled parts with adam_step between them vs the hand-written
+    # gradients eagerly vs autograd, alternating rounds
+    dnn, part = gemm.ONEDNN, sac_grads.WHOLE_UPDATE
+    forms = {"compiled": (True, True, True, dnn, True, True), "mkl": (True, True, True, False, True, True),
+             "stacked": (True, True, True, dnn, False, True), "python": (True, True, True, dnn, True, False),
+             "parts": (True, True, False, dnn, True, True), "hand": (True, False, True, dnn, True, True),
+             "autograd": (False, False, True, dnn, True, True)}
     times = {k: [] for k in forms}
     try:
         for _ in range(rounds):
-            for name, (hand, compiled, whole, onednn, members) in forms.items():
+            for name, (hand, compiled, whole, onednn, members, cpp) in forms.items():
                 compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = hand, compiled, whole
-                gemm.ONEDNN, sac_grads.MEMBERS = onednn, members
+                gemm.ONEDNN, sac_grads.MEMBERS, part.cpp_wrapper = onednn, members, cpp
                 update(), update()
                 t = time.perf_counter()
                 for _ in range(20):
@@ -297,7 +300,7 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
                 times[name].append((time.perf_counter() - t) / 20)
     finally:
         compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE, gemm.ONEDNN = True, True, True, dnn
-        sac_grads.MEMBERS = True
+        sac_grads.MEMBERS, part.cpp_wrapper = True, True
     for name, v in times.items():
         out[name + "_s"] = float(np.median(v))
     return out
@@ -595,7 +598,8 @@ def main() -> None:
         print(f"[{t} thread(s)] SAC update (alternating rounds): one compiled program "
               f"{sac['compiled_s'] * 1e3:.2f} ms, the same with MKL's products {sac['mkl_s'] * 1e3:.2f} ms "
               f"({sac['mkl_s'] / sac['compiled_s']:.2f}x), the same with the twin critics stacked "
-              f"{sac['stacked_s'] * 1e3:.2f} ms ({sac['stacked_s'] / sac['compiled_s']:.2f}x), "
+              f"{sac['stacked_s'] * 1e3:.2f} ms ({sac['stacked_s'] / sac['compiled_s']:.2f}x), the same called from "
+              f"Python {sac['python_s'] * 1e3:.2f} ms ({sac['python_s'] / sac['compiled_s']:.2f}x), "
               f"compiled parts with adam_step {sac['parts_s'] * 1e3:.2f} ms, hand-written eagerly "
               f"{sac['hand_s'] * 1e3:.2f} ms, autograd {sac['autograd_s'] * 1e3:.2f} ms: one program "
               f"{sac['parts_s'] / sac['compiled_s']:.2f}x the parts, {sac['hand_s'] / sac['compiled_s']:.2f}x eager, "

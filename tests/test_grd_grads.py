@@ -209,7 +209,7 @@ def test_a_failed_compile_is_said_once_and_the_autograd_form_goes_on(capsys, mon
     def fail(*a, **k):
         raise RuntimeError("no C++ compiler")
 
-    monkeypatch.setattr(grd_grads.MODEL_PART, "_compiled", fail)
+    monkeypatch.setattr(grd_grads.MODEL_PART, "compiled", lambda device="cpu": fail)
     ref = copy.deepcopy(g)
     ref.compiled = False
     for step in range(2):

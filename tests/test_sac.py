@@ -129,7 +129,7 @@ def test_update_runs_the_hand_written_gradients_and_tracks_the_reference(monkeyp
     assert len(calls) == 1
 
 
-def test_compiled_update_is_the_eager_one(capsys):
+def test_compiled_update_is_the_eager_one(capsys, monkeypatch):
     """``compile=True`` (the trainer's default) runs the whole update (both parts, the three Adam
     steps and the Polyak step) as one compiled graph: parameters, optimizer states and metrics
     stay with the eager hand-written update (two parts, ``adam_step``) over several updates; a
@@ -167,19 +167,71 @@ def test_compiled_update_is_the_eager_one(capsys):
     broken = _sac(5, compile=True)
     def fail(*a, **k):
         raise RuntimeError("no C++ compiler\nsecond line")
-    parts = (sac_grads.WHOLE_UPDATE, sac_grads.CRITIC_PART, sac_grads.ACTOR_PART)
-    original = [p._compiled for p in parts]
-    for p in parts:
-        p._compiled = fail
-    try:
-        m = broken.update(*_batch(0))
-        broken.update(*_batch(1))
-    finally:
-        for p, o in zip(parts, original):
-            p._compiled = o
+    monkeypatch.setattr(sac_grads.WHOLE_UPDATE, "cpp_wrapper", True)
+    for p in (sac_grads.WHOLE_UPDATE, sac_grads.CRITIC_PART, sac_grads.ACTOR_PART):
+        monkeypatch.setattr(p, "compiled", lambda device="cpu": fail)
+    m = broken.update(*_batch(0))
+    broken.update(*_batch(1))
     err = capsys.readouterr().err
     assert not broken.compiled and set(m) == set(m_e)
     assert err.count("torch.compile of SAC's update failed (RuntimeError: no C++ compiler)") == 1
+    assert "C++ wrapper" not in err  # the Python wrapper's failure is the one said
+
+
+def test_the_program_called_from_cpp_is_the_one_called_from_python(monkeypatch):
+    """On the CPU the compiled update's kernels are called from inductor's C++ wrapper
+    (``CompiledPart.cpp_wrapper``); with its Python wrapper instead they are the same kernels in
+    the same order: parameters and optimizer states agree bit for bit over several updates."""
+    part = sac_grads.WHOLE_UPDATE
+    assert part.cpp_wrapper
+    runs = {}
+    for cpp in (True, False):
+        monkeypatch.setattr(part, "cpp_wrapper", cpp)
+        s = _sac(6, hidden=128, compile=True, dims=CHEETAH)
+        for step in range(4):
+            torch.manual_seed(step)
+            s.update(*_batch(step, n=256, dims=CHEETAH))
+        assert s.compiled, "the compiled path fell back to eager"
+        runs[cpp] = s
+    assert {("cpu", True), ("cpu", False)} <= set(part._compiled)  # both programs ran
+    for (k, a), b in zip(runs[True].state_dict().items(), runs[False].state_dict().values()):
+        assert torch.equal(a, b), k
+    for k, o in runs[True].optimizers().items():
+        sa, sb = o.state_dict()["state"], runs[False].optimizers()[k].state_dict()["state"]
+        for i in sa:
+            for f in ("exp_avg", "exp_avg_sq"):
+                assert torch.equal(sa[i][f], sb[i][f]), (k, i, f)
+
+
+def test_a_failed_cpp_wrapper_falls_back_to_the_python_one(capsys, monkeypatch):
+    """A C++ wrapper that fails to build is said once; the program runs compiled with the Python
+    wrapper from then on, not eagerly."""
+    part = sac_grads.WHOLE_UPDATE
+    monkeypatch.setattr(part, "cpp_wrapper", True)
+    real = part.compiled
+
+    def compiled(device="cpu"):
+        if part.cpp_wrapper:
+            def fail(*a, **k):
+                raise RuntimeError("C++ compile error\nsecond line")
+            return fail
+        return real(device)
+
+    monkeypatch.setattr(part, "compiled", compiled)
+    s = _sac(7, hidden=128, compile=True, dims=CHEETAH)
+    ref = copy.deepcopy(s)
+    for step in range(2):
+        torch.manual_seed(step)
+        s.update(*_batch(step, n=256, dims=CHEETAH))
+    assert s.compiled and not part.cpp_wrapper
+    err = capsys.readouterr().err
+    assert err.count("C++ wrapper for SAC's update failed (RuntimeError: C++ compile error); calling its "
+                     "compiled kernels from Python") == 1 and "eagerly" not in err
+    for step in range(2):  # the Python wrapper's program, from the same state
+        torch.manual_seed(step)
+        ref.update(*_batch(step, n=256, dims=CHEETAH))
+    for (k, a), b in zip(s.state_dict().items(), ref.state_dict().values()):
+        assert torch.equal(a, b), k
 
 
 def test_the_twin_critics_member_by_member_are_the_stacked_form():

@@ -90,15 +90,24 @@ _KEY_PASS: list = []  # made at the first compile: importing inductor costs a se
 
 
 class CompiledPart:
-    def __init__(self, fn: Callable, what: str, dynamic: bool | None = False, whole: bool = False):
+    def __init__(self, fn: Callable, what: str, dynamic: bool | None = False, whole: bool = False,
+                 cpp_wrapper: bool = False):
         """``whole``: ``fn`` is a whole update that writes the optimizers' states itself; where
         its compile fails, the call returns None (the caller takes its eager form) rather than
-        running ``fn`` eagerly."""
+        running ``fn`` eagerly. ``cpp_wrapper``: on the CPU, inductor writes the code that calls
+        the program's kernels in C++ rather than Python (its ``cpp_wrapper`` option): the same
+        kernels in the same order, called without Python between them, which pays where a
+        program runs many small kernels (SAC's update at batch 256; ``bench/throughput.py``
+        times the two side by side)."""
         self.fn, self.what, self.dynamic, self.whole = fn, what, dynamic, whole
-        self._compiled: Callable | None = None
+        self.cpp_wrapper = cpp_wrapper
+        self._compiled: dict[tuple[str, bool], Callable] = {}  # by (device type, C++ wrapper)
 
-    def compiled(self) -> Callable:
-        if self._compiled is None:
+    def compiled(self, device: str = "cpu") -> Callable:
+        """The compiled ``fn`` for tensors on ``device`` (a device type), with the C++ wrapper
+        where ``cpp_wrapper`` holds and ``device`` is the CPU."""
+        key = (device, self.cpp_wrapper and device == "cpu")
+        if key not in self._compiled:
             # dynamic_threads: the C++ loops read the thread count at run time, not compile time
             # not fullgraph: under a dispatch mode (a FLOP counter, a profiler's) dynamo skips the
             # frame and the function runs eagerly instead of failing (tests check there is one graph)
@@ -113,21 +122,37 @@ class CompiledPart:
                 _KEY_PASS.append(_cache_key_pass())
             if _KEY_PASS[0] is not None:
                 options["post_grad_custom_post_pass"] = _KEY_PASS[0]
-            self._compiled = torch.compile(self.fn, dynamic=self.dynamic, options=options)
-        return self._compiled
+            if key[1]:
+                options["cpp_wrapper"] = True
+            self._compiled[key] = torch.compile(self.fn, dynamic=self.dynamic, options=options)
+        return self._compiled[key]
 
     def __call__(self, owner: Any, *args):
         """``fn(owner, *args)``, compiled while ``owner.compiled`` is true (the owner, a SAC or GRD
-        module, is the function's first argument); None where a whole update's compile failed."""
+        module, is the function's first argument); None where a whole update's compile failed.
+        Where the C++ wrapper fails, the program is compiled again with the Python wrapper, and
+        only where that fails too does ``fn`` run eagerly: one line on stderr either way."""
         if getattr(owner, "compiled", False):
+            device = next((a.device.type for a in args if isinstance(a, torch.Tensor)), "cpu")
             try:
-                return self.compiled()(owner, *args)
+                return self.compiled(device)(owner, *args)
             except Exception as e:  # noqa: BLE001 - inductor raises many kinds; eager below re-raises real bugs
+                if self.cpp_wrapper and device == "cpu":
+                    self.cpp_wrapper = False  # for this process: the same compile would fail again
+                    out = self(owner, *args)  # where this fails too, it says so itself
+                    if owner.compiled:
+                        print(f"grd-viz: inductor's C++ wrapper for {self.what} failed ({_first_line(e)}); "
+                              "calling its compiled kernels from Python", file=sys.stderr)
+                    return out
                 owner.compiled = False
-                text = str(e).strip()
-                first = text.splitlines()[0][:160] if text else ""
-                print(f"grd-viz: torch.compile of {self.what} failed ({type(e).__name__}: {first}); "
+                print(f"grd-viz: torch.compile of {self.what} failed ({_first_line(e)}); "
                       "running it eagerly (--no-compile skips the attempt)", file=sys.stderr)
                 if self.whole:
                     return None
         return self.fn(owner, *args)
+
+
+def _first_line(e: Exception) -> str:
+    """``Kind: the first line of its message``, at most 160 characters of it."""
+    text = str(e).strip()
+    return f"{type(e).__name__}: {text.splitlines()[0][:160] if text else ''}"

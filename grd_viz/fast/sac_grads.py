@@ -219,7 +219,7 @@ def whole_update(sac, obs, act, reward, next_obs, done, eps, critic_slots: list[
     return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha)
 
 
-WHOLE_UPDATE = CompiledPart(whole_update, "SAC's update", whole=True)
+WHOLE_UPDATE = CompiledPart(whole_update, "SAC's update", whole=True, cpp_wrapper=True)
 
 
 # ---------------------------------------------------------------- the update -----------------
