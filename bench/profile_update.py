@@ -20,7 +20,10 @@ splits each update's wall time into:
 
 Before the forms, at each thread count, what dynamo's entry costs SAC's update as one program:
 the frame evaluation with its guard check, timed against the same program run through dynamo's
-transformed code directly (:func:`dynamo_entry`).
+transformed code directly (:func:`dynamo_entry`); and that program with its kernels called from
+inductor's C++ wrapper, the default, against the same called from Python (:func:`cpp_vs_python`).
+The forms' traces call SAC's kernels from Python: from C++ the profiler does not see them, so the
+share outside the ops there is an upper bound for the default program.
 
 The floor assumes every FLOP runs at the 1024^3 rate; the GEMMs' own rate at the update's
 shapes, and the time outside GEMMs, say how far the update can come to it. Writes
@@ -174,7 +177,32 @@ def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
 
 
 FORMS = {"parts": (False, True), "whole": (True, True), "whole, MKL's products": (True, False)}
-"""form -> (``compiling.WHOLE``, ``gemm.ONEDNN``)."""
+"""form -> (``compiling.WHOLE``, ``gemm.ONEDNN``). Each runs SAC's program with its kernels called
+from Python: the profiler sees only the kernels that inductor's Python wrapper calls (from its C++
+wrapper, the default on the CPU, an aten product or a fused loop records no event)."""
+
+
+def cpp_vs_python(update, rounds: int = 12, per_round: int = 50) -> list[str]:
+    """SAC's program with its kernels called from C++ (the default, ``CompiledPart.cpp_wrapper``)
+    against the same called from Python, in alternating rounds: what the traced forms leave out."""
+    part = sac_grads.WHOLE_UPDATE
+    timed: dict[bool, list[float]] = {True: [], False: []}
+    try:
+        for r in range(rounds):
+            for cpp in ((True, False) if r % 2 == 0 else (False, True)):
+                part.cpp_wrapper = cpp
+                update()
+                t = time.perf_counter()
+                for _ in range(per_round):
+                    update()
+                timed[cpp].append((time.perf_counter() - t) / per_round)
+    finally:
+        part.cpp_wrapper = True
+    c, p = float(np.median(timed[True])), float(np.median(timed[False]))
+    ratio = np.array(timed[True]) / np.array(timed[False])
+    return [f"  its kernels called from C++ (the default) / from Python (alternating rounds of {per_round}): "
+            f"{c * 1e3:.2f} / {p * 1e3:.2f} ms, {np.median(ratio):.3f} (rounds {ratio.min():.3f}-{ratio.max():.3f}); "
+            "the forms below call them from Python, so that the profiler sees them"]
 
 
 def main() -> None:
@@ -207,13 +235,15 @@ def main() -> None:
                      f"MKL's (torch.mm) 1024^3 {mkl / 1e9:.0f} GFLOP/s. Each floor below is at the first.")
         lines.append("SAC update [whole]:")
         lines += dynamo_entry(sac)
+        lines += cpp_vs_python(sac)
         try:
+            sac_grads.WHOLE_UPDATE.cpp_wrapper = False
             for form, (whole, onednn) in FORMS.items():
                 compiling.WHOLE, gemm.ONEDNN = whole, onednn and dnn
                 lines += report(f"GRD full update [{form}]", grd, a.updates, grd_flops, rate)
                 lines += report(f"SAC update [{form}]", sac, a.updates * 4, sac_flops, rate)
         finally:
-            compiling.WHOLE, gemm.ONEDNN = True, dnn
+            compiling.WHOLE, gemm.ONEDNN, sac_grads.WHOLE_UPDATE.cpp_wrapper = True, dnn, True
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
