@@ -5,15 +5,17 @@
 For GRD's full update and SAC's update (``--method sac-dense``, batch 256) on HalfCheetah-v5, at
 each thread count and in each compiled form (``parts``: the compiled parts with ``adam_step``
 between them; ``whole``: the update as one compiled program, the default; see
-``grd_viz.fast.compiling.WHOLE``; and ``whole`` with MKL's matrix products in place of oneDNN's,
-``grd_viz.fast.gemm.ONEDNN``), it runs ``--updates`` updates under ``torch.profiler`` and
+``grd_viz.fast.compiling.WHOLE``; ``whole`` with MKL's matrix products in place of oneDNN's,
+``grd_viz.fast.gemm.ONEDNN``; and ``whole`` with SAC's kernels called from inductor's Python
+wrapper rather than its C++ one), it runs ``--updates`` updates under ``torch.profiler`` and
 splits each update's wall time into:
 
 - **GEMM**: the matrix products (aten mm / addmm / bmm / baddbmm / oneDNN's kernels),
   their own time, with the FLOPs they did (``FlopCounterMode``) over it: the rate GEMMs of these
   shapes reach, against the 1024^3 GEMM rate measured in the same run;
 - **fused kernels**: inductor's generated C++ loops (the elementwise work of the compiled
-  updates) and any other aten op's own time;
+  updates), any other aten op's own time, and a compiled program's own event (its wrapper's code
+  between its kernels, with the profiler's cost of each kernel's event);
 - **outside the ops**: the wall time no op accounts for: Python, the dispatcher, the optimizer's
   bookkeeping, the profiler's own cost (so this share is an upper bound), and the own time of
   ``grd_viz::mm`` (the Python that calls oneDNN's kernel).
@@ -22,8 +24,9 @@ Before the forms, at each thread count, what dynamo's entry costs SAC's update a
 the frame evaluation with its guard check, timed against the same program run through dynamo's
 transformed code directly (:func:`dynamo_entry`); and that program with its kernels called from
 inductor's C++ wrapper, the default, against the same called from Python (:func:`cpp_vs_python`).
-The forms' traces call SAC's kernels from Python: from C++ the profiler does not see them, so the
-share outside the ops there is an upper bound for the default program.
+Every program here compiles with inductor's kernel profile (``TORCHINDUCTOR_CPP_ENABLE_KERNEL_PROFILE``):
+each fused loop records an event, and so does each product that the C++ wrapper calls through
+aten's C shims, which would otherwise run inside the wrapper's own event as if it were a loop.
 
 The floor assumes every FLOP runs at the 1024^3 rate; the GEMMs' own rate at the update's
 shapes, and the time outside GEMMs, say how far the update can come to it. Writes
@@ -41,6 +44,9 @@ import types
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# inductor's loops, and the products its C++ wrapper calls, each record a profiler event (read at
+# compile time: every program here compiles with it, into its own cache entries)
+os.environ["TORCHINDUCTOR_CPP_ENABLE_KERNEL_PROFILE"] = "1"
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
@@ -52,7 +58,9 @@ from grd_viz.fast import compiling, gemm, sac_grads  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out" / "profile.txt"
 GEMM = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::_addmm_activation", "mkldnn::",
-        "aten::mkldnn_", "aten::_mkl_linear", "extern_kernels.mm", "extern_kernels.addmm", "extern_kernels.bmm")
+        "aten::mkldnn_", "aten::_mkl_linear", "extern_kernels.mm", "extern_kernels.addmm", "extern_kernels.bmm",
+        "aoti_torch_cpu_mm", "aoti_torch_cpu_addmm", "aoti_torch_cpu_bmm", "aoti_torch_cpu_baddbmm")
+"""The products' events: aten's and oneDNN's ops, and the C shims through which a C++ wrapper calls aten's."""
 
 
 # grd_viz.fast.gemm's operator: its own time is the Python around oneDNN's kernel (a child event)
@@ -176,10 +184,9 @@ def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
             f"right after an update, {np.median(again) * 1e6:.0f} us again at once"]
 
 
-FORMS = {"parts": (False, True), "whole": (True, True), "whole, MKL's products": (True, False)}
-"""form -> (``compiling.WHOLE``, ``gemm.ONEDNN``). Each runs SAC's program with its kernels called
-from Python: the profiler sees only the kernels that inductor's Python wrapper calls (from its C++
-wrapper, the default on the CPU, an aten product or a fused loop records no event)."""
+FORMS = {"parts": (False, True, True), "whole": (True, True, True), "whole, MKL's products": (True, False, True),
+         "whole, SAC's kernels called from Python": (True, True, False)}
+"""form -> (``compiling.WHOLE``, ``gemm.ONEDNN``, SAC's ``CompiledPart.cpp_wrapper``)."""
 
 
 def cpp_vs_python(update, rounds: int = 12, per_round: int = 50) -> list[str]:
@@ -201,8 +208,7 @@ def cpp_vs_python(update, rounds: int = 12, per_round: int = 50) -> list[str]:
     c, p = float(np.median(timed[True])), float(np.median(timed[False]))
     ratio = np.array(timed[True]) / np.array(timed[False])
     return [f"  its kernels called from C++ (the default) / from Python (alternating rounds of {per_round}): "
-            f"{c * 1e3:.2f} / {p * 1e3:.2f} ms, {np.median(ratio):.3f} (rounds {ratio.min():.3f}-{ratio.max():.3f}); "
-            "the forms below call them from Python, so that the profiler sees them"]
+            f"{c * 1e3:.2f} / {p * 1e3:.2f} ms, {np.median(ratio):.3f} (rounds {ratio.min():.3f}-{ratio.max():.3f})"]
 
 
 def main() -> None:
@@ -237,9 +243,9 @@ def main() -> None:
         lines += dynamo_entry(sac)
         lines += cpp_vs_python(sac)
         try:
-            sac_grads.WHOLE_UPDATE.cpp_wrapper = False
-            for form, (whole, onednn) in FORMS.items():
+            for form, (whole, onednn, cpp) in FORMS.items():
                 compiling.WHOLE, gemm.ONEDNN = whole, onednn and dnn
+                sac_grads.WHOLE_UPDATE.cpp_wrapper = cpp
                 lines += report(f"GRD full update [{form}]", grd, a.updates, grd_flops, rate)
                 lines += report(f"SAC update [{form}]", sac, a.updates * 4, sac_flops, rate)
         finally:
