@@ -125,6 +125,21 @@ def report(name: str, update, n: int, flops: float, rate: float) -> list[str]:
     return lines
 
 
+def alternating(fns: dict, rounds: int, per_round: int, warm: int = 0) -> dict:
+    """Each of ``fns`` (name -> a call) timed in alternating rounds, the order reversed every other
+    round: name -> the per-call times of its rounds. ``warm``: untimed calls before each timed run."""
+    timed: dict = {k: [] for k in fns}
+    for r in range(rounds):
+        for k, fn in list(fns.items())[::1 if r % 2 == 0 else -1]:
+            for _ in range(warm):
+                fn()
+            t = time.perf_counter()
+            for _ in range(per_round):
+                fn()
+            timed[k].append((time.perf_counter() - t) / per_round)
+    return timed
+
+
 def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
     """What dynamo's entry costs SAC's update as one program each call: the frame evaluation (the
     cache lookup with its guard check, and the wrappers around the call). The same compiled program
@@ -161,13 +176,7 @@ def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
         direct = types.FunctionType(entry.code, sac_grads.whole_update.__globals__)
         for _ in range(5):
             call(*args), direct(*args)
-        timed: dict[str, list[float]] = {"call": [], "direct": []}
-        for r in range(rounds):
-            for k, fn in (("call", call), ("direct", direct))[::1 if r % 2 == 0 else -1]:
-                t = time.perf_counter()
-                for _ in range(per_round):
-                    fn(*args)
-                timed[k].append((time.perf_counter() - t) / per_round)
+        timed = alternating({"call": lambda: call(*args), "direct": lambda: direct(*args)}, rounds, per_round)
         after, again = [], []
         for _ in range(100):
             call(*args)
@@ -191,18 +200,17 @@ FORMS = {"parts": (False, True, True), "whole": (True, True, True), "whole, MKL'
 
 def cpp_vs_python(update, rounds: int = 12, per_round: int = 50) -> list[str]:
     """SAC's program with its kernels called from C++ (the default, ``CompiledPart.cpp_wrapper``)
-    against the same called from Python, in alternating rounds: what the traced forms leave out."""
+    against the same called from Python, in alternating rounds."""
     part = sac_grads.WHOLE_UPDATE
-    timed: dict[bool, list[float]] = {True: [], False: []}
+
+    def called_from(cpp: bool):
+        def run():
+            part.cpp_wrapper = cpp
+            update()
+        return run
+
     try:
-        for r in range(rounds):
-            for cpp in ((True, False) if r % 2 == 0 else (False, True)):
-                part.cpp_wrapper = cpp
-                update()
-                t = time.perf_counter()
-                for _ in range(per_round):
-                    update()
-                timed[cpp].append((time.perf_counter() - t) / per_round)
+        timed = alternating({True: called_from(True), False: called_from(False)}, rounds, per_round, warm=1)
     finally:
         part.cpp_wrapper = True
     c, p = float(np.median(timed[True])), float(np.median(timed[False]))
