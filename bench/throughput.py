@@ -283,16 +283,16 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     # where it is C++) vs the compiled parts with adam_step between them vs the hand-written
     # gradients eagerly vs autograd, alternating rounds
     dnn, part = gemm.ONEDNN, sac_grads.WHOLE_UPDATE
-    forms = {"compiled": (True, True, True, dnn, True, True), "mkl": (True, True, True, False, True, True),
-             "stacked": (True, True, True, dnn, False, True), "python": (True, True, True, dnn, True, False),
-             "parts": (True, True, False, dnn, True, True), "hand": (True, False, True, dnn, True, True),
-             "autograd": (False, False, True, dnn, True, True)}
+    default = {"hand": True, "compiled": True, "whole": True, "onednn": dnn, "members": True, "cpp": True}
+    forms = {"compiled": {}, "mkl": {"onednn": False}, "stacked": {"members": False}, "python": {"cpp": False},
+             "parts": {"whole": False}, "hand": {"compiled": False}, "autograd": {"hand": False, "compiled": False}}
     times = {k: [] for k in forms}
     try:
         for _ in range(rounds):
-            for name, (hand, compiled, whole, onednn, members, cpp) in forms.items():
-                compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = hand, compiled, whole
-                gemm.ONEDNN, sac_grads.MEMBERS, part.cpp_wrapper = onednn, members, cpp
+            for name, change in forms.items():
+                f = {**default, **change}
+                compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = f["hand"], f["compiled"], f["whole"]
+                gemm.ONEDNN, sac_grads.MEMBERS, part.cpp_wrapper = f["onednn"], f["members"], f["cpp"]
                 update(), update()
                 t = time.perf_counter()
                 for _ in range(20):
