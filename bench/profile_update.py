@@ -42,6 +42,7 @@ import sys
 import time
 import types
 from pathlib import Path
+from unittest import mock
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 # inductor's loops, and the products its C++ wrapper calls, each record a profiler event (read at
@@ -53,6 +54,7 @@ import numpy as np  # noqa: E402
 import throughput as T  # noqa: E402
 import torch  # noqa: E402
 from torch.profiler import ProfilerActivity, profile  # noqa: E402
+from torch.utils.flop_counter import FlopCounterMode  # noqa: E402
 
 from grd_viz.fast import compiling, gemm, sac_grads  # noqa: E402
 
@@ -103,19 +105,36 @@ def untraced(update, n: int) -> float:
     return (time.perf_counter() - t) / n
 
 
-def report(name: str, update, n: int, flops: float, rate: float) -> list[str]:
-    """``flops``: the update's (all of them matrix products at these sizes: ``T.count_flops``)."""
+def gemm_flops(update, flops: float) -> float:
+    """The FLOPs of the products a compiled update calls as GEMMs: ``flops`` (the update's,
+    ``T.count_flops``) less those of the small products the program writes as loops
+    (``gemm.as_loop``). The program's function runs eagerly (``force_eager``), counted once as it
+    is, once with each product choosing as it does inside the program (``gemm.loop_form``), where
+    a loop counts none."""
+    def counted() -> float:
+        with torch.compiler.set_stance("force_eager"), FlopCounterMode(display=False) as fc:
+            update()
+        return float(fc.get_total_flops())
+
+    called = counted()
+    with mock.patch.object(gemm, "as_loop", gemm.loop_form):
+        return flops - (called - counted())
+
+
+def report(name: str, update, n: int, flops: tuple[float, float], rate: float) -> list[str]:
+    """``flops``: the update's (all of them matrix products at these sizes: ``T.count_flops``),
+    and those of its products that run as GEMMs (:func:`gemm_flops`)."""
     plain = untraced(update, n)
     s = split(update, n)
-    g_flops = flops
+    flops, g_flops = flops
     floor = flops / rate
     lines = [f"{name}: {flops / 1e9:.3f} GFLOP, {plain * 1e3:.2f} ms untraced ({plain / floor:.2f}x its floor of "
              f"{floor * 1e3:.2f} ms at {rate / 1e9:.0f} GFLOP/s); traced {s['wall'] * 1e3:.2f} ms:",
              f"  GEMM          {s['gemm'] * 1e3:7.2f} ms ({s['gemm'] / s['wall']:.0%}): {g_flops / 1e9:.3f} GFLOP at "
              f"{g_flops / max(s['gemm'], 1e-12) / 1e9:.0f} GFLOP/s, {g_flops / max(s['gemm'], 1e-12) / rate:.2f}x "
              f"the 1024^3 rate",
-             f"  other ops     {s['other'] * 1e3:7.2f} ms ({s['other'] / s['wall']:.0%}): fused loops, "
-             f"elementwise, copies",
+             f"  other ops     {s['other'] * 1e3:7.2f} ms ({s['other'] / s['wall']:.0%}): fused loops (with "
+             f"the {(flops - g_flops) / 1e9:.3f} GFLOP of the small products written as loops), elementwise, copies",
              f"  outside ops   {s['outside'] * 1e3:7.2f} ms ({s['outside'] / s['wall']:.0%}): Python, dispatch, "
              f"the profiler itself",
              f"  if every GEMM ran at the 1024^3 rate and nothing else took time: "
@@ -238,6 +257,7 @@ def main() -> None:
         dense.sac.update(tb.obs, tb.act, tb.dense, tb.next_obs, tb.done)
 
     grd_flops, sac_flops = T.count_flops(grd, agent), T.count_flops(sac, dense)
+    grd_flops, sac_flops = (grd_flops, gemm_flops(grd, grd_flops)), (sac_flops, gemm_flops(sac, sac_flops))
     dnn = gemm.ONEDNN
     for threads in (int(t) for t in a.threads.split(",")):
         torch.set_num_threads(threads)

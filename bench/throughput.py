@@ -10,9 +10,10 @@ Measures, in one run on this machine:
      threads, and at 1 thread again with each process held to one CPU;
   3. the FLOPs of one GRD update (counted by torch's FlopCounterMode, forward + backward) and
      the machine's measured float32 matmul rate of the updates' own kernel (``grd_viz.fast.gemm``),
-     i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's, and
-     the SAC update with its twin critics stacked beside member by member (``sac_grads.MEMBERS``)
-     and its program called from Python beside C++ (``CompiledPart.cpp_wrapper``);
+     i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's and
+     with a GEMM call for each small product beside its loop (``gemm.LOOPS``); the SAC update
+     with its twin critics stacked beside member by member (``sac_grads.MEMBERS``) and its
+     program called from Python beside C++ (``CompiledPart.cpp_wrapper``);
   4. where a step of the GRD loop goes: acting, the env step and store, the update;
   5. two sweep trials at one thread each, run side by side (``cpus_per_trial = 1``), for
      ``--method sac-dense`` and for SBX (``--only-trials``: this alone; ``--only-peers``: 2. alone).
@@ -41,6 +42,9 @@ from grd_viz.learn.buffer import ReplayBuffer  # noqa: E402
 from grd_viz.model import networks  # noqa: E402
 
 keep_freed_memory()  # as grd_viz.learn.trainer.train does (the SB3 runs below get it too)
+# the forms below switch each update among many compiled programs, and dynamo compiles each anew
+# at another thread count: more programs per function than dynamo's default limit
+torch._dynamo.config.recompile_limit = 64
 
 
 def matmul_rate(n: int = 1024, reps: int = 20, tries: int = 3, mm=gemm.mm) -> float:
@@ -154,25 +158,28 @@ def count_flops(fn, agent: Agent) -> float:
 
 
 def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[str, float]:
-    """Median update time of five forms of the full update in alternating rounds in this process:
+    """Median update time of six forms of the full update in alternating rounds in this process:
     one compiled program (the default), the same program with MKL's matrix products instead of
-    oneDNN's (``gemm.ONEDNN = False``: both the model step and the SAC part), its compiled
-    hand-written gradients with ``adam_step`` after them (``compiling.WHOLE = False``), autograd
-    with the fast layers (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd with
-    their plain reference forms. Except in the MKL form, the SAC part stays as it is (compiled, in
-    the same form)."""
+    oneDNN's (``gemm.ONEDNN = False``: both the model step and the SAC part), the same with a GEMM
+    call for each small product that it writes as a loop (``gemm.LOOPS = False``, both parts), its
+    compiled hand-written gradients with ``adam_step`` after them (``compiling.WHOLE = False``),
+    autograd with the fast layers (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd
+    with their plain reference forms. Each form is the change it makes to the default setting;
+    except in the MKL and GEMM forms, the SAC part stays as it is (compiled, in the same form)."""
     red = agent.redistributor
     fold, fused, was_compiled = networks.MDNDynamics.forward, networks.FUSED, red.compiled
     dnn = gemm.ONEDNN
-    forms = {"compiled": (True, True, fused, fold, dnn), "mkl": (True, True, fused, fold, False),
-             "parts": (True, False, fused, fold, dnn), "autograd": (False, True, fused, fold, dnn),
-             "reference": (False, True, False, networks.MDNDynamics.forward_concat, dnn)}
+    default = {"compiled": True, "whole": True, "fast": fused, "forward": fold, "onednn": dnn, "loops": True}
+    forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "parts": {"whole": False},
+             "autograd": {"compiled": False},
+             "reference": {"compiled": False, "fast": False, "forward": networks.MDNDynamics.forward_concat}}
     times = {k: [] for k in forms}
     try:
         for _ in range(rounds):
-            for name, (compiled, whole, fast, forward, onednn) in forms.items():
-                red.compiled, networks.FUSED, networks.MDNDynamics.forward = compiled, fast, forward
-                compiling.WHOLE, gemm.ONEDNN = whole, onednn
+            for name, change in forms.items():
+                f = {**default, **change}
+                red.compiled, networks.FUSED, networks.MDNDynamics.forward = f["compiled"], f["fast"], f["forward"]
+                compiling.WHOLE, gemm.ONEDNN, gemm.LOOPS = f["whole"], f["onednn"], f["loops"]
                 update(), update()
                 t = time.perf_counter()
                 for _ in range(per_round):
@@ -180,7 +187,7 @@ def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[
                 times[name].append((time.perf_counter() - t) / per_round)
     finally:
         red.compiled, networks.FUSED, networks.MDNDynamics.forward = was_compiled, fused, fold
-        compiling.WHOLE, gemm.ONEDNN = True, dnn
+        compiling.WHOLE, gemm.ONEDNN, gemm.LOOPS = True, dnn, True
     return {k: float(np.median(v)) for k, v in times.items()}
 
 
@@ -278,13 +285,16 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     out["flops"] = flops
     out["rate_small"] = matmul_rate(n=cfg.batch_size, reps=200)
     out["rate_mkl"] = matmul_rate(mm=torch.mm)
-    # one compiled program (the default) vs the same with MKL's products vs the same with the twin
+    # one compiled program (the default) vs the same with MKL's products vs the same with a GEMM
+    # call for each small product it writes as a loop (gemm.LOOPS) vs the same with the twin
     # critics stacked (sac_grads.MEMBERS) vs the same called from Python (inductor's Python wrapper
     # where it is C++) vs the compiled parts with adam_step between them vs the hand-written
     # gradients eagerly vs autograd, alternating rounds
     dnn, part = gemm.ONEDNN, sac_grads.WHOLE_UPDATE
-    default = {"hand": True, "compiled": True, "whole": True, "onednn": dnn, "members": True, "cpp": True}
-    forms = {"compiled": {}, "mkl": {"onednn": False}, "stacked": {"members": False}, "python": {"cpp": False},
+    default = {"hand": True, "compiled": True, "whole": True, "onednn": dnn, "members": True, "cpp": True,
+               "loops": True}
+    forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "stacked": {"members": False},
+             "python": {"cpp": False},
              "parts": {"whole": False}, "hand": {"compiled": False}, "autograd": {"hand": False, "compiled": False}}
     times = {k: [] for k in forms}
     try:
@@ -293,6 +303,7 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
                 f = {**default, **change}
                 compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = f["hand"], f["compiled"], f["whole"]
                 gemm.ONEDNN, sac_grads.MEMBERS, part.cpp_wrapper = f["onednn"], f["members"], f["cpp"]
+                gemm.LOOPS = f["loops"]
                 update(), update()
                 t = time.perf_counter()
                 for _ in range(20):
@@ -300,7 +311,7 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
                 times[name].append((time.perf_counter() - t) / 20)
     finally:
         compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE, gemm.ONEDNN = True, True, True, dnn
-        sac_grads.MEMBERS, part.cpp_wrapper = True, True
+        sac_grads.MEMBERS, part.cpp_wrapper, gemm.LOOPS = True, True, True
     for name, v in times.items():
         out[name + "_s"] = float(np.median(v))
     return out
@@ -509,6 +520,9 @@ def report_floor(g: dict, threads: int) -> None:
     print(f"[{threads} thread(s)] full GRD update, one compiled program with oneDNN's products / with MKL's "
           f"(alternating rounds): {f['compiled'] * 1e3:.2f} / {f['mkl'] * 1e3:.2f} ms: "
           f"{f['mkl'] / f['compiled']:.2f}x")
+    print(f"[{threads} thread(s)] full GRD update, one compiled program with its small products as loops / "
+          f"with a GEMM call for each (alternating rounds): {f['compiled'] * 1e3:.2f} / {f['gemms'] * 1e3:.2f} ms: "
+          f"{f['gemms'] / f['compiled']:.2f}x")
     for name, key, fl in (("GRD full update", "full", g["flops"]),
                           ("generative model step", "model", g["model_flops"])):
         m = g[key]
@@ -597,7 +611,9 @@ def main() -> None:
               f"(floor {sac['flops'] / sac['rate_mkl'] * 1e3:.2f} ms)")
         print(f"[{t} thread(s)] SAC update (alternating rounds): one compiled program "
               f"{sac['compiled_s'] * 1e3:.2f} ms, the same with MKL's products {sac['mkl_s'] * 1e3:.2f} ms "
-              f"({sac['mkl_s'] / sac['compiled_s']:.2f}x), the same with the twin critics stacked "
+              f"({sac['mkl_s'] / sac['compiled_s']:.2f}x), the same with a GEMM for each small product "
+              f"{sac['gemms_s'] * 1e3:.2f} ms ({sac['gemms_s'] / sac['compiled_s']:.2f}x), the same with the twin "
+              f"critics stacked "
               f"{sac['stacked_s'] * 1e3:.2f} ms ({sac['stacked_s'] / sac['compiled_s']:.2f}x), the same called from "
               f"Python {sac['python_s'] * 1e3:.2f} ms ({sac['python_s'] / sac['compiled_s']:.2f}x), "
               f"compiled parts with adam_step {sac['parts_s'] * 1e3:.2f} ms, hand-written eagerly "

@@ -170,3 +170,74 @@ def test_a_compiled_program_calls_the_same_kernel():
     assert "mkldnn::_linear_pointwise" in names
     # lowered, the program calls oneDNN's kernel itself, not the operator's Python
     assert ("grd_viz::mm" in names) != lowered
+
+
+# the small products a compiled program writes as loops (gemm.as_loop), as the updates have them:
+# (M, K, N, the right factor's layout, the loop); the right factor is a weight, the left an activation
+LOOPED = [(4352, 9, 256, "row", "outer"),   # GRD's dynamics: the mixture's gradient back through its last layer
+          (256, 23, 256, "row", "outer"),   # a twin critic's first layer on (s, a)
+          (256, 12, 256, "row", "outer"),   # the actor's output gradient back through its last layer
+          (512, 256, 12, "col", "dots"),    # the actor's last layer
+          (256, 256, 6, "col", "dots"),     # a critic's gradient on the action columns
+          (4352, 256, 9, "col", "dots")]    # GRD's dynamics' last layer
+
+
+def test_the_small_products_that_a_compiled_program_writes_as_loops():
+    gen = torch.Generator().manual_seed(6)
+    for m, k, n, layout, form in LOOPED:
+        assert gemm.loop_form(_factor(m, k, "row", gen), _factor(k, n, layout, gen)) == form, (m, k, n)
+    a, row = torch.randn(256, 23, generator=gen), torch.randn(23, 256, generator=gen)
+    assert gemm.as_loop(a, row) is None                   # eagerly: always the GEMM
+    if gemm.ONEDNN:
+        assert torch.equal(gemm.mm(a, row), torch.ops.mkldnn._linear_pointwise(a, row.t(), None, "none", [], ""))
+    assert gemm.loop_form(a, row.t().contiguous().t()) is None           # a short inner dimension, transposed
+    assert gemm.loop_form(torch.randn(256, 24), torch.randn(24, 4352)) is None   # a right factor too large to keep
+    assert gemm.loop_form(torch.randn(4000, 256), torch.randn(23, 256).t()) is None  # too many output columns
+    assert gemm.loop_form(torch.randn(256, 256), torch.randn(1, 256).t()) is None  # a matrix-vector product
+    old = gemm.LOOPS
+    try:
+        gemm.LOOPS = False
+        assert gemm.loop_form(a, row) is None
+    finally:
+        gemm.LOOPS = old
+    with torch.enable_grad():
+        assert gemm.loop_form(a.requires_grad_(), row) is None
+
+
+def test_a_compiled_loop_is_the_product_with_the_same_bits_at_every_thread_count():
+    from types import SimpleNamespace
+
+    from torch.profiler import ProfilerActivity, profile
+
+    from grd_viz.fast.compiling import CompiledPart
+
+    def f(owner, a, b, bias):
+        return gemm.mm(a, b), gemm.addmm(bias, a, b, relu=True)
+
+    gen = torch.Generator().manual_seed(7)
+    owner, threads = SimpleNamespace(compiled=True), torch.get_num_threads()
+    try:
+        # dynamo compiles a program per thread count: one for each shape and count
+        with torch._dynamo.config.patch(recompile_limit=4 * len(LOOPED)):
+            for m, k, n, layout, _ in LOOPED:
+                a, b, bias = _factor(m, k, "row", gen), _factor(k, n, layout, gen), torch.randn(n, generator=gen)
+                part = CompiledPart(f, "a test's products")   # the updates' compile options
+                with torch.no_grad():
+                    outs = []
+                    for t in (1, 2, 3):
+                        torch.set_num_threads(t)
+                        outs.append(part(owner, a, b, bias))
+                    with profile(activities=[ProfilerActivity.CPU]) as prof:
+                        part(owner, a, b, bias)
+                assert owner.compiled                         # compiled, not run eagerly after a failure
+                names = {e.key for e in prof.key_averages()}
+                assert not names & {"mkldnn::_linear_pointwise", "aten::mm", "aten::addmm", "grd_viz::mm"}, (m, k, n)
+                ref = torch.mm(a.double(), b.double())
+                tol = 8 * torch.finfo(torch.float32).eps * torch.mm(a.abs().double(), b.abs().double())
+                product, layer = outs[0]
+                assert bool(((product.double() - ref).abs() <= tol).all()), (m, k, n)
+                assert bool(((layer.double() - torch.relu(ref + bias.double())).abs() <= tol + 1e-6).all()), (m, k, n)
+                for other in outs[1:]:
+                    assert all(torch.equal(x, y) for x, y in zip(outs[0], other)), (m, k, n)
+    finally:
+        torch.set_num_threads(threads)

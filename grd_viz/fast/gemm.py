@@ -37,6 +37,22 @@ NARROW = 32
 """With the left factor transposed (a weight gradient's ``g^T x``) and fewer output columns than
 this, oneDNN's product is slower than MKL's at two threads."""
 
+LOOPS = True
+"""Whether a compiled program writes a product with a short inner dimension or a narrow output
+as a loop of its own (:func:`as_loop`) rather than calling a GEMM (``bench/throughput.py`` times
+the two side by side)."""
+
+SHORT = 32
+"""A product ``a @ b`` with at most this many inner terms and a right factor of at most
+:data:`SMALL` row-major elements is written as that many outer products, summed in order."""
+
+FEW = 16
+"""A product with at most this many output columns and a small right factor stored transposed
+(a layer's weight) is written as one dot product per output element."""
+
+SMALL = 8192
+"""The right factor's size (elements) up to which a loop keeps it in the first-level cache."""
+
 
 def _layout(t: torch.Tensor) -> str | None:
     """'row' (row-major), 'col' (a transposed row-major matrix) or None (any other strides)."""
@@ -139,9 +155,54 @@ def fused(a: torch.Tensor, b: torch.Tensor) -> bool:
     return not _plain(a, b) and onednn_pays(a, b)
 
 
+def loop_form(a: torch.Tensor, b: torch.Tensor) -> str | None:
+    """The loop a compiled program writes for ``a @ b`` in place of a GEMM call (:func:`as_loop`),
+    or None. On the CPU, for a small right factor (:data:`SMALL`), which the loop keeps in the
+    first-level cache:
+
+    - 'outer' for a short inner dimension (:data:`SHORT`) and a row-major right factor: the sum
+      of the outer products, term by term;
+    - 'dots' for a narrow output (:data:`FEW` columns) and a transposed row-major right factor
+      (a layer's ``x W^T``): each output element one dot product down a row.
+
+    A GEMM kernel at such shapes spends its time packing operands and writing partial tiles: a
+    4352 x 9 by 9 x 256 product, its output written once, runs at a tenth of the kernel's rate at
+    256 inner terms. Each output element is summed in a fixed order whatever the thread count
+    (the loops split their rows among the threads, never a sum)."""
+    if not (LOOPS and a.device.type == "cpu" and b.numel() <= SMALL
+            and not (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad))):
+        return None
+    if a.shape[1] <= SHORT and _layout(b) == "row":
+        return "outer"
+    if b.shape[1] <= FEW and _layout(b) == "col" and b.shape[1] > 1:
+        return "dots"
+    return None
+
+
+def as_loop(a: torch.Tensor, b: torch.Tensor) -> str | None:
+    """:func:`loop_form` inside a compiled program, where inductor fuses the loop with the ops
+    around it (a ReLU's backward, a bias); None eagerly, where each term would be an op of its own."""
+    return loop_form(a, b) if torch.compiler.is_compiling() else None
+
+
+def _loop(form: str, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a @ b`` as the loop :func:`loop_form` named."""
+    if form == "dots":
+        return (a[:, None, :] * b.t()[None]).sum(-1)
+    out = a[:, :1] * b[0]
+    for k in range(1, a.shape[1]):
+        out = out + a[:, k:k + 1] * b[k]
+    return out
+
+
 def mm(a: torch.Tensor, b: torch.Tensor, relu: bool = False) -> torch.Tensor:
     """``torch.mm(a, b)``, and with ``relu`` its ReLU, through oneDNN where that is faster
-    (:func:`onednn_pays`; the ReLU then taken by the kernel as it writes the output)."""
+    (:func:`onednn_pays`; the ReLU then taken by the kernel as it writes the output), or as a
+    loop in a compiled program where that is (:func:`as_loop`)."""
+    form = as_loop(a, b)
+    if form:
+        out = _loop(form, a, b)
+        return torch.relu(out) if relu else out
     if not fused(a, b):
         return torch.relu(torch.mm(a, b)) if relu else torch.mm(a, b)
     return torch.ops.grd_viz.mm(_rows(a), b, None, _act(relu))
@@ -150,7 +211,11 @@ def mm(a: torch.Tensor, b: torch.Tensor, relu: bool = False) -> torch.Tensor:
 def addmm(bias: torch.Tensor, a: torch.Tensor, b: torch.Tensor, relu: bool = False) -> torch.Tensor:
     """``torch.addmm(bias, a, b)`` (1-D ``bias``), and with ``relu`` its ReLU: where oneDNN's
     product is the faster, one call of it that adds the bias (and takes the ReLU) as it writes
-    the output; else the plain ops."""
+    the output; else the plain ops (or a loop, as :func:`mm`)."""
+    form = as_loop(a, b)
+    if form:
+        out = _loop(form, a, b) + bias
+        return torch.relu(out) if relu else out
     if not fused(a, b):
         out = torch.addmm(bias, a, b)
         return torch.relu_(out) if relu else out
