@@ -13,7 +13,8 @@ Measures, in one run on this machine:
      i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's and
      with a GEMM call for each small product beside its loop (``gemm.LOOPS``); the SAC update
      with its twin critics stacked beside member by member (``sac_grads.MEMBERS``) and its
-     program called from Python beside C++ (``CompiledPart.cpp_wrapper``);
+     program called from Python beside C++ (``CompiledPart.cpp_wrapper``); the forms in rounds
+     whose order reverses every other round, each ratio the median of its rounds' ratios;
   4. where a step of the GRD loop goes: acting, the env step and store, the update;
   5. two sweep trials at one thread each, run side by side (``cpus_per_trial = 1``), for
      ``--method sac-dense`` and for SBX (``--only-trials``: this alone; ``--only-peers``: 2. alone).
@@ -42,6 +43,9 @@ from grd_viz.learn.buffer import ReplayBuffer  # noqa: E402
 from grd_viz.model import networks  # noqa: E402
 
 keep_freed_memory()  # as grd_viz.learn.trainer.train does (the SB3 runs below get it too)
+# the forms below switch each update among many compiled programs, and dynamo compiles each anew
+# at another thread count: more programs per function than dynamo's default limit
+torch._dynamo.config.recompile_limit = 64
 # the forms below switch each update among many compiled programs, and dynamo compiles each anew
 # at another thread count: more programs per function than dynamo's default limit
 torch._dynamo.config.recompile_limit = 64
@@ -157,15 +161,40 @@ def count_flops(fn, agent: Agent) -> float:
     return float(fc.get_total_flops())
 
 
-def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[str, float]:
-    """Median update time of six forms of the full update in alternating rounds in this process:
+def forms_in_rounds(forms: dict[str, dict], setting, update, rounds: int, per_round: int) -> dict[str, dict]:
+    """Each form (name -> the change it makes to the default setting, which ``setting(change)``
+    applies) timed in rounds of ``per_round`` updates after two untimed ones, the forms' order
+    reversed every other round so that no form always runs after the same one. Name -> "s", the
+    median time of its rounds, and "vs", "vs_min", "vs_max": the median and range of its round by
+    round ratio to the first form's time."""
+    names = list(forms)
+    times: dict[str, list[float]] = {k: [] for k in names}
+    for r in range(rounds):
+        for name in names if r % 2 == 0 else names[::-1]:
+            setting(forms[name])
+            update(), update()
+            t = time.perf_counter()
+            for _ in range(per_round):
+                update()
+            times[name].append((time.perf_counter() - t) / per_round)
+    first = np.array(times[names[0]])
+    out = {}
+    for name, v in times.items():
+        q = np.array(v) / first
+        out[name] = {"s": float(np.median(v)), "vs": float(np.median(q)), "vs_min": float(q.min()),
+                     "vs_max": float(q.max())}
+    return out
+
+
+def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[str, dict]:
+    """Six forms of the full update timed side by side in this process (:func:`forms_in_rounds`):
     one compiled program (the default), the same program with MKL's matrix products instead of
     oneDNN's (``gemm.ONEDNN = False``: both the model step and the SAC part), the same with a GEMM
     call for each small product that it writes as a loop (``gemm.LOOPS = False``, both parts), its
     compiled hand-written gradients with ``adam_step`` after them (``compiling.WHOLE = False``),
     autograd with the fast layers (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd
-    with their plain reference forms. Each form is the change it makes to the default setting;
-    except in the MKL and GEMM forms, the SAC part stays as it is (compiled, in the same form)."""
+    with their plain reference forms. Except in the MKL and GEMM forms, the SAC part stays as it
+    is (compiled, in the same form)."""
     red = agent.redistributor
     fold, fused, was_compiled = networks.MDNDynamics.forward, networks.FUSED, red.compiled
     dnn = gemm.ONEDNN
@@ -173,22 +202,17 @@ def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[
     forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "parts": {"whole": False},
              "autograd": {"compiled": False},
              "reference": {"compiled": False, "fast": False, "forward": networks.MDNDynamics.forward_concat}}
-    times = {k: [] for k in forms}
+
+    def setting(change):
+        f = {**default, **change}
+        red.compiled, networks.FUSED, networks.MDNDynamics.forward = f["compiled"], f["fast"], f["forward"]
+        compiling.WHOLE, gemm.ONEDNN, gemm.LOOPS = f["whole"], f["onednn"], f["loops"]
+
     try:
-        for _ in range(rounds):
-            for name, change in forms.items():
-                f = {**default, **change}
-                red.compiled, networks.FUSED, networks.MDNDynamics.forward = f["compiled"], f["fast"], f["forward"]
-                compiling.WHOLE, gemm.ONEDNN, gemm.LOOPS = f["whole"], f["onednn"], f["loops"]
-                update(), update()
-                t = time.perf_counter()
-                for _ in range(per_round):
-                    update()
-                times[name].append((time.perf_counter() - t) / per_round)
+        return forms_in_rounds(forms, setting, update, rounds, per_round)
     finally:
-        red.compiled, networks.FUSED, networks.MDNDynamics.forward = was_compiled, fused, fold
-        compiling.WHOLE, gemm.ONEDNN, gemm.LOOPS = True, dnn, True
-    return {k: float(np.median(v)) for k, v in times.items()}
+        setting({})
+        red.compiled = was_compiled
 
 
 def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
@@ -294,26 +318,20 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     default = {"hand": True, "compiled": True, "whole": True, "onednn": dnn, "members": True, "cpp": True,
                "loops": True}
     forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "stacked": {"members": False},
-             "python": {"cpp": False},
-             "parts": {"whole": False}, "hand": {"compiled": False}, "autograd": {"hand": False, "compiled": False}}
-    times = {k: [] for k in forms}
+             "python": {"cpp": False}, "parts": {"whole": False}, "hand": {"compiled": False},
+             "autograd": {"hand": False, "compiled": False}}
+
+    def setting(change):
+        f = {**default, **change}
+        compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = f["hand"], f["compiled"], f["whole"]
+        gemm.ONEDNN, sac_grads.MEMBERS, part.cpp_wrapper, gemm.LOOPS = f["onednn"], f["members"], f["cpp"], f["loops"]
+
     try:
-        for _ in range(rounds):
-            for name, change in forms.items():
-                f = {**default, **change}
-                compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = f["hand"], f["compiled"], f["whole"]
-                gemm.ONEDNN, sac_grads.MEMBERS, part.cpp_wrapper = f["onednn"], f["members"], f["cpp"]
-                gemm.LOOPS = f["loops"]
-                update(), update()
-                t = time.perf_counter()
-                for _ in range(20):
-                    update()
-                times[name].append((time.perf_counter() - t) / 20)
+        timed = forms_in_rounds(forms, setting, update, rounds, 20)
     finally:
-        compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE, gemm.ONEDNN = True, True, True, dnn
-        sac_grads.MEMBERS, part.cpp_wrapper, gemm.LOOPS = True, True, True
-    for name, v in times.items():
-        out[name + "_s"] = float(np.median(v))
+        setting({})
+    for name, t in timed.items():
+        out[name + "_s"], out[name + "_vs"] = t["s"], t["vs"]
     return out
 
 
@@ -512,17 +530,16 @@ def report_dense(dense: dict, rounds: int) -> None:
 
 def report_floor(g: dict, threads: int) -> None:
     f = g["forms"]
-    print(f"[{threads} thread(s)] full GRD update, the whole update as one compiled program / its compiled parts "
-          f"with adam_step between them / autograd with the fast layers (--no-compile) / autograd with the plain "
-          f"layers (alternating rounds): {f['compiled'] * 1e3:.2f} / {f['parts'] * 1e3:.2f} / "
-          f"{f['autograd'] * 1e3:.2f} / {f['reference'] * 1e3:.2f} ms: one program {f['parts'] / f['compiled']:.2f}x "
-          f"the parts, {f['autograd'] / f['compiled']:.2f}x and {f['reference'] / f['compiled']:.2f}x autograd")
-    print(f"[{threads} thread(s)] full GRD update, one compiled program with oneDNN's products / with MKL's "
-          f"(alternating rounds): {f['compiled'] * 1e3:.2f} / {f['mkl'] * 1e3:.2f} ms: "
-          f"{f['mkl'] / f['compiled']:.2f}x")
-    print(f"[{threads} thread(s)] full GRD update, one compiled program with its small products as loops / "
-          f"with a GEMM call for each (alternating rounds): {f['compiled'] * 1e3:.2f} / {f['gemms'] * 1e3:.2f} ms: "
-          f"{f['gemms'] / f['compiled']:.2f}x")
+    ms = lambda k: f"{f[k]['s'] * 1e3:.2f}"  # noqa: E731
+    vs = lambda k: f"{f[k]['vs']:.2f}x (rounds {f[k]['vs_min']:.2f}-{f[k]['vs_max']:.2f})"  # noqa: E731
+    print(f"[{threads} thread(s)] full GRD update (rounds in alternating order; each ratio the median of the "
+          f"round-by-round ratios to one compiled program): one compiled program {ms('compiled')} ms; its compiled "
+          f"parts with adam_step between them {ms('parts')} ms, {vs('parts')}; autograd with the fast layers "
+          f"(--no-compile) {ms('autograd')} ms, {vs('autograd')}; autograd with the plain layers {ms('reference')} "
+          f"ms, {vs('reference')}")
+    print(f"[{threads} thread(s)] full GRD update, the same program with MKL's products in place of oneDNN's: "
+          f"{ms('mkl')} ms, {vs('mkl')}; with a GEMM call for each small product it writes as a loop: "
+          f"{ms('gemms')} ms, {vs('gemms')}")
     for name, key, fl in (("GRD full update", "full", g["flops"]),
                           ("generative model step", "model", g["model_flops"])):
         m = g[key]
@@ -609,17 +626,12 @@ def main() -> None:
               f"{sac['flops'] / sac['rate_small'] * 1e3:.2f} ms at the rate of a 256^3 GEMM "
               f"({sac['rate_small'] / 1e9:.0f} GFLOP/s); MKL's 1024^3 rate {sac['rate_mkl'] / 1e9:.0f} GFLOP/s "
               f"(floor {sac['flops'] / sac['rate_mkl'] * 1e3:.2f} ms)")
-        print(f"[{t} thread(s)] SAC update (alternating rounds): one compiled program "
-              f"{sac['compiled_s'] * 1e3:.2f} ms, the same with MKL's products {sac['mkl_s'] * 1e3:.2f} ms "
-              f"({sac['mkl_s'] / sac['compiled_s']:.2f}x), the same with a GEMM for each small product "
-              f"{sac['gemms_s'] * 1e3:.2f} ms ({sac['gemms_s'] / sac['compiled_s']:.2f}x), the same with the twin "
-              f"critics stacked "
-              f"{sac['stacked_s'] * 1e3:.2f} ms ({sac['stacked_s'] / sac['compiled_s']:.2f}x), the same called from "
-              f"Python {sac['python_s'] * 1e3:.2f} ms ({sac['python_s'] / sac['compiled_s']:.2f}x), "
-              f"compiled parts with adam_step {sac['parts_s'] * 1e3:.2f} ms, hand-written eagerly "
-              f"{sac['hand_s'] * 1e3:.2f} ms, autograd {sac['autograd_s'] * 1e3:.2f} ms: one program "
-              f"{sac['parts_s'] / sac['compiled_s']:.2f}x the parts, {sac['hand_s'] / sac['compiled_s']:.2f}x eager, "
-              f"{sac['autograd_s'] / sac['compiled_s']:.2f}x autograd")
+        forms = (("the same with MKL's products", "mkl"), ("with a GEMM for each small product", "gemms"),
+                 ("with the twin critics stacked", "stacked"), ("called from Python", "python"),
+                 ("compiled parts with adam_step", "parts"), ("hand-written eagerly", "hand"), ("autograd", "autograd"))
+        print(f"[{t} thread(s)] SAC update (rounds in alternating order; each ratio the median of the round-by-round "
+              f"ratios to one compiled program): one compiled program {sac['compiled_s'] * 1e3:.2f} ms; "
+              + "; ".join(f"{label} {sac[k + '_s'] * 1e3:.2f} ms, {sac[k + '_vs']:.2f}x" for label, k in forms))
     report_trials(side_by_side(args.env, max(args.steps, 1000), args.warmup))
 
 
