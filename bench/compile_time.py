@@ -8,8 +8,9 @@ updates), then again in a child process on the cache it left (a second run on th
 machine): the wall time of the first update (tracing, lowering, the C++ compile), and of an
 update after it as a check that the compiled form ran. Forms: SAC's update (``--method
 sac-dense``) and GRD's full update (its step and the SAC update on the redistributed reward),
-each as one compiled program (the default), the same with SAC's program called from Python
-rather than from C++ (``CompiledPart.cpp_wrapper``), and as its compiled parts
+each as one compiled program (the default), the same with a GEMM call for each small product
+it writes as a loop (``gemm.LOOPS``), the same with SAC's program called from Python rather
+than from C++ (``CompiledPart.cpp_wrapper``), and as its compiled parts
 (``compiling.WHOLE = False``). Writes ``bench/out/compile_time.txt``.
 """
 
@@ -31,11 +32,12 @@ sys.path.insert(0, sys.argv[1])
 os.environ.setdefault("MUJOCO_GL", "egl")
 import torch
 import throughput as T
-from grd_viz.fast import compiling, sac_grads
+from grd_viz.fast import compiling, gemm, sac_grads
 env_id, method, form, threads = sys.argv[2], sys.argv[3], sys.argv[4], int(sys.argv[5])
 torch.set_num_threads(threads)
 compiling.WHOLE = form != "parts"
 sac_grads.WHOLE_UPDATE.cpp_wrapper = form != "python"
+gemm.LOOPS = form != "gemms"
 cfg, env, agent, buf, obs, rng = T.setup(env_id, method, 2000, 0)
 if method == "sac-dense":
     tb = buf.sample_transitions(cfg.batch_size, rng)
@@ -54,10 +56,12 @@ print(json.dumps({"first": first, "steady": steady, "compiled": bool(agent.sac.c
 
 
 FORMS = (("whole", "one program"),
+         ("gemms", "one program, a GEMM call for each small product"),
          ("python", "one program, SAC's called from Python"),
          ("parts", "compiled parts"))
-"""The forms: the default; the same with inductor's Python wrapper for SAC's program (where it is
-C++: ``CompiledPart.cpp_wrapper``); the compiled parts with the Adam steps between them."""
+"""The forms: the default; the same with a GEMM call for each small product it writes as a loop
+(``gemm.LOOPS``); the same with inductor's Python wrapper for SAC's program (where it is C++:
+``CompiledPart.cpp_wrapper``); the compiled parts with the Adam steps between them."""
 
 
 def child(env_id: str, method: str, form: str, threads: int, cache: Path) -> dict:

@@ -19,6 +19,10 @@ product gives the same bits at every thread count on these shapes (``tests/test_
 MKL's does under the conditional reproducibility the package sets (``MKL_CBWR``): the resume
 guarantee holds.
 
+Inside a compiled program on the CPU, a product against a small weight whose shape starves a GEMM
+kernel (a short inner dimension, or a narrow output) is written as a loop instead
+(:func:`loop_form`), which inductor fuses with the ops around it.
+
 Off the CPU, for other dtypes, and where autograd needs the graph, both are the plain torch ops.
 """
 
