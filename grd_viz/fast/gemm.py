@@ -169,9 +169,9 @@ def loop_form(a: torch.Tensor, b: torch.Tensor) -> str | None:
     - 'dots' for a narrow output (:data:`FEW` columns) and a transposed row-major right factor
       (a layer's ``x W^T``): each output element one dot product down a row.
 
-    A GEMM kernel at such shapes spends its time packing operands and writing partial tiles: a
-    4352 x 9 by 9 x 256 product, its output written once, runs at a tenth of the kernel's rate at
-    256 inner terms. Each output element is summed in a fixed order whatever the thread count
+    At such shapes a GEMM kernel runs far below its rate: a 4352 x 9 by 9 x 256 product (phi_dyn's
+    gradient back through its last layer) ran at about an eighth of the kernel's rate on products
+    of 256 inner terms. Each output element is summed in a fixed order whatever the thread count
     (the loops split their rows among the threads, never a sum)."""
     if not (LOOPS and a.device.type == "cpu" and b.numel() <= SMALL
             and not (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad))):
