@@ -7,7 +7,8 @@ elementwise passes over (4000-4352, 256) activations (ReLU backwards, bias sums,
 mixture likelihood) and autograd's nodes around them. Written out as one pure
 function, :func:`model_part`, it runs through ``torch.compile`` (``TrainConfig.compile``), which
 fuses each ReLU backward with the copies the products need and the likelihood's forward and
-backward into a few loops around the same GEMMs; the bias gradients come out of products
+backward into a few loops around the same GEMMs (phi_dyn's 9-output last layer and its gradient
+are loops too: ``gemm.as_loop``); the bias gradients come out of products
 (a column of ones in the first layers, :func:`_column_sums` in the 256-wide ones). L_sp's
 gradient on the logits is written out too. The trainer's step, compiled, is one program
 (:func:`step_whole`: the SAC batch's c^{s->pi} and r~, the model step and its Adam step);

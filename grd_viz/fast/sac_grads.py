@@ -25,7 +25,9 @@ reference. Compiled (``compiled=True``, the trainer's default, ``--compile``), t
 :func:`whole_update` (both parts, the three Adam steps written out on the optimizers' own state
 tensors, the Polyak step), is one ``torch.compile`` program: inductor fuses the small elementwise
 ops (the squashed Gaussian and its backward, the targets, biases, ReLUs, Adam) into C++ loops
-around the same GEMMs, for some seconds of compiling once per process. On the CPU the program
+around the same GEMMs, and the small products (the critics' first layers, the actor's last layer
+and its gradient, the critics' gradient on the action) become loops too (``gemm.as_loop``), for
+some seconds of compiling once per process. On the CPU the program
 calls its kernels from inductor's C++ wrapper (``CompiledPart.cpp_wrapper``), so no Python runs
 between them. Where compiling fails (no C++ compiler, ...) the update says so once and runs
 eagerly.
