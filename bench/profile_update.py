@@ -144,21 +144,6 @@ def report(name: str, update, n: int, flops: tuple[float, float], rate: float) -
     return lines
 
 
-def alternating(fns: dict, rounds: int, per_round: int, warm: int = 0) -> dict:
-    """Each of ``fns`` (name -> a call) timed in alternating rounds, the order reversed every other
-    round: name -> the per-call times of its rounds. ``warm``: untimed calls before each timed run."""
-    timed: dict = {k: [] for k in fns}
-    for r in range(rounds):
-        for k, fn in list(fns.items())[::1 if r % 2 == 0 else -1]:
-            for _ in range(warm):
-                fn()
-            t = time.perf_counter()
-            for _ in range(per_round):
-                fn()
-            timed[k].append((time.perf_counter() - t) / per_round)
-    return timed
-
-
 def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
     """What dynamo's entry costs SAC's update as one program each call: the frame evaluation (the
     cache lookup with its guard check, and the wrappers around the call). The same compiled program
@@ -195,7 +180,7 @@ def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
         direct = types.FunctionType(entry.code, sac_grads.whole_update.__globals__)
         for _ in range(5):
             call(*args), direct(*args)
-        timed = alternating({"call": lambda: call(*args), "direct": lambda: direct(*args)}, rounds, per_round)
+        timed = T.alternating({"call": lambda: call(*args), "direct": lambda: direct(*args)}, rounds, per_round)
         after, again = [], []
         for _ in range(100):
             call(*args)
@@ -212,30 +197,34 @@ def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
             f"right after an update, {np.median(again) * 1e6:.0f} us again at once"]
 
 
-FORMS = {"parts": (False, True, True), "whole": (True, True, True), "whole, MKL's products": (True, False, True),
-         "whole, SAC's kernels called from Python": (True, True, False)}
-"""form -> (``compiling.WHOLE``, ``gemm.ONEDNN``, SAC's ``CompiledPart.cpp_wrapper``)."""
+FORMS = {"parts": {"whole": False}, "whole": {}, "whole, MKL's products": {"onednn": False},
+         "whole, SAC's kernels called from Python": {"cpp": False}}
+"""form -> the change it makes to the default setting (:data:`DEFAULT`, :func:`setting`)."""
+
+
+DEFAULT = {"whole": True, "onednn": gemm.ONEDNN, "cpp": True}
+"""The default setting: one program, oneDNN's products where this torch has them (as imported,
+before a form switches them off), SAC's kernels called from C++."""
+
+
+def setting(change: dict) -> None:
+    """:data:`DEFAULT` with ``change``: ``whole`` (``compiling.WHOLE``), ``onednn``
+    (``gemm.ONEDNN``), ``cpp`` (SAC's ``CompiledPart.cpp_wrapper``)."""
+    f = {**DEFAULT, **change}
+    compiling.WHOLE, gemm.ONEDNN, sac_grads.WHOLE_UPDATE.cpp_wrapper = f["whole"], f["onednn"], f["cpp"]
 
 
 def cpp_vs_python(update, rounds: int = 12, per_round: int = 50) -> list[str]:
     """SAC's program with its kernels called from C++ (the default, ``CompiledPart.cpp_wrapper``)
     against the same called from Python, in alternating rounds."""
-    part = sac_grads.WHOLE_UPDATE
-
-    def called_from(cpp: bool):
-        def run():
-            part.cpp_wrapper = cpp
-            update()
-        return run
-
     try:
-        timed = alternating({True: called_from(True), False: called_from(False)}, rounds, per_round, warm=1)
+        t = T.forms_in_rounds({"python": FORMS["whole, SAC's kernels called from Python"], "cpp": {}}, setting,
+                              update, rounds, per_round)
     finally:
-        part.cpp_wrapper = True
-    c, p = float(np.median(timed[True])), float(np.median(timed[False]))
-    ratio = np.array(timed[True]) / np.array(timed[False])
+        setting({})
+    c, p = t["cpp"], t["python"]
     return [f"  its kernels called from C++ (the default) / from Python (alternating rounds of {per_round}): "
-            f"{c * 1e3:.2f} / {p * 1e3:.2f} ms, {np.median(ratio):.3f} (rounds {ratio.min():.3f}-{ratio.max():.3f})"]
+            f"{c['s'] * 1e3:.2f} / {p['s'] * 1e3:.2f} ms, {c['vs']:.3f} (rounds {c['vs_min']:.3f}-{c['vs_max']:.3f})"]
 
 
 def main() -> None:
@@ -258,7 +247,6 @@ def main() -> None:
 
     grd_flops, sac_flops = T.count_flops(grd, agent), T.count_flops(sac, dense)
     grd_flops, sac_flops = (grd_flops, gemm_flops(grd, grd_flops)), (sac_flops, gemm_flops(sac, sac_flops))
-    dnn = gemm.ONEDNN
     for threads in (int(t) for t in a.threads.split(",")):
         torch.set_num_threads(threads)
         rate = T.matmul_rate()
@@ -271,13 +259,12 @@ def main() -> None:
         lines += dynamo_entry(sac)
         lines += cpp_vs_python(sac)
         try:
-            for form, (whole, onednn, cpp) in FORMS.items():
-                compiling.WHOLE, gemm.ONEDNN = whole, onednn and dnn
-                sac_grads.WHOLE_UPDATE.cpp_wrapper = cpp
+            for form, change in FORMS.items():
+                setting(change)
                 lines += report(f"GRD full update [{form}]", grd, a.updates, grd_flops, rate)
                 lines += report(f"SAC update [{form}]", sac, a.updates * 4, sac_flops, rate)
         finally:
-            compiling.WHOLE, gemm.ONEDNN, sac_grads.WHOLE_UPDATE.cpp_wrapper = True, dnn, True
+            setting({})
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -161,23 +161,35 @@ def count_flops(fn, agent: Agent) -> float:
     return float(fc.get_total_flops())
 
 
-def forms_in_rounds(forms: dict[str, dict], setting, update, rounds: int, per_round: int) -> dict[str, dict]:
-    """Each form (name -> the change it makes to the default setting, which ``setting(change)``
-    applies) timed in rounds of ``per_round`` updates after two untimed ones, the forms' order
-    reversed every other round so that no form always runs after the same one. Name -> "s", the
-    median time of its rounds, and "vs", "vs_min", "vs_max": the median and range of its round by
-    round ratio to the first form's time."""
-    names = list(forms)
-    times: dict[str, list[float]] = {k: [] for k in names}
+def alternating(fns: dict, rounds: int, per_round: int, warm: int = 0) -> dict:
+    """Each of ``fns`` (name -> a call) timed in rounds, the order reversed every other round so
+    that none always runs after the same one: name -> the per-call times of its rounds. ``warm``:
+    untimed calls before each timed run."""
+    timed: dict = {k: [] for k in fns}
     for r in range(rounds):
-        for name in names if r % 2 == 0 else names[::-1]:
-            setting(forms[name])
-            update(), update()
+        for k, fn in list(fns.items())[::1 if r % 2 == 0 else -1]:
+            for _ in range(warm):
+                fn()
             t = time.perf_counter()
             for _ in range(per_round):
-                update()
-            times[name].append((time.perf_counter() - t) / per_round)
-    first = np.array(times[names[0]])
+                fn()
+            timed[k].append((time.perf_counter() - t) / per_round)
+    return timed
+
+
+def forms_in_rounds(forms: dict[str, dict], setting, update, rounds: int, per_round: int) -> dict[str, dict]:
+    """Each form (name -> the change it makes to the default setting, which ``setting(change)``
+    applies before each of its updates) timed in :func:`alternating` rounds of ``per_round``
+    updates after two untimed ones. Name -> "s", the median time of its rounds, and "vs",
+    "vs_min", "vs_max": the median and range of its round by round ratio to the first form's time."""
+    def form(change):
+        def run():
+            setting(change)
+            update()
+        return run
+
+    times = alternating({name: form(change) for name, change in forms.items()}, rounds, per_round, warm=2)
+    first = np.array(times[next(iter(forms))])
     out = {}
     for name, v in times.items():
         q = np.array(v) / first

@@ -145,9 +145,14 @@ def lower_into_inductor() -> bool:
         return False
 
 
+def _needs_graph(a: torch.Tensor, b: torch.Tensor) -> bool:
+    """Whether autograd records ``a @ b`` (then only torch's own differentiable ops serve)."""
+    return torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)
+
+
 def _plain(a: torch.Tensor, b: torch.Tensor) -> bool:
     return (not ONEDNN or a.device.type != "cpu" or a.dtype != torch.float32 or b.dtype != torch.float32
-            or (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad)))
+            or _needs_graph(a, b))
 
 
 def _act(relu: bool) -> str:
@@ -173,8 +178,7 @@ def loop_form(a: torch.Tensor, b: torch.Tensor) -> str | None:
     gradient back through its last layer) ran at about an eighth of the kernel's rate on products
     of 256 inner terms. Each output element is summed in a fixed order whatever the thread count
     (the loops split their rows among the threads, never a sum)."""
-    if not (LOOPS and a.device.type == "cpu" and b.numel() <= SMALL
-            and not (torch.is_grad_enabled() and (a.requires_grad or b.requires_grad))):
+    if not LOOPS or a.device.type != "cpu" or b.numel() > SMALL or _needs_graph(a, b):
         return None
     if a.shape[1] <= SHORT and _layout(b) == "row":
         return "outer"
