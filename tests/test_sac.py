@@ -295,3 +295,133 @@ def test_the_whole_update_run_eagerly_is_the_two_parts_with_adam_step():
         _assert_close(m_w[k], m_r[k], k, rtol=1e-4)
     for k, o in whole.optimizers().items():
         assert all(st["step"] == 8 for st in o.state.values()), k
+
+
+# ---------------------------------------------------------------- steady calls ---------------
+LOOKUP = "TorchDynamo Cache Lookup"  # the profiler's event of dynamo's entry: its guard check
+
+
+def _events(fn) -> set[str]:
+    """The names of the profiler's events while ``fn`` runs."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        fn()
+    return {e.key for e in prof.key_averages()}
+
+
+def _same_state(a: SAC, b: SAC) -> None:
+    for (k, x), y in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(x, y), k
+    for k, o in a.optimizers().items():
+        sa, sb = o.state_dict()["state"], b.optimizers()[k].state_dict()["state"]
+        assert sa.keys() == sb.keys()
+        for i in sa:
+            for f in ("step", "exp_avg", "exp_avg_sq"):
+                assert torch.equal(sa[i][f], sb[i][f]), (k, i, f)
+
+
+def test_steady_updates_skip_dynamos_entry_and_are_its_updates_bit_for_bit(monkeypatch):
+    """After its first call through dynamo, the compiled update of the same agent on batches of
+    the same layout runs steady (``compiling.STEADY``): the code dynamo compiled for it is called
+    directly, with no cache lookup or guard check in the profile, and the compiled program still
+    runs. Parameters, optimizer states and metrics are those of the same updates each through
+    dynamo, bit for bit, across a resume (optimizer states replaced by loaded ones) too."""
+    runs = {}
+    for steady in (True, False):
+        monkeypatch.setattr(compiling, "STEADY", steady)
+        s = _sac(8, hidden=128, compile=True, dims=CHEETAH)
+        metrics = []
+        for step in range(6):
+            if step == 3:  # a resume
+                for o in s.optimizers().values():
+                    o.load_state_dict(copy.deepcopy(o.state_dict()))
+            torch.manual_seed(step)
+            metrics.append(s.update(*_batch(step, n=256, dims=CHEETAH)))
+        torch.manual_seed(6)
+        events = _events(lambda s=s: s.update(*_batch(6, n=256, dims=CHEETAH)))
+        assert s.compiled, "the compiled path fell back to eager"
+        runs[steady] = (s, metrics, events)
+    (steady, m_s, ev_s), (through, m_d, ev_d) = runs[True], runs[False]
+    assert LOOKUP not in ev_s and LOOKUP in ev_d
+    assert any("CompiledFxGraph" in e for e in ev_s), "the compiled program did not run"
+    _same_state(steady, through)
+    for a, b in zip(m_s, m_d):
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_steady_update_goes_through_dynamo_again_when_its_program_would_change(monkeypatch):
+    """A steady call needs the agent, the batch's layout, the settings the program was traced
+    with and torch's state of the call through dynamo before it. A new batch size, a changed
+    hyperparameter of the agent (tau), a switch of grd_viz.fast (``gemm.LOOPS``), the thread
+    count and ``compiling.forget()`` each send the next update through dynamo (a cache lookup in
+    its profile), the one after runs steady again, and every update is that of an agent whose
+    every update goes through dynamo, bit for bit."""
+    from grd_viz.fast import gemm
+
+    s = _sac(9, hidden=32, compile=True)
+    ref = copy.deepcopy(s)
+    step = [0]
+
+    def both(n=64) -> bool:
+        """One update of each agent on the same batch: whether the steady one went through dynamo."""
+        batch = _batch(step[0], n=n)
+        torch.manual_seed(step[0])
+        monkeypatch.setattr(compiling, "STEADY", True)
+        looked_up = LOOKUP in _events(lambda: s.update(*batch))
+        torch.manual_seed(step[0])
+        monkeypatch.setattr(compiling, "STEADY", False)
+        ref.update(*batch)
+        step[0] += 1
+        _same_state(s, ref)
+        return looked_up
+
+    threads = torch.get_num_threads()
+    with torch._dynamo.config.patch(recompile_limit=64):
+        try:
+            assert both() and not both()  # through dynamo once, then steady
+            assert both(n=32) and not both(n=32)
+            s.tau = ref.tau = 0.01
+            assert both(n=32) and not both(n=32)
+            monkeypatch.setattr(gemm, "LOOPS", not gemm.LOOPS)
+            assert both(n=32) and not both(n=32)
+            torch.set_num_threads(threads + 1)
+            assert both(n=32) and not both(n=32)
+            compiling.forget()
+            assert both(n=32) and not both(n=32)
+        finally:
+            torch.set_num_threads(threads)
+    assert s.compiled and ref.compiled
+
+
+def test_the_steady_key_holds_every_setting_the_update_is_compiled_for():
+    """Each value that dynamo's guards hold SAC's compiled update to, of the agent itself or of a
+    module of grd_viz, is in ``compiling.steady_key``: a setting that the program comes to read
+    without the key holding it fails here, rather than letting a steady call run a stale
+    program. (Reads dynamo's guards through its private API.)"""
+    import re
+
+    from torch._dynamo.eval_frame import _debug_get_cache_entry_list
+
+    s = _sac(10, compile=True)
+    s.update(*_batch(0))
+    assert s.compiled
+    entry = _debug_get_cache_entry_list(sac_grads.whole_update.__code__)[0]
+    entry.guard_manager.populate_code_parts_for_debugging()
+    compiling._switches()
+    switches = {(space["__name__"], k) for space, k in compiling._SWITCHES}
+    owner = {k for k, v in vars(s).items() if type(v) in (bool, int, float, str)}
+    held = {"globals": set(), "owner": set()}
+    for part in entry.guard_manager.code_parts:
+        g = re.match(r"G\['(\w+)'\](?:\.(\w+))? == ", part)
+        if g and (g[2] or g[1]).isupper():
+            module = g[1][len("__import_"):].replace("_dot_", ".") if g[2] else sac_grads.__name__
+            if module.startswith("grd_viz"):
+                assert (module, g[2] or g[1]) in switches, part
+                held["globals"].add(g[2] or g[1])
+        o = re.match(r"L\['sac'\]\.(\w+) == ", part)
+        if o:
+            assert o[1] in owner, part
+            held["owner"].add(o[1])
+    assert {"LOOPS", "SHORT", "ONEDNN", "MEMBERS"} <= held["globals"], held  # the test reads the guards
+    assert {"tau", "gamma", "target_entropy"} <= held["owner"], held

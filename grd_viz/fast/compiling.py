@@ -6,12 +6,21 @@ The SAC update (:mod:`grd_viz.fast.sac_grads`) and GRD's generative model step
 holds (``TrainConfig.compile``); the first failure (no C++ compiler, an unsupported op) is said
 once on stderr, turns the owner's flag off and the function runs eagerly from then on. A bug in
 the function itself fails eagerly too, so it is not hidden.
+
+A part of static shapes runs *steady* (:data:`STEADY`): once dynamo has run it for an owner, the
+calls that follow with the same :func:`steady_key` call dynamo's compiled code for it directly,
+without dynamo's entry (its guard check and its frame hook), which is most of the time SAC's update
+spends outside its kernels.
 """
 
 from __future__ import annotations
 
+import importlib
+import inspect
 import sys
+import types
 import warnings
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -27,6 +36,132 @@ WHOLE = True
 """Whether a compiled update is one program (its parts, the Adam steps and the Polyak step
 together); else its parts are compiled and the Adam steps run between them (``adam_step``).
 ``bench/throughput.py`` times the two side by side."""
+
+STEADY = True
+"""Whether a compiled part of static shapes, called again for the same owner with the same
+:func:`steady_key`, calls the code dynamo compiled for it directly (:class:`CompiledPart`); else
+every call goes through dynamo's entry. ``bench/throughput.py`` times the two side by side."""
+
+SWITCH_MODULES = ("grd_viz.fast.gemm", "grd_viz.fast.sac_grads", "grd_viz.fast.grd_grads", "grd_viz.fast.optim",
+                  "grd_viz.model.networks")
+"""The modules whose upper-case settings (bools, numbers, strings) the compiled updates read while
+they are traced: a program is specialised to their values, so they are part of :func:`steady_key`."""
+
+_SWITCHES: list[tuple[dict, str]] = []  # (a module's namespace, a setting's name)
+_SCALARS = (bool, int, float, str)
+
+
+def _switches() -> list:
+    if not _SWITCHES:
+        for name in SWITCH_MODULES:
+            space = vars(importlib.import_module(name))
+            _SWITCHES.extend((space, k) for k, v in space.items() if k.isupper() and type(v) in _SCALARS)
+    return [space[k] for space, k in _SWITCHES]
+
+
+def _layout(a: Any) -> Any:
+    """What a program compiled for ``a`` depends on: a tensor's layout (not its values), a plain
+    list's or tuple's items' layouts, a number's or string's value, any other object itself (by
+    identity: an optimizer's ``AdamSlots``, whose tensors are the optimizer's own)."""
+    if isinstance(a, torch.Tensor):
+        return (type(a), a.dtype, a.device, a.shape, a.stride(), a.requires_grad)
+    if type(a) in (list, tuple):
+        return [_layout(x) for x in a]
+    if a is None or type(a) in _SCALARS:
+        return a
+    return _Same(a)
+
+
+class _Same:
+    """An object in a key, equal only to itself (held, so that no other object takes its id)."""
+
+    __slots__ = ("obj",)
+
+    def __init__(self, obj: Any):
+        self.obj = obj
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Same) and other.obj is self.obj
+
+    def __hash__(self) -> int:
+        return id(self.obj)
+
+
+def steady_key(owner: Any, args: tuple) -> tuple:
+    """All that a part's compiled program, once traced for ``owner`` and ``args``, takes as fixed,
+    but torch's global state (:func:`_global_state`): the owner's own settings (its attributes that
+    are bools, numbers or strings: SAC's gamma, tau, target entropy), the layout of each argument
+    (:func:`_layout`), the settings of :data:`SWITCH_MODULES` and inference mode. The owner's
+    modules and parameters are read by the program at each call; their shapes are fixed when the
+    owner is made (``load_state_dict`` copies into them). What the key leaves out (a patched
+    function of those modules, a change of ``torch.compile``'s settings) needs :func:`forget`."""
+    return ([v for v in vars(owner).values() if type(v) in _SCALARS], _layout(args), _switches(),
+            torch.is_inference_mode_enabled())
+
+
+def _global_state() -> Any:
+    """Torch's global state as dynamo's guards check it (grad mode, the thread count, autocast,
+    the default dtype, deterministic algorithms, ...): an object whose ``check()`` says whether the
+    state is still the one it was made in. Dynamo's own, a private API: None where this torch
+    lacks it (then there is no steady path)."""
+    try:
+        return torch._C._dynamo.guards.GlobalStateGuard()
+    except (AttributeError, RuntimeError, TypeError):  # pragma: no cover - another torch
+        return None
+
+
+def _plain_dispatch() -> bool:
+    """No dispatch or torch-function mode (a FLOP counter) is active and the compiler's stance is
+    the default one (``torch.compiler.set_stance``): the states in which dynamo runs its compiled
+    code as it is, and so may the steady path."""
+    try:
+        from torch._dynamo.eval_frame import _stance
+        return (torch._C._len_torch_dispatch_stack() == 0 and not torch._C._is_torch_function_mode_enabled()
+                and _stance.stance == "default" and not _stance.skip_guard_eval_unsafe
+                and not torch.compiler.is_compiling())
+    except (ImportError, AttributeError):  # pragma: no cover - another torch: no steady path
+        return False
+
+
+def _front_entry(fn: Callable, names: list[str], call_args: tuple) -> Callable | None:
+    """After dynamo has run ``fn`` on ``call_args``: the code it compiled for them as a plain
+    function, or None. The entry dynamo ran is the first of the code's cache entries (it keeps them
+    most recent first); it is taken only where its own guards pass for these arguments and its code
+    calls no resumed frame (a graph break, which would then run eagerly). Reads dynamo's cache
+    entries, a private API: where this torch lacks it, None (every call goes through dynamo)."""
+    try:
+        from torch._dynamo.eval_frame import _debug_get_cache_entry_list
+        entries = _debug_get_cache_entry_list(fn.__code__)
+        if not entries:
+            return None
+        entry = entries[0]
+        code = entry.code
+        if code.co_freevars or any(n.startswith("__resume_at") for n in code.co_names):
+            return None
+        if not entry.guard_manager.check(dict(zip(names, call_args))):
+            return None
+        return types.FunctionType(code, fn.__globals__, fn.__name__, fn.__defaults__)
+    except Exception:  # noqa: BLE001 - any surprise of a private API: no steady path, never a failed call
+        return None
+
+
+def _weakly_held(owner: Any) -> bool:
+    """Whether ``owner`` can be a key of a part's steady calls, which must not keep it alive."""
+    try:
+        weakref.ref(owner)
+        return True
+    except TypeError:
+        return False
+
+
+_PARTS: weakref.WeakSet = weakref.WeakSet()
+
+
+def forget() -> None:
+    """Drop every part's steady calls: each part's next call goes through dynamo's entry again."""
+    for part in list(_PARTS):
+        part._steady.clear()
+
 
 # inductor's own lowering calls a torch helper it has deprecated: not the user's to act on
 warnings.filterwarnings("ignore", message=r"`torch\._prims_common\.check` is deprecated", category=FutureWarning)
@@ -102,6 +237,10 @@ class CompiledPart:
         self.fn, self.what, self.dynamic, self.whole = fn, what, dynamic, whole
         self.cpp_wrapper = cpp_wrapper
         self._compiled: dict[tuple[str, bool], Callable] = {}  # by (device type, C++ wrapper)
+        self._names = list(inspect.signature(fn).parameters)
+        # owner -> (compiled form, steady key, global state, dynamo's compiled code): the steady path
+        self._steady: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        _PARTS.add(self)
 
     def compiled(self, device: str = "cpu") -> Callable:
         """The compiled ``fn`` for tensors on ``device`` (a device type), with the C++ wrapper
@@ -131,11 +270,32 @@ class CompiledPart:
         """``fn(owner, *args)``, compiled while ``owner.compiled`` is true (the owner, a SAC or GRD
         module, is the function's first argument); None where a whole update's compile failed.
         Where the C++ wrapper fails, the program is compiled again with the Python wrapper, and
-        only where that fails too does ``fn`` run eagerly: one line on stderr either way."""
+        only where that fails too does ``fn`` run eagerly: one line on stderr either way.
+
+        With static shapes (``dynamic=False``) and :data:`STEADY`, a call whose owner,
+        :func:`steady_key` and compiled form are those of the last call through dynamo calls the
+        code dynamo ran then (:func:`_front_entry`) directly: the same program on the same tensors,
+        without dynamo's guard check. Any other call goes through dynamo, which recompiles where
+        its guards fail, and is kept for the calls after it."""
         if getattr(owner, "compiled", False):
             device = next((a.device.type for a in args if isinstance(a, torch.Tensor)), "cpu")
+            steady = STEADY and self.dynamic is False and _weakly_held(owner) and _plain_dispatch()
             try:
-                return self.compiled(device)(owner, *args)
+                if steady:
+                    form = (device, self.cpp_wrapper and device == "cpu")
+                    key = steady_key(owner, args)
+                    kept = self._steady.get(owner)
+                    if kept is not None and kept[0] == form and kept[1] == key and kept[2].check():
+                        return kept[3](owner, *args)
+                out = self.compiled(device)(owner, *args)
+                if steady and owner.compiled:
+                    state = _global_state()
+                    direct = _front_entry(self.fn, self._names, (owner, *args)) if state is not None else None
+                    if direct is None:
+                        self._steady.pop(owner, None)
+                    else:
+                        self._steady[owner] = (form, key, state, direct)
+                return out
             except Exception as e:  # noqa: BLE001 - inductor raises many kinds; eager below re-raises real bugs
                 if self.cpp_wrapper and device == "cpu":
                     self.cpp_wrapper = False  # for this process: the same compile would fail again
