@@ -4,11 +4,11 @@
 
 For GRD's full update and SAC's update (``--method sac-dense``, batch 256) on HalfCheetah-v5, at
 each thread count and in each compiled form (``parts``: the compiled parts with ``adam_step``
-between them; ``whole``: the update as one compiled program, the default; see
-``grd_viz.fast.compiling.WHOLE``; ``whole`` with MKL's matrix products in place of oneDNN's,
-``grd_viz.fast.gemm.ONEDNN``; and ``whole`` with SAC's kernels called from inductor's Python
-wrapper rather than its C++ one), it runs ``--updates`` updates under ``torch.profiler`` and
-splits each update's wall time into:
+between them; ``whole``: the update as one compiled program called steady, the default; see
+``grd_viz.fast.compiling.WHOLE`` and ``STEADY``; ``whole`` with each call through dynamo's entry;
+``whole`` with MKL's matrix products in place of oneDNN's, ``grd_viz.fast.gemm.ONEDNN``; and
+``whole`` with SAC's kernels called from inductor's Python wrapper rather than its C++ one), it
+runs ``--updates`` updates under ``torch.profiler`` and splits each update's wall time into:
 
 - **GEMM**: the matrix products (aten mm / addmm / bmm / baddbmm / oneDNN's kernels),
   their own time, with the FLOPs they did (``FlopCounterMode``) over it: the rate GEMMs of these
@@ -17,16 +17,18 @@ splits each update's wall time into:
   updates), any other aten op's own time, and a compiled program's own event (its wrapper's code
   between its kernels, with the profiler's cost of each kernel's event);
 - **outside the ops**: the wall time no op accounts for: Python, the dispatcher, the optimizer's
-  bookkeeping, the profiler's own cost (so this share is an upper bound), and the own time of
-  ``grd_viz::mm`` (the Python that calls oneDNN's kernel).
+  bookkeeping, the profiler's own cost (so this share is an upper bound), and the own time of the
+  events that time Python rather than an op (:data:`OUTSIDE`: ``grd_viz::mm``, the Python that
+  calls oneDNN's kernel; dynamo's cache lookup and compiled region; AOT autograd's wrappers).
 
 Before the forms, at each thread count, what dynamo's entry costs SAC's update as one program:
-the frame evaluation with its guard check, timed against the same program run through dynamo's
-transformed code directly (:func:`dynamo_entry`); and that program with its kernels called from
-inductor's C++ wrapper, the default, against the same called from Python (:func:`cpp_vs_python`).
-Every program here compiles with inductor's kernel profile (``TORCHINDUCTOR_CPP_ENABLE_KERNEL_PROFILE``):
-each fused loop records an event, and so does each product that the C++ wrapper calls through
-aten's C shims, which would otherwise run inside the wrapper's own event as if it were a loop.
+its steady calls (the default) timed against the same program with each call through dynamo's
+entry, the frame evaluation with its guard check (:func:`dynamo_entry`); and that program with
+its kernels called from inductor's C++ wrapper, the default, against the same called from Python
+(:func:`cpp_vs_python`). Every program here compiles with inductor's kernel profile
+(``TORCHINDUCTOR_CPP_ENABLE_KERNEL_PROFILE``): each fused loop records an event, and so does each
+product that the C++ wrapper calls through aten's C shims, which would otherwise run inside the
+wrapper's own event as if it were a loop.
 
 The floor assumes every FLOP runs at the 1024^3 rate; the GEMMs' own rate at the update's
 shapes, and the time outside GEMMs, say how far the update can come to it. Writes
@@ -40,7 +42,6 @@ import inspect
 import os
 import sys
 import time
-import types
 from pathlib import Path
 from unittest import mock
 
@@ -65,8 +66,12 @@ GEMM = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::_addmm_a
 """The products' events: aten's and oneDNN's ops, and the C shims through which a C++ wrapper calls aten's."""
 
 
-# grd_viz.fast.gemm's operator: its own time is the Python around oneDNN's kernel (a child event)
-DISPATCH = ("grd_viz::",)
+OUTSIDE = ("grd_viz::", "TorchDynamo Cache Lookup", "Torch-Compiled Region", "Pregraph bytecode",
+           "AOTDispatcher Runtime Wrapper")
+"""The events whose own time is Python and dispatch, not an op's work: grd_viz.fast.gemm's operator
+(the Python around oneDNN's kernel, a child event), dynamo's entry (its cache lookup with the guard
+check, the compiled region around the program, its bytecode before the graph) and AOT autograd's
+runtime wrappers."""
 
 
 def _is_gemm(name: str) -> bool:
@@ -89,7 +94,7 @@ def split(update, n: int) -> dict:
         self_s = e.self_cpu_time_total / 1e6 / n
         if _is_gemm(e.key):
             gemm += self_s
-        elif not e.key.startswith(DISPATCH):  # else outside the ops, with Python and dispatch
+        elif not e.key.startswith(OUTSIDE):  # else outside the ops, with Python and dispatch
             other += self_s
         top[e.key] = top.get(e.key, 0.0) + self_s
     return {"wall": wall, "gemm": gemm, "other": other, "outside": max(wall - gemm - other, 0.0),
@@ -145,16 +150,21 @@ def report(name: str, update, n: int, flops: tuple[float, float], rate: float) -
 
 
 def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
-    """What dynamo's entry costs SAC's update as one program each call: the frame evaluation (the
-    cache lookup with its guard check, and the wrappers around the call). The same compiled program
-    runs through dynamo's transformed code directly, without that entry, in alternating rounds
-    against the plain call, on the arguments of one real update. Then the guard check alone, right
-    after an update (its data out of the caches) and again at once (in them). ``sac``: one update.
-    Reads dynamo's cache entries, a private API: where this torch lacks it, says so."""
+    """What dynamo's entry costs SAC's update as one program, which its steady calls skip
+    (``compiling.STEADY``): the update called steady (the default) against the same program with
+    each call through dynamo's entry (the frame evaluation with its cache lookup and guard check),
+    in alternating rounds; then the guard check alone, right after an update (its data out of the
+    caches) and again at once (in them). ``sac``: one update. Reads dynamo's cache entries, a
+    private API: where this torch lacks it, says so."""
     try:
         from torch._dynamo.eval_frame import _debug_get_cache_entry_list
     except ImportError:
         return ["  dynamo's entry: this torch has no cache-entry list to read"]
+    try:
+        t = T.forms_in_rounds({"dynamo": FORMS["whole, each call through dynamo's entry"], "steady": {}}, setting,
+                              sac, rounds, per_round)
+    finally:
+        setting({})
     seen: dict = {}
     real = sac_grads.WHOLE_UPDATE
     names = list(inspect.signature(sac_grads.whole_update).parameters)
@@ -175,43 +185,38 @@ def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
                    if e.guard_manager.check(seen)]
         if not entries:
             return ["  dynamo's entry: no compiled program matched the update's arguments"]
-        args = [seen[k] for k in names]
-        entry, call = entries[0], real.compiled()
-        direct = types.FunctionType(entry.code, sac_grads.whole_update.__globals__)
-        for _ in range(5):
-            call(*args), direct(*args)
-        timed = T.alternating({"call": lambda: call(*args), "direct": lambda: direct(*args)}, rounds, per_round)
         after, again = [], []
         for _ in range(100):
-            call(*args)
+            sac()
             for out in (after, again):
-                t = time.perf_counter()
-                entry.guard_manager.check(seen)
-                out.append(time.perf_counter() - t)
-    c, d = np.median(timed["call"]), np.median(timed["direct"])
-    ratio = np.array(timed["direct"]) / np.array(timed["call"])
-    return [f"  dynamo's entry (alternating rounds of {per_round}): the update {c * 1e3:.2f} ms called, "
-            f"{d * 1e3:.2f} ms through dynamo's transformed code without the entry: the entry "
-            f"{(c - d) * 1e3:.2f} ms, {(c - d) / c:.0%} of the update (direct / called {np.median(ratio):.3f}, rounds "
-            f"{ratio.min():.3f}-{ratio.max():.3f}); its guard check alone {np.median(after) * 1e6:.0f} us "
-            f"right after an update, {np.median(again) * 1e6:.0f} us again at once"]
+                t0 = time.perf_counter()
+                entries[0].guard_manager.check(seen)
+                out.append(time.perf_counter() - t0)
+    s, d = t["steady"], t["dynamo"]
+    return [f"  steady calls / each call through dynamo's entry (alternating rounds of {per_round}): "
+            f"{s['s'] * 1e3:.2f} / {d['s'] * 1e3:.2f} ms, {s['vs']:.3f} (rounds {s['vs_min']:.3f}-{s['vs_max']:.3f}): "
+            f"the entry {(d['s'] - s['s']) * 1e3:.2f} ms, {(d['s'] - s['s']) / d['s']:.0%} of the update through it; "
+            f"its guard check alone {np.median(after) * 1e6:.0f} us right after an update, "
+            f"{np.median(again) * 1e6:.0f} us again at once"]
 
 
-FORMS = {"parts": {"whole": False}, "whole": {}, "whole, MKL's products": {"onednn": False},
-         "whole, SAC's kernels called from Python": {"cpp": False}}
+FORMS = {"parts": {"whole": False}, "whole": {}, "whole, each call through dynamo's entry": {"steady": False},
+         "whole, MKL's products": {"onednn": False}, "whole, SAC's kernels called from Python": {"cpp": False}}
 """form -> the change it makes to the default setting (:data:`DEFAULT`, :func:`setting`)."""
 
 
-DEFAULT = {"whole": True, "onednn": gemm.ONEDNN, "cpp": True}
-"""The default setting: one program, oneDNN's products where this torch has them (as imported,
-before a form switches them off), SAC's kernels called from C++."""
+DEFAULT = {"whole": True, "onednn": gemm.ONEDNN, "cpp": True, "steady": True}
+"""The default setting: one program, called steady, oneDNN's products where this torch has them
+(as imported, before a form switches them off), SAC's kernels called from C++."""
 
 
 def setting(change: dict) -> None:
     """:data:`DEFAULT` with ``change``: ``whole`` (``compiling.WHOLE``), ``onednn``
-    (``gemm.ONEDNN``), ``cpp`` (SAC's ``CompiledPart.cpp_wrapper``)."""
+    (``gemm.ONEDNN``), ``cpp`` (SAC's ``CompiledPart.cpp_wrapper``), ``steady``
+    (``compiling.STEADY``)."""
     f = {**DEFAULT, **change}
     compiling.WHOLE, gemm.ONEDNN, sac_grads.WHOLE_UPDATE.cpp_wrapper = f["whole"], f["onednn"], f["cpp"]
+    compiling.STEADY = f["steady"]
 
 
 def cpp_vs_python(update, rounds: int = 12, per_round: int = 50) -> list[str]:

@@ -11,9 +11,10 @@ Measures, in one run on this machine:
   3. the FLOPs of one GRD update (counted by torch's FlopCounterMode, forward + backward) and
      the machine's measured float32 matmul rate of the updates' own kernel (``grd_viz.fast.gemm``),
      i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's and
-     with a GEMM call for each small product beside its loop (``gemm.LOOPS``); the SAC update
-     with its twin critics stacked beside member by member (``sac_grads.MEMBERS``) and its
-     program called from Python beside C++ (``CompiledPart.cpp_wrapper``); the forms in rounds
+     with a GEMM call for each small product beside its loop (``gemm.LOOPS``), and with each
+     call of SAC's program through dynamo's entry beside steady calls (``compiling.STEADY``); the
+     SAC update with its twin critics stacked beside member by member (``sac_grads.MEMBERS``) and
+     its program called from Python beside C++ (``CompiledPart.cpp_wrapper``); the forms in rounds
      whose order reverses every other round, each ratio the median of its rounds' ratios;
   4. where a step of the GRD loop goes: acting, the env step and store, the update;
   5. two sweep trials at one thread each, run side by side (``cpus_per_trial = 1``), for
@@ -43,9 +44,6 @@ from grd_viz.learn.buffer import ReplayBuffer  # noqa: E402
 from grd_viz.model import networks  # noqa: E402
 
 keep_freed_memory()  # as grd_viz.learn.trainer.train does (the SB3 runs below get it too)
-# the forms below switch each update among many compiled programs, and dynamo compiles each anew
-# at another thread count: more programs per function than dynamo's default limit
-torch._dynamo.config.recompile_limit = 64
 # the forms below switch each update among many compiled programs, and dynamo compiles each anew
 # at another thread count: more programs per function than dynamo's default limit
 torch._dynamo.config.recompile_limit = 64
@@ -199,26 +197,28 @@ def forms_in_rounds(forms: dict[str, dict], setting, update, rounds: int, per_ro
 
 
 def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[str, dict]:
-    """Six forms of the full update timed side by side in this process (:func:`forms_in_rounds`):
+    """Seven forms of the full update timed side by side in this process (:func:`forms_in_rounds`):
     one compiled program (the default), the same program with MKL's matrix products instead of
     oneDNN's (``gemm.ONEDNN = False``: both the model step and the SAC part), the same with a GEMM
-    call for each small product that it writes as a loop (``gemm.LOOPS = False``, both parts), its
+    call for each small product that it writes as a loop (``gemm.LOOPS = False``, both parts), the
+    same with each call of the SAC part through dynamo's entry (``compiling.STEADY = False``), its
     compiled hand-written gradients with ``adam_step`` after them (``compiling.WHOLE = False``),
     autograd with the fast layers (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd
-    with their plain reference forms. Except in the MKL and GEMM forms, the SAC part stays as it
-    is (compiled, in the same form)."""
+    with their plain reference forms. Except in the MKL, GEMM and dynamo forms, the SAC part stays
+    as it is (compiled, in the same form)."""
     red = agent.redistributor
     fold, fused, was_compiled = networks.MDNDynamics.forward, networks.FUSED, red.compiled
     dnn = gemm.ONEDNN
-    default = {"compiled": True, "whole": True, "fast": fused, "forward": fold, "onednn": dnn, "loops": True}
-    forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "parts": {"whole": False},
-             "autograd": {"compiled": False},
+    default = {"compiled": True, "whole": True, "fast": fused, "forward": fold, "onednn": dnn, "loops": True,
+               "steady": True}
+    forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "dynamo": {"steady": False},
+             "parts": {"whole": False}, "autograd": {"compiled": False},
              "reference": {"compiled": False, "fast": False, "forward": networks.MDNDynamics.forward_concat}}
 
     def setting(change):
         f = {**default, **change}
         red.compiled, networks.FUSED, networks.MDNDynamics.forward = f["compiled"], f["fast"], f["forward"]
-        compiling.WHOLE, gemm.ONEDNN, gemm.LOOPS = f["whole"], f["onednn"], f["loops"]
+        compiling.WHOLE, gemm.ONEDNN, gemm.LOOPS, compiling.STEADY = f["whole"], f["onednn"], f["loops"], f["steady"]
 
     try:
         return forms_in_rounds(forms, setting, update, rounds, per_round)
@@ -321,22 +321,24 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     out["flops"] = flops
     out["rate_small"] = matmul_rate(n=cfg.batch_size, reps=200)
     out["rate_mkl"] = matmul_rate(mm=torch.mm)
-    # one compiled program (the default) vs the same with MKL's products vs the same with a GEMM
-    # call for each small product it writes as a loop (gemm.LOOPS) vs the same with the twin
-    # critics stacked (sac_grads.MEMBERS) vs the same called from Python (inductor's Python wrapper
-    # where it is C++) vs the compiled parts with adam_step between them vs the hand-written
-    # gradients eagerly vs autograd, alternating rounds
+    # one compiled program called steady (the default) vs the same with MKL's products vs the same
+    # with a GEMM call for each small product it writes as a loop (gemm.LOOPS) vs the same with
+    # each call through dynamo's entry (compiling.STEADY) vs the same with the twin critics
+    # stacked (sac_grads.MEMBERS) vs the same called from Python (inductor's Python wrapper where
+    # it is C++) vs the compiled parts with adam_step between them vs the hand-written gradients
+    # eagerly vs autograd, alternating rounds
     dnn, part = gemm.ONEDNN, sac_grads.WHOLE_UPDATE
     default = {"hand": True, "compiled": True, "whole": True, "onednn": dnn, "members": True, "cpp": True,
-               "loops": True}
-    forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "stacked": {"members": False},
-             "python": {"cpp": False}, "parts": {"whole": False}, "hand": {"compiled": False},
-             "autograd": {"hand": False, "compiled": False}}
+               "loops": True, "steady": True}
+    forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "dynamo": {"steady": False},
+             "stacked": {"members": False}, "python": {"cpp": False}, "parts": {"whole": False},
+             "hand": {"compiled": False}, "autograd": {"hand": False, "compiled": False}}
 
     def setting(change):
         f = {**default, **change}
         compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = f["hand"], f["compiled"], f["whole"]
         gemm.ONEDNN, sac_grads.MEMBERS, part.cpp_wrapper, gemm.LOOPS = f["onednn"], f["members"], f["cpp"], f["loops"]
+        compiling.STEADY = f["steady"]
 
     try:
         timed = forms_in_rounds(forms, setting, update, rounds, 20)
@@ -551,7 +553,8 @@ def report_floor(g: dict, threads: int) -> None:
           f"ms, {vs('reference')}")
     print(f"[{threads} thread(s)] full GRD update, the same program with MKL's products in place of oneDNN's: "
           f"{ms('mkl')} ms, {vs('mkl')}; with a GEMM call for each small product it writes as a loop: "
-          f"{ms('gemms')} ms, {vs('gemms')}")
+          f"{ms('gemms')} ms, {vs('gemms')}; with each call of its SAC part through dynamo's entry: "
+          f"{ms('dynamo')} ms, {vs('dynamo')}")
     for name, key, fl in (("GRD full update", "full", g["flops"]),
                           ("generative model step", "model", g["model_flops"])):
         m = g[key]
@@ -639,10 +642,12 @@ def main() -> None:
               f"({sac['rate_small'] / 1e9:.0f} GFLOP/s); MKL's 1024^3 rate {sac['rate_mkl'] / 1e9:.0f} GFLOP/s "
               f"(floor {sac['flops'] / sac['rate_mkl'] * 1e3:.2f} ms)")
         forms = (("the same with MKL's products", "mkl"), ("with a GEMM for each small product", "gemms"),
+                 ("with each call through dynamo's entry", "dynamo"),
                  ("with the twin critics stacked", "stacked"), ("called from Python", "python"),
                  ("compiled parts with adam_step", "parts"), ("hand-written eagerly", "hand"), ("autograd", "autograd"))
         print(f"[{t} thread(s)] SAC update (rounds in alternating order; each ratio the median of the round-by-round "
-              f"ratios to one compiled program): one compiled program {sac['compiled_s'] * 1e3:.2f} ms; "
+              f"ratios to one compiled program): one compiled program, called steady, "
+              f"{sac['compiled_s'] * 1e3:.2f} ms; "
               + "; ".join(f"{label} {sac[k + '_s'] * 1e3:.2f} ms, {sac[k + '_vs']:.2f}x" for label, k in forms))
     report_trials(side_by_side(args.env, max(args.steps, 1000), args.warmup))
 
