@@ -8,7 +8,9 @@ between them; ``whole``: the update as one compiled program called steady, the d
 ``grd_viz.fast.compiling.WHOLE`` and ``STEADY``; ``whole`` with each call through dynamo's entry;
 ``whole`` with MKL's matrix products in place of oneDNN's, ``grd_viz.fast.gemm.ONEDNN``; and
 ``whole`` with SAC's kernels called from inductor's Python wrapper rather than its C++ one), it
-runs ``--updates`` updates under ``torch.profiler`` and splits each update's wall time into:
+runs ``--updates`` updates untraced and as many under ``torch.profiler``, in three rounds whose
+order of forms reverses every other round (:func:`forms_split`), and splits each update's wall
+time into:
 
 - **GEMM**: the matrix products (aten mm / addmm / bmm / baddbmm / oneDNN's kernels),
   their own time, with the FLOPs they did (``FlopCounterMode``) over it: the rate GEMMs of these
@@ -80,7 +82,8 @@ def _is_gemm(name: str) -> bool:
 
 def split(update, n: int) -> dict:
     """One update's wall time split into GEMM, other ops and the time outside any op (medians
-    would need one trace per update; the trace's totals over ``n`` updates, per update)."""
+    would need one trace per update; the trace's totals over ``n`` updates, per update), with
+    each event's own time per update."""
     for _ in range(3):
         update()
     with profile(activities=[ProfilerActivity.CPU]) as prof:
@@ -89,16 +92,38 @@ def split(update, n: int) -> dict:
             update()
         wall = (time.perf_counter() - t) / n
     gemm = other = 0.0
-    top: dict[str, float] = {}
+    own: dict[str, float] = {}
     for e in prof.key_averages():
         self_s = e.self_cpu_time_total / 1e6 / n
         if _is_gemm(e.key):
             gemm += self_s
         elif not e.key.startswith(OUTSIDE):  # else outside the ops, with Python and dispatch
             other += self_s
-        top[e.key] = top.get(e.key, 0.0) + self_s
-    return {"wall": wall, "gemm": gemm, "other": other, "outside": max(wall - gemm - other, 0.0),
-            "top": sorted(top.items(), key=lambda kv: -kv[1])[:8]}
+        own[e.key] = own.get(e.key, 0.0) + self_s
+    return {"wall": wall, "gemm": gemm, "other": other, "outside": max(wall - gemm - other, 0.0), "own": own}
+
+
+def forms_split(update, n: int, rounds: int = 3) -> dict[str, dict]:
+    """Each of :data:`FORMS` (set by :func:`setting`) timed untraced and split (:func:`split`),
+    in rounds of ``n // rounds`` updates each whose order of forms reverses every other round, so
+    that a slow patch of the machine falls on every form: form -> the means over its rounds, with
+    ``plain``, the untraced time per update."""
+    per = max(n // rounds, 1)
+    acc = {form: {"plain": 0.0, "wall": 0.0, "gemm": 0.0, "other": 0.0, "outside": 0.0, "own": {}} for form in FORMS}
+    try:
+        for r in range(rounds):
+            for form in list(FORMS)[::1 if r % 2 == 0 else -1]:
+                setting(FORMS[form])
+                a = acc[form]
+                a["plain"] += untraced(update, per) / rounds
+                s = split(update, per)
+                for k in ("wall", "gemm", "other", "outside"):
+                    a[k] += s[k] / rounds
+                for k, v in s["own"].items():
+                    a["own"][k] = a["own"].get(k, 0.0) + v / rounds
+    finally:
+        setting({})
+    return acc
 
 
 def untraced(update, n: int) -> float:
@@ -126,12 +151,12 @@ def gemm_flops(update, flops: float) -> float:
         return flops - (called - counted())
 
 
-def report(name: str, update, n: int, flops: tuple[float, float], rate: float) -> list[str]:
-    """``flops``: the update's (all of them matrix products at these sizes: ``T.count_flops``),
-    and those of its products that run as GEMMs (:func:`gemm_flops`)."""
-    plain = untraced(update, n)
-    s = split(update, n)
+def report(name: str, s: dict, flops: tuple[float, float], rate: float) -> list[str]:
+    """``s``: a form's :func:`forms_split`; ``flops``: the update's (all of them matrix products at
+    these sizes: ``T.count_flops``), and those of its products that run as GEMMs (:func:`gemm_flops`)."""
+    plain = s["plain"]
     flops, g_flops = flops
+    top = sorted(s["own"].items(), key=lambda kv: -kv[1])[:8]
     floor = flops / rate
     lines = [f"{name}: {flops / 1e9:.3f} GFLOP, {plain * 1e3:.2f} ms untraced ({plain / floor:.2f}x its floor of "
              f"{floor * 1e3:.2f} ms at {rate / 1e9:.0f} GFLOP/s); traced {s['wall'] * 1e3:.2f} ms:",
@@ -145,7 +170,7 @@ def report(name: str, update, n: int, flops: tuple[float, float], rate: float) -
              f"  if every GEMM ran at the 1024^3 rate and nothing else took time: "
              f"{g_flops / rate * 1e3:.2f} ms; with the other ops as they are: "
              f"{(g_flops / rate + s['other']) * 1e3:.2f} ms ({(g_flops / rate + s['other']) / floor:.2f}x the floor)",
-             "  largest own times: " + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in s["top"])]
+             "  largest own times: " + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in top)]
     return lines
 
 
@@ -263,13 +288,10 @@ def main() -> None:
         lines.append("SAC update [whole]:")
         lines += dynamo_entry(sac)
         lines += cpp_vs_python(sac)
-        try:
-            for form, change in FORMS.items():
-                setting(change)
-                lines += report(f"GRD full update [{form}]", grd, a.updates, grd_flops, rate)
-                lines += report(f"SAC update [{form}]", sac, a.updates * 4, sac_flops, rate)
-        finally:
-            setting({})
+        for what, update, n, flops in (("GRD full update", grd, a.updates, grd_flops),
+                                       ("SAC update", sac, a.updates * 4, sac_flops)):
+            for form, s in forms_split(update, n).items():
+                lines += report(f"{what} [{form}]", s, flops, rate)
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -8,9 +8,9 @@ once on stderr, turns the owner's flag off and the function runs eagerly from th
 the function itself fails eagerly too, so it is not hidden.
 
 A part of static shapes runs *steady* (:data:`STEADY`): once dynamo has run it for an owner, the
-calls that follow with the same :func:`steady_key` call dynamo's compiled code for it directly,
-without dynamo's entry (its guard check and its frame hook), which is most of the time SAC's update
-spends outside its kernels.
+calls that follow with the same :func:`steady_key` and torch state call dynamo's compiled code for
+it directly, without dynamo's entry (its guard check and its frame hook). ``docs/design.md`` says
+what the key holds and what it leaves to :func:`forget`.
 """
 
 from __future__ import annotations
