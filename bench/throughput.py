@@ -12,7 +12,7 @@ Measures, in one run on this machine:
      the machine's measured float32 matmul rate of the updates' own kernel (``grd_viz.fast.gemm``),
      i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's and
      with a GEMM call for each small product beside its loop (``gemm.LOOPS``), and with each
-     call of SAC's program through dynamo's entry beside steady calls (``compiling.STEADY``); the
+     call of their programs through dynamo's entry beside steady calls (``compiling.STEADY``); the
      SAC update with its twin critics stacked beside member by member (``sac_grads.MEMBERS``) and
      its program called from Python beside C++ (``CompiledPart.cpp_wrapper``); the forms in rounds
      whose order reverses every other round, each ratio the median of its rounds' ratios;
@@ -201,7 +201,7 @@ def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[
     one compiled program (the default), the same program with MKL's matrix products instead of
     oneDNN's (``gemm.ONEDNN = False``: both the model step and the SAC part), the same with a GEMM
     call for each small product that it writes as a loop (``gemm.LOOPS = False``, both parts), the
-    same with each call of the SAC part through dynamo's entry (``compiling.STEADY = False``), its
+    same with each call of both programs through dynamo's entry (``compiling.STEADY = False``), its
     compiled hand-written gradients with ``adam_step`` after them (``compiling.WHOLE = False``),
     autograd with the fast layers (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd
     with their plain reference forms. Except in the MKL, GEMM and dynamo forms, the SAC part stays
@@ -547,13 +547,13 @@ def report_floor(g: dict, threads: int) -> None:
     ms = lambda k: f"{f[k]['s'] * 1e3:.2f}"  # noqa: E731
     vs = lambda k: f"{f[k]['vs']:.2f}x (rounds {f[k]['vs_min']:.2f}-{f[k]['vs_max']:.2f})"  # noqa: E731
     print(f"[{threads} thread(s)] full GRD update (rounds in alternating order; each ratio the median of the "
-          f"round-by-round ratios to one compiled program): one compiled program {ms('compiled')} ms; its compiled "
-          f"parts with adam_step between them {ms('parts')} ms, {vs('parts')}; autograd with the fast layers "
-          f"(--no-compile) {ms('autograd')} ms, {vs('autograd')}; autograd with the plain layers {ms('reference')} "
-          f"ms, {vs('reference')}")
+          f"round-by-round ratios to one compiled program): one compiled program, called steady, {ms('compiled')} ms; "
+          f"its compiled parts with adam_step between them {ms('parts')} ms, {vs('parts')}; autograd with the fast "
+          f"layers (--no-compile) {ms('autograd')} ms, {vs('autograd')}; autograd with the plain layers "
+          f"{ms('reference')} ms, {vs('reference')}")
     print(f"[{threads} thread(s)] full GRD update, the same program with MKL's products in place of oneDNN's: "
           f"{ms('mkl')} ms, {vs('mkl')}; with a GEMM call for each small product it writes as a loop: "
-          f"{ms('gemms')} ms, {vs('gemms')}; with each call of its SAC part through dynamo's entry: "
+          f"{ms('gemms')} ms, {vs('gemms')}; with each call of its programs through dynamo's entry: "
           f"{ms('dynamo')} ms, {vs('dynamo')}")
     for name, key, fl in (("GRD full update", "full", g["flops"]),
                           ("generative model step", "model", g["model_flops"])):

@@ -281,3 +281,34 @@ def test_column_sums_are_the_same_bits_at_one_and_two_threads():
             assert ((sums[0].double() - exact).abs() <= bound).all(), rows
     finally:
         torch.set_num_threads(was)
+
+
+def test_steady_model_steps_are_dynamos_bit_for_bit_and_a_new_trajectory_length_goes_through_it(monkeypatch):
+    """The compiled model step runs steady like SAC's update (``compiling.STEADY``): after two
+    steps through dynamo with the same layout, the code dynamo compiled is called directly (no
+    cache lookup in the profile). A new padded trajectory length (an env that ends episodes
+    early) sends the step through dynamo again, and every step, masks, r~, parameters and
+    metrics, is that of a model whose every step goes through dynamo, bit for bit."""
+    from torch.profiler import ProfilerActivity, profile
+
+    s = _grd(11, compile=True)
+    ref = copy.deepcopy(s)
+    looked = []
+    with torch._dynamo.config.patch(recompile_limit=64):
+        for step, t in enumerate((7, 7, 7, 7, 9, 9, 9)):
+            batch = _batches(step, t=t)
+            torch.manual_seed(step)
+            monkeypatch.setattr(compiling, "STEADY", True)
+            with profile(activities=[ProfilerActivity.CPU]) as prof:
+                m_s, mask_s, r_s = s.step(*batch)
+            looked.append("TorchDynamo Cache Lookup" in {e.key for e in prof.key_averages()})
+            torch.manual_seed(step)
+            monkeypatch.setattr(compiling, "STEADY", False)
+            m_r, mask_r, r_r = ref.step(*batch)
+            assert torch.equal(mask_s, mask_r) and torch.equal(r_s, r_r), step
+            assert m_s.keys() == m_r.keys() and all(torch.equal(m_s[k], m_r[k]) for k in m_s), step
+            for (k, a), b in zip(s.state_dict().items(), ref.state_dict().values()):
+                assert torch.equal(a, b), (step, k)
+    assert s.compiled and ref.compiled
+    # the first step compiles (no lookup event where the function has no program yet)
+    assert looked[1:] == [True, False, False, True, True, False], looked

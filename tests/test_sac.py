@@ -322,8 +322,8 @@ def _same_state(a: SAC, b: SAC) -> None:
 
 
 def test_steady_updates_skip_dynamos_entry_and_are_its_updates_bit_for_bit(monkeypatch):
-    """After its first call through dynamo, the compiled update of the same agent on batches of
-    the same layout runs steady (``compiling.STEADY``): the code dynamo compiled for it is called
+    """After two calls through dynamo, the compiled update of the same agent on batches of the
+    same layout runs steady (``compiling.STEADY``): the code dynamo compiled for it is called
     directly, with no cache lookup or guard check in the profile, and the compiled program still
     runs. Parameters, optimizer states and metrics are those of the same updates each through
     dynamo, bit for bit, across a resume (optimizer states replaced by loaded ones) too."""
@@ -354,9 +354,10 @@ def test_a_steady_update_goes_through_dynamo_again_when_its_program_would_change
     """A steady call needs the agent, the batch's layout, the settings the program was traced
     with and torch's state of the call through dynamo before it. A new batch size, a changed
     hyperparameter of the agent (tau), a switch of grd_viz.fast (``gemm.LOOPS``), the thread
-    count and ``compiling.forget()`` each send the next update through dynamo (a cache lookup in
-    its profile), the one after runs steady again, and every update is that of an agent whose
-    every update goes through dynamo, bit for bit."""
+    count and ``compiling.forget()`` each send the next two updates through dynamo (a cache
+    lookup in their profiles: a key is taken up when it repeats), the one after runs steady
+    again, and every update is that of an agent whose every update goes through dynamo, bit for
+    bit."""
     from grd_viz.fast import gemm
 
     s = _sac(9, hidden=32, compile=True)
@@ -379,16 +380,17 @@ def test_a_steady_update_goes_through_dynamo_again_when_its_program_would_change
     threads = torch.get_num_threads()
     with torch._dynamo.config.patch(recompile_limit=64):
         try:
-            assert both() and not both()  # through dynamo once, then steady
-            assert both(n=32) and not both(n=32)
+            both()  # compiles (no lookup event where the function has no program yet)
+            assert both() and not both()  # through dynamo twice, then steady
+            assert both(n=32) and both(n=32) and not both(n=32)
             s.tau = ref.tau = 0.01
-            assert both(n=32) and not both(n=32)
+            assert both(n=32) and both(n=32) and not both(n=32)
             monkeypatch.setattr(gemm, "LOOPS", not gemm.LOOPS)
-            assert both(n=32) and not both(n=32)
+            assert both(n=32) and both(n=32) and not both(n=32)
             torch.set_num_threads(threads + 1)
-            assert both(n=32) and not both(n=32)
+            assert both(n=32) and both(n=32) and not both(n=32)
             compiling.forget()
-            assert both(n=32) and not both(n=32)
+            assert both(n=32) and both(n=32) and not both(n=32)
         finally:
             torch.set_num_threads(threads)
     assert s.compiled and ref.compiled

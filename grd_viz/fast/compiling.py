@@ -7,9 +7,9 @@ holds (``TrainConfig.compile``); the first failure (no C++ compiler, an unsuppor
 once on stderr, turns the owner's flag off and the function runs eagerly from then on. A bug in
 the function itself fails eagerly too, so it is not hidden.
 
-A part of static shapes runs *steady* (:data:`STEADY`): once dynamo has run it for an owner, the
-calls that follow with the same :func:`steady_key` and torch state call dynamo's compiled code for
-it directly, without dynamo's entry (its guard check and its frame hook). ``docs/design.md`` says
+A part runs *steady* (:data:`STEADY`): once dynamo has run it twice in a row for an owner with the
+same :func:`steady_key` and torch state, the calls that follow with them call dynamo's compiled
+code for it directly, without dynamo's entry (its guard check and its frame hook). ``docs/design.md`` says
 what the key holds and what it leaves to :func:`forget`.
 """
 
@@ -38,9 +38,9 @@ together); else its parts are compiled and the Adam steps run between them (``ad
 ``bench/throughput.py`` times the two side by side."""
 
 STEADY = True
-"""Whether a compiled part of static shapes, called again for the same owner with the same
-:func:`steady_key`, calls the code dynamo compiled for it directly (:class:`CompiledPart`); else
-every call goes through dynamo's entry. ``bench/throughput.py`` times the two side by side."""
+"""Whether a compiled part, called again for the same owner with the same :func:`steady_key`,
+calls the code dynamo compiled for it directly (:class:`CompiledPart`); else every call goes
+through dynamo's entry. ``bench/throughput.py`` times the two side by side."""
 
 SWITCH_MODULES = ("grd_viz.fast.gemm", "grd_viz.fast.sac_grads", "grd_viz.fast.grd_grads", "grd_viz.fast.optim",
                   "grd_viz.model.networks")
@@ -238,7 +238,8 @@ class CompiledPart:
         self.cpp_wrapper = cpp_wrapper
         self._compiled: dict[tuple[str, bool], Callable] = {}  # by (device type, C++ wrapper)
         self._names = list(inspect.signature(fn).parameters)
-        # owner -> (compiled form, steady key, global state, dynamo's compiled code): the steady path
+        # owner -> (compiled form, steady key, global state, dynamo's compiled code: None before the
+        # key repeats, False where there is none): the steady path
         self._steady: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         _PARTS.add(self)
 
@@ -272,29 +273,34 @@ class CompiledPart:
         Where the C++ wrapper fails, the program is compiled again with the Python wrapper, and
         only where that fails too does ``fn`` run eagerly: one line on stderr either way.
 
-        With static shapes (``dynamic=False``) and :data:`STEADY`, a call whose owner,
-        :func:`steady_key` and compiled form are those of the last call through dynamo calls the
-        code dynamo ran then (:func:`_front_entry`) directly: the same program on the same tensors,
-        without dynamo's guard check. Any other call goes through dynamo, which recompiles where
-        its guards fail, and is kept for the calls after it."""
+        With :data:`STEADY`, a call whose owner, compiled form, :func:`steady_key` and torch state
+        are those of the last two calls, both through dynamo, calls the code dynamo ran for them
+        (:func:`_front_entry`) directly: the same program on the same tensors, without dynamo's
+        entry. Any other call goes through dynamo, which recompiles where its guards fail. (A key
+        is taken up when it repeats, so that arguments whose layout changes at every call, a
+        model step's padded trajectories in an env that ends episodes early, pay no capture.)"""
         if getattr(owner, "compiled", False):
             device = next((a.device.type for a in args if isinstance(a, torch.Tensor)), "cpu")
-            steady = STEADY and self.dynamic is False and _weakly_held(owner) and _plain_dispatch()
+            steady = STEADY and _weakly_held(owner) and _plain_dispatch()
             try:
+                same = False
                 if steady:
                     form = (device, self.cpp_wrapper and device == "cpu")
                     key = steady_key(owner, args)
                     kept = self._steady.get(owner)
-                    if kept is not None and kept[0] == form and kept[1] == key and kept[2].check():
+                    same = kept is not None and kept[0] == form and kept[1] == key and kept[2].check()
+                    if same and kept[3]:
                         return kept[3](owner, *args)
                 out = self.compiled(device)(owner, *args)
                 if steady and owner.compiled:
-                    state = _global_state()
-                    direct = _front_entry(self.fn, self._names, (owner, *args)) if state is not None else None
-                    if direct is None:
+                    state = kept[2] if same else _global_state()
+                    if state is None:  # a torch without dynamo's global-state guard: no steady path
                         self._steady.pop(owner, None)
-                    else:
-                        self._steady[owner] = (form, key, state, direct)
+                    elif not same:  # seen once
+                        self._steady[owner] = (form, key, state, None)
+                    elif kept[3] is None:  # the second call in a row with this key: its code, or False: none
+                        self._steady[owner] = (form, key, state, _front_entry(self.fn, self._names, (owner, *args))
+                                               or False)
                 return out
             except Exception as e:  # noqa: BLE001 - inductor raises many kinds; eager below re-raises real bugs
                 if self.cpp_wrapper and device == "cpu":
