@@ -425,5 +425,7 @@ def test_the_steady_key_holds_every_setting_the_update_is_compiled_for():
         if o:
             assert o[1] in owner, part
             held["owner"].add(o[1])
+        # a submodule's own setting (the key holds the agent's alone)
+        assert not re.match(r"L\['sac'\]\._modules\S* == ", part), part
     assert {"LOOPS", "SHORT", "ONEDNN", "MEMBERS"} <= held["globals"], held  # the test reads the guards
     assert {"tau", "gamma", "target_entropy"} <= held["owner"], held
