@@ -105,22 +105,26 @@ def split(update, n: int) -> dict:
 
 def forms_split(update, n: int, rounds: int = 3) -> dict[str, dict]:
     """Each of :data:`FORMS` (set by :func:`setting`) timed untraced and split (:func:`split`),
-    in rounds of ``n // rounds`` updates each whose order of forms reverses every other round, so
-    that a slow patch of the machine falls on every form: form -> the means over its rounds, with
-    ``plain``, the untraced time per update."""
+    in :func:`throughput.alternating` rounds of ``n // rounds`` updates each, so that a slow patch
+    of the machine falls on every form: form -> the means over its rounds, with ``plain``, the
+    untraced time per update."""
     per = max(n // rounds, 1)
     acc = {form: {"plain": 0.0, "wall": 0.0, "gemm": 0.0, "other": 0.0, "outside": 0.0, "own": {}} for form in FORMS}
+
+    def one_round(form):
+        def run():
+            setting(FORMS[form])
+            a = acc[form]
+            a["plain"] += untraced(update, per) / rounds
+            s = split(update, per)
+            for k in ("wall", "gemm", "other", "outside"):
+                a[k] += s[k] / rounds
+            for k, v in s["own"].items():
+                a["own"][k] = a["own"].get(k, 0.0) + v / rounds
+        return run
+
     try:
-        for r in range(rounds):
-            for form in list(FORMS)[::1 if r % 2 == 0 else -1]:
-                setting(FORMS[form])
-                a = acc[form]
-                a["plain"] += untraced(update, per) / rounds
-                s = split(update, per)
-                for k in ("wall", "gemm", "other", "outside"):
-                    a[k] += s[k] / rounds
-                for k, v in s["own"].items():
-                    a["own"][k] = a["own"].get(k, 0.0) + v / rounds
+        T.alternating({form: one_round(form) for form in FORMS}, rounds, 1)
     finally:
         setting({})
     return acc

@@ -129,6 +129,18 @@ def test_update_runs_the_hand_written_gradients_and_tracks_the_reference(monkeyp
     assert len(calls) == 1
 
 
+def _same_state(a: SAC, b: SAC) -> None:
+    """Parameters, buffers and optimizer states (steps, moments) of ``a`` and ``b`` bit-equal."""
+    for (k, x), y in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(x, y), k
+    for k, o in a.optimizers().items():
+        sa, sb = o.state_dict()["state"], b.optimizers()[k].state_dict()["state"]
+        assert sa.keys() == sb.keys()
+        for i in sa:
+            for f in ("step", "exp_avg", "exp_avg_sq"):
+                assert torch.equal(sa[i][f], sb[i][f]), (k, i, f)
+
+
 def test_compiled_update_is_the_eager_one(capsys, monkeypatch):
     """``compile=True`` (the trainer's default) runs the whole update (both parts, the three Adam
     steps and the Polyak step) as one compiled graph: parameters, optimizer states and metrics
@@ -194,13 +206,7 @@ def test_the_program_called_from_cpp_is_the_one_called_from_python(monkeypatch):
         assert s.compiled, "the compiled path fell back to eager"
         runs[cpp] = s
     assert {("cpu", True), ("cpu", False)} <= set(part._compiled)  # both programs ran
-    for (k, a), b in zip(runs[True].state_dict().items(), runs[False].state_dict().values()):
-        assert torch.equal(a, b), k
-    for k, o in runs[True].optimizers().items():
-        sa, sb = o.state_dict()["state"], runs[False].optimizers()[k].state_dict()["state"]
-        for i in sa:
-            for f in ("exp_avg", "exp_avg_sq"):
-                assert torch.equal(sa[i][f], sb[i][f]), (k, i, f)
+    _same_state(runs[True], runs[False])
 
 
 def test_a_failed_cpp_wrapper_falls_back_to_the_python_one(capsys, monkeypatch):
@@ -308,17 +314,6 @@ def _events(fn) -> set[str]:
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         fn()
     return {e.key for e in prof.key_averages()}
-
-
-def _same_state(a: SAC, b: SAC) -> None:
-    for (k, x), y in zip(a.state_dict().items(), b.state_dict().values()):
-        assert torch.equal(x, y), k
-    for k, o in a.optimizers().items():
-        sa, sb = o.state_dict()["state"], b.optimizers()[k].state_dict()["state"]
-        assert sa.keys() == sb.keys()
-        for i in sa:
-            for f in ("step", "exp_avg", "exp_avg_sq"):
-                assert torch.equal(sa[i][f], sb[i][f]), (k, i, f)
 
 
 def test_steady_updates_skip_dynamos_entry_and_are_its_updates_bit_for_bit(monkeypatch):
