@@ -2,6 +2,7 @@
 adam_in_graph (Adam written out for a compiled update) is it to float32 rounding."""
 
 import copy
+import math
 
 import torch
 
@@ -130,3 +131,23 @@ def test_adam_slots_follow_a_loaded_state_and_refuse_what_they_cannot_stand_in_f
     assert all(a is opts[0].state[p]["exp_avg"] for a, p in zip(again[0].exp_avgs, nets[0].parameters()))
     plain = torch.optim.Adam(nets[1].parameters(), lr=1e-3, amsgrad=True, fused=True)
     assert adam_slots(plain) is None
+
+
+def test_adam_slots_write_the_scalars_of_the_step_about_to_be_taken():
+    """At each call, each group's scalars are lr / (1 - beta1^t) and sqrt(1 - beta2^t) for the step
+    t about to be taken, computed in double precision and rounded to float32, and they follow each
+    group's own counter (the second optimizer skips a step now and then), in the same tensors."""
+    nets, opts, _, _ = _pair(fused=True)
+    first = adam_slots(*opts)
+    for step in range(7):
+        slots = adam_slots(*opts)
+        for s, kept, o in zip(slots, first, opts):
+            assert s.scalars is kept.scalars
+            t = float(s.steps[0]) + 1.0
+            lr = o.param_groups[0]["lr"]
+            want = torch.tensor([lr / (1.0 - 0.9 ** t), math.sqrt(1.0 - 0.999 ** t)], dtype=torch.float32)
+            assert torch.equal(s.scalars, want), (step, t)
+        zero_grad(*opts)
+        _backward(nets, step)
+        adam_step(*opts)
+    assert float(first[0].steps[0]) == 7 and float(first[1].steps[0]) < 7

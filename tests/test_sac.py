@@ -288,10 +288,8 @@ def test_the_whole_update_run_eagerly_is_the_two_parts_with_adam_step():
             for o in whole.optimizers().values():
                 o.load_state_dict(copy.deepcopy(o.state_dict()))
         torch.manual_seed(step)
-        n, d_a = batch[0].shape[0], 2
-        eps = torch.cat([torch.randn(n, d_a), torch.randn(n, d_a)])
         with torch.no_grad():
-            m_w = sac_grads.whole_update(whole, *batch, eps, sac_grads.adam_slots(whole.opt_critic),
+            m_w = sac_grads.whole_update(whole, *batch, sac_grads.adam_slots(whole.opt_critic),
                                          sac_grads.adam_slots(whole.opt_actor, whole.opt_alpha))
         torch.manual_seed(step)
         m_r = ref.update(*batch)
@@ -343,6 +341,28 @@ def test_steady_updates_skip_dynamos_entry_and_are_its_updates_bit_for_bit(monke
     _same_state(steady, through)
     for a, b in zip(m_s, m_d):
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_steady_update_runs_no_op_outside_its_program():
+    """A steady compiled update is one program: no torch op runs outside it (the actor's noise is
+    drawn in it, the Adam steps' scalars are written through numpy), so the profile's top-level
+    events are the program's call and dynamo's and AOT autograd's bookkeeping around it."""
+    from torch.profiler import ProfilerActivity, profile
+
+    s = _sac(8, hidden=128, compile=True, dims=CHEETAH)
+    for step in range(3):
+        s.update(*_batch(step, n=256, dims=CHEETAH))
+    batch = _batch(3, n=256, dims=CHEETAH)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        s.update(*batch)
+    assert s.compiled, "the compiled path fell back to eager"
+    events = prof.events()
+    top = [e.name for e in events if e.cpu_parent is None]
+    program = [e for e in events if e.cpu_parent is None and "CompiledFxGraph" in e.name]
+    assert len(program) == 1, top
+    assert not [n for n in top if "::" in n], top  # aten::, grd_viz:: or mkldnn:: ops outside the program
+    inside = {e.name for e in events if e.cpu_parent is not None}
+    assert "aten::normal_" in inside, "the noise was not drawn in the program"
 
 
 def test_a_steady_update_goes_through_dynamo_again_when_its_program_would_change(monkeypatch):

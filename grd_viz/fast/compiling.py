@@ -110,16 +110,31 @@ def _global_state() -> Any:
         return None
 
 
+def _stance() -> Any:
+    """Dynamo's compiler stance (``torch.compiler.set_stance``), a private object; None where this
+    torch lacks it (then there is no steady path)."""
+    if not _STANCE:
+        try:
+            from torch._dynamo.eval_frame import _stance as stance
+        except ImportError:  # pragma: no cover - another torch
+            stance = None
+        _STANCE.append(stance)
+    return _STANCE[0]
+
+
+_STANCE: list = []
+
+
 def _plain_dispatch() -> bool:
     """No dispatch or torch-function mode (a FLOP counter) is active and the compiler's stance is
     the default one (``torch.compiler.set_stance``): the states in which dynamo runs its compiled
     code as it is, and so may the steady path."""
+    stance = _STANCE[0] if _STANCE else _stance()
     try:
-        from torch._dynamo.eval_frame import _stance
         return (torch._C._len_torch_dispatch_stack() == 0 and not torch._C._is_torch_function_mode_enabled()
-                and _stance.stance == "default" and not _stance.skip_guard_eval_unsafe
+                and stance.stance == "default" and not stance.skip_guard_eval_unsafe
                 and not torch.compiler.is_compiling())
-    except (ImportError, AttributeError):  # pragma: no cover - another torch: no steady path
+    except AttributeError:  # pragma: no cover - another torch: no steady path
         return False
 
 
@@ -143,15 +158,6 @@ def _front_entry(fn: Callable, names: list[str], call_args: tuple) -> Callable |
         return types.FunctionType(code, fn.__globals__, fn.__name__, fn.__defaults__)
     except Exception:  # noqa: BLE001 - any surprise of a private API: no steady path, never a failed call
         return None
-
-
-def _weakly_held(owner: Any) -> bool:
-    """Whether ``owner`` can be a key of a part's steady calls, which must not keep it alive."""
-    try:
-        weakref.ref(owner)
-        return True
-    except TypeError:
-        return False
 
 
 _PARTS: weakref.WeakSet = weakref.WeakSet()
@@ -255,8 +261,10 @@ class CompiledPart:
             # product's layout on every call (about a hundred calls of Python in SAC's update);
             # dynamo's guards already check the inputs, the products' layouts are fixed by their
             # operator, and the tests hold every compiled program to its eager form
+            # fallback_random: a random op in a part (SAC's noise) draws aten's numbers, the eager
+            # path's, not inductor's own generator's
             options: dict[str, Any] = {"cpp.dynamic_threads": True, "size_asserts": False,
-                                       "alignment_asserts": False}
+                                       "alignment_asserts": False, "fallback_random": True}
             gemm.lower_into_inductor()  # once a process, before the first compile
             if not _KEY_PASS:
                 _KEY_PASS.append(_cache_key_pass())
@@ -280,30 +288,33 @@ class CompiledPart:
         is taken up when it repeats, so that arguments whose layout changes at every call, a
         model step's padded trajectories in an env that ends episodes early, pay no capture.)"""
         if getattr(owner, "compiled", False):
-            device = next((a.device.type for a in args if isinstance(a, torch.Tensor)), "cpu")
-            steady = STEADY and _weakly_held(owner) and _plain_dispatch()
+            steady, kept, wrapper = STEADY and _plain_dispatch(), None, self.cpp_wrapper
+            if steady:
+                try:
+                    kept = self._steady.get(owner)
+                except TypeError:  # an owner that cannot be weakly referenced: no steady path
+                    steady = False
             try:
                 same = False
                 if steady:
-                    form = (device, self.cpp_wrapper and device == "cpu")
+                    # the key's layouts hold the arguments' device, so the wrapper flag is the form
                     key = steady_key(owner, args)
-                    kept = self._steady.get(owner)
-                    same = kept is not None and kept[0] == form and kept[1] == key and kept[2].check()
+                    same = kept is not None and kept[0] == wrapper and kept[1] == key and kept[2].check()
                     if same and kept[3]:
                         return kept[3](owner, *args)
-                out = self.compiled(device)(owner, *args)
+                out = self.compiled(_device(args))(owner, *args)
                 if steady and owner.compiled:
                     state = kept[2] if same else _global_state()
                     if state is None:  # a torch without dynamo's global-state guard: no steady path
                         self._steady.pop(owner, None)
                     elif not same:  # seen once
-                        self._steady[owner] = (form, key, state, None)
+                        self._steady[owner] = (wrapper, key, state, None)
                     elif kept[3] is None:  # the second call in a row with this key: its code, or False: none
-                        self._steady[owner] = (form, key, state, _front_entry(self.fn, self._names, (owner, *args))
+                        self._steady[owner] = (wrapper, key, state, _front_entry(self.fn, self._names, (owner, *args))
                                                or False)
                 return out
             except Exception as e:  # noqa: BLE001 - inductor raises many kinds; eager below re-raises real bugs
-                if self.cpp_wrapper and device == "cpu":
+                if self.cpp_wrapper and _device(args) == "cpu":
                     self.cpp_wrapper = False  # for this process: the same compile would fail again
                     out = self(owner, *args)  # where this fails too, it says so itself
                     if owner.compiled:
@@ -316,6 +327,11 @@ class CompiledPart:
                 if self.whole:
                     return None
         return self.fn(owner, *args)
+
+
+def _device(args: tuple) -> str:
+    """The device type of the first tensor argument (the CPU where there is none)."""
+    return next((a.device.type for a in args if isinstance(a, torch.Tensor)), "cpu")
 
 
 def _first_line(e: Exception) -> str:

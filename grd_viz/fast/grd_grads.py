@@ -32,7 +32,7 @@ import torch
 
 from grd_viz.fast import compiling, gemm
 from grd_viz.fast.compiling import CompiledPart
-from grd_viz.fast.optim import AdamSlots, adam_in_graph, adam_scalars, adam_slots, adam_step
+from grd_viz.fast.optim import AdamSlots, adam_in_graph, adam_slots, adam_step
 from grd_viz.model.causal import logistic_from_uniform, st_backward, st_forward
 from grd_viz.model.losses import edge_weights, sparsity_loss, sparsity_terms
 from grd_viz.model.networks import HALF_LOG_2PI, MDN_LOG_STD_MAX, MDN_LOG_STD_MIN
@@ -220,16 +220,16 @@ STEP_PART = CompiledPart(step_part, "GRD's model step", dynamic=None)
 
 
 def step_whole(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s,
-               slots: list[AdamSlots], scalars: torch.Tensor | None = None):
+               slots: list[AdamSlots]):
     """:func:`step_part` and the Adam step of its gradients (``optim.adam_in_graph``, the two
-    groups of ``GRD.opt``: the networks, then the logits at their own learning rate) as one
-    function of tensors: compiled, one program for the mask, r~ and the whole model step.
-    ``scalars``: ``optim.adam_scalars`` of the two groups. Returns ``(policy mask, reward, metrics)``."""
-    sc = [None] * 2 if scalars is None else scalars
+    groups of ``GRD.opt``: the networks, then the logits at their own learning rate, with their
+    ``scalars``, which ``optim.adam_slots`` writes for the step) as one function of tensors:
+    compiled, one program for the mask, r~ and the whole model step. Returns ``(policy mask,
+    reward, metrics)``."""
     mask, reward, l_rew, l_dyn, m_sp, g_rew, g_dyn, g_logits = step_part(
         grd, traj_obs, traj_act, valid, returns, target_var, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s)
-    adam_in_graph(slots[0], [*g_rew, *g_dyn], sc[0])
-    adam_in_graph(slots[1], [g_logits[name] for name, _ in grd.causal.named_parameters()], sc[1])
+    adam_in_graph(slots[0], [*g_rew, *g_dyn], slots[0].scalars)
+    adam_in_graph(slots[1], [g_logits[name] for name, _ in grd.causal.named_parameters()], slots[1].scalars)
     return mask, reward, {"loss/rew": l_rew, "loss/dyn": l_dyn, **m_sp}
 
 
@@ -279,7 +279,7 @@ def step(grd, traj, trans):
         args = _args(grd, traj, trans)
         slots = adam_slots(grd.opt) if grd.compiled and compiling.WHOLE else None
         if slots is not None and len(slots) == 2:
-            whole = STEP_WHOLE(*args, slots, adam_scalars(slots))
+            whole = STEP_WHOLE(*args, slots)
             if whole is not None:
                 mask, reward, metrics = whole
                 return metrics, mask, reward

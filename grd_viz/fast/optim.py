@@ -87,7 +87,8 @@ def zero_grad(*optimizers: torch.optim.Optimizer) -> None:
 class AdamSlots(NamedTuple):
     """One parameter group of a ``torch.optim.Adam``, as tensors a compiled update takes in: its
     parameters and their moments and step counters (the optimizer's own state tensors, so the
-    update's writes are the optimizer's state) and the group's constants."""
+    update's writes are the optimizer's state), the group's constants, and on the CPU the step's
+    two scalars (:func:`adam_slots` writes them)."""
 
     params: list[torch.Tensor]
     exp_avgs: list[torch.Tensor]
@@ -97,53 +98,71 @@ class AdamSlots(NamedTuple):
     beta1: float
     beta2: float
     eps: float
+    scalars: torch.Tensor | None
+    """(2,) float32: ``lr / (1 - beta1^t)`` and ``sqrt(1 - beta2^t)`` for the step t about to be
+    taken, as :func:`adam_slots` last wrote them; None on a GPU."""
+
+
+def _group_slots(opt: torch.optim.Optimizer, g: dict) -> tuple[AdamSlots, tuple | None]:
+    """A group's slots, and on the CPU the numpy views of its scalars and first step counter
+    through which :func:`_next_scalars` writes and reads them without a torch call."""
+    states = [_state(opt, p) for p in g["params"]]
+    steps = [st["step"] for st in states]
+    scalars = views = None
+    if steps and steps[0].device.type == "cpu":
+        scalars = torch.zeros(2, dtype=torch.float32)
+        views = (scalars.numpy(), steps[0].numpy())
+    slots = AdamSlots(list(g["params"]), [st["exp_avg"] for st in states], [st["exp_avg_sq"] for st in states],
+                      steps, float(g["lr"]), float(g["betas"][0]), float(g["betas"][1]), float(g["eps"]), scalars)
+    return slots, views
 
 
 def adam_slots(*optimizers: torch.optim.Optimizer) -> list[AdamSlots] | None:
     """Each group of the optimizers as :class:`AdamSlots`, their states made as Adam makes them
-    where they are missing; None if an optimizer is not one :func:`adam_step` stands in for.
-    Kept on the optimizer until its state dict is replaced (``load_state_dict``)."""
+    where they are missing, with their ``scalars`` written for the step about to be taken
+    (:func:`_next_scalars`); None if an optimizer is not one :func:`adam_step` stands in for.
+    Kept on the optimizer until its state dict is replaced (``load_state_dict``): the groups'
+    settings are read when the slots are made, so a change of them (a new learning rate) takes
+    effect when the state is next loaded."""
     out: list[AdamSlots] = []
+    views: list[tuple | None] = []
     for opt in optimizers:
-        if not _stands_in_for(opt):
-            return None
-        kept = getattr(opt, "_grd_viz_slots", None)
+        kept = opt.__dict__.get("_grd_viz_slots")
         if kept is None or kept[0] is not opt.state:
-            groups = []
-            for g in opt.param_groups:
-                states = [_state(opt, p) for p in g["params"]]
-                groups.append(AdamSlots(list(g["params"]), [st["exp_avg"] for st in states],
-                                        [st["exp_avg_sq"] for st in states], [st["step"] for st in states],
-                                        float(g["lr"]), float(g["betas"][0]), float(g["betas"][1]), float(g["eps"])))
-            kept = (opt.state, groups)
+            if not _stands_in_for(opt):
+                return None
+            made = [_group_slots(opt, g) for g in opt.param_groups]
+            kept = (opt.state, [m[0] for m in made], [m[1] for m in made])
             opt._grd_viz_slots = kept  # type: ignore[attr-defined]
         out.extend(kept[1])
+        views.extend(kept[2])
+    _next_scalars(out, views)
     return out
 
 
-def adam_scalars(slots: list[AdamSlots]) -> torch.Tensor | None:
-    """For each group, the step's ``lr / (1 - beta1^t)`` and ``sqrt(1 - beta2^t)`` for the step t
-    about to be taken, computed in double precision (as the fused kernel computes them) from the
-    group's step counter: a (groups, 2) float32 tensor. None for parameters on a GPU (reading
-    the counter would wait for the device; there :func:`adam_in_graph` computes them in the
-    graph). Handed into a compiled update as an input, they are read once per loop: computed in
-    the graph, inductor evaluates the two powers once per vector of each parameter's loop, which
-    costs more than the rest of Adam's arithmetic. (A tensor, not floats: a float argument
-    recompiles at every new value.)"""
-    out = []
-    for g in slots:
-        if not g.steps or g.steps[0].device.type != "cpu":
-            return None
-        t = float(g.steps[0]) + 1.0
-        out.append((g.lr / (1.0 - g.beta1 ** t), math.sqrt(1.0 - g.beta2 ** t)))
-    return torch.tensor(out, dtype=torch.float32)
+def _next_scalars(slots: list[AdamSlots], views: list[tuple | None]) -> None:
+    """Write each group's ``scalars`` for the step about to be taken, computed in double precision
+    (as the fused kernel computes them) from the group's step counter. Handed into a compiled
+    update as inputs, they are read once per loop: computed in the graph, inductor evaluates the
+    two powers once per vector of each parameter's loop, which costs more than the rest of Adam's
+    arithmetic. (Tensors, not floats: a float argument recompiles at every new value. Written
+    through numpy views, so that no torch call runs for them between two updates.) A group on a
+    GPU has none (reading its counter would wait for the device; there :func:`adam_in_graph`
+    computes them in the graph)."""
+    for g, v in zip(slots, views):
+        if v is not None:
+            out, step = v
+            t = float(step) + 1.0
+            out[0] = g.lr / (1.0 - g.beta1 ** t)
+            out[1] = math.sqrt(1.0 - g.beta2 ** t)
 
 
 def adam_in_graph(slots: AdamSlots, grads: list[torch.Tensor], scalars: torch.Tensor | None = None) -> None:
     """Adam's step on one group, written as tensor ops for a compiled update to fuse: the
     arithmetic of ``torch._fused_adam_`` (what :func:`adam_step` calls), the same states after it
     to float32 rounding. Elementwise only, so no thread count changes a bit of it. ``scalars``:
-    the group's row of :func:`adam_scalars` (else computed here from each step counter)."""
+    the group's ``slots.scalars``, as :func:`adam_slots` wrote them for this step (else
+    computed here from each step counter)."""
     torch._foreach_add_(slots.steps, 1)
     torch._foreach_lerp_(slots.exp_avgs, grads, 1.0 - slots.beta1)
     torch._foreach_mul_(slots.exp_avg_sqs, slots.beta2)

@@ -39,7 +39,7 @@ import torch
 
 from grd_viz.fast import compiling, gemm
 from grd_viz.fast.compiling import CompiledPart
-from grd_viz.fast.optim import AdamSlots, adam_in_graph, adam_scalars, adam_slots, adam_step
+from grd_viz.fast.optim import AdamSlots, adam_in_graph, adam_slots, adam_step
 from grd_viz.model.networks import LOG_STD_SPAN, MLP, TwinCritic
 
 
@@ -206,20 +206,28 @@ def _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha) -> dict[str, torch.Tensor]:
             "loss/alpha": l_a, "sac/alpha": alpha}
 
 
-def whole_update(sac, obs, act, reward, next_obs, done, eps, critic_slots: list[AdamSlots],
-                 actor_slots: list[AdamSlots], scalars: torch.Tensor | None = None):
-    """The whole update as one function of tensors: :func:`critic_part`, the critics' Adam step
-    and the Polyak step, :func:`actor_part` on the updated critics, the actor's and the
-    temperature's Adam steps, each Adam step written out (``optim.adam_in_graph``) on the optimizers' own
-    state tensors. Compiled, it is one program with no Python between its ops. ``scalars``:
-    ``optim.adam_scalars`` of the critic's, actor's and temperature's groups. Returns the metrics."""
-    sc = [None] * 3 if scalars is None else scalars
+def noise(sac, obs) -> torch.Tensor:
+    """The actor's noise for s' then for s, (2B, d_a): two draws, in ``SAC.update_autograd``'s
+    order and shapes."""
+    n, d_a = obs.shape[0], sac.actor.scale.shape[-1]
+    return torch.cat([torch.randn(n, d_a, device=obs.device), torch.randn(n, d_a, device=obs.device)], dim=0)
+
+
+def whole_update(sac, obs, act, reward, next_obs, done, critic_slots: list[AdamSlots], actor_slots: list[AdamSlots]):
+    """The whole update as one function of tensors: the actor's noise (:func:`noise`),
+    :func:`critic_part`, the critics' Adam step and the Polyak step, :func:`actor_part` on the
+    updated critics, the actor's and the temperature's Adam steps, each Adam step written out
+    (``optim.adam_in_graph``) on the optimizers' own state tensors with the groups' ``scalars``
+    (``optim.adam_slots`` writes them for the step; None on a GPU). Compiled, it is one
+    program with no Python between its ops, the noise drawn in it by aten's own sampler (the
+    eager draws' numbers: ``CompiledPart``). Returns the metrics."""
+    eps = noise(sac, obs)
     grads, l_q, q_mean, alpha, keep = critic_part(sac, obs, act, reward, next_obs, done, eps)
-    adam_in_graph(critic_slots[0], grads, sc[0])
+    adam_in_graph(critic_slots[0], grads, critic_slots[0].scalars)
     _polyak(sac)  # beside the critics' Adam step, so inductor writes both in one loop
     grads, g_alpha, l_pi, l_a, entropy = actor_part(sac, obs, alpha, keep)
-    adam_in_graph(actor_slots[0], grads, sc[1])
-    adam_in_graph(actor_slots[1], [g_alpha], sc[2])
+    adam_in_graph(actor_slots[0], grads, actor_slots[0].scalars)
+    adam_in_graph(actor_slots[1], [g_alpha], actor_slots[1].scalars)
     return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha)
 
 
@@ -233,16 +241,13 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     ``SAC.update_autograd``. While ``sac.compiled`` is true it runs as one compiled program
     (:func:`whole_update`); eagerly, as the two parts with ``adam_step`` between them (the
     reference the compiled program is tested against)."""
-    n, d_a = obs.shape[0], sac.actor.scale.shape[-1]
-    # s' first, as the reference draws
-    eps = torch.cat([torch.randn(n, d_a, device=obs.device), torch.randn(n, d_a, device=obs.device)], dim=0)
     if sac.compiled and compiling.WHOLE:
         critic_slots, actor_slots = adam_slots(sac.opt_critic), adam_slots(sac.opt_actor, sac.opt_alpha)
         if critic_slots is not None and actor_slots is not None and len(critic_slots) == 1 and len(actor_slots) == 2:
-            out = WHOLE_UPDATE(sac, obs, act, reward, next_obs, done, eps, critic_slots, actor_slots,
-                               adam_scalars(critic_slots + actor_slots))
+            out = WHOLE_UPDATE(sac, obs, act, reward, next_obs, done, critic_slots, actor_slots)
             if out is not None:
                 return out
+    eps = noise(sac, obs)
     grads, l_q, q_mean, alpha, keep = CRITIC_PART(sac, obs, act, reward, next_obs, done, eps)
     for p, g in zip(sac.critic.parameters(), grads):
         p.grad = g
