@@ -235,29 +235,33 @@ WHOLE_UPDATE = CompiledPart(whole_update, "SAC's update", whole=True, cpp_wrappe
 
 
 # ---------------------------------------------------------------- the update -----------------
-@torch.no_grad()
 def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
     """One SAC update of ``sac`` (a :class:`grd_viz.learn.sac.SAC`); returns the metrics of
     ``SAC.update_autograd``. While ``sac.compiled`` is true it runs as one compiled program
     (:func:`whole_update`); eagerly, as the two parts with ``adam_step`` between them (the
-    reference the compiled program is tested against)."""
-    if sac.compiled and compiling.WHOLE:
-        critic_slots, actor_slots = adam_slots(sac.opt_critic), adam_slots(sac.opt_actor, sac.opt_alpha)
-        if critic_slots is not None and actor_slots is not None and len(critic_slots) == 1 and len(actor_slots) == 2:
-            out = WHOLE_UPDATE(sac, obs, act, reward, next_obs, done, critic_slots, actor_slots)
-            if out is not None:
-                return out
-    eps = noise(sac, obs)
-    grads, l_q, q_mean, alpha, keep = CRITIC_PART(sac, obs, act, reward, next_obs, done, eps)
-    for p, g in zip(sac.critic.parameters(), grads):
-        p.grad = g
-    adam_step(sac.opt_critic)
+    reference the compiled program is tested against). Runs without grad."""
+    grad = torch.is_grad_enabled()
+    torch.set_grad_enabled(False)  # called, not entered: no context object between two programs
+    try:
+        if sac.compiled and compiling.WHOLE:
+            slots = adam_slots(sac.opt_critic, sac.opt_actor, sac.opt_alpha)  # one group each
+            if slots is not None and len(slots) == 3:
+                out = WHOLE_UPDATE(sac, obs, act, reward, next_obs, done, slots[:1], slots[1:])
+                if out is not None:
+                    return out
+        eps = noise(sac, obs)
+        grads, l_q, q_mean, alpha, keep = CRITIC_PART(sac, obs, act, reward, next_obs, done, eps)
+        for p, g in zip(sac.critic.parameters(), grads):
+            p.grad = g
+        adam_step(sac.opt_critic)
 
-    grads, g_alpha, l_pi, l_a, entropy = ACTOR_PART(sac, obs, alpha, keep)
-    for p, g in zip(sac.actor.parameters(), grads):
-        p.grad = g
-    sac.log_alpha.grad = g_alpha
-    adam_step(sac.opt_actor, sac.opt_alpha)
+        grads, g_alpha, l_pi, l_a, entropy = ACTOR_PART(sac, obs, alpha, keep)
+        for p, g in zip(sac.actor.parameters(), grads):
+            p.grad = g
+        sac.log_alpha.grad = g_alpha
+        adam_step(sac.opt_actor, sac.opt_alpha)
 
-    _polyak(sac)
-    return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha)
+        _polyak(sac)
+        return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha)
+    finally:
+        torch.set_grad_enabled(grad)
