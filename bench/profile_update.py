@@ -23,7 +23,9 @@ time into:
   events that time Python rather than an op (:data:`OUTSIDE`: ``grd_viz::mm``, the Python that
   calls oneDNN's kernel; dynamo's cache lookup and compiled region; AOT autograd's wrappers).
 
-Before the forms, at each thread count, what dynamo's entry costs SAC's update as one program:
+Before the forms, at each thread count, SAC's update untraced with a clock read on each side of
+its program's entry: the time outside the program, with no profiler's cost in it
+(:func:`outside_program`). Then what dynamo's entry costs SAC's update as one program:
 its steady calls (the default) timed against the same program with each call through dynamo's
 entry, the frame evaluation with its guard check (:func:`dynamo_entry`); and that program with
 its kernels called from inductor's C++ wrapper, the default, against the same called from Python
@@ -229,6 +231,62 @@ def dynamo_entry(sac, rounds: int = 12, per_round: int = 50) -> list[str]:
             f"{np.median(again) * 1e6:.0f} us again at once"]
 
 
+def outside_program(sac, n: int = 400) -> list[str]:
+    """SAC's update untraced, with a clock read on each side of its program's entry (the
+    compiled kernels, which its C++ wrapper calls with no Python between them): the time outside
+    the program per update, split into before and after it. No profiler runs, so none of its own
+    cost is in it; the two clock reads and the wrapper around the entry add a few microseconds.
+    ``sac``: one update. Finds the program through inductor's ``CompiledFxGraph``, a private
+    class: where this torch lacks it, says so."""
+    try:
+        from torch._inductor.output_code import CompiledFxGraph
+    except ImportError:
+        return ["  outside its program: this torch has no CompiledFxGraph to time"]
+    seen: list = []
+    real_call = CompiledFxGraph.__call__
+
+    def spy(self, inputs):
+        seen.append(self)
+        return real_call(self, inputs)
+
+    with mock.patch.object(CompiledFxGraph, "__call__", spy):
+        sac()
+    if len(seen) != 1 or getattr(seen[0], "current_callable", None) is None:
+        return [f"  outside its program: the update ran {len(seen)} compiled programs, not one"]
+    graph, clock, marks = seen[0], time.perf_counter_ns, []
+    entry = graph.current_callable
+
+    def timed(args):
+        t0 = clock()
+        out = entry(args)
+        marks.append((t0, clock()))
+        return out
+
+    graph.current_callable = timed
+    try:
+        for _ in range(3):
+            sac()
+        marks.clear()
+        calls = []
+        for _ in range(n):
+            t0 = clock()
+            sac()
+            calls.append((t0, clock()))
+    finally:
+        graph.current_callable = entry
+    if len(marks) != n:
+        return [f"  outside its program: {len(marks)} of {n} updates ran it"]
+    whole = np.array([b - a for a, b in calls]) / 1e3
+    before = np.array([m[0] - c[0] for c, m in zip(calls, marks)]) / 1e3
+    after = np.array([c[1] - m[1] for c, m in zip(calls, marks)]) / 1e3
+    out = before + after
+    q = lambda v: f"{np.median(v):.0f} us (quartiles {np.percentile(v, 25):.0f}-{np.percentile(v, 75):.0f})"  # noqa: E731
+    return [f"  untraced, outside its program ({n} updates, a clock read on each side of its entry): {q(out)} "
+            f"per update of {np.median(whole) / 1e3:.2f} ms, {np.median(out / whole):.1%} of it "
+            f"(quartiles {np.percentile(out / whole, 25):.1%}-{np.percentile(out / whole, 75):.1%}); "
+            f"before it {q(before)}, after it {q(after)}"]
+
+
 FORMS = {"parts": {"whole": False}, "whole": {}, "whole, each call through dynamo's entry": {"steady": False},
          "whole, MKL's products": {"onednn": False}, "whole, SAC's kernels called from Python": {"cpp": False}}
 """form -> the change it makes to the default setting (:data:`DEFAULT`, :func:`setting`)."""
@@ -290,6 +348,7 @@ def main() -> None:
                      f"1024^3 {rate / 1e9:.0f} GFLOP/s, 256^3 {small / 1e9:.0f} GFLOP/s ({small / rate:.2f}x); "
                      f"MKL's (torch.mm) 1024^3 {mkl / 1e9:.0f} GFLOP/s. Each floor below is at the first.")
         lines.append("SAC update [whole]:")
+        lines += outside_program(sac)
         lines += dynamo_entry(sac)
         lines += cpp_vs_python(sac)
         for what, update, n, flops in (("GRD full update", grd, a.updates, grd_flops),
