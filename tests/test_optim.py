@@ -151,3 +151,27 @@ def test_adam_slots_write_the_scalars_of_the_step_about_to_be_taken():
         _backward(nets, step)
         adam_step(*opts)
     assert float(first[0].steps[0]) == 7 and float(first[1].steps[0]) < 7
+
+
+def test_a_copied_optimizer_writes_its_own_scalars():
+    """A deep copy of optimizers whose slots were made (an agent copied mid-run) makes slots of its
+    own (an optimizer's pickled state leaves them out): copied numpy views would write into
+    arrays no longer shared with its tensors."""
+    nets, opts, _, _ = _pair(fused=True)
+    for step in range(3):
+        adam_slots(*opts)
+        zero_grad(*opts)
+        _backward(nets, step)
+        adam_step(*opts)
+    nets_c, opts_c = copy.deepcopy((nets, opts))
+    for step in range(3, 6):
+        slots = adam_slots(*opts_c)
+        for s, o in zip(slots, opts_c):
+            assert all(a is o.state[p]["exp_avg"] for a, p in zip(s.exp_avgs, o.param_groups[0]["params"]))
+            t = float(s.steps[0]) + 1.0
+            lr = o.param_groups[0]["lr"]
+            want = torch.tensor([lr / (1.0 - 0.9 ** t), math.sqrt(1.0 - 0.999 ** t)], dtype=torch.float32)
+            assert torch.equal(s.scalars, want), (step, t)
+        zero_grad(*opts_c)
+        _backward(nets_c, step)
+        adam_step(*opts_c)
