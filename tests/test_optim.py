@@ -133,23 +133,32 @@ def test_adam_slots_follow_a_loaded_state_and_refuse_what_they_cannot_stand_in_f
     assert adam_slots(plain) is None
 
 
+def _step_with_scalars_checked(nets, opts, step):
+    """adam_slots' scalars checked against the textbook values for each group's coming step t
+    (lr / (1 - beta1^t), sqrt(1 - beta2^t), in double precision, rounded to float32); then a
+    step. Returns the slots."""
+    slots = adam_slots(*opts)
+    for s, o in zip(slots, opts):
+        assert all(a is o.state[p]["exp_avg"] for a, p in zip(s.exp_avgs, o.param_groups[0]["params"]))
+        t = float(s.steps[0]) + 1.0
+        lr = o.param_groups[0]["lr"]
+        want = torch.tensor([lr / (1.0 - 0.9 ** t), math.sqrt(1.0 - 0.999 ** t)], dtype=torch.float32)
+        assert torch.equal(s.scalars, want), (step, t)
+    zero_grad(*opts)
+    _backward(nets, step)
+    adam_step(*opts)
+    return slots
+
+
 def test_adam_slots_write_the_scalars_of_the_step_about_to_be_taken():
-    """At each call, each group's scalars are lr / (1 - beta1^t) and sqrt(1 - beta2^t) for the step
-    t about to be taken, computed in double precision and rounded to float32, and they follow each
-    group's own counter (the second optimizer skips a step now and then), in the same tensors."""
+    """At each call, each group's scalars are those of the step t about to be taken, and they
+    follow each group's own counter (the second optimizer skips a step now and then), in the
+    same tensors."""
     nets, opts, _, _ = _pair(fused=True)
     first = adam_slots(*opts)
     for step in range(7):
-        slots = adam_slots(*opts)
-        for s, kept, o in zip(slots, first, opts):
-            assert s.scalars is kept.scalars
-            t = float(s.steps[0]) + 1.0
-            lr = o.param_groups[0]["lr"]
-            want = torch.tensor([lr / (1.0 - 0.9 ** t), math.sqrt(1.0 - 0.999 ** t)], dtype=torch.float32)
-            assert torch.equal(s.scalars, want), (step, t)
-        zero_grad(*opts)
-        _backward(nets, step)
-        adam_step(*opts)
+        slots = _step_with_scalars_checked(nets, opts, step)
+        assert all(s.scalars is kept.scalars for s, kept in zip(slots, first))
     assert float(first[0].steps[0]) == 7 and float(first[1].steps[0]) < 7
 
 
@@ -159,19 +168,7 @@ def test_a_copied_optimizer_writes_its_own_scalars():
     arrays no longer shared with its tensors."""
     nets, opts, _, _ = _pair(fused=True)
     for step in range(3):
-        adam_slots(*opts)
-        zero_grad(*opts)
-        _backward(nets, step)
-        adam_step(*opts)
+        _step_with_scalars_checked(nets, opts, step)
     nets_c, opts_c = copy.deepcopy((nets, opts))
     for step in range(3, 6):
-        slots = adam_slots(*opts_c)
-        for s, o in zip(slots, opts_c):
-            assert all(a is o.state[p]["exp_avg"] for a, p in zip(s.exp_avgs, o.param_groups[0]["params"]))
-            t = float(s.steps[0]) + 1.0
-            lr = o.param_groups[0]["lr"]
-            want = torch.tensor([lr / (1.0 - 0.9 ** t), math.sqrt(1.0 - 0.999 ** t)], dtype=torch.float32)
-            assert torch.equal(s.scalars, want), (step, t)
-        zero_grad(*opts_c)
-        _backward(nets_c, step)
-        adam_step(*opts_c)
+        _step_with_scalars_checked(nets_c, opts_c, step)
