@@ -4,6 +4,7 @@ adam_in_graph (Adam written out for a compiled update) is it to float32 rounding
 import copy
 import math
 
+import pytest
 import torch
 
 from grd_viz.fast.optim import adam_in_graph, adam_slots, adam_step, zero_grad
@@ -94,10 +95,12 @@ def test_a_gradient_in_another_layout_than_its_parameter_is_read_by_index():
     assert torch.equal(p, q)
 
 
-def test_adam_in_graph_is_the_fused_step_to_float32_rounding():
+@pytest.mark.parametrize("scalars", ["handed in", "in the graph"])
+def test_adam_in_graph_is_the_fused_step_to_float32_rounding(scalars):
     """On the optimizers' own state tensors (two optimizers, two learning rates): after many steps
     the parameters and moments are the fused step's to rounding, the step counters equal, and
-    ``state_dict()`` is what Adam would save."""
+    ``state_dict()`` is what Adam would save; with the slots' scalars (the CPU) and with the bias
+    corrections computed from the step counters (a GPU's slots have no scalars)."""
     nets, opts, copies, ref = _pair(fused=True)
     for step in range(40):
         gen = torch.Generator().manual_seed(step)
@@ -108,7 +111,7 @@ def test_adam_in_graph_is_the_fused_step_to_float32_rounding():
         adam_step(*ref)
         with torch.no_grad():
             for slots, gs in zip(adam_slots(*opts), grads):
-                adam_in_graph(slots, gs)
+                adam_in_graph(slots if scalars == "handed in" else slots._replace(scalars=None), gs)
     for na, nb in zip(nets, copies):
         for x, y in zip(na.parameters(), nb.parameters()):
             assert (x - y).abs().max() <= 1e-6 * y.abs().max()

@@ -228,8 +228,8 @@ def step_whole(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, ne
     reward, metrics)``."""
     mask, reward, l_rew, l_dyn, m_sp, g_rew, g_dyn, g_logits = step_part(
         grd, traj_obs, traj_act, valid, returns, target_var, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s)
-    adam_in_graph(slots[0], [*g_rew, *g_dyn], slots[0].scalars)
-    adam_in_graph(slots[1], [g_logits[name] for name, _ in grd.causal.named_parameters()], slots[1].scalars)
+    adam_in_graph(slots[0], [*g_rew, *g_dyn])
+    adam_in_graph(slots[1], [g_logits[name] for name, _ in grd.causal.named_parameters()])
     return mask, reward, {"loss/rew": l_rew, "loss/dyn": l_dyn, **m_sp}
 
 

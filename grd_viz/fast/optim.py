@@ -157,12 +157,13 @@ def _next_scalars(slots: list[AdamSlots], views: list[tuple | None]) -> None:
             out[1] = math.sqrt(1.0 - g.beta2 ** t)
 
 
-def adam_in_graph(slots: AdamSlots, grads: list[torch.Tensor], scalars: torch.Tensor | None = None) -> None:
+def adam_in_graph(slots: AdamSlots, grads: list[torch.Tensor]) -> None:
     """Adam's step on one group, written as tensor ops for a compiled update to fuse: the
     arithmetic of ``torch._fused_adam_`` (what :func:`adam_step` calls), the same states after it
-    to float32 rounding. Elementwise only, so no thread count changes a bit of it. ``scalars``:
-    the group's ``slots.scalars``, as :func:`adam_slots` wrote them for this step (else
-    computed here from each step counter)."""
+    to float32 rounding. Elementwise only, so no thread count changes a bit of it. The bias
+    corrections are ``slots.scalars``, as :func:`adam_slots` wrote them for this step; where there
+    are none (a GPU), they are computed here from each step counter."""
+    scalars = slots.scalars
     torch._foreach_add_(slots.steps, 1)
     torch._foreach_lerp_(slots.exp_avgs, grads, 1.0 - slots.beta1)
     torch._foreach_mul_(slots.exp_avg_sqs, slots.beta2)

@@ -223,11 +223,11 @@ def whole_update(sac, obs, act, reward, next_obs, done, critic_slots: list[AdamS
     eager draws' numbers: ``CompiledPart``). Returns the metrics."""
     eps = noise(sac, obs)
     grads, l_q, q_mean, alpha, keep = critic_part(sac, obs, act, reward, next_obs, done, eps)
-    adam_in_graph(critic_slots[0], grads, critic_slots[0].scalars)
+    adam_in_graph(critic_slots[0], grads)
     _polyak(sac)  # beside the critics' Adam step, so inductor writes both in one loop
     grads, g_alpha, l_pi, l_a, entropy = actor_part(sac, obs, alpha, keep)
-    adam_in_graph(actor_slots[0], grads, actor_slots[0].scalars)
-    adam_in_graph(actor_slots[1], [g_alpha], actor_slots[1].scalars)
+    adam_in_graph(actor_slots[0], grads)
+    adam_in_graph(actor_slots[1], [g_alpha])
     return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha)
 
 
