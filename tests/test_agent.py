@@ -43,7 +43,7 @@ def test_sac_gets_the_reward_and_mask_of_the_model_before_its_step(tmp_path, met
 
     def sac_update(obs, act, reward, next_obs, done):
         seen.update(obs=obs, reward=reward, next_obs=next_obs)
-        return {}
+        return {"sac/reward": reward.mean()}  # SAC's metrics hold the mean reward it learned from
 
     agent.sac.update = sac_update
     sampling = np.random.default_rng(5)
@@ -59,3 +59,50 @@ def test_sac_gets_the_reward_and_mask_of_the_model_before_its_step(tmp_path, met
     assert (agent.policy_mask is None) == (mask_before is None)
     if agent.policy_mask is not None:
         assert torch.equal(agent.policy_mask, red.policy_mask())  # acting: the model after the step
+
+
+@pytest.mark.parametrize("method", ["sac-dense", "grd"])
+def test_a_sampled_action_is_one_program_drawing_the_eager_actions_noise(tmp_path, method, capsys, monkeypatch):
+    """While SAC's updates are compiled, a sampled action on the CPU is one compiled program
+    (``sac_grads.act``): the eager action to float32 rounding, from the same draws of torch's
+    generator, with and without the policy's input mask (GRD's c^{s->pi}), and nothing run outside
+    the program once it is steady. A compile that fails is said once and the action runs eagerly."""
+    from torch.profiler import ProfilerActivity, profile
+
+    from grd_viz.fast import sac_grads
+
+    env = make_env(SYN)
+    spec = describe(env, SYN, {})
+    agent = Agent(tiny_config(tmp_path, method=method, compile=True), spec)
+    if method == "grd":  # a mask that drops some of the state
+        agent.policy_mask = (torch.arange(spec.obs_dim) % 2).float()
+    obs, _ = env.reset(seed=0)
+    for i in range(4):
+        obs = obs + 0.5 * i  # float64, as the env gives it
+        torch.manual_seed(i)
+        a_c = agent.act(obs)
+        after_c = torch.get_rng_state()
+        torch.manual_seed(i)
+        a_e = agent.act_eager(obs)
+        assert torch.equal(after_c, torch.get_rng_state()), "not the eager action's draws"
+        assert a_c.dtype == a_e.dtype == np.float32 and a_c.shape == a_e.shape == (spec.act_dim,)
+        np.testing.assert_allclose(a_c, a_e, rtol=1e-5, atol=1e-6)
+    assert agent.sac.compiled
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        agent.act(obs)
+    top = [e.name for e in prof.events() if e.cpu_parent is None]
+    assert sum("CompiledFxGraph" in n for n in top) == 1, top
+    assert not [n for n in top if "::" in n], top  # no aten:: op outside the program
+
+    def fail(*a, **k):
+        raise RuntimeError("no C++ compiler")
+    monkeypatch.setattr(sac_grads.ACTION, "cpp_wrapper", False)
+    monkeypatch.setattr(sac_grads.ACTION, "compiled", lambda device="cpu": fail)
+    broken = Agent(tiny_config(tmp_path, method=method, compile=True), spec)
+    torch.manual_seed(9)
+    a_b = broken.act(obs)
+    torch.manual_seed(9)
+    np.testing.assert_allclose(a_b, broken.act_eager(obs), rtol=1e-5, atol=1e-6)
+    broken.act(obs)
+    assert not broken.sac.compiled
+    assert capsys.readouterr().err.count("torch.compile of SAC's action failed (RuntimeError: no C++ compiler)") == 1

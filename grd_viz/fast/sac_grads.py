@@ -35,6 +35,7 @@ eagerly.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from grd_viz.fast import compiling, gemm
@@ -200,10 +201,10 @@ def _polyak(sac) -> None:
     torch._foreach_lerp_(list(sac.critic_target.parameters()), list(sac.critic.parameters()), sac.tau)
 
 
-def _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha) -> dict[str, torch.Tensor]:
-    """The update's metrics (``SAC.update_autograd``'s)."""
+def _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha, reward) -> dict[str, torch.Tensor]:
+    """The update's metrics (``SAC.update_autograd``'s), the batch's mean reward among them."""
     return {"loss/critic": l_q, "sac/q": q_mean, "loss/actor": l_pi, "sac/entropy": entropy,
-            "loss/alpha": l_a, "sac/alpha": alpha}
+            "loss/alpha": l_a, "sac/alpha": alpha, "sac/reward": reward.mean()}
 
 
 def noise(sac, obs) -> torch.Tensor:
@@ -228,10 +229,52 @@ def whole_update(sac, obs, act, reward, next_obs, done, critic_slots: list[AdamS
     grads, g_alpha, l_pi, l_a, entropy = actor_part(sac, obs, alpha, keep)
     adam_in_graph(actor_slots[0], grads)
     adam_in_graph(actor_slots[1], [g_alpha])
-    return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha)
+    return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha, reward)
 
 
 WHOLE_UPDATE = CompiledPart(whole_update, "SAC's update", whole=True, cpp_wrapper=True)
+
+
+# ---------------------------------------------------------------- acting ---------------------
+def action(sac, obs, mask, out) -> None:
+    """The actor's stochastic action for one observation ``obs`` (d_s,), float32, with the
+    policy's input mask (d_s,) or None: the mask, the net, the noise drawn as ``Actor.sample``
+    draws it, the squashed action written into ``out`` (d_a,)."""
+    x = obs[None] if mask is None else obs[None] * mask
+    h, _ = mlp_forward(sac.actor.net, x)
+    eps = torch.randn(1, h.shape[-1] // 2, device=h.device)
+    out.copy_(sac.actor.squash(h, eps, with_logp=False)[0][0])
+
+
+ACTION = CompiledPart(action, "SAC's action", cpp_wrapper=True)
+
+
+class _ActionIO:
+    """:func:`act`'s numpy arrays for the observation and the action, and the tensors that share
+    their memory: the program reads and writes them, and no torch op runs outside it."""
+
+    def __init__(self, obs_dim: int, act_dim: int):
+        self.obs, self.act = np.zeros(obs_dim, np.float32), np.zeros(act_dim, np.float32)
+        self.obs_t, self.act_t = torch.from_numpy(self.obs), torch.from_numpy(self.act)
+
+
+def act(sac, obs: np.ndarray, mask: torch.Tensor | None) -> np.ndarray:
+    """:func:`action` for ``sac`` on the CPU, compiled (eagerly where ``sac.compiled`` is off or
+    its compile fails), without grad: the action as a new float32 array. Acting runs once per
+    env step, right after an update's program, where each eager op, a dispatch with its data out
+    of the caches, costs more than the action's arithmetic; so the observation's cast is numpy's
+    and the program writes the action into an array of its own."""
+    io = sac.__dict__.get("_action_io")
+    if io is None or io.obs.shape != np.shape(obs):
+        io = sac.__dict__["_action_io"] = _ActionIO(np.shape(obs)[0], sac.actor.scale.shape[-1])
+    io.obs[:] = obs
+    grad = torch.is_grad_enabled()
+    torch.set_grad_enabled(False)
+    try:
+        ACTION(sac, io.obs_t, mask, io.act_t)
+    finally:
+        torch.set_grad_enabled(grad)
+    return io.act.copy()
 
 
 # ---------------------------------------------------------------- the update -----------------
@@ -262,6 +305,6 @@ def update(sac, obs, act, reward, next_obs, done) -> dict[str, torch.Tensor]:
         adam_step(sac.opt_actor, sac.opt_alpha)
 
         _polyak(sac)
-        return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha)
+        return _metrics(l_q, q_mean, l_pi, entropy, l_a, alpha, reward)
     finally:
         torch.set_grad_enabled(grad)

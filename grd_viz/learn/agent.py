@@ -7,6 +7,7 @@ import torch
 
 from grd_viz.config import TrainConfig
 from grd_viz.envs.make import EnvSpec
+from grd_viz.fast import sac_grads
 from grd_viz.learn import devices
 from grd_viz.learn.buffer import ReplayBuffer
 from grd_viz.learn.redistribution import Redistributor, make_redistributor
@@ -39,8 +40,16 @@ class Agent:
     def policy_obs(self, obs: torch.Tensor) -> torch.Tensor:
         return obs if self.policy_mask is None else obs * self.policy_mask
 
-    @torch.inference_mode()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """The policy's action for one observation: sampled, or its mean squashed
+        (``deterministic``). While SAC's updates are compiled, on the CPU, a sampled action is one
+        compiled program (``sac_grads.act``); :meth:`act_eager` is its reference."""
+        if not deterministic and self.sac.compiled and self.device.type == "cpu":
+            return sac_grads.act(self.sac, obs, self.policy_mask)
+        return self.act_eager(obs, deterministic)
+
+    @torch.inference_mode()
+    def act_eager(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         x = self.policy_obs(torch.as_tensor(obs, dtype=torch.float32, device=self.device)[None])
         a = self.sac.actor.deterministic(x) if deterministic else self.sac.actor.sample(x, with_logp=False)[0]
         return a[0].cpu().numpy()
@@ -73,7 +82,7 @@ class Agent:
         metrics, mask, reward = self.redistributor.step(traj, trans)
         masked = (lambda x: x) if mask is None else (lambda x: x * mask)  # noqa: E731
         metrics.update(self.sac.update(masked(trans.obs), trans.act, reward, masked(trans.next_obs), trans.done))
-        metrics["reward/pred_mean"] = reward.mean()
+        metrics["reward/pred_mean"] = metrics.pop("sac/reward")  # the mean r~ SAC learned from
         self.refresh_policy_mask()  # acting and checkpoints: c^{s->pi} of the model as it is now
         return metrics
 

@@ -142,12 +142,12 @@ class ReplayBuffer:
                 if not len(bad):
                     break
                 idx[bad] = rng.integers(0, self.size, size=len(bad))
-        ret = self.row_return[idx]
-        delayed = np.where(self.row_last[idx], ret, 0.0).astype(np.float32)
-        t = torch.from_numpy
-        rr = self.return_range()
-        return TransitionBatch(t(self.obs[idx]), t(self.act[idx]), t(self.next_obs[idx]), t(self.done[idx]), t(ret),
-                               t(delayed), t(self.dense[idx]), rr)
+        take, t = np.take, torch.from_numpy  # np.take: a row gather without fancy indexing's general path
+        ret = take(self.row_return, idx)
+        delayed = np.where(take(self.row_last, idx), ret, np.float32(0))
+        return TransitionBatch(t(take(self.obs, idx, 0)), t(take(self.act, idx, 0)), t(take(self.next_obs, idx, 0)),
+                               t(take(self.done, idx)), t(ret), t(delayed), t(take(self.dense, idx)),
+                               self.return_range())
 
     def sample_ircr(self, n: int, rng: np.random.Generator) -> TransitionBatch:
         """IRCR's batch as RRD's code draws it: half uniformly from the finished episodes' rows,

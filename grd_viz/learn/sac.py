@@ -70,7 +70,7 @@ class SAC(nn.Module):
         with torch.no_grad():
             tgt, src = list(self.critic_target.parameters()), list(self.critic.parameters())
             torch._foreach_lerp_(tgt, src, self.tau)
-        return {**m_q, **m_pi, **m_a}
+        return {**m_q, **m_pi, **m_a, "sac/reward": reward.detach().mean()}
 
     @property
     def opt_actor(self) -> torch.optim.Optimizer:

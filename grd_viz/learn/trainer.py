@@ -304,11 +304,19 @@ class _Run:
             if self.updates_here == 0 and self.cfg.compile and self.cfg.progress:
                 self.bar.write("grd-viz: compiling the updates (torch.compile, once per process; --no-compile skips "
                                "it)")
-            for k, v in self.agent.update(self.buffer, self.rng).items():
-                self.sums[k] = self.sums[k] + v if k in self.sums else v.clone()
+            self.add_metrics(self.agent.update(self.buffer, self.rng))
             self.n_sum += 1
             self.updates_here += 1
             c.updates += 1
+
+    def add_metrics(self, metrics: dict[str, torch.Tensor]) -> None:
+        """An update's metrics into the interval's sums: one foreach add while the keys are the
+        interval's (each a float32 add, as one by one)."""
+        if metrics.keys() == self.sums.keys():
+            torch._foreach_add_(list(self.sums.values()), list(metrics.values()))
+            return
+        for k, v in metrics.items():
+            self.sums[k] = self.sums[k] + v if k in self.sums else v.clone()
 
     def log(self) -> None:
         """A 'train' line: the interval's mean update metrics, speed, counts and kept edges."""
