@@ -41,6 +41,38 @@ def test_metrics_jsonl_has_train_eval_and_episode_lines(tiny_checkpoint):
     assert len(episodes) == 8 and all(e["length"] == 50 for e in episodes)
 
 
+def test_a_train_line_holds_the_mean_of_its_interval_s_update_metrics(tmp_path, monkeypatch):
+    """The updates' metrics are kept and summed a batch at a time (``FOLD_EVERY``): each 'train'
+    line still holds, for every metric, the mean over the updates of its interval, a metric that
+    some updates lack counted over them all."""
+    from grd_viz.learn import trainer as trainer_module
+    from grd_viz.learn.agent import Agent
+
+    monkeypatch.setattr(trainer_module, "FOLD_EVERY", 7)  # folds inside each interval and across its end
+    seen: list[tuple[int, dict]] = []
+    update = Agent.update
+
+    def recorded(self, buffer, rng):
+        m = update(self, buffer, rng)
+        if len(seen) % 3 == 0:
+            m["extra"] = torch.tensor(float(len(seen)))
+        seen.append((len(seen), {k: float(v) for k, v in m.items()}))
+        return m
+
+    monkeypatch.setattr(Agent, "update", recorded)
+    train(tiny_config(tmp_path, method="sac-dense", steps=300, eval_every=300))
+    lines = [json.loads(l) for l in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    trains = [l for l in lines if l["kind"] == "train" and l["updates"] > 0]
+    assert len(trains) >= 2 and trains[-1]["updates"] == len(seen) > 150
+    done = 0
+    for line in trains:
+        part = [m for _, m in seen[done:line["updates"]]]
+        done = line["updates"]
+        for k in ("loss/critic", "sac/q", "reward/pred_mean", "extra"):
+            want = sum(m.get(k, 0.0) for m in part) / len(part)
+            assert line[k] == pytest.approx(want, rel=1e-5, abs=1e-6), k
+
+
 def test_same_seed_same_checkpoint(tmp_path):
     a = train(tiny_config(tmp_path / "a", steps=300, eval_every=300))
     b = train(tiny_config(tmp_path / "b", steps=300, eval_every=300))

@@ -45,6 +45,8 @@ from grd_viz.store.checkpoint import payload_bytes, save_atomic
 from grd_viz.store.metrics import MetricsLog
 
 EVAL_SEED_OFFSET = 1_000_003  # eval episodes use their own seeds, the same at every evaluation
+FOLD_EVERY = 64
+"""Updates whose metrics are kept before they are summed (``_Run.add_metrics``)."""
 
 
 class Interrupted(Exception):
@@ -190,6 +192,7 @@ class _Run:
         self.refill_until = cfg.warmup_steps  # random actions, no updates, until this step
         self.ckpt_path = run_dir / runfolder.CHECKPOINT
         self.sums: dict[str, torch.Tensor] = {}  # the update metrics of the current log interval
+        self.pending: list[dict[str, torch.Tensor]] = []  # those not yet in the sums (add_metrics)
         self.n_sum = 0
         self.updates_here = 0  # updates in this process (the first one compiles)
         self.recent: list[float] = []  # the last 10 episodes' returns, for the progress bar
@@ -310,17 +313,24 @@ class _Run:
             c.updates += 1
 
     def add_metrics(self, metrics: dict[str, torch.Tensor]) -> None:
-        """An update's metrics into the interval's sums: one foreach add while the keys are the
-        interval's (each a float32 add, as one by one)."""
-        if metrics.keys() == self.sums.keys():
-            torch._foreach_add_(list(self.sums.values()), list(metrics.values()))
-            return
-        for k, v in metrics.items():
-            self.sums[k] = self.sums[k] + v if k in self.sums else v.clone()
+        """An update's metrics, kept until :data:`FOLD_EVERY` of them (or the log) are summed:
+        a sum at each update is a torch op per metric per step, each run right after an update's
+        program, where an op costs the most."""
+        self.pending.append(metrics)
+        if len(self.pending) >= FOLD_EVERY:
+            self.fold_metrics()
+
+    def fold_metrics(self) -> None:
+        """The kept metrics into the interval's sums, one stacked sum per metric."""
+        for k in dict.fromkeys(k for m in self.pending for k in m):
+            total = torch.stack([m[k] for m in self.pending if k in m]).sum()
+            self.sums[k] = self.sums[k] + total if k in self.sums else total
+        self.pending = []
 
     def log(self) -> None:
         """A 'train' line: the interval's mean update metrics, speed, counts and kept edges."""
         now, c = time.perf_counter(), self.counters
+        self.fold_metrics()
         rec = {k: float(v) / self.n_sum for k, v in self.sums.items()} if self.n_sum else {}
         rec.update({"sps": (c.step - self.s_log) / max(now - self.t_log, 1e-9), "updates": c.updates,
                     "episodes": c.episodes})
@@ -337,8 +347,9 @@ class _Run:
     def eval_due(self) -> bool:
         """Every ``eval_every`` steps, and at the last step (once)."""
         cfg, step = self.cfg, self.counters.step
-        done = len(self.history) and int(self.history.step[-1]) == step
-        return cfg.eval_episodes > 0 and (step % cfg.eval_every == 0 or step == cfg.steps) and not done
+        if cfg.eval_episodes <= 0 or (step % cfg.eval_every and step != cfg.steps):
+            return False
+        return not (len(self.history) and int(self.history.step[-1]) == step)  # the history's tensors: not every step
 
     def evaluate(self) -> None:
         """Deterministic episodes on their own seeds; the history entry with this moment's masks
