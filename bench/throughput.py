@@ -6,8 +6,9 @@ Measures, in one run on this machine:
   1. grd-viz GRD: environment steps/s with one full update per step after warm-up
      (SAC + phi_rew on M trajectories + phi_dyn + phi_cau), and the SAC part alone;
   2. Stable-Baselines3 SAC and SBX's (SB3 in JAX, jitted), same env, 256-256 networks, batch
-     256, one update per step, against ``--method sac-dense`` in alternating rounds at 1 and 2
-     threads, and at 1 thread again with each process held to one CPU;
+     256, one update per step, against ``--method sac-dense`` (the trainer's own loop,
+     ``grd_viz.learn.trainer.train``, as SB3's and SBX's ``learn``) in alternating rounds at 1
+     and 2 threads, and at 1 thread again with each process held to one CPU;
   3. the FLOPs of one GRD update (counted by torch's FlopCounterMode, forward + backward) and
      the machine's measured float32 matmul rate of the updates' own kernel (``grd_viz.fast.gemm``),
      i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's and
@@ -288,26 +289,38 @@ def bench_loop(env_id: str, steps: int, warm: int, threads: int, device: str = "
                method: str = "sac-dense") -> float:
     """The trainer's loop for ``method`` (default ``--method sac-dense``: SAC on the dense reward,
     whole state; ``grd`` for GRD): steps/s with one update per step (act, env step, store,
-    sample, update)."""
+    sample, update, the metrics' sums and the loop's checks), as ``grd-viz train`` runs it."""
     return loop_rate(env_id, steps, warm, threads, device, method)[0]
 
 
 def loop_rate(env_id: str, steps: int, warm: int, threads: int, device: str = "cpu",
               method: str = "sac-dense") -> tuple[float, float]:
     """:func:`bench_loop`'s (steps/s, CPUs kept busy): the process's CPU time over the timed
-    loop's wall time, all its threads counted."""
+    loop's wall time, all its threads counted. It runs ``grd_viz.learn.trainer.train`` itself:
+    ``warm`` steps of random actions (SB3's and SBX's ``learning_starts``), then updates; the
+    clock runs from its first log line after the first update (and its compile) to its last, over
+    ``steps`` steps, in a run without evaluations or checkpoints between."""
+    import tempfile
+
+    from grd_viz.learn.trainer import train
+
     torch.set_num_threads(threads)
-    _, env, agent, buf, obs, rng = setup(env_id, method, warm, 20, device)
-    if device != "cpu":
-        torch.cuda.synchronize()
-    t, c = time.perf_counter(), time.process_time()
-    for _ in range(steps):
-        obs = step_into(env, buf, obs, agent.act(obs))
-        agent.update(buf, rng)
-    if device != "cpu":
-        torch.cuda.synchronize()
-    wall = time.perf_counter() - t
-    return steps / wall, (time.process_time() - c) / wall
+    log = 100
+    marks: list[tuple[int, float, float]] = []
+
+    def on_event(kind, rec):
+        if kind == "train" and rec["step"] > warm + log:
+            if device != "cpu":
+                torch.cuda.synchronize()
+            marks.append((rec["step"], time.perf_counter(), time.process_time()))
+
+    with tempfile.TemporaryDirectory() as out:
+        total = warm + 2 * log + steps
+        train(TrainConfig(env=env_id, method=method, steps=total, warmup_steps=warm, eval_episodes=0, log_every=log,
+                          checkpoint_every=total, progress=False, threads=threads, device=device, out=out,
+                          save_buffer=False), on_event=on_event)
+    (s0, t0, c0), (s1, t1, c1) = marks[0], marks[-1]
+    return (s1 - s0) / (t1 - t0), (c1 - c0) / (t1 - t0)
 
 
 def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
