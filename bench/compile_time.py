@@ -8,6 +8,7 @@ updates), then again in a child process on the cache it left (a second run on th
 machine): the wall time of the first update (tracing, lowering, the C++ compile), and of an
 update after it as a check that the compiled form ran. Forms: SAC's update (``--method
 sac-dense``) and GRD's full update (its step and the SAC update on the redistributed reward),
+and a sampled action (``sac_grads.act``, ``--only-action`` alone, appended to the file),
 each as one compiled program (the default), the same with a GEMM call for each small product
 it writes as a loop (``gemm.LOOPS``), the same with SAC's program called from Python rather
 than from C++ (``CompiledPart.cpp_wrapper``), and as its compiled parts
@@ -38,8 +39,10 @@ torch.set_num_threads(threads)
 compiling.WHOLE = form != "parts"
 sac_grads.WHOLE_UPDATE.cpp_wrapper = form != "python"
 gemm.LOOPS = form != "gemms"
-cfg, env, agent, buf, obs, rng = T.setup(env_id, method, 2000, 0)
-if method == "sac-dense":
+cfg, env, agent, buf, obs, rng = T.setup(env_id, "sac-dense" if method == "act" else method, 2000, 0)
+if method == "act":  # a sampled action, its own program (sac_grads.act)
+    update = lambda: agent.act(obs)
+elif method == "sac-dense":
     tb = buf.sample_transitions(cfg.batch_size, rng)
     update = lambda: agent.sac.update(tb.obs, tb.act, tb.dense, tb.next_obs, tb.done)
 else:
@@ -77,23 +80,30 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="HalfCheetah-v5")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--only-action", action="store_true", help="only the sampled action, appended to the file")
     a = ap.parse_args()
     import torch
 
     lines = [f"torch {torch.__version__}, {a.threads} threads, env {a.env}; the first update and a later one, "
              "in a child process with an empty compile cache (cold) and again on the cache it left (warm)"]
-    for method, name in (("sac-dense", "SAC update"), ("grd", "GRD full update")):
-        for form, what in FORMS:
+    methods = (("act", "SAC's sampled action"),) if a.only_action else (
+        ("act", "SAC's sampled action"), ("sac-dense", "SAC update"), ("grd", "GRD full update"))
+    for method, name in methods:
+        for form, what in FORMS[:1] if method == "act" else FORMS:
             with tempfile.TemporaryDirectory() as d:
                 cold = child(a.env, method, form, a.threads, Path(d))
                 warm = child(a.env, method, form, a.threads, Path(d))
-            lines.append(f"{name} [{what}]: cold first update {cold['first']:.1f} s, warm first update "
-                         f"{warm['first']:.2f} s (an update after them: {cold['steady'] * 1e3:.1f} ms, one sample; "
+            lines.append(f"{name} [{what}]: cold first call {cold['first']:.1f} s, warm first call "
+                         f"{warm['first']:.2f} s (a call after them: {cold['steady'] * 1e3:.2f} ms, one sample; "
                          "bench/throughput.py times the forms side by side)"
                          + ("" if cold["compiled"] else " (compile failed: eager)"))
             print(lines[-1], flush=True)
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text("\n".join(lines) + "\n")
+    if a.only_action:
+        with OUT.open("a") as f:
+            f.write("=== the sampled action alone (--only-action)\n" + "\n".join(lines) + "\n")
+    else:
+        OUT.write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
