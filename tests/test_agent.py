@@ -88,6 +88,11 @@ def test_a_sampled_action_is_one_program_drawing_the_eager_actions_noise(tmp_pat
         assert a_c.dtype == a_e.dtype == np.float32 and a_c.shape == a_e.shape == (spec.act_dim,)
         np.testing.assert_allclose(a_c, a_e, rtol=1e-5, atol=1e-6)
     assert agent.sac.compiled
+    twin = copy.deepcopy(agent)  # its arrays and the program's views of them are its own
+    torch.manual_seed(7)
+    a_t = twin.act(obs - 1.0)
+    torch.manual_seed(7)
+    np.testing.assert_allclose(a_t, twin.act_eager(obs - 1.0), rtol=1e-5, atol=1e-6)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         agent.act(obs)
     top = [e.name for e in prof.events() if e.cpu_parent is None]

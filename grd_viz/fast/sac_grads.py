@@ -257,6 +257,9 @@ class _ActionIO:
         self.obs, self.act = np.zeros(obs_dim, np.float32), np.zeros(act_dim, np.float32)
         self.obs_t, self.act_t = torch.from_numpy(self.obs), torch.from_numpy(self.act)
 
+    def __reduce__(self):  # a copy (deepcopy, pickle) makes arrays and views of its own: a copy
+        return _ActionIO, (self.obs.shape[0], self.act.shape[0])  # of each would share no memory
+
 
 def act(sac, obs: np.ndarray, mask: torch.Tensor | None) -> np.ndarray:
     """:func:`action` for ``sac`` on the CPU, compiled (eagerly where ``sac.compiled`` is off or
