@@ -90,7 +90,7 @@ def setup(env_id: str, method: str, warm: int, warm_updates: int, device: str = 
     env = make_env(env_id)
     spec = describe(env, env_id, {})
     rng = np.random.default_rng(0)
-    agent = Agent(cfg, spec, devices.resolve(device))
+    agent = Agent(cfg, spec, devices.resolve(device), compiled_acting=True)  # as the trainer's
     buf = filled_buffer(env, spec, warm, rng)
     obs, _ = env.reset(seed=1)
     for _ in range(warm_updates):  # warm the allocator

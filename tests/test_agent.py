@@ -63,17 +63,19 @@ def test_sac_gets_the_reward_and_mask_of_the_model_before_its_step(tmp_path, met
 
 @pytest.mark.parametrize("method", ["sac-dense", "grd"])
 def test_a_sampled_action_is_one_program_drawing_the_eager_actions_noise(tmp_path, method, capsys, monkeypatch):
-    """While SAC's updates are compiled, a sampled action on the CPU is one compiled program
-    (``sac_grads.act``): the eager action to float32 rounding, from the same draws of torch's
-    generator, with and without the policy's input mask (GRD's c^{s->pi}), and nothing run outside
-    the program once it is steady. A compile that fails is said once and the action runs eagerly."""
+    """For the trainer's agent (``compiled_acting``), while SAC's updates are compiled, a sampled
+    action on the CPU is one compiled program (``sac_grads.act``): the eager action to float32
+    rounding, from the same draws of torch's generator, with and without the policy's input mask
+    (GRD's c^{s->pi}), in a copy of the agent too, and nothing run outside the program once it is
+    steady. An agent that only acts acts eagerly. A compile that fails is said once and the action
+    runs eagerly."""
     from torch.profiler import ProfilerActivity, profile
 
     from grd_viz.fast import sac_grads
 
     env = make_env(SYN)
     spec = describe(env, SYN, {})
-    agent = Agent(tiny_config(tmp_path, method=method, compile=True), spec)
+    agent = Agent(tiny_config(tmp_path, method=method, compile=True), spec, compiled_acting=True)
     if method == "grd":  # a mask that drops some of the state
         agent.policy_mask = (torch.arange(spec.obs_dim) % 2).float()
     obs, _ = env.reset(seed=0)
@@ -101,9 +103,13 @@ def test_a_sampled_action_is_one_program_drawing_the_eager_actions_noise(tmp_pat
 
     def fail(*a, **k):
         raise RuntimeError("no C++ compiler")
+    only_acts = Agent(tiny_config(tmp_path, method=method, compile=True), spec)  # a loaded checkpoint's
+    with monkeypatch.context() as m:
+        m.setattr(sac_grads, "act", fail)
+        assert only_acts.act(obs).shape == (spec.act_dim,)  # eagerly: no compile for an agent that only acts
     monkeypatch.setattr(sac_grads.ACTION, "cpp_wrapper", False)
     monkeypatch.setattr(sac_grads.ACTION, "compiled", lambda device="cpu": fail)
-    broken = Agent(tiny_config(tmp_path, method=method, compile=True), spec)
+    broken = Agent(tiny_config(tmp_path, method=method, compile=True), spec, compiled_acting=True)
     torch.manual_seed(9)
     a_b = broken.act(obs)
     torch.manual_seed(9)

@@ -16,10 +16,16 @@ from grd_viz.learn.sac import SAC
 
 class Agent:
     """``device``: where its networks live and its updates run (:mod:`grd_viz.learn.devices`); they
-    are built on the CPU and moved, so the first weights are the seed's on any device."""
+    are built on the CPU and moved, so the first weights are the seed's on any device.
+    ``compiled_acting``: a sampled action on the CPU is one compiled program while SAC's updates
+    are compiled (:meth:`act`). The trainer's agent acts so, once a step beside the updates'
+    programs; an agent that only acts (a loaded checkpoint's, collecting episodes) acts eagerly,
+    and pays no compile for it."""
 
-    def __init__(self, cfg: TrainConfig, spec: EnvSpec, device: torch.device = devices.CPU):
+    def __init__(self, cfg: TrainConfig, spec: EnvSpec, device: torch.device = devices.CPU,
+                 compiled_acting: bool = False):
         self.cfg, self.spec, self.device = cfg, spec, torch.device(device)
+        self.compiled_acting = compiled_acting
         self.redistributor: Redistributor = make_redistributor(cfg.method, spec.obs_dim, spec.act_dim, cfg)
         self.sac = SAC(spec.obs_dim, spec.act_dim, spec.action_low, spec.action_high, cfg)
         if self.device.type != "cpu":
@@ -42,9 +48,10 @@ class Agent:
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """The policy's action for one observation: sampled, or its mean squashed
-        (``deterministic``). While SAC's updates are compiled, on the CPU, a sampled action is one
-        compiled program (``sac_grads.act``); :meth:`act_eager` is its reference."""
-        if not deterministic and self.sac.compiled and self.device.type == "cpu":
+        (``deterministic``). With ``compiled_acting``, while SAC's updates are compiled, on the
+        CPU, a sampled action is one compiled program (``sac_grads.act``); :meth:`act_eager` is
+        its reference."""
+        if not deterministic and self.compiled_acting and self.sac.compiled and self.device.type == "cpu":
             return sac_grads.act(self.sac, obs, self.policy_mask)
         return self.act_eager(obs, deterministic)
 

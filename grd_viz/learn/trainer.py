@@ -183,7 +183,7 @@ class _Run:
         self.cfg, self.spec, self.env, self.eval_env = cfg, spec, env, eval_env
         self.run_dir, self.on_event = run_dir, on_event
         self.rng = np.random.default_rng(cfg.seed)
-        self.agent = Agent(cfg, spec, device)
+        self.agent = Agent(cfg, spec, device, compiled_acting=True)
         # IRCR keeps its best episodes; the arrays map lazily: untouched capacity costs no memory
         self.buffer = ReplayBuffer(cfg.buffer_size, spec.obs_dim, spec.act_dim, self.agent.redistributor.top_episodes)
         self.counters, self.history, self.best_return = Counters(), History(), -math.inf
