@@ -90,6 +90,9 @@ def test_a_sampled_action_is_one_program_drawing_the_eager_actions_noise(tmp_pat
         assert a_c.dtype == a_e.dtype == np.float32 and a_c.shape == a_e.shape == (spec.act_dim,)
         np.testing.assert_allclose(a_c, a_e, rtol=1e-5, atol=1e-6)
     assert agent.sac.compiled
+    with pytest.raises(ValueError, match=rf"an observation of shape \({spec.obs_dim + 1},\): the policy takes"):
+        agent.act(np.zeros(spec.obs_dim + 1))
+    assert agent.sac.compiled  # a wrong input is refused before the program, which stays compiled
     twin = copy.deepcopy(agent)  # its arrays and the program's views of them are its own
     torch.manual_seed(7)
     a_t = twin.act(obs - 1.0)

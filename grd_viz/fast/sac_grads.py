@@ -268,8 +268,10 @@ def act(sac, obs: np.ndarray, mask: torch.Tensor | None) -> np.ndarray:
     of the caches, costs more than the action's arithmetic; so the observation's cast is numpy's
     and the program writes the action into an array of its own."""
     io = sac.__dict__.get("_action_io")
-    if io is None or io.obs.shape != np.shape(obs):
-        io = sac.__dict__["_action_io"] = _ActionIO(np.shape(obs)[0], sac.actor.scale.shape[-1])
+    if io is None:
+        io = sac.__dict__["_action_io"] = _ActionIO(sac.actor.net.fc1.in_features, sac.actor.scale.shape[-1])
+    if np.shape(obs) != io.obs.shape:  # before the program: a failed call would turn its compile off
+        raise ValueError(f"an observation of shape {np.shape(obs)}: the policy takes one of shape {io.obs.shape}")
     io.obs[:] = obs
     grad = torch.is_grad_enabled()
     torch.set_grad_enabled(False)
