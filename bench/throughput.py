@@ -13,7 +13,9 @@ Measures, in one run on this machine:
      the machine's measured float32 matmul rate of the updates' own kernel (``grd_viz.fast.gemm``),
      i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's and
      with a GEMM call for each small product beside its loop (``gemm.LOOPS``), and with each
-     call of their programs through dynamo's entry beside steady calls (``compiling.STEADY``); the
+     call of their programs through dynamo's entry beside steady calls (``compiling.STEADY``), and
+     with each steady call through AOT autograd's runtime wrapper beside the program called from
+     dynamo's code itself (``compiling.DIRECT``); the
      SAC update with its twin critics stacked beside member by member (``sac_grads.MEMBERS``) and
      its program called from Python beside C++ (``CompiledPart.cpp_wrapper``); the forms in rounds
      whose order reverses every other round, each ratio the median of its rounds' ratios;
@@ -198,11 +200,12 @@ def forms_in_rounds(forms: dict[str, dict], setting, update, rounds: int, per_ro
 
 
 def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[str, dict]:
-    """Seven forms of the full update timed side by side in this process (:func:`forms_in_rounds`):
+    """Eight forms of the full update timed side by side in this process (:func:`forms_in_rounds`):
     one compiled program (the default), the same program with MKL's matrix products instead of
     oneDNN's (``gemm.ONEDNN = False``: both the model step and the SAC part), the same with a GEMM
     call for each small product that it writes as a loop (``gemm.LOOPS = False``, both parts), the
-    same with each call of both programs through dynamo's entry (``compiling.STEADY = False``), its
+    same with each call of both programs through dynamo's entry (``compiling.STEADY = False``), the
+    same with each steady call through AOT autograd's runtime wrapper (``compiling.DIRECT = False``), its
     compiled hand-written gradients with ``adam_step`` after them (``compiling.WHOLE = False``),
     autograd with the fast layers (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd
     with their plain reference forms. Except in the MKL, GEMM and dynamo forms, the SAC part stays
@@ -211,15 +214,16 @@ def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[
     fold, fused, was_compiled = networks.MDNDynamics.forward, networks.FUSED, red.compiled
     dnn = gemm.ONEDNN
     default = {"compiled": True, "whole": True, "fast": fused, "forward": fold, "onednn": dnn, "loops": True,
-               "steady": True}
+               "steady": True, "direct": True}
     forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "dynamo": {"steady": False},
-             "parts": {"whole": False}, "autograd": {"compiled": False},
+             "wrapper": {"direct": False}, "parts": {"whole": False}, "autograd": {"compiled": False},
              "reference": {"compiled": False, "fast": False, "forward": networks.MDNDynamics.forward_concat}}
 
     def setting(change):
         f = {**default, **change}
         red.compiled, networks.FUSED, networks.MDNDynamics.forward = f["compiled"], f["fast"], f["forward"]
         compiling.WHOLE, gemm.ONEDNN, gemm.LOOPS, compiling.STEADY = f["whole"], f["onednn"], f["loops"], f["steady"]
+        compiling.DIRECT = f["direct"]
 
     try:
         return forms_in_rounds(forms, setting, update, rounds, per_round)
@@ -336,14 +340,16 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     out["rate_mkl"] = matmul_rate(mm=torch.mm)
     # one compiled program called steady (the default) vs the same with MKL's products vs the same
     # with a GEMM call for each small product it writes as a loop (gemm.LOOPS) vs the same with
-    # each call through dynamo's entry (compiling.STEADY) vs the same with the twin critics
+    # each call through dynamo's entry (compiling.STEADY) vs the same with each steady call through
+    # AOT autograd's runtime wrapper (compiling.DIRECT) vs the same with the twin critics
     # stacked (sac_grads.MEMBERS) vs the same called from Python (inductor's Python wrapper where
     # it is C++) vs the compiled parts with adam_step between them vs the hand-written gradients
     # eagerly vs autograd, alternating rounds
     dnn, part = gemm.ONEDNN, sac_grads.WHOLE_UPDATE
     default = {"hand": True, "compiled": True, "whole": True, "onednn": dnn, "members": True, "cpp": True,
-               "loops": True, "steady": True}
+               "loops": True, "steady": True, "direct": True}
     forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "dynamo": {"steady": False},
+             "wrapper": {"direct": False},
              "stacked": {"members": False}, "python": {"cpp": False}, "parts": {"whole": False},
              "hand": {"compiled": False}, "autograd": {"hand": False, "compiled": False}}
 
@@ -351,7 +357,7 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
         f = {**default, **change}
         compiling.HAND_GRADS, agent.sac.compiled, compiling.WHOLE = f["hand"], f["compiled"], f["whole"]
         gemm.ONEDNN, sac_grads.MEMBERS, part.cpp_wrapper, gemm.LOOPS = f["onednn"], f["members"], f["cpp"], f["loops"]
-        compiling.STEADY = f["steady"]
+        compiling.STEADY, compiling.DIRECT = f["steady"], f["direct"]
 
     try:
         timed = forms_in_rounds(forms, setting, update, rounds, 20)
@@ -567,7 +573,8 @@ def report_floor(g: dict, threads: int) -> None:
     print(f"[{threads} thread(s)] full GRD update, the same program with MKL's products in place of oneDNN's: "
           f"{ms('mkl')} ms, {vs('mkl')}; with a GEMM call for each small product it writes as a loop: "
           f"{ms('gemms')} ms, {vs('gemms')}; with each call of its programs through dynamo's entry: "
-          f"{ms('dynamo')} ms, {vs('dynamo')}")
+          f"{ms('dynamo')} ms, {vs('dynamo')}; with each steady call through AOT autograd's runtime wrapper: "
+          f"{ms('wrapper')} ms, {vs('wrapper')}")
     for name, key, fl in (("GRD full update", "full", g["flops"]),
                           ("generative model step", "model", g["model_flops"])):
         m = g[key]
@@ -656,6 +663,7 @@ def main() -> None:
               f"(floor {sac['flops'] / sac['rate_mkl'] * 1e3:.2f} ms)")
         forms = (("the same with MKL's products", "mkl"), ("with a GEMM for each small product", "gemms"),
                  ("with each call through dynamo's entry", "dynamo"),
+                 ("with each steady call through AOT autograd's runtime wrapper", "wrapper"),
                  ("with the twin critics stacked", "stacked"), ("called from Python", "python"),
                  ("compiled parts with adam_step", "parts"), ("hand-written eagerly", "hand"), ("autograd", "autograd"))
         print(f"[{t} thread(s)] SAC update (rounds in alternating order; each ratio the median of the round-by-round "

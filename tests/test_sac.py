@@ -303,6 +303,7 @@ def test_the_whole_update_run_eagerly_is_the_two_parts_with_adam_step():
 
 # ---------------------------------------------------------------- steady calls ---------------
 LOOKUP = "TorchDynamo Cache Lookup"  # the profiler's event of dynamo's entry: its guard check
+WRAPPER = "AOTDispatcher Runtime Wrapper"  # the profiler's events of AOT autograd's runtime wrapper
 
 
 def _events(fn) -> set[str]:
@@ -317,9 +318,11 @@ def _events(fn) -> set[str]:
 def test_steady_updates_skip_dynamos_entry_and_are_its_updates_bit_for_bit(monkeypatch):
     """After two calls through dynamo, the compiled update of the same agent on batches of the
     same layout runs steady (``compiling.STEADY``): the code dynamo compiled for it is called
-    directly, with no cache lookup or guard check in the profile, and the compiled program still
-    runs. Parameters, optimizer states and metrics are those of the same updates each through
-    dynamo, bit for bit, across a resume (optimizer states replaced by loaded ones) too."""
+    directly, with no cache lookup or guard check in the profile, and from the steady call after
+    its probe on, that code calls the compiled program itself, without AOT autograd's runtime
+    wrapper (``compiling.DIRECT``). Parameters, optimizer states and metrics are those of the same
+    updates each through dynamo, bit for bit, across a resume (optimizer states replaced by loaded
+    ones) too."""
     runs = {}
     for steady in (True, False):
         monkeypatch.setattr(compiling, "STEADY", steady)
@@ -337,10 +340,49 @@ def test_steady_updates_skip_dynamos_entry_and_are_its_updates_bit_for_bit(monke
         runs[steady] = (s, metrics, events)
     (steady, m_s, ev_s), (through, m_d, ev_d) = runs[True], runs[False]
     assert LOOKUP not in ev_s and LOOKUP in ev_d
+    assert not any(WRAPPER in e for e in ev_s) and any(WRAPPER in e for e in ev_d)
     assert any("CompiledFxGraph" in e for e in ev_s), "the compiled program did not run"
     _same_state(steady, through)
     for a, b in zip(m_s, m_d):
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+class _Owner:
+    """A compiled part's owner: its ``compiled`` flag, weakly referable."""
+
+    compiled = True
+
+
+def _doubled(owner, x):
+    return x * 2, x.sum()
+
+
+def _doubled_and_a_view(owner, x):
+    return x * 2, x.t()  # a view of an input: AOT autograd's wrapper makes it again from the input
+
+
+def test_a_steady_call_calls_the_program_itself_only_where_aot_autograds_wrapper_passes_all_through():
+    """The first steady call probes AOT autograd's runtime wrapper around the program: where it
+    hands the program the code's tensors and returns the program's outputs as they are, the calls
+    after the probe call the program from dynamo's code themselves (no wrapper's event in their
+    profile); where it does more (an output that is a view of an input, which the wrapper makes
+    again from the input rather than take the program's), they keep the wrapper. Either way each
+    call returns what the function returns."""
+    x = torch.randn(2, 3, generator=torch.Generator().manual_seed(0))
+    for fn, direct in ((_doubled, True), (_doubled_and_a_view, False)):
+        part, owner = compiling.CompiledPart(fn, fn.__name__), _Owner()
+        for _ in range(3):  # through dynamo twice, then the probe
+            out = part(owner, x)
+        events = _events(lambda part=part, owner=owner: part(owner, x))
+        assert owner.compiled, "the compiled path fell back to eager"
+        assert bool(part._steady[owner][4]) is direct and LOOKUP not in events
+        assert any(WRAPPER in e for e in events) is not direct, events
+        out = part(owner, x)
+        assert torch.equal(out[0], x * 2)
+        if fn is _doubled_and_a_view:
+            assert out[1]._base is x and torch.equal(out[1], x.t())
+        else:
+            assert torch.equal(out[1], x.sum())
 
 
 def test_a_steady_update_runs_no_op_outside_its_program():

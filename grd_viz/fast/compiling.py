@@ -10,7 +10,9 @@ the function itself fails eagerly too, so it is not hidden.
 A part runs *steady* (:data:`STEADY`): once dynamo has run it twice in a row for an owner with the
 same :func:`steady_key` and torch state, the calls that follow with them call dynamo's compiled
 code for it directly, without dynamo's entry (its guard check and its frame hook). ``docs/design.md`` says
-what the key holds and what it leaves to :func:`forget`.
+what the key holds and what it leaves to :func:`forget`. Where AOT autograd's runtime wrapper around the
+program passes its inputs and outputs through as they are (:data:`DIRECT`), that code calls inductor's
+program itself.
 """
 
 from __future__ import annotations
@@ -41,6 +43,12 @@ STEADY = True
 """Whether a compiled part, called again for the same owner with the same :func:`steady_key`,
 calls the code dynamo compiled for it directly (:class:`CompiledPart`); else every call goes
 through dynamo's entry. ``bench/throughput.py`` times the two side by side."""
+
+DIRECT = True
+"""Whether a steady call's code calls inductor's program itself rather than through AOT autograd's
+runtime wrapper, where a probe of one call finds that the wrapper hands the program the code's
+arguments and returns the program's outputs, each the same object (:func:`_direct`); else, or where
+the probe finds otherwise, through the wrapper. ``bench/throughput.py`` times the two side by side."""
 
 SWITCH_MODULES = ("grd_viz.fast.gemm", "grd_viz.fast.sac_grads", "grd_viz.fast.grd_grads", "grd_viz.fast.optim",
                   "grd_viz.model.networks")
@@ -160,6 +168,60 @@ def _front_entry(fn: Callable, names: list[str], call_args: tuple) -> Callable |
         return None
 
 
+def _direct(entry: Callable, call_args: tuple) -> tuple[Any, Callable | None]:
+    """Runs ``entry`` (:func:`_front_entry`'s function) on ``call_args`` once, as a probe, and
+    returns its result with the same code calling inductor's program (a ``CompiledFxGraph``) itself,
+    or None where the probe finds that AOT autograd's runtime wrapper between the code and the
+    program does anything to what passes through it: the code's call must run exactly one program,
+    hand the wrapper the very tensors the program gets, in order (no parameters added, no RNG
+    state, no effect tokens), and get back the program's outputs themselves (no output made again
+    as a view, no input's mutation applied after it, no autograd). The wrapper left out is Python:
+    its checks and bookkeeping, and dynamo's frame hook around it. Reads dynamo's and inductor's
+    private objects: where this torch lacks them, None."""
+    code = entry.__code__
+    names = [n for n in code.co_names if n.startswith("__compiled_fn")]
+    try:
+        from torch._inductor.output_code import CompiledFxGraph
+    except ImportError:  # pragma: no cover - another torch
+        CompiledFxGraph = None
+    if len(names) != 1 or CompiledFxGraph is None or names[0] not in entry.__globals__:
+        return entry(*call_args), None
+    name, wrapper, seen = names[0], entry.__globals__[names[0]], []
+    program_call = CompiledFxGraph.__call__
+
+    def program(graph, inputs):  # what the program gets and gives
+        given = list(inputs)
+        out = program_call(graph, inputs)
+        seen.append(("program", graph, given, out))
+        return out
+
+    def wrapped(*args):  # what the wrapper gets and gives
+        out = wrapper(*args)
+        seen.append(("wrapper", args, out))
+        return out
+
+    space = dict(entry.__globals__)
+    space[name] = wrapped
+    probe = types.FunctionType(code, space, entry.__name__, entry.__defaults__)
+    CompiledFxGraph.__call__ = program
+    try:
+        out = probe(*call_args)
+    finally:
+        CompiledFxGraph.__call__ = program_call
+    if [s[0] for s in seen] != ["program", "wrapper"]:
+        return out, None
+    (_, graph, given, produced), (_, args, returned) = seen
+    if not (len(given) == len(args) and all(a is b for a, b in zip(given, args))
+            and type(produced) in (list, tuple) and type(returned) in (list, tuple)
+            and len(produced) == len(returned) and all(a is b for a, b in zip(produced, returned))):
+        return out, None
+    if type(produced) is type(returned):
+        space[name] = lambda *args: graph(list(args))
+    else:  # a Python wrapper's tuple, which AOT autograd's wrapper hands on as a list
+        space[name] = lambda *args: type(returned)(graph(list(args)))
+    return out, types.FunctionType(code, space, entry.__name__, entry.__defaults__)
+
+
 _PARTS: weakref.WeakSet = weakref.WeakSet()
 
 
@@ -245,7 +307,8 @@ class CompiledPart:
         self._compiled: dict[tuple[str, bool], Callable] = {}  # by (device type, C++ wrapper)
         self._names = list(inspect.signature(fn).parameters)
         # owner -> (compiled form, steady key, global state, dynamo's compiled code: None before the
-        # key repeats, False where there is none): the steady path
+        # key repeats, False where there is none; the same code calling the program itself: None
+        # before its probe, False where there is none): the steady path
         self._steady: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         _PARTS.add(self)
 
@@ -286,7 +349,10 @@ class CompiledPart:
         (:func:`_front_entry`) directly: the same program on the same tensors, without dynamo's
         entry. Any other call goes through dynamo, which recompiles where its guards fail. (A key
         is taken up when it repeats, so that arguments whose layout changes at every call, a
-        model step's padded trajectories in an env that ends episodes early, pay no capture.)"""
+        model step's padded trajectories in an env that ends episodes early, pay no capture.) The
+        first steady call is a probe (:func:`_direct`); where it finds AOT autograd's wrapper
+        passing all through as it is, the calls after it call the program from that code
+        themselves (:data:`DIRECT`)."""
         if getattr(owner, "compiled", False):
             steady, kept, wrapper = STEADY and _plain_dispatch(), None, self.cpp_wrapper
             if steady:
@@ -301,17 +367,23 @@ class CompiledPart:
                     key = steady_key(owner, args)
                     same = kept is not None and kept[0] == wrapper and kept[1] == key and kept[2].check()
                     if same and kept[3]:
-                        return kept[3](owner, *args)
+                        if not DIRECT or kept[4] is False:
+                            return kept[3](owner, *args)
+                        if kept[4]:
+                            return kept[4](owner, *args)
+                        out, direct = _direct(kept[3], (owner, *args))  # the third steady call: its probe
+                        self._steady[owner] = (*kept[:4], direct or False)
+                        return out
                 out = self.compiled(_device(args))(owner, *args)
                 if steady and owner.compiled:
                     state = kept[2] if same else _global_state()
                     if state is None:  # a torch without dynamo's global-state guard: no steady path
                         self._steady.pop(owner, None)
                     elif not same:  # seen once
-                        self._steady[owner] = (wrapper, key, state, None)
+                        self._steady[owner] = (wrapper, key, state, None, None)
                     elif kept[3] is None:  # the second call in a row with this key: its code, or False: none
                         self._steady[owner] = (wrapper, key, state, _front_entry(self.fn, self._names, (owner, *args))
-                                               or False)
+                                               or False, None)
                 return out
             except Exception as e:  # noqa: BLE001 - inductor raises many kinds; eager below re-raises real bugs
                 if self.cpp_wrapper and _device(args) == "cpu":
