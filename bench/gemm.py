@@ -6,8 +6,10 @@ For each product of the SAC update and of GRD's model step on HalfCheetah-v5 (M 
 the left factor row-major or transposed, as the forward, input-gradient and weight-gradient
 products have them), at each thread count: ``torch.mm`` (MKL's sgemm in torch's CPU build), the
 oneDNN kernel (``torch.ops.mkldnn._linear_pointwise``), their ratio, and which of the two
-``grd_viz.fast.gemm.mm`` takes (``onednn_pays``). Then the 1024^3 rate of each. Times are the
-best of five repeats of about 50 ms each, the two kernels alternating. Writes ``bench/out/gemm.txt``.
+``grd_viz.fast.gemm.mm`` takes on this CPU (``gemm.ONEDNN``, ``onednn_pays``). Then the 1024^3 rate of
+each. Times are the best of five repeats of about 50 ms each, the two kernels alternating. Writes
+``bench/out/gemm-<torch's CPU capability>.txt`` (``gemm-avx512.txt``, ``gemm-avx2.txt``): one table per
+kind of CPU.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ import torch
 
 from grd_viz.fast import gemm
 
-OUT = Path(__file__).resolve().parent / "out" / "gemm.txt"
+CAPABILITY = torch.backends.cpu.get_cpu_capability()
+OUT = Path(__file__).resolve().parent / "out" / f"gemm-{CAPABILITY.lower().replace(' ', '-')}.txt"
 
 # (M, K, N, left factor's layout, what): HalfCheetah, 17 state dims, 6 actions, batch 256, the
 # actor's 512-row pass; GRD: 4 x 1000 trajectory steps, 256 transitions x 17 targets, K = 3 components
@@ -88,9 +91,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", default="1,2", type=thread_counts, help="comma-separated thread counts")
     args = ap.parse_args()
-    if not gemm.ONEDNN:
+    if not gemm.AVAILABLE:
         raise SystemExit("this torch build has no oneDNN: nothing to compare")
-    lines = [f"torch {torch.__version__}; times in microseconds, MKL / oneDNN; the kernel grd_viz.fast.gemm takes"]
+    lines = [f"torch {torch.__version__}, CPU capability {CAPABILITY}; times in microseconds, MKL / oneDNN; the kernel "
+             f"grd_viz.fast.gemm takes here (oneDNN's where it pays: {'on' if gemm.ONEDNN else 'off'} on this CPU)"]
     gen = torch.Generator().manual_seed(0)
     for threads in args.threads:
         torch.set_num_threads(threads)
@@ -99,7 +103,7 @@ def main() -> None:
             a = torch.randn(m, k, generator=gen) if layout == "row" else torch.randn(k, m, generator=gen).t()
             b = torch.randn(k, n, generator=gen)
             t_mkl, t_dnn = times(a, b)
-            pick = "oneDNN" if gemm.onednn_pays(a, b) else "MKL"
+            pick = "oneDNN" if gemm.ONEDNN and gemm.onednn_pays(a, b) else "MKL"
             lines.append(f"{m:5d} x {k:4d} x {n:4d} {layout:3s} {t_mkl * 1e6:9.1f} / {t_dnn * 1e6:9.1f} "
                          f"({t_mkl / t_dnn:4.2f}x)  takes {pick:6s}  {what}")
         a, b = torch.randn(1024, 1024, generator=gen), torch.randn(1024, 1024, generator=gen)

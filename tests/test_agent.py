@@ -103,6 +103,7 @@ def test_a_sampled_action_is_one_program_drawing_the_eager_actions_noise(tmp_pat
     top = [e.name for e in prof.events() if e.cpu_parent is None]
     assert sum("CompiledFxGraph" in n for n in top) == 1, top
     assert not [n for n in top if "::" in n], top  # no aten:: op outside the program
+    assert not [n for n in top if "AOTDispatcher" in n], top  # called by dynamo's code itself (compiling.DIRECT)
 
     def fail(*a, **k):
         raise RuntimeError("no C++ compiler")

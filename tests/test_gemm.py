@@ -5,7 +5,13 @@ import torch
 
 from grd_viz.fast import gemm
 
-needs_onednn = pytest.mark.skipif(not gemm.ONEDNN, reason="no oneDNN in this torch build")
+needs_onednn = pytest.mark.skipif(not gemm.AVAILABLE, reason="no oneDNN in this torch build")
+
+
+@pytest.fixture
+def onednn(monkeypatch):
+    """oneDNN's product taken where it pays, whatever this CPU's default (``gemm.ONEDNN``)."""
+    monkeypatch.setattr(gemm, "ONEDNN", True)
 
 # (M, K, N) of the products in the SAC update (HalfCheetah: 17 state dims, 6 actions, batch 256,
 # the actor's 512-row pass) and in GRD's model step (4000 trajectory steps, 256 x 17 transitions)
@@ -38,6 +44,7 @@ def test_mm_is_torch_mm_to_float32_rounding_on_every_layout():
 
 
 @needs_onednn
+@pytest.mark.usefixtures("onednn")
 def test_onednn_product_gives_the_same_bits_at_every_thread_count():
     threads = torch.get_num_threads()
     taken = 0
@@ -54,7 +61,34 @@ def test_onednn_product_gives_the_same_bits_at_every_thread_count():
     assert taken >= len(SHAPES)  # most products here do take oneDNN's kernel
 
 
+def test_the_default_kernel_is_onednns_where_torch_runs_avx512(monkeypatch):
+    """oneDNN's product is the default where torch's CPU kernels run AVX-512 (where MKL, on a CPU
+    it does not treat as Intel's, does not), MKL's elsewhere."""
+    assert gemm.ONEDNN == (gemm.AVAILABLE and gemm.wide_vectors())
+    assert gemm.wide_vectors() == torch.backends.cpu.get_cpu_capability().startswith("AVX512")
+    for capability, wide in (("AVX512", True), ("AVX512_BF16", True), ("AVX2", False), ("DEFAULT", False)):
+        monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda c=capability: c)
+        assert gemm.wide_vectors() is wide, capability
+
+
+def test_mkls_product_gives_the_same_bits_at_every_thread_count(monkeypatch):
+    """Where MKL's product serves (``gemm.ONEDNN`` off: a CPU without AVX-512), the package's
+    ``MKL_CBWR`` makes it give the same bits at 1 to 4 threads on every shape the updates use."""
+    monkeypatch.setattr(gemm, "ONEDNN", False)
+    threads = torch.get_num_threads()
+    try:
+        for what, a, b in _pairs():
+            outs = []
+            for t in (1, 2, 3, 4):
+                torch.set_num_threads(t)
+                outs.append(gemm.mm(a, b))
+            assert all(torch.equal(o, outs[0]) for o in outs[1:]), what
+    finally:
+        torch.set_num_threads(threads)
+
+
 @needs_onednn
+@pytest.mark.usefixtures("onednn")
 def test_the_choice_of_kernel():
     a, b = torch.randn(256, 256), torch.randn(256, 256)
     assert gemm.onednn_pays(a, b) and gemm.onednn_pays(a.t(), b) and gemm.onednn_pays(a, b.t())
@@ -85,17 +119,27 @@ def test_plain_where_oneDNN_cannot_serve():
         gemm.ONEDNN = old
 
 
-def test_addmm_is_the_product_and_its_bias():
+@pytest.mark.parametrize("onednn", [True, False])
+def test_addmm_is_the_product_and_its_bias(onednn, monkeypatch):
+    """With either kernel: oneDNN's adds the bias as it writes the product, which gives the bits of
+    the product and then the bias; MKL's is ``torch.addmm``."""
+    if onednn and not gemm.AVAILABLE:
+        pytest.skip("no oneDNN in this torch build")
+    monkeypatch.setattr(gemm, "ONEDNN", onednn)
     gen = torch.Generator().manual_seed(3)
     bias, a = torch.randn(256, generator=gen), torch.randn(512, 300, generator=gen)
     b = torch.randn(256, 300, generator=gen)
     assert torch.allclose(gemm.addmm(bias, a, b.t()), torch.addmm(bias, a, b.t()), rtol=1e-5, atol=1e-4)
-    assert torch.equal(gemm.addmm(bias, a, b.t()), gemm.mm(a, b.t()) + bias)
+    if onednn:
+        assert torch.equal(gemm.addmm(bias, a, b.t()), gemm.mm(a, b.t()) + bias)
+    else:
+        assert torch.equal(gemm.addmm(bias, a, b.t()), torch.addmm(bias, a, b.t()))
     small = torch.randn(4, 300, generator=gen)  # too small for oneDNN: the plain fused op, to the bit
     assert torch.equal(gemm.addmm(bias[:4], small, small.t()), torch.addmm(bias[:4], small, small.t()))
 
 
 @needs_onednn
+@pytest.mark.usefixtures("onednn")
 def test_the_kernels_bias_and_relu_give_the_bits_of_the_separate_ops():
     # oneDNN's post-ops, at every thread count: relu(a b + bias) as one call is the product, then
     # the bias, then the ReLU, to the bit, for the layers of the updates (and the twin critics')
@@ -149,6 +193,7 @@ def test_bmm_is_torch_bmm_for_the_twin_critics():
 
 
 @needs_onednn
+@pytest.mark.usefixtures("onednn")
 def test_a_compiled_program_calls_the_same_kernel():
     from torch.profiler import ProfilerActivity, profile
 

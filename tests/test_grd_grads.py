@@ -286,14 +286,16 @@ def test_column_sums_are_the_same_bits_at_one_and_two_threads():
 def test_steady_model_steps_are_dynamos_bit_for_bit_and_a_new_trajectory_length_goes_through_it(monkeypatch):
     """The compiled model step runs steady like SAC's update (``compiling.STEADY``): after two
     steps through dynamo with the same layout, the code dynamo compiled is called directly (no
-    cache lookup in the profile). A new padded trajectory length (an env that ends episodes
-    early) sends the step through dynamo again, and every step, masks, r~, parameters and
-    metrics, is that of a model whose every step goes through dynamo, bit for bit."""
+    cache lookup in the profile), and after its first such step, which probes AOT autograd's
+    runtime wrapper, that code calls the program itself (``compiling.DIRECT``: no wrapper's
+    event). A new padded trajectory length (an env that ends episodes early) sends the step
+    through dynamo again, and every step, masks, r~, parameters and metrics, is that of a model
+    whose every step goes through dynamo, bit for bit."""
     from torch.profiler import ProfilerActivity, profile
 
     s = _grd(11, compile=True)
     ref = copy.deepcopy(s)
-    looked = []
+    looked, wrapped = [], []
     with torch._dynamo.config.patch(recompile_limit=64):
         for step, t in enumerate((7, 7, 7, 7, 9, 9, 9)):
             batch = _batches(step, t=t)
@@ -301,7 +303,9 @@ def test_steady_model_steps_are_dynamos_bit_for_bit_and_a_new_trajectory_length_
             monkeypatch.setattr(compiling, "STEADY", True)
             with profile(activities=[ProfilerActivity.CPU]) as prof:
                 m_s, mask_s, r_s = s.step(*batch)
-            looked.append("TorchDynamo Cache Lookup" in {e.key for e in prof.key_averages()})
+            events = {e.key for e in prof.key_averages()}
+            looked.append("TorchDynamo Cache Lookup" in events)
+            wrapped.append(any("AOTDispatcher Runtime Wrapper" in e for e in events))
             torch.manual_seed(step)
             monkeypatch.setattr(compiling, "STEADY", False)
             m_r, mask_r, r_r = ref.step(*batch)
@@ -312,3 +316,5 @@ def test_steady_model_steps_are_dynamos_bit_for_bit_and_a_new_trajectory_length_
     assert s.compiled and ref.compiled
     # the first step compiles (no lookup event where the function has no program yet)
     assert looked[1:] == [True, False, False, True, True, False], looked
+    # the first steady step is the probe of AOT autograd's wrapper; the steps after it call the program themselves
+    assert wrapped[1:] == [True, True, False, True, True, True], wrapped

@@ -1,9 +1,11 @@
 """The hand-written updates' matrix products, through oneDNN on the CPU where it is faster.
 
-torch's CPU build sends ``torch.mm`` to MKL's sgemm. On a CPU that MKL does not treat as its own
-(an AMD EPYC, say) MKL takes a narrower code path than the CPU can run, while oneDNN, which
-torch ships beside it, picks its kernels by instruction set. ``bench/gemm.py`` measures the two
-side by side on the shapes the updates use.
+torch's CPU build sends ``torch.mm`` to MKL's sgemm. On a CPU with AVX-512 that MKL does not
+treat as its own (an AMD EPYC, say) MKL takes a narrower code path than the CPU can run, while
+oneDNN, which torch ships beside it, picks its kernels by instruction set; on a CPU without
+AVX-512 both run AVX2 and MKL's is the faster. So oneDNN's product serves where torch runs
+AVX-512 (:data:`ONEDNN`). ``bench/gemm.py`` measures the two side by side on the shapes the
+updates use.
 
 :func:`mm` is ``a @ b``, :func:`addmm` the same with a bias (and, optionally, the ReLU after it);
 :func:`bmm` is ``torch.bmm`` for the twin critics' stacked weights (two products), with the same
@@ -116,9 +118,24 @@ def _register() -> bool:
     return True
 
 
-ONEDNN = onednn_available() and _register()
-"""Whether :func:`mm` may take oneDNN's product; False gives ``torch.mm`` everywhere (the side-by-side
-timing of ``bench/gemm.py`` and ``bench/throughput.py`` sets it)."""
+def wide_vectors() -> bool:
+    """Whether torch's CPU kernels run AVX-512 on this machine (``torch.backends.cpu``): where they
+    do, oneDNN's product runs its AVX-512 kernels, which MKL does not run on a CPU it does not treat
+    as Intel's; where they do not, both run AVX2 and MKL's product is the faster on the updates'
+    shapes (``bench/gemm.py``)."""
+    try:
+        return torch.backends.cpu.get_cpu_capability().startswith("AVX512")
+    except (AttributeError, RuntimeError):  # pragma: no cover - another torch
+        return False
+
+
+AVAILABLE = onednn_available() and _register()
+"""Whether this torch can run oneDNN's product as :func:`mm`'s (the operator ``grd_viz::mm``)."""
+
+ONEDNN = AVAILABLE and wide_vectors()
+"""Whether :func:`mm` may take oneDNN's product: where it can and the CPU runs AVX-512
+(:func:`wide_vectors`). False gives ``torch.mm`` everywhere; the side-by-side timing of
+``bench/gemm.py`` and ``bench/throughput.py`` sets it either way."""
 
 @functools.cache
 def lower_into_inductor() -> bool:
