@@ -1,12 +1,13 @@
 """Where the time of an update above its FLOP floor goes, from profiler traces.
 
-    python bench/profile_update.py [--env HalfCheetah-v5] [--updates 30] [--threads 1,2]
+    python bench/profile_update.py [--env HalfCheetah-v5] [--updates 30] [--threads 1,2] [--only-outside]
 
 For GRD's full update and SAC's update (``--method sac-dense``, batch 256) on HalfCheetah-v5, at
 each thread count and in each compiled form (``parts``: the compiled parts with ``adam_step``
 between them; ``whole``: the update as one compiled program called steady, the default; see
 ``grd_viz.fast.compiling.WHOLE`` and ``STEADY``; ``whole`` with each call through dynamo's entry;
-``whole`` with MKL's matrix products in place of oneDNN's, ``grd_viz.fast.gemm.ONEDNN``; and
+``whole`` with the other kernel's matrix products (MKL's in place of oneDNN's where the CPU runs
+AVX-512, else oneDNN's in place of MKL's: ``grd_viz.fast.gemm.ONEDNN`` flipped); and
 ``whole`` with SAC's kernels called from inductor's Python wrapper rather than its C++ one), it
 runs ``--updates`` updates untraced and as many under ``torch.profiler``, in three rounds whose
 order of forms reverses every other round (:func:`forms_split`), and splits each update's wall
@@ -24,8 +25,10 @@ time into:
   calls oneDNN's kernel; dynamo's cache lookup and compiled region; AOT autograd's wrappers).
 
 Before the forms, at each thread count, SAC's update untraced with a clock read on each side of
-its program's entry: the time outside the program, with no profiler's cost in it
-(:func:`outside_program`). Then what dynamo's entry costs SAC's update as one program:
+its program's entry: the time outside the program, with no profiler's cost in it, for steady calls
+whose code calls the program itself (the default) and through AOT autograd's runtime wrapper
+(:func:`outside_program`; ``--only-outside`` runs this alone and writes
+``bench/out/profile-outside.txt``). Then what dynamo's entry costs SAC's update as one program:
 its steady calls (the default) timed against the same program with each call through dynamo's
 entry, the frame evaluation with its guard check (:func:`dynamo_entry`); and that program with
 its kernels called from inductor's C++ wrapper, the default, against the same called from Python
@@ -236,8 +239,10 @@ def outside_program(sac, n: int = 400) -> list[str]:
     compiled kernels, which its C++ wrapper calls with no Python between them): the time outside
     the program per update, split into before and after it. No profiler runs, so none of its own
     cost is in it; the two clock reads and the wrapper around the entry add a few microseconds.
-    ``sac``: one update. Finds the program through inductor's ``CompiledFxGraph``, a private
-    class: where this torch lacks it, says so."""
+    Two forms in alternating pairs of updates (the second of each pair timed): steady calls whose
+    code calls the program itself (the default, ``compiling.DIRECT``) and the same through AOT
+    autograd's runtime wrapper. ``sac``: one update. Finds the program through inductor's
+    ``CompiledFxGraph``, a private class: where this torch lacks it, says so."""
     try:
         from torch._inductor.output_code import CompiledFxGraph
     except ImportError:
@@ -263,32 +268,46 @@ def outside_program(sac, n: int = 400) -> list[str]:
         return out
 
     graph.current_callable = timed
+    calls: dict[bool, list] = {True: [], False: []}
+    was = compiling.DIRECT
     try:
-        for _ in range(3):
-            sac()
-        marks.clear()
-        calls = []
-        for _ in range(n):
+        for direct in (False, True):  # each form's first steady calls (the probe among them)
+            compiling.DIRECT = direct
+            for _ in range(4):
+                sac()
+        for i in range(4 * n):
+            direct = (i // 2) % 2 == 0
+            compiling.DIRECT = direct
+            marks.clear()
             t0 = clock()
             sac()
-            calls.append((t0, clock()))
+            t1 = clock()
+            if i % 2 and len(marks) == 1:
+                calls[direct].append((t0, marks[0][0], marks[0][1], t1))
     finally:
         graph.current_callable = entry
-    if len(marks) != n:
-        return [f"  outside its program: {len(marks)} of {n} updates ran it"]
-    whole = np.array([b - a for a, b in calls]) / 1e3
-    before = np.array([m[0] - c[0] for c, m in zip(calls, marks)]) / 1e3
-    after = np.array([c[1] - m[1] for c, m in zip(calls, marks)]) / 1e3
-    out = before + after
+        compiling.DIRECT = was
+    if min(len(v) for v in calls.values()) < n:
+        return [f"  outside its program: {min(len(v) for v in calls.values())} of {n} updates ran it"]
     q = lambda v: f"{np.median(v):.0f} us (quartiles {np.percentile(v, 25):.0f}-{np.percentile(v, 75):.0f})"  # noqa: E731
-    return [f"  untraced, outside its program ({n} updates, a clock read on each side of its entry): {q(out)} "
-            f"per update of {np.median(whole) / 1e3:.2f} ms, {np.median(out / whole):.1%} of it "
-            f"(quartiles {np.percentile(out / whole, 25):.1%}-{np.percentile(out / whole, 75):.1%}); "
-            f"before it {q(before)}, after it {q(after)}"]
+    lines, outside = [], {}
+    for direct, label in ((True, "calling its program from dynamo's code (the default)"),
+                          (False, "through AOT autograd's runtime wrapper")):
+        c = np.array(calls[direct], dtype=np.float64) / 1e3
+        whole, before, after = c[:, 3] - c[:, 0], c[:, 1] - c[:, 0], c[:, 3] - c[:, 2]
+        out = outside[direct] = before + after
+        lines.append(f"  untraced, outside its program, {label} ({len(c)} updates in alternating pairs, a clock "
+                     f"read on each side of its entry): {q(out)} per update of {np.median(whole) / 1e3:.2f} ms, "
+                     f"{np.median(out / whole):.1%} of it (quartiles {np.percentile(out / whole, 25):.1%}-"
+                     f"{np.percentile(out / whole, 75):.1%}); before it {q(before)}, after it {q(after)}")
+    lines.append(f"  outside its program, the default / through the wrapper: "
+                 f"{np.median(outside[True]) / np.median(outside[False]):.2f}x")
+    return lines
 
 
 FORMS = {"parts": {"whole": False}, "whole": {}, "whole, each call through dynamo's entry": {"steady": False},
-         "whole, MKL's products": {"onednn": False}, "whole, SAC's kernels called from Python": {"cpp": False}}
+         f"whole, {T.other_kernel()}": {"onednn": not gemm.ONEDNN and gemm.AVAILABLE},
+         "whole, SAC's kernels called from Python": {"cpp": False}}
 """form -> the change it makes to the default setting (:data:`DEFAULT`, :func:`setting`)."""
 
 
@@ -325,20 +344,24 @@ def main() -> None:
     ap.add_argument("--updates", type=int, default=30)
     ap.add_argument("--warmup", type=int, default=5000, help="random steps in the buffer")
     ap.add_argument("--threads", default="1,2", help="comma-separated thread counts")
+    ap.add_argument("--only-outside", action="store_true",
+                    help="only SAC's update's time outside its program; writes bench/out/profile-outside.txt")
     a = ap.parse_args()
     lines = [f"torch {torch.__version__}, env {a.env}, {a.updates} updates each (SAC: 4x as many)"]
-    cfg, env, agent, buf, obs, rng = T.setup(a.env, "grd", a.warmup, 5)
-    _, _, dense, dbuf, _, drng = T.setup(a.env, "sac-dense", a.warmup, 20)
+    cfg, _, dense, dbuf, _, drng = T.setup(a.env, "sac-dense", a.warmup, 20)
     tb = dbuf.sample_transitions(cfg.batch_size, drng)
-
-    def grd():
-        agent.update(buf, rng)
 
     def sac():
         dense.sac.update(tb.obs, tb.act, tb.dense, tb.next_obs, tb.done)
 
-    grd_flops, sac_flops = T.count_flops(grd, agent), T.count_flops(sac, dense)
-    grd_flops, sac_flops = (grd_flops, gemm_flops(grd, grd_flops)), (sac_flops, gemm_flops(sac, sac_flops))
+    if not a.only_outside:
+        _, _, agent, buf, _, rng = T.setup(a.env, "grd", a.warmup, 5)
+
+        def grd():
+            agent.update(buf, rng)
+
+        grd_flops, sac_flops = T.count_flops(grd, agent), T.count_flops(sac, dense)
+        grd_flops, sac_flops = (grd_flops, gemm_flops(grd, grd_flops)), (sac_flops, gemm_flops(sac, sac_flops))
     for threads in (int(t) for t in a.threads.split(",")):
         torch.set_num_threads(threads)
         rate = T.matmul_rate()
@@ -349,14 +372,17 @@ def main() -> None:
                      f"MKL's (torch.mm) 1024^3 {mkl / 1e9:.0f} GFLOP/s. Each floor below is at the first.")
         lines.append("SAC update [whole]:")
         lines += outside_program(sac)
+        if a.only_outside:
+            continue
         lines += dynamo_entry(sac)
         lines += cpp_vs_python(sac)
         for what, update, n, flops in (("GRD full update", grd, a.updates, grd_flops),
                                        ("SAC update", sac, a.updates * 4, sac_flops)):
             for form, s in forms_split(update, n).items():
                 lines += report(f"{what} [{form}]", s, flops, rate)
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text("\n".join(lines) + "\n")
+    out = OUT.with_name("profile-outside.txt") if a.only_outside else OUT
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -199,23 +199,31 @@ def forms_in_rounds(forms: dict[str, dict], setting, update, rounds: int, per_ro
     return out
 
 
+def other_kernel() -> str:
+    """The products of the kernel the updates do not take on this CPU, which the forms time beside
+    the default (``gemm.ONEDNN`` flipped): oneDNN's where the default is MKL's (a CPU without
+    AVX-512), MKL's where it is oneDNN's."""
+    return "MKL's products in place of oneDNN's" if gemm.ONEDNN else "oneDNN's products in place of MKL's"
+
+
 def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[str, dict]:
     """Eight forms of the full update timed side by side in this process (:func:`forms_in_rounds`):
-    one compiled program (the default), the same program with MKL's matrix products instead of
-    oneDNN's (``gemm.ONEDNN = False``: both the model step and the SAC part), the same with a GEMM
+    one compiled program (the default), the same program with the other kernel's matrix products
+    (:func:`other_kernel`: ``gemm.ONEDNN`` flipped, both the model step and the SAC part), the same with a GEMM
     call for each small product that it writes as a loop (``gemm.LOOPS = False``, both parts), the
     same with each call of both programs through dynamo's entry (``compiling.STEADY = False``), the
     same with each steady call through AOT autograd's runtime wrapper (``compiling.DIRECT = False``), its
     compiled hand-written gradients with ``adam_step`` after them (``compiling.WHOLE = False``),
     autograd with the fast layers (fused Linear+ReLU, folded MDN input: ``--no-compile``), autograd
-    with their plain reference forms. Except in the MKL, GEMM and dynamo forms, the SAC part stays
+    with their plain reference forms. Except in the kernel's, GEMM and dynamo forms, the SAC part stays
     as it is (compiled, in the same form)."""
     red = agent.redistributor
     fold, fused, was_compiled = networks.MDNDynamics.forward, networks.FUSED, red.compiled
     dnn = gemm.ONEDNN
     default = {"compiled": True, "whole": True, "fast": fused, "forward": fold, "onednn": dnn, "loops": True,
                "steady": True, "direct": True}
-    forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "dynamo": {"steady": False},
+    forms = {"compiled": {}, "kernel": {"onednn": not dnn and gemm.AVAILABLE}, "gemms": {"loops": False},
+             "dynamo": {"steady": False},
              "wrapper": {"direct": False}, "parts": {"whole": False}, "autograd": {"compiled": False},
              "reference": {"compiled": False, "fast": False, "forward": networks.MDNDynamics.forward_concat}}
 
@@ -348,7 +356,8 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     dnn, part = gemm.ONEDNN, sac_grads.WHOLE_UPDATE
     default = {"hand": True, "compiled": True, "whole": True, "onednn": dnn, "members": True, "cpp": True,
                "loops": True, "steady": True, "direct": True}
-    forms = {"compiled": {}, "mkl": {"onednn": False}, "gemms": {"loops": False}, "dynamo": {"steady": False},
+    forms = {"compiled": {}, "kernel": {"onednn": not dnn and gemm.AVAILABLE}, "gemms": {"loops": False},
+             "dynamo": {"steady": False},
              "wrapper": {"direct": False},
              "stacked": {"members": False}, "python": {"cpp": False}, "parts": {"whole": False},
              "hand": {"compiled": False}, "autograd": {"hand": False, "compiled": False}}
@@ -570,8 +579,8 @@ def report_floor(g: dict, threads: int) -> None:
           f"its compiled parts with adam_step between them {ms('parts')} ms, {vs('parts')}; autograd with the fast "
           f"layers (--no-compile) {ms('autograd')} ms, {vs('autograd')}; autograd with the plain layers "
           f"{ms('reference')} ms, {vs('reference')}")
-    print(f"[{threads} thread(s)] full GRD update, the same program with MKL's products in place of oneDNN's: "
-          f"{ms('mkl')} ms, {vs('mkl')}; with a GEMM call for each small product it writes as a loop: "
+    print(f"[{threads} thread(s)] full GRD update, the same program with {other_kernel()}: "
+          f"{ms('kernel')} ms, {vs('kernel')}; with a GEMM call for each small product it writes as a loop: "
           f"{ms('gemms')} ms, {vs('gemms')}; with each call of its programs through dynamo's entry: "
           f"{ms('dynamo')} ms, {vs('dynamo')}; with each steady call through AOT autograd's runtime wrapper: "
           f"{ms('wrapper')} ms, {vs('wrapper')}")
@@ -661,7 +670,7 @@ def main() -> None:
               f"{sac['flops'] / sac['rate_small'] * 1e3:.2f} ms at the rate of a 256^3 GEMM "
               f"({sac['rate_small'] / 1e9:.0f} GFLOP/s); MKL's 1024^3 rate {sac['rate_mkl'] / 1e9:.0f} GFLOP/s "
               f"(floor {sac['flops'] / sac['rate_mkl'] * 1e3:.2f} ms)")
-        forms = (("the same with MKL's products", "mkl"), ("with a GEMM for each small product", "gemms"),
+        forms = ((f"the same with {other_kernel()}", "kernel"), ("with a GEMM for each small product", "gemms"),
                  ("with each call through dynamo's entry", "dynamo"),
                  ("with each steady call through AOT autograd's runtime wrapper", "wrapper"),
                  ("with the twin critics stacked", "stacked"), ("called from Python", "python"),
