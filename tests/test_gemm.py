@@ -43,14 +43,18 @@ def test_mm_is_torch_mm_to_float32_rounding_on_every_layout():
         assert gemm.mm(a, b).shape == (a.shape[0], b.shape[1])
 
 
-@needs_onednn
-@pytest.mark.usefixtures("onednn")
-def test_onednn_product_gives_the_same_bits_at_every_thread_count():
+@pytest.mark.parametrize("onednn", [True, False], ids=["oneDNN", "MKL"])
+def test_each_kernel_gives_the_same_bits_at_every_thread_count(onednn, monkeypatch):
+    """oneDNN's product as it is, and MKL's (where it serves: a CPU without AVX-512) under the
+    package's ``MKL_CBWR``, give the same bits at 1 to 4 threads on every shape the updates use."""
+    if onednn and not gemm.AVAILABLE:
+        pytest.skip("no oneDNN in this torch build")
+    monkeypatch.setattr(gemm, "ONEDNN", onednn)
     threads = torch.get_num_threads()
     taken = 0
     try:
         for what, a, b in _pairs():
-            taken += gemm.onednn_pays(a, b)
+            taken += gemm.fused(a, b)
             outs = []
             for t in (1, 2, 3, 4):
                 torch.set_num_threads(t)
@@ -58,7 +62,7 @@ def test_onednn_product_gives_the_same_bits_at_every_thread_count():
             assert all(torch.equal(o, outs[0]) for o in outs[1:]), what
     finally:
         torch.set_num_threads(threads)
-    assert taken >= len(SHAPES)  # most products here do take oneDNN's kernel
+    assert taken >= len(SHAPES) if onednn else taken == 0  # most products here take oneDNN's kernel where it serves
 
 
 def test_the_default_kernel_is_onednns_where_torch_runs_avx512(monkeypatch):
@@ -69,22 +73,6 @@ def test_the_default_kernel_is_onednns_where_torch_runs_avx512(monkeypatch):
     for capability, wide in (("AVX512", True), ("AVX512_BF16", True), ("AVX2", False), ("DEFAULT", False)):
         monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda c=capability: c)
         assert gemm.wide_vectors() is wide, capability
-
-
-def test_mkls_product_gives_the_same_bits_at_every_thread_count(monkeypatch):
-    """Where MKL's product serves (``gemm.ONEDNN`` off: a CPU without AVX-512), the package's
-    ``MKL_CBWR`` makes it give the same bits at 1 to 4 threads on every shape the updates use."""
-    monkeypatch.setattr(gemm, "ONEDNN", False)
-    threads = torch.get_num_threads()
-    try:
-        for what, a, b in _pairs():
-            outs = []
-            for t in (1, 2, 3, 4):
-                torch.set_num_threads(t)
-                outs.append(gemm.mm(a, b))
-            assert all(torch.equal(o, outs[0]) for o in outs[1:]), what
-    finally:
-        torch.set_num_threads(threads)
 
 
 @needs_onednn
