@@ -5,7 +5,9 @@
 They check the same promises as their quick siblings, harder: where the suite kills a run at each
 point where its folder changes in kind (a file's first write, its end, its rename, a pruning),
 the slow test kills at the points either side of each too, and at points spread over the chunks
-written in between; and the mask recovery of the synthetic env on a second seed. Runs ``pytest -m
+written in between; the mask recovery of the synthetic env on a second seed; SAC's steady update
+sent back through dynamo by each kind of change to what its program was compiled for (five
+compiles); and GRD's model step compiled at one thread and then at two in an empty cache. Runs ``pytest -m
 slow`` and writes its report, with each test's time, to
 ``bench/out/slow_tests.txt``.
 """

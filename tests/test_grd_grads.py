@@ -224,6 +224,7 @@ def test_a_failed_compile_is_said_once_and_the_autograd_form_goes_on(capsys, mon
     assert err.count("torch.compile of GRD's model step failed (RuntimeError: no C++ compiler)") == 1
 
 
+@pytest.mark.slow  # two compiles in an empty cache: its quick sibling is test_trainer's resume at another thread count
 def test_a_kernel_compiled_at_one_thread_is_not_loaded_at_two(tmp_path, monkeypatch):
     """Inductor's C++ kernels compiled at one thread sum some reductions wrongly when a process at
     two threads loads them from the cache (the mixture's mean log-likelihood came out -0.03

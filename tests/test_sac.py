@@ -6,6 +6,7 @@ to float32 rounding."""
 import copy
 
 import numpy as np
+import pytest
 import torch
 
 from grd_viz.config import TrainConfig
@@ -407,6 +408,7 @@ def test_a_steady_update_runs_no_op_outside_its_program():
     assert "aten::normal_" in inside, "the noise was not drawn in the program"
 
 
+@pytest.mark.slow  # five compiles: its quick siblings are the steady tests here and in test_grd_grads
 def test_a_steady_update_goes_through_dynamo_again_when_its_program_would_change(monkeypatch):
     """A steady call needs the agent, the batch's layout, the settings the program was traced
     with and torch's state of the call through dynamo before it. A new batch size, a changed
