@@ -306,7 +306,7 @@ def outside_program(sac, n: int = 400) -> list[str]:
 
 
 FORMS = {"parts": {"whole": False}, "whole": {}, "whole, each call through dynamo's entry": {"steady": False},
-         f"whole, {T.other_kernel()}": {"onednn": not gemm.ONEDNN and gemm.AVAILABLE},
+         f"whole, {T.other_kernel()[0]}": {"onednn": T.other_kernel()[1]},
          "whole, SAC's kernels called from Python": {"cpp": False}}
 """form -> the change it makes to the default setting (:data:`DEFAULT`, :func:`setting`)."""
 

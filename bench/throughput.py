@@ -11,7 +11,8 @@ Measures, in one run on this machine:
      and 2 threads, and at 1 thread again with each process held to one CPU;
   3. the FLOPs of one GRD update (counted by torch's FlopCounterMode, forward + backward) and
      the machine's measured float32 matmul rate of the updates' own kernel (``grd_viz.fast.gemm``),
-     i.e. the compute floor of an update; the updates with MKL's products beside oneDNN's and
+     i.e. the compute floor of an update; the updates with the other kernel's products beside the
+     default's (:func:`other_kernel`: MKL's and oneDNN's, by the CPU) and
      with a GEMM call for each small product beside its loop (``gemm.LOOPS``), and with each
      call of their programs through dynamo's entry beside steady calls (``compiling.STEADY``), and
      with each steady call through AOT autograd's runtime wrapper beside the program called from
@@ -199,11 +200,13 @@ def forms_in_rounds(forms: dict[str, dict], setting, update, rounds: int, per_ro
     return out
 
 
-def other_kernel() -> str:
+def other_kernel() -> tuple[str, bool]:
     """The products of the kernel the updates do not take on this CPU, which the forms time beside
-    the default (``gemm.ONEDNN`` flipped): oneDNN's where the default is MKL's (a CPU without
-    AVX-512), MKL's where it is oneDNN's."""
-    return "MKL's products in place of oneDNN's" if gemm.ONEDNN else "oneDNN's products in place of MKL's"
+    the default: its label, and the ``gemm.ONEDNN`` that gives it (oneDNN's where the default is
+    MKL's, a CPU without AVX-512, where this torch has it; MKL's where the default is oneDNN's)."""
+    if gemm.ONEDNN:
+        return "MKL's products in place of oneDNN's", False
+    return "oneDNN's products in place of MKL's", gemm.AVAILABLE
 
 
 def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[str, dict]:
@@ -222,7 +225,7 @@ def forms_side_by_side(agent, update, rounds: int, per_round: int = 15) -> dict[
     dnn = gemm.ONEDNN
     default = {"compiled": True, "whole": True, "fast": fused, "forward": fold, "onednn": dnn, "loops": True,
                "steady": True, "direct": True}
-    forms = {"compiled": {}, "kernel": {"onednn": not dnn and gemm.AVAILABLE}, "gemms": {"loops": False},
+    forms = {"compiled": {}, "kernel": {"onednn": other_kernel()[1]}, "gemms": {"loops": False},
              "dynamo": {"steady": False},
              "wrapper": {"direct": False}, "parts": {"whole": False}, "autograd": {"compiled": False},
              "reference": {"compiled": False, "fast": False, "forward": networks.MDNDynamics.forward_concat}}
@@ -356,7 +359,7 @@ def sac_floor(env_id: str, warm: int, rounds: int) -> dict:
     dnn, part = gemm.ONEDNN, sac_grads.WHOLE_UPDATE
     default = {"hand": True, "compiled": True, "whole": True, "onednn": dnn, "members": True, "cpp": True,
                "loops": True, "steady": True, "direct": True}
-    forms = {"compiled": {}, "kernel": {"onednn": not dnn and gemm.AVAILABLE}, "gemms": {"loops": False},
+    forms = {"compiled": {}, "kernel": {"onednn": other_kernel()[1]}, "gemms": {"loops": False},
              "dynamo": {"steady": False},
              "wrapper": {"direct": False},
              "stacked": {"members": False}, "python": {"cpp": False}, "parts": {"whole": False},
@@ -579,7 +582,7 @@ def report_floor(g: dict, threads: int) -> None:
           f"its compiled parts with adam_step between them {ms('parts')} ms, {vs('parts')}; autograd with the fast "
           f"layers (--no-compile) {ms('autograd')} ms, {vs('autograd')}; autograd with the plain layers "
           f"{ms('reference')} ms, {vs('reference')}")
-    print(f"[{threads} thread(s)] full GRD update, the same program with {other_kernel()}: "
+    print(f"[{threads} thread(s)] full GRD update, the same program with {other_kernel()[0]}: "
           f"{ms('kernel')} ms, {vs('kernel')}; with a GEMM call for each small product it writes as a loop: "
           f"{ms('gemms')} ms, {vs('gemms')}; with each call of its programs through dynamo's entry: "
           f"{ms('dynamo')} ms, {vs('dynamo')}; with each steady call through AOT autograd's runtime wrapper: "
@@ -670,7 +673,7 @@ def main() -> None:
               f"{sac['flops'] / sac['rate_small'] * 1e3:.2f} ms at the rate of a 256^3 GEMM "
               f"({sac['rate_small'] / 1e9:.0f} GFLOP/s); MKL's 1024^3 rate {sac['rate_mkl'] / 1e9:.0f} GFLOP/s "
               f"(floor {sac['flops'] / sac['rate_mkl'] * 1e3:.2f} ms)")
-        forms = ((f"the same with {other_kernel()}", "kernel"), ("with a GEMM for each small product", "gemms"),
+        forms = ((f"the same with {other_kernel()[0]}", "kernel"), ("with a GEMM for each small product", "gemms"),
                  ("with each call through dynamo's entry", "dynamo"),
                  ("with each steady call through AOT autograd's runtime wrapper", "wrapper"),
                  ("with the twin critics stacked", "stacked"), ("called from Python", "python"),

@@ -376,7 +376,7 @@ def test_a_steady_call_calls_the_program_itself_only_where_aot_autograds_wrapper
             out = part(owner, x)
         events = _events(lambda part=part, owner=owner: part(owner, x))
         assert owner.compiled, "the compiled path fell back to eager"
-        assert bool(part._steady[owner][4]) is direct and LOOKUP not in events
+        assert bool(part._steady[owner].direct) is direct and LOOKUP not in events
         assert any(WRAPPER in e for e in events) is not direct, events
         out = part(owner, x)
         assert torch.equal(out[0], x * 2)

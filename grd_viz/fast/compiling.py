@@ -24,7 +24,7 @@ import types
 import warnings
 import weakref
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 
@@ -215,11 +215,19 @@ def _direct(entry: Callable, call_args: tuple) -> tuple[Any, Callable | None]:
             and type(produced) in (list, tuple) and type(returned) in (list, tuple)
             and len(produced) == len(returned) and all(a is b for a, b in zip(produced, returned))):
         return out, None
-    if type(produced) is type(returned):
-        space[name] = lambda *args: graph(list(args))
-    else:  # a Python wrapper's tuple, which AOT autograd's wrapper hands on as a list
-        space[name] = lambda *args: type(returned)(graph(list(args)))
+    hand_on = type(returned)  # a Python wrapper's tuple, which AOT autograd's wrapper hands on as a list
+    space[name] = lambda *args: hand_on(graph(list(args)))
     return out, types.FunctionType(code, space, entry.__name__, entry.__defaults__)
+
+
+class _Steady(NamedTuple):
+    """What :class:`CompiledPart` keeps for an owner's steady calls."""
+
+    form: bool  # the compiled form it was seen with: the C++ wrapper's flag
+    key: tuple  # its steady_key
+    state: Any  # torch's global state then (_global_state)
+    code: Callable | bool | None  # dynamo's compiled code: None before the key repeats, False where there is none
+    direct: Callable | bool | None  # the same code calling the program itself: None before its probe, False: none
 
 
 _PARTS: weakref.WeakSet = weakref.WeakSet()
@@ -306,10 +314,7 @@ class CompiledPart:
         self.cpp_wrapper = cpp_wrapper
         self._compiled: dict[tuple[str, bool], Callable] = {}  # by (device type, C++ wrapper)
         self._names = list(inspect.signature(fn).parameters)
-        # owner -> (compiled form, steady key, global state, dynamo's compiled code: None before the
-        # key repeats, False where there is none; the same code calling the program itself: None
-        # before its probe, False where there is none): the steady path
-        self._steady: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._steady: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # owner -> _Steady
         _PARTS.add(self)
 
     def compiled(self, device: str = "cpu") -> Callable:
@@ -365,25 +370,25 @@ class CompiledPart:
                 if steady:
                     # the key's layouts hold the arguments' device, so the wrapper flag is the form
                     key = steady_key(owner, args)
-                    same = kept is not None and kept[0] == wrapper and kept[1] == key and kept[2].check()
-                    if same and kept[3]:
-                        if not DIRECT or kept[4] is False:
-                            return kept[3](owner, *args)
-                        if kept[4]:
-                            return kept[4](owner, *args)
-                        out, direct = _direct(kept[3], (owner, *args))  # the third steady call: its probe
-                        self._steady[owner] = (*kept[:4], direct or False)
+                    same = kept is not None and kept.form == wrapper and kept.key == key and kept.state.check()
+                    if same and kept.code:
+                        if not DIRECT or kept.direct is False:
+                            return kept.code(owner, *args)
+                        if kept.direct:
+                            return kept.direct(owner, *args)
+                        out, direct = _direct(kept.code, (owner, *args))  # the third steady call: its probe
+                        self._steady[owner] = kept._replace(direct=direct or False)
                         return out
                 out = self.compiled(_device(args))(owner, *args)
                 if steady and owner.compiled:
-                    state = kept[2] if same else _global_state()
+                    state = kept.state if same else _global_state()
                     if state is None:  # a torch without dynamo's global-state guard: no steady path
                         self._steady.pop(owner, None)
                     elif not same:  # seen once
-                        self._steady[owner] = (wrapper, key, state, None, None)
-                    elif kept[3] is None:  # the second call in a row with this key: its code, or False: none
-                        self._steady[owner] = (wrapper, key, state, _front_entry(self.fn, self._names, (owner, *args))
-                                               or False, None)
+                        self._steady[owner] = _Steady(wrapper, key, state, None, None)
+                    elif kept.code is None:  # the second call in a row with this key: its code, or False: none
+                        code = _front_entry(self.fn, self._names, (owner, *args)) or False
+                        self._steady[owner] = kept._replace(code=code)
                 return out
             except Exception as e:  # noqa: BLE001 - inductor raises many kinds; eager below re-raises real bugs
                 if self.cpp_wrapper and _device(args) == "cpu":
