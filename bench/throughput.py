@@ -266,13 +266,13 @@ def bench_grd(env_id: str, steps: int, warm: int, rounds: int) -> dict:
 
     sac_sps = loop(steps, sac_only)
 
-    # the generative model's step alone (phi_rew + phi_dyn + phi_cau), on fixed batches
+    # the generative model's step (phi_rew + phi_dyn + phi_cau) without the sampling and SAC, on fixed batches
     red = agent.redistributor
     traj = buf.sample_trajectories(cfg.num_trajectories, rng)
     trans = buf.sample_transitions(cfg.batch_size, rng)
+    # compiled, the model's update is the full update's program (with c^{s->pi} and r~ of the SAC
+    # batch), on these batches
     model_flops = count_flops(lambda: red.update(traj, trans), agent)
-    for _ in range(2):  # its own compiled graph (the full update's also holds c^{s->pi} and r~): compile it here
-        red.update(traj, trans)
     fl = floor_rounds({"full": (lambda: agent.update(buf, rng), flops),
                        "model": (lambda: red.update(traj, trans), model_flops)}, rounds, 10)
     full, model = fl["full"], fl["model"]

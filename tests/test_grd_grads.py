@@ -89,8 +89,8 @@ def test_hand_written_gradients_are_autograds(kw):
 
 def test_hand_written_steps_track_the_reference_and_update_dispatches(monkeypatch):
     """Over many steps the hand-written form stays with autograd's. ``GRD.update`` runs it when
-    compiled; eagerly (``--no-compile``, or after a failed compile) it runs the autograd form,
-    the faster one without inductor."""
+    compiled, as the trainer's step (``grd_grads.step``); eagerly (``--no-compile``, or after a
+    failed compile) it runs the autograd form, the faster one without inductor."""
     hand = _grd(2)
     ref = copy.deepcopy(hand)
     for step in range(25):
@@ -102,7 +102,7 @@ def test_hand_written_steps_track_the_reference_and_update_dispatches(monkeypatc
     for (k, a), b in zip(hand.state_dict().items(), ref.state_dict().values()):
         _close(a, b, k, rtol=1e-3)
     calls = []
-    monkeypatch.setattr(grd_grads, "update", lambda *a: calls.append(a) or {})
+    monkeypatch.setattr(grd_grads, "step", lambda *a: calls.append(a) or ({}, None, None))
     hand.compiled = True
     hand.update(*_batches(0))
     hand.compiled = False
@@ -113,16 +113,17 @@ def test_hand_written_steps_track_the_reference_and_update_dispatches(monkeypatc
     assert len(calls) == 1
 
 
-def _compiled_beside_eager(seed=3, steps=4):
-    """A compiled model and its eager copy, updated on the same batches and noise; the padded
-    length changes after two steps (a longer episode), so the compiled one recompiles once, with
-    dynamic shapes. Returns (compiled, eager, each step's (compiled, eager) metrics)."""
+def _compiled_beside_eager(seed=3, lengths=(7, 7, 9, 9)):
+    """A compiled model and its eager copy, updated on the same batches and noise, one step for
+    each padded trajectory length in ``lengths``: where it changes (a longer episode), the
+    compiled one recompiles, with dynamic shapes. Returns (compiled, eager, each step's
+    (compiled, eager) metrics)."""
     comp = _grd(seed, compile=True)
     eager = copy.deepcopy(comp)
     eager.compiled = False
     metrics = []
-    for step in range(steps):
-        traj, trans = _batches(step, t=7 if step < 2 else 9)
+    for step, t in enumerate(lengths):
+        traj, trans = _batches(step, t=t)
         torch.manual_seed(step)
         m_c = comp.update(traj, trans)
         torch.manual_seed(step)
@@ -131,10 +132,13 @@ def _compiled_beside_eager(seed=3, steps=4):
 
 
 def test_compiled_model_step_is_the_eager_one():
+    """``GRD.update`` compiled (the trainer's program, ``grd_grads.step_whole``) tracks eager,
+    as one graph. The steady test below holds the same program to eager across a change of
+    trajectory length and its recompile with dynamic shapes."""
     from torch._dynamo.utils import counters
 
     counters.clear()
-    comp, eager, metrics = _compiled_beside_eager()
+    comp, eager, metrics = _compiled_beside_eager(lengths=(7, 7, 7))
     m_c, m_e = metrics[-1]
     assert comp.compiled, "the compiled path fell back to eager"
     assert not counters["graph_break"], dict(counters["graph_break"])  # one graph, no Python in between
@@ -147,8 +151,10 @@ def test_compiled_model_step_is_the_eager_one():
 def test_step_takes_the_mask_and_reward_before_the_update_in_one_compiled_graph():
     """``GRD.step``: c^{s->pi} and r~ of the SAC batch from the model as sampled (Algorithm 1,
     lines 149-151), then the update; compiled, all of it (the Adam step included, on the
-    optimizer's own states) is one graph, and it tracks the eager step."""
+    optimizer's own states) is one graph, called once (one compiled region in the profile: the
+    program may come from an earlier test's compile), and it tracks the eager step."""
     from torch._dynamo.utils import counters
+    from torch.profiler import ProfilerActivity, profile
 
     counters.clear()
     comp = _grd(4, compile=True)
@@ -157,11 +163,13 @@ def test_step_takes_the_mask_and_reward_before_the_update_in_one_compiled_graph(
     traj, trans = _batches(0)
     mask_before, reward_before = eager.policy_and_reward(trans)
     torch.manual_seed(0)
-    m_c, mask_c, reward_c = comp.step(traj, trans)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        m_c, mask_c, reward_c = comp.step(traj, trans)
     torch.manual_seed(0)
     m_e, mask_e, reward_e = eager.step(traj, trans)
     assert comp.compiled and not counters["graph_break"], dict(counters["graph_break"])
-    assert counters["stats"]["unique_graphs"] == 1
+    regions = [e.name for e in prof.events() if e.name.startswith("Torch-Compiled Region")]
+    assert len(regions) == 1, regions
     assert torch.equal(mask_c, mask_before) and torch.equal(mask_e, mask_before)
     assert torch.equal(reward_e, reward_before)
     assert torch.allclose(reward_c, reward_before, rtol=1e-5, atol=1e-6)
@@ -209,7 +217,8 @@ def test_a_failed_compile_is_said_once_and_the_autograd_form_goes_on(capsys, mon
     def fail(*a, **k):
         raise RuntimeError("no C++ compiler")
 
-    monkeypatch.setattr(grd_grads.MODEL_PART, "compiled", lambda device="cpu": fail)
+    for part in (grd_grads.STEP_WHOLE, grd_grads.STEP_PART):
+        monkeypatch.setattr(part, "compiled", lambda device="cpu": fail)
     ref = copy.deepcopy(g)
     ref.compiled = False
     for step in range(2):
@@ -291,11 +300,13 @@ def test_steady_model_steps_are_dynamos_bit_for_bit_and_a_new_trajectory_length_
     runtime wrapper, that code calls the program itself (``compiling.DIRECT``: no wrapper's
     event). A new padded trajectory length (an env that ends episodes early) sends the step
     through dynamo again, and every step, masks, r~, parameters and metrics, is that of a model
-    whose every step goes through dynamo, bit for bit."""
+    whose every step goes through dynamo, bit for bit; and both track an eager copy's steps,
+    the recompile with dynamic shapes included."""
     from torch.profiler import ProfilerActivity, profile
 
     s = _grd(11, compile=True)
-    ref = copy.deepcopy(s)
+    ref, eager = copy.deepcopy(s), copy.deepcopy(s)
+    eager.compiled = False
     looked, wrapped = [], []
     with torch._dynamo.config.patch(recompile_limit=64):
         for step, t in enumerate((7, 7, 7, 7, 9, 9, 9)):
@@ -314,7 +325,15 @@ def test_steady_model_steps_are_dynamos_bit_for_bit_and_a_new_trajectory_length_
             assert m_s.keys() == m_r.keys() and all(torch.equal(m_s[k], m_r[k]) for k in m_s), step
             for (k, a), b in zip(s.state_dict().items(), ref.state_dict().values()):
                 assert torch.equal(a, b), (step, k)
+            torch.manual_seed(step)
+            m_e, mask_e, r_e = eager.step(*batch)
+            assert torch.equal(mask_s, mask_e), step
+            _close(r_s, r_e, f"r~ {step}", rtol=1e-4)
+            for k in m_e:
+                _close(m_s[k], m_e[k], f"{k} {step}", rtol=1e-4)
     assert s.compiled and ref.compiled
+    for (k, a), b in zip(s.state_dict().items(), eager.state_dict().values()):
+        _close(a, b, k, rtol=1e-4)
     # the first step compiles (no lookup event where the function has no program yet)
     assert looked[1:] == [True, False, False, True, True, False], looked
     # the first steady step is the probe of AOT autograd's wrapper; the steps after it call the program themselves

@@ -203,10 +203,6 @@ def model_part(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, ne
     return l_rew, l_dyn, m_sp, g_rew, g_dyn, {k: g + g_sp[k] for k, g in g_logits.items()}
 
 
-# episodes of varying length change the trajectories' padded length: dynamic shapes after one change
-MODEL_PART = CompiledPart(model_part, "GRD's model step", dynamic=None)
-
-
 def step_part(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, next_obs, u_s2r, u_a2r, u_s2s, u_a2s):
     """``(policy mask, reward, *model_part)``: the SAC batch's c^{s->pi} and r~ from the model
     before the step (Algorithm 1, lines 149-151), then the step's losses and gradients, in one
@@ -216,6 +212,7 @@ def step_part(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, nex
                                       u_s2r, u_a2r, u_s2s, u_a2s))
 
 
+# episodes of varying length change the trajectories' padded length: dynamic shapes after one change
 STEP_PART = CompiledPart(step_part, "GRD's model step", dynamic=None)
 
 
@@ -265,9 +262,11 @@ def _apply(grd, out) -> dict[str, torch.Tensor]:
 
 
 def update(grd, traj, trans) -> dict[str, torch.Tensor]:
-    """One step of phi_rew, phi_dyn and phi_cau (``GRD.update_autograd``'s): the same metrics."""
+    """One step of phi_rew, phi_dyn and phi_cau (``GRD.update_autograd``'s), run eagerly: the
+    same metrics, and the gradients it stepped with left in each parameter's ``grad``. (Compiled,
+    ``GRD.update`` is :func:`step`'s program, whose mask and r~ it drops.)"""
     with torch.no_grad():
-        out = MODEL_PART(*_args(grd, traj, trans))
+        out = model_part(*_args(grd, traj, trans))
     return _apply(grd, out)
 
 

@@ -119,10 +119,12 @@ class GRD(Redistributor):
 
     def update(self, traj, trans):
         """One step of the generative model. Compiled (``self.compiled``): the hand-written
-        gradients of grd_grads through torch.compile; else (or with ``compiling.HAND_GRADS = False``) the
-        autograd form, which is the faster of the two eagerly (its fused oneDNN layers)."""
+        gradients of grd_grads through torch.compile, in the trainer's program (``step``'s, whose
+        c^{s->pi} and r~ of the SAC batch it drops: one program for both); else (or with
+        ``compiling.HAND_GRADS = False``) the autograd form, which is the faster of the two
+        eagerly (its fused oneDNN layers)."""
         if compiling.HAND_GRADS and self.compiled:
-            return grd_grads.update(self, traj, trans)
+            return grd_grads.step(self, traj, trans)[0]
         return self.update_autograd(traj, trans)
 
     def update_autograd(self, traj, trans):
