@@ -464,8 +464,8 @@ def test_the_steady_key_holds_every_setting_the_update_is_compiled_for():
 
     from torch._dynamo.eval_frame import _debug_get_cache_entry_list
 
-    s = _sac(10, compile=True)
-    s.update(*_batch(0))
+    s = _sac(10, hidden=64, compile=True)  # the first program of test_compiled_update_is_the_eager_one
+    s.update(*_batch(0, n=128))
     assert s.compiled
     entry = _debug_get_cache_entry_list(sac_grads.whole_update.__code__)[0]
     entry.guard_manager.populate_code_parts_for_debugging()
