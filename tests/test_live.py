@@ -113,8 +113,10 @@ def test_a_viewer_that_goes_away_mid_run_never_stops_training(tmp_path):
             if kind == "eval" and record["step"] == 200:
                 server.kill()
                 server.wait()
-            if kind == "eval" and record["step"] == 400:
-                time.sleep(8)  # give the worker time to notice the lost viewer
+            if kind == "eval" and record["step"] == 400:  # give the worker time to notice the lost viewer
+                deadline = time.monotonic() + 20
+                while logger.alive and time.monotonic() < deadline:
+                    time.sleep(0.05)
 
         path = train(tiny_config(tmp_path, steps=800), on_event=on_event)
         assert path.exists()
