@@ -2,14 +2,14 @@
 
     python bench/gemm.py [--threads 1,2]
 
-For each product of the SAC update and of GRD's model step on HalfCheetah-v5 (M x K x N, with
-the left factor row-major or transposed, as the forward, input-gradient and weight-gradient
-products have them), at each thread count: ``torch.mm`` (MKL's sgemm in torch's CPU build), the
-oneDNN kernel (``torch.ops.mkldnn._linear_pointwise``), their ratio, and which of the two
-``grd_viz.fast.gemm.mm`` takes on this CPU (``gemm.ONEDNN``, ``onednn_pays``). Then the 1024^3 rate of
-each. Times are the best of five repeats of about 50 ms each, the two kernels alternating. Writes
-``bench/out/gemm-<torch's CPU capability>.txt`` (``gemm-avx512.txt``, ``gemm-avx2.txt``): one table per
-kind of CPU.
+For each product of the SAC update and of GRD's model step on HalfCheetah-v5 (M x K x N, with the
+left factor row-major or transposed, as the forward, input-gradient and weight-gradient products
+have them; ``col/col``: both factors transposed), at each thread count: ``torch.mm`` (MKL's sgemm
+in torch's CPU build), the oneDNN kernel (``torch.ops.mkldnn._linear_pointwise``), their ratio, and
+which of the two ``grd_viz.fast.gemm.mm`` takes on this CPU (``gemm.ONEDNN``, ``onednn_pays``).
+Then the 1024^3 rate of each. Times are the best of five repeats of about 50 ms each, the two
+kernels alternating. Writes ``bench/out/gemm-<torch's CPU capability>.txt`` (``gemm-avx512.txt``,
+``gemm-avx2.txt``): one table per kind of CPU.
 """
 
 from __future__ import annotations
@@ -38,6 +38,8 @@ SHAPES = [
     (12, 256, 256, "col", "SAC actor output-layer weight gradient"),
     (4000, 24, 256, "row", "phi_rew first layer"),
     (4000, 256, 256, "row", "phi_rew second layer; input gradient"),
+    (4000, 256, 23, "row", "phi_rew input gradient to the masked inputs, g1 w1 (not the form taken)"),
+    (23, 256, 4000, "col/col", "phi_rew input gradient to the masked inputs, as w1^T g1^T"),
     (256, 4000, 256, "col", "phi_rew second-layer weight gradient"),
     (24, 4000, 256, "col", "phi_rew first-layer weight gradient"),
     (256, 24, 4352, "row", "phi_dyn folded first layer"),
@@ -100,11 +102,12 @@ def main() -> None:
         torch.set_num_threads(threads)
         lines.append(f"--- {threads} thread(s)")
         for m, k, n, layout, what in SHAPES:
-            a = torch.randn(m, k, generator=gen) if layout == "row" else torch.randn(k, m, generator=gen).t()
-            b = torch.randn(k, n, generator=gen)
+            left, _, right = layout.partition("/")
+            a = torch.randn(m, k, generator=gen) if left == "row" else torch.randn(k, m, generator=gen).t()
+            b = torch.randn(k, n, generator=gen) if right in ("", "row") else torch.randn(n, k, generator=gen).t()
             t_mkl, t_dnn = times(a, b)
             pick = "oneDNN" if gemm.ONEDNN and gemm.onednn_pays(a, b) else "MKL"
-            lines.append(f"{m:5d} x {k:4d} x {n:4d} {layout:3s} {t_mkl * 1e6:9.1f} / {t_dnn * 1e6:9.1f} "
+            lines.append(f"{m:5d} x {k:4d} x {n:4d} {layout:7s} {t_mkl * 1e6:9.1f} / {t_dnn * 1e6:9.1f} "
                          f"({t_mkl / t_dnn:4.2f}x)  takes {pick:6s}  {what}")
         a, b = torch.randn(1024, 1024, generator=gen), torch.randn(1024, 1024, generator=gen)
         rates = [2 * 1024 ** 3 / t / 1e9 for t in times(a, b)]
