@@ -215,7 +215,8 @@ def step_part(grd, traj_obs, traj_act, valid, returns, target_var, obs, act, nex
                                       u_s2r, u_a2r, u_s2s, u_a2s))
 
 
-# episodes of varying length change the trajectories' padded length: dynamic shapes after one change
+# episodes of varying length change the trajectories' padded length: dynamic shapes after one
+# change (here and in STEP_WHOLE)
 STEP_PART = CompiledPart(step_part, "GRD's model step", dynamic=None)
 
 
