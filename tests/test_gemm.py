@@ -17,7 +17,7 @@ def onednn(monkeypatch):
 # the actor's 512-row pass) and in GRD's model step (4000 trajectory steps, 256 x 17 transitions)
 SHAPES = [(512, 17, 256), (512, 256, 256), (512, 256, 12), (256, 23, 256), (256, 256, 256), (12, 256, 256),
           (23, 256, 256), (256, 4000, 256), (26, 4000, 256), (4352, 256, 256), (4352, 256, 9), (9, 4352, 256),
-          (256, 24, 4352), (24, 256, 4352)]
+          (256, 24, 4352), (24, 256, 4352), (4000, 256, 23)]
 
 
 def _factor(rows: int, cols: int, layout: str, gen: torch.Generator) -> torch.Tensor:
@@ -63,6 +63,37 @@ def test_each_kernel_gives_the_same_bits_at_every_thread_count(onednn, monkeypat
     finally:
         torch.set_num_threads(threads)
     assert taken >= len(SHAPES) if onednn else taken == 0  # most products here take oneDNN's kernel where it serves
+
+
+def test_a_tall_narrow_product_through_mkl_is_its_transpose(monkeypatch):
+    """Where MKL's kernel serves, a product of ``gemm.TALL`` rows or more and fewer than
+    ``gemm.NARROW`` output columns (phi_rew's gradient to its 23 masked inputs) is computed as its
+    transpose, which MKL runs at up to twice the rate; a shorter or wider one, and one under
+    autograd, as it is; compiled, the same product."""
+    from types import SimpleNamespace
+
+    from torch.profiler import ProfilerActivity, profile
+
+    from grd_viz.fast.compiling import CompiledPart
+
+    monkeypatch.setattr(gemm, "ONEDNN", False)
+    gen = torch.Generator().manual_seed(3)
+    cases = ((gemm.TALL, gemm.NARROW - 1, True), (gemm.TALL - 1, 23, False), (4000, gemm.NARROW, False))
+    for m, n, transposed in cases:
+        a, b = torch.randn(m, 256, generator=gen), torch.randn(256, n, generator=gen)
+        with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+            out = gemm.mm(a, b)
+        shapes = [e.input_shapes[:2] for e in prof.events() if e.name == "aten::mm"]
+        assert shapes == [[[n, 256], [256, m]] if transposed else [[m, 256], [256, n]]], (m, n, shapes)
+        tol = 8 * torch.finfo(torch.float32).eps * torch.mm(a.abs().double(), b.abs().double())
+        assert bool(((out.double() - torch.mm(a.double(), b.double())).abs() <= tol).all()), (m, n)
+        assert torch.equal(gemm.mm(a, b, relu=True), torch.relu(out)), (m, n)
+    a = torch.randn(4000, 256, generator=gen, requires_grad=True)
+    assert not gemm._tall_and_narrow(a, torch.randn(256, 23))
+    owner, part = SimpleNamespace(compiled=True), CompiledPart(lambda owner, a, b: gemm.mm(a, b), "a test's product")
+    a, b = torch.randn(gemm.TALL, 256, generator=gen), torch.randn(256, 23, generator=gen)
+    with torch.no_grad():
+        assert torch.equal(part(owner, a, b), gemm.mm(a, b)) and owner.compiled
 
 
 def test_the_default_kernel_is_onednns_where_torch_runs_avx512(monkeypatch):

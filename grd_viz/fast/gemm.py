@@ -23,7 +23,9 @@ guarantee holds.
 
 Inside a compiled program on the CPU, a product against a small weight whose shape starves a GEMM
 kernel (a short inner dimension, or a narrow output) is written as a loop instead
-(:func:`loop_form`), which inductor fuses with the ops around it.
+(:func:`loop_form`), which inductor fuses with the ops around it. Where MKL's kernel takes a
+product of many rows and a narrow output, :func:`mm` computes its transpose, which MKL runs at up
+to twice the rate (:data:`TALL`).
 
 Off the CPU, for other dtypes, and where autograd needs the graph, both are the plain torch ops.
 """
@@ -42,6 +44,12 @@ MIN_FLOP = 1_000_000
 NARROW = 32
 """With the left factor transposed (a weight gradient's ``g^T x``) and fewer output columns than
 this, oneDNN's product is slower than MKL's at two threads."""
+
+TALL = 1024
+"""From this many rows, where MKL's kernel takes a product with fewer than :data:`NARROW` output
+columns, :func:`mm` computes its transpose ``(b^T a^T)^T``, which MKL runs at up to twice the rate
+(``bench/gemm.py``: phi_rew's 4000-row gradient to its masked inputs). The SAC update's products,
+of 256-512 rows, stay as they are."""
 
 LOOPS = True
 """Whether a compiled program writes a product with a short inner dimension or a narrow output
@@ -137,6 +145,7 @@ ONEDNN = AVAILABLE and wide_vectors()
 (:func:`wide_vectors`). False gives ``torch.mm`` everywhere; the side-by-side timing of
 ``bench/gemm.py`` and ``bench/throughput.py`` sets it either way."""
 
+
 @functools.cache
 def lower_into_inductor() -> bool:
     """Have inductor compile ``grd_viz::mm`` to a direct call of oneDNN's kernel, with the right
@@ -170,6 +179,12 @@ def _needs_graph(a: torch.Tensor, b: torch.Tensor) -> bool:
 def _plain(a: torch.Tensor, b: torch.Tensor) -> bool:
     return (not ONEDNN or a.device.type != "cpu" or a.dtype != torch.float32 or b.dtype != torch.float32
             or _needs_graph(a, b))
+
+
+def _tall_and_narrow(a: torch.Tensor, b: torch.Tensor) -> bool:
+    """Whether MKL's product ``a @ b`` is the faster as its transpose (:data:`TALL`)."""
+    return (a.shape[0] >= TALL and b.shape[1] < NARROW and a.device.type == "cpu" and a.dtype == torch.float32
+            and not _needs_graph(a, b))
 
 
 def _act(relu: bool) -> str:
@@ -223,13 +238,15 @@ def _loop(form: str, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 def mm(a: torch.Tensor, b: torch.Tensor, relu: bool = False) -> torch.Tensor:
     """``torch.mm(a, b)``, and with ``relu`` its ReLU, through oneDNN where that is faster
     (:func:`onednn_pays`; the ReLU then taken by the kernel as it writes the output), or as a
-    loop in a compiled program where that is (:func:`as_loop`)."""
+    loop in a compiled program where that is (:func:`as_loop`); with MKL's kernel, a tall product
+    with a narrow output as its transpose (:data:`TALL`)."""
     form = as_loop(a, b)
     if form:
         out = _loop(form, a, b)
         return torch.relu(out) if relu else out
     if not fused(a, b):
-        return torch.relu(torch.mm(a, b)) if relu else torch.mm(a, b)
+        out = torch.mm(b.t(), a.t()).t() if _tall_and_narrow(a, b) else torch.mm(a, b)
+        return torch.relu(out) if relu else out
     return torch.ops.grd_viz.mm(_rows(a), b, None, _act(relu))
 
 

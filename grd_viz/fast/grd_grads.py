@@ -114,10 +114,7 @@ def _reward_part(grd, obs, act, valid, returns, u_s, u_a, tau: float, form: str)
     g1 = _relu_back(gemm.mm(g2, w2), h1)
     g_w1b = gemm.mm(x.t(), g1).t()                                  # (x^T g)^T: faster than g^T x for this shape
     g_w1, g_b1 = g_w1b[:, :-1].contiguous(), g_w1b[:, -1].contiguous()
-    # the gradient of the 23 masked inputs: MKL's product runs at half its rate on so narrow an
-    # output, and at its full rate on the transpose, w1^T g1^T (bench/gemm.py); oneDNN's, where it
-    # takes the product, runs it as it is
-    g_x = (gemm.mm(g1, w1) if gemm.fused(g1, w1) else gemm.mm(w1.t(), g1.t()).t()).view(m, t_len, -1)
+    g_x = gemm.mm(g1, w1).view(m, t_len, -1)  # 23 columns: with MKL's kernel, as its transpose (gemm.TALL)
     g_ms, g_ma = g_x[..., :d_s] * obs, g_x[..., d_s:] * act
     if zs.dim() == 1:  # one mask for the whole batch ('batch' sampling)
         g_ms, g_ma = g_ms.sum(dim=(0, 1)), g_ma.sum(dim=(0, 1))
